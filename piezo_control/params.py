@@ -1,0 +1,235 @@
+"""Validated, immutable parameter sets for the plant and the controllers.
+
+Units throughout the toolbox: displacement in µm, voltage in V, time in s.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+from dataclasses import asdict, dataclass, fields, replace
+
+__all__ = ["BoucWenParams", "PZS001", "ETSMC", "DesignWarning"]
+
+
+class DesignWarning(UserWarning):
+    """A controller design violates a condition of the paper's stability theorems."""
+
+
+def _check_real(owner: str, name: str, value) -> float:
+    """Return ``value`` as a float, or raise naming ``owner.name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{owner}.{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class BoucWenParams:
+    """Parameters of the Bouc-Wen piezo-actuator model, equations (1)–(2).
+
+    ``M y'' + B y' + K y = K (P u - h)`` and
+    ``h' = alpha P u' - beta |u'| h - gamma u' |h|``.
+
+    Parameters
+    ----------
+    M : float
+        Equivalent mass (> 0).
+    B : float
+        Damping coefficient (>= 0).
+    K : float
+        Stiffness (> 0).
+    P : float
+        Piezoelectric coefficient, µm/V (> 0).
+    alpha, beta, gamma : float
+        Shape coefficients of the hysteresis loop (finite).
+
+    Raises
+    ------
+    TypeError
+        If a field is not a real number.
+    ValueError
+        If a field is not finite or out of its range; the message names it.
+
+    Examples
+    --------
+    >>> from piezo_control import PZS001
+    >>> round(PZS001.natural_frequency, 2)
+    99.9
+    >>> PZS001.replace(B=0.3).B
+    0.3
+    """
+
+    M: float
+    B: float
+    K: float
+    P: float
+    alpha: float
+    beta: float
+    gamma: float
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _check_real("BoucWenParams", f.name, getattr(self, f.name)))
+        for name in ("M", "K", "P"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"BoucWenParams.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.B < 0:
+            raise ValueError(f"BoucWenParams.B must be >= 0, got {self.B!r}")
+
+    # -- derived quantities ------------------------------------------------
+    @property
+    def natural_frequency(self) -> float:
+        """Undamped natural frequency ``ωn = sqrt(K/M)`` in rad/s."""
+        return math.sqrt(self.K / self.M)
+
+    @property
+    def damping_ratio(self) -> float:
+        """Damping ratio ``ζ = B / (2 sqrt(K M))``."""
+        return self.B / (2.0 * math.sqrt(self.K * self.M))
+
+    @property
+    def g1(self) -> float:
+        """Input gain ``g1 = K P / M`` of the state-space form (4)."""
+        return self.K * self.P / self.M
+
+    @property
+    def hysteresis_bound(self) -> float:
+        """Bound ``z0 = alpha P / (beta + gamma)`` of ``|h|``.
+
+        If ``|h(0)| <= z0`` then ``|h(t)| <= z0`` for every input, provided
+        ``alpha >= 0``, ``beta >= 0`` and ``beta + gamma > 0`` (see
+        :attr:`has_bounded_hysteresis`). Raises ``ValueError`` when no such bound applies.
+        """
+        if not self.has_bounded_hysteresis:
+            raise ValueError(
+                "the hysteresis bound z0 = alpha*P/(beta+gamma) does not apply for "
+                f"beta={self.beta!r}, gamma={self.gamma!r} (need alpha >= 0, beta >= 0 and beta + gamma > 0)"
+            )
+        return self.alpha * self.P / (self.beta + self.gamma)
+
+    @property
+    def has_bounded_hysteresis(self) -> bool:
+        """Whether ``|h| <= z0`` is an invariant set of (2).
+
+        True when ``alpha >= 0``, ``beta >= 0`` and ``beta + gamma > 0``: on the branch
+        moving away from zero ``h`` tends to ``z0`` from below, and on the branch moving
+        back its rate ``alpha P + (beta - gamma) |h|`` stays positive for ``|h| <= z0``.
+        """
+        return self.alpha >= 0 and self.beta >= 0 and self.beta + self.gamma > 0
+
+    def state_matrix(self):
+        """The matrix ``[[0, 1], [-K/M, -B/M]]`` of the mechanics (4) as nested tuples."""
+        return ((0.0, 1.0), (-self.K / self.M, -self.B / self.M))
+
+    def replace(self, **changes) -> BoucWenParams:
+        """Return a copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        """The seven parameters as a plain ``dict``."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data) -> BoucWenParams:
+        """Build from a mapping with exactly the seven field names.
+
+        Raises
+        ------
+        ValueError
+            If a field is missing or an unknown key is present.
+        """
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise ValueError(f"unknown BoucWenParams field(s): {', '.join(unknown)}")
+        missing = [n for n in names if n not in data]
+        if missing:
+            raise ValueError(f"missing BoucWenParams field(s): {', '.join(missing)}")
+        return cls(**{n: data[n] for n in names})
+
+
+#: Thorlabs PZS001 piezo stack, identified parameters of Table 1 of the paper.
+PZS001 = BoucWenParams(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, beta=0.0087,
+                       gamma=0.1137)
+
+
+@dataclass(frozen=True)
+class ETSMC:
+    """Settings of the (event-triggered) sliding-mode controller, (7), (14), (21).
+
+    Parameters
+    ----------
+    c1 : float
+        Slope of the sliding surface ``s = c1 x̃1 + x̃2`` (7), > 0.
+    Ks : float
+        Switching gain of (8)/(14), > 0.
+    sigma : float
+        Trigger parameter σ ∈ (0, 1) of (21).
+    mu : float
+        Trigger parameter μ > 0 of (15) and (21).
+    L : float
+        The Lipschitz constant assumed for ``f`` in (15) and (21), > 0.
+
+    Notes
+    -----
+    The defaults are the paper's Section IV settings: ``c = [0.5, 1]``, ``Ks = 8``,
+    ``σ = 0.1``, ``μ = 0.1``, ``L = 10``. A design violating ``Ks > μ`` (16) is *allowed*
+    (it is a sufficient condition, and users study such designs) but emits a
+    :class:`DesignWarning`; :func:`piezo_control.check_etsmc` reports it as a failed check.
+    Non-positive or non-finite values raise ``ValueError``.
+
+    Examples
+    --------
+    >>> from piezo_control import ETSMC
+    >>> ETSMC().trigger_threshold  # σ μ / (L ‖c‖), the bound on ‖e‖ in (21)
+    0.0008944271909999159
+    """
+
+    c1: float = 0.5
+    Ks: float = 8.0
+    sigma: float = 0.1
+    mu: float = 0.1
+    L: float = 10.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _check_real("ETSMC", f.name, getattr(self, f.name)))
+        for name in ("c1", "Ks", "mu", "L"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"ETSMC.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0.0 < self.sigma < 1.0:
+            raise ValueError(f"ETSMC.sigma must lie in (0, 1), got {self.sigma!r}")
+        if not self.Ks > self.mu:
+            warnings.warn(
+                f"ETSMC.Ks={self.Ks!r} does not exceed mu={self.mu!r}: condition (16) Ks > mu "
+                "of Theorem 2 is violated, so reaching the band is not guaranteed",
+                DesignWarning,
+                stacklevel=3,
+            )
+
+    @property
+    def c(self) -> tuple[float, float]:
+        """The sliding-surface vector ``c = [c1, 1]`` of (7)."""
+        return (self.c1, 1.0)
+
+    @property
+    def c_norm(self) -> float:
+        """Euclidean norm ``‖c‖ = sqrt(c1² + 1)``."""
+        return math.hypot(self.c1, 1.0)
+
+    @property
+    def trigger_threshold(self) -> float:
+        """The event-error level ``σ μ / (L ‖c‖)`` at which (21) fires."""
+        return self.sigma * self.mu / (self.L * self.c_norm)
+
+    def replace(self, **changes) -> ETSMC:
+        """Return a copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        """The five settings as a plain ``dict``."""
+        return asdict(self)

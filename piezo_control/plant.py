@@ -1,0 +1,293 @@
+"""The piezo stage as python-control blocks, and its small-signal (branch) linearisation.
+
+Three models of the same plant, (1)–(2):
+
+* :func:`piezo_plant` — continuous time (``dt = 0``). python-control gives an ``nlsys``
+  only ``(t, x, u, params)``, never ``u'`` (DESIGN fact 4), so either ``udot`` is an input,
+  or the voltage amplifier is modelled as a first-order lag ``v' = (u - v)/tau`` whose
+  output ``v`` drives the stack and whose rate ``v'`` drives ``h``.
+* :func:`sampled_piezo_plant` — discrete time (``dt > 0``), *exact* for a zero-order-hold
+  input: at each sample the voltage jumps (the jump map of
+  :func:`~piezo_control.bouc_wen_jump`), then the mechanics flow in closed form.
+* :func:`small_signal_tf` — the linear transfer function on a loading or unloading branch.
+
+State names differ from output names (``position`` vs ``y``) so that
+``TimeResponseData.to_pandas`` keeps both (DESIGN fact 8).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import numbers
+
+import control as ct
+import numpy as np
+
+from ._mechanics import Mechanics
+from .hysteresis import _jump_scalar
+from .params import PZS001, BoucWenParams
+
+__all__ = ["piezo_plant", "sampled_piezo_plant", "small_signal_tf", "PLANT_OUTPUTS"]
+
+#: Output names shared by every plant block.
+PLANT_OUTPUTS = ("y", "ydot", "h")
+
+_FIELDS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
+
+
+def _as_params(params) -> BoucWenParams:
+    if not isinstance(params, BoucWenParams):
+        raise TypeError(f"`params` must be a BoucWenParams, got {type(params).__name__}")
+    return params
+
+
+@functools.lru_cache(maxsize=64)
+def _resolved(values: tuple) -> BoucWenParams:
+    return BoucWenParams(*values)
+
+
+def _from_call(params: dict) -> BoucWenParams:
+    """The parameter set for one call of an update/output function.
+
+    python-control merges the block's default ``params`` with any given to
+    ``input_output_response(..., params=...)``; the result is validated once and cached.
+    """
+    return _resolved(tuple(float(params[k]) for k in _FIELDS))
+
+
+@functools.lru_cache(maxsize=64)
+def _zoh(values: tuple, dt: float):
+    ad, bd = Mechanics(_resolved(values)).discretize(dt)
+    return tuple(ad.ravel().tolist()), tuple(bd.tolist())
+
+
+def _check_name(name):
+    if name is not None and not isinstance(name, str):
+        raise TypeError(f"`name` must be a string, got {type(name).__name__}")
+    return name
+
+
+def _check_positive(name, value):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"`{name}` must be a positive real number, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"`{name}` must be positive and finite, got {value!r}")
+    return value
+
+
+def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piezo"):
+    """Continuous-time Bouc-Wen piezo stage (1)–(2) as a ``ct.NonlinearIOSystem``.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        Plant parameters (default :data:`~piezo_control.PZS001`). They become the block's
+        python-control ``params``, so ``ct.input_output_response(..., params={"K": ...})``
+        overrides them for one simulation.
+    actuator_tau : float, optional
+        Time constant of a first-order amplifier lag ``v' = (u - v)/tau``. If omitted the
+        block has inputs ``u`` and ``udot`` (the user supplies the voltage rate); if given it
+        has the single input ``u`` and an extra state ``amplifier`` (= ``v``). For sliding
+        mode control the lag must be fast (``tau <= 1e-4`` s, DESIGN fact 4).
+    name : str, optional
+        System name used by ``ct.interconnect``.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        ``dt = 0``; states ``position, velocity, hysteresis`` (+ ``amplifier``);
+        outputs ``y`` (µm), ``ydot`` (µm/s), ``h`` (µm).
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a wrong ``params`` type or a non-positive ``actuator_tau``.
+
+    Notes
+    -----
+    Without the lag, ``M y'' + B y' + K y = K (P u - h)`` and ``h' = alpha P u' - beta |u'| h
+    - gamma u' |h|`` with ``u' = udot``. With the lag, ``u`` is replaced by ``v`` in both.
+    ``ct.linearize`` on this block differentiates ``|u'|`` one-sidedly at ``u' = 0`` (DESIGN
+    fact 6); use :func:`small_signal_tf` for a branch-explicit linear model.
+
+    Examples
+    --------
+    >>> import control as ct, numpy as np
+    >>> from piezo_control import piezo_plant
+    >>> sys = piezo_plant(actuator_tau=1e-4)
+    >>> sys.input_labels, sys.output_labels
+    (['u'], ['y', 'ydot', 'h'])
+    """
+    p = _as_params(params)
+    _check_name(name)
+    states = ["position", "velocity", "hysteresis"]
+    if actuator_tau is None:
+        def updfcn(t, x, u, prm):
+            q = _from_call(prm)
+            y, v, h = x[0], x[1], x[2]
+            uu, ud = u[0], u[1]
+            acc = (q.K * (q.P * uu - h) - q.B * v - q.K * y) / q.M
+            hdot = q.alpha * q.P * ud - q.beta * abs(ud) * h - q.gamma * ud * abs(h)
+            return np.array([v, acc, hdot])
+
+        inputs = ["u", "udot"]
+    else:
+        tau = _check_positive("actuator_tau", actuator_tau)
+        states.append("amplifier")
+
+        def updfcn(t, x, u, prm):
+            q = _from_call(prm)
+            y, v, h, va = x[0], x[1], x[2], x[3]
+            vdot = (u[0] - va) / prm["actuator_tau"]
+            acc = (q.K * (q.P * va - h) - q.B * v - q.K * y) / q.M
+            hdot = q.alpha * q.P * vdot - q.beta * abs(vdot) * h - q.gamma * vdot * abs(h)
+            return np.array([v, acc, hdot, vdot])
+
+        inputs = ["u"]
+
+    def outfcn(t, x, u, prm):
+        return np.array([x[0], x[1], x[2]])
+
+    prm = p.as_dict()
+    if actuator_tau is not None:
+        prm["actuator_tau"] = tau
+    return ct.nlsys(updfcn, outfcn, states=states, inputs=inputs, outputs=list(PLANT_OUTPUTS),
+                    params=prm, name=name, dt=0)
+
+
+def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
+    """Discrete-time piezo stage, exact for a zero-order-hold voltage (DESIGN facts 1–3).
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        Plant parameters (default :data:`~piezo_control.PZS001`).
+    dt : float
+        Sampling period in s (> 0).
+    name : str, optional
+        System name used by ``ct.interconnect``.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        ``dt = dt``; input ``u``; outputs ``y, ydot, h``; states ``position, velocity,
+        hysteresis, u_hold``. The state at sample ``k`` is ``[y(t_k), y'(t_k), h(t_k^-),
+        u_{k-1}]``, so the outputs at ``k`` depend on ``u[0..k-1]`` only (no direct
+        feed-through) and the initial state ``0`` means ``u(0^-) = 0``.
+
+    Notes
+    -----
+    At ``t_k`` the input jumps from ``u_{k-1}`` to ``u_k``; the rate-independent element
+    moves ``h`` by the exact jump map, ``h_k^+ = J(h, u_{k-1}, u_k)``; over ``[t_k, t_k +
+    dt)`` the force term ``w = P u_k - h_k^+`` is constant and
+    ``[y, y'](t_{k+1}) = Ad [y, y'](t_k) + Bd w`` with the exact ``Ad = exp(A dt)``.
+    No approximation is made, so this block agrees with a tightly integrated continuous
+    plant driven by the same held voltage.
+
+    Examples
+    --------
+    >>> import control as ct, numpy as np
+    >>> from piezo_control import sampled_piezo_plant
+    >>> plant = sampled_piezo_plant(dt=1e-4)
+    >>> t = np.arange(0, 0.05, 1e-4)
+    >>> resp = ct.input_output_response(plant, t, 50.0 * np.ones_like(t))
+    >>> resp.outputs.shape
+    (3, 500)
+    """
+    p = _as_params(params)
+    dt = _check_positive("dt", dt)
+    _check_name(name)
+
+    def updfcn(t, x, u, prm):
+        q = _from_call(prm)
+        ad, bd = _zoh(tuple(float(prm[k]) for k in _FIELDS), dt)
+        y, v, h, u_prev = x[0], x[1], x[2], x[3]
+        uk = u[0]
+        h_new = _jump_scalar(float(h), float(uk - u_prev), q.alpha * q.P, q.beta, q.gamma)
+        w = q.P * uk - h_new
+        return np.array([
+            ad[0] * y + ad[1] * v + bd[0] * w,
+            ad[2] * y + ad[3] * v + bd[1] * w,
+            h_new,
+            uk,
+        ])
+
+    def outfcn(t, x, u, prm):
+        return np.array([x[0], x[1], x[2]])
+
+    return ct.nlsys(updfcn, outfcn, states=["position", "velocity", "hysteresis", "u_hold"],
+                    inputs=["u"], outputs=list(PLANT_OUTPUTS), params=p.as_dict(), name=name,
+                    dt=dt)
+
+
+def branch_slope(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
+    """``k_h = dh/du`` on a branch: ``alpha P - beta·branch·h0 - gamma |h0|`` (from (2)).
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+    h0 : float, optional
+        Hysteresis state at the operating point.
+    branch : {+1, -1}, optional
+        ``+1`` loading (``u' > 0``), ``-1`` unloading (``u' < 0``).
+    """
+    p = _as_params(params)
+    if isinstance(branch, bool) or branch not in (1, -1):
+        raise ValueError(f"`branch` must be +1 (loading) or -1 (unloading), got {branch!r}")
+    if isinstance(h0, bool) or not isinstance(h0, numbers.Real) or not math.isfinite(h0):
+        raise ValueError(f"`h0` must be a finite real number, got {h0!r}")
+    return p.alpha * p.P - p.beta * branch * float(h0) - p.gamma * abs(float(h0))
+
+
+def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
+    """Small-signal transfer function from ``u`` to ``y`` on one hysteresis branch.
+
+    ``G(s) = K (P - k_h) / (M s² + B s + K)``, ``k_h = alpha P - beta·branch·h0 - gamma |h0|``.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        Plant parameters (default :data:`~piezo_control.PZS001`).
+    h0 : float, optional
+        Hysteresis state at the operating point.
+    branch : {+1, -1}, optional
+        ``+1`` for the loading branch (``u' > 0``), ``-1`` for unloading (``u' < 0``).
+
+    Returns
+    -------
+    control.TransferFunction
+        Continuous-time, input ``u``, output ``y``. Its DC gain ``P - k_h`` is the local slope
+        ``dy/du`` of the quasi-static loop ``y = P u - h(u)``.
+
+    Raises
+    ------
+    ValueError
+        If ``branch`` is not ±1 or ``h0`` is not finite.
+
+    Notes
+    -----
+    On a branch ``h`` follows the voltage with ``dh/du = k_h`` (rate independence, (2)
+    divided by ``u'``), so small variations give ``δh = k_h δu`` and (1) yields ``G``.
+
+    How it relates to ``ct.linearize(piezo_plant(), x0, [u0, udot0])``: that linearisation
+    has the two inputs ``u`` and ``udot``; its ``h`` row is ``δh' = -λ δh + k_h δudot`` with
+    ``λ = beta |udot0| + gamma udot0 sign(h0)``, and ``k_h`` evaluated on the branch
+    ``sign(udot0)``. Substituting ``δudot = s δu`` gives ``K/(M s² + B s + K)·(P - k_h
+    s/(s + λ))``, which tends to ``G`` as ``udot0 → 0`` (``λ → 0``) from the chosen side. At
+    exactly ``udot0 = 0`` python-control's one-sided forward difference silently picks the
+    loading branch for the ``udot`` column (DESIGN fact 6); this function makes the branch
+    explicit instead.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from piezo_control import small_signal_tf, PZS001
+    >>> G = small_signal_tf(PZS001, branch=+1)
+    >>> round(float(ct.dcgain(G)), 6) == round(PZS001.P * (1 - PZS001.alpha), 6)
+    True
+    """
+    p = _as_params(params)
+    kh = branch_slope(p, h0=h0, branch=branch)
+    return ct.tf([p.K * (p.P - kh)], [p.M, p.B, p.K], inputs="u", outputs="y")
