@@ -186,7 +186,7 @@ class ETSMC:
     --------
     >>> from piezo_control import ETSMC
     >>> ETSMC().trigger_threshold  # σ μ / (L ‖c‖), the bound on ‖e‖ in (21)
-    0.0008944271909999159
+    0.000894427191
     """
 
     c1: float = 0.5
