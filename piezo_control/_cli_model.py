@@ -1,0 +1,160 @@
+"""``piezo-control model``: figures and a JSON summary of the Bouc-Wen plant (PZS001).
+
+Writes into ``--out`` (default ``results/``):
+
+* ``hysteresis_loops.png`` — quasi-static ``u``–``y`` loops at ``--amplitudes``;
+* ``rate_independence.png`` — ``h``–``u`` loops of the continuous plant at ``--frequencies``;
+* ``bode_branches.png`` — Bode diagram of the small-signal plant on both branches at ``--h0``;
+* ``model.json`` — Table 1 parameters, derived quantities and the branch transfer functions'
+  DC gains and stability margins.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import control as ct
+
+from .params import PZS001
+from .plant import branch_slope, small_signal_tf
+
+__all__ = ["register", "model_summary"]
+
+DEFAULT_AMPLITUDES = (10.0, 25.0, 50.0, 75.0)
+DEFAULT_FREQUENCIES = (0.1, 1.0, 10.0)
+DEFAULT_H0 = 0.05
+RATE_AMPLITUDE = 50.0
+
+FIGURES = ("hysteresis_loops.png", "rate_independence.png", "bode_branches.png")
+
+
+def register(subparsers):
+    """Add the ``model`` sub-command to the ``piezo-control`` parser."""
+    p = subparsers.add_parser(
+        "model",
+        help="hysteresis loops, rate independence, branch Bode plots and a JSON summary",
+        description="Model the PZS001 stack of Table 1: write hysteresis_loops.png, "
+        "rate_independence.png, bode_branches.png and model.json into DIR.",
+    )
+    p.add_argument("--out", default="results", metavar="DIR",
+                   help="output directory, created if needed (default: results)")
+    p.add_argument("--amplitudes", type=float, nargs="+", default=list(DEFAULT_AMPLITUDES),
+                   metavar="V", help="loop amplitudes in V, input 0..2A (default: 10 25 50 75)")
+    p.add_argument("--frequencies", type=float, nargs="+", default=list(DEFAULT_FREQUENCIES),
+                   metavar="HZ", help="frequencies of the rate-independence loops in Hz "
+                   "(default: 0.1 1 10)")
+    p.add_argument("--h0", type=float, default=DEFAULT_H0, metavar="UM",
+                   help="operating point h0 of the branch linearisation in µm (default: 0.05)")
+    p.set_defaults(func=run)
+    return p
+
+
+def _check_positive_list(name, values):
+    for v in values:
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name} must be positive and finite, got {v!r}")
+
+
+def _finite_or_none(x):
+    """A float, or ``None`` for an infinite/undefined value (JSON has no inf or NaN)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def model_summary(params=PZS001, *, h0=DEFAULT_H0):
+    """The content of ``model.json`` for ``params`` and operating point ``h0``.
+
+    Returns
+    -------
+    dict
+        ``parameters`` (the seven fields), ``derived`` (``natural_frequency_rad_s``,
+        ``damping_ratio``, ``g1``, ``z0``) and ``branches`` (``loading`` and ``unloading``,
+        each with ``branch``, ``h0``, ``k_h``, ``dc_gain`` and ``margins`` from
+        ``control.stability_margins``: ``gain_margin``, ``phase_margin_deg``,
+        ``stability_margin``, ``phase_crossover_rad_s``, ``gain_crossover_rad_s``,
+        ``stability_margin_freq_rad_s``). A margin without a crossover is infinite and its
+        frequency undefined; both are stored as ``null``.
+    """
+    branches = {}
+    for name, b in (("loading", 1), ("unloading", -1)):
+        g = small_signal_tf(params, h0=h0, branch=b)
+        gm, pm, sm, wpc, wgc, wms = ct.stability_margins(g)
+        branches[name] = {
+            "branch": b,
+            "h0": float(h0),
+            "k_h": branch_slope(params, h0=h0, branch=b),
+            "dc_gain": float(ct.dcgain(g)),
+            "margins": {
+                "gain_margin": _finite_or_none(gm),
+                "phase_margin_deg": _finite_or_none(pm),
+                "stability_margin": _finite_or_none(sm),
+                "phase_crossover_rad_s": _finite_or_none(wpc),
+                "gain_crossover_rad_s": _finite_or_none(wgc),
+                "stability_margin_freq_rad_s": _finite_or_none(wms),
+            },
+        }
+    z0 = params.hysteresis_bound if params.has_bounded_hysteresis else None
+    return {
+        "model": "Bouc-Wen piezo stage, equations (1)-(2); PZS001 parameters of Table 1",
+        "units": {"displacement": "um", "voltage": "V", "time": "s"},
+        "parameters": params.as_dict(),
+        "derived": {
+            "natural_frequency_rad_s": params.natural_frequency,
+            "damping_ratio": params.damping_ratio,
+            "g1": params.g1,
+            "z0": z0,
+        },
+        "small_signal_tf": "G(s) = K (P - k_h) / (M s^2 + B s + K), "
+                           "k_h = alpha P - beta branch h0 - gamma |h0|",
+        "branches": branches,
+        "margins_note": "control.stability_margins of G(s) as a loop transfer function; "
+                        "null means no crossover (infinite margin, undefined frequency)",
+    }
+
+
+def run(args):
+    """Write the figures and ``model.json``; return the exit status."""
+    _check_positive_list("amplitudes", args.amplitudes)
+    _check_positive_list("frequencies", args.frequencies)
+    if not math.isfinite(args.h0):
+        raise ValueError(f"--h0 must be finite, got {args.h0!r}")
+
+    if "matplotlib.pyplot" not in sys.modules:
+        import matplotlib
+
+        matplotlib.use("Agg")  # files only: never needs a display
+    import matplotlib.pyplot as plt
+
+    from .plots import plot_branch_bode, plot_hysteresis_loops, plot_rate_independence
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    def save(fig, filename):
+        path = out / filename
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+
+    save(plot_hysteresis_loops(args.amplitudes, PZS001).figure, FIGURES[0])
+    rate_ax = plot_rate_independence(args.frequencies, PZS001, amplitude=RATE_AMPLITUDE)
+    save(rate_ax.figure, FIGURES[1])
+    save(plot_branch_bode(PZS001, h0=args.h0)[0, 0].figure, FIGURES[2])
+
+    summary = model_summary(PZS001, h0=args.h0)
+    summary["figures"] = {
+        FIGURES[0]: {"amplitudes_V": list(args.amplitudes)},
+        FIGURES[1]: {"frequencies_Hz": list(args.frequencies), "amplitude_V": RATE_AMPLITUDE},
+        FIGURES[2]: {"h0_um": args.h0},
+    }
+    path = out / "model.json"
+    path.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    written.append(path)
+
+    for p in written:
+        print(f"wrote {p}")
+    return 0

@@ -1,0 +1,131 @@
+"""End-to-end tests of ``piezo-control model`` through ``piezo_control.cli.main``."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from piezo_control.cli import main
+
+# Table 1 of the paper, written out independently of piezo_control.params
+TABLE1 = {"M": 0.0059, "B": 0.2336, "K": 58.8796, "P": 0.0184, "alpha": 0.5724,
+          "beta": 0.0087, "gamma": 0.1137}
+FILES = ("hysteresis_loops.png", "rate_independence.png", "bode_branches.png", "model.json")
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _kh(branch, h0):
+    t = TABLE1
+    return t["alpha"] * t["P"] - t["beta"] * branch * h0 - t["gamma"] * abs(h0)
+
+
+def _G(omega, branch, h0):
+    t = TABLE1
+    s = 1j * omega
+    return t["K"] * (t["P"] - _kh(branch, h0)) / (t["M"] * s**2 + t["B"] * s + t["K"])
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    """One run with the default arguments (what the README's Quick start executes)."""
+    out = tmp_path_factory.mktemp("model") / "results"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        status = main(["model", "--out", str(out)])
+    return status, out, buf.getvalue()
+
+
+def test_default_run_writes_all_files(default_run):
+    status, out, stdout = default_run
+    assert status == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
+    for name in FILES[:3]:
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 10_000
+    lines = stdout.strip().splitlines()
+    assert lines == [f"wrote {out / name}" for name in FILES]
+
+
+def test_json_parameters_and_derived_quantities(default_run):
+    _, out, _ = default_run
+    data = json.loads((out / "model.json").read_text(encoding="utf-8"))
+    assert data["parameters"] == TABLE1  # exact values of Table 1
+    t = TABLE1
+    d = data["derived"]
+    assert d["natural_frequency_rad_s"] == pytest.approx(math.sqrt(t["K"] / t["M"]), rel=1e-14)
+    assert d["damping_ratio"] == pytest.approx(t["B"] / (2 * math.sqrt(t["K"] * t["M"])),
+                                               rel=1e-14)
+    assert d["g1"] == pytest.approx(t["K"] * t["P"] / t["M"], rel=1e-14)
+    assert d["z0"] == pytest.approx(t["alpha"] * t["P"] / (t["beta"] + t["gamma"]), rel=1e-14)
+
+
+def test_json_branches_against_closed_forms(default_run):
+    _, out, _ = default_run
+    data = json.loads((out / "model.json").read_text(encoding="utf-8"))
+    h0 = 0.05  # the documented default operating point
+    omega = np.logspace(0, 5, 200_001)
+    for name, branch in (("loading", 1), ("unloading", -1)):
+        b = data["branches"][name]
+        assert b["branch"] == branch and b["h0"] == h0
+        assert b["k_h"] == pytest.approx(_kh(branch, h0), rel=1e-12)
+        assert b["dc_gain"] == pytest.approx(TABLE1["P"] - _kh(branch, h0), rel=1e-12)
+        G = _G(omega, branch, h0)
+        # |G| < 1 everywhere (no gain crossover) and the phase of a stable second-order
+        # lag only tends to -180 deg (no phase crossover): both margins are infinite
+        assert np.abs(G).max() < 1
+        m = b["margins"]
+        assert m["gain_margin"] is None and m["phase_crossover_rad_s"] is None
+        assert m["phase_margin_deg"] is None and m["gain_crossover_rad_s"] is None
+        # stability margin: the distance of the Nyquist curve to -1
+        dist = np.abs(1 + G)
+        assert m["stability_margin"] == pytest.approx(dist.min(), rel=1e-8)
+        assert m["stability_margin_freq_rad_s"] == pytest.approx(omega[dist.argmin()], rel=1e-3)
+    assert data["figures"]["hysteresis_loops.png"]["amplitudes_V"] == [10.0, 25.0, 50.0, 75.0]
+
+
+def test_custom_arguments(tmp_path, capsys):
+    out = tmp_path / "a" / "b"
+    status = main(["model", "--out", str(out), "--amplitudes", "20", "60",
+                   "--frequencies", "2", "15", "--h0", "-0.02"])
+    assert status == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
+    data = json.loads((out / "model.json").read_text(encoding="utf-8"))
+    assert data["figures"]["hysteresis_loops.png"]["amplitudes_V"] == [20.0, 60.0]
+    assert data["figures"]["rate_independence.png"]["frequencies_Hz"] == [2.0, 15.0]
+    for name, branch in (("loading", 1), ("unloading", -1)):
+        assert data["branches"][name]["h0"] == -0.02
+        assert data["branches"][name]["dc_gain"] == pytest.approx(
+            TABLE1["P"] - _kh(branch, -0.02), rel=1e-12)
+    assert capsys.readouterr().out.count("wrote ") == 4
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--amplitudes", "10", "0"], "--amplitudes"),
+        (["--frequencies", "nan"], "--frequencies"),
+        (["--h0", "inf"], "--h0"),
+    ],
+)
+def test_bad_argument_exits_2_with_one_line(tmp_path, capsys, args, needle):
+    out = tmp_path / "never"
+    status = main(["model", "--out", str(out), *args])
+    assert status == 2
+    captured = capsys.readouterr()
+    err_lines = captured.err.strip().splitlines()
+    assert len(err_lines) == 1
+    assert err_lines[0].startswith("piezo-control model: error:") and needle in err_lines[0]
+    assert captured.out == ""
+    assert not out.exists()  # nothing written
+
+
+def test_unparsable_argument_exits_2(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["model", "--out", str(tmp_path), "--amplitudes", "ten"])
+    assert info.value.code == 2
+    err_lines = capsys.readouterr().err.strip().splitlines()
+    assert len(err_lines) == 1 and "--amplitudes" in err_lines[0]
