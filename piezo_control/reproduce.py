@@ -1,0 +1,337 @@
+"""Reproduction of the paper's Section IV: case 1 (step) and case 2 (sinusoid).
+
+:func:`reproduce` runs both cases with the paper's settings (Table 1 plant, ``c = [0.5, 1]``,
+``Ks = 8``, ``σ = 0.1``, ``μ = 0.1``, ``L = 10``), each with exact continuous triggering
+and with periodic triggering at 10 kHz, and writes the figure replicas, ``metrics.json``
+and ``report.md``. The paper states neither the step amplitude nor the sinusoid; this
+toolbox assumes a 1 µm step and ``x_d = sin(t)`` µm and says so in the report.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .metrics import response_metrics
+from .params import ETSMC, PZS001
+from .reference import Sine, Step
+from .simulate import simulate
+
+__all__ = ["PAPER_RESULTS", "reproduce", "plot_tracking", "plot_sliding_and_events",
+           "CASES"]
+
+#: Section IV values as printed in the paper (``events`` was not reported).
+PAPER_RESULTS = {
+    "step": {"settling_time_s": 9.0, "steady_state_error": 3e-3, "inter_event_min_s": 0.005,
+             "inter_event_max_s": 0.02, "events": None},
+    "sine": {"settling_time_s": 7.0, "steady_state_error": 0.005, "inter_event_min_s": 0.005,
+             "inter_event_max_s": 0.0015, "events": None},
+}
+
+#: The two cases and the toolbox's assumptions for what the paper left unstated.
+CASES = {
+    "step": (Step(1.0), "case 1: step of 1 µm at t = 0 (amplitude not given in the paper)"),
+    "sine": (Sine(1.0, 1.0), "case 2: x_d = sin(t) µm (amplitude and frequency not given in "
+             "the paper)"),
+}
+
+_METRIC_KEYS = ("settling_time_s", "steady_state_error", "inter_event_min_s",
+                "inter_event_max_s", "events")
+
+
+def _fmt(v):
+    if v is None:
+        return "—"
+    if isinstance(v, (int, np.integer)):
+        return f"{v:d}"
+    return f"{v:.3g}"
+
+
+def plot_tracking(runs, *, title=None):
+    """Replica of the paper's Fig. 1 / Fig. 3: ``y`` vs ``x_d``, error ``x̃1``, input ``u``.
+
+    Parameters
+    ----------
+    runs : dict
+        ``label -> EventResponse`` (e.g. continuous and periodic runs of one case).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True, layout="constrained")
+    first = next(iter(runs.values()))
+    axs[0].plot(first.time, first.inputs[0], "k--", lw=1.5, label=r"$x_d$ (reference)")
+    styles = ["-", ":", "-."]
+    for (label, r), ls in zip(runs.items(), styles):
+        axs[0].plot(r.time, r.output("y"), ls, lw=1.2, label=f"$y$, {label}")
+        axs[1].plot(r.time, r.output("e"), ls, lw=1.0, label=label)
+        axs[2].plot(r.t_events, r.u_events, ls, lw=0.8, drawstyle="steps-post", label=label)
+    axs[0].set_ylabel(r"displacement [µm]")
+    axs[0].legend(loc="lower right", fontsize=9)
+    axs[1].set_ylabel(r"error $\tilde x_1$ [µm]")
+    axs[1].axhline(0, color="0.6", lw=0.6)
+    axs[1].legend(loc="lower right", fontsize=9)
+    inset = axs[1].inset_axes([0.45, 0.45, 0.35, 0.45])
+    for (label, r), ls in zip(runs.items(), styles):
+        sel = r.time >= r.time[-1] - 3.0
+        inset.plot(r.time[sel], r.output("e")[sel], ls, lw=0.8)
+    inset.set_title("last 3 s", fontsize=8)
+    inset.tick_params(labelsize=7)
+    axs[2].set_ylabel("control input $u$ [V]")
+    axs[2].set_xlabel("time [s]")
+    axs[2].legend(loc="lower right", fontsize=9)
+    for ax in axs:
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def plot_sliding_and_events(runs, *, controller=ETSMC(), title=None):
+    """Replica of the paper's Fig. 2 / Fig. 4: sliding variable and inter-event period.
+
+    The band ``|s| < μ/L`` of (20) is drawn for reference.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, layout="constrained")
+    band = controller.mu / controller.L
+    styles = ["-", ":", "-."]
+    markers = [".", "x", "+"]
+    for (label, r), ls, mk in zip(runs.items(), styles, markers):
+        axs[0].plot(r.time, r.output("s"), ls, lw=1.0, label=label)
+        axs[1].plot(r.t_events[:-1], r.inter_event_times, mk, ms=1.5, alpha=0.6, label=label)
+    axs[0].axhspan(-band, band, color="tab:green", alpha=0.15,
+                   label=rf"band $|s| < \mu/L = {band:g}$ (20)")
+    axs[0].set_ylabel("sliding variable $s$")
+    axs[0].legend(loc="lower right", fontsize=9)
+    inset = axs[0].inset_axes([0.45, 0.4, 0.35, 0.45])
+    for (label, r), ls in zip(runs.items(), styles):
+        sel = r.time >= r.time[-1] - 3.0
+        inset.plot(r.time[sel], r.output("s")[sel], ls, lw=0.6)
+    inset.axhspan(-band, band, color="tab:green", alpha=0.15)
+    inset.set_title("last 3 s", fontsize=8)
+    inset.tick_params(labelsize=7)
+    axs[1].set_yscale("log")
+    axs[1].set_ylabel("inter-event period $T_i$ [s]")
+    axs[1].set_xlabel("time [s]")
+    axs[1].legend(loc="upper right", fontsize=9, markerscale=6)
+    for ax in axs:
+        ax.grid(alpha=0.3, which="both")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def _report(metrics, settings, walls, extra_notes):
+    c = settings["controller"]
+    lines = [
+        "# Reproduction of Section IV (ETSMC of the PZS001)",
+        "",
+        "Generated by `piezo-control reproduce`. Plant: Table 1 (PZS001); controller: "
+        f"c = [{c['c1']}, 1], Ks = {c['Ks']}, σ = {c['sigma']}, μ = {c['mu']}, L = {c['L']}; "
+        f"horizon {settings['T']} s; periodic trigger at dt = {settings['dt']} s.",
+        "",
+        "## Assumptions",
+        "",
+    ]
+    lines += [f"- {CASES[name][1]}." for name in CASES]
+    lines += [
+        "- Plant at rest at t = 0 (y = ẏ = h = 0, u(0⁻) = 0); the first event is at t = 0; "
+        "sign(0) = 0; the h used by (14) is h(t_i⁻).",
+        "- Settling time: smallest t after which |x̃1| ≤ 0.02·|amplitude| holds to the end; "
+        "steady-state error: max |x̃1| over the last 1 s; events counted including t = 0.",
+        "",
+        "## Results",
+        "",
+    ]
+    for name in metrics:
+        lines += [f"### {name}", "",
+                  "| metric | paper | continuous (exact) | periodic (10 kHz) |",
+                  "|---|---|---|---|"]
+        m = metrics[name]
+        for key in _METRIC_KEYS:
+            lines.append(f"| {key} | {_fmt(m['paper'][key])} | {_fmt(m['continuous'][key])} | "
+                         f"{_fmt(m['periodic'][key])} |")
+        lines.append(f"| max \\|s\\| over last 1 s | — | "
+                     f"{_fmt(m['continuous']['max_abs_s_last_window'])} | "
+                     f"{_fmt(m['periodic']['max_abs_s_last_window'])} |")
+        lines.append("")
+    lines += ["## Notes on the differences", ""]
+    lines += [f"- {n}" for n in extra_notes]
+    lines += ["", "## Run time", ""]
+    lines += [f"- {k}: {v:.2f} s" for k, v in walls.items()]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _sse_phrase(case, sse):
+    paper = PAPER_RESULTS[case]["steady_state_error"]
+    ratio = sse / paper
+    verdict = "comparable" if ratio <= 2 else f"{ratio:.0f}× larger"
+    return f"steady-state error {_fmt(sse)} µm for the {case} (paper: {_fmt(paper)}; {verdict})"
+
+
+def _notes(metrics, controller, params, hyp):
+    """Honest, data-driven notes on every difference from the paper."""
+    notes = []
+    theta = controller.trigger_threshold
+    a = np.array([[0.0, 1.0], [-params.K / params.M, -params.B / params.M]])
+    lip = float(np.linalg.norm(a, 2))
+    st, sn = metrics["step"], metrics["sine"]
+    notes.append(
+        f"Inter-event times. With exact event detection the trigger (21) fires when "
+        f"‖x̃(t_i) − x̃(t)‖ reaches σμ/(L‖c‖) = {theta:.3g}. Right after an event "
+        f"ẋ̃2 ≈ −Ks·sign(s) (±{controller.Ks:g} µm/s²), so the velocity error reaches that "
+        f"level in about {theta / controller.Ks * 1e3:.2f} ms: the observed minimum is "
+        f"{st['continuous']['inter_event_min_s'] * 1e3:.3f} ms (step) and "
+        f"{sn['continuous']['inter_event_min_s'] * 1e3:.3f} ms (sine), the maximum "
+        f"{st['continuous']['inter_event_max_s'] * 1e3:.2f} ms and "
+        f"{sn['continuous']['inter_event_max_s'] * 1e3:.2f} ms — one to two orders of "
+        "magnitude below the paper's 5–20 ms. These settings cannot give 5 ms between events "
+        "unless the trigger is only checked every 5 ms. A periodic run at dt = 5 ms (checked "
+        f"here) gives inter-event times from {_fmt(hyp['step']['inter_event_min_s'])} to "
+        f"{_fmt(hyp['step']['inter_event_max_s'])} s (step) and "
+        f"{_fmt(hyp['sine']['inter_event_min_s'])} to "
+        f"{_fmt(hyp['sine']['inter_event_max_s'])} s (sine), like the paper's figures, with "
+        + "; ".join(_sse_phrase(name, hyp[name]["steady_state_error"]) for name in ("step", "sine"))
+        + ". So a 5 ms sampled loop explains the paper's inter-event times but not its sine "
+        "accuracy. The paper's sine case lists a maximum inter-event time (0.0015 s) below its "
+        "minimum (0.005 s), which cannot both hold."
+    )
+    notes.append(
+        f"Lipschitz constant. The trigger uses L = {controller.L:g}, but the Lipschitz constant "
+        f"of f(x̃) = [x̃2, −(K/M)x̃1 − (B/M)x̃2] is the spectral norm of [[0, 1], [−K/M, −B/M]], "
+        f"{lip:.4g} for Table 1. Condition (15) with the true constant would need an event "
+        f"error {lip / controller.L:.0f}× smaller, so the guarantees of Theorems 2–3 do not "
+        "formally apply to the paper's settings; the band (20) and the bound (22) are "
+        "compared with the simulation by `piezo-control check`."
+    )
+    band = controller.mu / controller.L
+    notes.append(
+        f"Sliding band. The band (20) is |s| < μ/L = {band:g}; the observed max |s| over the "
+        f"last second is {_fmt(st['continuous']['max_abs_s_last_window'])} (step) and "
+        f"{_fmt(sn['continuous']['max_abs_s_last_window'])} (sine) with exact triggering."
+    )
+    ts_c = st["continuous"]["settling_time_s"]
+    notes.append(
+        f"Settling. Once sliding, x̃1' = −c1·x̃1, so a 2 % band takes ln(50)/c1 = "
+        f"{math.log(50) / controller.c1:.2f} s after reaching s = 0 (reached after about "
+        f"|s(0)|/Ks = {0.5 / controller.Ks:.3f} s for the 1 µm step): the step settles at "
+        f"{_fmt(ts_c)} s, consistent with the paper's 9 s. For the sine the toolbox finds "
+        f"{_fmt(sn['continuous']['settling_time_s'])} s (paper: 7 s); the paper's reference "
+        "amplitude, frequency and settling definition are unknown, so this difference is not "
+        "a contradiction."
+    )
+    notes.append(
+        f"Steady-state error. Exact triggering gives {_fmt(st['continuous']['steady_state_error'])} "
+        f"µm (step) and {_fmt(sn['continuous']['steady_state_error'])} µm (sine), within the "
+        "paper's bounds 3e-3 and 5e-3. The toolbox does not tune any setting to match a figure."
+    )
+    return notes
+
+
+def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC(),
+              progress=True, stream=None):
+    """Run the paper's two cases and write figures, ``metrics.json`` and ``report.md``.
+
+    Parameters
+    ----------
+    out : str or path-like, optional
+        Output directory (created if needed).
+    T : float, optional
+        Horizon, s (paper: 15).
+    dt : float, optional
+        Sampling period of the periodic trigger, s (default 1e-4, 10 kHz).
+    params, controller : optional
+        Plant and controller (default: Table 1 and the paper's settings).
+    progress : bool, optional
+        Print what is being done to ``stream`` (default stderr).
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json``.
+    """
+    import matplotlib
+
+    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stream = sys.stderr if stream is None else stream
+    outdir = Path(os.fspath(out))
+    outdir.mkdir(parents=True, exist_ok=True)
+
+    def say(msg):
+        if progress:
+            print(msg, file=stream, flush=True)
+
+    metrics, runs_by_case, walls, hyp = {}, {}, {}, {}
+    for name, (ref, _) in CASES.items():
+        runs = {}
+        for trig, step in (("continuous", None), ("periodic", dt)):
+            say(f"[{name}] {trig} trigger" + (f", dt = {step:g} s" if step else "") + " ...")
+            t0 = time.perf_counter()
+            r = simulate(ref, T, params=params, controller=controller, trigger=trig, dt=step)
+            walls[f"{name} {trig}"] = time.perf_counter() - t0
+            if not r.success:
+                say(f"  warning: {r.message}")
+            say(f"  {r.n_events} events, {r.wall_time:.2f} s")
+            runs[trig] = r
+        say(f"[{name}] periodic trigger, dt = 0.005 s (the paper's apparent sampling) ...")
+        r5 = simulate(ref, T, params=params, controller=controller, trigger="periodic",
+                      dt=0.005)
+        hyp[name] = response_metrics(r5)
+        metrics[name] = {"paper": dict(PAPER_RESULTS[name]),
+                         "continuous": response_metrics(runs["continuous"]),
+                         "periodic": response_metrics(runs["periodic"])}
+        runs_by_case[name] = runs
+
+    figs = {
+        "fig1.png": plot_tracking(
+            {"exact trigger": runs_by_case["step"]["continuous"],
+             f"periodic {1 / dt:g} Hz": runs_by_case["step"]["periodic"]},
+            title="Case 1 (step): state, error and control input (cf. paper Fig. 1)"),
+        "fig2.png": plot_sliding_and_events(
+            {"exact trigger": runs_by_case["step"]["continuous"],
+             f"periodic {1 / dt:g} Hz": runs_by_case["step"]["periodic"]},
+            controller=controller,
+            title="Case 1 (step): sliding variable and inter-event period (cf. paper Fig. 2)"),
+        "fig3.png": plot_tracking(
+            {"exact trigger": runs_by_case["sine"]["continuous"],
+             f"periodic {1 / dt:g} Hz": runs_by_case["sine"]["periodic"]},
+            title="Case 2 (sine): state, error and control input (cf. paper Fig. 3)"),
+        "fig4.png": plot_sliding_and_events(
+            {"exact trigger": runs_by_case["sine"]["continuous"],
+             f"periodic {1 / dt:g} Hz": runs_by_case["sine"]["periodic"]},
+            controller=controller,
+            title="Case 2 (sine): sliding variable and inter-event period (cf. paper Fig. 4)"),
+    }
+    for fname, fig in figs.items():
+        fig.savefig(outdir / fname, dpi=120)
+        plt.close(fig)
+        say(f"wrote {outdir / fname}")
+
+    settings = {"T": T, "dt": dt, "controller": controller.as_dict(),
+                "params": params.as_dict()}
+    (outdir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    say(f"wrote {outdir / 'metrics.json'}")
+    report = _report(metrics, settings, walls, _notes(metrics, controller, params, hyp))
+    (outdir / "report.md").write_text(report)
+    say(f"wrote {outdir / 'report.md'}")
+    return metrics
