@@ -22,6 +22,7 @@ two formulas, :func:`_region_flow` and :func:`_crossing_distance`.
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
@@ -201,7 +202,7 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
     """
     p = _check_params(params)
     ap = p.alpha * p.P
-    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (h, u0, u1)):
+    if all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (h, u0, u1)):
         h, u0, u1 = float(h), float(u0), float(u1)
         if not (math.isfinite(h) and math.isfinite(u0) and math.isfinite(u1)):
             raise ValueError(f"`h`, `u0`, `u1` must be finite, got {h!r}, {u0!r}, {u1!r}")
@@ -268,7 +269,13 @@ def bouc_wen_path(u, h0=0.0, params: BoucWenParams = PZS001):
         raise ValueError(f"`u` must be a non-empty 1-D array, got shape {u.shape}")
     if not np.all(np.isfinite(u)):
         raise ValueError("`u` must be finite, got non-finite values")
-    h0 = float(h0)
+    try:
+        h0_arr = np.asarray(h0, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"`h0` must be a real number, got {h0!r}") from exc
+    if h0_arr.ndim != 0:
+        raise ValueError(f"`h0` must be a scalar, got shape {h0_arr.shape}")
+    h0 = float(h0_arr)
     if not math.isfinite(h0):
         raise ValueError(f"`h0` must be finite, got {h0!r}")
     ap = p.alpha * p.P
