@@ -82,9 +82,10 @@ class LawConstants:
 
 
 def _sign(s):
-    if isinstance(s, float):
-        return (s > 0.0) - (s < 0.0)
-    return np.sign(s)
+    """``sign(s)`` with ``sign(0) = 0``, for floats (fast path) and arrays."""
+    if isinstance(s, np.ndarray):
+        return np.sign(s)
+    return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
 
 
 def sliding_variable(e1, e2, c1):
@@ -176,7 +177,7 @@ def smc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), 
         return np.array([uu, s])
 
     return ct.nlsys(None, outfcn, inputs=["y", "ydot", "h", *REFERENCE_INPUTS],
-                    outputs=["u", "s"], states=0, name=name, dt=0)
+                    outputs=["u", "s"], name=name, dt=0)
 
 
 def _etsmc_decision(x, inp, k: LawConstants):
@@ -228,14 +229,17 @@ def etsmc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()
     state (python-control calls output functions several times per step, DESIGN fact 5).
     Connect it with :func:`~piezo_control.sampled_piezo_plant` of the same ``dt`` by signal
     names, e.g. ``ct.interconnect([plant, ctrl], inputs=["xd", "xd_dot", "xd_ddot"],
-    outputs=["y", "u"])``, or use :func:`etsmc_loop`.
+    outputs=["y", "u"])``, or use :func:`etsmc_loop`. python-control warns about the
+    outputs left unconnected (``s``, ``event``, the plant's ``h``) unless they are listed
+    in ``outputs`` or ``check_unused=False`` is given.
 
     Examples
     --------
     >>> import control as ct
     >>> from piezo_control import sampled_piezo_plant, etsmc_controller
     >>> loop = ct.interconnect([sampled_piezo_plant(dt=1e-4), etsmc_controller(dt=1e-4)],
-    ...                        inputs=["xd", "xd_dot", "xd_ddot"], outputs=["y", "u"])
+    ...                        inputs=["xd", "xd_dot", "xd_ddot"], outputs=["y", "u"],
+    ...                        check_unused=False)
     >>> loop.ninputs, loop.noutputs, loop.dt
     (3, 2, 0.0001)
     """

@@ -78,7 +78,7 @@ def steady_state_error(t, e, window=1.0):
     --------
     >>> import numpy as np
     >>> t = np.linspace(0, 5, 501)
-    >>> steady_state_error(t, np.where(t > 4, 0.1, 1.0))
+    >>> steady_state_error(t, np.where(t > 3.5, 0.1, 1.0))
     0.1
     """
     t, e = _series(t, e)

@@ -411,7 +411,7 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     --------
     >>> from piezo_control import simulate, Step
     >>> r = simulate(Step(1.0), 0.05)
-    >>> r.success, r.t_events[0], r.n_events > 10
+    >>> r.success, float(r.t_events[0]), r.n_events > 10
     (True, 0.0, True)
     """
     if not isinstance(reference, Reference):
