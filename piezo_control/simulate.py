@@ -462,8 +462,9 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     wall = _time.perf_counter() - start
     ev = rec.arrays()
 
-    y, v, e1, e2, u, h, xd, xd1, xd2 = _outputs_on_grid(grid, ev, mech, reference, p.P)
-    s = c.c1 * e1 + e2
+    with np.errstate(over="ignore", invalid="ignore"):  # a failed run may hold inf
+        y, v, e1, e2, u, h, xd, xd1, xd2 = _outputs_on_grid(grid, ev, mech, reference, p.P)
+        s = c.c1 * e1 + e2
     outputs = np.vstack([y, v, e1, e2, u, s, h])
     states = np.vstack([y, v, h])
     inputs = np.vstack([xd, xd1, xd2])
