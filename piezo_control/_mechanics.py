@@ -57,14 +57,20 @@ class Mechanics:
 
     # ------------------------------------------------------------------
     def _ecs(self, t, xp):
-        """``(e^{s t}, C(t), S(t))`` for scalar ``t`` (``xp=math``) or arrays (``xp=np``)."""
+        """``(e, C, S)`` with ``e C = e^{s t} C(t)`` and ``e S = e^{s t} S(t)``.
+
+        ``t`` a scalar (``xp=math``) or an array (``xp=np``).
+        """
         e = xp.exp(self.s * t)
         if self.kind == "under":
             qt = self.q * t
             return e, xp.cos(qt), xp.sin(qt) / self.q
         if self.kind == "over":
+            # e^{st} cosh(qt) and e^{st} sinh(qt)/q written with the slow mode e^{(s+q)t}
+            # factored out: cosh/sinh overflow for qt > ~710 although the products decay.
             qt = self.q * t
-            return e, xp.cosh(qt), xp.sinh(qt) / self.q
+            em = xp.expm1(-2.0 * qt)
+            return xp.exp((self.s + self.q) * t), 1.0 + 0.5 * em, -0.5 * em / self.q
         return e, 1.0 + 0.0 * t, t
 
     def transition(self, t):
