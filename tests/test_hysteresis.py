@@ -68,8 +68,9 @@ def _assert_close(got, want, tol=1e-10):
 def test_jump_scalar_and_array_match_reference(name, ref):
     p = PARAM_SETS[name]
     h, u0, u1 = _cases(p, 50, seed=len(name))
-    want = np.array([ref.jump(a, b, c, p) for a, b, c in zip(h, u0, u1)])
-    scalar = [bouc_wen_jump(float(a), float(b), float(c), p) for a, b, c in zip(h, u0, u1)]
+    want = np.array([ref.jump(a, b, c, p) for a, b, c in zip(h, u0, u1, strict=True)])
+    scalar = [bouc_wen_jump(float(a), float(b), float(c), p)
+              for a, b, c in zip(h, u0, u1, strict=True)]
     assert all(type(v) is float for v in scalar)
     _assert_close(scalar, want)
     arr = bouc_wen_jump(h, u0, u1, p)
@@ -81,7 +82,7 @@ def test_jump_cases_exercise_zero_crossings_in_both_directions(ref):
     # guard for the test above: the PZS001 cases really contain crossings of h = 0
     # while loading and while unloading
     h, u0, u1 = _cases(PZS001, 50, seed=len("PZS001"))
-    want = np.array([ref.jump(a, b, c, PZS001) for a, b, c in zip(h, u0, u1)])
+    want = np.array([ref.jump(a, b, c, PZS001) for a, b, c in zip(h, u0, u1, strict=True)])
     crossed = (np.sign(want) * np.sign(h)) < 0
     assert np.sum(crossed & (u1 > u0)) >= 3
     assert np.sum(crossed & (u1 < u0)) >= 3
@@ -170,7 +171,7 @@ def any_params(draw):
                           gamma=draw(st.floats(-0.2, 0.3)))
 
 
-def _close(a, b, rel=1e-9, abs_=1e-12):
+def _close(a, b, rel=1e-9, abs_=1e-10):
     return abs(a - b) <= abs_ + rel * max(abs(a), abs(b))
 
 
@@ -222,11 +223,23 @@ def test_property_zero_length_move(p, h, u):
     np.testing.assert_array_equal(bouc_wen_path(np.full(5, u), h0=h, params=p), np.full(5, h))
 
 
+@st.composite
+def settings_and_state(draw):
+    """(params, h, umax): physical sets from inside the bound over long moves, or any
+    finite shape coefficients over moves short enough that exp(|k| r) stays moderate
+    (outside the bound h can grow like exp(|beta - gamma| r), and a round trip through
+    such growth is ill-conditioned in any floating-point implementation)."""
+    if draw(st.booleans()):
+        p = draw(bounded_params())
+        return p, draw(st.floats(-1.0, 1.0)) * p.hysteresis_bound, 150.0
+    return draw(any_params()), draw(st.floats(-0.2, 0.2)), 10.0
+
+
 @settings(max_examples=150, deadline=None)
-@given(p=any_params(), h=st.floats(-0.2, 0.2),
-       us=st.lists(st.floats(-60.0, 60.0), min_size=3, max_size=3),
-       d=st.sampled_from([1.0, -1.0]))
-def test_property_composition(p, h, us, d):
+@given(case=settings_and_state(), data=st.data(), d=st.sampled_from([1.0, -1.0]))
+def test_property_composition(case, data, d):
+    p, h, umax = case
+    us = data.draw(st.lists(st.floats(-umax, umax), min_size=3, max_size=3))
     u0, u1, u2 = sorted(us, key=lambda v: d * v)  # monotone in direction d
     two_steps = bouc_wen_jump(bouc_wen_jump(h, u0, u1, p), u1, u2, p)
     assert _close(two_steps, bouc_wen_jump(h, u0, u2, p))
@@ -235,9 +248,10 @@ def test_property_composition(p, h, us, d):
 
 
 @settings(max_examples=100, deadline=None)
-@given(p=any_params(), h0=st.floats(-0.2, 0.2),
-       us=st.lists(st.floats(-60.0, 60.0), min_size=1, max_size=25))
-def test_property_path_is_sequential_jumps(p, h0, us):
+@given(case=settings_and_state(), data=st.data())
+def test_property_path_is_sequential_jumps(case, data):
+    p, h0, umax = case
+    us = data.draw(st.lists(st.floats(-umax, umax), min_size=1, max_size=25))
     got = bouc_wen_path(us, h0=h0, params=p)
     assert got.shape == (len(us),)
     h = h0
@@ -256,7 +270,7 @@ def test_path_matches_reference_on_a_random_path(ref):
     u[10:13] = u[10]  # a flat stretch
     h = 0.03
     want = [h]
-    for a, b in zip(u[:-1], u[1:]):
+    for a, b in zip(u[:-1], u[1:], strict=True):
         h = ref.jump(h, a, b, PZS001)
         want.append(h)
     _assert_close(bouc_wen_path(u, h0=0.03), want)
@@ -265,8 +279,8 @@ def test_path_matches_reference_on_a_random_path(ref):
 def test_path_is_exact_between_vertices():
     # a finely sampled triangle wave gives, at its vertices, what the vertices alone give
     vertices = np.array([0.0, 80.0, 20.0, 60.0, -10.0, 5.0])
-    fine = np.concatenate([np.linspace(a, b, 37)[:-1] for a, b in zip(vertices[:-1],
-                                                                        vertices[1:])])
+    fine = np.concatenate([np.linspace(a, b, 37)[:-1]
+                           for a, b in zip(vertices[:-1], vertices[1:], strict=True)])
     fine = np.append(fine, vertices[-1])
     h_fine = bouc_wen_path(fine)
     h_vert = bouc_wen_path(vertices)

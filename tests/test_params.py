@@ -92,7 +92,7 @@ def test_hysteresis_bound_refused_where_it_does_not_apply(alpha, beta, gamma):
     p = PZS001.replace(alpha=alpha, beta=beta, gamma=gamma)
     assert not p.has_bounded_hysteresis
     with pytest.raises(ValueError, match="z0"):
-        p.hysteresis_bound
+        _ = p.hysteresis_bound
 
 
 def test_hysteresis_bound_applies_with_softening_gamma():
