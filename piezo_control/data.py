@@ -113,8 +113,8 @@ def validate_record(t, u, y, *, min_samples=MIN_SAMPLES, source="record"):
     bad = np.flatnonzero(np.diff(tt) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
-        raise ValueError(f"{source}: column 't' must be strictly increasing, got {tt[i]!r} at "
-                         f"index {i} after {tt[i - 1]!r}")
+        raise ValueError(f"{source}: column 't' must be strictly increasing, got {float(tt[i])!r} at "
+                         f"index {i} after {float(tt[i - 1])!r}")
     return Record(cols["t"], cols["u"], cols["y"])
 
 
@@ -156,7 +156,7 @@ def _check_time(path, lines, t):
     if bad.size:
         i = int(bad[0]) + 1
         raise ValueError(f"{path}: line {lines[i]}, column 't': time must be strictly "
-                         f"increasing, got {t[i]!r} after {t[i - 1]!r}")
+                         f"increasing, got {float(t[i])!r} after {float(t[i - 1])!r}")
 
 
 def read_csv(path, *, min_samples=MIN_SAMPLES):
