@@ -154,6 +154,7 @@ def bouc_wen_rate(h, udot, params: BoucWenParams = PZS001):
     """
     p = _check_params(params)
     h = np.asarray(h, dtype=float) if not isinstance(h, float) else h
+    udot = np.asarray(udot, dtype=float) if not isinstance(udot, float) else udot
     ap = p.alpha * p.P
     return ap * udot - p.beta * np.abs(udot) * h - p.gamma * udot * np.abs(h)
 
