@@ -142,6 +142,12 @@ def test_rate_form_closed_form():
         want = ap * ud - PZS001.beta * abs(ud) * h - PZS001.gamma * ud * np.abs(h)
         np.testing.assert_allclose(bouc_wen_rate(h, ud, PZS001), want, rtol=1e-15, atol=0)
     assert bouc_wen_rate(0.03, 0.0) == 0.0
+    # array_like in either argument (lists too), broadcasting
+    np.testing.assert_allclose(bouc_wen_rate(0.02, [1.0, -2.0]),
+                               [ap - PZS001.beta * 0.02 - PZS001.gamma * 0.02,
+                                -2 * ap - 2 * PZS001.beta * 0.02 + 2 * PZS001.gamma * 0.02],
+                               rtol=1e-15)
+    assert bouc_wen_rate([[0.0], [0.01]], [1.0, 2.0, 3.0]).shape == (2, 3)
 
 
 # ---------------------------------------------------------------------------
