@@ -1,0 +1,979 @@
+"""Stability checks of an ETSMC design and linear (frequency-domain) analysis.
+
+The paper proves three results for the sliding-mode law (8) and its event-triggered
+version (14) with the triggering rule (21): convergence (Theorem 1), an ultimate band
+``|s| < μ/L`` (20) under the condition ``Ks > μ`` (16) (Theorem 2), and a positive lower
+bound (22) on the inter-event times (Theorem 3). This module evaluates every condition and
+every bound for *given* numbers, compares the predictions with an exact simulation, and
+says plainly which hold (:func:`check_etsmc`).
+
+Bounds and constants
+    :func:`lipschitz_constant`, :func:`ultimate_band`, :func:`inter_event_lower_bound`,
+    :func:`hold_drift` (the sliding condition under the zero-order hold, derived below),
+    :func:`sliding_dynamics` and :func:`sliding_settling_time`.
+
+Linear analysis
+    :func:`branch_plants`, :func:`branch_margins`, :func:`bode`, :func:`step`,
+    :func:`pid_gains`, :func:`baseline_open_loops` — thin, branch-explicit wrappers around
+    ``ct.bode_plot``, ``ct.step_response`` and ``ct.stability_margins`` (DESIGN fact 6).
+
+The hold drift (sliding condition under the zero-order hold)
+-------------------------------------------------------------
+The toolbox's ETSMC holds the *whole* voltage (14) from ``t_i`` to ``t_{i+1}``, including
+the terms that cancel the hysteresis and the reference. With ``r = ẍd + (K/M) xd + (B/M)
+ẋd`` and ``A = [[0, 1], [-K/M, -B/M]]``, (17) with ``u = u(t_i)`` gives, for ``t`` in the
+hold,
+
+``ṡ(t) = -Ks sign(s(t_i)) + d(t)``, with the **drift**
+
+``d(t) = cᵀA (x̃(t) - x̃(t_i)) - (K/M) (h(t_i⁺) - h(t_i⁻)) - (r(t) - r(t_i))``.
+
+The first term is the one the paper keeps in (18); the second appears because the law
+uses ``h(t_i⁻)`` while the voltage jump moves ``h`` to ``h(t_i⁺)`` (exact jump map); the
+third because the reference moves while ``u`` is held. Whenever ``sup |d| < Ks`` the sign
+of ``ṡ`` is ``-sign(s(t_i))`` throughout every hold — the reaching condition (19) with
+``Ks - sup|d|`` in place of ``Ks - μ``. Each term is bounded a priori:
+
+* trigger (21) keeps ``‖x̃(t) - x̃(t_i)‖ < θ = σμ/(L‖c‖)``, so the first term is below
+  ``‖cᵀA‖ θ``. The paper bounds it by ``L‖c‖θ = σμ``, which needs ``L >= ‖A‖``;
+* rate independence gives ``|h(t_i⁺) - h(t_i⁻)| <= k_max |Δu_i|`` with
+  ``k_max = sup |dh/du| = αP + max(0, β - γ) z0`` on the invariant set ``|h| <= z0``;
+* ``|r(t) - r(t_i)| <= R' τ_max`` with ``R' = sup |x⃛d + (K/M) ẋd + (B/M) ẍd|`` on the
+  horizon and ``τ_max`` the longest hold;
+* differencing (14) between consecutive events, ``g1 |Δu_i| <= ‖cᵀA‖θ + 2 Ks + (K/M)
+  k_max |Δu_{i-1}| + R' τ_max``, a contraction when ``q = (K/M) k_max / g1 = k_max / P < 1``,
+  so ultimately ``|Δu| <= Δu* = (‖cᵀA‖θ + 2 Ks + R' τ_max) / (g1 (1 - q))``.
+
+Hence ``sup |d| <= D = ‖cᵀA‖θ + (K/M) k_max Δu* + R' τ_max``. One consequence is worth
+stating on its own: when ``s`` changes sign the voltage jumps by about ``2 Ks / g1``, the
+hysteresis answers with ``(K/M) αP · 2Ks/g1 = 2α Ks``, so for ``α > 1/2`` (the PZS001 has
+α = 0.5724) the reaching condition fails right after every switching event, whatever
+``Ks``. The band is then held by the trigger, not by (19).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from ._mechanics import Mechanics
+from .control import _as_controller
+from .hysteresis import _jump_array
+from .params import ETSMC, PZS001, BoucWenParams
+from .plant import _as_params, branch_slope, small_signal_tf
+from .reference import Reference, Step
+
+#: The paper's Section IV design, the default everywhere (frozen, so safe to share).
+_PAPER = ETSMC()
+
+__all__ = [
+    "lipschitz_constant",
+    "UltimateBand",
+    "ultimate_band",
+    "inter_event_lower_bound",
+    "HoldDrift",
+    "hold_drift",
+    "observed_hold_drift",
+    "sliding_dynamics",
+    "sliding_settling_time",
+    "Check",
+    "CheckReport",
+    "check_etsmc",
+    "branch_plants",
+    "branch_margins",
+    "bode",
+    "step",
+    "pid_gains",
+    "pid_tf",
+    "baseline_open_loops",
+]
+
+
+def _real(name, value, *, positive=False, nonneg=False):
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating)):
+        raise TypeError(f"`{name}` must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"`{name}` must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise ValueError(f"`{name}` must be > 0, got {value!r}")
+    if nonneg and value < 0:
+        raise ValueError(f"`{name}` must be >= 0, got {value!r}")
+    return value
+
+
+def _state_matrix(p):
+    return np.array(p.state_matrix(), dtype=float)
+
+
+# ----------------------------------------------------------------------------
+# constants and bounds
+# ----------------------------------------------------------------------------
+def lipschitz_constant(params: BoucWenParams = PZS001) -> float:
+    """Lipschitz constant of ``f(x̃) = [x̃2, -(K/M) x̃1 - (B/M) x̃2]`` of (6) (Assumption 2).
+
+    ``f`` is linear, ``f(x̃) = A x̃`` with ``A = [[0, 1], [-K/M, -B/M]]``, so its smallest
+    Lipschitz constant in the Euclidean norm is the spectral norm ``‖A‖₂`` (the largest
+    singular value), valid on all of R² — not only on a compact domain.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        Plant parameters (default Table 1).
+
+    Returns
+    -------
+    float
+        ``‖A‖₂``.
+
+    Notes
+    -----
+    For Table 1 this is about 9.98e3, three orders of magnitude above the ``L = 10`` used
+    in the paper's trigger (21) (DESIGN fact 10).
+
+    Examples
+    --------
+    >>> from piezo_control import PZS001
+    >>> from piezo_control.analysis import lipschitz_constant
+    >>> round(lipschitz_constant(PZS001), 1)
+    9979.7
+    """
+    p = _as_params(params)
+    return float(np.linalg.norm(_state_matrix(p), 2))
+
+
+@dataclass(frozen=True)
+class UltimateBand:
+    """The band of Theorem 2 and what it implies for the tracking error.
+
+    Attributes
+    ----------
+    s : float
+        ``μ/L``: ``|s| < μ/L`` in the band Ω of (20).
+    e1 : float
+        ``μ/(L c1)``: if ``|s| <= μ/L`` from some time on, ``x̃1' = -c1 x̃1 + s`` gives
+        ``limsup |x̃1| <= μ/(L c1)``.
+    e2 : float
+        ``2 μ/L``: from ``x̃2 = s - c1 x̃1``, ``limsup |x̃2| <= μ/L + c1·μ/(L c1)``.
+    """
+
+    s: float
+    e1: float
+    e2: float
+
+
+def ultimate_band(controller: ETSMC = _PAPER) -> UltimateBand:
+    """Ultimate band ``|s| < μ/L`` of (20) and the implied bounds on ``x̃1`` and ``x̃2``.
+
+    Parameters
+    ----------
+    controller : ETSMC, optional
+        Controller settings (default: the paper's).
+
+    Returns
+    -------
+    UltimateBand
+        ``s = μ/L``, ``e1 = μ/(L c1)``, ``e2 = 2μ/L``.
+
+    Notes
+    -----
+    (20) bounds ``|s(t_i) - s(t)| <= ‖c‖‖e(t)‖ < μ/L``; with ``s(t_i) = 0`` this is the band
+    Ω. In the band the error obeys the sliding-phase dynamics ``x̃1' = -c1 x̃1 + s`` (from
+    ``s = c1 x̃1 + x̃2``), a stable first-order filter of DC gain ``1/c1`` driven by
+    ``|s| < μ/L``; hence the bound on ``x̃1``.
+
+    Examples
+    --------
+    >>> from piezo_control import ETSMC
+    >>> from piezo_control.analysis import ultimate_band
+    >>> b = ultimate_band(ETSMC())
+    >>> round(b.s, 12), round(b.e1, 12), round(b.e2, 12)
+    (0.01, 0.02, 0.02)
+    """
+    c = _as_controller(controller)
+    band = c.mu / c.L
+    return UltimateBand(s=band, e1=band / c.c1, e2=2.0 * band)
+
+
+def inter_event_lower_bound(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
+                            xtilde_norm=0.0, L=None):
+    """Lower bound (22) of Theorem 3 on the inter-event time ``T_i = t_{i+1} - t_i``.
+
+    ``T_i >= (1/L) ln(1 + σ μ / (‖c‖ (ρ + Ks)))``, ``ρ = (1 + ‖c‖) L ‖x̃(t_i)‖``.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        Plant (used only for ``L="lipschitz"``).
+    controller : ETSMC, optional
+        ``c1, Ks, σ, μ`` and the default ``L``.
+    xtilde_norm : float or array_like, optional
+        ``‖x̃(t_i)‖`` at the event (>= 0); arrays give one bound per event.
+    L : float or "lipschitz", optional
+        The constant used in (22); default ``controller.L`` (the paper's formula for the
+        design as given). ``"lipschitz"`` uses :func:`lipschitz_constant` of ``params``.
+        (22) is evaluated with this one ``L`` everywhere, i.e. for a design whose trigger
+        also uses it.
+
+    Returns
+    -------
+    float or ndarray
+        The bound in s.
+
+    Notes
+    -----
+    From (25)–(27): ``‖e‖`` starts at 0, grows no faster than ``L‖e‖ + ρ + Ks`` and the
+    event fires when it reaches ``σμ/(L‖c‖)``; solving ``(ρ + Ks)(e^{LT} - 1)/L = σμ/(L‖c‖)``
+    gives (22). The derivation assumes the held law cancels ``h`` and the reference
+    exactly; with the toolbox's zero-order hold of (14) it does not (see the hold drift in
+    the module notes), so :func:`check_etsmc` compares (22) with a simulation event by
+    event.
+
+    Examples
+    --------
+    >>> from piezo_control import PZS001, ETSMC
+    >>> from piezo_control.analysis import inter_event_lower_bound
+    >>> f"{inter_event_lower_bound(PZS001, ETSMC()):.4e}"
+    '1.1174e-04'
+    """
+    p = _as_params(params)
+    c = _as_controller(controller)
+    if L is None:
+        L = c.L
+    elif isinstance(L, str):
+        if L != "lipschitz":
+            raise ValueError(f"`L` must be a positive number or 'lipschitz', got {L!r}")
+        L = lipschitz_constant(p)
+    else:
+        L = _real("L", L, positive=True)
+    xn = np.asarray(xtilde_norm, dtype=float)
+    if not np.all(np.isfinite(xn)) or np.any(xn < 0):
+        raise ValueError(f"`xtilde_norm` must be finite and >= 0, got {xtilde_norm!r}")
+    cn = c.c_norm
+    rho = (1.0 + cn) * L * xn
+    out = np.log1p(c.sigma * c.mu / (cn * (rho + c.Ks))) / L
+    return float(out) if out.ndim == 0 else out
+
+
+# ----------------------------------------------------------------------------
+# the sliding condition under the hold
+# ----------------------------------------------------------------------------
+def _hysteresis_slope_bound(p: BoucWenParams) -> float:
+    """``k_max = sup |dh/du|`` over ``|h| <= z0``: ``αP + max(0, β - γ) z0``."""
+    z0 = p.hysteresis_bound  # raises ValueError when no invariant bound exists
+    return abs(p.alpha * p.P) + max(0.0, p.beta - p.gamma) * z0
+
+
+def _reference_rate_bound(reference: Reference, T, p: BoucWenParams, n=20001):
+    """``sup |x⃛d + (K/M) ẋd + (B/M) ẍd|`` on ``[0, T]`` (dense grid; 0 for a step)."""
+    t = np.linspace(0.0, T, n)
+    _, v, a, j = reference.derivatives(t)
+    rr = j + (p.K / p.M) * v + (p.B / p.M) * a
+    return float(np.max(np.abs(rr)))
+
+
+@dataclass(frozen=True)
+class HoldDrift:
+    """A-priori bound of the drift ``d = ṡ + Ks sign(s(t_i))`` while ``u`` is held.
+
+    Attributes
+    ----------
+    state : float
+        ``‖cᵀA‖ θ``, bound of ``|cᵀA (x̃(t) - x̃(t_i))|`` under the trigger (21).
+    paper_state : float
+        ``σ μ``: the same term as bounded in (18)–(19) with the design's ``L``.
+    hysteresis : float
+        ``(K/M) k_max Δu*``: the uncancelled jump of ``h`` at an event.
+    reference : float
+        ``R' τ_max``: the reference's motion during the longest hold.
+    du_max : float
+        ``Δu*``, the ultimate bound on the voltage change at an event (``inf`` when the
+        recursion does not contract, ``k_max >= P``).
+    total : float
+        ``D = state + hysteresis + reference``.
+    Ks : float
+        The switching gain it is compared with.
+    """
+
+    state: float
+    paper_state: float
+    hysteresis: float
+    reference: float
+    du_max: float
+    total: float
+    Ks: float
+
+    @property
+    def holds(self) -> bool:
+        """``D < Ks``: the reaching condition holds throughout every hold."""
+        return self.total < self.Ks
+
+
+def hold_drift(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
+               reference: Reference | None = None, T=1.0, *, max_hold=0.0) -> HoldDrift:
+    """A-priori bound ``D`` of the drift of ``ṡ`` while the voltage is held, from (17)/(18).
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+    controller : ETSMC, optional
+    reference : Reference, optional
+        Default ``Step(1.0)`` (which does not move during a hold).
+    T : float, optional
+        Horizon over which ``R'`` is evaluated, s.
+    max_hold : float, optional
+        Longest hold ``τ_max`` to allow for, s (e.g. the largest observed inter-event
+        time). Only matters for a moving reference.
+
+    Returns
+    -------
+    HoldDrift
+        The three terms of ``D`` (module notes) and ``D`` itself; ``.holds`` is ``D < Ks``.
+
+    Raises
+    ------
+    ValueError
+        If the hysteresis has no invariant bound (``z0`` undefined).
+
+    Notes
+    -----
+    Derivation (module notes): substituting the held law (14) into (17) gives
+    ``ṡ = -Ks sign(s(t_i)) + d(t)`` with
+    ``d = cᵀA(x̃ - x̃(t_i)) - (K/M)(h(t_i⁺) - h(t_i⁻)) - (r(t) - r(t_i))``,
+    ``r = ẍd + (K/M) xd + (B/M) ẋd``; each term is bounded using the trigger (21), the
+    rate independence of (2) and the recursion of the voltage jumps. The bound assumes
+    exact (continuous) triggering and a reference without jumps after ``t = 0``.
+
+    Examples
+    --------
+    >>> from piezo_control import PZS001, ETSMC
+    >>> from piezo_control.analysis import hold_drift
+    >>> d = hold_drift(PZS001, ETSMC())
+    >>> round(d.paper_state, 12), d.state > d.Ks, d.holds
+    (0.01, True, False)
+    """
+    p = _as_params(params)
+    c = _as_controller(controller)
+    reference = Step(1.0) if reference is None else reference
+    if not isinstance(reference, Reference):
+        raise TypeError(f"`reference` must be a Reference, got {type(reference).__name__}")
+    T = _real("T", T, positive=True)
+    max_hold = _real("max_hold", max_hold, nonneg=True)
+    A = _state_matrix(p)
+    cta = np.array(c.c) @ A
+    theta = c.trigger_threshold
+    state = float(np.linalg.norm(cta)) * theta
+    kmax = _hysteresis_slope_bound(p)
+    a = p.K / p.M
+    ref_term = _reference_rate_bound(reference, T, p) * max_hold
+    q = kmax / p.P
+    du = (state + 2.0 * c.Ks + ref_term) / (p.g1 * (1.0 - q)) if q < 1.0 else math.inf
+    hyst = a * kmax * du
+    return HoldDrift(state=state, paper_state=c.sigma * c.mu, hysteresis=hyst,
+                     reference=ref_term, du_max=du, total=state + hyst + ref_term, Ks=c.Ks)
+
+
+def _hold_samples(resp, points_per_hold=6):
+    """Exact samples of every hold of an :class:`~piezo_control.simulate.EventResponse`.
+
+    Returns a dict of arrays of shape ``(n_holds, points_per_hold)``: ``t``, ``s``, ``d``
+    (the drift ``ṡ + Ks sign(s(t_i))``), plus per-hold ``h_minus``, ``h_plus``, ``u``.
+    Between events the closed-form flow of :class:`~piezo_control._mechanics.Mechanics`
+    is evaluated, so nothing is interpolated.
+    """
+    p, c, ref = resp.plant_params, resp.controller, resp.reference
+    te = np.asarray(resp.t_events, dtype=float)
+    n = te.size
+    ends = np.append(te[1:], resp.t_final)
+    e1, e2 = resp.e_events
+    xd, xd1, _, _ = ref.derivatives(te)
+    y0, v0 = e1 + xd, e2 + xd1
+    u = np.asarray(resp.u_events, dtype=float)
+    hm = np.asarray(resp.h_events, dtype=float)
+    hp = np.empty(n)
+    hp[:-1] = hm[1:]
+    u_prev_last = u[-2] if n > 1 else 0.0
+    hp[-1] = float(_jump_array(hm[-1], u[-1] - u_prev_last, p.alpha * p.P, p.beta, p.gamma))
+    w = p.P * u - hp
+    frac = np.linspace(0.0, 1.0, points_per_hold)
+    tau = (ends - te)[:, None] * frac[None, :]
+    mech = Mechanics(p)
+    y, v = mech.flow(y0[:, None], v0[:, None], w[:, None], tau)
+    tt = te[:, None] + tau
+    r0, r1, r2, _ = ref.derivatives(tt)
+    acc = mech.acceleration(y, v, w[:, None])
+    s = c.c1 * (y - r0) + (v - r1)
+    sdot = c.c1 * (v - r1) + (acc - r2)
+    sgn = np.sign(np.asarray(resp.s_events, dtype=float))[:, None]
+    return {"t": tt, "s": s, "d": sdot + c.Ks * sgn, "h_minus": hm, "h_plus": hp, "u": u,
+            "e1": y - r0, "e2": v - r1}
+
+
+def observed_hold_drift(resp, *, points_per_hold=6) -> float:
+    """Largest ``|ṡ + Ks sign(s(t_i))|`` over all holds of a simulated ETSMC run.
+
+    Parameters
+    ----------
+    resp : EventResponse
+        From :func:`piezo_control.simulate.simulate`.
+    points_per_hold : int, optional
+        Points per hold at which the exact closed-form trajectory is evaluated (both ends
+        included).
+
+    Returns
+    -------
+    float
+        The observed counterpart of :attr:`HoldDrift.total` (derivation in the module
+        notes, (17)–(18)).
+    """
+    return float(np.max(np.abs(_hold_samples(resp, points_per_hold)["d"])))
+
+
+# ----------------------------------------------------------------------------
+# sliding-phase dynamics
+# ----------------------------------------------------------------------------
+def sliding_dynamics(controller: ETSMC = _PAPER):
+    """Equivalent dynamics in the sliding phase: ``x̃1' = -c1 x̃1 + s`` (from (7)).
+
+    Parameters
+    ----------
+    controller : ETSMC, optional
+
+    Returns
+    -------
+    control.TransferFunction
+        ``X̃1(s)/S(s) = 1/(s + c1)``, input ``s``, output ``e``. On the surface (``s = 0``)
+        the error decays as ``exp(-c1 t)``; in the band it is this filter driven by
+        ``|s| < μ/L``.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from piezo_control import ETSMC
+    >>> from piezo_control.analysis import sliding_dynamics
+    >>> float(ct.poles(sliding_dynamics(ETSMC())).real[0])
+    -0.5
+    """
+    c = _as_controller(controller)
+    return ct.tf([1.0], [1.0, c.c1], inputs="s", outputs="e", name="sliding")
+
+
+def sliding_settling_time(controller: ETSMC = _PAPER, e1_0=1.0, band=0.02):
+    """Time for ``|x̃1|`` to fall from ``|e1_0|`` to ``band`` on the surface ``s = 0``.
+
+    ``x̃1(t) = x̃1(0) exp(-c1 t)`` gives ``t = ln(|e1_0| / band) / c1`` (0 if already
+    inside). Reaching the surface takes about ``|s(0)|/Ks`` more (from (12)).
+
+    Parameters
+    ----------
+    controller : ETSMC, optional
+    e1_0 : float, optional
+        Error when sliding starts, µm.
+    band : float, optional
+        Settling band, µm (> 0), e.g. 2 % of the step.
+
+    Examples
+    --------
+    >>> from piezo_control import ETSMC
+    >>> from piezo_control.analysis import sliding_settling_time
+    >>> round(sliding_settling_time(ETSMC(), 1.0, 0.02), 3)   # ln(50)/0.5
+    7.824
+    """
+    c = _as_controller(controller)
+    e1_0 = abs(_real("e1_0", e1_0))
+    band = _real("band", band, positive=True)
+    return max(0.0, math.log(e1_0 / band) / c.c1) if e1_0 > 0 else 0.0
+
+
+# ----------------------------------------------------------------------------
+# the report
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Check:
+    """One condition of the design, evaluated.
+
+    Attributes
+    ----------
+    key : str
+        Short identifier (``"Ks_gt_mu"``, ``"lipschitz"``, ``"band"``, ``"inter_event"``,
+        ``"zeno"``, ``"sliding"``).
+    name : str
+        Human-readable name with the paper's equation number.
+    passed : bool
+    detail : str
+        The numbers behind the verdict.
+    values : dict
+        The same numbers, machine-readable.
+    """
+
+    key: str
+    name: str
+    passed: bool
+    detail: str
+    values: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """The check as a JSON-ready ``dict``."""
+        return {"key": self.key, "name": self.name, "passed": bool(self.passed),
+                "detail": self.detail, "values": _jsonable(self.values)}
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (numbers.Integral,)):
+        return int(v)
+    if isinstance(v, (numbers.Real, np.floating)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    return v
+
+
+class CheckReport:
+    """Result of :func:`check_etsmc`: a list of :class:`Check` plus the context.
+
+    Attributes
+    ----------
+    checks : list of Check
+    params : BoucWenParams
+    controller : ETSMC
+    reference : Reference
+    T : float
+    response : EventResponse
+        The simulation the predictions were compared with.
+
+    ``str(report)`` is a table; :meth:`as_dict` is JSON-ready; ``report["band"]`` gives a
+    check by key; :attr:`passed` is True when every check passed.
+    """
+
+    def __init__(self, checks, *, params, controller, reference, T, response):
+        self.checks = list(checks)
+        self.params = params
+        self.controller = controller
+        self.reference = reference
+        self.T = T
+        self.response = response
+
+    @property
+    def passed(self) -> bool:
+        """Whether every check passed."""
+        return all(ch.passed for ch in self.checks)
+
+    @property
+    def failed(self):
+        """The checks that failed."""
+        return [ch for ch in self.checks if not ch.passed]
+
+    def __getitem__(self, key) -> Check:
+        for ch in self.checks:
+            if ch.key == key:
+                return ch
+        raise KeyError(f"no check {key!r}; checks are {[ch.key for ch in self.checks]}")
+
+    def __iter__(self):
+        return iter(self.checks)
+
+    def __len__(self):
+        return len(self.checks)
+
+    def as_dict(self) -> dict:
+        """``{"passed", "params", "controller", "reference", "T", "checks": [...]}``."""
+        return {"passed": self.passed, "params": self.params.as_dict(),
+                "controller": self.controller.as_dict(), "reference": repr(self.reference),
+                "T": self.T, "checks": [ch.as_dict() for ch in self.checks]}
+
+    def table(self, markdown=False) -> str:
+        """The checks as a text (or Markdown) table."""
+        if markdown:
+            lines = ["| check | result | detail |", "|---|---|---|"]
+            for ch in self.checks:
+                detail = ch.detail.replace("|", "\\|")
+                lines.append(f"| {ch.name} | {'pass' if ch.passed else '**FAIL**'} | {detail} |")
+            return "\n".join(lines)
+        w = max(len(ch.name) for ch in self.checks)
+        head = f"{'check':<{w}}  result  detail"
+        lines = [f"ETSMC design check: {self.reference!r}, T = {self.T:g} s", head,
+                 "-" * len(head)]
+        for ch in self.checks:
+            lines.append(f"{ch.name:<{w}}  {'pass' if ch.passed else 'FAIL':<6}  {ch.detail}")
+        n_fail = len(self.failed)
+        lines.append(f"{len(self.checks) - n_fail} passed, {n_fail} failed")
+        return "\n".join(lines)
+
+    def __str__(self):
+        return self.table()
+
+    def __repr__(self):
+        return (f"<CheckReport {len(self.checks)} checks, {len(self.failed)} failed: "
+                f"{[ch.key for ch in self.failed]}>")
+
+
+def _fmt(x):
+    return "inf" if x == math.inf else f"{x:.3g}"
+
+
+def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
+                reference: Reference | None = None, T=None, *, response=None,
+                initial_state=None, min_inter_event=1e-9, points_per_hold=6,
+                max_events=2_000_000) -> CheckReport:
+    """Evaluate the conditions of Theorems 2–3 for a design and compare with a simulation.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        Plant (default Table 1).
+    controller : ETSMC, optional
+        Design (default: the paper's ``c1 = 0.5, Ks = 8, σ = 0.1, μ = 0.1, L = 10``).
+    reference : Reference, optional
+        Default ``Step(1.0)``.
+    T : float, optional
+        Horizon of the simulation, s (default 2).
+    response : EventResponse, optional
+        A run of :func:`~piezo_control.simulate.simulate` (continuous trigger) of this
+        design to use instead of simulating again; its reference and horizon are used.
+    initial_state : dict or sequence, optional
+        Initial state of the simulation (see :func:`~piezo_control.simulate.simulate`);
+        default at rest.
+    min_inter_event : float, optional
+        Inter-event times below this count as Zeno behaviour (default 1e-9 s, the engine's
+        ``zeno_tol``).
+    points_per_hold : int, optional
+        Points per hold at which the exact trajectory is evaluated for the observed band
+        and drift.
+    max_events : int, optional
+        Passed to the simulation.
+
+    Returns
+    -------
+    CheckReport
+        Checks, in order:
+
+        ``Ks_gt_mu``
+            (16) ``Ks > μ``.
+        ``lipschitz``
+            ``L >= ‖A‖₂`` (Assumption 2 as used in (18) and (25)); fails for the paper's
+            ``L = 10``.
+        ``band``
+            (20): after ``|s|`` first enters ``μ/L`` it stays below ``μ/L`` (observed
+            maximum from the exact trajectory); also reports the implied ``x̃1`` bound.
+        ``inter_event``
+            (22) evaluated at every event with its own ``‖x̃(t_i)‖``, against the
+            observed ``T_i``.
+        ``zeno``
+            The run completed and no inter-event time is below ``min_inter_event``.
+        ``sliding``
+            Reaching condition under the hold: the a-priori drift bound ``D`` of
+            :func:`hold_drift` (with the observed longest hold) is below ``Ks``.
+
+    Examples
+    --------
+    >>> from piezo_control import PZS001, ETSMC
+    >>> from piezo_control.analysis import check_etsmc
+    >>> rep = check_etsmc(PZS001, ETSMC(), T=0.2)
+    >>> rep["Ks_gt_mu"].passed, rep["lipschitz"].passed
+    (True, False)
+    """
+    from .simulate import simulate
+
+    p = _as_params(params)
+    c = _as_controller(controller)
+    if response is not None:
+        if response.trigger != "continuous":
+            raise ValueError("`response` must be a continuous-trigger run (exact events)")
+        reference, T = response.reference, response.t_final
+        p, c = response.plant_params, response.controller
+    else:
+        reference = Step(1.0) if reference is None else reference
+        if not isinstance(reference, Reference):
+            raise TypeError(f"`reference` must be a Reference, got {type(reference).__name__}")
+        T = 2.0 if T is None else _real("T", T, positive=True)
+    min_inter_event = _real("min_inter_event", min_inter_event, positive=True)
+    if response is None:
+        response = simulate(reference, T, params=p, controller=c, trigger="continuous",
+                            initial_state=initial_state, max_events=max_events)
+    checks = []
+
+    # (16)
+    checks.append(Check(
+        "Ks_gt_mu", "Ks > μ (16)", c.Ks > c.mu,
+        f"Ks = {c.Ks:g}, μ = {c.mu:g}" + ("" if c.Ks > c.mu else ": Theorem 2 does not apply"),
+        {"Ks": c.Ks, "mu": c.mu}))
+
+    # Lipschitz
+    lip = lipschitz_constant(p)
+    ok = c.L >= lip
+    checks.append(Check(
+        "lipschitz", "L >= Lipschitz constant of f (Assumption 2)", ok,
+        f"L = {c.L:g}, ‖[[0,1],[-K/M,-B/M]]‖₂ = {lip:.4g}"
+        + ("" if ok else f": L is {lip / c.L:.3g}× too small, so (15), (18) and (25) do not "
+           "hold with this L and the guarantees of Theorems 2–3 do not formally apply"),
+        {"L": c.L, "lipschitz_constant": lip, "ratio": lip / c.L}))
+
+    samples = _hold_samples(response, points_per_hold)
+    te = np.asarray(response.t_events, dtype=float)
+    Ti = np.diff(te)
+
+    # band (20)
+    band = ultimate_band(c)
+    s_all = samples["s"].ravel()
+    t_all = samples["t"].ravel()
+    order = np.argsort(t_all, kind="stable")
+    s_all, t_all = s_all[order], t_all[order]
+    inside = np.flatnonzero(np.abs(s_all) < band.s)
+    if inside.size == 0:
+        checks.append(Check("band", "ultimate band |s| < μ/L (20)", False,
+                            f"|s| never entered μ/L = {band.s:.3g} within T = {T:g} s",
+                            {"band": band.s, "reached_at": None, "observed_max": None}))
+    else:
+        i0 = int(inside[0])
+        obs = float(np.max(np.abs(s_all[i0:])))
+        e1 = np.abs(samples["e1"].ravel()[order])
+        e1_end = float(np.max(e1[t_all >= 0.9 * T]))
+        ok = obs < band.s
+        checks.append(Check(
+            "band", "ultimate band |s| < μ/L (20)", ok,
+            f"band μ/L = {band.s:.3g}, entered at t = {t_all[i0]:.3g} s; observed max |s| "
+            f"afterwards {obs:.3g} ({obs / band.s:.2g}× the band); implied |x̃1| bound "
+            f"μ/(L c1) = {band.e1:.3g}, observed max |x̃1| over the last 10 % of the run "
+            f"{e1_end:.3g}",
+            {"band": band.s, "reached_at": float(t_all[i0]), "observed_max": obs,
+             "e1_bound": band.e1, "e1_observed_end": e1_end}))
+
+    # inter-event bound (22), event by event
+    if Ti.size == 0:
+        checks.append(Check("inter_event", "inter-event lower bound (22)", False,
+                            "fewer than two events: nothing to compare", {}))
+    else:
+        xn = np.hypot(*np.asarray(response.e_events)[:, :-1])
+        lb = inter_event_lower_bound(p, c, xn)
+        viol = Ti < lb * (1.0 - 1e-9)
+        n_v = int(np.count_nonzero(viol))
+        worst = float(np.min(Ti / lb))
+        lb0 = inter_event_lower_bound(p, c, 0.0)
+        lb_lip = inter_event_lower_bound(p, c, 0.0, L="lipschitz")
+        checks.append(Check(
+            "inter_event", "inter-event lower bound (22)", n_v == 0,
+            f"(22) at ‖x̃(t_i)‖ = 0: {lb0:.3g} s; observed min T_i = {Ti.min():.3g} s, max "
+            f"{Ti.max():.3g} s; {n_v} of {Ti.size} inter-event times below (22) at their own "
+            f"‖x̃(t_i)‖ (worst ratio T_i/bound = {worst:.3g}); (22) with the true Lipschitz "
+            f"constant: {lb_lip:.3g} s",
+            {"bound_at_zero": lb0, "bound_lipschitz_at_zero": lb_lip,
+             "observed_min": float(Ti.min()), "observed_max": float(Ti.max()),
+             "violations": n_v, "events": int(te.size), "worst_ratio": worst}))
+
+    # Zeno
+    tmin = float(Ti.min()) if Ti.size else math.inf
+    zeno_ok = bool(response.success) and tmin >= min_inter_event
+    checks.append(Check(
+        "zeno", "Zeno-freeness (Theorem 3)", zeno_ok,
+        f"{response.n_events} events in {response.t_final:.3g} s, min T_i = {_fmt(tmin)} s "
+        f"(threshold {min_inter_event:g} s); simulation: {response.message}",
+        {"events": response.n_events, "observed_min": tmin, "threshold": min_inter_event,
+         "success": bool(response.success)}))
+
+    # sliding condition under the hold
+    max_hold = float(Ti.max()) if Ti.size else float(T)
+    try:
+        hd = hold_drift(p, c, reference, T, max_hold=max_hold)
+    except ValueError as exc:
+        checks.append(Check("sliding", "sliding condition under the hold (17)–(19)", False,
+                            f"no a-priori bound: {exc}", {}))
+    else:
+        obs_d = float(np.max(np.abs(samples["d"])))
+        frac = float(np.mean(np.max(np.abs(samples["d"]), axis=1) >= c.Ks))
+        checks.append(Check(
+            "sliding", "sliding condition under the hold (17)–(19)", hd.holds,
+            f"drift bound D = {_fmt(hd.total)} vs Ks = {c.Ks:g} (state {_fmt(hd.state)} "
+            f"[paper's σμ = {hd.paper_state:.3g}], hysteresis jump {_fmt(hd.hysteresis)}, "
+            f"reference {_fmt(hd.reference)}); observed max drift {obs_d:.3g}, ≥ Ks in "
+            f"{100 * frac:.3g} % of the holds",
+            {"bound": hd.total, "state": hd.state, "paper_state": hd.paper_state,
+             "hysteresis": hd.hysteresis, "reference": hd.reference, "Ks": c.Ks,
+             "observed_max": obs_d, "fraction_of_holds_violating": frac}))
+
+    return CheckReport(checks, params=p, controller=c, reference=reference, T=float(T),
+                       response=response)
+
+
+# ----------------------------------------------------------------------------
+# linear analysis: branches, margins, Bode, step, linear baseline loops
+# ----------------------------------------------------------------------------
+def branch_plants(params: BoucWenParams = PZS001, *, h0=0.0):
+    """Small-signal plants on the loading and unloading branches (DESIGN fact 6).
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+    h0 : float, optional
+        Operating point of ``h``, µm.
+
+    Returns
+    -------
+    dict
+        ``{"loading": G+, "unloading": G-}``, ``G± = K (P - k_h±)/(M s² + B s + K)`` with
+        ``k_h± = αP ∓ β h0 - γ|h0|`` (:func:`~piezo_control.plant.small_signal_tf`), named
+        for plot legends.
+
+    Examples
+    --------
+    >>> from piezo_control.analysis import branch_plants
+    >>> sorted(branch_plants(h0=0.05))
+    ['loading', 'unloading']
+    """
+    p = _as_params(params)
+    out = {}
+    for name, d in (("loading", 1), ("unloading", -1)):
+        G = small_signal_tf(p, h0=h0, branch=d)
+        G.name = f"{name} (h0={h0:g})"
+        out[name] = G
+    return out
+
+
+def branch_margins(params: BoucWenParams = PZS001, *, h0=0.0, controller=None):
+    """``ct.stability_margins`` of the branch plants (or of ``controller`` times them).
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+    h0 : float, optional
+    controller : control.LTI, optional
+        A linear controller ``C(s)``; margins of the open loop ``C G±``.
+
+    Returns
+    -------
+    dict
+        Per branch: ``gm, pm, sm, wpc, wgc`` as returned by ``ct.stability_margins`` (gain
+        margin, phase margin in degrees, stability margin, phase- and gain-crossover
+        frequencies in rad/s; ``inf``/``nan`` where python-control gives them), the plant's
+        ``dc_gain`` and the branch slope ``k_h``.
+
+    Examples
+    --------
+    >>> from piezo_control.analysis import branch_margins, pid_gains, pid_tf
+    >>> m = branch_margins(h0=0.05, controller=pid_tf(pid_gains()) * (1 / 0.0184))
+    >>> bool(m["loading"]["pm"] > 0), bool(m["unloading"]["pm"] > 0)
+    (True, True)
+    """
+    out = {}
+    for name, G in branch_plants(params, h0=h0).items():
+        L = G if controller is None else controller * G
+        gm, pm, sm, wpc, wgc, wms = ct.stability_margins(L)
+        out[name] = {"gm": float(gm), "pm": float(pm), "sm": float(sm), "wpc": float(wpc),
+                     "wgc": float(wgc),
+                     "dc_gain": float(np.real(ct.dcgain(G))), "k_h": branch_slope(
+                         params, h0=h0, branch=1 if name == "loading" else -1)}
+    return out
+
+
+def bode(systems, omega=None, **kwargs):
+    """``ct.bode_plot`` of several systems (a dict name → LTI, or a list).
+
+    Parameters
+    ----------
+    systems : dict or list of control.LTI
+    omega : array_like, optional
+        Frequencies in rad/s (default ``logspace(0, 4, 400)``, around ``ωn ≈ 100``).
+    **kwargs
+        Passed to ``ct.bode_plot``.
+
+    Returns
+    -------
+    control.ControlPlot
+    """
+    syslist = list(systems.values()) if isinstance(systems, dict) else list(systems)
+    if isinstance(systems, dict):
+        for name, sys in systems.items():
+            sys.name = name
+    omega = np.logspace(0, 4, 400) if omega is None else np.asarray(omega, dtype=float)
+    resp = ct.frequency_response(syslist, omega)
+    return ct.bode_plot(resp, **kwargs)
+
+
+def step(systems, T=None, **kwargs):
+    """``ct.step_response`` of several systems (dict name → LTI, or list).
+
+    Returns
+    -------
+    dict
+        name (or index) → ``TimeResponseData``.
+    """
+    items = systems.items() if isinstance(systems, dict) else enumerate(systems)
+    return {k: ct.step_response(sys, T, **kwargs) for k, sys in items}
+
+
+def pid_gains(params: BoucWenParams = PZS001, *, bandwidth=100.0):
+    """PID gains on the force term ``w = P u - h`` placing all three poles at ``-bandwidth``.
+
+    With an exact inverse of the hysteresis (``P u - h(u) = w``,
+    :mod:`piezo_control.baselines`) the plant from ``w`` to ``y`` is ``K/(M s² + B s + K)``.
+    With ``w = w_ff - Kp x̃1 - Ki ∫x̃1 - Kd x̃2`` and the model feedforward
+    ``w_ff = xd + (B/K) ẋd + (M/K) ẍd``, the error obeys
+    ``M s³ + (B + K Kd) s² + K (1 + Kp) s + K Ki = 0``; matching ``M (s + p)³`` gives
+    ``Kd = (3pM - B)/K``, ``Kp = 3p²M/K - 1``, ``Ki = p³M/K``.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+    bandwidth : float, optional
+        ``p`` in rad/s (> 0).
+
+    Returns
+    -------
+    dict
+        ``{"Kp", "Ki", "Kd"}`` (µm of ``w`` per µm of error, per µm·s, per µm/s).
+
+    Examples
+    --------
+    >>> from piezo_control.analysis import pid_gains
+    >>> g = pid_gains(bandwidth=100.0)
+    >>> round(g["Kp"], 4), round(g["Ki"], 3), round(g["Kd"], 5)
+    (2.0061, 100.204, 0.02609)
+    """
+    pr = _as_params(params)
+    pb = _real("bandwidth", bandwidth, positive=True)
+    return {"Kp": 3 * pb * pb * pr.M / pr.K - 1.0, "Ki": pb ** 3 * pr.M / pr.K,
+            "Kd": (3 * pb * pr.M - pr.B) / pr.K}
+
+
+def pid_tf(gains):
+    """``C(s) = Kp + Ki/s + Kd s`` as a transfer function (input ``e``, output ``w``)."""
+    return ct.tf([gains["Kd"], gains["Kp"], gains["Ki"]], [1.0, 0.0], inputs="e",
+                 outputs="w", name="pid")
+
+
+def baseline_open_loops(params: BoucWenParams = PZS001, *, gains=None, h0=0.0):
+    """Open loops of the linear baseline, for ``ct.stability_margins`` and Bode plots.
+
+    Returns
+    -------
+    dict
+        ``"pid + inverse"``: ``C(s) K/(M s² + B s + K)`` (hysteresis cancelled by the
+        inverse); ``"pid, loading"`` / ``"pid, unloading"``: the same PID on the raw plant,
+        ``C(s) G±(s)/P`` (the PID output scaled to volts by ``1/P``, no inverse).
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from piezo_control.analysis import baseline_open_loops
+    >>> gm, pm, sm, wpc, wgc, wms = ct.stability_margins(baseline_open_loops()["pid + inverse"])
+    >>> bool(pm > 30)
+    True
+    """
+    p = _as_params(params)
+    g = pid_gains(p) if gains is None else gains
+    C = pid_tf(g)
+    mech = ct.tf([p.K], [p.M, p.B, p.K])
+    out = {"pid + inverse": C * mech}
+    for name, G in branch_plants(p, h0=h0).items():
+        out[f"pid, {name}"] = C * G * (1.0 / p.P)
+    for k, sys in out.items():
+        sys.name = k
+    return out

@@ -1,0 +1,327 @@
+"""Tests of piezo_control.analysis: bounds against closed forms, and every check of
+check_etsmc shown to fail for a violating design and to pass for a satisfying one.
+
+Closed forms are written out here from the paper's equations, not taken from the module.
+"""
+
+import math
+import warnings
+
+import control as ct
+import numpy as np
+import pytest
+
+from piezo_control.analysis import (
+    baseline_open_loops,
+    branch_margins,
+    branch_plants,
+    check_etsmc,
+    hold_drift,
+    inter_event_lower_bound,
+    lipschitz_constant,
+    observed_hold_drift,
+    pid_gains,
+    sliding_dynamics,
+    sliding_settling_time,
+    ultimate_band,
+)
+from piezo_control.params import ETSMC, PZS001, DesignWarning
+from piezo_control.reference import Sine, Step
+from piezo_control.simulate import simulate
+
+TABLE1 = dict(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, beta=0.0087, gamma=0.1137)
+
+
+def _A(p=TABLE1):
+    return np.array([[0.0, 1.0], [-p["K"] / p["M"], -p["B"] / p["M"]]])
+
+
+# ----------------------------------------------------------------------------
+# constants and bounds
+# ----------------------------------------------------------------------------
+def test_lipschitz_constant_is_largest_singular_value():
+    A = _A()
+    # sqrt of the largest eigenvalue of AᵀA, in closed form for a 2x2 matrix
+    m = A.T @ A
+    tr, det = np.trace(m), np.linalg.det(m)
+    expected = math.sqrt(tr / 2 + math.sqrt(tr * tr / 4 - det))
+    assert lipschitz_constant(PZS001) == pytest.approx(expected, rel=1e-12)
+    assert 9.97e3 < expected < 9.99e3   # DESIGN fact 10
+
+
+def test_lipschitz_constant_bounds_sampled_difference_quotients():
+    rng = np.random.default_rng(0)
+    A = _A()
+
+    def f(x):
+        return np.array([x[1], -TABLE1["K"] / TABLE1["M"] * x[0] - TABLE1["B"] / TABLE1["M"] * x[1]])
+
+    L = lipschitz_constant(PZS001)
+    ratios = []
+    for _ in range(4000):
+        a, b = rng.normal(size=2) * 10.0 ** rng.uniform(-3, 3), rng.normal(size=2)
+        ratios.append(np.linalg.norm(f(a) - f(b)) / np.linalg.norm(a - b))
+    ratios = np.array(ratios)
+    assert ratios.max() <= L * (1 + 1e-12)
+    assert ratios.max() >= 0.999 * L        # the constant is attained (not just a bound)
+    # the top right singular vector attains it exactly
+    v = np.linalg.svd(A)[2][0]
+    assert np.linalg.norm(f(v) - f(0 * v)) == pytest.approx(L, rel=1e-12)
+
+
+def test_lipschitz_constant_other_params():
+    p = PZS001.replace(K=1.0, M=1.0, B=0.0)   # A = [[0, 1], [-1, 0]]: a rotation, norm 1
+    assert lipschitz_constant(p) == pytest.approx(1.0, rel=1e-14)
+
+
+def test_ultimate_band_closed_form():
+    c = ETSMC(c1=2.0, mu=0.3, L=7.0)
+    b = ultimate_band(c)
+    assert b.s == pytest.approx(0.3 / 7.0)
+    assert b.e1 == pytest.approx(0.3 / 7.0 / 2.0)
+    assert b.e2 == pytest.approx(2 * 0.3 / 7.0)
+
+
+def test_ultimate_band_e1_bound_is_attained_by_the_filter():
+    # x1' = -c1 x1 + s with s = band (constant): x1 -> band / c1
+    c = ETSMC(c1=0.5)
+    b = ultimate_band(c)
+    G = sliding_dynamics(c)
+    r = ct.step_response(G * b.s, T=np.linspace(0, 40, 2001))
+    assert r.outputs[-1] == pytest.approx(b.e1, rel=1e-6)
+
+
+@pytest.mark.parametrize("xn", [0.0, 1e-3, 0.5, 2.0])
+def test_inter_event_lower_bound_closed_form(xn):
+    c = ETSMC()
+    cn = math.sqrt(0.5 ** 2 + 1)
+    rho = (1 + cn) * 10.0 * xn
+    expected = (1 / 10.0) * math.log(1 + 0.1 * 0.1 / (cn * (rho + 8.0)))
+    assert inter_event_lower_bound(PZS001, c, xn) == pytest.approx(expected, rel=1e-12)
+
+
+def test_inter_event_lower_bound_L_argument_and_arrays():
+    c = ETSMC()
+    L = lipschitz_constant(PZS001)
+    cn = math.hypot(0.5, 1)
+    expected = math.log1p(0.01 / (cn * ((1 + cn) * L * 0.1 + 8.0))) / L
+    assert inter_event_lower_bound(PZS001, c, 0.1, L="lipschitz") == pytest.approx(expected)
+    assert inter_event_lower_bound(PZS001, c, 0.1, L=L) == pytest.approx(expected)
+    arr = inter_event_lower_bound(PZS001, c, np.array([0.0, 0.1]))
+    assert arr.shape == (2,) and arr[0] > arr[1]
+    with pytest.raises(ValueError, match="xtilde_norm"):
+        inter_event_lower_bound(PZS001, c, -1.0)
+    with pytest.raises(ValueError, match="lipschitz"):
+        inter_event_lower_bound(PZS001, c, L="huge")
+
+
+def test_inter_event_bound_is_the_time_for_the_comparison_solution_to_reach_threshold():
+    # (26): ||e(t)|| <= (rho + Ks)/L (exp(L t) - 1); at the bound it equals sigma mu/(L ||c||)
+    c = ETSMC(c1=1.3, Ks=3.0, sigma=0.4, mu=0.2, L=25.0)
+    xn = 0.07
+    T = inter_event_lower_bound(PZS001, c, xn)
+    rho = (1 + math.hypot(1.3, 1)) * 25.0 * xn
+    e_at_T = (rho + 3.0) / 25.0 * math.expm1(25.0 * T)
+    assert e_at_T == pytest.approx(0.4 * 0.2 / (25.0 * math.hypot(1.3, 1)), rel=1e-12)
+
+
+def test_sliding_settling_time_and_dynamics():
+    c = ETSMC(c1=0.5)
+    assert sliding_settling_time(c, 1.0, 0.02) == pytest.approx(math.log(50) / 0.5)
+    assert sliding_settling_time(c, 0.01, 0.02) == 0.0
+    G = sliding_dynamics(c)
+    assert np.allclose(ct.poles(G), [-0.5])
+    r = ct.initial_response(ct.ss(G), T=np.linspace(0, 10, 101), X0=[1.0])
+    # x1(t) = exp(-c1 t) on the surface
+    C = ct.ss(G).C[0, 0]
+    assert np.allclose(r.outputs, C * np.exp(-0.5 * r.time), rtol=1e-4, atol=1e-8)
+
+
+# ----------------------------------------------------------------------------
+# the hold drift
+# ----------------------------------------------------------------------------
+def test_hold_drift_terms_closed_form():
+    p, c = PZS001, ETSMC()
+    a, b = p.K / p.M, p.B / p.M
+    theta = 0.1 * 0.1 / (10.0 * math.hypot(0.5, 1))
+    state = math.hypot(-a, 0.5 - b) * theta          # ||c^T A|| theta
+    kmax = p.alpha * p.P                               # beta < gamma for Table 1
+    du = (state + 2 * 8.0) / (p.g1 * (1 - kmax / p.P))
+    d = hold_drift(p, c, Step(1.0), 1.0)
+    assert d.state == pytest.approx(state, rel=1e-12)
+    assert d.paper_state == pytest.approx(0.01)
+    assert d.hysteresis == pytest.approx(a * kmax * du, rel=1e-12)
+    assert d.reference == 0.0
+    assert d.total == pytest.approx(state + a * kmax * du, rel=1e-12)
+    assert not d.holds
+    # the switching-event consequence: (K/M) alpha P * 2Ks/g1 = 2 alpha Ks > Ks for alpha > 1/2
+    assert a * kmax * 2 * 8.0 / p.g1 == pytest.approx(2 * p.alpha * 8.0)
+
+
+def test_hold_drift_reference_term_for_a_sine():
+    p = PZS001
+    a, b = p.K / p.M, p.B / p.M
+    d = hold_drift(p, ETSMC(), Sine(1.0, 2.0), 10.0, max_hold=1e-3)
+    # r' = xd''' + a xd' + b xd'' = (a - w^2) 2 cos + ... ; sup |r'| = |A w| sqrt((a - w^2)^2 + (b w)^2)
+    w = 2.0
+    expected = w * math.hypot(a - w * w, b * w) * 1e-3
+    assert d.reference == pytest.approx(expected, rel=1e-6)
+
+
+def test_observed_drift_matches_direct_sdot_and_stays_below_the_bound():
+    # a design for which the bound holds: small hysteresis, threshold 4x smaller
+    p = PZS001.replace(alpha=0.2)
+    c = ETSMC(L=40.0)
+    r = simulate(Step(1.0), 0.15, params=p, controller=c)
+    d = hold_drift(p, c, Step(1.0), 0.15, max_hold=float(r.inter_event_times.max()))
+    obs = observed_hold_drift(r)
+    assert d.holds
+    assert 0 < obs <= d.total
+    # independent evaluation at the end of each hold: s' from the plant equations
+    te, (e1, e2), u, hm = r.t_events, r.e_events, r.u_events, r.h_events
+    a, b = p.K / p.M, p.B / p.M
+    i = np.arange(5, te.size - 1)
+    # the jump applied at event i moved h from hm[i] to hm[i+1]
+    w = p.P * u[i] - hm[i + 1]
+    acc_end = -a * (e1[i + 1] + 1.0 - w) - b * e2[i + 1]
+    sdot_end = 0.5 * e2[i + 1] + acc_end
+    d_end = sdot_end + 8.0 * np.sign(r.s_events[i])
+    assert np.max(np.abs(d_end)) <= obs * (1 + 1e-9)
+    assert np.max(np.abs(d_end)) > 0.5 * obs
+
+
+# ----------------------------------------------------------------------------
+# check_etsmc: every check fails for a violating design and passes for a satisfying one
+# ----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def paper_step():
+    return check_etsmc(PZS001, ETSMC(), Step(1.0), 0.5)
+
+
+def test_paper_settings_lipschitz_fails_and_Ks_gt_mu_passes(paper_step):
+    rep = paper_step
+    assert [ch.key for ch in rep.checks] == ["Ks_gt_mu", "lipschitz", "band", "inter_event",
+                                             "zeno", "sliding"]
+    assert rep["Ks_gt_mu"].passed
+    assert not rep["lipschitz"].passed
+    assert "9980" in rep["lipschitz"].detail and "10" in rep["lipschitz"].detail
+    assert rep["lipschitz"].values["lipschitz_constant"] == pytest.approx(lipschitz_constant(PZS001))
+    assert not rep.passed
+    # the findings for the paper's step: band and (22) hold, sliding condition does not
+    assert rep["band"].passed and rep["inter_event"].passed and rep["zeno"].passed
+    assert not rep["sliding"].passed
+
+
+def test_report_is_printable_and_exportable(paper_step):
+    import json
+
+    text = str(paper_step)
+    for ch in paper_step.checks:
+        assert ch.name in text
+    assert "FAIL" in text and "pass" in text
+    d = json.loads(json.dumps(paper_step.as_dict()))
+    assert d["passed"] is False
+    assert [c["passed"] for c in d["checks"]] == [ch.passed for ch in paper_step.checks]
+    assert "| check |" in paper_step.table(markdown=True)
+    with pytest.raises(KeyError):
+        paper_step["nope"]
+
+
+def test_Ks_gt_mu_fails_for_violating_design():
+    with pytest.warns(DesignWarning):
+        c = ETSMC(Ks=0.05, mu=0.1)
+    rep = check_etsmc(PZS001, c, Step(1.0), 0.05)
+    assert not rep["Ks_gt_mu"].passed
+
+
+def test_lipschitz_passes_for_large_L():
+    rep = check_etsmc(PZS001, ETSMC(L=1e4), Step(1.0), 0.002)
+    assert rep["lipschitz"].passed
+
+
+def test_band_fails_when_left_and_when_never_reached():
+    # starting on the reference of a sine: the band is entered at t = 0 and then left
+    rep = check_etsmc(PZS001, ETSMC(), Sine(1.0, 1.0), 0.3, initial_state={"ydot": 1.0})
+    assert not rep["band"].passed
+    assert rep["band"].values["observed_max"] > rep["band"].values["band"]
+    # tiny Ks: the held voltage barely moves the stage, the trigger never fires
+    rep = check_etsmc(PZS001, ETSMC(Ks=0.2), Step(1.0), 0.5)
+    assert not rep["band"].passed and "never entered" in rep["band"].detail
+
+
+def test_inter_event_bound_fails_on_reference_when_started_on_it():
+    rep = check_etsmc(PZS001, ETSMC(), Sine(1.0, 1.0), 0.3, initial_state={"ydot": 1.0})
+    ch = rep["inter_event"]
+    assert not ch.passed and ch.values["violations"] >= 1 and ch.values["worst_ratio"] < 1
+    # independent recomputation of (22) at the events of that run
+    r = rep.response
+    xn = np.hypot(*r.e_events[:, :-1])
+    cn = math.hypot(0.5, 1)
+    lb = np.log1p(0.01 / (cn * ((1 + cn) * 10 * xn + 8))) / 10
+    assert int(np.sum(r.inter_event_times < lb * (1 - 1e-9))) == ch.values["violations"]
+
+
+def test_zeno_fails_for_a_tiny_threshold_and_passes_otherwise(paper_step):
+    rep = check_etsmc(PZS001, ETSMC(L=1e9), Step(1.0), 0.01)
+    assert not rep["zeno"].passed and "Zeno" in rep["zeno"].detail
+    assert paper_step["zeno"].passed
+
+
+def test_sliding_condition_passes_for_a_satisfying_design():
+    rep = check_etsmc(PZS001.replace(alpha=0.2), ETSMC(L=40.0), Step(1.0), 0.15)
+    assert rep["sliding"].passed
+    assert rep["sliding"].values["observed_max"] < rep["sliding"].values["bound"] < 8.0
+    assert rep["band"].passed and rep["inter_event"].passed
+
+
+def test_check_accepts_a_precomputed_response():
+    r = simulate(Step(1.0), 0.2)
+    rep = check_etsmc(response=r)
+    assert rep.response is r and rep.T == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="continuous"):
+        check_etsmc(response=simulate(Step(1.0), 0.01, trigger="periodic", dt=1e-4))
+
+
+# ----------------------------------------------------------------------------
+# linear analysis
+# ----------------------------------------------------------------------------
+def test_branch_plants_and_margins_closed_form():
+    h0 = 0.05
+    plants = branch_plants(PZS001, h0=h0)
+    t = TABLE1
+    for name, d in (("loading", 1), ("unloading", -1)):
+        kh = t["alpha"] * t["P"] - t["beta"] * d * h0 - t["gamma"] * abs(h0)
+        assert float(np.real(ct.dcgain(plants[name]))) == pytest.approx(t["P"] - kh)
+    m = branch_margins(PZS001, h0=h0)
+    # the plant alone: DC gain < 1 and |G| < 1 everywhere -> no gain crossover
+    assert all(math.isinf(v["gm"]) for v in m.values())
+    for name, d in (("loading", 1), ("unloading", -1)):
+        kh = t["alpha"] * t["P"] - t["beta"] * d * h0 - t["gamma"] * abs(h0)
+        assert m[name]["dc_gain"] == pytest.approx(t["P"] - kh)
+        assert m[name]["k_h"] == pytest.approx(kh)
+
+
+def test_pid_gains_place_the_poles():
+    p = 100.0
+    g = pid_gains(PZS001, bandwidth=p)
+    t = TABLE1
+    poles = np.roots([t["M"], t["B"] + t["K"] * g["Kd"], t["K"] * (1 + g["Kp"]), t["K"] * g["Ki"]])
+    assert np.allclose(poles, -p, rtol=1e-3)
+    cl = ct.feedback(baseline_open_loops(PZS001, gains=g)["pid + inverse"], 1)
+    # closed loop of C(s) K/(Ms^2+Bs+K) with unity feedback: den = M s^3 + (B+K Kd)s^2 + K(1+Kp)s + K Ki
+    assert np.allclose(np.sort_complex(ct.poles(cl)), np.sort_complex(poles), atol=1e-2)
+
+
+def test_baseline_open_loop_margins_are_positive():
+    loops = baseline_open_loops(PZS001, h0=0.05)
+    for name, L in loops.items():
+        gm, pm, sm, wpc, wgc, wms = ct.stability_margins(L)
+        assert pm > 0, name
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # matplotlib/python-control notices under Agg
+        from piezo_control.analysis import bode, step
+
+        cplt = bode(loops)
+        assert len(cplt.lines) > 0
+        steps = step({k: ct.feedback(v, 1) for k, v in loops.items()}, T=0.2)
+        assert all(abs(float(r.outputs[-1]) - 1.0) < 0.05 for r in steps.values())
