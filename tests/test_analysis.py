@@ -54,7 +54,8 @@ def test_lipschitz_constant_bounds_sampled_difference_quotients():
     A = _A()
 
     def f(x):
-        return np.array([x[1], -TABLE1["K"] / TABLE1["M"] * x[0] - TABLE1["B"] / TABLE1["M"] * x[1]])
+        k, m, b = TABLE1["K"], TABLE1["M"], TABLE1["B"]
+        return np.array([x[1], -k / m * x[0] - b / m * x[1]])
 
     L = lipschitz_constant(PZS001)
     ratios = []
@@ -162,7 +163,7 @@ def test_hold_drift_reference_term_for_a_sine():
     p = PZS001
     a, b = p.K / p.M, p.B / p.M
     d = hold_drift(p, ETSMC(), Sine(1.0, 2.0), 10.0, max_hold=1e-3)
-    # r' = xd''' + a xd' + b xd'' = (a - w^2) 2 cos + ... ; sup |r'| = |A w| sqrt((a - w^2)^2 + (b w)^2)
+    # r' = xd''' + a xd' + b xd''; for A sin(wt): sup|r'| = A w sqrt((a - w^2)^2 + (b w)^2)
     w = 2.0
     expected = w * math.hypot(a - w * w, b * w) * 1e-3
     assert d.reference == pytest.approx(expected, rel=1e-6)
@@ -205,7 +206,8 @@ def test_paper_settings_lipschitz_fails_and_Ks_gt_mu_passes(paper_step):
     assert rep["Ks_gt_mu"].passed
     assert not rep["lipschitz"].passed
     assert "9980" in rep["lipschitz"].detail and "10" in rep["lipschitz"].detail
-    assert rep["lipschitz"].values["lipschitz_constant"] == pytest.approx(lipschitz_constant(PZS001))
+    lip = rep["lipschitz"].values["lipschitz_constant"]
+    assert lip == pytest.approx(lipschitz_constant(PZS001))
     assert not rep.passed
     # the findings for the paper's step: band and (22) hold, sliding condition does not
     assert rep["band"].passed and rep["inter_event"].passed and rep["zeno"].passed
@@ -308,7 +310,7 @@ def test_pid_gains_place_the_poles():
     poles = np.roots([t["M"], t["B"] + t["K"] * g["Kd"], t["K"] * (1 + g["Kp"]), t["K"] * g["Ki"]])
     assert np.allclose(poles, -p, rtol=1e-3)
     cl = ct.feedback(baseline_open_loops(PZS001, gains=g)["pid + inverse"], 1)
-    # closed loop of C(s) K/(Ms^2+Bs+K) with unity feedback: den = M s^3 + (B+K Kd)s^2 + K(1+Kp)s + K Ki
+    # unity feedback of C(s) K/(Ms^2+Bs+K): M s^3 + (B+K Kd) s^2 + K(1+Kp) s + K Ki
     assert np.allclose(np.sort_complex(ct.poles(cl)), np.sort_complex(poles), atol=1e-2)
 
 
