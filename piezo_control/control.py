@@ -101,11 +101,12 @@ def sliding_variable(e1, e2, c1):
     return c1 * e1 + e2
 
 
-def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants):
+def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
     """The sliding-mode control law (8) (and (14) when evaluated at an event).
 
     ``u = -(1/g1) (cᵀ f(x̃) + Ks sign(s) - (K/M) h - ẍd - (K/M) xd - (B/M) ẋd)`` with
-    ``f(x̃) = [x̃2, -(K/M) x̃1 - (B/M) x̃2]`` and ``sign(0) = 0``.
+    ``f(x̃) = [x̃2, -(K/M) x̃1 - (B/M) x̃2]`` and ``sign(0) = 0``. ``switch`` replaces
+    ``sign`` (e.g. ``lambda s: min(1, max(-1, s/φ))`` for a boundary-layer SMC).
 
     Parameters
     ----------
@@ -117,6 +118,8 @@ def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants):
         Reference and its derivatives.
     k : LawConstants
         Plant and controller constants.
+    switch : callable, optional
+        Switching function of ``s``; default ``sign`` with ``sign(0) = 0``.
 
     Returns
     -------
@@ -133,7 +136,8 @@ def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants):
     """
     s = k.c1 * e1 + e2
     cf = k.c1 * e2 - k.a * e1 - k.b * e2
-    u = -(cf + k.Ks * _sign(s) - k.a * h - xd_ddot - k.a * xd - k.b * xd_dot) / k.g1
+    sw = _sign(s) if switch is None else switch(s)
+    u = -(cf + k.Ks * sw - k.a * h - xd_ddot - k.a * xd - k.b * xd_dot) / k.g1
     return u, s
 
 
