@@ -596,7 +596,8 @@ class CheckReport:
             lines = ["| check | result | detail |", "|---|---|---|"]
             for ch in self.checks:
                 detail = ch.detail.replace("|", "\\|")
-                lines.append(f"| {ch.name} | {'pass' if ch.passed else '**FAIL**'} | {detail} |")
+                name = ch.name.replace("|", "\\|")
+                lines.append(f"| {name} | {'pass' if ch.passed else '**FAIL**'} | {detail} |")
             return "\n".join(lines)
         w = max(len(ch.name) for ch in self.checks)
         head = f"{'check':<{w}}  result  detail"

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .analysis import check_etsmc, lipschitz_constant
 from .metrics import response_metrics
 from .params import ETSMC, PZS001
 from .reference import Sine, Step
@@ -137,7 +138,7 @@ def plot_sliding_and_events(runs, *, controller=ETSMC(), title=None):
     return fig
 
 
-def _report(metrics, settings, walls, extra_notes):
+def _report(metrics, settings, walls, extra_notes, checks=None):
     c = settings["controller"]
     lines = [
         "# Reproduction of Section IV (ETSMC of the PZS001)",
@@ -173,6 +174,14 @@ def _report(metrics, settings, walls, extra_notes):
         lines.append("")
     lines += ["## Notes on the differences", ""]
     lines += [f"- {n}" for n in extra_notes]
+    if checks:
+        lines += ["", "## Stability checks", "",
+                  "The conditions of Theorems 2–3 for these settings, evaluated by "
+                  "`check_etsmc` (`piezo-control check`) on the exact continuous-trigger runs "
+                  "above.", ""]
+        for name, rep in checks.items():
+            lines += [f"### {name}", "", rep.table(markdown=True), ""]
+        lines.pop()
     lines += ["", "## Run time", ""]
     lines += [f"- {k}: {v:.2f} s" for k, v in walls.items()]
     lines.append("")
@@ -190,8 +199,7 @@ def _notes(metrics, controller, params, hyp):
     """Honest, data-driven notes on every difference from the paper."""
     notes = []
     theta = controller.trigger_threshold
-    a = np.array([[0.0, 1.0], [-params.K / params.M, -params.B / params.M]])
-    lip = float(np.linalg.norm(a, 2))
+    lip = lipschitz_constant(params)
     st, sn = metrics["step"], metrics["sine"]
     notes.append(
         f"Inter-event times. With exact event detection the trigger (21) fires when "
@@ -331,7 +339,12 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
                 "params": params.as_dict()}
     (outdir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     say(f"wrote {outdir / 'metrics.json'}")
-    report = _report(metrics, settings, walls, _notes(metrics, controller, params, hyp))
+    checks = {}
+    for name, runs in runs_by_case.items():
+        say(f"[{name}] stability checks ...")
+        checks[name] = check_etsmc(response=runs["continuous"])
+    report = _report(metrics, settings, walls, _notes(metrics, controller, params, hyp),
+                     checks)
     (outdir / "report.md").write_text(report)
     say(f"wrote {outdir / 'report.md'}")
     return metrics
