@@ -83,6 +83,6 @@ def _reference_sampled(p, dt, u, x0=(0.0, 0.0, 0.0), u_prev=0.0):
 
 
 @pytest.fixture(scope="session")
-def ref():
-    """Independent references: ``ref.jump``, ``ref.zoh``, ``ref.sampled``."""
+def bw_ref():
+    """Independent references: ``bw_ref.jump``, ``bw_ref.zoh``, ``bw_ref.sampled``."""
     return SimpleNamespace(jump=_reference_jump, zoh=_reference_zoh, sampled=_reference_sampled)

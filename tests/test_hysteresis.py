@@ -1,6 +1,6 @@
 """The Bouc-Wen element: exact jump map against an integrated reference, properties, paths.
 
-The reference (``ref.jump`` in conftest) integrates ``dh/du`` with ``solve_ivp`` (DOP853,
+The reference (``bw_ref.jump`` in conftest) integrates ``dh/du`` with ``solve_ivp`` (DOP853,
 rtol 1e-12); nothing here reuses the module's closed form.
 """
 
@@ -65,10 +65,10 @@ def _assert_close(got, want, tol=1e-10):
 # Jump map against the integrated reference
 # ---------------------------------------------------------------------------
 @pytest.mark.parametrize("name", list(PARAM_SETS))
-def test_jump_scalar_and_array_match_reference(name, ref):
+def test_jump_scalar_and_array_match_reference(name, bw_ref):
     p = PARAM_SETS[name]
     h, u0, u1 = _cases(p, 50, seed=len(name))
-    want = np.array([ref.jump(a, b, c, p) for a, b, c in zip(h, u0, u1, strict=True)])
+    want = np.array([bw_ref.jump(a, b, c, p) for a, b, c in zip(h, u0, u1, strict=True)])
     scalar = [bouc_wen_jump(float(a), float(b), float(c), p)
               for a, b, c in zip(h, u0, u1, strict=True)]
     assert all(type(v) is float for v in scalar)
@@ -78,18 +78,18 @@ def test_jump_scalar_and_array_match_reference(name, ref):
     _assert_close(arr, want)
 
 
-def test_jump_cases_exercise_zero_crossings_in_both_directions(ref):
+def test_jump_cases_exercise_zero_crossings_in_both_directions(bw_ref):
     # guard for the test above: the PZS001 cases really contain crossings of h = 0
     # while loading and while unloading
     h, u0, u1 = _cases(PZS001, 50, seed=len("PZS001"))
-    want = np.array([ref.jump(a, b, c, PZS001) for a, b, c in zip(h, u0, u1, strict=True)])
+    want = np.array([bw_ref.jump(a, b, c, PZS001) for a, b, c in zip(h, u0, u1, strict=True)])
     crossed = (np.sign(want) * np.sign(h)) < 0
     assert np.sum(crossed & (u1 > u0)) >= 3
     assert np.sum(crossed & (u1 < u0)) >= 3
 
 
 @pytest.mark.parametrize("name", ["PZS001", "beta>gamma", "alpha<0", "beta=gamma"])
-def test_jump_broadcasting(name, ref):
+def test_jump_broadcasting(name, bw_ref):
     p = PARAM_SETS[name]
     s = _scale(p)
     h = np.linspace(-s, s, 4).reshape(4, 1)
@@ -97,24 +97,24 @@ def test_jump_broadcasting(name, ref):
     u1 = np.array([[-80.0, -5.0, 10.0, 12.0, 90.0]])
     got = bouc_wen_jump(h, u0, u1, p)
     assert got.shape == (4, 5)
-    want = np.array([[ref.jump(a, u0, b, p) for b in u1[0]] for a in h[:, 0]])
+    want = np.array([[bw_ref.jump(a, u0, b, p) for b in u1[0]] for a in h[:, 0]])
     _assert_close(got, want)
     # lists broadcast like arrays; 0-d arrays give a 0-d result
     got_list = bouc_wen_jump(h[:, 0].tolist(), [u0] * 4, u1[0, :4].tolist(), p)
     _assert_close(got_list, np.diag(want[:, :4]))
     got0 = bouc_wen_jump(np.float64(0.01), np.array(0.0), np.array(30.0), p)
     assert np.shape(got0) == ()
-    _assert_close(got0, ref.jump(0.01, 0.0, 30.0, p))
+    _assert_close(got0, bw_ref.jump(0.01, 0.0, 30.0, p))
 
 
 @pytest.mark.parametrize("cast", [float, np.float64, np.float32, int, np.int64])
-def test_jump_of_scalars_is_a_float(cast, ref):
+def test_jump_of_scalars_is_a_float(cast, bw_ref):
     got = bouc_wen_jump(cast(0), cast(-3), cast(40))
     assert type(got) is float
-    _assert_close(got, ref.jump(0.0, -3.0, 40.0, PZS001))
+    _assert_close(got, bw_ref.jump(0.0, -3.0, 40.0, PZS001))
 
 
-def test_jump_known_values(ref):
+def test_jump_known_values(bw_ref):
     # docstring example, and the fixed points: z0 on loading, -z0 on unloading
     z0 = PZS001.hysteresis_bound
     assert bouc_wen_jump(z0, 0.0, 500.0) == pytest.approx(z0, rel=1e-13)
@@ -122,7 +122,7 @@ def test_jump_known_values(ref):
     h1 = bouc_wen_jump(0.0, 0.0, 50.0)
     # virgin curve from 0: z0 (1 - exp(-(beta + gamma) u)) (solves dh/du = alpha P - k h)
     assert h1 == pytest.approx(z0 * -math.expm1(-(PZS001.beta + PZS001.gamma) * 50.0), rel=1e-13)
-    _assert_close(bouc_wen_jump(h1, 50.0, 0.0), ref.jump(h1, 50.0, 0.0, PZS001))
+    _assert_close(bouc_wen_jump(h1, 50.0, 0.0), bw_ref.jump(h1, 50.0, 0.0, PZS001))
 
 
 def test_jump_small_move_follows_the_rate_form():
@@ -201,7 +201,7 @@ def test_property_bounded(p, frac, us):
 @settings(max_examples=60, deadline=None)
 @given(p=bounded_params(min_beta=0.005), frac=st.floats(0.0, 1.0), u0=finite_u,
        r=st.floats(0.1, 150.0), d=st.sampled_from([1.0, -1.0]))
-def test_property_reversal_follows_the_other_branch(p, frac, u0, r, d, ref):
+def test_property_reversal_follows_the_other_branch(p, frac, u0, r, d, bw_ref):
     # Start on the side g = d h >= 0 (between 0 and the bound): the loading curve then
     # stays on that side and the return (on the other branch, whose slope differs by
     # 2 beta h) cannot meet it again, so the return ends strictly inside the loop.
@@ -211,10 +211,10 @@ def test_property_reversal_follows_the_other_branch(p, frac, u0, r, d, ref):
     h1 = bouc_wen_jump(h0, u0, u1, p)
     h2 = bouc_wen_jump(h1, u1, u0, p)
     assert d * (h2 - h0) < 0  # not back to the start
-    assert abs(h2 - ref.jump(h1, u1, u0, p)) <= 1e-10  # the other branch, exactly
+    assert abs(h2 - bw_ref.jump(h1, u1, u0, p)) <= 1e-10  # the other branch, exactly
 
 
-def test_reversal_without_beta_is_reversible(ref):
+def test_reversal_without_beta_is_reversible(bw_ref):
     # control case: with beta = 0 both branches coincide (dh/du = alpha P - gamma |h|)
     p = PZS001.replace(beta=0.0)
     h1 = bouc_wen_jump(0.02, 0.0, 40.0, p)
@@ -270,14 +270,14 @@ def test_property_path_is_sequential_jumps(case, data):
 # ---------------------------------------------------------------------------
 # Paths and loops
 # ---------------------------------------------------------------------------
-def test_path_matches_reference_on_a_random_path(ref):
+def test_path_matches_reference_on_a_random_path(bw_ref):
     rng = np.random.default_rng(7)
     u = np.concatenate([[0.0], np.cumsum(rng.normal(0.0, 15.0, 40))])
     u[10:13] = u[10]  # a flat stretch
     h = 0.03
     want = [h]
     for a, b in zip(u[:-1], u[1:], strict=True):
-        h = ref.jump(h, a, b, PZS001)
+        h = bw_ref.jump(h, a, b, PZS001)
         want.append(h)
     _assert_close(bouc_wen_path(u, h0=0.03), want)
 
@@ -298,7 +298,7 @@ def test_path_single_sample_and_return_type():
     assert isinstance(out, np.ndarray) and out.tolist() == [0.01]
 
 
-def test_hysteresis_loop_against_reference(ref):
+def test_hysteresis_loop_against_reference(bw_ref):
     amp, cycles = 40.0, 3
     u, h, y = hysteresis_loop(amp, cycles=cycles, points_per_cycle=200)
     assert u.shape == h.shape == y.shape == (201,)
@@ -308,11 +308,11 @@ def test_hysteresis_loop_against_reference(ref):
     # reference: half-cycles as monotone moves from h = 0 at u = 0
     hr = 0.0
     for _ in range(cycles - 1):
-        hr = ref.jump(ref.jump(hr, 0.0, 2 * amp, PZS001), 2 * amp, 0.0, PZS001)
+        hr = bw_ref.jump(bw_ref.jump(hr, 0.0, 2 * amp, PZS001), 2 * amp, 0.0, PZS001)
     _assert_close(h[0], hr)
-    peak = ref.jump(hr, 0.0, 2 * amp, PZS001)
+    peak = bw_ref.jump(hr, 0.0, 2 * amp, PZS001)
     _assert_close(h[100], peak)
-    _assert_close(h[-1], ref.jump(peak, 2 * amp, 0.0, PZS001))
+    _assert_close(h[-1], bw_ref.jump(peak, 2 * amp, 0.0, PZS001))
     # steady: the last cycle is closed to within the (fast) transient decay
     assert abs(h[-1] - h[0]) < 1e-9
     # an offset loop is the same loop shifted in u (h depends on moves only)

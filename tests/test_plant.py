@@ -1,6 +1,6 @@
 """The plant blocks against independent references.
 
-References: ``scipy.linalg.expm`` ZOH matrices and an integrated jump map (conftest ``ref``),
+References: ``scipy.linalg.expm`` ZOH matrices and an integrated jump map (conftest ``bw_ref``),
 tight ``solve_ivp`` integrations, closed forms typed in from (1)-(2).
 """
 
@@ -100,14 +100,14 @@ def test_mechanics_long_holds_do_not_overflow():
 @pytest.mark.parametrize("p, dt", [(PZS001, 1e-3), (PZS001, 5e-3), (OTHER, 2e-3),
                                    (OVERDAMPED, 0.1)],
                          ids=["PZS001-1ms", "PZS001-5ms", "other", "overdamped-long"])
-def test_sampled_plant_against_exact_reference(p, dt, ref):
+def test_sampled_plant_against_exact_reference(p, dt, bw_ref):
     rng = np.random.default_rng(11)
     n = 60
     u = rng.uniform(-20.0, 100.0, n)
     u[5:8] = u[4]  # some held samples
     t = np.arange(n) * dt
     resp = ct.input_output_response(sampled_piezo_plant(p, dt=dt), t, u)
-    want = ref.sampled(p, dt, u)
+    want = bw_ref.sampled(p, dt, u)
     assert resp.outputs.shape == (3, n)
     np.testing.assert_allclose(resp.outputs[0], want[0], rtol=0, atol=1e-9)  # y, µm
     np.testing.assert_allclose(resp.outputs[2], want[2], rtol=0, atol=1e-10)  # h, µm
@@ -119,13 +119,13 @@ def test_sampled_plant_against_exact_reference(p, dt, ref):
     np.testing.assert_array_equal(resp.states[3], np.concatenate([[0.0], u[:-1]]))
 
 
-def test_sampled_plant_nonzero_initial_state(ref):
+def test_sampled_plant_nonzero_initial_state(bw_ref):
     dt = 1e-3
     u = np.array([10.0, 30.0, 30.0, 5.0, -10.0, 40.0, 60.0, 0.0])
     x0 = [0.2, -5.0, -0.03, 25.0]  # u(0^-) = 25 V
     resp = ct.input_output_response(sampled_piezo_plant(dt=dt), np.arange(8) * dt, u,
                                     initial_state=x0)
-    want = ref.sampled(PZS001, dt, u, x0=x0[:3], u_prev=x0[3])
+    want = bw_ref.sampled(PZS001, dt, u, x0=x0[:3], u_prev=x0[3])
     np.testing.assert_allclose(resp.outputs[[0, 2]], want[[0, 2]], rtol=0, atol=1e-9)
 
 
@@ -141,12 +141,12 @@ def test_sampled_plant_is_strictly_causal():
     assert np.all(np.abs(moved[0, 10:] - base[0, 10:]) > 0)
 
 
-def test_sampled_plant_step_settles_on_the_static_curve(ref):
+def test_sampled_plant_step_settles_on_the_static_curve(bw_ref):
     # a held step: y -> P u - h, with h from the jump 0 -> u (virgin curve)
     dt = 1e-3
     t = np.arange(4000) * dt
     resp = ct.input_output_response(sampled_piezo_plant(dt=dt), t, np.full(t.size, 60.0))
-    h = ref.jump(0.0, 0.0, 60.0, PZS001)
+    h = bw_ref.jump(0.0, 0.0, 60.0, PZS001)
     assert resp.outputs[2, -1] == pytest.approx(h, abs=1e-12)
     assert resp.outputs[0, -1] == pytest.approx(PZS001.P * 60.0 - h, abs=1e-9)
 
@@ -300,14 +300,14 @@ def test_linearize_at_rest_picks_the_loading_branch():
 @pytest.mark.parametrize("p", [PZS001, OTHER], ids=["PZS001", "other"])
 @pytest.mark.parametrize("h0", [0.0, 0.06, -0.06, 0.02])
 @pytest.mark.parametrize("branch", [1, -1])
-def test_small_signal_dc_gain(p, h0, branch, ref):
+def test_small_signal_dc_gain(p, h0, branch, bw_ref):
     G = small_signal_tf(p, h0=h0, branch=branch)
     kh = p.alpha * p.P - p.beta * branch * h0 - p.gamma * abs(h0)
     dc = float(ct.dcgain(G))
     assert dc == pytest.approx(p.P - kh, rel=1e-12)
     # the DC gain is the slope dy/du = P - dh/du of the static curve on that branch
     du = branch * 1e-5
-    slope = (ref.jump(h0, 5.0, 5.0 + du, p) - h0) / du
+    slope = (bw_ref.jump(h0, 5.0, 5.0 + du, p) - h0) / du
     assert dc == pytest.approx(p.P - slope, rel=1e-5)
     # poles are the mechanical ones; usable with the python-control analysis functions
     np.testing.assert_allclose(np.sort_complex(G.poles()), np.sort_complex(np.roots([p.M, p.B,
@@ -326,7 +326,7 @@ def test_small_signal_dc_gain_pzs001_virgin():
 # ---------------------------------------------------------------------------
 # Blocks in ct.interconnect (by signal name) and in input_output_response
 # ---------------------------------------------------------------------------
-def test_sampled_plant_in_a_discrete_loop(ref):
+def test_sampled_plant_in_a_discrete_loop(bw_ref):
     dt, kp, n = 1e-3, 40.0, 80
     plant = sampled_piezo_plant(dt=dt, name="stage")
     ctrl = ct.ss([], [], [], [[kp, -kp]], inputs=["r", "y"], outputs=["u"], dt=dt, name="ctrl")
@@ -337,14 +337,14 @@ def test_sampled_plant_in_a_discrete_loop(ref):
     r = np.where(t < 0.04, 1.0, 0.4)
     resp = ct.input_output_response(loop, t, r)
     # own loop: u_k = kp (r_k - y_k), then exact ZOH propagation and the reference jump
-    Ad, Bd = ref.zoh(PZS001, dt)
+    Ad, Bd = bw_ref.zoh(PZS001, dt)
     z, h, u_prev = np.zeros(2), 0.0, 0.0
     for k in range(n):
         uk = kp * (r[k] - z[0])
         assert resp.outputs[0, k] == pytest.approx(z[0], abs=1e-9)
         assert resp.outputs[1, k] == pytest.approx(h, abs=1e-10)
         assert resp.outputs[2, k] == pytest.approx(uk, abs=1e-7)
-        h = ref.jump(h, u_prev, uk, PZS001)
+        h = bw_ref.jump(h, u_prev, uk, PZS001)
         z = Ad @ z + Bd * (PZS001.P * uk - h)
         u_prev = uk
 
