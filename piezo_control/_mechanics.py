@@ -38,7 +38,7 @@ class Mechanics:
         The plant parameters (only ``M``, ``B``, ``K`` are used).
     """
 
-    __slots__ = ("a", "b", "s", "q", "kind")
+    __slots__ = ("a", "b", "s", "q", "kind", "flow_scalar")
 
     def __init__(self, params):
         self.a = params.K / params.M
@@ -54,6 +54,35 @@ class Mechanics:
         else:
             self.kind = "critical"
             self.q = 0.0
+        self.flow_scalar = self._make_flow_scalar()
+
+    def _make_flow_scalar(self):
+        """A float-only :meth:`flow` (the event-driven engine's hot path).
+
+        The same formula as :meth:`flow`, with the under-damped case (the PZS001's) written
+        out so that one call costs one ``exp``, one ``cos`` and one ``sin``.
+        """
+        if self.kind != "under":
+            return self._flow_generic_scalar
+        s, a, q = self.s, self.a, self.q
+        exp, cos, sin = math.exp, math.cos, math.sin
+        inv_q = 1.0 / q
+
+        def flow_under(y0, v0, w, t):
+            e = exp(s * t)
+            qt = q * t
+            c = cos(qt)
+            sn = sin(qt) * inv_q
+            d = y0 - w
+            return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
+
+        return flow_under
+
+    def _flow_generic_scalar(self, y0, v0, w, t):
+        e, c, sn = self._ecs(t, math)
+        s, a = self.s, self.a
+        d = y0 - w
+        return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
 
     # ------------------------------------------------------------------
     def _ecs(self, t, xp):

@@ -213,7 +213,8 @@ def _run_continuous(ref, T, mech, k, y, v, h, u_prev, *, max_events, time_tol, z
     theta = k.threshold
     P, ap, beta, gamma = k.P, k.ap, k.beta, k.gamma
     rev = ref.evaluate
-    flow = mech.flow
+    flow = mech.flow_scalar
+    isfinite = math.isfinite
     bps = [bp for bp in sorted(ref.breakpoints) if 0.0 < bp < T]
     ibp = 0
     probe = 10.0 * time_tol
@@ -228,7 +229,7 @@ def _run_continuous(ref, T, mech, k, y, v, h, u_prev, *, max_events, time_tol, z
         hp = _jump_scalar(h, u - u_prev, ap, beta, gamma)
         rec.t.append(t); rec.y.append(y); rec.v.append(v); rec.h.append(h); rec.hp.append(hp)
         rec.u.append(u); rec.s.append(s); rec.e1.append(e1); rec.e2.append(e2)
-        if not _finite(u, hp, y, v):
+        if not (isfinite(u) and isfinite(hp) and isfinite(y) and isfinite(v)):
             status = _STATUS_NONFINITE
             message = f"non-finite state at t = {t:.9g} s (u = {u!r}, h = {hp!r}, y = {y!r})"
             break
@@ -244,24 +245,30 @@ def _run_continuous(ref, T, mech, k, y, v, h, u_prev, *, max_events, time_tol, z
         # ---- find the next event by safe stepping on phi(tau) ----
         tau = 0.0
         yk, vk = y, v
+        r0, r1, r2 = xd, xd1, xd2
         event_tau = None
         while True:
-            tk = t + tau
-            r0, r1, r2, _ = rev(tk)
             acc = -a * (yk - w) - b * vk
             jerk = -a * vk - b * acc
-            d1, d2 = vk - r1, acc - r2
-            gnorm = math.hypot(d1, d2)
-            phi = math.hypot(e1 - (yk - r0), e2 - (vk - r1))
+            d1, d2 = vk - r1, acc - r2           # x̃'(τ)
+            g1e, g2e = e1 - (yk - r0), e2 - (vk - r1)   # event error e(τ)
+            phi = math.hypot(g1e, g2e)
             gap = theta - phi
             if gap <= 0.0:
                 event_tau = tau
                 break
+            gnorm = math.hypot(d1, d2)
             d2b = ef * math.sqrt(a * acc * acc + jerk * jerk) + ref_d2
             den = gnorm + math.sqrt(gnorm * gnorm + 2.0 * d2b * gap)
             dtau = 2.0 * gap / den if den > 0.0 else math.inf
             if dtau <= time_tol:
-                # converged from below; confirm the crossing with a probe
+                # Converged from below. If φ is rising fast enough (φ' = -(e·x̃')/φ), the
+                # crossing is within gap/φ' <= probe of τ: take the Newton estimate.
+                # Otherwise confirm with a probe point.
+                dphi = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
+                if dphi > 0.0 and gap <= dphi * probe:
+                    event_tau = tau + gap / dphi
+                    break
                 yp, vp = flow(y, v, w, tau + probe)
                 q0, q1, _, _ = rev(t + tau + probe)
                 if math.hypot(e1 - (yp - q0), e2 - (vp - q1)) >= theta:
@@ -277,7 +284,7 @@ def _run_continuous(ref, T, mech, k, y, v, h, u_prev, *, max_events, time_tol, z
                     tau = tnew
                     break
                 # a breakpoint of the reference: check the trigger with its right limit
-                r0, r1, _, _ = rev(t_stop)
+                r0, r1, r2, _ = rev(t_stop)
                 if math.hypot(e1 - (yk - r0), e2 - (vk - r1)) >= theta:
                     event_tau = tnew
                     break
@@ -287,6 +294,7 @@ def _run_continuous(ref, T, mech, k, y, v, h, u_prev, *, max_events, time_tol, z
                 continue
             tau = tnew
             yk, vk = flow(y, v, w, tau)
+            r0, r1, r2, _ = rev(t + tau)
         if event_tau is None:
             break
         y, v = flow(y, v, w, event_tau)
