@@ -297,8 +297,8 @@ def hysteresis_loop(amplitude, *, offset=None, cycles=2, points_per_cycle=400, h
                     params: BoucWenParams = PZS001):
     """The steady ``u``–``h`` and ``u``–``y_static`` loop for a periodic input.
 
-    The input is ``u = offset + amplitude·(1 - cos θ)/…``: a cosine sweep from ``offset -
-    amplitude`` to ``offset + amplitude`` and back, repeated ``cycles`` times. Because the
+    The input is ``u = offset - amplitude·cos θ``, θ from 0 to ``2π·cycles``: a cosine sweep
+    from ``offset - amplitude`` to ``offset + amplitude`` and back, repeated ``cycles`` times. Because the
     element is rate-independent, the loop is the same for every frequency.
 
     Parameters

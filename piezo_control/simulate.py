@@ -72,6 +72,8 @@ class EventResponse(ct.TimeResponseData):
         Event instants ``t_i`` (the first is 0).
     u_events, s_events, h_events : ndarray
         Voltage applied at each event, ``s(t_i)``, and ``h(t_i⁻)`` used by the law.
+    y_events, ydot_events : ndarray
+        Plant position and velocity at each event.
     e_events : ndarray, shape (2, n_events)
         ``x̃(t_i)``.
     success : bool
@@ -101,6 +103,8 @@ class EventResponse(ct.TimeResponseData):
         self.u_events = events["u"]
         self.s_events = events["s"]
         self.h_events = events["h"]
+        self.y_events = events["y"]
+        self.ydot_events = events["v"]
         self.e_events = np.vstack([events["e1"], events["e2"]])
         self.status = status
         self.trigger = trigger
@@ -480,8 +484,7 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
         beyond = grid > t_end
         outputs[:, beyond] = np.nan
         states[:, beyond] = np.nan
-    events = {"t": ev["t"], "u": ev["u"], "s": ev["s"], "h": ev["h"], "e1": ev["e1"],
-              "e2": ev["e2"]}
+    events = {k: ev[k] for k in ("t", "u", "s", "h", "e1", "e2", "y", "v")}
     return EventResponse(grid, outputs, states, inputs, events=events, trigger=trigger, dt=dt,
                          status=status, message=message, t_final=t_end, reference=reference,
                          plant_params=p, controller=c, wall_time=wall)

@@ -125,6 +125,7 @@ def test_no_crossing_is_missed_between_events():
         xd, xd1, _, _ = ref.derivatives(np.array([t0]))
         e1i, e2i = y - xd[0], v - xd1[0]
         np.testing.assert_allclose([e1i, e2i], r.e_events[:, i], atol=1e-10)
+        np.testing.assert_allclose([y, v], [r.y_events[i], r.ydot_events[i]], atol=1e-10)
         tau = np.linspace(0.0, t1 - t0, 400)
         yy, vv = _flow_expm(p, y, v, w, tau)
         r0, r1, _, _ = ref.derivatives(t0 + tau)
