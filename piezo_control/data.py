@@ -113,8 +113,8 @@ def validate_record(t, u, y, *, min_samples=MIN_SAMPLES, source="record"):
     bad = np.flatnonzero(np.diff(tt) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
-        raise ValueError(f"{source}: column 't' must be strictly increasing, got {float(tt[i])!r} at "
-                         f"index {i} after {float(tt[i - 1])!r}")
+        raise ValueError(f"{source}: column 't' must be strictly increasing, got "
+                         f"{float(tt[i])!r} at index {i} after {float(tt[i - 1])!r}")
     return Record(cols["t"], cols["u"], cols["y"])
 
 

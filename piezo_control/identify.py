@@ -64,6 +64,8 @@ PARAM_NAMES = MODEL_NAMES + ("offset", "h0")
 _INDEX = {n: i for i, n in enumerate(PARAM_NAMES)}
 #: Parameters searched on a logarithmic scale when their bounds are positive.
 _LOG_NAMES = ("M", "B", "K", "P")
+#: Parameters searched on an asinh scale (sign-changing, magnitude unknown over decades).
+_ASINH_NAMES = ("beta", "gamma")
 #: Default relative tolerance on the sampling period.
 DT_RTOL = 1e-3
 _MIN_SAMPLES = 10
@@ -98,16 +100,16 @@ def _as_record(t, u, y=None, *, dt_rtol=DT_RTOL, min_samples=_MIN_SAMPLES):
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         i = bad[0] + 1
-        raise ValueError(f"`t` must be strictly increasing, got t[{i}]={t[i]!r} after "
-                         f"t[{i - 1}]={t[i - 1]!r}")
+        raise ValueError(f"`t` must be strictly increasing, got t[{i}]={float(t[i])!r} after "
+                         f"t[{i - 1}]={float(t[i - 1])!r}")
     dt = (t[-1] - t[0]) / (n - 1)
     dev = np.abs(steps - dt)
     worst = int(np.argmax(dev))
     if dev[worst] > dt_rtol * dt:
         raise ValueError(
             f"`t` must be uniformly sampled (relative tolerance {dt_rtol:g}); step "
-            f"t[{worst + 1}] - t[{worst}] = {steps[worst]!r} differs from the mean {dt!r}; "
-            "resample the record onto a uniform grid"
+            f"t[{worst + 1}] - t[{worst}] = {float(steps[worst])!r} differs from the mean "
+            f"{float(dt)!r}; resample the record onto a uniform grid"
         )
     return arrays["t"], arrays["u"], arrays.get("y"), float(dt)
 
@@ -334,7 +336,7 @@ def default_bounds(t, u, y, *, K=PZS001.K):
     * ``alpha`` in ``[0, 1.5]``; ``beta`` in ``[0, 100/U]`` and ``gamma`` in
       ``[-100/U, 100/U]`` (the loop saturates after an input travel of about
       ``1/(beta + gamma)``; ``beta >= 0`` keeps the hysteresis bounded);
-    * ``h0`` in ``[-Y/2, Y/2]`` and ``offset`` in ``[min(y) - Y, max(y) + Y]``.
+    * ``h0`` in ``[-Y, Y]`` and ``offset`` in ``[min(y) - Y, max(y) + Y]``.
 
     Examples
     --------
@@ -372,7 +374,7 @@ def default_bounds(t, u, y, *, K=PZS001.K):
         "beta": (0.0, 100.0 / U),
         "gamma": (-100.0 / U, 100.0 / U),
         "offset": (float(y.min()) - Y, float(y.max()) + Y),
-        "h0": (-Y / 2.0, Y / 2.0),
+        "h0": (-Y, Y),
     }
 
 
@@ -406,9 +408,12 @@ def _check_bounds(bounds, defaults):
 class _Space:
     """Map between the free parameters (physical units) and the unit box ``[0, 1]^d``.
 
-    ``M, B, K, P`` are searched on a log scale when their lower bound is positive, the
-    others linearly.
+    ``M, B, K, P`` are searched on a log scale when their lower bound is positive;
+    ``beta`` and ``gamma`` (whose magnitudes are unknown over decades and which may change
+    sign) on an ``asinh`` scale resolving ``1e-4`` of the largest bound; the others linearly.
     """
+
+    _LIN, _LOG, _ASINH = 0, 1, 2
 
     def __init__(self, free, values, bounds):
         self.free = tuple(free)
@@ -416,10 +421,19 @@ class _Space:
         self.idx = np.array([_INDEX[n] for n in self.free], dtype=int)
         lo = np.array([bounds[n][0] for n in self.free], dtype=float)
         hi = np.array([bounds[n][1] for n in self.free], dtype=float)
-        self.log = np.array([n in _LOG_NAMES and bounds[n][0] > 0 for n in self.free])
+        self.kind = np.array([self._LOG if n in _LOG_NAMES and bounds[n][0] > 0 else
+                              self._ASINH if n in _ASINH_NAMES else self._LIN
+                              for n in self.free], dtype=int)
+        self.x0 = np.where(self.kind == self._ASINH, 1e-4 * np.maximum(abs(lo), abs(hi)), 1.0)
         self.lo, self.hi = lo, hi
-        self.a = np.where(self.log, np.log(np.where(self.log, lo, 1.0)), lo)
-        self.b = np.where(self.log, np.log(np.where(self.log, hi, 1.0)), hi)
+        self.a, self.b = self._forward(lo), self._forward(hi)
+
+    def _forward(self, x):
+        x = np.asarray(x, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.select([self.kind == self._LOG, self.kind == self._ASINH],
+                             [np.log(np.where(self.kind == self._LOG, x, 1.0)),
+                              np.arcsinh(x / self.x0)], x)
 
     @property
     def dim(self):
@@ -428,16 +442,19 @@ class _Space:
     def to_physical(self, z):
         z = np.atleast_2d(z)
         s = self.a + z * (self.b - self.a)
-        return np.where(self.log, np.exp(s), s)
+        with np.errstate(over="ignore"):
+            return np.select([self.kind == self._LOG, self.kind == self._ASINH],
+                             [np.exp(s), self.x0 * np.sinh(s)], s)
 
     def to_unit(self, x):
-        x = np.asarray(x, dtype=float)
-        s = np.where(self.log, np.log(np.where(self.log, x, 1.0)), x)
-        return (s - self.a) / (self.b - self.a)
+        return (self._forward(x) - self.a) / (self.b - self.a)
 
     def dphys_dunit(self, x):
         """``d theta / d z`` at physical point ``x`` (the free parameters)."""
-        return np.where(self.log, x, 1.0) * (self.b - self.a)
+        x = np.asarray(x, dtype=float)
+        d = np.select([self.kind == self._LOG, self.kind == self._ASINH],
+                      [x, np.sqrt(self.x0**2 + x**2)], 1.0)
+        return d * (self.b - self.a)
 
     def theta(self, z):
         """Full parameter rows (PARAM_NAMES order) for unit-box rows ``z``."""
@@ -540,6 +557,8 @@ def _ade_jaya(problem, rng, *, popsize, max_evals, tol, x0=None, maxiter=None):
     message = "maximum number of evaluations reached"
     converged = False
     maxiter = math.inf if maxiter is None else maxiter
+    best_hist = []
+    stall = 30  # generations without relative improvement > tol before stopping
     while problem.nfev + npop <= max_evals and nit < maxiter:
         nit += 1
         order = np.argsort(f, kind="stable")
@@ -596,6 +615,11 @@ def _ade_jaya(problem, rng, *, popsize, max_evals, tol, x0=None, maxiter=None):
             converged = True
             message = "population converged"
             break
+        best_hist.append(fmin)
+        if len(best_hist) > stall and best_hist[-stall - 1] - fmin <= tol * fmin + problem.atol:
+            converged = True
+            message = f"best value improved by less than tol over the last {stall} generations"
+            break
     i = int(np.argmin(f))
     return pop[i].copy(), float(f[i]), nit, converged, message
 
@@ -604,7 +628,7 @@ def _scipy_de(problem, rng, *, popsize, max_evals, tol, x0=None):
     """scipy's differential_evolution, whole population per call (``vectorized=True``)."""
     d = problem.space.dim
     mult = max(1, int(math.ceil(popsize / d)))
-    maxiter = max(1, max_evals // (mult * d) - 1)
+    maxiter = max(1, (max_evals - problem.nfev) // (mult * d) - 1)
 
     def func(zt):  # zt has shape (d, S)
         return problem.mse(np.asarray(zt).T)
@@ -982,8 +1006,8 @@ def _resolve_fixed(fixed, values, bounds, offset, h0):
 
 
 def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=None, seed=None,
-             max_evals=30000, offset=True, h0=True, popsize=None, tol=1e-3, polish=True,
-             progress=False, dt_rtol=DT_RTOL):
+             max_evals=30000, offset=True, h0=True, popsize=None, tol=1e-2, restarts=2,
+             polish=True, progress=False, dt_rtol=DT_RTOL):
     """Identify the Bouc-Wen parameters by minimising the mean squared error (3).
 
     ``f = (1/N) sum_i (yr_i - yBW_i)^2``, where ``yBW`` is the exact sampled response
@@ -1023,6 +1047,11 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
     tol : float, optional
         The global search stops when the population's objective values agree to this
         relative tolerance.
+    restarts : int, optional
+        Independent restarts of the global method (fresh population; each run may use an
+        equal share of what is left of ``max_evals``). The best run is kept; the message
+        lists every run's best value, so runs ending in different basins are visible.
+        Default 2 (three runs).
     polish : bool, optional
         Refine the global result with ``least_squares`` (default True).
     progress : bool, optional
@@ -1054,8 +1083,8 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
 
     *aDE-Jaya.* The exact update rules of ref. [10] are not available; this is a documented
     interpretation on the unit box (every parameter mapped to ``[0, 1]``, logarithmically for
-    ``M, B, K, P``): each generation, every individual makes either a JADE move
-    (DE/current-to-pbest/1/bin with an archive, ``F ~ Cauchy(mu_F, 0.1)``,
+    ``M, B, K, P``, by ``asinh`` for ``beta, gamma``): each generation, every individual makes
+    either a JADE move (DE/current-to-pbest/1/bin with an archive, ``F ~ Cauchy(mu_F, 0.1)``,
     ``CR ~ N(mu_CR, 0.1)``, ``mu`` updated from successful moves by the Lehmer and the
     arithmetic mean) or a Jaya move ``X' = X + r1 (X_best - |X|) - r2 (X_worst - |X|)``
     (Rao 2016; ``|X| = X`` in the unit box). The probability of a Jaya move adapts to the
@@ -1104,6 +1133,8 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
     if isinstance(max_evals, bool) or not isinstance(max_evals, numbers.Integral) \
             or max_evals < 1:
         raise ValueError(f"`max_evals` must be a positive integer, got {max_evals!r}")
+    if isinstance(restarts, bool) or not isinstance(restarts, numbers.Integral) or restarts < 0:
+        raise ValueError(f"`restarts` must be a non-negative integer, got {restarts!r}")
     tol = _check_finite_real("tol", tol)
     if tol <= 0:
         raise ValueError(f"`tol` must be > 0, got {tol!r}")
@@ -1133,12 +1164,24 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
         x0 = None
         if given & set(g_free):
             x0 = np.clip(g_space.to_unit(np.array([values[n] for n in g_free])), 0.0, 1.0)
-        if method == "ade-jaya":
-            zg, fg, nit, converged, message = _ade_jaya(prob, rng, popsize=int(popsize),
-                                                        max_evals=max_evals, tol=tol, x0=x0)
-        else:
-            zg, fg, nit, converged, message = _scipy_de(prob, rng, popsize=int(popsize),
-                                                        max_evals=max_evals, tol=tol, x0=x0)
+        runner = _ade_jaya if method == "ade-jaya" else _scipy_de
+
+        def share(k):  # budget of run k: an equal share of what is left
+            return prob.nfev + (max_evals - prob.nfev) // (restarts + 1 - k)
+
+        zg, fg, nit, converged, message = runner(prob, rng, popsize=int(popsize),
+                                                 max_evals=share(0), tol=tol, x0=x0)
+        runs = [fg]
+        # independent restarts (fresh population) while the budget allows; keep the best
+        while len(runs) <= restarts and prob.nfev + 2 * popsize <= max_evals:
+            zr, fr, nr, cr, mr = runner(prob, rng, popsize=int(popsize),
+                                        max_evals=share(len(runs)), tol=tol)
+            runs.append(fr)
+            nit += nr
+            if fr < fg:
+                zg, fg, converged, message = zr, fr, cr, mr
+        message = f"{message} (best of {len(runs)} run(s): " + \
+            ", ".join(f"{v:.4g}" for v in runs) + ")"
         nfev = prob.nfev
         history = list(prob.history)
         best_phys = g_space.to_physical(zg)[0]

@@ -142,7 +142,7 @@ def test_local_recovery_noise_free(clean):
 
 @pytest.mark.parametrize("method", ["ade-jaya", "de"])
 def test_global_recovery_noise_free(clean, method):
-    res = identify(clean.t, clean.u, clean.y, method=method, seed=2)
+    res = identify(clean.t, clean.u, clean.y, method=method, seed=2, restarts=0)
     assert res.success, res.message
     assert max(rel_err(res).values()) <= 0.005, rel_err(res)
     assert abs(res.offset) < 1e-6 and abs(res.h0) < 1e-6
@@ -154,7 +154,8 @@ def test_global_recovery_noise_free(clean, method):
 
 @pytest.fixture(scope="module")
 def noisy_fits(noisy):
-    return {m: identify(noisy.t, noisy.u, noisy.y, method=m, seed=5) for m in ("ade-jaya", "de")}
+    return {m: identify(noisy.t, noisy.u, noisy.y, method=m, seed=5, restarts=1)
+            for m in ("ade-jaya", "de")}
 
 
 def test_noisy_mse_near_noise_variance(noisy, noisy_fits):
@@ -187,7 +188,7 @@ def test_standard_errors_cover_the_truth(noisy_fits):
 
 
 def test_determinism_for_a_seed(clean):
-    kw = dict(seed=7, max_evals=400, polish=False)
+    kw = dict(seed=7, max_evals=400, polish=False, restarts=0)
     for method in ("ade-jaya", "de"):
         a = identify(clean.t, clean.u, clean.y, method=method, **kw)
         b = identify(clean.t, clean.u, clean.y, method=method, **kw)
@@ -202,6 +203,16 @@ def test_budget_exhaustion_is_not_success(clean):
     res = identify(clean.t, clean.u, clean.y, seed=1, max_evals=100, polish=False)
     assert not res.success
     assert "maximum number of evaluations" in res.message
+
+
+def test_restarts_keep_the_best_run(clean):
+    one = identify(clean.t, clean.u, clean.y, seed=3, max_evals=900, polish=False, restarts=0)
+    three = identify(clean.t, clean.u, clean.y, seed=3, max_evals=2700, polish=False,  # 3 x 900
+                     restarts=2)
+    assert "best of 1 run(s)" in one.message and "best of 3 run(s)" in three.message
+    runs = [float(v) for v in three.message.split("run(s): ")[1].rstrip(")").split(", ")]
+    assert runs[0] == pytest.approx(one.mse, rel=1e-3)  # the first run is the same run
+    assert three.mse == pytest.approx(min(runs), rel=1e-3) and three.mse <= one.mse
 
 
 def test_progress_goes_to_stderr(clean, capsys):
@@ -243,6 +254,7 @@ def test_result_serialises_and_reports(clean):
         (dict(initial={"foo": 1.0}), "unknown parameter 'foo' in `initial`"),
         (dict(max_evals=0), "`max_evals` must be a positive integer"),
         (dict(tol=-1.0), "`tol` must be > 0"),
+        (dict(restarts=-1), "`restarts` must be a non-negative integer"),
         (dict(offset=False, fixed={"offset": 1.0}), "given both"),
     ],
 )
@@ -309,7 +321,8 @@ def test_excitations_and_synthetic_data():
 def test_real_data_fit_and_uncertainty():
     rec = read_smarthysteresis(REAL).window(3.5, None)
     train = rec.window(None, 7.0)
-    res = identify(train.t, train.u, train.y, seed=0)
+    # the 1 Hz record is oversampled at 5 kHz: fit every 4th sample, validate at full rate
+    res = identify(train.t[::4], train.u[::4], train.y[::4], seed=0, restarts=0)
     model = res.simulate(rec.t, rec.u)
     val = rec.t >= 7.0
     val_rmse = float(np.sqrt(np.mean((model[val] - rec.y[val]) ** 2)))
