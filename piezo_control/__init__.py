@@ -5,8 +5,43 @@ Built on python-control. The plant is the Bouc-Wen model (1)–(2) of the ETSMC 
 event-triggered version (14) with the triggering rule (21).
 """
 
+from .describing import (
+    BoucWenNonlinearity,
+    RelayNonlinearity,
+    chattering_prediction,
+    simulate_chattering,
+    smc_switching_tf,
+)
 from .hysteresis import bouc_wen_jump, bouc_wen_path, bouc_wen_rate, hysteresis_loop
 from .params import ETSMC, PZS001, BoucWenParams, DesignWarning
+from .analysis import (
+    Check,
+    CheckReport,
+    baseline_open_loops,
+    branch_margins,
+    branch_plants,
+    check_etsmc,
+    hold_drift,
+    inter_event_lower_bound,
+    lipschitz_constant,
+    observed_hold_drift,
+    pid_gains,
+    sliding_dynamics,
+    sliding_settling_time,
+    ultimate_band,
+)
+from .baselines import (
+    BoundaryLayerSMC,
+    Comparison,
+    PeriodicSMC,
+    PIDInverse,
+    baseline_loop,
+    boundary_layer_smc_controller,
+    compare,
+    invert_hysteresis,
+    periodic_smc_controller,
+    pid_inverse_controller,
+)
 from .control import (
     etsmc_controller,
     etsmc_loop,
@@ -55,4 +90,33 @@ __all__ = [
     "steady_state_error",
     "event_metrics",
     "response_metrics",
+    "lipschitz_constant",
+    "ultimate_band",
+    "inter_event_lower_bound",
+    "hold_drift",
+    "observed_hold_drift",
+    "sliding_dynamics",
+    "sliding_settling_time",
+    "check_etsmc",
+    "CheckReport",
+    "Check",
+    "branch_plants",
+    "branch_margins",
+    "pid_gains",
+    "baseline_open_loops",
+    "BoucWenNonlinearity",
+    "RelayNonlinearity",
+    "smc_switching_tf",
+    "chattering_prediction",
+    "simulate_chattering",
+    "PeriodicSMC",
+    "BoundaryLayerSMC",
+    "PIDInverse",
+    "invert_hysteresis",
+    "periodic_smc_controller",
+    "boundary_layer_smc_controller",
+    "pid_inverse_controller",
+    "baseline_loop",
+    "compare",
+    "Comparison",
 ]

@@ -241,7 +241,7 @@ def branch_slope(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
     return p.alpha * p.P - p.beta * branch * float(h0) - p.gamma * abs(float(h0))
 
 
-def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
+def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1, name=None):
     """Small-signal transfer function from ``u`` to ``y`` on one hysteresis branch.
 
     ``G(s) = K (P - k_h) / (M s² + B s + K)``, ``k_h = alpha P - beta·branch·h0 - gamma |h0|``.
@@ -254,6 +254,8 @@ def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
         Hysteresis state at the operating point.
     branch : {+1, -1}, optional
         ``+1`` for the loading branch (``u' > 0``), ``-1`` for unloading (``u' < 0``).
+    name : str, optional
+        System name; default ``"loading"`` or ``"unloading"`` (used in plot legends).
 
     Returns
     -------
@@ -290,4 +292,7 @@ def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
     """
     p = _as_params(params)
     kh = branch_slope(p, h0=h0, branch=branch)
-    return ct.tf([p.K * (p.P - kh)], [p.M, p.B, p.K], inputs="u", outputs="y")
+    _check_name(name)
+    if name is None:
+        name = "loading" if branch == 1 else "unloading"
+    return ct.tf([p.K * (p.P - kh)], [p.M, p.B, p.K], inputs="u", outputs="y", name=name)
