@@ -67,6 +67,8 @@ def test_mechanics_transition_is_expm(p, t):
     z = np.array([w, 0.0]) + E @ np.array([y0 - w, v0])
     y, v = m.flow(y0, v0, w, t)
     assert (y, v) == pytest.approx(tuple(z), rel=1e-10, abs=1e-12)
+    # the event-driven engine's float-only path
+    assert m.flow_scalar(y0, v0, w, t) == pytest.approx(tuple(z), rel=1e-10, abs=1e-12)
     ya, va = m.flow(y0, v0, w, np.array([t, t]))
     np.testing.assert_allclose(ya, [z[0]] * 2, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(va, [z[1]] * 2, rtol=1e-10, atol=1e-12)
