@@ -42,8 +42,10 @@ def main():
         T = args.horizon_pc
         t = np.arange(int(round(T / dt)) + 1) * dt
         loop = etsmc_loop(dt=dt)
-        t_pc, pc = best_of(lambda: ct.input_output_response(loop, t, ref.as_inputs(t)), 1)
-        t_en, en = best_of(lambda: simulate(ref, T, trigger="periodic", dt=dt), args.repeat)
+        t_pc, pc = best_of(lambda loop=loop, t=t, ref=ref:
+                           ct.input_output_response(loop, t, ref.as_inputs(t)), 1)
+        t_en, en = best_of(lambda ref=ref, T=T: simulate(ref, T, trigger="periodic", dt=dt),
+                           args.repeat)
         dy = np.max(np.abs(pc.outputs[0] - en.output("y")))
         du = np.max(np.abs(pc.outputs[3] - en.output("u")))
         print(f"  {ref!r}: {t.size} samples; python-control {t_pc:.3f} s "
@@ -53,13 +55,14 @@ def main():
 
     print("== exact continuous trigger, 15 s")
     for ref in (Sine(1.0, 1.0), Step(1.0)):
-        t_c, r = best_of(lambda: simulate(ref, 15.0), args.repeat)
+        t_c, r = best_of(lambda ref=ref: simulate(ref, 15.0), args.repeat)
         print(f"  {ref!r}: {t_c:.3f} s total ({r.wall_time:.3f} s in the event loop), "
               f"{r.n_events} events, {r.n_events / r.wall_time:,.0f} events/s, "
               f"success={r.success}")
     print("== periodic engine, 15 s at 10 kHz")
     for ref in (Sine(1.0, 1.0), Step(1.0)):
-        t_p, r = best_of(lambda: simulate(ref, 15.0, trigger="periodic", dt=dt), args.repeat)
+        t_p, r = best_of(lambda ref=ref: simulate(ref, 15.0, trigger="periodic", dt=dt),
+                         args.repeat)
         print(f"  {ref!r}: {t_p:.3f} s, {r.n_events} events of 150001 samples, "
               f"{150001 / r.wall_time:,.0f} samples/s")
 

@@ -5,15 +5,6 @@ Built on python-control. The plant is the Bouc-Wen model (1)–(2) of the ETSMC 
 event-triggered version (14) with the triggering rule (21).
 """
 
-from .describing import (
-    BoucWenNonlinearity,
-    RelayNonlinearity,
-    chattering_prediction,
-    simulate_chattering,
-    smc_switching_tf,
-)
-from .hysteresis import bouc_wen_jump, bouc_wen_path, bouc_wen_rate, hysteresis_loop
-from .params import ETSMC, PZS001, BoucWenParams, DesignWarning
 from .analysis import (
     Check,
     CheckReport,
@@ -51,7 +42,16 @@ from .control import (
     smc_loop,
     trigger_fired,
 )
+from .describing import (
+    BoucWenNonlinearity,
+    RelayNonlinearity,
+    chattering_prediction,
+    simulate_chattering,
+    smc_switching_tf,
+)
+from .hysteresis import bouc_wen_jump, bouc_wen_path, bouc_wen_rate, hysteresis_loop
 from .metrics import event_metrics, response_metrics, settling_time, steady_state_error
+from .params import ETSMC, PZS001, BoucWenParams, DesignWarning
 from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf
 from .reference import FunctionReference, Multisine, Reference, Sine, SmoothStep, Step
 from .simulate import EventResponse, simulate

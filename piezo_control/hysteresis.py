@@ -209,7 +209,7 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
             raise ValueError(f"`h`, `u0`, `u1` must be finite, got {h!r}, {u0!r}, {u1!r}")
         return _jump_scalar(h, u1 - u0, ap, p.beta, p.gamma)
     arrs = [np.asarray(v, dtype=float) for v in (h, u0, u1)]
-    for name, a in zip(("h", "u0", "u1"), arrs):
+    for name, a in zip(("h", "u0", "u1"), arrs, strict=True):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"`{name}` must be finite, got non-finite values")
     try:
@@ -286,7 +286,7 @@ def bouc_wen_path(u, h0=0.0, params: BoucWenParams = PZS001):
         return out
     starts = _monotone_runs(u)
     h = h0
-    for a, b in zip(starts[:-1], starts[1:]):
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
         seg = _jump_array(h, u[a + 1 : b + 1] - u[a], ap, p.beta, p.gamma)
         out[a + 1 : b + 1] = seg
         h = float(seg[-1])
@@ -298,8 +298,9 @@ def hysteresis_loop(amplitude, *, offset=None, cycles=2, points_per_cycle=400, h
     """The steady ``u``–``h`` and ``u``–``y_static`` loop for a periodic input.
 
     The input is ``u = offset - amplitude·cos θ``, θ from 0 to ``2π·cycles``: a cosine sweep
-    from ``offset - amplitude`` to ``offset + amplitude`` and back, repeated ``cycles`` times. Because the
-    element is rate-independent, the loop is the same for every frequency.
+    from ``offset - amplitude`` to ``offset + amplitude`` and back, repeated ``cycles``
+    times. Because the element is rate-independent, the loop is the same for every
+    frequency.
 
     Parameters
     ----------

@@ -73,7 +73,8 @@ class BoucWenParams:
 
     def __post_init__(self):
         for f in fields(self):
-            object.__setattr__(self, f.name, _check_real("BoucWenParams", f.name, getattr(self, f.name)))
+            value = _check_real("BoucWenParams", f.name, getattr(self, f.name))
+            object.__setattr__(self, f.name, value)
         for name in ("M", "K", "P"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"BoucWenParams.{name} must be > 0, got {getattr(self, name)!r}")
@@ -107,7 +108,8 @@ class BoucWenParams:
         if not self.has_bounded_hysteresis:
             raise ValueError(
                 "the hysteresis bound z0 = alpha*P/(beta+gamma) does not apply for "
-                f"beta={self.beta!r}, gamma={self.gamma!r} (need alpha >= 0, beta >= 0 and beta + gamma > 0)"
+                f"beta={self.beta!r}, gamma={self.gamma!r} "
+                "(need alpha >= 0, beta >= 0 and beta + gamma > 0)"
             )
         return self.alpha * self.P / (self.beta + self.gamma)
 

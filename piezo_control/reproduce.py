@@ -73,7 +73,7 @@ def plot_tracking(runs, *, title=None):
     first = next(iter(runs.values()))
     axs[0].plot(first.time, first.inputs[0], "k--", lw=1.5, label=r"$x_d$ (reference)")
     styles = ["-", ":", "-."]
-    for (label, r), ls in zip(runs.items(), styles):
+    for (label, r), ls in zip(runs.items(), styles, strict=False):
         axs[0].plot(r.time, r.output("y"), ls, lw=1.2, label=f"$y$, {label}")
         axs[1].plot(r.time, r.output("e"), ls, lw=1.0, label=label)
         axs[2].plot(r.t_events, r.u_events, ls, lw=0.8, drawstyle="steps-post", label=label)
@@ -83,7 +83,7 @@ def plot_tracking(runs, *, title=None):
     axs[1].axhline(0, color="0.6", lw=0.6)
     axs[1].legend(loc="lower right", fontsize=9)
     inset = axs[1].inset_axes([0.45, 0.45, 0.35, 0.45])
-    for (label, r), ls in zip(runs.items(), styles):
+    for (_, r), ls in zip(runs.items(), styles, strict=False):
         sel = r.time >= r.time[-1] - 3.0
         inset.plot(r.time[sel], r.output("e")[sel], ls, lw=0.8)
     inset.set_title("last 3 s", fontsize=8)
@@ -113,7 +113,7 @@ def plot_sliding_and_events(runs, *, controller=ETSMC(), title=None):
     band = controller.mu / controller.L
     styles = ["-", ":", "-."]
     markers = [".", "x", "+"]
-    for (label, r), ls, mk in zip(runs.items(), styles, markers):
+    for (label, r), ls, mk in zip(runs.items(), styles, markers, strict=False):
         axs[0].plot(r.time, r.output("s"), ls, lw=1.0, label=label)
         axs[1].plot(r.t_events[:-1], r.inter_event_times, mk, ms=1.5, alpha=0.6, label=label)
     axs[0].axhspan(-band, band, color="tab:green", alpha=0.15,
@@ -121,7 +121,7 @@ def plot_sliding_and_events(runs, *, controller=ETSMC(), title=None):
     axs[0].set_ylabel("sliding variable $s$")
     axs[0].legend(loc="lower right", fontsize=9)
     inset = axs[0].inset_axes([0.45, 0.4, 0.35, 0.45])
-    for (label, r), ls in zip(runs.items(), styles):
+    for (_, r), ls in zip(runs.items(), styles, strict=False):
         sel = r.time >= r.time[-1] - 3.0
         inset.plot(r.time[sel], r.output("s")[sel], ls, lw=0.6)
     inset.axhspan(-band, band, color="tab:green", alpha=0.15)
@@ -246,7 +246,8 @@ def _notes(metrics, controller, params, hyp):
         "a contradiction."
     )
     notes.append(
-        f"Steady-state error. Exact triggering gives {_fmt(st['continuous']['steady_state_error'])} "
+        "Steady-state error. Exact triggering gives "
+        f"{_fmt(st['continuous']['steady_state_error'])} "
         f"µm (step) and {_fmt(sn['continuous']['steady_state_error'])} µm (sine), within the "
         "paper's bounds 3e-3 and 5e-3. The toolbox does not tune any setting to match a figure."
     )

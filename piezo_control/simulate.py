@@ -155,7 +155,7 @@ def _initial(initial_state):
             raise ValueError("`initial_state` must be a dict with keys y, ydot, h, u or a "
                              f"sequence of 4 values [y, ydot, h, u(0-)], got {initial_state!r}")
     out = []
-    for k, v in zip(keys, vals):
+    for k, v in zip(keys, vals, strict=True):
         if isinstance(v, bool) or not isinstance(v, (numbers.Real, np.floating)):
             raise TypeError(f"`initial_state[{k!r}]` must be a real number, got {v!r}")
         if not math.isfinite(float(v)):
@@ -174,14 +174,19 @@ def _check_int(name, value, minimum):
 # event loops
 # ----------------------------------------------------------------------------
 class _Recorder:
-    __slots__ = ("t", "y", "v", "h", "hp", "u", "s", "e1", "e2")
+    """Event records, one tuple per event (one ``append`` on the hot path)."""
+
+    FIELDS = ("t", "y", "v", "h", "hp", "u", "s", "e1", "e2")
 
     def __init__(self):
-        for k in self.__slots__:
-            setattr(self, k, [])
+        self.rows = []
+
+    def __len__(self):
+        return len(self.rows)
 
     def arrays(self):
-        return {k: np.asarray(getattr(self, k), dtype=float) for k in self.__slots__}
+        data = np.array(self.rows, dtype=float).reshape(-1, len(self.FIELDS))
+        return {k: data[:, i].copy() for i, k in enumerate(self.FIELDS)}
 
 
 class _Progress:
@@ -231,13 +236,12 @@ def _run_continuous(ref, T, mech, k, y, v, h, u_prev, *, max_events, time_tol, z
         e1, e2 = y - xd, v - xd1
         u, s = smc_law(e1, e2, h, xd, xd1, xd2, k)
         hp = _jump_scalar(h, u - u_prev, ap, beta, gamma)
-        rec.t.append(t); rec.y.append(y); rec.v.append(v); rec.h.append(h); rec.hp.append(hp)
-        rec.u.append(u); rec.s.append(s); rec.e1.append(e1); rec.e2.append(e2)
+        rec.rows.append((t, y, v, h, hp, u, s, e1, e2))
         if not (isfinite(u) and isfinite(hp) and isfinite(y) and isfinite(v)):
             status = _STATUS_NONFINITE
             message = f"non-finite state at t = {t:.9g} s (u = {u!r}, h = {hp!r}, y = {y!r})"
             break
-        if len(rec.t) >= max_events:
+        if len(rec.rows) >= max_events:
             status = _STATUS_MAX_EVENTS
             message = f"max_events = {max_events} reached at t = {t:.9g} s"
             break
@@ -340,14 +344,12 @@ def _run_periodic(ref, T, mech, k, dt, y, v, h, u_prev, *, max_events, progress)
         if i == 0 or trigger_fired(e1i, e2i, e1, e2, k):
             u_new, s = smc_law(e1, e2, h, xd, xd1, xd2_a[i], k)
             hp = _jump_scalar(h, u_new - u, ap, beta, gamma)
-            rec.t.append(tl[i]); rec.y.append(y); rec.v.append(v); rec.h.append(h)
-            rec.hp.append(hp); rec.u.append(u_new); rec.s.append(s); rec.e1.append(e1)
-            rec.e2.append(e2)
+            rec.rows.append((tl[i], y, v, h, hp, u_new, s, e1, e2))
             if not _finite(u_new, hp, y, v):
                 status = _STATUS_NONFINITE
                 message = f"non-finite state at t = {tl[i]:.9g} s (u = {u_new!r}, y = {y!r})"
                 return rec, status, message, tl[i]
-            if len(rec.t) >= max_events:
+            if len(rec.rows) >= max_events:
                 return (rec, _STATUS_MAX_EVENTS,
                         f"max_events = {max_events} reached at t = {tl[i]:.9g} s", tl[i])
             e1i, e2i, u, h = e1, e2, u_new, hp

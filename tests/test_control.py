@@ -133,10 +133,10 @@ def test_continuous_smc_loop_reaching_phase():
     the loading branch ``h ≈ alpha P v``, and the law's ``(K/M) h`` term feeds ``h/P`` back into
     ``u``: ``u ≈ u_b + alpha v`` with ``u_b`` nearly constant during reaching, so ``v - u``
     decays with the time constant ``tau' = tau/(1 - alpha)``. Starting at rest on a 0.01 µm
-    step (``s(0) = -0.005``): ``s(t) = -0.005 + Ks (t - tau' (1 - exp(-t/tau')))``. Only the reaching phase is
-    simulated: once sliding, the ideal relay behind a lag switches ever faster (second-order
-    sliding) and a continuous ODE solver stalls (DESIGN fact 9) — use the event-driven
-    engine for sliding-phase studies.
+    step (``s(0) = -0.005``): ``s(t) = -0.005 + Ks (t - tau' (1 - exp(-t/tau')))``. Only the
+    reaching phase is simulated: once sliding, the ideal relay behind a lag switches ever
+    faster (second-order sliding) and a continuous ODE solver stalls (DESIGN fact 9) — use
+    the event-driven engine for sliding-phase studies.
     """
     c = ETSMC()
     tau = 1e-4

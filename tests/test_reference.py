@@ -22,7 +22,8 @@ def test_derivatives_against_central_differences(ref):
     h = 1e-5
     for k in range(3):
         num = (ref.derivatives(t + h)[k] - ref.derivatives(t - h)[k]) / (2 * h)
-        np.testing.assert_allclose(d[k + 1], num, rtol=1e-5, atol=1e-5 * (1 + np.abs(d[k + 1]).max()))
+        scale = 1 + np.abs(d[k + 1]).max()
+        np.testing.assert_allclose(d[k + 1], num, rtol=1e-5, atol=1e-5 * scale)
 
 
 @pytest.mark.parametrize("ref", REFS, ids=lambda r: type(r).__name__)
