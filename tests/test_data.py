@@ -1,5 +1,6 @@
 """Tests of piezo_control.data: CSV round trip, every validation error, SmartHysteresis."""
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -129,8 +130,12 @@ def test_smarthysteresis_real_file():
     assert np.mean(rec.y[rec.t < 3.0]) == pytest.approx(-1.6, abs=0.1)  # sensor offset
     assert abs(rec.y).max() == pytest.approx(19.73, abs=0.01)
     assert read_record(REAL).t.size == 50001  # auto-detected
-    # the copy in the repository is the shared data set, unchanged
-    assert REAL.read_bytes() == SHARED.read_bytes()
+    # the copy in the repository is the third-party file, unchanged (SHA-256 of the shared
+    # original; compared with it directly where shared/ lies beside the checkout, as in CI)
+    digest = hashlib.sha256(REAL.read_bytes()).hexdigest()
+    assert digest == "480af23e3cdae958eef05601a43e55cec79a93f6d49d05d61cfbe3e4d6281b4c"
+    if SHARED.exists():
+        assert REAL.read_bytes() == SHARED.read_bytes()
 
 
 @pytest.mark.parametrize(
