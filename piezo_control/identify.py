@@ -939,10 +939,12 @@ class IdentificationResult:
             lines.append("    singular Jacobian: not identifiable from this record: "
                          + ", ".join(u["singular"]))
         lines.append("[[Notes]]")
-        lines.append("    standard errors from s² (JᵀJ)⁻¹ at the optimum (J: Jacobian of the "
-                     "model output), inflated for residual autocorrelation; they describe the")
-        lines.append("    local curvature of objective (3) only and are optimistic where the "
-                     "model is wrong or the excitation is poor.")
+        lines.append("    standard errors: s² (JᵀJ)⁻¹ at the optimum (J = Jacobian of the model "
+                     "output),")
+        lines.append("    inflated for residual autocorrelation. They describe the local "
+                     "curvature of")
+        lines.append("    objective (3) only: optimistic where the model is wrong or the "
+                     "excitation poor.")
         return "\n".join(lines)
 
     def __repr__(self):
