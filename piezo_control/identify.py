@@ -467,7 +467,7 @@ class _Space:
 class _Problem:
     """Objective (3) over a search space, counting evaluations and keeping the history."""
 
-    def __init__(self, model, y, space, *, profile_offset, offset_bounds, max_evals, progress):
+    def __init__(self, model, y, space, *, profile_offset, offset_bounds, progress):
         self.model = model
         self.y = y
         self.n = y.size
@@ -475,7 +475,6 @@ class _Problem:
         self.profile_offset = profile_offset
         self.offset_bounds = offset_bounds
         self.nfev = 0
-        self.max_evals = max_evals
         self.history = []  # (nfev, best mse)
         self.best = math.inf
         self.best_z = None
@@ -642,7 +641,7 @@ def _scipy_de(problem, rng, *, popsize, max_evals, tol, x0=None):
     return np.clip(res.x, 0.0, 1.0), float(res.fun), int(res.nit), converged, str(res.message)
 
 
-def _fd_jacobian(func, z, f0, step=1e-5):
+def _fd_jacobian(func, z, step=1e-5):
     """Central-difference Jacobian of the batch function ``func`` at ``z`` (one batch call).
 
     Points are clipped to the unit box, so the stencil becomes one-sided at a bound.
@@ -675,7 +674,7 @@ def _least_squares(problem, z0, *, max_evals, xtol=1e-10):
         return r
 
     def jac(z):
-        return _fd_jacobian(batch_res, z, None)
+        return _fd_jacobian(batch_res, z)
 
     z0 = np.clip(z0, 0.0, 1.0)
     budget = max(10, (max_evals - problem.nfev) // (2 * z0.size + 1))
@@ -704,7 +703,7 @@ def _uncertainty(problem, z, resid):
     def batch(zz):
         return problem.outputs(zz)
 
-    jz = _fd_jacobian(batch, z, None)
+    jz = _fd_jacobian(batch, z)
     problem.nfev += 2 * p
     jac = jz / space.dphys_dunit(x)[None, :]
     dof = max(n - p, 1)
@@ -1039,7 +1038,9 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
     seed : int or numpy.random.Generator, optional
         Seed of the global methods; the same seed gives the same result.
     max_evals : int, optional
-        Budget of model evaluations (one candidate over the whole record each).
+        Budget of model evaluations (one candidate over the whole record each) of the global
+        search, or of ``least_squares``. The polish of a global result adds at most about
+        ``200`` evaluations per free parameter, the uncertainty estimate ``2 d``.
     offset, h0 : bool or float, optional
         ``True`` (default) fits the sensor offset / the initial hysteresis state; ``False``
         holds it at 0; a number holds it at that value.
@@ -1161,8 +1162,7 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
             raise ValueError(f"`popsize` must be an integer >= 5, got {popsize!r}")
         g_space = _Space(g_free, values, all_bounds)
         prob = _Problem(model, y, g_space, profile_offset=profile,
-                        offset_bounds=all_bounds["offset"], max_evals=max_evals,
-                        progress=progress)
+                        offset_bounds=all_bounds["offset"], progress=progress)
         x0 = None
         if given & set(g_free):
             x0 = np.clip(g_space.to_unit(np.array([values[n] for n in g_free])), 0.0, 1.0)
@@ -1196,7 +1196,7 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
 
     # ---- local phase ---------------------------------------------------------------
     lprob = _Problem(model, y, space, profile_offset=False, offset_bounds=all_bounds["offset"],
-                     max_evals=max_evals, progress=progress)
+                     progress=progress)
     lprob.nfev = nfev
     if method != "least_squares":
         lprob._t0 = prob._t0
