@@ -42,6 +42,7 @@ from .control import (
     smc_loop,
     trigger_fired,
 )
+from .data import Record, read_csv, read_record, read_smarthysteresis, validate_record, write_csv
 from .describing import (
     BoucWenNonlinearity,
     RelayNonlinearity,
@@ -50,6 +51,16 @@ from .describing import (
     smc_switching_tf,
 )
 from .hysteresis import bouc_wen_jump, bouc_wen_path, bouc_wen_rate, hysteresis_loop
+from .identify import (
+    IdentificationResult,
+    SyntheticData,
+    default_bounds,
+    excitation,
+    identify,
+    mse_objective,
+    simulate_output,
+    synthetic_data,
+)
 from .metrics import event_metrics, response_metrics, settling_time, steady_state_error
 from .params import ETSMC, PZS001, BoucWenParams, DesignWarning
 from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf
@@ -119,4 +130,18 @@ __all__ = [
     "baseline_loop",
     "compare",
     "Comparison",
+    "identify",
+    "IdentificationResult",
+    "simulate_output",
+    "mse_objective",
+    "synthetic_data",
+    "SyntheticData",
+    "excitation",
+    "default_bounds",
+    "Record",
+    "read_csv",
+    "write_csv",
+    "read_smarthysteresis",
+    "read_record",
+    "validate_record",
 ]
