@@ -47,10 +47,14 @@ def _check_params(params):
 # ----------------------------------------------------------------------------
 def _region_flow(g0, r, ap, k, xp):
     """``g(r)`` on one side of zero: ``g0 e^{-k r} + ap (1 - e^{-k r}) / k``."""
-    em1 = xp.expm1(-k * r)
     if xp is math:
+        try:
+            em1 = math.expm1(-k * r)
+        except OverflowError:  # a diverging branch (k < 0): report inf, as numpy does
+            return math.copysign(math.inf, ap if g0 == 0.0 else g0)
         frac = -em1 / k if k != 0.0 else r
     else:
+        em1 = xp.expm1(-k * r)
         safe_k = xp.where(k != 0.0, k, 1.0)
         frac = xp.where(k != 0.0, -em1 / safe_k, r)
     return g0 * (1.0 + em1) + ap * frac
@@ -193,6 +197,13 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
     ``h`` unchanged. Reversing a move does *not* return to the start: it follows the other
     branch of the loop.
 
+    Conditioning: on the branch moving back towards zero the rate is ``k- = beta - gamma``;
+    when it is negative (as for the PZS001) rounding errors grow like ``exp(|k-| r)`` along
+    that branch until ``h`` crosses zero. For ``beta = 0`` the saturation value ``z0`` is an
+    *unstable* equilibrium of that branch, so a long move back from ``h = z0`` is
+    ill-conditioned in any floating-point arithmetic (the exact answer stays at ``z0``).
+    A branch that diverges (``h`` outside the invariant set) gives ``±inf``.
+
     Examples
     --------
     >>> from piezo_control import bouc_wen_jump
@@ -205,10 +216,17 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
     ap = p.alpha * p.P
     if all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (h, u0, u1)):
         h, u0, u1 = float(h), float(u0), float(u1)
-        if not (math.isfinite(h) and math.isfinite(u0) and math.isfinite(u1)):
-            raise ValueError(f"`h`, `u0`, `u1` must be finite, got {h!r}, {u0!r}, {u1!r}")
+        for name, v in (("h", h), ("u0", u0), ("u1", u1)):
+            if not math.isfinite(v):
+                raise ValueError(f"`{name}` must be finite, got {v!r}")
         return _jump_scalar(h, u1 - u0, ap, p.beta, p.gamma)
-    arrs = [np.asarray(v, dtype=float) for v in (h, u0, u1)]
+    arrs = []
+    for name, v in (("h", h), ("u0", u0), ("u1", u1)):
+        try:
+            arrs.append(np.asarray(v, dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"`{name}` must be a real number or array of them, got {v!r}") \
+                from exc
     for name, a in zip(("h", "u0", "u1"), arrs, strict=True):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"`{name}` must be finite, got non-finite values")
