@@ -13,17 +13,12 @@ import json
 import math
 from pathlib import Path
 
+from ._validate import positive_text
+
 __all__ = ["register"]
 
 
-def _positive(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"expected a positive number, got {text!r}")
-    return value
+_positive = positive_text
 
 
 def _add_common(p):

@@ -2,17 +2,9 @@
 
 from __future__ import annotations
 
-import math
+from ._validate import positive_text
 
-
-def _positive(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"expected a positive number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"expected a positive number, got {text!r}")
-    return value
+_positive = positive_text
 
 
 def register(subparsers):

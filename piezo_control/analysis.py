@@ -61,6 +61,7 @@ import control as ct
 import numpy as np
 
 from ._mechanics import Mechanics
+from ._validate import real
 from .control import _as_controller
 from .hysteresis import _jump_array
 from .params import ETSMC, PZS001, BoucWenParams
@@ -94,16 +95,7 @@ __all__ = [
 
 
 def _real(name, value, *, positive=False, nonneg=False):
-    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating)):
-        raise TypeError(f"`{name}` must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"`{name}` must be finite, got {value!r}")
-    if positive and value <= 0:
-        raise ValueError(f"`{name}` must be > 0, got {value!r}")
-    if nonneg and value < 0:
-        raise ValueError(f"`{name}` must be >= 0, got {value!r}")
-    return value
+    return real(f"`{name}`", value, positive=positive, nonneg=nonneg)
 
 
 def _state_matrix(p):

@@ -41,6 +41,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from ._mechanics import Mechanics
+from ._validate import real
 from .hysteresis import _jump_array, _monotone_runs
 from .params import PZS001, BoucWenParams
 
@@ -115,12 +116,7 @@ def _as_record(t, u, y=None, *, dt_rtol=DT_RTOL, min_samples=_MIN_SAMPLES):
 
 
 def _check_finite_real(name, value):
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"`{name}` must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"`{name}` must be finite, got {value!r}")
-    return value
+    return real(f"`{name}`", value)
 
 
 # ----------------------------------------------------------------------------
@@ -1250,10 +1246,7 @@ class SyntheticData(namedtuple("SyntheticData", "t u y y_true")):
 
 
 def _check_positive(name, value):
-    value = _check_finite_real(name, value)
-    if value <= 0:
-        raise ValueError(f"`{name}` must be > 0, got {value!r}")
-    return value
+    return real(f"`{name}`", value, positive=True)
 
 
 def excitation(kind, t, *, amplitude=100.0, frequency=1.0, seed=None):

@@ -6,9 +6,10 @@ Units throughout the toolbox: displacement in µm, voltage in V, time in s.
 from __future__ import annotations
 
 import math
-import numbers
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
+
+from ._validate import real
 
 __all__ = ["BoucWenParams", "PZS001", "ETSMC", "DesignWarning"]
 
@@ -19,12 +20,7 @@ class DesignWarning(UserWarning):
 
 def _check_real(owner: str, name: str, value) -> float:
     """Return ``value`` as a float, or raise naming ``owner.name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{owner}.{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return value
+    return real(f"{owner}.{name}", value)
 
 
 @dataclass(frozen=True)

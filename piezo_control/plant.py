@@ -25,6 +25,7 @@ import control as ct
 import numpy as np
 
 from ._mechanics import Mechanics
+from ._validate import real
 from .hysteresis import _jump_scalar
 from .params import PZS001, BoucWenParams
 
@@ -69,12 +70,7 @@ def _check_name(name):
 
 
 def _check_positive(name, value):
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"`{name}` must be a positive real number, got {value!r}")
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"`{name}` must be positive and finite, got {value!r}")
-    return value
+    return real(f"`{name}`", value, positive=True)
 
 
 def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piezo"):

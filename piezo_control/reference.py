@@ -8,6 +8,8 @@ derivative jumps are listed in :attr:`Reference.breakpoints`.
 Examples
 --------
 >>> import numpy as np
+
+from ._validate import real
 >>> from piezo_control import Sine
 >>> ref = Sine(amplitude=2.0, omega=3.0)
 >>> ref.evaluate(0.0)
@@ -19,25 +21,17 @@ Examples
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Callable, Sequence
 
 import numpy as np
+
+from ._validate import real
 
 __all__ = ["Reference", "Step", "Sine", "SmoothStep", "Multisine", "FunctionReference"]
 
 
 def _real(owner, name, value, *, positive=False, nonneg=False):
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{owner}: `{name}` must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}: `{name}` must be finite, got {value!r}")
-    if positive and value <= 0:
-        raise ValueError(f"{owner}: `{name}` must be > 0, got {value!r}")
-    if nonneg and value < 0:
-        raise ValueError(f"{owner}: `{name}` must be >= 0, got {value!r}")
-    return value
+    return real(f"{owner}: `{name}`", value, positive=positive, nonneg=nonneg)
 
 
 class Reference:
