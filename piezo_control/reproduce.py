@@ -311,26 +311,16 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
                          "periodic": response_metrics(runs["periodic"])}
         runs_by_case[name] = runs
 
-    figs = {
-        "fig1.png": plot_tracking(
-            {"exact trigger": runs_by_case["step"]["continuous"],
-             f"periodic {1 / dt:g} Hz": runs_by_case["step"]["periodic"]},
-            title="Case 1 (step): state, error and control input (cf. paper Fig. 1)"),
-        "fig2.png": plot_sliding_and_events(
-            {"exact trigger": runs_by_case["step"]["continuous"],
-             f"periodic {1 / dt:g} Hz": runs_by_case["step"]["periodic"]},
-            controller=controller,
-            title="Case 1 (step): sliding variable and inter-event period (cf. paper Fig. 2)"),
-        "fig3.png": plot_tracking(
-            {"exact trigger": runs_by_case["sine"]["continuous"],
-             f"periodic {1 / dt:g} Hz": runs_by_case["sine"]["periodic"]},
-            title="Case 2 (sine): state, error and control input (cf. paper Fig. 3)"),
-        "fig4.png": plot_sliding_and_events(
-            {"exact trigger": runs_by_case["sine"]["continuous"],
-             f"periodic {1 / dt:g} Hz": runs_by_case["sine"]["periodic"]},
-            controller=controller,
-            title="Case 2 (sine): sliding variable and inter-event period (cf. paper Fig. 4)"),
-    }
+    figs = {}
+    for k, (name, label) in enumerate((("step", "Case 1 (step)"), ("sine", "Case 2 (sine)"))):
+        runs = {"exact trigger": runs_by_case[name]["continuous"],
+                f"periodic {1 / dt:g} Hz": runs_by_case[name]["periodic"]}
+        figs[f"fig{2 * k + 1}.png"] = plot_tracking(
+            runs, title=f"{label}: state, error and control input (cf. paper Fig. {2 * k + 1})")
+        figs[f"fig{2 * k + 2}.png"] = plot_sliding_and_events(
+            runs, controller=controller,
+            title=f"{label}: sliding variable and inter-event period "
+                  f"(cf. paper Fig. {2 * k + 2})")
     for fname, fig in figs.items():
         fig.savefig(outdir / fname, dpi=120)
         plt.close(fig)
