@@ -225,8 +225,16 @@ class ETSMC:
         return self.sigma * self.mu / (self.L * self.c_norm)
 
     def replace(self, **changes) -> ETSMC:
-        """Return a copy with some fields changed (validated again)."""
-        return replace(self, **changes)
+        """Return a copy with some fields changed (validated again).
+
+        A :class:`DesignWarning` is attributed to the caller of this method.
+        """
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", DesignWarning)
+            new = replace(self, **changes)
+        for w in caught:
+            warnings.warn(w.message, w.category, stacklevel=2)
+        return new
 
     def as_dict(self) -> dict:
         """The five settings as a plain ``dict``."""

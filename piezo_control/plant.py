@@ -58,6 +58,12 @@ def _from_call(params: dict) -> BoucWenParams:
 
 
 @functools.lru_cache(maxsize=64)
+def _tau_from_call(value):
+    """``actuator_tau`` as given to the block or to ``input_output_response(params=...)``."""
+    return _check_positive("actuator_tau", value)
+
+
+@functools.lru_cache(maxsize=64)
 def _zoh(values: tuple, dt: float):
     ad, bd = Mechanics(_resolved(values)).discretize(dt)
     return tuple(ad.ravel().tolist()), tuple(bd.tolist())
@@ -136,7 +142,7 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
         def updfcn(t, x, u, prm):
             q = _from_call(prm)
             y, v, h, va = x[0], x[1], x[2], x[3]
-            vdot = (u[0] - va) / prm["actuator_tau"]
+            vdot = (u[0] - va) / _tau_from_call(prm["actuator_tau"])
             acc = (q.K * (q.P * va - h) - q.B * v - q.K * y) / q.M
             hdot = q.alpha * q.P * vdot - q.beta * abs(vdot) * h - q.gamma * vdot * abs(h)
             return np.array([v, acc, hdot, vdot])

@@ -203,3 +203,12 @@ def test_etsmc_satisfying_16_is_silent():
         warnings.simplefilter("error")
         ETSMC(Ks=0.2, mu=0.1)
         ETSMC().replace(Ks=1.0)
+
+
+def test_design_warning_from_replace_points_at_the_caller():
+    import warnings as _w
+
+    with _w.catch_warnings(record=True) as caught:
+        _w.simplefilter("always")
+        ETSMC().replace(Ks=0.01)
+    assert len(caught) == 1 and caught[0].filename == __file__

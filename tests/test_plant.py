@@ -478,3 +478,10 @@ def test_unknown_keyword_is_a_type_error():
         piezo_plant(tau=1e-4)
     with pytest.raises(TypeError):
         sampled_piezo_plant(dt=1e-3, Ts=1e-3)
+
+
+def test_actuator_tau_override_is_validated():
+    plant = piezo_plant(actuator_tau=1e-4)
+    t = np.linspace(0, 0.01, 5)
+    with pytest.raises(ValueError, match="actuator_tau"):
+        ct.input_output_response(plant, t, np.ones_like(t), params={"actuator_tau": -1.0})
