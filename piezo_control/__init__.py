@@ -65,7 +65,7 @@ from .metrics import event_metrics, response_metrics, settling_time, steady_stat
 from .params import ETSMC, PZS001, BoucWenParams, DesignWarning
 from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf
 from .reference import FunctionReference, Multisine, Reference, Sine, SmoothStep, Step
-from .simulate import EventResponse, simulate
+from .simulate import EventResponse, simulate, simulate_many
 
 __version__ = "0.1.0"
 
@@ -96,6 +96,7 @@ __all__ = [
     "Multisine",
     "FunctionReference",
     "simulate",
+    "simulate_many",
     "EventResponse",
     "settling_time",
     "steady_state_error",

@@ -47,7 +47,7 @@ from .params import ETSMC, PZS001, BoucWenParams
 from .plant import _as_params, _check_positive
 from .reference import Reference
 
-__all__ = ["simulate", "EventResponse", "OUTPUT_LABELS"]
+__all__ = ["simulate", "simulate_many", "EventResponse", "OUTPUT_LABELS"]
 
 #: Outputs of an :class:`EventResponse`, in order.
 OUTPUT_LABELS = ("y", "ydot", "e", "edot", "u", "s", "h")
@@ -490,3 +490,78 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     return EventResponse(grid, outputs, states, inputs, events=events, trigger=trigger, dt=dt,
                          status=status, message=message, t_final=t_end, reference=reference,
                          plant_params=p, controller=c, wall_time=wall)
+
+
+def _run_one(kwargs):
+    return simulate(**kwargs)
+
+
+def simulate_many(runs, *, workers=1):
+    """Run several simulations — a design sweep, several references — serially or in parallel.
+
+    Parameters
+    ----------
+    runs : iterable of dict
+        Keyword arguments of :func:`simulate` for each run (``reference`` and ``T`` included).
+    workers : int, optional
+        Number of worker processes; 1 (default) runs in this process. With more, the runs
+        are distributed over a process pool; every argument must then be picklable (e.g. a
+        :class:`~piezo_control.FunctionReference` built from module-level functions, not
+        lambdas). Workers are started with ``spawn`` (about a second each), so parallel runs
+        pay off for long horizons or many runs.
+
+    Returns
+    -------
+    list of EventResponse
+        In the order of ``runs``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        If a run's arguments are invalid; the message names the run's index.
+
+    Examples
+    --------
+    >>> from piezo_control import ETSMC, Step, simulate_many
+    >>> rs = simulate_many([{"reference": Step(1.0), "T": 0.05, "controller": ETSMC(c1=c1)}
+    ...                     for c1 in (0.5, 1.0)])
+    >>> [r.success for r in rs]
+    [True, True]
+    """
+    runs = list(runs)
+    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1:
+        raise ValueError(f"`workers` must be a positive integer, got {workers!r}")
+    for i, kw in enumerate(runs):
+        if not isinstance(kw, dict):
+            raise TypeError(f"`runs[{i}]` must be a dict of simulate() arguments, got "
+                            f"{type(kw).__name__}")
+        missing = [k for k in ("reference", "T") if k not in kw]
+        if missing:
+            raise ValueError(f"`runs[{i}]` lacks {', '.join(missing)}")
+    if workers == 1 or len(runs) < 2:
+        out = []
+        for i, kw in enumerate(runs):
+            try:
+                out.append(simulate(**kw))
+            except (TypeError, ValueError) as exc:
+                raise type(exc)(f"run {i}: {exc}") from exc
+        return out
+    import concurrent.futures
+    import multiprocessing
+    import pickle
+
+    try:
+        pickle.dumps(runs)
+    except (pickle.PicklingError, AttributeError, TypeError) as exc:
+        raise TypeError(f"with workers > 1 every run must be picklable: {exc}") from exc
+    # "spawn": safe whatever threads the caller runs (fork is not), same on every platform
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=int(workers), mp_context=ctx) as pool:
+        futures = [pool.submit(_run_one, kw) for kw in runs]
+        out = []
+        for i, f in enumerate(futures):
+            try:
+                out.append(f.result())
+            except (TypeError, ValueError) as exc:
+                raise type(exc)(f"run {i}: {exc}") from exc
+        return out

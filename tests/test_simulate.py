@@ -281,3 +281,34 @@ def test_bad_reference():
         simulate(unbounded, 0.1)
     # periodic does not need the bounds
     assert simulate(unbounded, 0.01, trigger="periodic", dt=1e-3).success
+
+
+def test_simulate_many_serial_and_parallel_agree():
+    from piezo_control import simulate_many
+
+    runs = [{"reference": Sine(1.0, w), "T": 0.2, "controller": ETSMC(c1=c1)}
+            for w, c1 in ((1.0, 0.5), (3.0, 2.0), (5.0, 1.0))]
+    serial = simulate_many(runs)
+    single = [simulate(**kw) for kw in runs]
+    parallel = simulate_many(runs, workers=2)
+    for a, b, c in zip(serial, single, parallel, strict=True):
+        np.testing.assert_array_equal(a.t_events, b.t_events)
+        np.testing.assert_array_equal(a.t_events, c.t_events)
+        np.testing.assert_array_equal(a.outputs, c.outputs)
+
+
+def test_simulate_many_errors_name_the_run():
+    from piezo_control import simulate_many
+
+    with pytest.raises(ValueError, match=r"run 1: `T`"):
+        simulate_many([{"reference": Step(1.0), "T": 0.01}, {"reference": Step(1.0), "T": -1}])
+    with pytest.raises(ValueError, match=r"runs\[0\]` lacks T"):
+        simulate_many([{"reference": Step(1.0)}])
+    with pytest.raises(TypeError, match=r"runs\[0\]"):
+        simulate_many([Step(1.0)])
+    with pytest.raises(ValueError, match="`workers`"):
+        simulate_many([], workers=0)
+    lam = FunctionReference(lambda t: 0 * t, lambda t: 0 * t, lambda t: 0 * t,
+                            acc_bound=0.0, jerk_bound=0.0)
+    with pytest.raises(TypeError, match="picklable"):
+        simulate_many([{"reference": lam, "T": 0.01}] * 2, workers=2)
