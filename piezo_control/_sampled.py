@@ -2,9 +2,9 @@
 
 A digital controller samples ``[y, y', h(t_k⁻)]`` at ``t_k = k dt``, computes ``u_k`` and
 holds it. The plant is then advanced *exactly* (DESIGN facts 1–2): the voltage jump moves
-``h`` by the jump map (:func:`~piezo_control.hysteresis._jump_scalar`) and the mechanics
-flow in closed form (``Mechanics.discretize``). These are the very operations of
-:func:`~piezo_control.sampled_piezo_plant`, done in a plain scalar Python loop (about 3 µs
+``h`` by the jump map and the mechanics flow in closed form — the one ZOH plant step
+:func:`~piezo_control.plant.zoh_step`, which :func:`~piezo_control.sampled_piezo_plant`
+also calls — done in a plain scalar Python loop (about 3 µs
 per step instead of about 130 µs for ``ct.input_output_response`` of an interconnect,
 DESIGN fact 9).
 
@@ -24,10 +24,8 @@ import math
 import control as ct
 import numpy as np
 
-from ._mechanics import Mechanics
-from .hysteresis import _jump_scalar
 from .params import PZS001, BoucWenParams
-from .plant import _as_params, _check_positive
+from .plant import _as_params, _check_positive, zoh_step
 
 __all__ = ["SampledResponse", "run_sampled", "policy_block", "SAMPLED_OUTPUTS"]
 
@@ -116,10 +114,7 @@ def run_sampled(policy, reference, T, *, dt, params: BoucWenParams = PZS001,
     n = int(math.floor(T / dt + 1e-9)) + 1
     t = np.arange(n) * dt
     xd_a, xd1_a, xd2_a, _ = reference.derivatives(t)
-    ad, bd = Mechanics(p).discretize(dt)
-    a0, a1, a2, a3 = ad.ravel().tolist()
-    b0, b1 = bd.tolist()
-    P, ap, beta, gamma = p.P, p.alpha * p.P, p.beta, p.gamma
+    plant_step = zoh_step(p, dt)
     y, v, h, u_prev = (float(x) for x in initial_state)
     state = tuple(policy.initial)
     step = policy.step
@@ -130,10 +125,8 @@ def run_sampled(policy, reference, T, *, dt, params: BoucWenParams = PZS001,
         xd, xd1 = xs[k], x1s[k]
         u, aux, state = step(state, y, v, h, xd, xd1, x2s[k])
         out[:, k] = (y, v, y - xd, v - xd1, u, aux, h)
-        hp = _jump_scalar(h, u - u_prev, ap, beta, gamma)
-        w = P * u - hp
-        y, v = a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w
-        h, u_prev = hp, u
+        y, v, h = plant_step(y, v, h, u_prev, u)
+        u_prev = u
         if not (math.isfinite(y) and math.isfinite(v) and math.isfinite(u)):
             success = False
             message = f"non-finite state at t = {t[k]:.9g} s"

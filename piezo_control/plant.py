@@ -64,9 +64,28 @@ def _tau_from_call(value):
 
 
 @functools.lru_cache(maxsize=64)
-def _zoh(values: tuple, dt: float):
-    ad, bd = Mechanics(_resolved(values)).discretize(dt)
-    return tuple(ad.ravel().tolist()), tuple(bd.tolist())
+def zoh_step(params: BoucWenParams, dt: float):
+    """The exact zero-order-hold step of the plant, as a function of floats.
+
+    Returns ``step(y, ydot, h, u_prev, u) -> (y_next, ydot_next, h_plus)``: at ``t_k`` the
+    voltage jumps from ``u_prev`` to ``u`` and moves ``h`` by the exact jump map to
+    ``h_plus``; the mechanics then flow over ``dt`` with the constant force term
+    ``w = P u - h_plus`` (``Ad = exp(A dt)``, ``Bd = (I - Ad)[1, 0]ᵀ``). This is the one
+    place where the sampled plant is written: :func:`sampled_piezo_plant`, the periodic
+    event-driven engine and the baselines' sampled loop all call it, so they agree to the
+    last bit.
+    """
+    ad, bd = Mechanics(params).discretize(dt)
+    a0, a1, a2, a3 = ad.ravel().tolist()
+    b0, b1 = bd.tolist()
+    P, ap, beta, gamma = params.P, params.alpha * params.P, params.beta, params.gamma
+
+    def step(y, v, h, u_prev, u):
+        hp = _jump_scalar(h, u - u_prev, ap, beta, gamma)
+        w = P * u - hp
+        return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w, hp
+
+    return step
 
 
 def _check_name(name):
@@ -203,18 +222,10 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
     _check_name(name)
 
     def updfcn(t, x, u, prm):
-        q = _from_call(prm)
-        ad, bd = _zoh(tuple(float(prm[k]) for k in _FIELDS), dt)
-        y, v, h, u_prev = x[0], x[1], x[2], x[3]
-        uk = u[0]
-        h_new = _jump_scalar(float(h), float(uk - u_prev), q.alpha * q.P, q.beta, q.gamma)
-        w = q.P * uk - h_new
-        return np.array([
-            ad[0] * y + ad[1] * v + bd[0] * w,
-            ad[2] * y + ad[3] * v + bd[1] * w,
-            h_new,
-            uk,
-        ])
+        uk = float(u[0])
+        y, v, h = zoh_step(_from_call(prm), dt)(float(x[0]), float(x[1]), float(x[2]),
+                                                float(x[3]), uk)
+        return np.array([y, v, h, uk])
 
     def outfcn(t, x, u, prm):
         return np.array([x[0], x[1], x[2]])

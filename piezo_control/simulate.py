@@ -44,7 +44,7 @@ from ._mechanics import Mechanics
 from .control import LawConstants, _as_controller, smc_law, trigger_fired
 from .hysteresis import _jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
-from .plant import _as_params, _check_positive
+from .plant import _as_params, _check_positive, zoh_step
 from .reference import Reference
 
 __all__ = ["simulate", "simulate_many", "EventResponse", "OUTPUT_LABELS"]
@@ -322,28 +322,22 @@ def _run_continuous(ref, T, mech, k, y, v, h, u_prev, *, max_events, time_tol, z
     return rec, status, message, (T if status == _STATUS_OK else t)
 
 
-def _run_periodic(ref, T, mech, k, dt, y, v, h, u_prev, *, max_events, progress):
+def _run_periodic(ref, T, plant_step, k, dt, y, v, h, u, *, max_events, progress):
     rec = _Recorder()
     n = int(math.floor(T / dt + 1e-9)) + 1
     tgrid = np.arange(n) * dt
     xd_a, xd1_a, xd2_a, _ = (arr.tolist() for arr in ref.derivatives(tgrid))
-    ad, bd = mech.discretize(dt)
-    a0, a1, a2, a3 = ad.ravel().tolist()
-    b0, b1 = bd.tolist()
-    P, ap, beta, gamma = k.P, k.ap, k.beta, k.gamma
     tl = tgrid.tolist()
     status, message = _STATUS_OK, f"reached the horizon T = {T:g} s ({n} samples)"
     e1i = e2i = 0.0
-    u = u_prev
-    w = P * u - h
     prog = _Progress(progress, T, "periodic trigger")
-    step = max(1, n // 10)
+    every = max(1, n // 10)
     for i in range(n):
         xd, xd1 = xd_a[i], xd1_a[i]
         e1, e2 = y - xd, v - xd1
         if i == 0 or trigger_fired(e1i, e2i, e1, e2, k):
             u_new, s = smc_law(e1, e2, h, xd, xd1, xd2_a[i], k)
-            hp = _jump_scalar(h, u_new - u, ap, beta, gamma)
+            y_next, v_next, hp = plant_step(y, v, h, u, u_new)
             rec.rows.append((tl[i], y, v, h, hp, u_new, s, e1, e2))
             if not _finite(u_new, hp, y, v):
                 status = _STATUS_NONFINITE
@@ -352,10 +346,11 @@ def _run_periodic(ref, T, mech, k, dt, y, v, h, u_prev, *, max_events, progress)
             if len(rec.rows) >= max_events:
                 return (rec, _STATUS_MAX_EVENTS,
                         f"max_events = {max_events} reached at t = {tl[i]:.9g} s", tl[i])
-            e1i, e2i, u, h = e1, e2, u_new, hp
-            w = P * u - h
-        y, v = a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w
-        if progress and i % step == 0:
+            e1i, e2i, u = e1, e2, u_new
+        else:
+            y_next, v_next, hp = plant_step(y, v, h, u, u)
+        y, v, h = y_next, v_next, hp
+        if progress and i % every == 0:
             prog.update(tl[i])
     return rec, status, message, T
 
@@ -471,7 +466,7 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
             zeno_tol=zeno_tol, zeno_count=zeno_count, progress=progress)
     else:
         rec, status, message, t_end = _run_periodic(
-            reference, T, mech, k, dt, y0, v0, h0, u0, max_events=max_events,
+            reference, T, zoh_step(p, dt), k, dt, y0, v0, h0, u0, max_events=max_events,
             progress=progress)
     wall = _time.perf_counter() - start
     ev = rec.arrays()
