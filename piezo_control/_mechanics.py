@@ -63,7 +63,7 @@ class Mechanics:
         out so that one call costs one ``exp``, one ``cos`` and one ``sin``.
         """
         if self.kind != "under":
-            return self._flow_generic_scalar
+            return self.flow
         s, a, q = self.s, self.a, self.q
         exp, cos, sin = math.exp, math.cos, math.sin
         inv_q = 1.0 / q
@@ -77,12 +77,6 @@ class Mechanics:
             return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
 
         return flow_under
-
-    def _flow_generic_scalar(self, y0, v0, w, t):
-        e, c, sn = self._ecs(t, math)
-        s, a = self.s, self.a
-        d = y0 - w
-        return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
 
     # ------------------------------------------------------------------
     def _ecs(self, t, xp):
