@@ -24,8 +24,9 @@ import math
 import control as ct
 import numpy as np
 
+from ._validate import as_params, positive
 from .params import PZS001, BoucWenParams
-from .plant import _as_params, _check_positive, zoh_step
+from .plant import zoh_step
 
 __all__ = ["SampledResponse", "run_sampled", "policy_block", "SAMPLED_OUTPUTS"]
 
@@ -106,9 +107,9 @@ def run_sampled(policy, reference, T, *, dt, params: BoucWenParams = PZS001,
     >>> r.n_updates, bool(abs(r.output("u")[-1] - 50.0) < 1e-12)
     (101, True)
     """
-    p = _as_params(params)
-    dt = _check_positive("dt", dt)
-    T = _check_positive("T", T)
+    p = as_params(params)
+    dt = positive("dt", dt)
+    T = positive("T", T)
     if dt > T:
         raise ValueError(f"`dt` must not exceed `T` = {T!r}, got {dt!r}")
     n = int(math.floor(T / dt + 1e-9)) + 1
@@ -155,7 +156,7 @@ def policy_block(policy, *, dt, name="controller"):
         the same ``dt`` by signal names. Output and update functions are pure (DESIGN
         fact 5): both call ``policy.step`` on the current state and inputs.
     """
-    dt = _check_positive("dt", dt)
+    dt = positive("dt", dt)
     state_names = list(getattr(policy, "state_names", ()))
     aux = getattr(policy, "aux_label", "aux")
     step = policy.step

@@ -61,11 +61,10 @@ import control as ct
 import numpy as np
 
 from ._mechanics import Mechanics
-from ._validate import real
-from .control import _as_controller
+from ._validate import as_controller, as_params, real
 from .hysteresis import _jump_array
 from .params import ETSMC, PZS001, BoucWenParams
-from .plant import _as_params, branch_slope, small_signal_tf
+from .plant import branch_slope, small_signal_tf
 from .reference import Reference, Step
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
@@ -134,7 +133,7 @@ def lipschitz_constant(params: BoucWenParams = PZS001) -> float:
     >>> round(lipschitz_constant(PZS001), 1)
     9979.7
     """
-    p = _as_params(params)
+    p = as_params(params)
     return float(np.linalg.norm(_state_matrix(p), 2))
 
 
@@ -186,7 +185,7 @@ def ultimate_band(controller: ETSMC = _PAPER) -> UltimateBand:
     >>> round(b.s, 12), round(b.e1, 12), round(b.e2, 12)
     (0.01, 0.02, 0.02)
     """
-    c = _as_controller(controller)
+    c = as_controller(controller)
     band = c.mu / c.L
     return UltimateBand(s=band, e1=band / c.c1, e2=2.0 * band)
 
@@ -232,8 +231,8 @@ def inter_event_lower_bound(params: BoucWenParams = PZS001, controller: ETSMC = 
     >>> f"{inter_event_lower_bound(PZS001, ETSMC()):.4e}"
     '1.1174e-04'
     """
-    p = _as_params(params)
-    c = _as_controller(controller)
+    p = as_params(params)
+    c = as_controller(controller)
     if L is None:
         L = c.L
     elif isinstance(L, str):
@@ -348,8 +347,8 @@ def hold_drift(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     >>> round(d.paper_state, 12), d.state > d.Ks, d.holds
     (0.01, True, False)
     """
-    p = _as_params(params)
-    c = _as_controller(controller)
+    p = as_params(params)
+    c = as_controller(controller)
     reference = Step(1.0) if reference is None else reference
     if not isinstance(reference, Reference):
         raise TypeError(f"`reference` must be a Reference, got {type(reference).__name__}")
@@ -450,7 +449,7 @@ def sliding_dynamics(controller: ETSMC = _PAPER):
     >>> float(ct.poles(sliding_dynamics(ETSMC())).real[0])
     -0.5
     """
-    c = _as_controller(controller)
+    c = as_controller(controller)
     return ct.tf([1.0], [1.0, c.c1], inputs="s", outputs="e", name="sliding")
 
 
@@ -475,7 +474,7 @@ def sliding_settling_time(controller: ETSMC = _PAPER, e1_0=1.0, band=0.02):
     >>> round(sliding_settling_time(ETSMC(), 1.0, 0.02), 3)   # ln(50)/0.5
     7.824
     """
-    c = _as_controller(controller)
+    c = as_controller(controller)
     e1_0 = abs(_real("e1_0", e1_0))
     band = _real("band", band, positive=True)
     return max(0.0, math.log(e1_0 / band) / c.c1) if e1_0 > 0 else 0.0
@@ -676,8 +675,8 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     """
     from .simulate import simulate
 
-    p = _as_params(params)
-    c = _as_controller(controller)
+    p = as_params(params)
+    c = as_controller(controller)
     if response is not None:
         if response.trigger != "continuous":
             raise ValueError("`response` must be a continuous-trigger run (exact events)")
@@ -821,7 +820,7 @@ def branch_plants(params: BoucWenParams = PZS001, *, h0=0.0):
     >>> sorted(branch_plants(h0=0.05))
     ['loading', 'unloading']
     """
-    p = _as_params(params)
+    p = as_params(params)
     out = {}
     for name, d in (("loading", 1), ("unloading", -1)):
         G = small_signal_tf(p, h0=h0, branch=d)
@@ -930,7 +929,7 @@ def pid_gains(params: BoucWenParams = PZS001, *, bandwidth=100.0):
     >>> round(g["Kp"], 4), round(g["Ki"], 3), round(g["Kd"], 5)
     (2.0061, 100.204, 0.02609)
     """
-    pr = _as_params(params)
+    pr = as_params(params)
     pb = _real("bandwidth", bandwidth, positive=True)
     return {"Kp": 3 * pb * pb * pr.M / pr.K - 1.0, "Ki": pb ** 3 * pr.M / pr.K,
             "Kd": (3 * pb * pr.M - pr.B) / pr.K}
@@ -960,7 +959,7 @@ def baseline_open_loops(params: BoucWenParams = PZS001, *, gains=None, h0=0.0):
     >>> bool(pm > 30)
     True
     """
-    p = _as_params(params)
+    p = as_params(params)
     g = pid_gains(p) if gains is None else gains
     C = pid_tf(g)
     mech = ct.tf([p.K], [p.M, p.B, p.K])

@@ -38,12 +38,13 @@ import control as ct
 import numpy as np
 
 from ._sampled import policy_block, run_sampled
+from ._validate import as_controller, as_params, positive
 from .analysis import _hysteresis_slope_bound, pid_gains
-from .control import REFERENCE_INPUTS, LawConstants, _as_controller, smc_law
+from .control import REFERENCE_INPUTS, LawConstants, smc_law
 from .hysteresis import _jump_scalar
 from .metrics import settling_time
 from .params import ETSMC, PZS001, BoucWenParams
-from .plant import _as_params, _check_positive, sampled_piezo_plant
+from .plant import sampled_piezo_plant
 from .reference import Reference
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
@@ -102,9 +103,9 @@ class BoundaryLayerSMC(PeriodicSMC):
 
     def __init__(self, params: BoucWenParams = PZS001, controller: ETSMC = _PAPER, *,
                  phi=None):
-        c = _as_controller(controller)
+        c = as_controller(controller)
         super().__init__(params, c)
-        self.phi = c.mu / c.L if phi is None else _check_positive("phi", phi)
+        self.phi = c.mu / c.L if phi is None else positive("phi", phi)
         inv = 1.0 / self.phi
         self._switch = lambda s: _sat(s * inv)
 
@@ -147,7 +148,7 @@ def invert_hysteresis(w, h, u_prev, params: BoucWenParams = PZS001, *, tol=1e-12
     >>> round(PZS001.P * u - bouc_wen_jump(0.0, 0.0, u, PZS001), 12)
     0.5
     """
-    p = _as_params(params)
+    p = as_params(params)
     return _inverse(float(w), float(h), float(u_prev), p.P, p.alpha * p.P, p.beta, p.gamma,
                     p.P - _hysteresis_slope_bound(p), tol, maxiter)
 
@@ -206,8 +207,8 @@ class PIDInverse:
     initial = (0.0, 0.0)
 
     def __init__(self, params: BoucWenParams = PZS001, *, dt, gains=None):
-        p = _as_params(params)
-        self.dt = _check_positive("dt", dt)
+        p = as_params(params)
+        self.dt = positive("dt", dt)
         g = pid_gains(p) if gains is None else dict(gains)
         for key in ("Kp", "Ki", "Kd"):
             v = g.get(key)
@@ -415,10 +416,10 @@ def compare(reference: Reference, T, *, params: BoucWenParams = PZS001,
 
     if not isinstance(reference, Reference):
         raise TypeError(f"`reference` must be a Reference, got {type(reference).__name__}")
-    p = _as_params(params)
-    c = _as_controller(controller)
-    T = _check_positive("T", T)
-    dt = _check_positive("dt", dt)
+    p = as_params(params)
+    c = as_controller(controller)
+    T = positive("T", T)
+    dt = positive("dt", dt)
     if dt > T:
         raise ValueError(f"`dt` must not exceed `T` = {T!r}, got {dt!r}")
     allowed = ("etsmc", "etsmc_sampled", "periodic_smc", "boundary_layer_smc", "pid_inverse")

@@ -23,9 +23,10 @@ import math
 import control as ct
 import numpy as np
 
+from ._validate import as_controller, as_params, block_name, positive
 from .hysteresis import _jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
-from .plant import _as_params, _check_name, _check_positive, piezo_plant, sampled_piezo_plant
+from .plant import piezo_plant, sampled_piezo_plant
 
 __all__ = [
     "LawConstants",
@@ -41,12 +42,6 @@ __all__ = [
 
 #: Names of the reference inputs of every controller block.
 REFERENCE_INPUTS = ("xd", "xd_dot", "xd_ddot")
-
-
-def _as_controller(controller) -> ETSMC:
-    if not isinstance(controller, ETSMC):
-        raise TypeError(f"`controller` must be an ETSMC, got {type(controller).__name__}")
-    return controller
 
 
 class LawConstants:
@@ -67,8 +62,8 @@ class LawConstants:
     __slots__ = ("a", "b", "g1", "c1", "Ks", "threshold", "P", "ap", "beta", "gamma")
 
     def __init__(self, params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()):
-        p = _as_params(params)
-        c = _as_controller(controller)
+        p = as_params(params)
+        c = as_controller(controller)
         self.a = p.K / p.M
         self.b = p.B / p.M
         self.g1 = p.g1
@@ -174,7 +169,7 @@ def smc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), 
         lag between them.
     """
     k = LawConstants(params, controller)
-    _check_name(name)
+    block_name(name)
 
     def outfcn(t, x, u, prm):
         uu, s = smc_law(u[0] - u[3], u[1] - u[4], u[2], u[3], u[4], u[5], k)
@@ -248,8 +243,8 @@ def etsmc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()
     (3, 2, 0.0001)
     """
     k = LawConstants(params, controller)
-    dt = _check_positive("dt", dt)
-    _check_name(name)
+    dt = positive("dt", dt)
+    block_name(name)
 
     def outfcn(t, x, u, prm):
         fire, uu, s, _, _ = _etsmc_decision(x, u, k)

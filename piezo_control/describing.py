@@ -28,10 +28,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from .control import _as_controller
+from ._validate import as_controller, as_params, positive
 from .hysteresis import _jump_array, _jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
-from .plant import _as_params, _check_positive, branch_slope
+from .plant import branch_slope
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
 _PAPER = ETSMC()
@@ -74,7 +74,7 @@ class BoucWenNonlinearity(ct.DescribingFunctionNonlinearity):
 
     def __init__(self, params: BoucWenParams = PZS001):
         super().__init__()
-        self.params = _as_params(params)
+        self.params = as_params(params)
         p = self.params
         self._c = (p.alpha * p.P, p.beta, p.gamma)
         self.reset()
@@ -202,7 +202,7 @@ class RelayNonlinearity(ct.DescribingFunctionNonlinearity):
 
     def __init__(self, Ks):
         super().__init__()
-        self.Ks = _check_positive("Ks", Ks)
+        self.Ks = positive("Ks", Ks)
 
     def __call__(self, x):
         x = float(np.squeeze(x))
@@ -252,9 +252,9 @@ def smc_switching_tf(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     control.TransferFunction
         Input ``w`` (sign flipped), output ``s``.
     """
-    p = _as_params(params)
-    c = _as_controller(controller)
-    tau = _check_positive("actuator_tau", actuator_tau)
+    p = as_params(params)
+    c = as_controller(controller)
+    tau = positive("actuator_tau", actuator_tau)
     k = branch_slope(p, h0=0.0, branch=1) if kh is None else float(kh)
     a, b, P = p.K / p.M, p.B / p.M, p.P
     s = ct.tf("s")
@@ -332,7 +332,7 @@ def chattering_prediction(params: BoucWenParams = PZS001, controller: ETSMC = _P
     >>> pr.exists, round(pr.omega, -2)
     (True, 9000.0)
     """
-    c = _as_controller(controller)
+    c = as_controller(controller)
     H = smc_switching_tf(params, c, actuator_tau=actuator_tau, kh=kh)
     delay = float(delay)
     if not (math.isfinite(delay) and delay >= 0):
@@ -430,10 +430,10 @@ def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAP
     -------
     ChatteringSimulation
     """
-    p = _as_params(params)
-    c = _as_controller(controller)
-    tau = _check_positive("actuator_tau", actuator_tau)
-    T = _check_positive("T", T)
+    p = as_params(params)
+    c = as_controller(controller)
+    tau = positive("actuator_tau", actuator_tau)
+    T = positive("T", T)
     delay = float(delay)
     if not (math.isfinite(delay) and delay >= 0):
         raise ValueError(f"`delay` must be finite and >= 0, got {delay!r}")

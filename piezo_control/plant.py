@@ -25,7 +25,7 @@ import control as ct
 import numpy as np
 
 from ._mechanics import Mechanics
-from ._validate import real
+from ._validate import as_params, block_name, positive
 from .hysteresis import _jump_scalar
 from .params import PZS001, BoucWenParams
 
@@ -35,12 +35,6 @@ __all__ = ["piezo_plant", "sampled_piezo_plant", "small_signal_tf", "PLANT_OUTPU
 PLANT_OUTPUTS = ("y", "ydot", "h")
 
 _FIELDS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
-
-
-def _as_params(params) -> BoucWenParams:
-    if not isinstance(params, BoucWenParams):
-        raise TypeError(f"`params` must be a BoucWenParams, got {type(params).__name__}")
-    return params
 
 
 @functools.lru_cache(maxsize=64)
@@ -60,7 +54,7 @@ def _from_call(params: dict) -> BoucWenParams:
 @functools.lru_cache(maxsize=64)
 def _tau_from_call(value):
     """``actuator_tau`` as given to the block or to ``input_output_response(params=...)``."""
-    return _check_positive("actuator_tau", value)
+    return positive("actuator_tau", value)
 
 
 @functools.lru_cache(maxsize=64)
@@ -86,16 +80,6 @@ def zoh_step(params: BoucWenParams, dt: float):
         return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w, hp
 
     return step
-
-
-def _check_name(name):
-    if name is not None and not isinstance(name, str):
-        raise TypeError(f"`name` must be a string, got {type(name).__name__}")
-    return name
-
-
-def _check_positive(name, value):
-    return real(f"`{name}`", value, positive=True)
 
 
 def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piezo"):
@@ -141,8 +125,8 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
     >>> sys.input_labels, sys.output_labels
     (['u'], ['y', 'ydot', 'h'])
     """
-    p = _as_params(params)
-    _check_name(name)
+    p = as_params(params)
+    block_name(name)
     states = ["position", "velocity", "hysteresis"]
     if actuator_tau is None:
         def updfcn(t, x, u, prm):
@@ -155,7 +139,7 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
 
         inputs = ["u", "udot"]
     else:
-        tau = _check_positive("actuator_tau", actuator_tau)
+        tau = positive("actuator_tau", actuator_tau)
         states.append("amplifier")
 
         def updfcn(t, x, u, prm):
@@ -217,9 +201,9 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
     >>> resp.outputs.shape
     (3, 500)
     """
-    p = _as_params(params)
-    dt = _check_positive("dt", dt)
-    _check_name(name)
+    p = as_params(params)
+    dt = positive("dt", dt)
+    block_name(name)
 
     def updfcn(t, x, u, prm):
         uk = float(u[0])
@@ -246,7 +230,7 @@ def branch_slope(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
     branch : {+1, -1}, optional
         ``+1`` loading (``u' > 0``), ``-1`` unloading (``u' < 0``).
     """
-    p = _as_params(params)
+    p = as_params(params)
     if isinstance(branch, bool) or branch not in (1, -1):
         raise ValueError(f"`branch` must be +1 (loading) or -1 (unloading), got {branch!r}")
     if isinstance(h0, bool) or not isinstance(h0, numbers.Real) or not math.isfinite(h0):
@@ -303,9 +287,9 @@ def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1, name=No
     >>> round(float(ct.dcgain(G)), 6) == round(PZS001.P * (1 - PZS001.alpha), 6)
     True
     """
-    p = _as_params(params)
+    p = as_params(params)
     kh = branch_slope(p, h0=h0, branch=branch)
-    _check_name(name)
+    block_name(name)
     if name is None:
         name = "loading" if branch == 1 else "unloading"
     return ct.tf([p.K * (p.P - kh)], [p.M, p.B, p.K], inputs="u", outputs="y", name=name)

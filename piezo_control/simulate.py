@@ -41,10 +41,11 @@ import control as ct
 import numpy as np
 
 from ._mechanics import Mechanics
-from .control import LawConstants, _as_controller, smc_law, trigger_fired
+from ._validate import as_controller, as_params, positive
+from .control import LawConstants, smc_law, trigger_fired
 from .hysteresis import _jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
-from .plant import _as_params, _check_positive, zoh_step
+from .plant import zoh_step
 from .reference import Reference
 
 __all__ = ["simulate", "simulate_many", "EventResponse", "OUTPUT_LABELS"]
@@ -426,23 +427,23 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     if not isinstance(reference, Reference):
         raise TypeError(f"`reference` must be a piezo_control Reference, got "
                         f"{type(reference).__name__}")
-    T = _check_positive("T", T)
-    p = _as_params(params)
-    c = _as_controller(controller)
+    T = positive("T", T)
+    p = as_params(params)
+    c = as_controller(controller)
     if trigger not in ("continuous", "periodic"):
         raise ValueError(f"`trigger` must be 'continuous' or 'periodic', got {trigger!r}")
     if trigger == "periodic":
         if dt is None:
             raise ValueError("`dt` is required for trigger='periodic'")
-        dt = _check_positive("dt", dt)
+        dt = positive("dt", dt)
         if dt > T:
             raise ValueError(f"`dt` must not exceed the horizon T = {T!r}, got {dt!r}")
     elif dt is not None:
         raise ValueError(f"`dt` is only used with trigger='periodic', got dt={dt!r}")
     max_events = _check_int("max_events", max_events, 1)
     zeno_count = _check_int("zeno_count", zeno_count, 1)
-    time_tol = _check_positive("time_tol", time_tol)
-    zeno_tol = _check_positive("zeno_tol", zeno_tol)
+    time_tol = positive("time_tol", time_tol)
+    zeno_tol = positive("zeno_tol", zeno_tol)
     y0, v0, h0, u0 = _initial(initial_state)
     if timepts is None:
         grid = (np.arange(int(math.floor(T / dt + 1e-9)) + 1) * dt if trigger == "periodic"
