@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from piezo_control._mechanics import Mechanics
-from piezo_control.hysteresis import _jump_scalar
+from piezo_control.hysteresis import jump_scalar
 from piezo_control.identify import _SampledModel, identify, synthetic_data
 from piezo_control.params import PZS001
 
@@ -49,7 +49,7 @@ def scalar_loop(u, dt, row):
     out = np.empty(u.size)
     for k, uk in enumerate(u.tolist()):
         out[k] = y + offset
-        h = _jump_scalar(h, uk - u_prev, ap, beta, gamma)
+        h = jump_scalar(h, uk - u_prev, ap, beta, gamma)
         w = P * uk - h
         y, v = a00 * y + a01 * v + b0 * w, a10 * y + a11 * v + b1 * w
         u_prev = uk

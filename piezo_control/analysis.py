@@ -62,7 +62,7 @@ import numpy as np
 
 from ._mechanics import Mechanics
 from ._validate import as_controller, as_params, real
-from .hysteresis import _jump_array
+from .hysteresis import jump_array
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import branch_slope, small_signal_tf
 from .reference import Reference, Step
@@ -388,7 +388,7 @@ def _hold_samples(resp, points_per_hold=6):
     hp = np.empty(n)
     hp[:-1] = hm[1:]
     u_prev_last = u[-2] if n > 1 else 0.0
-    hp[-1] = float(_jump_array(hm[-1], u[-1] - u_prev_last, p.alpha * p.P, p.beta, p.gamma))
+    hp[-1] = float(jump_array(hm[-1], u[-1] - u_prev_last, p.alpha * p.P, p.beta, p.gamma))
     w = p.P * u - hp
     frac = np.linspace(0.0, 1.0, points_per_hold)
     tau = (ends - te)[:, None] * frac[None, :]

@@ -41,7 +41,7 @@ from ._sampled import policy_block, run_sampled
 from ._validate import as_controller, as_params, positive
 from .analysis import _hysteresis_slope_bound, pid_gains
 from .control import REFERENCE_INPUTS, LawConstants, smc_law
-from .hysteresis import _jump_scalar
+from .hysteresis import jump_scalar
 from .metrics import settling_time
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import sampled_piezo_plant
@@ -167,7 +167,7 @@ def _inverse(w, h, u_prev, P, ap, beta, gamma, slope_min, tol=1e-12, maxiter=100
         lo, hi = u_prev - width, u_prev
     u = u_prev - r0 / P  # Newton from u_prev with the largest slope: stays in the bracket
     for _ in range(maxiter):
-        hn = _jump_scalar(h, u - u_prev, ap, beta, gamma)
+        hn = jump_scalar(h, u - u_prev, ap, beta, gamma)
         g = P * u - hn - w
         if g > 0:
             hi = u

@@ -24,7 +24,7 @@ import control as ct
 import numpy as np
 
 from ._validate import as_controller, as_params, block_name, positive
-from .hysteresis import _jump_scalar
+from .hysteresis import jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import piezo_plant, sampled_piezo_plant
 
@@ -252,7 +252,7 @@ def etsmc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()
 
     def updfcn(t, x, u, prm):
         fire, uu, _, e1, e2 = _etsmc_decision(x, u, k)
-        h_new = _jump_scalar(float(x[4]), uu - float(x[1]), k.ap, k.beta, k.gamma)
+        h_new = jump_scalar(float(x[4]), uu - float(x[1]), k.ap, k.beta, k.gamma)
         if fire:
             return np.array([1.0, uu, e1, e2, h_new])
         return np.array([1.0, uu, x[2], x[3], h_new])

@@ -29,7 +29,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from ._validate import as_controller, as_params, positive
-from .hysteresis import _jump_array, _jump_scalar
+from .hysteresis import jump_array, jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import branch_slope
 
@@ -86,7 +86,7 @@ class BoucWenNonlinearity(ct.DescribingFunctionNonlinearity):
 
     def __call__(self, x):
         x = float(np.squeeze(x))
-        self.h = _jump_scalar(self.h, x - self.u, *self._c)
+        self.h = jump_scalar(self.h, x - self.u, *self._c)
         self.u = x
         return self.params.P * x - self.h
 
@@ -106,7 +106,7 @@ class BoucWenNonlinearity(ct.DescribingFunctionNonlinearity):
             return 0.0
 
         def f(h):
-            return _jump_scalar(h, 2.0 * A, ap, beta, gamma) + h
+            return jump_scalar(h, 2.0 * A, ap, beta, gamma) + h
 
         if self.params.has_bounded_hysteresis:
             lo = -self.params.hysteresis_bound
@@ -143,8 +143,8 @@ class BoucWenNonlinearity(ct.DescribingFunctionNonlinearity):
         h_low = self.steady_turning_point(A)
         ap, beta, gamma = self._c
         rising = np.cos(theta) >= 0.0
-        h = np.where(rising, _jump_array(h_low, u + A, ap, beta, gamma),
-                     _jump_array(-h_low, u - A, ap, beta, gamma))
+        h = np.where(rising, jump_array(h_low, u + A, ap, beta, gamma),
+                     jump_array(-h_low, u - A, ap, beta, gamma))
         return theta, u, self.params.P * u - h
 
     def describing_function(self, A, num_points=1024):

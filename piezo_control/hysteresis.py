@@ -80,7 +80,7 @@ def _crossing_distance(g0, ap, k, xp):
 # ----------------------------------------------------------------------------
 # Drivers
 # ----------------------------------------------------------------------------
-def _jump_scalar(h, du, ap, beta, gamma):
+def jump_scalar(h, du, ap, beta, gamma):
     """Scalar jump map on floats: ``h`` after a monotone input move of ``du``."""
     if du == 0.0:
         return h
@@ -102,7 +102,7 @@ def _jump_scalar(h, du, ap, beta, gamma):
     return d * _region_flow(g, r, ap, k, math)
 
 
-def _jump_array(h, du, ap, beta, gamma):
+def jump_array(h, du, ap, beta, gamma):
     """Broadcasting jump map (all arguments broadcast against each other)."""
     h, du, ap, beta, gamma = np.broadcast_arrays(
         *(np.asarray(v, dtype=float) for v in (h, du, ap, beta, gamma))
@@ -219,7 +219,7 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
         for name, v in (("h", h), ("u0", u0), ("u1", u1)):
             if not math.isfinite(v):
                 raise ValueError(f"`{name}` must be finite, got {v!r}")
-        return _jump_scalar(h, u1 - u0, ap, p.beta, p.gamma)
+        return jump_scalar(h, u1 - u0, ap, p.beta, p.gamma)
     arrs = []
     for name, v in (("h", h), ("u0", u0), ("u1", u1)):
         try:
@@ -237,10 +237,10 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
             f"`h`, `u0`, `u1` must broadcast together, got shapes "
             f"{arrs[0].shape}, {arrs[1].shape}, {arrs[2].shape}"
         ) from exc
-    return _jump_array(arrs[0], arrs[2] - arrs[1], ap, p.beta, p.gamma)
+    return jump_array(arrs[0], arrs[2] - arrs[1], ap, p.beta, p.gamma)
 
 
-def _monotone_runs(u):
+def monotone_runs(u):
     """Split sample indices into runs over which ``u`` is monotone.
 
     Returns the list of run start indices ``[0, i1, i2, ..., n-1]``: on each
@@ -302,10 +302,10 @@ def bouc_wen_path(u, h0=0.0, params: BoucWenParams = PZS001):
     out[0] = h0
     if u.size == 1:
         return out
-    starts = _monotone_runs(u)
+    starts = monotone_runs(u)
     h = h0
     for a, b in zip(starts[:-1], starts[1:], strict=True):
-        seg = _jump_array(h, u[a + 1 : b + 1] - u[a], ap, p.beta, p.gamma)
+        seg = jump_array(h, u[a + 1 : b + 1] - u[a], ap, p.beta, p.gamma)
         out[a + 1 : b + 1] = seg
         h = float(seg[-1])
     return out

@@ -42,7 +42,7 @@ from scipy import optimize, signal
 
 from ._mechanics import Mechanics
 from ._validate import real
-from .hysteresis import _jump_array, _monotone_runs
+from .hysteresis import jump_array, monotone_runs
 from .params import PZS001, BoucWenParams
 
 __all__ = [
@@ -138,7 +138,7 @@ class _SampledModel:
         keep[1:] = self.u[1:] != self.u[:-1]
         self.uc = self.u[keep]
         self.expand = np.cumsum(keep) - 1  # sample -> index into the compressed input
-        starts = _monotone_runs(self.uc) if self.uc.size > 1 else [0, 0]
+        starts = monotone_runs(self.uc) if self.uc.size > 1 else [0, 0]
         self.runs = [(a, b, self.uc[a + 1 : b + 1] - self.uc[a])
                      for a, b in zip(starts[:-1], starts[1:], strict=True) if b > a]
 
@@ -148,7 +148,7 @@ class _SampledModel:
         hc = np.empty((ap.shape[0], self.uc.size))
         hc[:, :1] = h
         for a, b, du in self.runs:
-            seg = _jump_array(h, du[None, :], ap, beta, gamma)
+            seg = jump_array(h, du[None, :], ap, beta, gamma)
             hc[:, a + 1 : b + 1] = seg
             h = seg[:, -1:]
         return hc[:, self.expand]

@@ -26,7 +26,7 @@ import numpy as np
 
 from ._mechanics import Mechanics
 from ._validate import as_params, block_name, positive
-from .hysteresis import _jump_scalar
+from .hysteresis import jump_scalar
 from .params import PZS001, BoucWenParams
 
 __all__ = ["piezo_plant", "sampled_piezo_plant", "small_signal_tf", "PLANT_OUTPUTS"]
@@ -75,7 +75,7 @@ def zoh_step(params: BoucWenParams, dt: float):
     P, ap, beta, gamma = params.P, params.alpha * params.P, params.beta, params.gamma
 
     def step(y, v, h, u_prev, u):
-        hp = _jump_scalar(h, u - u_prev, ap, beta, gamma)
+        hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
         w = P * u - hp
         return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w, hp
 

@@ -43,7 +43,7 @@ import numpy as np
 from ._mechanics import Mechanics
 from ._validate import as_controller, as_params, positive
 from .control import LawConstants, smc_law, trigger_fired
-from .hysteresis import _jump_scalar
+from .hysteresis import jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import zoh_step
 from .reference import Reference
@@ -236,7 +236,7 @@ def _run_continuous(ref, T, mech, k, y, v, h, u_prev, *, max_events, time_tol, z
         xd, xd1, xd2, _ = rev(t)
         e1, e2 = y - xd, v - xd1
         u, s = smc_law(e1, e2, h, xd, xd1, xd2, k)
-        hp = _jump_scalar(h, u - u_prev, ap, beta, gamma)
+        hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
         rec.rows.append((t, y, v, h, hp, u, s, e1, e2))
         if not (isfinite(u) and isfinite(hp) and isfinite(y) and isfinite(v)):
             status = _STATUS_NONFINITE
