@@ -62,7 +62,15 @@ from .identify import (
     synthetic_data,
 )
 from .metrics import event_metrics, response_metrics, settling_time, steady_state_error
-from .params import ETSMC, PZS001, BoucWenParams, DesignWarning
+from .params import (
+    ETSMC,
+    IDEAL_AMPLIFIER,
+    PZS001,
+    PZS001_AMPLIFIER,
+    Actuator,
+    BoucWenParams,
+    DesignWarning,
+)
 from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf
 from .reference import FunctionReference, Multisine, Reference, Sine, SmoothStep, Step
 from .simulate import EventResponse, simulate, simulate_many
@@ -74,6 +82,9 @@ __all__ = [
     "PZS001",
     "ETSMC",
     "DesignWarning",
+    "Actuator",
+    "IDEAL_AMPLIFIER",
+    "PZS001_AMPLIFIER",
     "bouc_wen_rate",
     "bouc_wen_jump",
     "bouc_wen_path",

@@ -6,6 +6,7 @@ Units throughout the toolbox: displacement in µm, voltage in V, time in s.
 from __future__ import annotations
 
 import math
+import numbers
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
 
@@ -239,3 +240,86 @@ class ETSMC:
     def as_dict(self) -> dict:
         """The five settings as a plain ``dict``."""
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """The amplifier between the controller and the stack: voltage limits and lag.
+
+    Parameters
+    ----------
+    tau : float or None, optional
+        Time constant (s, > 0) of a first-order amplifier lag ``v' = (u - v)/tau`` between
+        the commanded voltage ``u`` and the stack voltage ``v``; ``None`` (default) for an
+        ideal amplifier, ``v = u``.
+    u_min, u_max : float, optional
+        Voltage limits, V (``u_min < u_max``; ``±inf`` for none).
+
+    Notes
+    -----
+    Semantics, the same in every engine, block and in generated code: the law's command is
+    clipped to ``[u_min, u_max]``; the *clipped* command is what the controller holds, what
+    drives the amplifier and what drives the controller's internal hysteresis model (which
+    does not know the lag). With ``tau``, the true ``h`` of the stage is driven by ``v``.
+
+    Examples
+    --------
+    >>> from piezo_control import Actuator, PZS001_AMPLIFIER
+    >>> PZS001_AMPLIFIER.clip(-3.0), PZS001_AMPLIFIER.clip(200.0)
+    (0.0, 150.0)
+    >>> Actuator(u_min=1, u_max=0)
+    Traceback (most recent call last):
+        ...
+    ValueError: Actuator.u_min must be < u_max, got u_min=1.0, u_max=0.0
+    """
+
+    tau: float | None = None
+    u_min: float = -math.inf
+    u_max: float = math.inf
+
+    def __post_init__(self):
+        if self.tau is not None:
+            object.__setattr__(self, "tau", real("Actuator.tau", self.tau, positive=True))
+        for name in ("u_min", "u_max"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise TypeError(f"Actuator.{name} must be a real number, got {value!r}")
+            try:
+                value = float(value)
+            except OverflowError:
+                raise ValueError(f"Actuator.{name} must be a real number or ±inf, got an "
+                                 f"integer of {len(str(abs(int(value))))} digits") from None
+            if math.isnan(value):
+                raise ValueError(f"Actuator.{name} must not be NaN")
+            object.__setattr__(self, name, value)
+        if not self.u_min < self.u_max:
+            raise ValueError(f"Actuator.u_min must be < u_max, got u_min={self.u_min!r}, "
+                             f"u_max={self.u_max!r}")
+        if math.isinf(self.u_min) and self.u_min > 0 or math.isinf(self.u_max) and \
+                self.u_max < 0:
+            raise ValueError(f"Actuator limits must allow a finite voltage, got "
+                             f"[{self.u_min!r}, {self.u_max!r}]")
+
+    @property
+    def limited(self) -> bool:
+        """True if a voltage limit is finite."""
+        return math.isfinite(self.u_min) or math.isfinite(self.u_max)
+
+    def clip(self, u: float) -> float:
+        """``u`` clipped to ``[u_min, u_max]`` (NaN stays NaN, so failures stay visible)."""
+        return self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+
+    def replace(self, **changes) -> Actuator:
+        """Return a copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        """``tau``, ``u_min``, ``u_max`` as a plain ``dict``."""
+        return asdict(self)
+
+
+#: An ideal amplifier: no lag, no limits.
+IDEAL_AMPLIFIER = Actuator()
+
+#: The unipolar 0–150 V amplifier of a PZS001 stage (e.g. Thorlabs MDT693), without lag.
+PZS001_AMPLIFIER = Actuator(u_min=0.0, u_max=150.0)
