@@ -22,11 +22,12 @@ event-driven engine and the identification code all use it.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
-__all__ = ["Mechanics"]
+__all__ = ["Mechanics", "mechanics"]
 
 
 class Mechanics:
@@ -145,3 +146,9 @@ class Mechanics:
     def euclid_factor(self):
         """``max(1, sqrt(1/a))``: ``‖v‖₂ <= euclid_factor · energy_norm(v)``."""
         return max(1.0, math.sqrt(1.0 / self.a))
+
+
+@functools.lru_cache(maxsize=256)
+def mechanics(params) -> Mechanics:
+    """The :class:`Mechanics` of a (hashable, frozen) parameter set, built once and cached."""
+    return Mechanics(params)

@@ -26,6 +26,7 @@ import numbers
 
 import numpy as np
 
+from ._validate import as_params
 from .params import PZS001, BoucWenParams
 
 __all__ = [
@@ -34,12 +35,6 @@ __all__ = [
     "bouc_wen_path",
     "hysteresis_loop",
 ]
-
-
-def _check_params(params):
-    if not isinstance(params, BoucWenParams):
-        raise TypeError(f"`params` must be a BoucWenParams, got {type(params).__name__}")
-    return params
 
 
 # ----------------------------------------------------------------------------
@@ -75,6 +70,27 @@ def _crossing_distance(g0, ap, k, xp):
     safe_k = xp.where(k != 0.0, k, 1.0)
     val = xp.where(k != 0.0, xp.log1p(xp.where(ok, kx, 0.0)) / safe_k, x)
     return xp.where(ok, val, xp.inf)
+
+
+# ----------------------------------------------------------------------------
+# The element's two local formulas: rate (2) and slope dh/du on a branch
+# ----------------------------------------------------------------------------
+def rate(h, udot, ap, beta, gamma):
+    """Rate form (2): ``h' = αP u' - β |u'| h - γ u' |h|`` (floats or arrays).
+
+    ``ap`` is ``αP``. The single implementation of (2), used by the continuous plant block,
+    :func:`bouc_wen_rate` and the describing-function code.
+    """
+    return ap * udot - beta * abs(udot) * h - gamma * udot * abs(h)
+
+
+def slope(h, direction, ap, beta, gamma):
+    """``dh/du = αP - β d h - γ |h|`` on the branch ``d = sign(u')`` (= ±1), from (2).
+
+    The local slope of the loop, used by the branch-explicit linearisation
+    (:func:`~piezo_control.branch_slope`) and by the exact hysteresis inverse.
+    """
+    return ap - beta * direction * h - gamma * abs(h)
 
 
 # ----------------------------------------------------------------------------
@@ -156,11 +172,10 @@ def bouc_wen_rate(h, udot, params: BoucWenParams = PZS001):
     >>> float(bouc_wen_rate(0.0, 1.0, PZS001)) == PZS001.alpha * PZS001.P
     True
     """
-    p = _check_params(params)
+    p = as_params(params)
     h = np.asarray(h, dtype=float) if not isinstance(h, float) else h
     udot = np.asarray(udot, dtype=float) if not isinstance(udot, float) else udot
-    ap = p.alpha * p.P
-    return ap * udot - p.beta * np.abs(udot) * h - p.gamma * udot * np.abs(h)
+    return rate(h, udot, p.alpha * p.P, p.beta, p.gamma)
 
 
 def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
@@ -212,8 +227,8 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
     >>> round(h1, 4), round(h2, 4)
     (0.0859, -0.0842)
     """
-    p = _check_params(params)
-    ap = p.alpha * p.P
+    p = as_params(params)
+    ap = p.element[0]
     if all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (h, u0, u1)):
         h, u0, u1 = float(h), float(u0), float(u1)
         for name, v in (("h", h), ("u0", u0), ("u1", u1)):
@@ -282,7 +297,7 @@ def bouc_wen_path(u, h0=0.0, params: BoucWenParams = PZS001):
     ValueError
         If ``u`` is not a finite 1-D array with at least one sample, or ``h0`` is not finite.
     """
-    p = _check_params(params)
+    p = as_params(params)
     u = np.asarray(u, dtype=float)
     if u.ndim != 1 or u.size == 0:
         raise ValueError(f"`u` must be a non-empty 1-D array, got shape {u.shape}")
@@ -297,7 +312,7 @@ def bouc_wen_path(u, h0=0.0, params: BoucWenParams = PZS001):
     h0 = float(h0_arr)
     if not math.isfinite(h0):
         raise ValueError(f"`h0` must be finite, got {h0!r}")
-    ap = p.alpha * p.P
+    ap = p.element[0]
     out = np.empty_like(u)
     out[0] = h0
     if u.size == 1:

@@ -90,6 +90,11 @@ class BoucWenParams:
         return self.B / (2.0 * math.sqrt(self.K * self.M))
 
     @property
+    def element(self) -> tuple[float, float, float]:
+        """``(αP, β, γ)``: the constants of the Bouc-Wen element (2) as the kernels take them."""
+        return (self.alpha * self.P, self.beta, self.gamma)
+
+    @property
     def g1(self) -> float:
         """Input gain ``g1 = K P / M`` of the state-space form (4)."""
         return self.K * self.P / self.M

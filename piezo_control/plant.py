@@ -24,9 +24,9 @@ import numbers
 import control as ct
 import numpy as np
 
-from ._mechanics import Mechanics
+from ._mechanics import mechanics
 from ._validate import as_params, block_name, positive
-from .hysteresis import jump_scalar
+from .hysteresis import jump_scalar, rate, slope
 from .params import PZS001, BoucWenParams
 
 __all__ = ["piezo_plant", "sampled_piezo_plant", "small_signal_tf", "PLANT_OUTPUTS"]
@@ -69,10 +69,11 @@ def zoh_step(params: BoucWenParams, dt: float):
     event-driven engine and the baselines' sampled loop all call it, so they agree to the
     last bit.
     """
-    ad, bd = Mechanics(params).discretize(dt)
+    ad, bd = mechanics(params).discretize(dt)
     a0, a1, a2, a3 = ad.ravel().tolist()
     b0, b1 = bd.tolist()
-    P, ap, beta, gamma = params.P, params.alpha * params.P, params.beta, params.gamma
+    P = params.P
+    ap, beta, gamma = params.element
 
     def step(y, v, h, u_prev, u):
         hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
@@ -133,9 +134,8 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
             q = _from_call(prm)
             y, v, h = x[0], x[1], x[2]
             uu, ud = u[0], u[1]
-            acc = (q.K * (q.P * uu - h) - q.B * v - q.K * y) / q.M
-            hdot = q.alpha * q.P * ud - q.beta * abs(ud) * h - q.gamma * ud * abs(h)
-            return np.array([v, acc, hdot])
+            return np.array([v, mechanics(q).acceleration(y, v, q.P * uu - h),
+                             rate(h, ud, *q.element)])
 
         inputs = ["u", "udot"]
     else:
@@ -146,9 +146,9 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
             q = _from_call(prm)
             y, v, h, va = x[0], x[1], x[2], x[3]
             vdot = (u[0] - va) / _tau_from_call(prm["actuator_tau"])
-            acc = (q.K * (q.P * va - h) - q.B * v - q.K * y) / q.M
-            hdot = q.alpha * q.P * vdot - q.beta * abs(vdot) * h - q.gamma * vdot * abs(h)
-            return np.array([v, acc, hdot, vdot])
+            return np.array([v, mechanics(q).acceleration(y, v, q.P * va - h),
+                             rate(h, vdot, *q.element),
+                             vdot])
 
         inputs = ["u"]
 
@@ -235,7 +235,7 @@ def branch_slope(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
         raise ValueError(f"`branch` must be +1 (loading) or -1 (unloading), got {branch!r}")
     if isinstance(h0, bool) or not isinstance(h0, numbers.Real) or not math.isfinite(h0):
         raise ValueError(f"`h0` must be a finite real number, got {h0!r}")
-    return p.alpha * p.P - p.beta * branch * float(h0) - p.gamma * abs(float(h0))
+    return slope(float(h0), branch, *p.element)
 
 
 def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1, name=None):
