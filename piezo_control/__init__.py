@@ -23,25 +23,15 @@ from .analysis import (
 )
 from .baselines import (
     BoundaryLayerSMC,
-    Comparison,
     PeriodicSMC,
     PIDInverse,
     baseline_loop,
     boundary_layer_smc_controller,
-    compare,
     invert_hysteresis,
     periodic_smc_controller,
     pid_inverse_controller,
 )
-from .control import (
-    etsmc_controller,
-    etsmc_loop,
-    sliding_variable,
-    smc_controller,
-    smc_law,
-    smc_loop,
-    trigger_fired,
-)
+from .compare import Comparison, compare
 from .data import Record, read_csv, read_record, read_smarthysteresis, validate_record, write_csv
 from .describing import (
     BoucWenNonlinearity,
@@ -50,6 +40,7 @@ from .describing import (
     simulate_chattering,
     smc_switching_tf,
 )
+from .engine import Policy, policy_block
 from .hysteresis import bouc_wen_jump, bouc_wen_path, bouc_wen_rate, hysteresis_loop
 from .identify import (
     IdentificationResult,
@@ -74,6 +65,16 @@ from .params import (
 from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf
 from .reference import FunctionReference, Multisine, Reference, Sine, SmoothStep, Step
 from .simulate import EventResponse, simulate, simulate_many
+from .smc import (
+    ETSMCPolicy,
+    etsmc_controller,
+    etsmc_loop,
+    sliding_variable,
+    smc_controller,
+    smc_law,
+    smc_loop,
+    trigger_fired,
+)
 
 __version__ = "0.1.0"
 
@@ -96,6 +97,9 @@ __all__ = [
     "smc_law",
     "sliding_variable",
     "trigger_fired",
+    "ETSMCPolicy",
+    "Policy",
+    "policy_block",
     "smc_controller",
     "etsmc_controller",
     "smc_loop",

@@ -3,7 +3,7 @@
 ``check`` evaluates the conditions of Theorems 2–3 for a design
 (:func:`piezo_control.analysis.check_etsmc`) and prints them as a table; ``--json FILE``
 also writes them. ``compare`` runs the ETSMC and the baselines on one reference
-(:func:`piezo_control.baselines.compare`). User errors raise ``ValueError`` (one line,
+(:func:`piezo_control.compare`). User errors raise ``ValueError`` (one line,
 exit status 2).
 """
 
@@ -109,7 +109,7 @@ def _run_check(args):
 
 
 def _run_compare(args):
-    from .baselines import compare
+    from .compare import compare
     from .params import PZS001
 
     ref, T, c = _setup(args, 1.0)

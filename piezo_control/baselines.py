@@ -1,24 +1,24 @@
 """Baseline controllers for an honest comparison with the ETSMC, and :func:`compare`.
 
 Three digital (sampled at ``dt``, zero-order hold) baselines, each written once as a pure
-per-sample *policy* (:mod:`piezo_control._sampled`) that serves both as a python-control
+per-sample *policy* (:mod:`piezo_control.engine.policy`) that serves both as a python-control
 block and in the fast exact loop:
 
 * :class:`PeriodicSMC` — the law (8) evaluated at every sample (time-triggered SMC); the
-  law is :func:`piezo_control.control.smc_law`, the same function the ETSMC uses;
+  law is :func:`piezo_control.smc.smc_law`, the same function the ETSMC uses;
 * :class:`BoundaryLayerSMC` — (8) with ``sign(s)`` replaced by ``sat(s/φ)`` (the
   ``switch`` keyword of ``smc_law``), the classical chattering remedy;
 * :class:`PIDInverse` — PID on the force term ``w = P u - h`` with a model feedforward,
   followed by an exact inverse of the Bouc-Wen element (:func:`invert_hysteresis`).
 
-:func:`compare` runs the ETSMC (exact event-driven engine and its sampled version) and the
-baselines on the same reference and tabulates RMSE, maximum error, settling time, number of
-control updates and total variation of ``u``.
+Like the ETSMC, each keeps its own model of the hysteresis (the stage's ``h`` is not
+measured), driven by the voltage it commands, and clips its command to the actuator's
+limits. :func:`~piezo_control.compare` runs them all on one reference.
 
 The inverse of the hysteresis
 -----------------------------
 At a sample the voltage jumps from ``u_prev`` to ``u`` and ``h`` moves to
-``J(h, u - u_prev)`` (the exact jump map, DESIGN fact 2), so the force term during the
+``J(h, u - u_prev)`` (the exact jump map, :ref:`exact-jump`), so the force term during the
 hold is ``g(u) = P u - J(h, u - u_prev)``. Its slope is ``P - dh/du`` with
 ``dh/du = αP - β d h - γ|h|`` evaluated at the *new* ``h`` (``d = sign(u - u_prev)``);
 on the invariant set ``|h| <= z0`` this lies in ``[P - k_max, P - k_min]``, positive when
@@ -31,21 +31,15 @@ approximate inverse model.
 
 from __future__ import annotations
 
-import math
-import numbers
-
 import control as ct
-import numpy as np
 
-from ._sampled import policy_block, run_sampled
-from ._validate import as_controller, as_params, positive
+from ._validate import as_controller, as_params, positive, real
 from .analysis import _hysteresis_slope_bound, pid_gains
-from .control import REFERENCE_INPUTS, LawConstants, smc_law
-from .hysteresis import jump_scalar
-from .metrics import settling_time
-from .params import ETSMC, PZS001, BoucWenParams
-from .plant import sampled_piezo_plant
-from .reference import Reference
+from .engine.policy import policy_block
+from .hysteresis import jump_scalar, slope
+from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
+from .plant import PLANT_OUTPUTS, sampled_piezo_plant
+from .smc import LIMIT_KEYS, MODEL_KEYS, REFERENCE_INPUTS, LawConstants, smc_law
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
 _PAPER = ETSMC()
@@ -59,8 +53,6 @@ __all__ = [
     "boundary_layer_smc_controller",
     "pid_inverse_controller",
     "baseline_loop",
-    "Comparison",
-    "compare",
 ]
 
 
@@ -68,23 +60,93 @@ def _sat(x):
     return 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
 
 
-class PeriodicSMC:
+class _ModelPolicy:
+    """What every baseline shares: a model, voltage limits and the held command.
+
+    The last two state entries are ``u_held`` (the command of the previous sample) and
+    ``h_model`` (the model's ``h(t_k⁻)``); :meth:`_hold` clips a command and advances the
+    model by the exact jump map.
+    """
+
+    aux_label = "s"
+
+    def __init__(self, model, actuator):
+        self.model = as_params(model, "model")
+        if actuator is None:
+            actuator = IDEAL_AMPLIFIER
+        if not isinstance(actuator, Actuator):
+            raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
+        self.actuator = actuator
+        self.u_min, self.u_max = actuator.u_min, actuator.u_max
+        self._element = self.model.element
+
+    def _hold(self, u, u_held, h_model):
+        u = self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+        return u, jump_scalar(h_model, u - u_held, *self._element)
+
+    def _base_params(self) -> dict:
+        prm = {f"model_{n}": v for n, v in self.model.as_dict().items()}
+        prm.update(u_min=self.u_min, u_max=self.u_max)
+        return prm
+
+    @staticmethod
+    def _split(values):
+        """``(model, rest, actuator)`` from block values ``model…, rest…, u_min, u_max``."""
+        return (BoucWenParams(*values[:7]), values[7:-2],
+                Actuator(u_min=values[-2], u_max=values[-1]))
+
+
+class PeriodicSMC(_ModelPolicy):
     """Time-triggered SMC: the law (8) (``smc_law``) at every sample, held for ``dt``.
 
-    ``h`` is the plant's ``h(t_k⁻)``, the convention of the ETSMC (14).
+    ``h`` is the model's ``h(t_k⁻)``, the convention of the ETSMC (14).
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        The model the law uses.
+    controller : ETSMC, optional
+        ``c1`` and ``Ks`` are used.
+    actuator : Actuator, optional
+        Voltage limits of the command.
     """
 
     name = "periodic SMC"
-    aux_label = "s"
-    state_names = ()
-    initial = ()
+    key = "periodic_smc"
+    state_names = ("u_held", "h_model")
+    param_keys = MODEL_KEYS + ("c1", "Ks") + LIMIT_KEYS
 
-    def __init__(self, params: BoucWenParams = PZS001, controller: ETSMC = _PAPER):
-        self.k = LawConstants(params, controller)
+    def __init__(self, params: BoucWenParams = PZS001, controller: ETSMC = _PAPER, *,
+                 actuator: Actuator | None = None):
+        super().__init__(params, actuator)
+        self.controller = as_controller(controller)
+        self.k = LawConstants(self.model, self.controller)
 
-    def step(self, state, y, ydot, h, xd, xd1, xd2):
-        u, s = smc_law(y - xd, ydot - xd1, h, xd, xd1, xd2, self.k)
-        return u, s, ()
+    def initial_state(self, u0=0.0, h0=0.0):
+        """``(u(0⁻), h0)``."""
+        return (float(u0), float(h0))
+
+    def _switch(self, s):
+        return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+
+    def step(self, state, y, ydot, xd, xd1, xd2):
+        """One sample: ``(u, s, True, new_state)``."""
+        u_held, h_model = state
+        u, s = smc_law(y - xd, ydot - xd1, h_model, xd, xd1, xd2, self.k,
+                       switch=self._switch)
+        u, h_next = self._hold(u, u_held, h_model)
+        return u, s, True, (u, h_next)
+
+    def block_params(self) -> dict:
+        """Model, ``c1, Ks`` and limits as python-control ``params``."""
+        prm = self._base_params()
+        prm.update(c1=self.controller.c1, Ks=self.controller.Ks)
+        return prm
+
+    def with_block_params(self, values):
+        """The same controller with the values of :attr:`param_keys`."""
+        model, (c1, Ks), act = self._split(values)
+        return type(self)(model, self.controller.replace(c1=c1, Ks=Ks), actuator=act)
 
 
 class BoundaryLayerSMC(PeriodicSMC):
@@ -92,7 +154,8 @@ class BoundaryLayerSMC(PeriodicSMC):
 
     Parameters
     ----------
-    params, controller : optional
+    params, controller, actuator : optional
+        As for :class:`PeriodicSMC`.
     phi : float, optional
         Boundary-layer width (> 0); default the ETSMC band ``μ/L`` of (20), so both aim at
         the same accuracy in ``s``. Inside the layer the law gives ``ṡ ≈ -(Ks/φ) s``; the
@@ -100,18 +163,30 @@ class BoundaryLayerSMC(PeriodicSMC):
     """
 
     name = "boundary-layer SMC"
+    key = "boundary_layer_smc"
+    param_keys = MODEL_KEYS + ("c1", "Ks", "phi") + LIMIT_KEYS
 
     def __init__(self, params: BoucWenParams = PZS001, controller: ETSMC = _PAPER, *,
-                 phi=None):
+                 phi=None, actuator: Actuator | None = None):
         c = as_controller(controller)
-        super().__init__(params, c)
+        super().__init__(params, c, actuator=actuator)
         self.phi = c.mu / c.L if phi is None else positive("phi", phi)
-        inv = 1.0 / self.phi
-        self._switch = lambda s: _sat(s * inv)
+        self._inv = 1.0 / self.phi
 
-    def step(self, state, y, ydot, h, xd, xd1, xd2):
-        u, s = smc_law(y - xd, ydot - xd1, h, xd, xd1, xd2, self.k, switch=self._switch)
-        return u, s, ()
+    def _switch(self, s):
+        return _sat(s * self._inv)
+
+    def block_params(self) -> dict:
+        """Model, ``c1, Ks, phi`` and limits as python-control ``params``."""
+        prm = super().block_params()
+        prm["phi"] = self.phi
+        return prm
+
+    def with_block_params(self, values):
+        """The same controller with the values of :attr:`param_keys`."""
+        model, (c1, Ks, phi), act = self._split(values)
+        return type(self)(model, self.controller.replace(c1=c1, Ks=Ks), phi=phi,
+                          actuator=act)
 
 
 def invert_hysteresis(w, h, u_prev, params: BoucWenParams = PZS001, *, tol=1e-12,
@@ -149,7 +224,7 @@ def invert_hysteresis(w, h, u_prev, params: BoucWenParams = PZS001, *, tol=1e-12
     0.5
     """
     p = as_params(params)
-    return _inverse(float(w), float(h), float(u_prev), p.P, p.alpha * p.P, p.beta, p.gamma,
+    return _inverse(float(w), float(h), float(u_prev), p.P, *p.element,
                     p.P - _hysteresis_slope_bound(p), tol, maxiter)
 
 
@@ -173,9 +248,8 @@ def _inverse(w, h, u_prev, P, ap, beta, gamma, slope_min, tol=1e-12, maxiter=100
             hi = u
         else:
             lo = u
-        d = 1.0 if u > u_prev else -1.0
-        slope = P - (ap - beta * d * hn - gamma * abs(hn))
-        un = u - g / slope if slope > 0 else 0.5 * (lo + hi)
+        dg = P - slope(hn, 1.0 if u > u_prev else -1.0, ap, beta, gamma)
+        un = u - g / dg if dg > 0 else 0.5 * (lo + hi)
         if not lo < un < hi:
             un = 0.5 * (lo + hi)
         if abs(un - u) <= tol or hi - lo <= tol:
@@ -184,108 +258,137 @@ def _inverse(w, h, u_prev, P, ap, beta, gamma, slope_min, tol=1e-12, maxiter=100
     return u
 
 
-class PIDInverse:
+class PIDInverse(_ModelPolicy):
     """PID with model feedforward on ``w = P u - h``, then the exact hysteresis inverse.
 
     ``w_k = xd + (B/K) ẋd + (M/K) ẍd - Kp x̃1 - Ki I_k - Kd x̃2`` (``I_{k+1} = I_k + dt x̃1``)
-    and ``u_k = invert_hysteresis(w_k, h(t_k⁻), u_{k-1})``. The feedforward inverts the
-    mechanics ``M ÿ + B ẏ + K y = K w``; the gains default to
-    :func:`~piezo_control.analysis.pid_gains` (three poles at -100 rad/s).
+    and ``u_k = invert_hysteresis(w_k, h(t_k⁻), u_{k-1})`` with the model's ``h``. The
+    feedforward inverts the mechanics ``M ÿ + B ẏ + K y = K w``; the gains default to
+    :func:`~piezo_control.pid_gains` (three poles at -100 rad/s).
 
     Parameters
     ----------
     params : BoucWenParams, optional
+        The model.
     dt : float
         Sampling period (for the integral), s.
     gains : dict, optional
         ``{"Kp", "Ki", "Kd"}``.
+    actuator : Actuator, optional
+        Voltage limits of the command.
     """
 
     name = "PID + inverse"
+    key = "pid_inverse"
     aux_label = "w"
-    state_names = ("integral", "u_last")
-    initial = (0.0, 0.0)
+    state_names = ("integral", "u_held", "h_model")
+    param_keys = MODEL_KEYS + ("Kp", "Ki", "Kd") + LIMIT_KEYS
 
-    def __init__(self, params: BoucWenParams = PZS001, *, dt, gains=None):
-        p = as_params(params)
+    def __init__(self, params: BoucWenParams = PZS001, *, dt, gains=None,
+                 actuator: Actuator | None = None):
+        super().__init__(params, actuator)
+        p = self.model
         self.dt = positive("dt", dt)
-        g = pid_gains(p) if gains is None else dict(gains)
-        for key in ("Kp", "Ki", "Kd"):
-            v = g.get(key)
-            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
-                raise ValueError(f"`gains[{key!r}]` must be a finite real number, got {v!r}")
-        self.gains = g
-        self._c = (p.P, p.alpha * p.P, p.beta, p.gamma, p.P - _hysteresis_slope_bound(p))
+        if gains is not None and not isinstance(gains, dict):
+            raise TypeError(f"`gains` must be a dict with Kp, Ki, Kd, got {gains!r}")
+        g = pid_gains(p) if gains is None else gains
+        missing = [k for k in ("Kp", "Ki", "Kd") if k not in g]
+        if missing:
+            raise ValueError(f"`gains` lacks {', '.join(missing)}")
+        self.gains = {key: real(f"`gains[{key!r}]`", g[key]) for key in ("Kp", "Ki", "Kd")}
+        self._c = (p.P, *p.element, p.P - _hysteresis_slope_bound(p))
         self._ff = (p.B / p.K, p.M / p.K)
 
-    def step(self, state, y, ydot, h, xd, xd1, xd2):
-        integral, u_last = state
+    def initial_state(self, u0=0.0, h0=0.0):
+        """``(0, u(0⁻), h0)``: no integral yet."""
+        return (0.0, float(u0), float(h0))
+
+    def step(self, state, y, ydot, xd, xd1, xd2):
+        """One sample: ``(u, w, True, new_state)``."""
+        integral, u_held, h_model = state
         e1, e2 = y - xd, ydot - xd1
         g = self.gains
         w = (xd + self._ff[0] * xd1 + self._ff[1] * xd2
              - g["Kp"] * e1 - g["Ki"] * integral - g["Kd"] * e2)
-        u = _inverse(w, h, u_last, *self._c)
-        return u, w, (integral + self.dt * e1, u)
+        u, h_next = self._hold(_inverse(w, h_model, u_held, *self._c), u_held, h_model)
+        return u, w, True, (integral + self.dt * e1, u, h_next)
+
+    def block_params(self) -> dict:
+        """Model, gains and limits as python-control ``params``."""
+        prm = self._base_params()
+        prm.update(self.gains)
+        return prm
+
+    def with_block_params(self, values):
+        """The same controller with the values of :attr:`param_keys`."""
+        model, (kp, ki, kd), act = self._split(values)
+        return type(self)(model, dt=self.dt, gains={"Kp": kp, "Ki": ki, "Kd": kd},
+                          actuator=act)
 
 
 # ----------------------------------------------------------------------------
 # python-control blocks
 # ----------------------------------------------------------------------------
 def periodic_smc_controller(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER, *,
-                            dt, name="periodic_smc"):
+                            dt, actuator: Actuator | None = None, name="periodic_smc"):
     """Time-triggered SMC (8) as a discrete python-control block.
 
     Returns
     -------
     control.NonlinearIOSystem
-        Discrete (``dt``), no states; inputs ``y, ydot, h, xd, xd_dot, xd_ddot``; outputs
-        ``u, s``. Connect with :func:`~piezo_control.sampled_piezo_plant` (same ``dt``) by
-        signal names, or use :func:`baseline_loop`.
+        Discrete (``dt``); states ``u_held, h_model``; inputs ``y, ydot, xd, xd_dot,
+        xd_ddot``; outputs ``u, s, event``; ``params`` as :attr:`PeriodicSMC.param_keys`.
+        Connect with :func:`~piezo_control.sampled_piezo_plant` (same ``dt``) by signal
+        names, or use :func:`baseline_loop`.
 
     Examples
     --------
     >>> from piezo_control.baselines import periodic_smc_controller
     >>> ctrl = periodic_smc_controller(dt=1e-4)
     >>> ctrl.input_labels, ctrl.output_labels
-    (['y', 'ydot', 'h', 'xd', 'xd_dot', 'xd_ddot'], ['u', 's'])
+    (['y', 'ydot', 'xd', 'xd_dot', 'xd_ddot'], ['u', 's', 'event'])
     """
-    return policy_block(PeriodicSMC(params, controller), dt=dt, name=name)
+    return policy_block(PeriodicSMC(params, controller, actuator=actuator), dt=dt, name=name)
 
 
 def boundary_layer_smc_controller(params: BoucWenParams = PZS001,
                                   controller: ETSMC = _PAPER, *, dt, phi=None,
+                                  actuator: Actuator | None = None,
                                   name="boundary_layer_smc"):
     """Boundary-layer SMC (``sat(s/φ)`` in (8)) as a discrete python-control block.
 
     Returns
     -------
     control.NonlinearIOSystem
-        As :func:`periodic_smc_controller`.
+        As :func:`periodic_smc_controller`, with the extra parameter ``phi``.
     """
-    return policy_block(BoundaryLayerSMC(params, controller, phi=phi), dt=dt, name=name)
+    return policy_block(BoundaryLayerSMC(params, controller, phi=phi, actuator=actuator),
+                        dt=dt, name=name)
 
 
 def pid_inverse_controller(params: BoucWenParams = PZS001, *, dt, gains=None,
-                           name="pid_inverse"):
+                           actuator: Actuator | None = None, name="pid_inverse"):
     """PID + exact inverse-hysteresis feedforward as a discrete python-control block.
 
     Returns
     -------
     control.NonlinearIOSystem
-        Discrete (``dt``); states ``integral, u_last``; inputs ``y, ydot, h, xd, xd_dot,
-        xd_ddot``; outputs ``u, w``.
+        Discrete (``dt``); states ``integral, u_held, h_model``; inputs ``y, ydot, xd,
+        xd_dot, xd_ddot``; outputs ``u, w, event``.
     """
-    return policy_block(PIDInverse(params, dt=dt, gains=gains), dt=dt, name=name)
+    return policy_block(PIDInverse(params, dt=dt, gains=gains, actuator=actuator), dt=dt,
+                        name=name)
 
 
 def baseline_loop(controller_block, params: BoucWenParams = PZS001, *, name=None):
-    """Close a baseline block with the exact sampled plant of the same ``dt``.
+    """Close a controller block with the exact sampled stage of the same ``dt``.
 
     Parameters
     ----------
     controller_block : control.NonlinearIOSystem
-        One of the blocks above.
+        One of the blocks above (or :func:`~piezo_control.etsmc_controller`).
     params : BoucWenParams, optional
+        The stage.
 
     Returns
     -------
@@ -308,156 +411,5 @@ def baseline_loop(controller_block, params: BoucWenParams = PZS001, *, name=None
     plant = sampled_piezo_plant(params, dt=controller_block.dt, name="plant")
     aux = controller_block.output_labels[1]
     return ct.interconnect([plant, controller_block], inputs=list(REFERENCE_INPUTS),
-                           outputs=["y", "ydot", "h", "u", aux],
+                           outputs=[*PLANT_OUTPUTS, "u", aux], check_unused=False,
                            name=name or f"{controller_block.name}_loop")
-
-
-# ----------------------------------------------------------------------------
-# comparison
-# ----------------------------------------------------------------------------
-class Comparison:
-    """Result of :func:`compare`.
-
-    Attributes
-    ----------
-    rows : dict
-        Controller name → ``{"rmse", "max_error", "settling_time", "updates",
-        "total_variation_u", "success"}`` (errors in µm, times in s, variation in V).
-    responses : dict
-        Controller name → its response (``EventResponse`` or ``SampledResponse``).
-    reference, T, dt : the common setting.
-
-    ``str()`` gives a table, :meth:`as_dict` a JSON-ready dict.
-    """
-
-    COLUMNS = ("rmse", "max_error", "settling_time", "updates", "total_variation_u")
-
-    def __init__(self, rows, responses, *, reference, T, dt, band):
-        self.rows, self.responses = rows, responses
-        self.reference, self.T, self.dt, self.band = reference, T, dt, band
-
-    def as_dict(self):
-        """JSON-ready dict (``None`` for a settling time that was not reached)."""
-        rows = {}
-        for name, r in self.rows.items():
-            rows[name] = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                          for k, v in r.items()}
-        return {"reference": repr(self.reference), "T": self.T, "dt": self.dt,
-                "settling_band": self.band, "controllers": rows}
-
-    def __str__(self):
-        heads = ("controller", "RMSE [µm]", "max |e| [µm]", "settling [s]", "updates",
-                 "TV(u) [V]")
-        lines = [f"Comparison on {self.reference!r}, T = {self.T:g} s, dt = {self.dt:g} s "
-                 f"(settling band {self.band:.3g} µm)"]
-        w = max(len(n) for n in self.rows) + 2
-        lines.append(f"{heads[0]:<{w}}" + "".join(f"{h:>14}" for h in heads[1:]))
-        for name, r in self.rows.items():
-            st = r["settling_time"]
-            st = "—" if not math.isfinite(st) else f"{st:.4g}"
-            flag = "" if r["success"] else "  (run failed)"
-            lines.append(f"{name:<{w}}{r['rmse']:>14.3g}{r['max_error']:>14.3g}{st:>14}"
-                         f"{r['updates']:>14d}{r['total_variation_u']:>14.4g}{flag}")
-        return "\n".join(lines)
-
-
-def _row(t, e, u_updates, n_updates, band, success):
-    good = np.isfinite(e)
-    t, e = t[good], e[good]
-    tv = float(np.sum(np.abs(np.diff(np.concatenate([[0.0], u_updates])))))
-    return {"rmse": float(np.sqrt(np.mean(e * e))), "max_error": float(np.max(np.abs(e))),
-            "settling_time": settling_time(t, e, band), "updates": int(n_updates),
-            "total_variation_u": tv, "success": bool(success)}
-
-
-def compare(reference: Reference, T, *, params: BoucWenParams = PZS001,
-            controller: ETSMC = _PAPER, dt=1e-4, phi=None, gains=None,
-            band_fraction=0.02, include=None) -> Comparison:
-    """Run the ETSMC and the baselines on one reference and tabulate their performance.
-
-    Parameters
-    ----------
-    reference : Reference
-    T : float
-        Horizon, s.
-    params : BoucWenParams, optional
-        Plant (also the model every controller is built on).
-    controller : ETSMC, optional
-        ETSMC settings; the SMC baselines use its ``c1`` and ``Ks``.
-    dt : float, optional
-        Sampling period of the sampled controllers and the evaluation grid, s.
-    phi : float, optional
-        Boundary-layer width (default ``μ/L``).
-    gains : dict, optional
-        PID gains (default :func:`~piezo_control.analysis.pid_gains`).
-    band_fraction : float, optional
-        Settling band as a fraction of ``|reference.amplitude|``.
-    include : sequence of str, optional
-        Subset of ``"etsmc", "etsmc_sampled", "periodic_smc", "boundary_layer_smc",
-        "pid_inverse"`` (default all).
-
-    Returns
-    -------
-    Comparison
-        Per controller: RMSE and maximum of ``|x̃1|`` on the grid ``t_k = k dt``, settling
-        time (:func:`~piezo_control.metrics.settling_time`), number of control updates
-        (events for the ETSMC (14)/(21), samples for the time-triggered baselines) and the
-        total variation ``Σ|Δu|`` of the applied voltage (from ``u(0⁻) = 0``).
-
-    Examples
-    --------
-    >>> from piezo_control.reference import Step
-    >>> from piezo_control.baselines import compare
-    >>> cmp = compare(Step(1.0), 0.05, include=["etsmc", "pid_inverse"])
-    >>> sorted(cmp.rows)
-    ['ETSMC (exact trigger)', 'PID + inverse']
-    """
-    from .simulate import simulate
-
-    if not isinstance(reference, Reference):
-        raise TypeError(f"`reference` must be a Reference, got {type(reference).__name__}")
-    p = as_params(params)
-    c = as_controller(controller)
-    T = positive("T", T)
-    dt = positive("dt", dt)
-    if dt > T:
-        raise ValueError(f"`dt` must not exceed `T` = {T!r}, got {dt!r}")
-    allowed = ("etsmc", "etsmc_sampled", "periodic_smc", "boundary_layer_smc", "pid_inverse")
-    include = allowed if include is None else tuple(include)
-    unknown = [k for k in include if k not in allowed]
-    if unknown:
-        raise ValueError(f"unknown controller(s) {unknown}; choose from {list(allowed)}")
-    band = band_fraction * abs(reference.amplitude)
-    if not band > 0:
-        raise ValueError(f"the settling band must be > 0, got {band!r}")
-    n = int(math.floor(T / dt + 1e-9)) + 1
-    grid = np.arange(n) * dt
-    rows, resps = {}, {}
-    if "etsmc" in include:
-        r = simulate(reference, grid[-1], params=p, controller=c, trigger="continuous",
-                     timepts=grid)
-        name = "ETSMC (exact trigger)"
-        rows[name] = _row(r.time, r.output("e"), r.u_events, r.n_events, band, r.success)
-        resps[name] = r
-    if "etsmc_sampled" in include:
-        r = simulate(reference, grid[-1], params=p, controller=c, trigger="periodic", dt=dt,
-                     timepts=grid)
-        name = f"ETSMC (checked every {dt:g} s)"
-        rows[name] = _row(r.time, r.output("e"), r.u_events, r.n_events, band, r.success)
-        resps[name] = r
-    policies = []
-    if "periodic_smc" in include:
-        policies.append(PeriodicSMC(p, c))
-    if "boundary_layer_smc" in include:
-        policies.append(BoundaryLayerSMC(p, c, phi=phi))
-    if "pid_inverse" in include:
-        policies.append(PIDInverse(p, dt=dt, gains=gains))
-    for pol in policies:
-        r = run_sampled(pol, reference, grid[-1], dt=dt, params=p)
-        u = r.output("u")
-        rows[pol.name] = _row(r.time, r.output("e"), u[np.isfinite(u)], r.n_updates, band,
-                              r.success)
-        resps[pol.name] = r
-    return Comparison(rows, resps, reference=reference, T=float(grid[-1]), dt=dt, band=band)
-
-

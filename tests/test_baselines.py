@@ -1,4 +1,4 @@
-"""Tests of piezo_control.baselines and the fast sampled loop piezo_control._sampled."""
+"""Tests of piezo_control.baselines, the sampled engine for any policy, and compare."""
 
 import math
 
@@ -6,24 +6,27 @@ import control as ct
 import numpy as np
 import pytest
 
-from piezo_control import bouc_wen_jump
-from piezo_control._sampled import run_sampled
+from piezo_control import bouc_wen_jump, simulate
 from piezo_control.baselines import (
     BoundaryLayerSMC,
     PeriodicSMC,
     PIDInverse,
     baseline_loop,
     boundary_layer_smc_controller,
-    compare,
     invert_hysteresis,
     periodic_smc_controller,
     pid_inverse_controller,
 )
-from piezo_control.control import LawConstants, smc_law
+from piezo_control.compare import compare
 from piezo_control.params import ETSMC, PZS001
 from piezo_control.reference import Sine, Step
+from piezo_control.smc import LawConstants, smc_law
 
 DT = 1e-4
+
+
+def run_sampled(policy, ref, T, *, dt):
+    return simulate(ref, T, controller=policy, trigger="periodic", dt=dt)
 
 
 @pytest.mark.parametrize("make", [
@@ -40,7 +43,8 @@ def test_fast_loop_equals_python_control_interconnect(make):
     f = run_sampled(policy, ref, t[-1], dt=DT)
     assert np.array_equal(r.outputs[0], f.output("y"))
     assert np.array_equal(r.outputs[3], f.output("u"))
-    assert np.array_equal(r.outputs[2], f.output("h"))
+    assert np.array_equal(r.outputs[2], f.h_events)          # the block's h is h(t_k⁻)
+    assert np.array_equal(r.outputs[4], f.output(policy.aux_label))
 
 
 def test_fast_loop_matches_independent_sampled_plant(bw_ref):
@@ -48,20 +52,24 @@ def test_fast_loop_matches_independent_sampled_plant(bw_ref):
     useq = np.concatenate([np.linspace(0, 60, 40), np.linspace(60, -20, 40)])
 
     class Seq:
-        initial = (0,)
+        name, key, aux_label = "sequence", "seq", "k"
 
-        def step(self, state, y, ydot, h, xd, xd1, xd2):
-            return float(useq[state[0]]), 0.0, (state[0] + 1,)
+        def initial_state(self, u0=0.0, h0=0.0):
+            return (0,)
+
+        def step(self, state, y, ydot, xd, xd1, xd2):
+            return float(useq[state[0]]), 0.0, True, (state[0] + 1,)
 
     r = run_sampled(Seq(), Step(0.0), (useq.size - 1) * 1e-3, dt=1e-3)
     expected = bw_ref.sampled(PZS001, 1e-3, useq)
     assert np.allclose(r.output("y"), expected[0], rtol=1e-9, atol=1e-12)
-    assert np.allclose(r.output("h"), expected[2], rtol=1e-9, atol=1e-12)
+    assert np.allclose(r.h_events, expected[2], rtol=1e-9, atol=1e-12)   # h(t_k⁻)
 
 
 def test_periodic_smc_is_the_one_law():
     k = LawConstants(PZS001, ETSMC())
-    u, aux, _ = PeriodicSMC().step((), 0.3, 0.1, 0.01, 1.0, 0.2, -0.1)
+    u, aux, event, _ = PeriodicSMC().step((0.0, 0.01), 0.3, 0.1, 1.0, 0.2, -0.1)
+    assert event
     assert (u, aux) == smc_law(-0.7, -0.1, 0.01, 1.0, 0.2, -0.1, k)
 
 
@@ -74,7 +82,7 @@ def test_boundary_layer_law_closed_form():
         sat = max(-1.0, min(1.0, s / 0.05))
         cf = 0.5 * e2 - a * e1 - b * e2
         expected = -(cf + 8.0 * sat - a * 0.0 - a * 1.0) / g1
-        u, s_out, _ = pol.step((), e1 + 1.0, e2, 0.0, 1.0, 0.0, 0.0)
+        u, s_out, _, _ = pol.step((0.0, 0.0), e1 + 1.0, e2, 1.0, 0.0, 0.0)
         assert u == pytest.approx(expected) and s_out == pytest.approx(s)
     # default phi = mu / L
     assert BoundaryLayerSMC().phi == pytest.approx(0.01)
@@ -99,11 +107,9 @@ def test_pid_inverse_tracks_in_closed_loop():
     e = r.output("e")
     assert r.success
     assert np.max(np.abs(e[r.time > 0.3])) < 1e-3   # poles at -100 rad/s: settled
-    # the model feedforward and the exact inverse give w = P u - h(after jump)
-    u, h = r.output("u"), r.output("h")
-    h_after = np.append(h[1:], np.nan)
-    w = r.output("w")
-    assert np.allclose((PZS001.P * u - h_after)[:-1], w[:-1], atol=1e-11)
+    # the model feedforward and the exact inverse give w = P u - h(after the jump)
+    u, h_after, w = r.output("u"), r.output("h"), r.output("w")
+    assert np.allclose(PZS001.P * u - h_after, w, atol=1e-11)
 
 
 def test_smc_baselines_reach_the_surface_in_closed_loop():
@@ -123,8 +129,8 @@ def test_compare_reports_every_controller():
     assert list(cmp.rows) == ["ETSMC (exact trigger)", "ETSMC (checked every 0.0001 s)",
                               "periodic SMC", "boundary-layer SMC", "PID + inverse"]
     for name, row in cmp.rows.items():
-        assert set(row) == {"rmse", "max_error", "settling_time", "updates",
-                            "total_variation_u", "success"}
+        assert set(row) == {"key", "rmse", "max_error", "settling_time", "updates",
+                            "total_variation_u", "max_abs_u", "success"}
         resp = cmp.responses[name]
         e = resp.output("e")
         assert row["rmse"] == pytest.approx(math.sqrt(np.mean(e ** 2)))
@@ -140,7 +146,9 @@ def test_compare_reports_every_controller():
     text = str(cmp)
     assert "PID + inverse" in text and "RMSE" in text
     d = cmp.as_dict()
-    assert set(d["controllers"]) == set(cmp.rows)
+    assert set(d["controllers"]) == {"etsmc", "etsmc_sampled", "periodic_smc",
+                                     "boundary_layer_smc", "pid_inverse"}
+    assert {v["label"] for v in d["controllers"].values()} == set(cmp.rows)
 
 
 def test_compare_argument_errors():

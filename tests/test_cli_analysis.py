@@ -66,6 +66,6 @@ def test_compare_end_to_end(tmp_path):
     assert "PID + inverse" in out and "boundary-layer SMC" in out
     data = json.loads(path.read_text())
     rows = data["controllers"]
-    assert rows["periodic SMC"]["updates"] == 2001
-    assert rows["ETSMC (exact trigger)"]["updates"] < 2001
+    assert rows["periodic_smc"]["updates"] == 2001
+    assert rows["etsmc"]["updates"] < 2001
     assert all(r["rmse"] > 0 for r in rows.values())

@@ -22,7 +22,7 @@ from piezo_control import (
     smc_loop,
     trigger_fired,
 )
-from piezo_control.control import LawConstants
+from piezo_control.smc import LawConstants
 
 finite = st.floats(-10, 10, allow_nan=False)
 

@@ -1,0 +1,200 @@
+"""Exact event instants of rule (21) for the ETSMC: the continuous trigger.
+
+Between two events the voltage is held, so the stage's ``h`` is constant and its mechanics
+are linear with a constant force term: their flow is closed form. At an event the policy
+evaluates the law (14) and the voltage jump moves ``h`` by the exact jump map (see
+:ref:`exact-events`).
+
+The first crossing of ``‖x̃(t_i) - x̃(t)‖ = θ`` (``θ = σμ/(L‖c‖)``) is found by *safe
+stepping* on the analytic event-error norm ``φ(τ)``: from a point ``τ_k`` with
+``φ(τ_k) < θ`` the next point is the largest ``Δ`` with
+``φ(τ_k) + ‖x̃'(τ_k)‖ Δ + D₂ Δ²/2 <= θ``, where ``D₂`` bounds ``‖x̃''‖`` for the rest of the
+hold: the stage part ``[ÿ, y⃛]`` solves the homogeneous mechanics, whose energy norm
+``sqrt((K/M) p² + q²)`` never grows when ``B >= 0``, and the reference part is bounded by
+:attr:`~piezo_control.Reference.derivative_bounds`. Since ``φ' <= ‖x̃'‖``, no crossing can
+lie before the next point: none is ever missed. The iteration converges to the crossing
+from below and stops when the step is below ``time_tol`` and a probe ``10·time_tol`` later
+is past the threshold (or the Newton estimate of the crossing lies within it), so event
+times are located to ``<= 10·time_tol``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..hysteresis import jump_scalar
+from ..smc import event_error
+from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, ZENO, Progress, Run, stop_message
+
+__all__ = ["run_continuous", "check_reference_bounds", "safe_step"]
+
+
+def check_reference_bounds(ref):
+    """Raise unless ``ref`` has finite bounds on ``|xd''|`` and ``|xd'''|`` (no-miss proof)."""
+    acc_b, jerk_b = ref.derivative_bounds
+    if not (math.isfinite(acc_b) and math.isfinite(jerk_b)):
+        raise ValueError(
+            f"the continuous trigger needs finite bounds on |xd''| and |xd'''| to guarantee no "
+            f"event is missed; {ref!r} has derivative_bounds={ref.derivative_bounds!r} "
+            "(give acc_bound= and jerk_bound= to FunctionReference, or use trigger='periodic')"
+        )
+    return math.hypot(acc_b, jerk_b)
+
+
+def safe_step(gap, gnorm, d2b):
+    """The largest ``Δ`` with ``gnorm Δ + d2b Δ²/2 <= gap``, or a lower bound of it.
+
+    ``2 gap / (gnorm + sqrt(gnorm² + 2 d2b gap))``; where that overflows, the bound
+    ``min(gap / (2 gnorm), sqrt(gap / (2 d2b)))``, which is never larger.
+    """
+    den = gnorm + math.sqrt(gnorm * gnorm + 2.0 * d2b * gap)
+    if den < math.inf:
+        return 2.0 * gap / den if den > 0.0 else math.inf
+    return min(gap / (2.0 * gnorm) if gnorm > 0.0 else math.inf,
+               math.sqrt(gap / d2b * 0.5) if d2b > 0.0 else math.inf)
+
+
+def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None,
+                   y_limit=math.inf, max_events, time_tol, zeno_tol, zeno_count,
+                   progress) -> Run:
+    """The ETSMC loop with the exact event instants of (21) (module notes).
+
+    Parameters
+    ----------
+    policy : ETSMCPolicy
+        Supplies ``law_step`` (the event) and ``threshold`` (θ).
+    stage : BoucWenParams
+        The stage (its jump map and gain); ``mech`` its :class:`Mechanics`.
+    ref : Reference
+    T : float
+    y, v, h, u_prev : float
+        Initial stage state.
+    """
+    rows = []
+    a, b = mech.a, mech.b
+    ef = mech.euclid_factor
+    ref_d2 = check_reference_bounds(ref)
+    theta = policy.threshold
+    P = stage.P
+    ap, beta, gamma = stage.element
+    law_step = policy.law_step
+    rev = ref.evaluate
+    flow = mech.flow_scalar
+    bps = [bp for bp in sorted(ref.breakpoints) if 0.0 < bp < T]
+    ibp = 0
+    probe = 10.0 * time_tol
+    # the search must advance: steps below this floor are counted, and too many stop the run
+    min_step = max(time_tol, 1e-15 * T)
+    state = policy.initial_state(u_prev, h if h_model is None else h_model)
+    t = 0.0
+    status, message = OK, f"reached the horizon T = {T:g} s"
+    small = 0
+    prog = Progress(progress, T, "continuous trigger")
+    while True:
+        xd, xd1, xd2, _ = rev(t)
+        u, s, state = law_step(state, y, v, xd, xd1, xd2)
+        e1, e2 = state[2], state[3]
+        hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
+        rows.append((t, y, v, h, hp, u, s, True))
+        if not (math.isfinite(u) and math.isfinite(hp) and math.isfinite(v)
+                and -y_limit < y < y_limit):
+            status = DIVERGED if math.isfinite(y) and math.isfinite(u) and \
+                math.isfinite(hp) and math.isfinite(v) else NONFINITE
+            message = (stop_message(status, t, y, y_limit) if status == DIVERGED else
+                       f"non-finite state at t = {t:.9g} s (u = {u!r}, h = {hp!r}, y = {y!r})")
+            break
+        if len(rows) >= max_events:
+            status = MAX_EVENTS
+            message = f"max_events = {max_events} reached at t = {t:.9g} s"
+            break
+        prog.update(t)
+        w = P * u - hp
+        while ibp < len(bps) and bps[ibp] <= t:
+            ibp += 1
+        t_stop = bps[ibp] if ibp < len(bps) else T
+        # ---- find the next event by safe stepping on phi(tau) ----
+        tau = 0.0
+        yk, vk = y, v
+        r0, r1, r2 = xd, xd1, xd2
+        event_tau = None
+        crawl = 0
+        while True:
+            acc = -a * (yk - w) - b * vk
+            jerk = -a * vk - b * acc
+            d1, d2 = vk - r1, acc - r2           # x̃'(τ)
+            g1e, g2e = e1 - (yk - r0), e2 - (vk - r1)   # event error e(τ)
+            phi = math.hypot(g1e, g2e)
+            gap = theta - phi
+            if gap <= 0.0:
+                event_tau = tau
+                break
+            gnorm = math.hypot(d1, d2)
+            d2b = ef * math.sqrt(a * acc * acc + jerk * jerk) + ref_d2
+            dtau = safe_step(gap, gnorm, d2b)
+            if not dtau == dtau:   # NaN from a non-finite state
+                event_tau = None
+                status = NONFINITE
+                message = f"non-finite event search at t = {t + tau:.9g} s"
+                break
+            if dtau <= time_tol:
+                # Converged from below. If φ is rising fast enough (φ' = -(e·x̃')/φ), the
+                # crossing is within gap/φ' <= probe of τ: take the Newton estimate.
+                # Otherwise confirm with a probe point.
+                dphi = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
+                if dphi > 0.0 and gap <= dphi * probe:
+                    event_tau = tau + gap / dphi
+                    break
+                yp, vp = flow(y, v, w, tau + probe)
+                q0, q1, _, _ = rev(t + tau + probe)
+                if event_error(e1, e2, yp - q0, vp - q1) >= theta:
+                    event_tau = tau + dtau
+                    break
+                dtau = probe
+            if dtau < min_step:
+                crawl += 1
+                if crawl > 1000:
+                    event_tau = None
+                    status = ZENO
+                    message = (f"the event search stalled at t = {t + tau:.9g} s (steps below "
+                               f"{min_step:g} s)")
+                    break
+            tnew = tau + dtau
+            if t + tnew >= t_stop:
+                tnew = t_stop - t
+                yk, vk = flow(y, v, w, tnew)
+                if t_stop >= T:
+                    event_tau = None
+                    tau = tnew
+                    break
+                # a breakpoint of the reference: check the trigger with its right limit
+                r0, r1, r2, _ = rev(t_stop)
+                if event_error(e1, e2, yk - r0, vk - r1) >= theta:
+                    event_tau = tnew
+                    break
+                ibp += 1
+                t_stop = bps[ibp] if ibp < len(bps) else T
+                tau = tnew
+                continue
+            tau = tnew
+            yk, vk = flow(y, v, w, tau)
+            r0, r1, r2, _ = rev(t + tau)
+        if status != OK:
+            t = t + tau
+            break
+        if event_tau is None:
+            break
+        y, v = flow(y, v, w, event_tau)
+        h, u_prev = hp, u
+        t_new = t + event_tau
+        if event_tau < zeno_tol:
+            small += 1
+            if small >= zeno_count:
+                status = ZENO
+                message = (f"Zeno behaviour: {zeno_count} consecutive inter-event times below "
+                           f"{zeno_tol:g} s at t = {t_new:.9g} s")
+                t = t_new
+                break
+        else:
+            small = 0
+        t = t_new
+    return Run(rows, status, message, T if status == OK else t)

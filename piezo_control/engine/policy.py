@@ -1,0 +1,105 @@
+"""The policy protocol, and a python-control block that runs any policy.
+
+A policy is the digital controller, written once::
+
+    class MyPolicy:
+        name = "my controller"        # display name
+        key = "my_controller"         # machine key (JSON, tables)
+        aux_label = "s"               # name of the second output
+        state_names = ("u_held", "h_model")
+        param_keys = (...)            # python-control params it exposes, in order
+
+        def initial_state(self, u0=0.0, h0=0.0) -> tuple: ...
+        def step(self, state, y, ydot, xd, xd_dot, xd_ddot):
+            return u, aux, event, new_state        # pure: no side effects
+        def block_params(self) -> dict: ...         # {key: value} for param_keys
+        def with_block_params(self, values) -> "MyPolicy": ...
+
+``u`` is the voltage commanded from this sample on (held until the next sample), ``event``
+tells whether the control law was evaluated (an update), ``new_state`` the state at the
+next sample. Policies keep their own model of the hysteresis (the stage's ``h`` is not
+measured), so stage and model can differ.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Protocol
+
+import control as ct
+import numpy as np
+
+from .._validate import block_name, positive
+
+__all__ = ["Policy", "policy_block", "POLICY_INPUTS"]
+
+#: Inputs of every policy block: the measured stage outputs, then the reference.
+POLICY_INPUTS = ("y", "ydot", "xd", "xd_dot", "xd_ddot")
+
+
+class Policy(Protocol):
+    """The protocol every digital controller implements (module notes)."""
+
+    name: str
+    key: str
+    aux_label: str
+    state_names: tuple
+    param_keys: tuple
+
+    def initial_state(self, u0=0.0, h0=0.0) -> tuple: ...
+
+    def step(self, state, y, ydot, xd, xd_dot, xd_ddot): ...
+
+    def block_params(self) -> dict: ...
+
+    def with_block_params(self, values: tuple): ...
+
+
+def policy_block(policy, *, dt, name="controller", outputs=None):
+    """A discrete python-control block running ``policy`` (the same ``step`` function).
+
+    Parameters
+    ----------
+    policy : Policy
+        The controller (module notes).
+    dt : float
+        Sampling period, s.
+    name : str, optional
+    outputs : sequence of str, optional
+        Output names; default ``("u", policy.aux_label, "event")``.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Discrete (``dt``); inputs ``y, ydot, xd, xd_dot, xd_ddot``; outputs ``u``, the
+        auxiliary output and ``event`` (1 where the law was evaluated). Its ``params`` are
+        ``policy.block_params()``; values given to ``ct.input_output_response(...,
+        params=...)`` rebuild the policy for that simulation (validated once, cached).
+        Output and update functions are pure: both call ``policy.step`` on the current
+        state and inputs.
+    """
+    dt = positive("dt", dt)
+    block_name(name)
+    keys = tuple(policy.param_keys)
+    defaults = policy.block_params()
+    default_values = tuple(float(defaults[k]) for k in keys)
+
+    @functools.lru_cache(maxsize=64)
+    def resolved(values):
+        return policy if values == default_values else policy.with_block_params(values)
+
+    def _call(x, u, prm):
+        pol = resolved(tuple(float(prm[k]) for k in keys))
+        return pol.step(tuple(float(v) for v in x), *(float(v) for v in u))
+
+    def outfcn(t, x, u, prm):
+        uu, aux, event, _ = _call(x, u, prm)
+        return np.array([uu, aux, 1.0 if event else 0.0])
+
+    def updfcn(t, x, u, prm):
+        return np.array(_call(x, u, prm)[3], dtype=float)
+
+    if outputs is None:
+        outputs = ("u", policy.aux_label, "event")
+    return ct.nlsys(updfcn, outfcn, inputs=list(POLICY_INPUTS), outputs=list(outputs),
+                    states=list(policy.state_names), params=defaults, name=name, dt=dt)

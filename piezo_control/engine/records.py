@@ -1,0 +1,62 @@
+"""Segment records of a loop run, status codes and progress reporting."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+__all__ = ["Run", "Progress", "STATUS", "FIELDS"]
+
+#: Status codes of every run, with their names (``status`` of a response).
+STATUS = {
+    0: "ok",
+    1: "max_events",
+    2: "zeno",
+    3: "nonfinite",
+    4: "diverged",
+}
+OK, MAX_EVENTS, ZENO, NONFINITE, DIVERGED = range(5)
+
+#: Fields of one segment row: start time, stage position and velocity at the start,
+#: stage ``h`` before and after the voltage jump, applied voltage, the policy's auxiliary
+#: output (``s`` for the SMC laws), event flag (1 where the law was evaluated).
+FIELDS = ("t", "y", "v", "h", "hp", "u", "aux", "event")
+
+
+class Run:
+    """What an engine returns: the segment rows, a status, a message and the time reached."""
+
+    __slots__ = ("rows", "status", "message", "t_end")
+
+    def __init__(self, rows, status, message, t_end):
+        self.rows, self.status, self.message, self.t_end = rows, status, message, t_end
+
+    def arrays(self) -> dict:
+        """The rows as one float array per field."""
+        data = np.array(self.rows, dtype=float).reshape(-1, len(FIELDS))
+        return {k: data[:, i].copy() for i, k in enumerate(FIELDS)}
+
+
+def stop_message(status, t, y=None, y_limit=None):
+    """The message of a run that stopped early at time ``t``."""
+    if status == NONFINITE:
+        return f"non-finite state at t = {t:.9g} s (y = {y!r})"
+    if status == DIVERGED:
+        return f"diverged: |y| = {abs(y):.3g} µm > y_limit = {y_limit:g} µm at t = {t:.9g} s"
+    raise ValueError(status)
+
+
+class Progress:
+    """Prints ``label: NN% (t = ...)`` to stderr every 10 % of the horizon, if enabled."""
+
+    def __init__(self, enabled, T, label):
+        self.enabled, self.T, self.label = enabled, T, label
+        self.next = 0.1
+
+    def update(self, t):
+        if self.enabled and t >= self.next * self.T:
+            print(f"  {self.label}: {100 * t / self.T:3.0f}% (t = {t:.3g} s)", file=sys.stderr,
+                  flush=True)
+            while self.next * self.T <= t:
+                self.next += 0.1

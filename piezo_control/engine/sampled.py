@@ -1,0 +1,71 @@
+"""The exact sampled loop for any policy.
+
+At ``t_k = k dt`` the policy sees the measured ``y, ẏ`` and the reference, and commands
+``u_k``; the stage is then advanced by its exact zero-order-hold step (the voltage jump
+moves ``h`` by the exact jump map and the mechanics flow in closed form, see
+:ref:`exact-zoh`), in a plain scalar loop — a few µs per sample instead of about 130 µs for
+``ct.input_output_response`` of the equivalent interconnect.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, Progress, Run, stop_message
+
+__all__ = ["run_sampled"]
+
+
+def run_sampled(policy, stage_step, t, xd, xd1, xd2, y, v, h, u_prev, *, h_model=None,
+                y_limit=math.inf, max_events=None, progress=False) -> Run:
+    """Run ``policy`` against ``stage_step`` on the sample instants ``t``.
+
+    Parameters
+    ----------
+    policy : Policy
+    stage_step : callable
+        ``(y, ydot, h, u_prev, u) -> (y_next, ydot_next, h_plus)``, the exact ZOH step of
+        the stage (e.g. :func:`piezo_control.plant.zoh_step`).
+    t, xd, xd1, xd2 : list of float
+        Sample instants and the reference with its derivatives there.
+    y, v, h, u_prev : float
+        Initial stage state (``u_prev = u(0⁻)``).
+    h_model : float, optional
+        Initial ``h`` of the policy's internal model (default ``h``).
+    y_limit : float, optional
+        A run with ``|y| >= y_limit`` stops as diverged.
+    max_events : int, optional
+        Stop after this many law evaluations.
+    progress : bool, optional
+
+    Returns
+    -------
+    Run
+        One row per sample.
+    """
+    rows = []
+    append = rows.append
+    step = policy.step
+    state = policy.initial_state(u_prev, h if h_model is None else h_model)
+    n = len(t)
+    n_events = 0
+    max_events = math.inf if max_events is None else max_events
+    prog = Progress(progress, t[-1] if t[-1] > 0 else 1.0, policy.name)
+    every = max(1, n // 10)
+    for i in range(n):
+        u, aux, event, state = step(state, y, v, xd[i], xd1[i], xd2[i])
+        y1, v1, hp = stage_step(y, v, h, u_prev, u)
+        append((t[i], y, v, h, hp, u, aux, event))
+        if not -y_limit < y1 < y_limit:
+            status = NONFINITE if math.isnan(y1) or math.isinf(y1) else DIVERGED
+            tt = t[i + 1] if i + 1 < n else t[i]
+            return Run(rows, status, stop_message(status, tt, y1, y_limit), tt)
+        if event:
+            n_events += 1
+            if n_events >= max_events:
+                return Run(rows, MAX_EVENTS, f"max_events = {max_events} reached at "
+                           f"t = {t[i]:.9g} s", t[i])
+        y, v, h, u_prev = y1, v1, hp, u
+        if progress and i % every == 0:
+            prog.update(t[i])
+    return Run(rows, OK, f"reached the horizon T = {t[-1]:g} s ({n} samples)", t[-1])

@@ -1,0 +1,415 @@
+"""Sliding-mode control (8), event-triggered SMC (14) and the triggering rule (21).
+
+The equations are written **once**, as plain functions of floats (or numpy arrays):
+
+* :func:`sliding_variable` — ``s = c1 x̃1 + x̃2`` (7);
+* :func:`smc_law` — ``u = -(1/g1)(cᵀf(x̃) + Ks sign(s) - (K/M) h - ẍd - (K/M) xd - (B/M) ẋd)``
+  (8); the ETSMC (14) is the same law evaluated at the event instants and held;
+* :func:`event_error` and :func:`trigger_fired` — rule (21): an event when
+  ``L ‖c‖ ‖x̃(t_i) - x̃(t)‖ >= σ μ``, i.e. when the event error reaches ``σ μ / (L ‖c‖)``.
+
+:class:`ETSMCPolicy` is the digital ETSMC built from them: one pure per-sample ``step`` used
+by the loop engine (:func:`piezo_control.simulate`), by the python-control block
+:func:`etsmc_controller` and mirrored by the generated C code.
+
+Conventions (paper-faithful): ``x̃ = [y - xd, ẏ - ẋd]``; ``sign(0) = 0``; Euclidean norms;
+the ``h`` in (14) is the hysteresis state of the controller's model just *before* the event
+(the voltage jump then moves it by the exact jump map); the first event is at ``t = 0``; the
+stage starts at rest with ``y = ẏ = h = 0`` and ``u(0⁻) = 0`` unless told otherwise.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import control as ct
+import numpy as np
+
+from ._validate import as_controller, as_params, block_name, positive
+from .engine.policy import policy_block
+from .hysteresis import jump_scalar
+from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
+from .plant import PLANT_OUTPUTS, piezo_plant, sampled_piezo_plant
+
+__all__ = [
+    "LawConstants",
+    "sliding_variable",
+    "smc_law",
+    "event_error",
+    "trigger_fired",
+    "ETSMCPolicy",
+    "smc_controller",
+    "etsmc_controller",
+    "smc_loop",
+    "etsmc_loop",
+    "REFERENCE_INPUTS",
+]
+
+#: Names of the reference inputs of every controller block.
+REFERENCE_INPUTS = ("xd", "xd_dot", "xd_ddot")
+
+#: Parameter names of the model in a controller block's ``params`` (prefixed, so that an
+#: interconnect with the stage's own ``M, B, K, ...`` keeps stage and model apart).
+MODEL_KEYS = tuple(f"model_{n}" for n in ("M", "B", "K", "P", "alpha", "beta", "gamma"))
+CONTROLLER_KEYS = ("c1", "Ks", "sigma", "mu", "L")
+LIMIT_KEYS = ("u_min", "u_max")
+
+
+class LawConstants:
+    """Constants of the SMC law for one model and controller, precomputed once.
+
+    Attributes
+    ----------
+    a, b : float
+        ``K/M`` and ``B/M`` of the model.
+    g1 : float
+        ``K P / M`` (4).
+    c1, Ks : float
+        Sliding-surface slope and switching gain.
+    threshold : float
+        ``σ μ / (L ‖c‖)``, the event-error level of rule (21).
+    ap, beta, gamma : float
+        The model's Bouc-Wen constants ``αP, β, γ`` (for its internal hysteresis model).
+    """
+
+    __slots__ = ("a", "b", "g1", "c1", "Ks", "threshold", "P", "ap", "beta", "gamma")
+
+    def __init__(self, params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()):
+        p = as_params(params)
+        c = as_controller(controller)
+        self.a = p.K / p.M
+        self.b = p.B / p.M
+        self.g1 = p.g1
+        self.c1 = c.c1
+        self.Ks = c.Ks
+        self.threshold = c.trigger_threshold
+        self.P = p.P
+        self.ap, self.beta, self.gamma = p.element
+
+
+def _sign(s):
+    """``sign(s)`` with ``sign(0) = 0``, for floats (fast path) and arrays."""
+    if isinstance(s, np.ndarray):
+        return np.sign(s)
+    return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+
+
+def sliding_variable(e1, e2, c1):
+    """Sliding variable (7), ``s = cᵀ x̃ = c1 x̃1 + x̃2``.
+
+    Parameters
+    ----------
+    e1, e2 : float or ndarray
+        Tracking errors ``x̃1 = y - xd`` and ``x̃2 = ẏ - ẋd`` (5).
+    c1 : float
+        Surface slope.
+
+    Returns
+    -------
+    float or ndarray
+    """
+    return c1 * e1 + e2
+
+
+def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
+    """The sliding-mode control law (8) (and (14) when evaluated at an event).
+
+    ``u = -(1/g1) (cᵀ f(x̃) + Ks sign(s) - (K/M) h - ẍd - (K/M) xd - (B/M) ẋd)`` with
+    ``f(x̃) = [x̃2, -(K/M) x̃1 - (B/M) x̃2]`` and ``sign(0) = 0``. ``switch`` replaces
+    ``sign`` (e.g. ``lambda s: min(1, max(-1, s/φ))`` for a boundary-layer SMC).
+
+    Parameters
+    ----------
+    e1, e2 : float or ndarray
+        ``x̃1 = y - xd``, ``x̃2 = ẏ - ẋd``.
+    h : float or ndarray
+        Hysteresis state (for the ETSMC: of the controller's model, just before the event).
+    xd, xd_dot, xd_ddot : float or ndarray
+        Reference and its derivatives.
+    k : LawConstants
+        Model and controller constants.
+    switch : callable, optional
+        Switching function of ``s``; default ``sign`` with ``sign(0) = 0``.
+
+    Returns
+    -------
+    u, s : float or ndarray
+        Control voltage and sliding variable.
+
+    Examples
+    --------
+    >>> from piezo_control.smc import LawConstants, smc_law
+    >>> k = LawConstants()
+    >>> u, s = smc_law(-1.0, 0.0, 0.0, 1.0, 0.0, 0.0, k)   # step of 1 µm, plant at rest
+    >>> s, round(u, 6) == round(k.Ks / k.g1, 6)
+    (-0.5, True)
+    """
+    s = sliding_variable(e1, e2, k.c1)
+    cf = k.c1 * e2 - k.a * e1 - k.b * e2
+    sw = _sign(s) if switch is None else switch(s)
+    u = -(cf + k.Ks * sw - k.a * h - xd_ddot - k.a * xd - k.b * xd_dot) / k.g1
+    return u, s
+
+
+def event_error(e1_event, e2_event, e1, e2) -> float:
+    """The event error ``‖x̃(t_i) - x̃(t)‖`` of rule (21) (Euclidean norm)."""
+    return math.hypot(e1_event - e1, e2_event - e2)
+
+
+def trigger_fired(e1_event, e2_event, e1, e2, k: LawConstants) -> bool:
+    """Triggering rule (21): ``L ‖c‖ ‖x̃(t_i) - x̃(t)‖ >= σ μ``.
+
+    Evaluated as ``event_error(...) >= σ μ / (L ‖c‖)`` (``k.threshold``), the form the exact
+    engine's root finding uses, so every code path takes the same decision.
+    """
+    return event_error(e1_event, e2_event, e1, e2) >= k.threshold
+
+
+# ----------------------------------------------------------------------------
+# The digital ETSMC as a policy
+# ----------------------------------------------------------------------------
+class ETSMCPolicy:
+    """The sampled ETSMC (14) with trigger (21), voltage limits and an internal model.
+
+    A *policy* (see :mod:`piezo_control.engine`): ``step`` is a pure function of the
+    controller state and the measured signals, so the engine, the python-control block and
+    the generated C code run the same decisions.
+
+    Parameters
+    ----------
+    model : BoucWenParams, optional
+        The model the law (8) and the internal hysteresis model use (the stage may differ).
+    controller : ETSMC, optional
+        ``c1, Ks, σ, μ, L``.
+    actuator : Actuator, optional
+        Its voltage limits clip the law's command (the lag is the stage's business).
+
+    Notes
+    -----
+    State ``(started, u_held, e1_event, e2_event, h_model)``. At a sample the trigger (21)
+    is checked against ``x̃(t_i)`` of the last event (always fires at the first sample);
+    on an event the law (14) is evaluated with ``h_model = h(t_k⁻)``, clipped to
+    ``[u_min, u_max]``, held, and the internal model jumps by the exact jump map driven by
+    the clipped command.
+    """
+
+    name = "ETSMC"
+    key = "etsmc"
+    aux_label = "s"
+    state_names = ("started", "u_held", "e1_event", "e2_event", "h_model")
+    param_keys = MODEL_KEYS + CONTROLLER_KEYS + LIMIT_KEYS
+
+    def __init__(self, model: BoucWenParams = PZS001, controller: ETSMC = ETSMC(),
+                 actuator: Actuator | None = None):
+        self.model = as_params(model, "model")
+        self.controller = as_controller(controller)
+        if actuator is None:
+            actuator = IDEAL_AMPLIFIER
+        if not isinstance(actuator, Actuator):
+            raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
+        self.actuator = actuator
+        self.k = LawConstants(self.model, self.controller)
+        self.u_min, self.u_max = actuator.u_min, actuator.u_max
+        self.threshold = self.k.threshold
+
+    def initial_state(self, u0=0.0, h0=0.0):
+        """State at ``k = 0`` for a stage at ``u(0⁻) = u0`` whose model starts at ``h0``."""
+        return (0.0, float(u0), 0.0, 0.0, float(h0))
+
+    def law_step(self, state, y, ydot, xd, xd1, xd2):
+        """An event at this sample: ``(u, s, new_state)`` (the law (14), clipped, held)."""
+        e1, e2 = y - xd, ydot - xd1
+        k = self.k
+        u, s = smc_law(e1, e2, state[4], xd, xd1, xd2, k)
+        u = self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+        return u, s, (1.0, u, e1, e2, jump_scalar(state[4], u - state[1], k.ap, k.beta,
+                                                   k.gamma))
+
+    def step(self, state, y, ydot, xd, xd1, xd2):
+        """One sample: ``(u, s, event, new_state)``."""
+        if state[0] > 0.5:
+            e1, e2 = y - xd, ydot - xd1
+            if event_error(state[2], state[3], e1, e2) < self.threshold:
+                return state[1], sliding_variable(e1, e2, self.k.c1), False, state
+        u, s, new = self.law_step(state, y, ydot, xd, xd1, xd2)
+        return u, s, True, new
+
+    # -- python-control params ------------------------------------------------
+    def block_params(self) -> dict:
+        """This policy's settings as a python-control ``params`` dict."""
+        prm = {f"model_{n}": v for n, v in self.model.as_dict().items()}
+        prm.update(self.controller.as_dict())
+        prm.update(u_min=self.u_min, u_max=self.u_max)
+        return prm
+
+    def with_block_params(self, values: tuple) -> ETSMCPolicy:
+        """The policy for the values of :attr:`param_keys` (in that order)."""
+        model = BoucWenParams(*values[:7])
+        return type(self)(model, ETSMC(*values[7:12]),
+                          Actuator(u_min=values[12], u_max=values[13]))
+
+    def __repr__(self):
+        return f"ETSMCPolicy(model={self.model!r}, controller={self.controller!r})"
+
+
+# ----------------------------------------------------------------------------
+# python-control blocks
+# ----------------------------------------------------------------------------
+def smc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), *,
+                   name="smc"):
+    """Continuous sliding-mode controller (8) as a static ``ct.NonlinearIOSystem``.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        The model the law is built on.
+    controller : ETSMC, optional
+        ``c1`` and ``Ks`` are used (the trigger settings are ignored).
+    name : str, optional
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        ``dt = 0``, no states; inputs ``y, ydot, h, xd, xd_dot, xd_ddot``; outputs ``u, s``.
+        Its python-control ``params`` are the model (``model_M``, …, ``model_gamma``) and
+        ``c1, Ks`` (overridable per simulation). Meant for loops with
+        ``piezo_plant(actuator_tau=...)`` (see :func:`smc_loop`): the ``sign`` makes the
+        loop chatter, and a continuous ODE solver needs a fast amplifier lag between them.
+    """
+    policy = ETSMCPolicy(as_params(params), controller)
+    block_name(name)
+    keys = MODEL_KEYS + ("c1", "Ks")
+    law_constants = _cached_constants(policy)
+
+    def outfcn(t, x, u, prm):
+        k = law_constants(tuple(float(prm[n]) for n in keys))
+        uu, s = smc_law(u[0] - u[3], u[1] - u[4], u[2], u[3], u[4], u[5], k)
+        return np.array([uu, s])
+
+    prm = {n: v for n, v in policy.block_params().items() if n in keys}
+    return ct.nlsys(None, outfcn, inputs=["y", "ydot", "h", *REFERENCE_INPUTS],
+                    outputs=["u", "s"], params=prm, name=name, dt=0)
+
+
+def _cached_constants(policy):
+    base = policy.controller
+
+    @functools.lru_cache(maxsize=64)
+    def constants(values):
+        return LawConstants(BoucWenParams(*values[:7]),
+                            base.replace(c1=values[7], Ks=values[8]))
+
+    return constants
+
+
+def etsmc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), *, dt,
+                     actuator: Actuator | None = None, name="etsmc"):
+    """Event-triggered sliding-mode controller (14) with trigger (21), sampled at ``dt``.
+
+    The trigger is checked at every sample ``t_k = k dt``; when it fires (and at ``t = 0``)
+    the law (14) is evaluated, clipped to the actuator's limits and held (zero-order hold)
+    until the next event. This block runs :class:`ETSMCPolicy`, the code the exact engine
+    :func:`~piezo_control.simulate` runs with ``trigger="periodic"``.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        Model used by the law and by the internal hysteresis model.
+    controller : ETSMC, optional
+        ``c1, Ks, σ, μ, L``.
+    dt : float
+        Sampling period, s (> 0).
+    actuator : Actuator, optional
+        Voltage limits ``u_min, u_max`` applied to the law's command.
+    name : str, optional
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Discrete (``dt``). Inputs ``y, ydot, xd, xd_dot, xd_ddot``; outputs ``u`` (the held
+        voltage), ``s`` (sliding variable at the sample), ``event`` (1 where the trigger
+        fired). States ``started, u_held, e1_event, e2_event, h_model``. Its python-control
+        ``params`` are ``model_M, …, model_gamma, c1, Ks, sigma, mu, L, u_min, u_max``:
+        ``ct.input_output_response(..., params={"Ks": 2.0})`` changes the design for one
+        simulation, ``params={"model_P": ...}`` the model (the stage's own ``P`` is the
+        plant block's ``P``).
+
+    Notes
+    -----
+    Output and update functions are pure and recompute the trigger decision from the
+    state (python-control calls output functions several times per step; see
+    :ref:`exact-pure-outputs`). Connect it with :func:`~piezo_control.sampled_piezo_plant`
+    of the same ``dt`` by signal names, or use :func:`etsmc_loop`.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from piezo_control import sampled_piezo_plant, etsmc_controller
+    >>> loop = ct.interconnect([sampled_piezo_plant(dt=1e-4), etsmc_controller(dt=1e-4)],
+    ...                        inputs=["xd", "xd_dot", "xd_ddot"], outputs=["y", "u"],
+    ...                        check_unused=False)
+    >>> loop.ninputs, loop.noutputs, loop.dt
+    (3, 2, 0.0001)
+    """
+    policy = ETSMCPolicy(as_params(params), controller, actuator)
+    return policy_block(policy, dt=dt, name=name, outputs=("u", "s", "event"))
+
+
+def etsmc_loop(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), *, dt,
+               model: BoucWenParams | None = None, actuator: Actuator | None = None,
+               name="etsmc_loop"):
+    """The standard sampled ETSMC loop: exact ZOH stage + :func:`etsmc_controller`.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        The stage.
+    controller : ETSMC, optional
+    dt : float
+        Sampling period, s.
+    model : BoucWenParams, optional
+        The model of the controller (default: ``params``, a perfect model).
+    actuator : Actuator, optional
+        Voltage limits of the controller's command.
+    name : str, optional
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        Inputs ``xd, xd_dot, xd_ddot``; outputs ``y, ydot, h, u, s, event``. Its states are
+        the plant's four followed by the controller's five (all zero = at rest).
+
+    Examples
+    --------
+    >>> import control as ct, numpy as np
+    >>> from piezo_control import etsmc_loop, Step
+    >>> loop = etsmc_loop(dt=1e-4)
+    >>> t = np.arange(0, 0.01, 1e-4)
+    >>> resp = ct.input_output_response(loop, t, Step(1.0).as_inputs(t))
+    >>> int(resp.outputs[5].sum()) >= 1    # events fired
+    True
+    """
+    plant = sampled_piezo_plant(params, dt=dt, name="plant")
+    ctrl = etsmc_controller(params if model is None else model, controller, dt=dt,
+                            actuator=actuator, name="controller")
+    return ct.interconnect([plant, ctrl], inputs=list(REFERENCE_INPUTS),
+                           outputs=[*PLANT_OUTPUTS, "u", "s", "event"], name=name)
+
+
+def smc_loop(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), *,
+             actuator_tau=1e-4, model: BoucWenParams | None = None, name="smc_loop"):
+    """Continuous SMC loop: ``piezo_plant(actuator_tau)`` + :func:`smc_controller`.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        Inputs ``xd, xd_dot, xd_ddot``; outputs ``y, ydot, h, u, s``. Simulating it with
+        ``ct.input_output_response`` is slow and stiff (the ``sign`` chatters); use
+        ``solve_ivp_method="LSODA"`` or a tight ``max_step`` and check ``success``.
+    """
+    positive("actuator_tau", actuator_tau)
+    plant = piezo_plant(params, actuator_tau=actuator_tau, name="plant")
+    ctrl = smc_controller(params if model is None else model, controller, name="controller")
+    return ct.interconnect([plant, ctrl], inputs=list(REFERENCE_INPUTS),
+                           outputs=[*PLANT_OUTPUTS, "u", "s"], name=name)
