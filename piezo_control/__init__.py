@@ -8,15 +8,11 @@ event-triggered version (14) with the triggering rule (21).
 from .analysis import (
     Check,
     CheckReport,
-    baseline_open_loops,
-    branch_margins,
-    branch_plants,
     check_etsmc,
     hold_drift,
     inter_event_lower_bound,
     lipschitz_constant,
     observed_hold_drift,
-    pid_gains,
     sliding_dynamics,
     sliding_settling_time,
     ultimate_band,
@@ -61,6 +57,7 @@ from .identify import (
     simulate_output,
     synthetic_data,
 )
+from .linear import baseline_open_loops, branch_margins, branch_plants, pid_gains
 from .metrics import event_metrics, response_metrics, settling_time, steady_state_error
 from .params import ETSMC, PZS001, BoucWenParams, DesignWarning
 from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf

@@ -1,4 +1,4 @@
-"""Stability checks of an ETSMC design and linear (frequency-domain) analysis.
+"""Stability checks of an ETSMC design: the conditions and bounds of Theorems 1–3.
 
 The paper proves three results for the sliding-mode law (8) and its event-triggered
 version (14) with the triggering rule (21): convergence (Theorem 1), an ultimate band
@@ -10,12 +10,10 @@ says plainly which hold (:func:`check_etsmc`).
 Bounds and constants
     :func:`lipschitz_constant`, :func:`ultimate_band`, :func:`inter_event_lower_bound`,
     :func:`hold_drift` (the sliding condition under the zero-order hold, derived below),
-    :func:`sliding_dynamics` and :func:`sliding_settling_time`.
+    :func:`observed_hold_drift`, :func:`sliding_dynamics` and :func:`sliding_settling_time`.
 
-Linear analysis
-    :func:`branch_plants`, :func:`branch_margins`, :func:`bode`, :func:`step`,
-    :func:`pid_gains`, :func:`baseline_open_loops` — thin, branch-explicit wrappers around
-    ``ct.bode_plot``, ``ct.step_response`` and ``ct.stability_margins`` (DESIGN fact 6).
+The linear (frequency-domain) analysis lives in :mod:`piezo_control.linear`; its names are
+re-exported here so that ``from piezo_control.analysis import pid_gains`` keeps working.
 
 The hold drift (sliding condition under the zero-order hold)
 -------------------------------------------------------------
@@ -30,41 +28,59 @@ hold,
 
 The first term is the one the paper keeps in (18); the second appears because the law
 uses ``h(t_i⁻)`` while the voltage jump moves ``h`` to ``h(t_i⁺)`` (exact jump map); the
-third because the reference moves while ``u`` is held. Whenever ``sup |d| < Ks`` the sign
-of ``ṡ`` is ``-sign(s(t_i))`` throughout every hold — the reaching condition (19) with
-``Ks - sup|d|`` in place of ``Ks - μ``. Each term is bounded a priori:
+third because the reference moves while ``u`` is held. ``ṡ`` keeps the sign
+``-sign(s(t_i))`` of the reaching condition (19) exactly when ``d sign(s(t_i)) < Ks``:
+only drift *away* from the surface can break it, drift towards it speeds the reaching.
+``sup |d| < Ks`` is therefore sufficient — (19) with ``Ks - sup|d|`` in place of
+``Ks - μ``. Each term is bounded a priori:
 
 * trigger (21) keeps ``‖x̃(t) - x̃(t_i)‖ < θ = σμ/(L‖c‖)``, so the first term is below
   ``‖cᵀA‖ θ``. The paper bounds it by ``L‖c‖θ = σμ``, which needs ``L >= ‖A‖``;
 * rate independence gives ``|h(t_i⁺) - h(t_i⁻)| <= k_max |Δu_i|`` with
-  ``k_max = sup |dh/du| = αP + max(0, β - γ) z0`` on the invariant set ``|h| <= z0``;
+  ``k_max = sup |dh/du| = αP + max(0, β - γ) z0`` on the invariant set ``|h| <= z0``
+  (:func:`~piezo_control.hysteresis.slope_bound`);
 * ``|r(t) - r(t_i)| <= R' τ_max`` with ``R' = sup |x⃛d + (K/M) ẋd + (B/M) ẍd|`` on the
   horizon and ``τ_max`` the longest hold;
 * differencing (14) between consecutive events, ``g1 |Δu_i| <= ‖cᵀA‖θ + 2 Ks + (K/M)
   k_max |Δu_{i-1}| + R' τ_max``, a contraction when ``q = (K/M) k_max / g1 = k_max / P < 1``,
   so ultimately ``|Δu| <= Δu* = (‖cᵀA‖θ + 2 Ks + R' τ_max) / (g1 (1 - q))``.
 
-Hence ``sup |d| <= D = ‖cᵀA‖θ + (K/M) k_max Δu* + R' τ_max``. One consequence is worth
-stating on its own: when ``s`` changes sign the voltage jumps by about ``2 Ks / g1``, the
-hysteresis answers with ``(K/M) αP · 2Ks/g1 = 2α Ks``, so for ``α > 1/2`` (the PZS001 has
-α = 0.5724) the reaching condition fails right after every switching event, whatever
-``Ks``. The band is then held by the trigger, not by (19).
+Hence ``sup |d| <= D = ‖cᵀA‖θ + (K/M) k_max Δu* + R' τ_max``. ``D`` is a worst case. Its
+hysteresis term contains the value ``(K/M) αP · 2Ks/g1 = 2α Ks`` of an *isolated* switch of
+``sign(s)`` with ``h ≈ 0`` (voltage jump ``2Ks/g1``, slope ``dh/du = αP``), which exceeds
+``Ks`` for ``α > 1/2`` (the PZS001 has α = 0.5724); so ``D >= Ks`` for the paper's design.
+It does not follow that reaching fails after every switching event: away from ``h = 0``
+the slope of ``h`` is smaller and the other terms of ``d`` partly offset the jump. In the
+toolbox's exact runs of the paper's step (Table 1, Section IV design),
+``d sign(s(t_i)) < Ks`` right after every event; the holds in which ``ṡ`` points away from
+the surface are a few of the longest holds, and the violation comes late in the hold, when
+the jump offset has been joined by the drift of the state (and, for a moving reference, of
+the reference). The band is then held by the trigger, not by (19).
 """
 
 from __future__ import annotations
 
 import math
-import numbers
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import control as ct
 import numpy as np
 
 from ._mechanics import Mechanics
-from ._validate import as_controller, as_params, real
-from .hysteresis import jump_array
+from ._report import Check, CheckReport
+from ._validate import as_controller, as_params, as_reference, integer, positive, real
+from .control import sliding_variable
+from .hysteresis import jump_array, slope_bound
+from .linear import (  # noqa: F401  (re-exported for backward compatibility)
+    baseline_open_loops,
+    bode,
+    branch_margins,
+    branch_plants,
+    pid_gains,
+    pid_tf,
+    step,
+)
 from .params import ETSMC, PZS001, BoucWenParams
-from .plant import branch_slope, small_signal_tf
 from .reference import Reference, Step
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
@@ -83,18 +99,7 @@ __all__ = [
     "Check",
     "CheckReport",
     "check_etsmc",
-    "branch_plants",
-    "branch_margins",
-    "bode",
-    "step",
-    "pid_gains",
-    "pid_tf",
-    "baseline_open_loops",
 ]
-
-
-def _real(name, value, *, positive=False, nonneg=False):
-    return real(f"`{name}`", value, positive=positive, nonneg=nonneg)
 
 
 def _state_matrix(p):
@@ -124,7 +129,7 @@ def lipschitz_constant(params: BoucWenParams = PZS001) -> float:
     Notes
     -----
     For Table 1 this is about 9.98e3, three orders of magnitude above the ``L = 10`` used
-    in the paper's trigger (21) (DESIGN fact 10).
+    in the paper's trigger (21).
 
     Examples
     --------
@@ -240,7 +245,7 @@ def inter_event_lower_bound(params: BoucWenParams = PZS001, controller: ETSMC = 
             raise ValueError(f"`L` must be a positive number or 'lipschitz', got {L!r}")
         L = lipschitz_constant(p)
     else:
-        L = _real("L", L, positive=True)
+        L = positive("L", L)
     xn = np.asarray(xtilde_norm, dtype=float)
     if not np.all(np.isfinite(xn)) or np.any(xn < 0):
         raise ValueError(f"`xtilde_norm` must be finite and >= 0, got {xtilde_norm!r}")
@@ -253,12 +258,6 @@ def inter_event_lower_bound(params: BoucWenParams = PZS001, controller: ETSMC = 
 # ----------------------------------------------------------------------------
 # the sliding condition under the hold
 # ----------------------------------------------------------------------------
-def _hysteresis_slope_bound(p: BoucWenParams) -> float:
-    """``k_max = sup |dh/du|`` over ``|h| <= z0``: ``αP + max(0, β - γ) z0``."""
-    z0 = p.hysteresis_bound  # raises ValueError when no invariant bound exists
-    return abs(p.alpha * p.P) + max(0.0, p.beta - p.gamma) * z0
-
-
 def _reference_rate_bound(reference: Reference, T, p: BoucWenParams, n=20001):
     """``sup |x⃛d + (K/M) ẋd + (B/M) ẍd|`` on ``[0, T]`` (dense grid; 0 for a step)."""
     t = np.linspace(0.0, T, n)
@@ -349,16 +348,14 @@ def hold_drift(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     """
     p = as_params(params)
     c = as_controller(controller)
-    reference = Step(1.0) if reference is None else reference
-    if not isinstance(reference, Reference):
-        raise TypeError(f"`reference` must be a Reference, got {type(reference).__name__}")
-    T = _real("T", T, positive=True)
-    max_hold = _real("max_hold", max_hold, nonneg=True)
+    reference = Step(1.0) if reference is None else as_reference(reference)
+    T = positive("T", T)
+    max_hold = real("`max_hold`", max_hold, nonneg=True)
     A = _state_matrix(p)
     cta = np.array(c.c) @ A
     theta = c.trigger_threshold
     state = float(np.linalg.norm(cta)) * theta
-    kmax = _hysteresis_slope_bound(p)
+    kmax = slope_bound(p)
     a = p.K / p.M
     ref_term = _reference_rate_bound(reference, T, p) * max_hold
     q = kmax / p.P
@@ -368,11 +365,22 @@ def hold_drift(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
                      reference=ref_term, du_max=du, total=state + hyst + ref_term, Ks=c.Ks)
 
 
+def _event_response(resp, name="resp"):
+    """``resp`` if it is an :class:`~piezo_control.simulate.EventResponse`, else TypeError."""
+    from .simulate import EventResponse
+
+    if not isinstance(resp, EventResponse):
+        raise TypeError(f"`{name}` must be an EventResponse from piezo_control.simulate, got "
+                        f"{type(resp).__name__}")
+    return resp
+
+
 def _hold_samples(resp, points_per_hold=6):
     """Exact samples of every hold of an :class:`~piezo_control.simulate.EventResponse`.
 
     Returns a dict of arrays of shape ``(n_holds, points_per_hold)``: ``t``, ``s``, ``d``
-    (the drift ``ṡ + Ks sign(s(t_i))``), plus per-hold ``h_minus``, ``h_plus``, ``u``.
+    (the drift ``ṡ + Ks sign(s(t_i))``), ``e1``, ``e2``, plus per-hold ``sign``
+    (``sign(s(t_i))``), ``h_minus``, ``h_plus``, ``u``.
     Between events the closed-form flow of :class:`~piezo_control._mechanics.Mechanics`
     is evaluated, so nothing is interpolated.
     """
@@ -397,11 +405,11 @@ def _hold_samples(resp, points_per_hold=6):
     tt = te[:, None] + tau
     r0, r1, r2, _ = ref.derivatives(tt)
     acc = mech.acceleration(y, v, w[:, None])
-    s = c.c1 * (y - r0) + (v - r1)
-    sdot = c.c1 * (v - r1) + (acc - r2)
-    sgn = np.sign(np.asarray(resp.s_events, dtype=float))[:, None]
-    return {"t": tt, "s": s, "d": sdot + c.Ks * sgn, "h_minus": hm, "h_plus": hp, "u": u,
-            "e1": y - r0, "e2": v - r1}
+    s = sliding_variable(y - r0, v - r1, c.c1)           # (7)
+    sdot = sliding_variable(v - r1, acc - r2, c.c1)      # (7) differentiated: s' = cᵀ x̃'
+    sgn = np.sign(np.asarray(resp.s_events, dtype=float))
+    return {"t": tt, "s": s, "d": sdot + c.Ks * sgn[:, None], "sign": sgn, "h_minus": hm,
+            "h_plus": hp, "u": u, "e1": y - r0, "e2": v - r1}
 
 
 def observed_hold_drift(resp, *, points_per_hold=6) -> float:
@@ -412,16 +420,33 @@ def observed_hold_drift(resp, *, points_per_hold=6) -> float:
     resp : EventResponse
         From :func:`piezo_control.simulate.simulate`.
     points_per_hold : int, optional
-        Points per hold at which the exact closed-form trajectory is evaluated (both ends
-        included).
+        Points per hold (>= 2) at which the exact closed-form trajectory is evaluated
+        (both ends included).
 
     Returns
     -------
     float
         The observed counterpart of :attr:`HoldDrift.total` (derivation in the module
         notes, (17)–(18)).
+
+    Raises
+    ------
+    TypeError
+        If ``resp`` is not an EventResponse or ``points_per_hold`` not an integer.
+    ValueError
+        If ``points_per_hold < 2``.
+
+    Examples
+    --------
+    >>> from piezo_control import Step, simulate
+    >>> from piezo_control.analysis import hold_drift, observed_hold_drift
+    >>> r = simulate(Step(1.0), 0.05)
+    >>> bool(0 < observed_hold_drift(r) <= hold_drift(T=0.05).total)
+    True
     """
-    return float(np.max(np.abs(_hold_samples(resp, points_per_hold)["d"])))
+    resp = _event_response(resp)
+    n = integer("points_per_hold", points_per_hold, minimum=2)
+    return float(np.max(np.abs(_hold_samples(resp, n)["d"])))
 
 
 # ----------------------------------------------------------------------------
@@ -475,141 +500,156 @@ def sliding_settling_time(controller: ETSMC = _PAPER, e1_0=1.0, band=0.02):
     7.824
     """
     c = as_controller(controller)
-    e1_0 = abs(_real("e1_0", e1_0))
-    band = _real("band", band, positive=True)
+    e1_0 = abs(real("`e1_0`", e1_0))
+    band = positive("band", band)
     return max(0.0, math.log(e1_0 / band) / c.c1) if e1_0 > 0 else 0.0
-
-
-# ----------------------------------------------------------------------------
-# the report
-# ----------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Check:
-    """One condition of the design, evaluated.
-
-    Attributes
-    ----------
-    key : str
-        Short identifier (``"Ks_gt_mu"``, ``"lipschitz"``, ``"band"``, ``"inter_event"``,
-        ``"zeno"``, ``"sliding"``).
-    name : str
-        Human-readable name with the paper's equation number.
-    passed : bool
-    detail : str
-        The numbers behind the verdict.
-    values : dict
-        The same numbers, machine-readable.
-    """
-
-    key: str
-    name: str
-    passed: bool
-    detail: str
-    values: dict = field(default_factory=dict)
-
-    def as_dict(self) -> dict:
-        """The check as a JSON-ready ``dict``."""
-        return {"key": self.key, "name": self.name, "passed": bool(self.passed),
-                "detail": self.detail, "values": _jsonable(self.values)}
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (numbers.Integral,)):
-        return int(v)
-    if isinstance(v, (numbers.Real, np.floating)):
-        v = float(v)
-        return v if math.isfinite(v) else None
-    return v
-
-
-class CheckReport:
-    """Result of :func:`check_etsmc`: a list of :class:`Check` plus the context.
-
-    Attributes
-    ----------
-    checks : list of Check
-    params : BoucWenParams
-    controller : ETSMC
-    reference : Reference
-    T : float
-    response : EventResponse
-        The simulation the predictions were compared with.
-
-    ``str(report)`` is a table; :meth:`as_dict` is JSON-ready; ``report["band"]`` gives a
-    check by key; :attr:`passed` is True when every check passed.
-    """
-
-    def __init__(self, checks, *, params, controller, reference, T, response):
-        self.checks = list(checks)
-        self.params = params
-        self.controller = controller
-        self.reference = reference
-        self.T = T
-        self.response = response
-
-    @property
-    def passed(self) -> bool:
-        """Whether every check passed."""
-        return all(ch.passed for ch in self.checks)
-
-    @property
-    def failed(self):
-        """The checks that failed."""
-        return [ch for ch in self.checks if not ch.passed]
-
-    def __getitem__(self, key) -> Check:
-        for ch in self.checks:
-            if ch.key == key:
-                return ch
-        raise KeyError(f"no check {key!r}; checks are {[ch.key for ch in self.checks]}")
-
-    def __iter__(self):
-        return iter(self.checks)
-
-    def __len__(self):
-        return len(self.checks)
-
-    def as_dict(self) -> dict:
-        """``{"passed", "params", "controller", "reference", "T", "checks": [...]}``."""
-        return {"passed": self.passed, "params": self.params.as_dict(),
-                "controller": self.controller.as_dict(), "reference": repr(self.reference),
-                "T": self.T, "checks": [ch.as_dict() for ch in self.checks]}
-
-    def table(self, markdown=False) -> str:
-        """The checks as a text (or Markdown) table."""
-        if markdown:
-            lines = ["| check | result | detail |", "|---|---|---|"]
-            for ch in self.checks:
-                detail = ch.detail.replace("|", "\\|")
-                name = ch.name.replace("|", "\\|")
-                lines.append(f"| {name} | {'pass' if ch.passed else '**FAIL**'} | {detail} |")
-            return "\n".join(lines)
-        w = max(len(ch.name) for ch in self.checks)
-        head = f"{'check':<{w}}  result  detail"
-        lines = [f"ETSMC design check: {self.reference!r}, T = {self.T:g} s", head,
-                 "-" * len(head)]
-        for ch in self.checks:
-            lines.append(f"{ch.name:<{w}}  {'pass' if ch.passed else 'FAIL':<6}  {ch.detail}")
-        n_fail = len(self.failed)
-        lines.append(f"{len(self.checks) - n_fail} passed, {n_fail} failed")
-        return "\n".join(lines)
-
-    def __str__(self):
-        return self.table()
-
-    def __repr__(self):
-        return (f"<CheckReport {len(self.checks)} checks, {len(self.failed)} failed: "
-                f"{[ch.key for ch in self.failed]}>")
 
 
 def _fmt(x):
     return "inf" if x == math.inf else f"{x:.3g}"
+
+
+# ----------------------------------------------------------------------------
+# the checks of check_etsmc: one function per check, each returning a Check
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Run:
+    """What every check sees: the design, the exact run and its hold samples."""
+
+    params: BoucWenParams
+    controller: ETSMC
+    reference: Reference
+    T: float
+    response: object
+    samples: dict
+    min_inter_event: float
+
+    @property
+    def inter_event_times(self) -> np.ndarray:
+        return np.diff(np.asarray(self.response.t_events, dtype=float))
+
+
+def _check_ks_gt_mu(run: _Run) -> Check:
+    """(16) ``Ks > μ``, the condition of Theorem 2."""
+    c = run.controller
+    ok = c.Ks > c.mu
+    return Check("Ks_gt_mu", "Ks > μ (16)", ok,
+                 f"Ks = {c.Ks:g}, μ = {c.mu:g}" + ("" if ok else ": Theorem 2 does not apply"),
+                 {"Ks": c.Ks, "mu": c.mu})
+
+
+def _check_lipschitz(run: _Run) -> Check:
+    """``L >= ‖A‖₂``: Assumption 2 as used in (15), (18) and (25)."""
+    c = run.controller
+    lip = lipschitz_constant(run.params)
+    ok = c.L >= lip
+    return Check(
+        "lipschitz", "L >= Lipschitz constant of f (Assumption 2)", ok,
+        f"L = {c.L:g}, ‖[[0,1],[-K/M,-B/M]]‖₂ = {lip:.4g}"
+        + ("" if ok else f": L is {lip / c.L:.3g}× too small, so (15), (18) and (25) do not "
+           "hold with this L and the guarantees of Theorems 2–3 do not formally apply"),
+        {"L": c.L, "lipschitz_constant": lip, "ratio": lip / c.L})
+
+
+def _check_band(run: _Run) -> Check:
+    """(20): once ``|s|`` has entered ``μ/L`` it stays below ``μ/L`` (exact samples)."""
+    band = ultimate_band(run.controller)
+    t_all = run.samples["t"].ravel()
+    order = np.argsort(t_all, kind="stable")
+    s_all, t_all = run.samples["s"].ravel()[order], t_all[order]
+    inside = np.flatnonzero(np.abs(s_all) < band.s)
+    name = "ultimate band |s| < μ/L (20)"
+    if inside.size == 0:
+        return Check("band", name, False,
+                     f"|s| never entered μ/L = {band.s:.3g} within T = {run.T:g} s",
+                     {"band": band.s, "reached_at": None, "observed_max": None})
+    i0 = int(inside[0])
+    obs = float(np.max(np.abs(s_all[i0:])))
+    e1 = np.abs(run.samples["e1"].ravel()[order])
+    e1_end = float(np.max(e1[t_all >= 0.9 * run.T]))
+    return Check(
+        "band", name, obs < band.s,
+        f"band μ/L = {band.s:.3g}, entered at t = {t_all[i0]:.3g} s; observed max |s| "
+        f"afterwards {obs:.3g} ({obs / band.s:.2g}× the band); implied |x̃1| bound "
+        f"μ/(L c1) = {band.e1:.3g}, observed max |x̃1| over the last 10 % of the run "
+        f"{e1_end:.3g}",
+        {"band": band.s, "reached_at": float(t_all[i0]), "observed_max": obs,
+         "e1_bound": band.e1, "e1_observed_end": e1_end})
+
+
+def _check_inter_event(run: _Run) -> Check:
+    """(22) at every event, with that event's ``‖x̃(t_i)‖``, against the observed ``T_i``."""
+    p, c = run.params, run.controller
+    Ti = run.inter_event_times
+    name = "inter-event lower bound (22)"
+    if Ti.size == 0:
+        return Check("inter_event", name, False, "fewer than two events: nothing to compare",
+                     {})
+    xn = np.hypot(*np.asarray(run.response.e_events)[:, :-1])
+    lb = inter_event_lower_bound(p, c, xn)
+    n_v = int(np.count_nonzero(Ti < lb * (1.0 - 1e-9)))
+    worst = float(np.min(Ti / lb))
+    lb0 = inter_event_lower_bound(p, c, 0.0)
+    lb_lip = inter_event_lower_bound(p, c, 0.0, L="lipschitz")
+    return Check(
+        "inter_event", name, n_v == 0,
+        f"(22) at ‖x̃(t_i)‖ = 0: {lb0:.3g} s; observed min T_i = {Ti.min():.3g} s, max "
+        f"{Ti.max():.3g} s; {n_v} of {Ti.size} inter-event times below (22) at their own "
+        f"‖x̃(t_i)‖ (worst ratio T_i/bound = {worst:.3g}); (22) with the true Lipschitz "
+        f"constant: {lb_lip:.3g} s",
+        {"bound_at_zero": lb0, "bound_lipschitz_at_zero": lb_lip,
+         "observed_min": float(Ti.min()), "observed_max": float(Ti.max()),
+         "violations": n_v, "events": int(Ti.size + 1), "worst_ratio": worst})
+
+
+def _check_zeno(run: _Run) -> Check:
+    """Theorem 3's conclusion: the run completed and no ``T_i`` is below the threshold."""
+    r, Ti = run.response, run.inter_event_times
+    tmin = float(Ti.min()) if Ti.size else math.inf
+    ok = bool(r.success) and tmin >= run.min_inter_event
+    return Check(
+        "zeno", "Zeno-freeness (Theorem 3)", ok,
+        f"{r.n_events} events in {r.t_final:.3g} s, min T_i = {_fmt(tmin)} s "
+        f"(threshold {run.min_inter_event:g} s); simulation: {r.message}",
+        {"events": r.n_events, "observed_min": tmin, "threshold": run.min_inter_event,
+         "success": bool(r.success)})
+
+
+def _check_sliding(run: _Run) -> Check:
+    """Reaching condition under the hold: the a-priori drift bound ``D < Ks`` (module notes).
+
+    Alongside it, the observed drift: a hold violates the reaching condition when
+    ``d sign(s(t_i)) > Ks`` somewhere in it (``ṡ`` points away from the surface); drift
+    towards the surface, however large, is not counted.
+    """
+    c, Ti = run.controller, run.inter_event_times
+    name = "sliding condition under the hold (17)–(19)"
+    max_hold = float(Ti.max()) if Ti.size else float(run.T)
+    try:
+        hd = hold_drift(run.params, c, run.reference, run.T, max_hold=max_hold)
+    except ValueError as exc:
+        return Check("sliding", name, False, f"no a-priori bound: {exc}", {})
+    d = run.samples["d"]
+    away = d * run.samples["sign"][:, None]   # > 0: the drift pushes s away from the surface
+    obs_d = float(np.max(np.abs(d)))
+    obs_away = float(np.max(away))
+    frac = float(np.mean(np.max(away, axis=1) > c.Ks))
+    return Check(
+        "sliding", name, hd.holds,
+        f"drift bound D = {_fmt(hd.total)} vs Ks = {c.Ks:g} (state {_fmt(hd.state)} "
+        f"[paper's σμ = {hd.paper_state:.3g}], hysteresis jump {_fmt(hd.hysteresis)}, "
+        f"reference {_fmt(hd.reference)}); observed max |drift| {obs_d:.3g}, largest drift "
+        f"away from the surface {obs_away:.3g}; d·sign(s(t_i)) > Ks (ṡ pointing away from "
+        f"the surface) in {100 * frac:.3g} % of the holds",
+        {"bound": hd.total, "state": hd.state, "paper_state": hd.paper_state,
+         "hysteresis": hd.hysteresis, "reference": hd.reference, "Ks": c.Ks,
+         "observed_max": obs_d, "observed_max_away": obs_away,
+         "fraction_of_holds_violating": frac})
+
+
+#: The checks of :func:`check_etsmc`, in report order (adding a check: one function here).
+_CHECKS = (_check_ks_gt_mu, _check_lipschitz, _check_band, _check_inter_event, _check_zeno,
+           _check_sliding)
 
 
 def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
@@ -630,7 +670,8 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
         Horizon of the simulation, s (default 2).
     response : EventResponse, optional
         A run of :func:`~piezo_control.simulate.simulate` (continuous trigger) of this
-        design to use instead of simulating again; its reference and horizon are used.
+        design to use instead of simulating again; its plant, controller, reference and
+        horizon are used, so ``reference``, ``T`` and ``initial_state`` must not be given.
     initial_state : dict or sequence, optional
         Initial state of the simulation (see :func:`~piezo_control.simulate.simulate`);
         default at rest.
@@ -638,8 +679,8 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
         Inter-event times below this count as Zeno behaviour (default 1e-9 s, the engine's
         ``zeno_tol``).
     points_per_hold : int, optional
-        Points per hold at which the exact trajectory is evaluated for the observed band
-        and drift.
+        Points per hold (>= 2, both ends included) at which the exact trajectory is
+        evaluated for the observed band and drift.
     max_events : int, optional
         Passed to the simulation.
 
@@ -663,7 +704,18 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
             The run completed and no inter-event time is below ``min_inter_event``.
         ``sliding``
             Reaching condition under the hold: the a-priori drift bound ``D`` of
-            :func:`hold_drift` (with the observed longest hold) is below ``Ks``.
+            :func:`hold_drift` (with the observed longest hold) is below ``Ks``. Also
+            reports the observed drift and the fraction of holds in which it points away
+            from the surface (``d sign(s(t_i)) > Ks``, the only drift that breaks (19)).
+
+    Raises
+    ------
+    TypeError
+        For arguments of the wrong type (``response`` not an EventResponse,
+        ``points_per_hold`` not an integer, ...).
+    ValueError
+        For out-of-range values, a periodic-trigger ``response``, or ``reference``,
+        ``T`` or ``initial_state`` given together with ``response``.
 
     Examples
     --------
@@ -677,295 +729,26 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
 
     p = as_params(params)
     c = as_controller(controller)
+    min_inter_event = positive("min_inter_event", min_inter_event)
+    points_per_hold = integer("points_per_hold", points_per_hold, minimum=2)
     if response is not None:
+        response = _event_response(response, "response")
         if response.trigger != "continuous":
             raise ValueError("`response` must be a continuous-trigger run (exact events)")
-        reference, T = response.reference, response.t_final
+        given = [k for k, v in (("reference", reference), ("T", T),
+                                ("initial_state", initial_state)) if v is not None]
+        if given:
+            raise ValueError(f"{', '.join(f'`{k}`' for k in given)} cannot be given with "
+                             f"`response`: they are taken from the run")
+        reference, T = response.reference, float(response.t_final)
         p, c = response.plant_params, response.controller
     else:
-        reference = Step(1.0) if reference is None else reference
-        if not isinstance(reference, Reference):
-            raise TypeError(f"`reference` must be a Reference, got {type(reference).__name__}")
-        T = 2.0 if T is None else _real("T", T, positive=True)
-    min_inter_event = _real("min_inter_event", min_inter_event, positive=True)
-    if response is None:
+        reference = Step(1.0) if reference is None else as_reference(reference)
+        T = 2.0 if T is None else positive("T", T)
         response = simulate(reference, T, params=p, controller=c, trigger="continuous",
                             initial_state=initial_state, max_events=max_events)
-    checks = []
-
-    # (16)
-    checks.append(Check(
-        "Ks_gt_mu", "Ks > μ (16)", c.Ks > c.mu,
-        f"Ks = {c.Ks:g}, μ = {c.mu:g}" + ("" if c.Ks > c.mu else ": Theorem 2 does not apply"),
-        {"Ks": c.Ks, "mu": c.mu}))
-
-    # Lipschitz
-    lip = lipschitz_constant(p)
-    ok = c.L >= lip
-    checks.append(Check(
-        "lipschitz", "L >= Lipschitz constant of f (Assumption 2)", ok,
-        f"L = {c.L:g}, ‖[[0,1],[-K/M,-B/M]]‖₂ = {lip:.4g}"
-        + ("" if ok else f": L is {lip / c.L:.3g}× too small, so (15), (18) and (25) do not "
-           "hold with this L and the guarantees of Theorems 2–3 do not formally apply"),
-        {"L": c.L, "lipschitz_constant": lip, "ratio": lip / c.L}))
-
-    samples = _hold_samples(response, points_per_hold)
-    te = np.asarray(response.t_events, dtype=float)
-    Ti = np.diff(te)
-
-    # band (20)
-    band = ultimate_band(c)
-    s_all = samples["s"].ravel()
-    t_all = samples["t"].ravel()
-    order = np.argsort(t_all, kind="stable")
-    s_all, t_all = s_all[order], t_all[order]
-    inside = np.flatnonzero(np.abs(s_all) < band.s)
-    if inside.size == 0:
-        checks.append(Check("band", "ultimate band |s| < μ/L (20)", False,
-                            f"|s| never entered μ/L = {band.s:.3g} within T = {T:g} s",
-                            {"band": band.s, "reached_at": None, "observed_max": None}))
-    else:
-        i0 = int(inside[0])
-        obs = float(np.max(np.abs(s_all[i0:])))
-        e1 = np.abs(samples["e1"].ravel()[order])
-        e1_end = float(np.max(e1[t_all >= 0.9 * T]))
-        ok = obs < band.s
-        checks.append(Check(
-            "band", "ultimate band |s| < μ/L (20)", ok,
-            f"band μ/L = {band.s:.3g}, entered at t = {t_all[i0]:.3g} s; observed max |s| "
-            f"afterwards {obs:.3g} ({obs / band.s:.2g}× the band); implied |x̃1| bound "
-            f"μ/(L c1) = {band.e1:.3g}, observed max |x̃1| over the last 10 % of the run "
-            f"{e1_end:.3g}",
-            {"band": band.s, "reached_at": float(t_all[i0]), "observed_max": obs,
-             "e1_bound": band.e1, "e1_observed_end": e1_end}))
-
-    # inter-event bound (22), event by event
-    if Ti.size == 0:
-        checks.append(Check("inter_event", "inter-event lower bound (22)", False,
-                            "fewer than two events: nothing to compare", {}))
-    else:
-        xn = np.hypot(*np.asarray(response.e_events)[:, :-1])
-        lb = inter_event_lower_bound(p, c, xn)
-        viol = Ti < lb * (1.0 - 1e-9)
-        n_v = int(np.count_nonzero(viol))
-        worst = float(np.min(Ti / lb))
-        lb0 = inter_event_lower_bound(p, c, 0.0)
-        lb_lip = inter_event_lower_bound(p, c, 0.0, L="lipschitz")
-        checks.append(Check(
-            "inter_event", "inter-event lower bound (22)", n_v == 0,
-            f"(22) at ‖x̃(t_i)‖ = 0: {lb0:.3g} s; observed min T_i = {Ti.min():.3g} s, max "
-            f"{Ti.max():.3g} s; {n_v} of {Ti.size} inter-event times below (22) at their own "
-            f"‖x̃(t_i)‖ (worst ratio T_i/bound = {worst:.3g}); (22) with the true Lipschitz "
-            f"constant: {lb_lip:.3g} s",
-            {"bound_at_zero": lb0, "bound_lipschitz_at_zero": lb_lip,
-             "observed_min": float(Ti.min()), "observed_max": float(Ti.max()),
-             "violations": n_v, "events": int(te.size), "worst_ratio": worst}))
-
-    # Zeno
-    tmin = float(Ti.min()) if Ti.size else math.inf
-    zeno_ok = bool(response.success) and tmin >= min_inter_event
-    checks.append(Check(
-        "zeno", "Zeno-freeness (Theorem 3)", zeno_ok,
-        f"{response.n_events} events in {response.t_final:.3g} s, min T_i = {_fmt(tmin)} s "
-        f"(threshold {min_inter_event:g} s); simulation: {response.message}",
-        {"events": response.n_events, "observed_min": tmin, "threshold": min_inter_event,
-         "success": bool(response.success)}))
-
-    # sliding condition under the hold
-    max_hold = float(Ti.max()) if Ti.size else float(T)
-    try:
-        hd = hold_drift(p, c, reference, T, max_hold=max_hold)
-    except ValueError as exc:
-        checks.append(Check("sliding", "sliding condition under the hold (17)–(19)", False,
-                            f"no a-priori bound: {exc}", {}))
-    else:
-        obs_d = float(np.max(np.abs(samples["d"])))
-        frac = float(np.mean(np.max(np.abs(samples["d"]), axis=1) >= c.Ks))
-        checks.append(Check(
-            "sliding", "sliding condition under the hold (17)–(19)", hd.holds,
-            f"drift bound D = {_fmt(hd.total)} vs Ks = {c.Ks:g} (state {_fmt(hd.state)} "
-            f"[paper's σμ = {hd.paper_state:.3g}], hysteresis jump {_fmt(hd.hysteresis)}, "
-            f"reference {_fmt(hd.reference)}); observed max drift {obs_d:.3g}, ≥ Ks in "
-            f"{100 * frac:.3g} % of the holds",
-            {"bound": hd.total, "state": hd.state, "paper_state": hd.paper_state,
-             "hysteresis": hd.hysteresis, "reference": hd.reference, "Ks": c.Ks,
-             "observed_max": obs_d, "fraction_of_holds_violating": frac}))
-
-    return CheckReport(checks, params=p, controller=c, reference=reference, T=float(T),
-                       response=response)
-
-
-# ----------------------------------------------------------------------------
-# linear analysis: branches, margins, Bode, step, linear baseline loops
-# ----------------------------------------------------------------------------
-def branch_plants(params: BoucWenParams = PZS001, *, h0=0.0):
-    """Small-signal plants on the loading and unloading branches (DESIGN fact 6).
-
-    Parameters
-    ----------
-    params : BoucWenParams, optional
-    h0 : float, optional
-        Operating point of ``h``, µm.
-
-    Returns
-    -------
-    dict
-        ``{"loading": G+, "unloading": G-}``, ``G± = K (P - k_h±)/(M s² + B s + K)`` with
-        ``k_h± = αP ∓ β h0 - γ|h0|`` (:func:`~piezo_control.plant.small_signal_tf`), named
-        for plot legends.
-
-    Examples
-    --------
-    >>> from piezo_control.analysis import branch_plants
-    >>> sorted(branch_plants(h0=0.05))
-    ['loading', 'unloading']
-    """
-    p = as_params(params)
-    out = {}
-    for name, d in (("loading", 1), ("unloading", -1)):
-        G = small_signal_tf(p, h0=h0, branch=d)
-        G.name = f"{name} (h0={h0:g})"
-        out[name] = G
-    return out
-
-
-def branch_margins(params: BoucWenParams = PZS001, *, h0=0.0, controller=None):
-    """``ct.stability_margins`` of the branch plants (or of ``controller`` times them).
-
-    Parameters
-    ----------
-    params : BoucWenParams, optional
-    h0 : float, optional
-    controller : control.LTI, optional
-        A linear controller ``C(s)``; margins of the open loop ``C G±``.
-
-    Returns
-    -------
-    dict
-        Per branch: ``gm, pm, sm, wpc, wgc`` as returned by ``ct.stability_margins`` (gain
-        margin, phase margin in degrees, stability margin, phase- and gain-crossover
-        frequencies in rad/s; ``inf``/``nan`` where python-control gives them), the plant's
-        ``dc_gain`` and the branch slope ``k_h``.
-
-    Examples
-    --------
-    >>> from piezo_control.analysis import branch_margins, pid_gains, pid_tf
-    >>> m = branch_margins(h0=0.05, controller=pid_tf(pid_gains()) * (1 / 0.0184))
-    >>> bool(m["loading"]["pm"] > 0), bool(m["unloading"]["pm"] > 0)
-    (True, True)
-    """
-    out = {}
-    for name, G in branch_plants(params, h0=h0).items():
-        L = G if controller is None else controller * G
-        gm, pm, sm, wpc, wgc, wms = ct.stability_margins(L)
-        out[name] = {"gm": float(gm), "pm": float(pm), "sm": float(sm), "wpc": float(wpc),
-                     "wgc": float(wgc),
-                     "dc_gain": float(np.real(ct.dcgain(G))), "k_h": branch_slope(
-                         params, h0=h0, branch=1 if name == "loading" else -1)}
-    return out
-
-
-def bode(systems, omega=None, **kwargs):
-    """``ct.bode_plot`` of several systems (a dict name → LTI, or a list).
-
-    Parameters
-    ----------
-    systems : dict or list of control.LTI
-    omega : array_like, optional
-        Frequencies in rad/s (default ``logspace(0, 4, 400)``, around ``ωn ≈ 100``).
-    **kwargs
-        Passed to ``ct.bode_plot``.
-
-    Returns
-    -------
-    control.ControlPlot
-    """
-    syslist = list(systems.values()) if isinstance(systems, dict) else list(systems)
-    if isinstance(systems, dict):
-        for name, sys in systems.items():
-            sys.name = name
-    omega = np.logspace(0, 4, 400) if omega is None else np.asarray(omega, dtype=float)
-    resp = ct.frequency_response(syslist, omega)
-    return ct.bode_plot(resp, **kwargs)
-
-
-def step(systems, T=None, **kwargs):
-    """``ct.step_response`` of several systems (dict name → LTI, or list).
-
-    Returns
-    -------
-    dict
-        name (or index) → ``TimeResponseData``.
-    """
-    items = systems.items() if isinstance(systems, dict) else enumerate(systems)
-    return {k: ct.step_response(sys, T, **kwargs) for k, sys in items}
-
-
-def pid_gains(params: BoucWenParams = PZS001, *, bandwidth=100.0):
-    """PID gains on the force term ``w = P u - h`` placing all three poles at ``-bandwidth``.
-
-    With an exact inverse of the hysteresis (``P u - h(u) = w``,
-    :mod:`piezo_control.baselines`) the plant from ``w`` to ``y`` is ``K/(M s² + B s + K)``.
-    With ``w = w_ff - Kp x̃1 - Ki ∫x̃1 - Kd x̃2`` and the model feedforward
-    ``w_ff = xd + (B/K) ẋd + (M/K) ẍd``, the error obeys
-    ``M s³ + (B + K Kd) s² + K (1 + Kp) s + K Ki = 0``; matching ``M (s + p)³`` gives
-    ``Kd = (3pM - B)/K``, ``Kp = 3p²M/K - 1``, ``Ki = p³M/K``.
-
-    Parameters
-    ----------
-    params : BoucWenParams, optional
-    bandwidth : float, optional
-        ``p`` in rad/s (> 0).
-
-    Returns
-    -------
-    dict
-        ``{"Kp", "Ki", "Kd"}`` (µm of ``w`` per µm of error, per µm·s, per µm/s).
-
-    Examples
-    --------
-    >>> from piezo_control.analysis import pid_gains
-    >>> g = pid_gains(bandwidth=100.0)
-    >>> round(g["Kp"], 4), round(g["Ki"], 3), round(g["Kd"], 5)
-    (2.0061, 100.204, 0.02609)
-    """
-    pr = as_params(params)
-    pb = _real("bandwidth", bandwidth, positive=True)
-    return {"Kp": 3 * pb * pb * pr.M / pr.K - 1.0, "Ki": pb ** 3 * pr.M / pr.K,
-            "Kd": (3 * pb * pr.M - pr.B) / pr.K}
-
-
-def pid_tf(gains):
-    """``C(s) = Kp + Ki/s + Kd s`` as a transfer function (input ``e``, output ``w``)."""
-    return ct.tf([gains["Kd"], gains["Kp"], gains["Ki"]], [1.0, 0.0], inputs="e",
-                 outputs="w", name="pid")
-
-
-def baseline_open_loops(params: BoucWenParams = PZS001, *, gains=None, h0=0.0):
-    """Open loops of the linear baseline, for ``ct.stability_margins`` and Bode plots.
-
-    Returns
-    -------
-    dict
-        ``"pid + inverse"``: ``C(s) K/(M s² + B s + K)`` (hysteresis cancelled by the
-        inverse); ``"pid, loading"`` / ``"pid, unloading"``: the same PID on the raw plant,
-        ``C(s) G±(s)/P`` (the PID output scaled to volts by ``1/P``, no inverse).
-
-    Examples
-    --------
-    >>> import control as ct
-    >>> from piezo_control.analysis import baseline_open_loops
-    >>> gm, pm, sm, wpc, wgc, wms = ct.stability_margins(baseline_open_loops()["pid + inverse"])
-    >>> bool(pm > 30)
-    True
-    """
-    p = as_params(params)
-    g = pid_gains(p) if gains is None else gains
-    C = pid_tf(g)
-    mech = ct.tf([p.K], [p.M, p.B, p.K])
-    out = {"pid + inverse": C * mech}
-    for name, G in branch_plants(p, h0=h0).items():
-        out[f"pid, {name}"] = C * G * (1.0 / p.P)
-    for k, sys in out.items():
-        sys.name = k
-    return out
+    run = _Run(params=p, controller=c, reference=reference, T=T, response=response,
+               samples=_hold_samples(response, points_per_hold),
+               min_inter_event=min_inter_event)
+    return CheckReport([check(run) for check in _CHECKS], params=p, controller=c,
+                       reference=reference, T=T, response=response)

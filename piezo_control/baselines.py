@@ -39,9 +39,9 @@ import numpy as np
 
 from ._sampled import policy_block, run_sampled
 from ._validate import as_controller, as_params, positive
-from .analysis import _hysteresis_slope_bound, pid_gains
 from .control import REFERENCE_INPUTS, LawConstants, smc_law
-from .hysteresis import jump_scalar
+from .hysteresis import jump_scalar, slope_bound
+from .linear import pid_gains
 from .metrics import settling_time
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import sampled_piezo_plant
@@ -150,7 +150,7 @@ def invert_hysteresis(w, h, u_prev, params: BoucWenParams = PZS001, *, tol=1e-12
     """
     p = as_params(params)
     return _inverse(float(w), float(h), float(u_prev), p.P, p.alpha * p.P, p.beta, p.gamma,
-                    p.P - _hysteresis_slope_bound(p), tol, maxiter)
+                    p.P - slope_bound(p), tol, maxiter)
 
 
 def _inverse(w, h, u_prev, P, ap, beta, gamma, slope_min, tol=1e-12, maxiter=100):
@@ -215,7 +215,7 @@ class PIDInverse:
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ValueError(f"`gains[{key!r}]` must be a finite real number, got {v!r}")
         self.gains = g
-        self._c = (p.P, p.alpha * p.P, p.beta, p.gamma, p.P - _hysteresis_slope_bound(p))
+        self._c = (p.P, p.alpha * p.P, p.beta, p.gamma, p.P - slope_bound(p))
         self._ff = (p.B / p.K, p.M / p.K)
 
     def step(self, state, y, ydot, h, xd, xd1, xd2):

@@ -30,6 +30,7 @@ from .params import PZS001, BoucWenParams
 
 __all__ = [
     "bouc_wen_rate",
+    "slope_bound",
     "bouc_wen_jump",
     "bouc_wen_path",
     "hysteresis_loop",
@@ -161,6 +162,45 @@ def bouc_wen_rate(h, udot, params: BoucWenParams = PZS001):
     udot = np.asarray(udot, dtype=float) if not isinstance(udot, float) else udot
     ap = p.alpha * p.P
     return ap * udot - p.beta * np.abs(udot) * h - p.gamma * udot * np.abs(h)
+
+
+def slope_bound(params: BoucWenParams = PZS001) -> float:
+    """``k_max = sup |dh/du|`` of (2) over the invariant set ``|h| <= z0``.
+
+    Dividing (2) by ``u'`` gives ``dh/du = alpha P - beta sign(u') h - gamma |h|``. On
+    ``|h| <= z0`` its magnitude is largest either at ``h = 0`` (``alpha P``) or at
+    ``|h| = z0`` on the branch moving back towards zero (``alpha P + (beta - gamma) z0``),
+    hence ``k_max = alpha P + max(0, beta - gamma) z0``. So ``P - k_max`` is the smallest
+    slope of ``P u - h(u)`` and ``|h(u1) - h(u0)| <= k_max |u1 - u0|`` for every jump.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        Model parameters (default :data:`PZS001`).
+
+    Returns
+    -------
+    float
+        ``k_max`` in µm/V.
+
+    Raises
+    ------
+    TypeError
+        If ``params`` is not a :class:`BoucWenParams`.
+    ValueError
+        If the hysteresis has no invariant bound ``z0`` (see
+        :attr:`BoucWenParams.has_bounded_hysteresis`).
+
+    Examples
+    --------
+    >>> from piezo_control import PZS001
+    >>> from piezo_control.hysteresis import slope_bound
+    >>> slope_bound(PZS001) == PZS001.alpha * PZS001.P   # beta < gamma for Table 1
+    True
+    """
+    p = _check_params(params)
+    z0 = p.hysteresis_bound  # raises ValueError when no invariant bound exists
+    return abs(p.alpha * p.P) + max(0.0, p.beta - p.gamma) * z0
 
 
 def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
