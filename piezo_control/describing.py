@@ -4,13 +4,19 @@
     The actuator nonlinearity ``Φ(u) = P u - h(u)`` of (1)–(2) (the quasi-static
     displacement, ``y = Φ(u)`` at rest) as a ``ct.DescribingFunctionNonlinearity``. It has
     memory, so ``_isstatic()`` is False and :meth:`~BoucWenNonlinearity.describing_function`
-    computes the *steady* loop itself (DESIGN fact 7) instead of relying on the order in
-    which amplitudes are visited. The element is rate-independent, so ``N`` depends on
-    the amplitude ``A`` only, not on the frequency.
+    computes the *steady* loop itself (its turning point solves ``J(h, 2A) = -h``) instead
+    of relying on the order in which amplitudes are visited and on warm-up cycles. The
+    element is rate-independent, so ``N`` depends on the amplitude ``A`` only, not on the
+    frequency.
 
 :func:`chattering_prediction` and :func:`simulate_chattering`
     The first-harmonic balance of the continuous SMC (8) with an amplifier lag (and an
     optional delay of the switching term), compared with an exact switching simulation.
+    The simulation evaluates the paper's equations through their single implementations:
+    the law (8) and the sliding variable (7) (:func:`~piezo_control.control.smc_law`,
+    :func:`~piezo_control.control.sliding_variable`), the mechanics (1)
+    (:class:`~piezo_control._mechanics.Mechanics`) and the rate form (2)
+    (:func:`~piezo_control.hysteresis.bouc_wen_rate`).
 
 Sign convention (python-control, ``control/descfcn.py``): for an input ``A sin θ`` with
 output first harmonic ``a1 cos θ + b1 sin θ``, ``N(A) = (b1 + j a1)/A``; a limit cycle of
@@ -20,7 +26,6 @@ output first harmonic ``a1 cos θ + b1 sin θ``, ``N(A) = (b1 + j a1)/A``; a lim
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import control as ct
@@ -28,8 +33,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from ._validate import as_controller, as_params, positive
-from .hysteresis import jump_array, jump_scalar
+from ._mechanics import Mechanics
+from ._validate import as_controller, as_params, integer, positive, real
+from .control import LawConstants, sliding_variable, smc_law
+from .hysteresis import bouc_wen_rate, jump_array, jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import branch_slope
 
@@ -137,7 +144,8 @@ class BoucWenNonlinearity(ct.DescribingFunctionNonlinearity):
             (rate independence: each monotone half-cycle is one jump-map flow from its
             turning point).
         """
-        n = _check_points(num_points)
+        A = real("`A`", A, nonneg=True)
+        n = integer("num_points", num_points, minimum=8)
         theta = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
         u = A * np.sin(theta)
         h_low = self.steady_turning_point(A)
@@ -167,17 +175,13 @@ class BoucWenNonlinearity(ct.DescribingFunctionNonlinearity):
         Notes
         -----
         The state is reset, the steady loop is found exactly (its turning point solves
-        ``J(h, 2A) = -h``; this replaces warming up over many cycles, DESIGN fact 7) and
+        ``J(h, 2A) = -h``; this replaces warming up over many cycles) and
         the output is projected onto ``sin θ`` and ``cos θ``. Afterwards the object is left
         on the steady loop at the last sample, so python-control's generic
         ``ct.describing_function(F, A, try_method=False, num_points=N)`` (which warms up
         over one cycle) reproduces this value.
         """
-        if isinstance(A, bool) or not isinstance(A, (numbers.Real, np.floating)):
-            raise TypeError(f"`A` must be a real number, got {A!r}")
-        A = float(A)
-        if not math.isfinite(A) or A < 0:
-            raise ValueError(f"`A` must be finite and >= 0, got {A!r}")
+        A = real("`A`", A, nonneg=True)
         p = self.params
         if A == 0.0:
             self.reset()
@@ -189,12 +193,6 @@ class BoucWenNonlinearity(ct.DescribingFunctionNonlinearity):
         # leave the element on the steady loop, at the last sample of the cycle
         self.reset(h=p.P * u[-1] - y[-1], u=u[-1])
         return complex(b1, a1)
-
-
-def _check_points(n):
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 8:
-        raise ValueError(f"`num_points` must be an integer >= 8, got {n!r}")
-    return int(n)
 
 
 class RelayNonlinearity(ct.DescribingFunctionNonlinearity):
@@ -212,10 +210,14 @@ class RelayNonlinearity(ct.DescribingFunctionNonlinearity):
         return True
 
     def describing_function(self, A):
-        """``4 Ks/(π A)`` (``inf`` at ``A = 0``)."""
-        A = float(A)
-        if A < 0:
-            raise ValueError(f"`A` must be >= 0, got {A!r}")
+        """``4 Ks/(π A)`` (``inf`` at ``A = 0``).
+
+        Raises
+        ------
+        TypeError, ValueError
+            If ``A`` is not a finite real number ``>= 0``.
+        """
+        A = real("`A`", A, nonneg=True)
         return math.inf if A == 0 else 4.0 * self.Ks / (math.pi * A)
 
 
@@ -251,11 +253,16 @@ def smc_switching_tf(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     -------
     control.TransferFunction
         Input ``w`` (sign flipped), output ``s``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        If ``actuator_tau`` is not positive and finite or ``kh`` not a finite real number.
     """
     p = as_params(params)
     c = as_controller(controller)
     tau = positive("actuator_tau", actuator_tau)
-    k = branch_slope(p, h0=0.0, branch=1) if kh is None else float(kh)
+    k = branch_slope(p, h0=0.0, branch=1) if kh is None else real("`kh`", kh)
     a, b, P = p.K / p.M, p.B / p.M, p.P
     s = ct.tf("s")
     G = a * (P - k) / (s ** 2 + b * s + a)
@@ -323,6 +330,12 @@ def chattering_prediction(params: BoucWenParams = PZS001, controller: ETSMC = _P
         continuous SMC with a first-order lag switches ever faster with shrinking
         amplitude. ``exists`` is then False.
 
+    Raises
+    ------
+    TypeError, ValueError
+        For a non-finite or out-of-range ``actuator_tau``, ``delay``, ``kh`` or
+        ``pade_order`` (an integer >= 1).
+
     Examples
     --------
     >>> from piezo_control.describing import chattering_prediction
@@ -334,9 +347,8 @@ def chattering_prediction(params: BoucWenParams = PZS001, controller: ETSMC = _P
     """
     c = as_controller(controller)
     H = smc_switching_tf(params, c, actuator_tau=actuator_tau, kh=kh)
-    delay = float(delay)
-    if not (math.isfinite(delay) and delay >= 0):
-        raise ValueError(f"`delay` must be finite and >= 0, got {delay!r}")
+    delay = real("`delay`", delay, nonneg=True)
+    pade_order = integer("pade_order", pade_order, minimum=1)
 
     def phase(w):
         return float(np.angle(H(1j * w))) - w * delay  # H's phase stays in (-180°, 0)
@@ -385,6 +397,10 @@ class ChatteringSimulation:
     omega : float
         Measured angular frequency (from the switching instants), rad/s.
     success : bool
+        True when the run reached the horizon and amplitude, first harmonic and frequency
+        were all measured (finite); otherwise False and :attr:`message` says why.
+    message : str
+        What happened.
     """
 
     t: np.ndarray
@@ -394,6 +410,7 @@ class ChatteringSimulation:
     first_harmonic: float
     omega: float
     success: bool
+    message: str = ""
 
 
 def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER, *,
@@ -417,11 +434,11 @@ def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAP
         Horizon, s.
     window : float, optional
         Fraction of the horizon, at its end, over which amplitude and frequency are
-        measured.
+        measured (``0 < window <= 1``).
     s0 : float, optional
         Initial ``x̃2`` (µm/s).
     rtol, atol : float, optional
-        Solver tolerances.
+        Solver tolerances (> 0).
     max_switches : int, optional
         Stop (``success=False``) after this many switchings; with ``delay = 0`` the
         switching accelerates without bound.
@@ -429,69 +446,83 @@ def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAP
     Returns
     -------
     ChatteringSimulation
+
+    Raises
+    ------
+    TypeError, ValueError
+        For an argument of the wrong type, not finite or out of range (each message names
+        the argument).
+
+    Notes
+    -----
+    The right-hand side is the law (8) with ``xd = 0`` and the held relay sign in place of
+    ``sign(s)`` (:func:`~piezo_control.control.smc_law`), the amplifier lag, the mechanics
+    (1) (:meth:`~piezo_control._mechanics.Mechanics.acceleration` with ``w = P v - h``)
+    and the rate form (2) (:func:`~piezo_control.hysteresis.bouc_wen_rate`).
     """
     p = as_params(params)
     c = as_controller(controller)
     tau = positive("actuator_tau", actuator_tau)
     T = positive("T", T)
-    delay = float(delay)
-    if not (math.isfinite(delay) and delay >= 0):
-        raise ValueError(f"`delay` must be finite and >= 0, got {delay!r}")
-    a, b, g1 = p.K / p.M, p.B / p.M, p.g1
-    ap, beta, gamma, P = p.alpha * p.P, p.beta, p.gamma, p.P
-    c1, Ks = c.c1, c.Ks
+    delay = real("`delay`", delay, nonneg=True)
+    window = positive("window", window)
+    if window > 1.0:
+        raise ValueError(f"`window` must be a fraction of the horizon in (0, 1], got {window!r}")
+    s0 = real("`s0`", s0)
+    rtol = positive("rtol", rtol)
+    atol = positive("atol", atol)
+    max_switches = integer("max_switches", max_switches, minimum=1)
+    k = LawConstants(p, c)
+    mech = Mechanics(p)
 
-    def rhs(t, x, w):
+    def rhs(t, x, relay):
         y, yd, v, h = x
-        u = -((c1 - b) * yd - a * y - a * h + w) / g1
+        u, _ = smc_law(y, yd, h, 0.0, 0.0, 0.0, k, switch=lambda _s: relay)  # (8), xd = 0
         vd = (u - v) / tau
-        acc = -a * y - b * yd + a * (P * v - h)
-        hd = ap * vd - beta * abs(vd) * h - gamma * vd * abs(h)
-        return [yd, acc, vd, hd]
+        return [yd, mech.acceleration(y, yd, p.P * v - h), vd, bouc_wen_rate(h, vd, p)]
 
-    def s_of(x):
-        return c1 * x[0] + x[1]
+    def crossing(t, x, relay):
+        return sliding_variable(x[0], x[1], k.c1)
 
-    def crossing(t, x, w):
-        return s_of(x)
-
-    x = np.array([0.0, float(s0), 0.0, 0.0])
+    x = np.array([0.0, s0, 0.0, 0.0])
     t = 0.0
-    sgn_s = 1.0 if s_of(x) >= 0 else -1.0
-    w = Ks * sgn_s
+    sgn_s = 1.0 if crossing(t, x, 0.0) >= 0 else -1.0
+    relay = sgn_s  # the applied sign: the relay output is Ks * relay
     pending = []  # (time, new relay sign), in time order
-    ts, ss, switches = [np.array([0.0])], [np.array([s_of(x)])], []
-    success = True
+    ts, ss, switches = [np.array([0.0])], [np.array([crossing(t, x, relay)])], []
+    success, message = True, "horizon reached"
     crossing.terminal = True
     while t < T:
         t_end = min(pending[0][0], T) if pending else T
         # the next zero of s goes from sign(s) to -sign(s): excludes the crossing just left
         crossing.direction = -sgn_s
-        sol = solve_ivp(rhs, (t, t_end), x, method="DOP853", args=(w,), events=crossing,
+        sol = solve_ivp(rhs, (t, t_end), x, method="DOP853", args=(relay,), events=crossing,
                         rtol=rtol, atol=atol, max_step=tau / 4.0)
         if not sol.success:
-            success = False
+            success, message = False, f"solver failed at t = {t:.6g} s: {sol.message}"
             break
         ts.append(sol.t[1:])
-        ss.append(c1 * sol.y[0, 1:] + sol.y[1, 1:])
+        ss.append(sliding_variable(sol.y[0, 1:], sol.y[1, 1:], k.c1))
         x = sol.y[:, -1].copy()
         t = float(sol.t[-1])
         if sol.status == 1:
             sgn_s = -sgn_s
             if delay == 0.0:
-                w = Ks * sgn_s
+                relay = sgn_s
                 switches.append(t)
             else:
                 pending.append((t + delay, sgn_s))
             if len(switches) + len(pending) > max_switches:
-                success = False  # ever faster switching (delay = 0): stop
+                # ever faster switching (delay = 0): stop
+                success = False
+                message = f"more than {max_switches} switchings by t = {t:.6g} s"
                 break
             continue
         while pending and pending[0][0] <= t:
             _, sgn = pending.pop(0)
-            if sgn * w < 0:
+            if sgn * relay < 0:
                 switches.append(t)
-            w = Ks * sgn
+            relay = sgn
     tt = np.concatenate(ts)
     sv = np.concatenate(ss)
     sw = np.asarray(switches)
@@ -514,4 +545,8 @@ def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAP
             fh = float("nan")
     else:
         omega = fh = float("nan")
-    return ChatteringSimulation(tt, sv, sw, amp, float(fh), float(omega), success)
+    if success and not all(map(math.isfinite, (amp, fh, omega))):
+        success = False
+        message = (f"only {late.size} switchings in the measurement window: amplitude and "
+                   f"frequency not measured (use a longer T or a larger window)")
+    return ChatteringSimulation(tt, sv, sw, amp, float(fh), float(omega), success, message)

@@ -16,12 +16,14 @@ import math
 
 import numpy as np
 
+from ._validate import positive, real_array
+
 __all__ = ["settling_time", "steady_state_error", "event_metrics", "response_metrics"]
 
 
 def _series(t, e):
-    t = np.asarray(t, dtype=float)
-    e = np.asarray(e, dtype=float)
+    t = real_array("t", t, ndim=None, finite=False)
+    e = real_array("e", e, ndim=None, finite=False)
     if t.ndim != 1 or e.shape != t.shape or t.size < 2:
         raise ValueError(f"`t` and `e` must be 1-D arrays of the same length >= 2, got shapes "
                          f"{t.shape} and {e.shape}")
@@ -56,9 +58,7 @@ def settling_time(t, e, band):
     3.912
     """
     t, e = _series(t, e)
-    band = float(band)
-    if not (math.isfinite(band) and band > 0):
-        raise ValueError(f"`band` must be positive and finite, got {band!r}")
+    band = positive("band", band)
     a = np.abs(e)
     out = np.flatnonzero(a > band)
     if out.size == 0:
@@ -82,9 +82,7 @@ def steady_state_error(t, e, window=1.0):
     0.1
     """
     t, e = _series(t, e)
-    window = float(window)
-    if not (math.isfinite(window) and window > 0):
-        raise ValueError(f"`window` must be positive and finite, got {window!r}")
+    window = positive("window", window)
     sel = t >= t[-1] - window
     return float(np.max(np.abs(e[sel])))
 
@@ -97,8 +95,20 @@ def event_metrics(t_events):
     dict
         ``events`` (count, including ``t = 0``), ``inter_event_min_s``,
         ``inter_event_max_s`` (``None`` with fewer than two events), ``inter_event_mean_s``.
+
+    Raises
+    ------
+    TypeError
+        If ``t_events`` does not hold real numbers.
+    ValueError
+        If it is empty, not 1-D, not finite or decreasing somewhere.
+
+    Examples
+    --------
+    >>> event_metrics([0.0, 0.1, 0.4])["inter_event_max_s"]
+    0.30000000000000004
     """
-    te = np.asarray(t_events, dtype=float)
+    te = real_array("t_events", t_events, ndim=None, finite=True)
     if te.ndim != 1 or te.size == 0:
         raise ValueError(f"`t_events` must be a non-empty 1-D array, got shape {te.shape}")
     if np.any(np.diff(te) < 0):
@@ -130,12 +140,30 @@ def response_metrics(resp, *, band_fraction=0.02, window=1.0):
         ``settling_time_s`` (``None`` if it never settles), ``steady_state_error``,
         ``events``, ``inter_event_min_s``, ``inter_event_max_s``, ``inter_event_mean_s``,
         ``max_abs_s_last_window``, ``success``.
+
+    Raises
+    ------
+    TypeError
+        If ``resp`` is not an EventResponse.
+    ValueError
+        If ``band_fraction`` or ``window`` is not a positive finite number, or the
+        reference has zero amplitude (no settling band).
     """
+    from .simulate import EventResponse
+
+    if not isinstance(resp, EventResponse):
+        raise TypeError(f"`resp` must be an EventResponse from piezo_control.simulate, got "
+                        f"{type(resp).__name__}")
+    band_fraction = positive("band_fraction", band_fraction)
+    window = positive("window", window)
     t = resp.time
     e = resp.output("e")
     good = np.isfinite(e)
     t, e = t[good], e[good]
     band = band_fraction * abs(resp.reference.amplitude)
+    if not band > 0:
+        raise ValueError(f"the reference amplitude is {resp.reference.amplitude!r}: no "
+                         f"settling band band_fraction·|amplitude| > 0 to measure against")
     ts = settling_time(t, e, band)
     s = resp.output("s")[good]
     out = {
