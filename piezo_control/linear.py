@@ -73,7 +73,8 @@ def branch_plants(params: BoucWenParams = PZS001, *, h0=0.0):
     TypeError
         If ``params`` is not a BoucWenParams or ``h0`` not a real number.
     ValueError
-        If ``h0`` is not finite or lies outside ``|h| <= z0``.
+        If ``h0`` is not finite, lies outside ``|h| <= z0`` or (without an invariant set)
+        makes the plant gain overflow.
 
     Notes
     -----
@@ -89,6 +90,9 @@ def branch_plants(params: BoucWenParams = PZS001, *, h0=0.0):
     h0 = _operating_point(p, h0)
     out = {}
     for name, d in _BRANCHES:
+        if not math.isfinite(p.K * (p.P - branch_slope(p, h0=h0, branch=d))):
+            raise ValueError(f"`h0` = {h0!r} gives a non-finite {name} plant gain "
+                             f"K (P - k_h)")
         G = small_signal_tf(p, h0=h0, branch=d)
         G.name = f"{name} (h0={h0:g})"
         out[name] = G

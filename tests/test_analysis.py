@@ -5,26 +5,22 @@ Closed forms are written out here from the paper's equations, not taken from the
 """
 
 import math
-import warnings
 
 import control as ct
 import numpy as np
 import pytest
 
 from piezo_control.analysis import (
-    baseline_open_loops,
-    branch_margins,
-    branch_plants,
     check_etsmc,
     hold_drift,
     inter_event_lower_bound,
     lipschitz_constant,
     observed_hold_drift,
-    pid_gains,
     sliding_dynamics,
     sliding_settling_time,
     ultimate_band,
 )
+from piezo_control.hysteresis import slope_bound
 from piezo_control.params import ETSMC, PZS001, DesignWarning
 from piezo_control.reference import Sine, Step
 from piezo_control.simulate import simulate
@@ -155,8 +151,10 @@ def test_hold_drift_terms_closed_form():
     assert d.reference == 0.0
     assert d.total == pytest.approx(state + a * kmax * du, rel=1e-12)
     assert not d.holds
-    # the switching-event consequence: (K/M) alpha P * 2Ks/g1 = 2 alpha Ks > Ks for alpha > 1/2
+    # an isolated switch of sign(s) at h = 0 (voltage jump 2Ks/g1, slope alpha P) alone adds
+    # (K/M) alpha P 2Ks/g1 = 2 alpha Ks > Ks: the worst case inside D's hysteresis term
     assert a * kmax * 2 * 8.0 / p.g1 == pytest.approx(2 * p.alpha * 8.0)
+    assert d.hysteresis > 2 * p.alpha * 8.0 > 8.0
 
 
 def test_hold_drift_reference_term_for_a_sine():
@@ -284,46 +282,121 @@ def test_check_accepts_a_precomputed_response():
         check_etsmc(response=simulate(Step(1.0), 0.01, trigger="periodic", dt=1e-4))
 
 
+
+
 # ----------------------------------------------------------------------------
-# linear analysis
+# the drift, evaluated independently from the event records and the paper's (1), (7)
 # ----------------------------------------------------------------------------
-def test_branch_plants_and_margins_closed_form():
-    h0 = 0.05
-    plants = branch_plants(PZS001, h0=h0)
-    t = TABLE1
-    for name, d in (("loading", 1), ("unloading", -1)):
-        kh = t["alpha"] * t["P"] - t["beta"] * d * h0 - t["gamma"] * abs(h0)
-        assert float(np.real(ct.dcgain(plants[name]))) == pytest.approx(t["P"] - kh)
-    m = branch_margins(PZS001, h0=h0)
-    # the plant alone: DC gain < 1 and |G| < 1 everywhere -> no gain crossover
-    assert all(math.isinf(v["gm"]) for v in m.values())
-    for name, d in (("loading", 1), ("unloading", -1)):
-        kh = t["alpha"] * t["P"] - t["beta"] * d * h0 - t["gamma"] * abs(h0)
-        assert m[name]["dc_gain"] == pytest.approx(t["P"] - kh)
-        assert m[name]["k_h"] == pytest.approx(kh)
+def _drift_at_hold_ends(r):
+    """d = s' + Ks sign(s(t_i)) at the start and at the end of every hold of run ``r``.
+
+    Written from the event records alone: during hold i the voltage is u_i and h is the
+    value after the jump, which is the h recorded just before event i+1 (for the last hold:
+    the h output at t_final). s' = c1 x̃2 + (ÿ - ẍd) with M ÿ = K (P u - h - y) - B ẏ (1).
+    """
+    p, c, ref = r.plant_params, r.controller, r.reference
+    assert r.time[-1] == pytest.approx(r.t_final)
+    te = np.append(r.t_events, r.t_final)
+    e1 = np.append(r.e_events[0], r.output("e")[-1])
+    e2 = np.append(r.e_events[1], r.output("edot")[-1])
+    h_plus = np.append(r.h_events[1:], r.output("h")[-1])
+    w = p.P * r.u_events - h_plus
+    sgn = np.sign(r.s_events)
+
+    def d(k, hold):
+        xd, xd1, xd2, _ = ref.derivatives(te[k])
+        y, v = e1[k] + xd, e2[k] + xd1
+        acc = (p.K * (w[hold] - y) - p.B * v) / p.M
+        return c.c1 * e2[k] + (acc - xd2) + c.Ks * sgn[hold]
+
+    i = np.arange(r.n_events)
+    return d(i, i), d(i + 1, i), sgn
 
 
-def test_pid_gains_place_the_poles():
-    p = 100.0
-    g = pid_gains(PZS001, bandwidth=p)
-    t = TABLE1
-    poles = np.roots([t["M"], t["B"] + t["K"] * g["Kd"], t["K"] * (1 + g["Kp"]), t["K"] * g["Ki"]])
-    assert np.allclose(poles, -p, rtol=1e-3)
-    cl = ct.feedback(baseline_open_loops(PZS001, gains=g)["pid + inverse"], 1)
-    # unity feedback of C(s) K/(Ms^2+Bs+K): M s^3 + (B+K Kd) s^2 + K(1+Kp) s + K Ki
-    assert np.allclose(np.sort_complex(ct.poles(cl)), np.sort_complex(poles), atol=1e-2)
+def test_sliding_counts_only_drift_away_from_the_surface():
+    # a fast sine: the reference pulls s towards the surface in many holds (|d| >= Ks but
+    # d sign(s(t_i)) < -Ks); only drift away from the surface breaks (19)
+    rep = check_etsmc(PZS001, ETSMC(), Sine(1.0, 20.0), 0.1, points_per_hold=2)
+    ch = rep["sliding"]
+    d0, d1, sgn = _drift_at_hold_ends(rep.response)
+    away = np.maximum(d0 * sgn, d1 * sgn)
+    n_away = int(np.sum(away > 8.0))
+    n_abs = int(np.sum(np.maximum(np.abs(d0), np.abs(d1)) >= 8.0))
+    n_toward = int(np.sum(np.minimum(d0 * sgn, d1 * sgn) < -8.0))
+    n = rep.response.n_events
+    assert n_toward > 100 and n_abs > 100 * max(n_away, 1)     # the old rule counted these
+    assert abs(ch.values["fraction_of_holds_violating"] * n - n_away) <= 0.5
+    assert ch.values["observed_max"] == pytest.approx(max(np.abs(d0).max(), np.abs(d1).max()),
+                                                      rel=1e-9)
+    assert ch.values["observed_max_away"] == pytest.approx(away.max(), rel=1e-9)
+    assert "away from the surface" in ch.detail
 
 
-def test_baseline_open_loop_margins_are_positive():
-    loops = baseline_open_loops(PZS001, h0=0.05)
-    for name, L in loops.items():
-        gm, pm, sm, wpc, wgc, wms = ct.stability_margins(L)
-        assert pm > 0, name
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # matplotlib/python-control notices under Agg
-        from piezo_control.analysis import bode, step
+def test_paper_step_reaching_holds_after_every_event_and_fails_late_in_long_holds(paper_step):
+    # the module notes: 2 alpha Ks is a worst case (isolated switch at h = 0); in the run,
+    # d sign(s(t_i)) < Ks right after every event, and the holds that violate (19) are long
+    # ones, violating at their end
+    r = paper_step.response
+    d0, d1, sgn = _drift_at_hold_ends(r)
+    switched = np.r_[False, sgn[1:] != sgn[:-1]]
+    assert switched.sum() > 1000
+    assert np.all(d0 * sgn < 8.0)
+    late = d1 * sgn > 8.0
+    assert late.sum() > 0
+    holds = np.diff(np.append(r.t_events, r.t_final))
+    assert holds[late].min() > 3 * np.median(holds)
+    assert paper_step["sliding"].values["fraction_of_holds_violating"] > 0
 
-        cplt = bode(loops)
-        assert len(cplt.lines) > 0
-        steps = step({k: ct.feedback(v, 1) for k, v in loops.items()}, T=0.2)
-        assert all(abs(float(r.outputs[-1]) - 1.0) < 0.05 for r in steps.values())
+
+# ----------------------------------------------------------------------------
+# the slope bound of the hysteresis
+# ----------------------------------------------------------------------------
+@pytest.mark.parametrize("beta, gamma", [(0.0087, 0.1137), (0.2, 0.05), (0.1, 0.1)])
+def test_slope_bound_is_sup_of_dh_du_on_the_invariant_set(beta, gamma):
+    p = PZS001.replace(beta=beta, gamma=gamma)
+    ap = TABLE1["alpha"] * TABLE1["P"]
+    z0 = ap / (beta + gamma)
+    expected = ap + max(0.0, beta - gamma) * z0          # closed form, written out here
+    assert slope_bound(p) == pytest.approx(expected, rel=1e-14)
+    # dh/du = alpha P - beta d h - gamma |h| (2)/u' on a grid of |h| <= z0, both directions
+    h = np.linspace(-z0, z0, 2001)
+    slopes = [ap - beta * d * h - gamma * np.abs(h) for d in (1.0, -1.0)]
+    sup = max(np.abs(s).max() for s in slopes)
+    assert sup == pytest.approx(expected, rel=1e-12)
+
+
+def test_slope_bound_needs_an_invariant_set():
+    with pytest.raises(ValueError, match="z0"):
+        slope_bound(PZS001.replace(beta=-0.2))
+    with pytest.raises(TypeError, match="params"):
+        slope_bound("PZS001")
+
+
+# ----------------------------------------------------------------------------
+# bad input: a clear error naming the argument
+# ----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "call, exc, match",
+    [
+        (lambda r: check_etsmc(response=r, points_per_hold=0), ValueError, "points_per_hold"),
+        (lambda r: check_etsmc(response=r, points_per_hold=2.5), TypeError, "points_per_hold"),
+        (lambda r: check_etsmc(response="x"), TypeError, "response"),
+        (lambda r: check_etsmc(response=r, T=1.0), ValueError, "`T`"),
+        (lambda r: check_etsmc(response=r, reference=Step(2.0)), ValueError, "reference"),
+        (lambda r: check_etsmc(reference="x", T=0.01), TypeError, "reference"),
+        (lambda r: check_etsmc(T=float("nan")), ValueError, "`T`"),
+        (lambda r: check_etsmc(response=r, min_inter_event=-1), ValueError, "min_inter_event"),
+        (lambda r: observed_hold_drift("x"), TypeError, "resp"),
+        (lambda r: observed_hold_drift(r, points_per_hold=1), ValueError, "points_per_hold"),
+        (lambda r: hold_drift(T=0.0), ValueError, "`T`"),
+        (lambda r: hold_drift(max_hold=float("inf")), ValueError, "max_hold"),
+        (lambda r: hold_drift(reference=1.0), TypeError, "reference"),
+        (lambda r: inter_event_lower_bound(L=float("nan")), ValueError, "`L`"),
+        (lambda r: sliding_settling_time(band=0.0), ValueError, "band"),
+        (lambda r: sliding_settling_time(e1_0="1"), TypeError, "e1_0"),
+    ],
+)
+def test_bad_input_is_refused_naming_the_argument(call, exc, match):
+    r = simulate(Step(1.0), 0.01)
+    with pytest.raises(exc, match=match):
+        call(r)

@@ -157,3 +157,95 @@ def test_chattering_prediction_vs_simulation(delay):
     assert sim.omega == pytest.approx(pr.omega, rel=0.15)
     assert sim.first_harmonic == pytest.approx(pr.amplitude, rel=0.15)
     assert sim.amplitude == pytest.approx(pr.amplitude, rel=0.15)
+
+
+# ----------------------------------------------------------------------------
+# the describing module's paths agree with the single implementations of the equations
+# ----------------------------------------------------------------------------
+def test_chattering_simulation_agrees_with_the_plant_block_driven_by_smc_law():
+    # an independent path: python-control's piezo_plant block (1)-(2) with the amplifier
+    # lag, driven by smc_law (8) with the relay sign held between the switch instants the
+    # simulation reports; s from sliding_variable (7)
+    from piezo_control import piezo_plant, sliding_variable, smc_law
+    from piezo_control.control import LawConstants
+
+    tau, delay, T = 1e-4, 5e-5, 3e-3
+    sim = simulate_chattering(PZS001, ETSMC(), actuator_tau=tau, delay=delay, T=T)
+    assert sim.success and sim.switch_times.size > 6
+    plant = piezo_plant(PZS001, actuator_tau=tau)
+    k = LawConstants(PZS001, ETSMC())
+
+    def rhs(t, x, relay):
+        y, v, h, _ = x
+        u, _ = smc_law(y, v, h, 0.0, 0.0, 0.0, k, switch=lambda _s: relay)
+        return plant.dynamics(t, x, [u])
+
+    edges = np.concatenate([[0.0], sim.switch_times, [T]])
+    x, relay, s_ind = np.array([0.0, 1e-3, 0.0, 0.0]), 1.0, np.empty_like(sim.t)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", args=(relay,), rtol=1e-12,
+                        atol=1e-15, dense_output=True, max_step=tau / 4)
+        m = (sim.t >= a) & (sim.t <= b)
+        y = sol.sol(sim.t[m])
+        s_ind[m] = sliding_variable(y[0], y[1], 0.5)
+        x, relay = sol.y[:, -1], -relay
+    scale = np.max(np.abs(sim.s))
+    assert np.max(np.abs(s_ind - sim.s)) <= 1e-7 * scale
+    # and each switch comes `delay` after a zero of s of the independent path
+    for ts in sim.switch_times:
+        i = np.searchsorted(sim.t, ts - delay)
+        assert np.sign(s_ind[i - 2]) != np.sign(s_ind[min(i + 1, s_ind.size - 1)])
+
+
+@pytest.mark.parametrize("A", [4.0, 60.0])
+def test_steady_cycle_agrees_with_bouc_wen_path(A):
+    from piezo_control import bouc_wen_path
+
+    F = BoucWenNonlinearity(PZS001)
+    th, u, y = F.steady_cycle(A, 512)
+    h_low = F.steady_turning_point(A)
+    # bouc_wen_path from the turning point u = -A (theta = 3 pi/2), through one full cycle
+    k0 = 384                                   # theta_k0 = 3 pi / 2
+    order = np.r_[np.arange(k0, 512), np.arange(0, k0 + 1)]
+    h = bouc_wen_path(u[order], h_low, PZS001)
+    assert h[-1] == pytest.approx(h_low, abs=1e-14)            # the loop closes
+    assert np.allclose(T1["P"] * u[order[:-1]] - h[:-1], y[order[:-1]], rtol=0, atol=1e-13)
+
+
+# ----------------------------------------------------------------------------
+# bad input: a clear error naming the argument
+# ----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "call, exc, match",
+    [
+        (lambda: chattering_prediction(kh=float("nan")), ValueError, "kh"),
+        (lambda: chattering_prediction(delay=-1e-5), ValueError, "delay"),
+        (lambda: chattering_prediction(delay=1e-4, pade_order=0), ValueError, "pade_order"),
+        (lambda: smc_switching_tf(kh="0.01"), TypeError, "kh"),
+        (lambda: RelayNonlinearity(1.0).describing_function(float("nan")), ValueError, "`A`"),
+        (lambda: RelayNonlinearity(1.0).describing_function(-1.0), ValueError, "`A`"),
+        (lambda: BoucWenNonlinearity().describing_function("1"), TypeError, "`A`"),
+        (lambda: BoucWenNonlinearity().describing_function(1.0, 4), ValueError, "num_points"),
+        (lambda: BoucWenNonlinearity().steady_cycle(float("inf")), ValueError, "`A`"),
+        (lambda: simulate_chattering(window=-1), ValueError, "window"),
+        (lambda: simulate_chattering(window=1.5), ValueError, "window"),
+        (lambda: simulate_chattering(rtol=float("nan")), ValueError, "rtol"),
+        (lambda: simulate_chattering(atol=0.0), ValueError, "atol"),
+        (lambda: simulate_chattering(s0=float("nan")), ValueError, "s0"),
+        (lambda: simulate_chattering(max_switches=0), ValueError, "max_switches"),
+        (lambda: simulate_chattering(delay=float("inf")), ValueError, "delay"),
+    ],
+)
+def test_bad_input_is_refused_naming_the_argument(call, exc, match):
+    with pytest.raises(exc, match=match):
+        call()
+
+
+def test_unmeasured_chattering_is_not_a_success():
+    # too short a horizon for three switchings in the window: nothing measured
+    sim = simulate_chattering(delay=5e-5, T=2e-4)
+    assert math.isnan(sim.omega)
+    assert not sim.success and "not measured" in sim.message
+    # and a measured one says so
+    ok = simulate_chattering(delay=5e-5, T=3e-3)
+    assert ok.success and ok.message == "horizon reached"

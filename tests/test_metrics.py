@@ -53,11 +53,33 @@ def test_event_metrics():
         (lambda: steady_state_error([0, 1], [1, 1], 0), "window"),
         (lambda: event_metrics([]), "non-empty"),
         (lambda: event_metrics([1.0, 0.5]), "non-decreasing"),
+        (lambda: event_metrics([0.0, np.nan]), "t_events"),
+        (lambda: event_metrics([[0.0, 1.0]]), "1-D"),
+        (lambda: steady_state_error([0, 1], [1, 1], np.nan), "window"),
+        (lambda: settling_time([0, 1], [1, 1], np.inf), "band"),
     ],
 )
 def test_metric_validation(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+@pytest.mark.parametrize(
+    "call, exc, match",
+    [
+        (lambda r: response_metrics("x"), TypeError, "resp"),
+        (lambda r: response_metrics(r, band_fraction=0.0), ValueError, "band_fraction"),
+        (lambda r: response_metrics(r, window=np.nan), ValueError, "window"),
+        (lambda r: response_metrics(simulate(Step(0.0), 0.01)), ValueError, "amplitude"),
+        (lambda r: event_metrics(["0", "1"]), TypeError, "t_events"),
+        (lambda r: settling_time(["a", "b"], [1, 1], 0.1), TypeError, "`t`"),
+        (lambda r: settling_time([0, 1], [1, 1], "0.1"), TypeError, "band"),
+    ],
+)
+def test_bad_input_is_refused_naming_the_argument(call, exc, match):
+    r = simulate(Step(1.0), 0.01)
+    with pytest.raises(exc, match=match):
+        call(r)
 
 
 def test_response_metrics_on_a_simulation():
