@@ -49,9 +49,10 @@ Hence ``sup |d| <= D = ‖cᵀA‖θ + (K/M) k_max Δu* + R' τ_max``. ``D`` is 
 hysteresis term contains the value ``(K/M) αP · 2Ks/g1 = 2α Ks`` of an *isolated* switch of
 ``sign(s)`` with ``h ≈ 0`` (voltage jump ``2Ks/g1``, slope ``dh/du = αP``), which exceeds
 ``Ks`` for ``α > 1/2`` (the PZS001 has α = 0.5724); so ``D >= Ks`` for the paper's design.
-It does not follow that reaching fails after every switching event: away from ``h = 0``
-the slope of ``h`` is smaller and the other terms of ``d`` partly offset the jump. In the
-toolbox's exact runs of the paper's step (Table 1, Section IV design),
+It does not follow that reaching fails after every switching event: with ``β < γ``
+(Table 1) the slope of ``h`` is smaller away from ``h = 0``, and the other terms of ``d``
+partly offset the jump. In the
+toolbox's exact runs of the paper's step and sine (Table 1, Section IV design, from rest),
 ``d sign(s(t_i)) < Ks`` right after every event; the holds in which ``ṡ`` points away from
 the surface are a few of the longest holds, and the violation comes late in the hold, when
 the jump offset has been joined by the drift of the state (and, for a moving reference, of
