@@ -42,7 +42,7 @@ def test_lipschitz_constant_is_largest_singular_value():
     tr, det = np.trace(m), np.linalg.det(m)
     expected = math.sqrt(tr / 2 + math.sqrt(tr * tr / 4 - det))
     assert lipschitz_constant(PZS001) == pytest.approx(expected, rel=1e-12)
-    assert 9.97e3 < expected < 9.99e3   # DESIGN fact 10
+    assert 9.97e3 < expected < 9.99e3   # three orders of magnitude above the paper's L = 10
 
 
 def test_lipschitz_constant_bounds_sampled_difference_quotients():

@@ -88,7 +88,7 @@ def test_df_matches_python_control_generic_path(A):
 
 
 def test_generic_path_from_virgin_state_is_transient():
-    # why DESIGN fact 7 matters: one warm-up cycle is not the steady loop at small A
+    # why the steady loop is computed: one warm-up cycle is not the steady loop at small A
     F = BoucWenNonlinearity(PZS001)
     F.reset()
     generic = ct.describing_function(F, 3.0, num_points=100, try_method=False)
