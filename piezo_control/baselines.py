@@ -34,9 +34,9 @@ from __future__ import annotations
 import control as ct
 
 from ._validate import as_controller, as_params, positive, real
-from .analysis import _hysteresis_slope_bound, pid_gains
 from .engine.policy import policy_block
-from .hysteresis import jump_scalar, slope
+from .hysteresis import jump_scalar, slope, slope_bound
+from .linear import pid_gains
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
 from .plant import PLANT_OUTPUTS, sampled_piezo_plant
 from .smc import LIMIT_KEYS, MODEL_KEYS, REFERENCE_INPUTS, LawConstants, smc_law
@@ -225,7 +225,7 @@ def invert_hysteresis(w, h, u_prev, params: BoucWenParams = PZS001, *, tol=1e-12
     """
     p = as_params(params)
     return _inverse(float(w), float(h), float(u_prev), p.P, *p.element,
-                    p.P - _hysteresis_slope_bound(p), tol, maxiter)
+                    p.P - slope_bound(p), tol, maxiter)
 
 
 def _inverse(w, h, u_prev, P, ap, beta, gamma, slope_min, tol=1e-12, maxiter=100):
@@ -296,7 +296,7 @@ class PIDInverse(_ModelPolicy):
         if missing:
             raise ValueError(f"`gains` lacks {', '.join(missing)}")
         self.gains = {key: real(f"`gains[{key!r}]`", g[key]) for key in ("Kp", "Ki", "Kd")}
-        self._c = (p.P, *p.element, p.P - _hysteresis_slope_bound(p))
+        self._c = (p.P, *p.element, p.P - slope_bound(p))
         self._ff = (p.B / p.K, p.M / p.K)
 
     def initial_state(self, u0=0.0, h0=0.0):

@@ -161,3 +161,13 @@ def test_smc_block_equals_law_in_closed_loop_algebra():
     assert out[0] == pytest.approx(u) and out[1] == pytest.approx(s)
     plant = piezo_plant(actuator_tau=1e-4)
     assert plant.input_labels == ["u"]
+
+
+def test_control_module_is_a_deprecated_alias_of_smc():
+    import piezo_control.control as old
+    import piezo_control.smc as smc
+
+    with pytest.warns(DeprecationWarning, match="piezo_control.smc"):
+        assert old.smc_law is smc.smc_law
+    with pytest.raises(AttributeError):
+        old.no_such_name  # noqa: B018
