@@ -5,6 +5,8 @@ Built on python-control. The plant is the Bouc-Wen model (1)–(2) of the ETSMC 
 event-triggered version (14) with the triggering rule (21).
 """
 
+# first: a quiet Ctrl-C while the command line imports the rest (see _interrupt)
+from . import _interrupt  # noqa: F401
 from .analysis import (
     Check,
     CheckReport,

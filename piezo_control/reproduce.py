@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._io import atomic_savefig, atomic_write_text, output_folder
 from .analysis import check_etsmc, lipschitz_constant
 from .metrics import response_metrics
 from .params import ETSMC, PZS001
@@ -261,7 +262,8 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
     Parameters
     ----------
     out : str or path-like, optional
-        Output directory (created if needed).
+        Output directory (created if needed). The files are written as one set: a failed
+        or interrupted run leaves the previous set, never a mix or a truncated file.
     T : float, optional
         Horizon, s (paper: 15).
     dt : float, optional
@@ -284,7 +286,6 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
 
     stream = sys.stderr if stream is None else stream
     outdir = Path(os.fspath(out))
-    outdir.mkdir(parents=True, exist_ok=True)
 
     def say(msg):
         if progress:
@@ -321,21 +322,25 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
             runs, controller=controller,
             title=f"{label}: sliding variable and inter-event period "
                   f"(cf. paper Fig. {2 * k + 2})")
-    for fname, fig in figs.items():
-        fig.savefig(outdir / fname, dpi=120)
-        plt.close(fig)
-        say(f"wrote {outdir / fname}")
-
     settings = {"T": T, "dt": dt, "controller": controller.as_dict(),
                 "params": params.as_dict()}
-    (outdir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    say(f"wrote {outdir / 'metrics.json'}")
     checks = {}
     for name, runs in runs_by_case.items():
         say(f"[{name}] stability checks ...")
         checks[name] = check_etsmc(response=runs["continuous"])
     report = _report(metrics, settings, walls, _notes(metrics, controller, params, hyp),
                      checks)
-    (outdir / "report.md").write_text(report)
-    say(f"wrote {outdir / 'report.md'}")
+    # the whole set is written into a temporary sibling folder and moved into place only
+    # when complete: an interrupted or failed run leaves the previous set (or nothing)
+    try:
+        with output_folder(outdir) as tmp:
+            for fname, fig in figs.items():
+                atomic_savefig(fig, tmp / fname, dpi=120)
+            atomic_write_text(tmp / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+            atomic_write_text(tmp / "report.md", report)
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+    for fname in (*figs, "metrics.json", "report.md"):
+        say(f"wrote {outdir / fname}")
     return metrics

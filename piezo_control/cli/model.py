@@ -1,6 +1,6 @@
 """``piezo-control model``: figures and a JSON summary of the Bouc-Wen plant (PZS001).
 
-Writes into ``--out`` (default ``results/``):
+Writes into ``--out`` (default ``results/``), as one set (all files or none):
 
 * ``hysteresis_loops.png`` — quasi-static ``u``–``y`` loops at ``--amplitudes``;
 * ``rate_independence.png`` — ``h``–``u`` loops of the continuous plant at ``--frequencies``;
@@ -13,20 +13,25 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
-import control as ct
+from ._common import HelpFormatter, add_out_option, add_plant_options, plant_from_args, positive
+from ._common import real as real_type
 
-from .params import PZS001
-from .plant import branch_slope, small_signal_tf
-
-__all__ = ["register", "model_summary"]
+__all__ = ["register", "model_summary", "FREQUENCY_RANGE", "AMPLITUDE_RANGE"]
 
 DEFAULT_AMPLITUDES = (10.0, 25.0, 50.0, 75.0)
 DEFAULT_FREQUENCIES = (0.1, 1.0, 10.0)
 DEFAULT_H0 = 0.05
 RATE_AMPLITUDE = 50.0
+
+#: ``--frequencies`` range, Hz: each loop simulates two periods of the continuous plant,
+#: so 0.01 Hz already takes about 200 s of simulated time (a few seconds of computing).
+FREQUENCY_RANGE = (0.01, 1e4)
+#: ``--amplitudes`` range, V.
+AMPLITUDE_RANGE = (1e-3, 1e4)
+#: ``--h0`` range, µm.
+H0_MAX = 1e3
 
 FIGURES = ("hysteresis_loops.png", "rate_independence.png", "bode_branches.png")
 
@@ -34,28 +39,26 @@ FIGURES = ("hysteresis_loops.png", "rate_independence.png", "bode_branches.png")
 def register(subparsers):
     """Add the ``model`` sub-command to the ``piezo-control`` parser."""
     p = subparsers.add_parser(
-        "model",
+        "model", formatter_class=HelpFormatter,
         help="hysteresis loops, rate independence, branch Bode plots and a JSON summary",
-        description="Model the PZS001 stack of Table 1: write hysteresis_loops.png, "
-        "rate_independence.png, bode_branches.png and model.json into DIR.",
+        description="Model the piezo stack (default: the PZS001 of Table 1): write "
+        "hysteresis_loops.png, rate_independence.png, bode_branches.png and model.json into "
+        "DIR, as one set.",
     )
-    p.add_argument("--out", default="results", metavar="DIR",
-                   help="output directory, created if needed (default: results)")
-    p.add_argument("--amplitudes", type=float, nargs="+", default=list(DEFAULT_AMPLITUDES),
-                   metavar="V", help="loop amplitudes in V, input 0..2A (default: 10 25 50 75)")
-    p.add_argument("--frequencies", type=float, nargs="+", default=list(DEFAULT_FREQUENCIES),
-                   metavar="HZ", help="frequencies of the rate-independence loops in Hz "
+    add_out_option(p)
+    add_plant_options(p)
+    p.add_argument("--amplitudes", type=positive(*AMPLITUDE_RANGE), nargs="+",
+                   default=list(DEFAULT_AMPLITUDES), metavar="V",
+                   help="loop amplitudes in V, input 0..2A, within [0.001, 1e4] "
+                   "(default: 10 25 50 75)")
+    p.add_argument("--frequencies", type=positive(*FREQUENCY_RANGE), nargs="+",
+                   default=list(DEFAULT_FREQUENCIES), metavar="HZ",
+                   help="frequencies of the rate-independence loops in Hz, within [0.01, 1e4] "
                    "(default: 0.1 1 10)")
-    p.add_argument("--h0", type=float, default=DEFAULT_H0, metavar="UM",
-                   help="operating point h0 of the branch linearisation in µm (default: 0.05)")
+    p.add_argument("--h0", type=real_type(-H0_MAX, H0_MAX), default=DEFAULT_H0, metavar="UM",
+                   help="operating point h0 of the branch linearisation in µm")
     p.set_defaults(func=run)
     return p
-
-
-def _check_positive_list(name, values):
-    for v in values:
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"--{name} must be positive and finite, got {v!r}")
 
 
 def _finite_or_none(x):
@@ -64,8 +67,15 @@ def _finite_or_none(x):
     return x if math.isfinite(x) else None
 
 
-def model_summary(params=PZS001, *, h0=DEFAULT_H0):
+def model_summary(params=None, *, h0=DEFAULT_H0):
     """The content of ``model.json`` for ``params`` and operating point ``h0``.
+
+    Parameters
+    ----------
+    params : BoucWenParams, optional
+        The plant (default PZS001, Table 1).
+    h0 : float, optional
+        Operating point of the branch linearisation, µm.
 
     Returns
     -------
@@ -78,6 +88,12 @@ def model_summary(params=PZS001, *, h0=DEFAULT_H0):
         ``stability_margin_freq_rad_s``). A margin without a crossover is infinite and its
         frequency undefined; both are stored as ``null``.
     """
+    import control as ct
+
+    from ..params import PZS001
+    from ..plant import branch_slope, small_signal_tf
+
+    params = PZS001 if params is None else params
     branches = {}
     for name, b in (("loading", 1), ("unloading", -1)):
         g = small_signal_tf(params, h0=h0, branch=b)
@@ -116,45 +132,42 @@ def model_summary(params=PZS001, *, h0=DEFAULT_H0):
 
 
 def run(args):
-    """Write the figures and ``model.json``; return the exit status."""
-    _check_positive_list("amplitudes", args.amplitudes)
-    _check_positive_list("frequencies", args.frequencies)
-    if not math.isfinite(args.h0):
-        raise ValueError(f"--h0 must be finite, got {args.h0!r}")
+    """Write the figures and ``model.json`` as one set; return the exit status."""
+    import matplotlib
 
-    if "matplotlib.pyplot" not in sys.modules:
-        import matplotlib
-
+    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg"):
         matplotlib.use("Agg")  # files only: never needs a display
     import matplotlib.pyplot as plt
 
-    from .plots import plot_branch_bode, plot_hysteresis_loops, plot_rate_independence
+    from .._io import atomic_savefig, atomic_write_text, output_folder
+    from ..plots import plot_branch_bode, plot_hysteresis_loops, plot_rate_independence
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+    params = plant_from_args(args)
+    with output_folder(args.out) as tmp:
+        def save(fig, filename):
+            try:
+                atomic_savefig(fig, tmp / filename, dpi=120)
+            finally:
+                plt.close(fig)
 
-    def save(fig, filename):
-        path = out / filename
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        written.append(path)
+        save(plot_hysteresis_loops(args.amplitudes, params).figure, FIGURES[0])
+        rate_ax = plot_rate_independence(args.frequencies, params, amplitude=RATE_AMPLITUDE)
+        save(rate_ax.figure, FIGURES[1])
+        save(plot_branch_bode(params, h0=args.h0)[0, 0].figure, FIGURES[2])
 
-    save(plot_hysteresis_loops(args.amplitudes, PZS001).figure, FIGURES[0])
-    rate_ax = plot_rate_independence(args.frequencies, PZS001, amplitude=RATE_AMPLITUDE)
-    save(rate_ax.figure, FIGURES[1])
-    save(plot_branch_bode(PZS001, h0=args.h0)[0, 0].figure, FIGURES[2])
-
-    summary = model_summary(PZS001, h0=args.h0)
-    summary["figures"] = {
-        FIGURES[0]: {"amplitudes_V": list(args.amplitudes)},
-        FIGURES[1]: {"frequencies_Hz": list(args.frequencies), "amplitude_V": RATE_AMPLITUDE},
-        FIGURES[2]: {"h0_um": args.h0},
-    }
-    path = out / "model.json"
-    path.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    written.append(path)
-
-    for p in written:
-        print(f"wrote {p}")
+        summary = model_summary(params, h0=args.h0)
+        if args.params_json is not None:
+            summary["model"] = (f"Bouc-Wen piezo stage, equations (1)-(2); parameters from "
+                                f"{args.params_json}")
+        summary["figures"] = {
+            FIGURES[0]: {"amplitudes_V": list(args.amplitudes)},
+            FIGURES[1]: {"frequencies_Hz": list(args.frequencies),
+                         "amplitude_V": RATE_AMPLITUDE},
+            FIGURES[2]: {"h0_um": args.h0},
+        }
+        atomic_write_text(tmp / "model.json",
+                          json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    for name in (*FIGURES, "model.json"):
+        print(f"wrote {Path(args.out) / name}")
     return 0
+

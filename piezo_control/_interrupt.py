@@ -1,0 +1,62 @@
+"""A quiet Ctrl-C while the ``piezo-control`` command starts.
+
+``import piezo_control`` takes about a second (numpy, scipy, python-control), and it runs
+before :func:`piezo_control.cli.main` can catch anything. When, and only when, the
+process is the command line (the ``piezo-control`` script or ``python -m
+piezo_control.cli``), :func:`install` (run first thing by the package) sets a SIGINT
+handler that prints ``piezo-control: interrupted`` and exits with status 130, without a
+traceback. :func:`piezo_control.cli.main` hands SIGINT back to Python's own handler
+(``KeyboardInterrupt``, which it catches) as soon as it starts. A library import in any
+other program is left alone.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+__all__ = ["MESSAGE", "STATUS", "install", "release", "running_cli"]
+
+MESSAGE = "piezo-control: interrupted"
+#: Exit status of an interrupted command (128 + SIGINT, the shell's convention).
+STATUS = 130
+
+
+def running_cli() -> bool:
+    """True if this process is the ``piezo-control`` command."""
+    argv = list(getattr(sys, "orig_argv", ()) or ())
+    for i, arg in enumerate(argv[1:], 1):
+        if arg == "-m":
+            return argv[i + 1:i + 2] == ["piezo_control.cli"]
+        if arg.startswith("-m"):
+            return arg[2:] == "piezo_control.cli"
+    script = sys.argv[0] if sys.argv else ""
+    return os.path.basename(script).split(".")[0] == "piezo-control"
+
+
+def _quit(signum, frame):  # pragma: no cover - runs in a subprocess (test_cli_interrupt)
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+    os.write(2, (MESSAGE + "\n").encode())
+    os._exit(STATUS)
+
+
+def install() -> None:
+    """Set the quiet SIGINT handler if this process is the command line."""
+    try:
+        if running_cli() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, _quit)
+    except (ValueError, OSError):  # not the main thread, or no signals here
+        pass
+
+
+def release() -> None:
+    """Give SIGINT back to Python (``KeyboardInterrupt``) if :func:`install` set it."""
+    if signal.getsignal(signal.SIGINT) is _quit:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+install()

@@ -1,0 +1,113 @@
+"""The ``piezo-control`` command line.
+
+Each sub-command is a module of this package with a ``register(subparsers)`` function
+that adds its ``argparse`` parser and sets ``func``, which takes the parsed arguments and
+returns an exit status. :data:`COMMANDS` lists them, in the order of ``--help``; adding a
+sub-command is one module plus one entry there::
+
+    from . import check, compare, identify, model, reproduce, my_command
+    COMMANDS = (model, reproduce, identify, check, compare, my_command)
+
+Shared options and value parsers live in :mod:`piezo_control.cli._common`; a sub-command
+module imports the heavier parts (matplotlib, the simulations) inside its ``func``.
+
+Exit status: 0 success; 1 a ``--strict`` check failed; 2 a user error (bad option, bad
+file, a size over the memory budget), printed as one line ``piezo-control CMD: error:
+...``; 130 interrupted (Ctrl-C at any moment, also while the package is imported), printed
+as one line ``piezo-control: interrupted``. Never a traceback for these.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .. import _interrupt
+from . import check, compare, identify, model, reproduce
+from ._common import HelpFormatter
+
+__all__ = ["main", "build_parser", "COMMANDS"]
+
+#: The sub-command modules, in the order shown by ``--help``.
+COMMANDS = (model, reproduce, identify, check, compare)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line and exit with status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The complete argument parser (every sub-command of :data:`COMMANDS`).
+
+    Returns
+    -------
+    argparse.ArgumentParser
+
+    Examples
+    --------
+    >>> args = build_parser().parse_args(["check", "--horizon", "2"])
+    >>> args.command, args.horizon
+    ('check', 2.0)
+    """
+    from .. import __version__
+
+    parser = _Parser(
+        prog="piezo-control",
+        description="Model, identify and control a Bouc-Wen piezoelectric actuator "
+        "(default: the Thorlabs PZS001 of the ETSMC paper).",
+        formatter_class=HelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for mod in COMMANDS:
+        mod.register(sub)
+    return parser
+
+
+def _one_line(exc):
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def main(argv=None) -> int:
+    """Entry point of ``piezo-control``; returns the exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0, 1 (``--strict`` check failed), 2 (user error) or 130 (interrupted).
+
+        ``--help`` and ``--version`` return 0, an unparsable option 2 (one line on
+        stderr); nothing raises ``SystemExit``.
+    """
+    command = None
+    try:
+        _interrupt.release()
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help, --version, or an unparsable option
+            return exc.code if isinstance(exc.code, int) else 2
+        command = args.command
+        if getattr(args, "func", None) is None:
+            parser.print_help()
+            return 2
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print(_interrupt.MESSAGE, file=sys.stderr)
+        return _interrupt.STATUS
+    except (ValueError, TypeError, OSError, OverflowError, FloatingPointError,
+            MemoryError) as exc:
+        if isinstance(exc, MemoryError):
+            exc = "out of memory; use a shorter horizon, a larger --dt or fewer samples"
+        print(f"piezo-control {command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    finally:
+        _interrupt.install()  # a Ctrl-C while the interpreter exits stays quiet

@@ -1,0 +1,292 @@
+"""Argument parsing shared by the ``piezo-control`` sub-commands.
+
+Only the standard library is imported at module level, so that building the parser is
+fast and a Ctrl-C while it happens is caught by :func:`piezo_control.cli.main`.
+
+* Value parsers for ``argparse`` ``type=`` (:func:`real`, :func:`positive`,
+  :func:`integer`): they refuse NaN, infinities and values outside documented ranges at
+  parse time, so an error names the option (``argument --seed: expected a non-negative
+  integer, got '-1'``) and nothing is computed with a value that would overflow.
+* Option groups used by several commands: the plant (``--params-json``), the ETSMC
+  settings, the reference, the horizon, the sampling period, the seed and the output
+  folder, with the functions that turn the parsed values into library objects.
+* Small output helpers: :func:`num` (a float for people), :func:`plural`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+__all__ = [
+    "HelpFormatter",
+    "real",
+    "positive",
+    "integer",
+    "add_plant_options",
+    "plant_from_args",
+    "load_params_json",
+    "add_controller_options",
+    "controller_from_args",
+    "add_reference_options",
+    "reference_from_args",
+    "add_horizon_option",
+    "add_dt_option",
+    "add_seed_option",
+    "add_out_option",
+    "check_dt_horizon",
+    "add_json_option",
+    "write_json",
+    "num",
+    "plural",
+    "SIMULATED_ROWS",
+    "OMEGA_RANGE",
+    "AMPLITUDE_MAX",
+    "HORIZON_MIN",
+]
+
+#: Reference frequencies accepted by ``--omega``, rad/s (the PZS001 resonates near 100
+#: rad/s; beyond 1e6 rad/s a run is all chattering, below 1e-6 rad/s it is a constant).
+OMEGA_RANGE = (1e-6, 1e6)
+#: Largest reference amplitude accepted, µm (the stack's stroke is tens of µm).
+AMPLITUDE_MAX = 1e6
+#: Shortest horizon accepted by ``--horizon``, s (longer ones are limited by the sample
+#: count, checked up front against the memory budget).
+HORIZON_MIN = 0.01
+#: Float64 series a simulation stores per sample (time, states, outputs, input): the
+#: row count given to the up-front memory check.
+SIMULATED_ROWS = 8
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Show ``(default: ...)`` after every option that has a meaningful default."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        d = action.default
+        if ("%(default)" in text or "default:" in text or d is None or isinstance(d, bool)
+                or d is argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
+
+
+def _fmt_range(lo, hi):
+    return f"[{lo:g}, {hi:g}]"
+
+
+def real(lo=None, hi=None, *, nonzero=False):
+    """An ``argparse`` type: a finite float, optionally within ``[lo, hi]`` and non-zero."""
+
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if nonzero and v == 0:
+            raise argparse.ArgumentTypeError(f"expected a non-zero number, got {text!r}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(
+                f"expected a number in {_fmt_range(lo, hi)}, got {text!r}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def positive(lo=None, hi=None):
+    """An ``argparse`` type: a finite float ``> 0``, optionally within ``[lo, hi]``."""
+
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(
+                f"expected a positive number in {_fmt_range(lo, hi)}, got {text!r}")
+        return v
+
+    parse.__name__ = "positive number"
+    return parse
+
+
+def integer(minimum=0, maximum=None):
+    """An ``argparse`` type: an integer ``>= minimum`` (and ``<= maximum``)."""
+    kind = {0: "a non-negative integer", 1: "a positive integer"}.get(
+        minimum, f"an integer >= {minimum}")
+    if maximum is not None:
+        kind = f"an integer in [{minimum}, {maximum}]"
+
+    def parse(text):
+        try:
+            v = int(text, 10)
+        except ValueError:
+            v = None
+        if v is None or v < minimum or (maximum is not None and v > maximum):
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {text!r}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+# -- plant -------------------------------------------------------------------------------
+
+def add_plant_options(p):
+    """``--params-json FILE``: the plant parameters (default: PZS001 of Table 1)."""
+    p.add_argument("--params-json", metavar="FILE", default=None,
+                   help="JSON object with the seven Bouc-Wen parameters M, B, K, P, alpha, "
+                   "beta, gamma (or an 'identify --json' output); default: the PZS001 of "
+                   "Table 1")
+
+
+def load_params_json(path):
+    """The parameter mapping stored in ``path`` (errors name the file)."""
+    with open(path, "rb") as fh:
+        raw = fh.read()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a UTF-8 text file (byte {exc.start}); expected JSON "
+                         "parameters") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if isinstance(data, dict) and isinstance(data.get("params"), dict):
+        data = data["params"]
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a JSON object of parameters")
+    return data
+
+
+def plant_from_args(args):
+    """The :class:`~piezo_control.BoucWenParams` selected by ``--params-json``."""
+    from ..params import PZS001, BoucWenParams
+
+    if getattr(args, "params_json", None) is None:
+        return PZS001
+    data = load_params_json(args.params_json)
+    try:
+        return BoucWenParams.from_dict(data)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{args.params_json}: {exc}") from None
+
+
+# -- controller --------------------------------------------------------------------------
+
+#: ETSMC settings: option name, the paper's value, what it is.
+CONTROLLER_OPTIONS = (
+    ("c1", 0.5, "sliding-surface slope c1 of s = c1 e + e' (7)"),
+    ("Ks", 8.0, "switching gain Ks (8), µm/s²"),
+    ("sigma", 0.1, "trigger parameter sigma of (21), 0 < sigma < 1"),
+    ("mu", 0.1, "trigger parameter mu of (15)/(21)"),
+    ("L", 10.0, "Lipschitz constant L used by the trigger (21)"),
+)
+
+
+def add_controller_options(p):
+    """``--c1 --Ks --sigma --mu --L``: the ETSMC settings (default: the paper's)."""
+    g = p.add_argument_group("ETSMC settings (default: the paper's)")
+    for name, default, what in CONTROLLER_OPTIONS:
+        g.add_argument(f"--{name}", type=positive(hi=1e12), default=default, metavar="X",
+                       help=what)
+
+
+def controller_from_args(args):
+    """The :class:`~piezo_control.ETSMC` of the parsed controller options."""
+    from ..params import ETSMC
+
+    return ETSMC(**{name: getattr(args, name) for name, _, _ in CONTROLLER_OPTIONS})
+
+
+# -- reference, horizon, dt, seed, out ---------------------------------------------------
+
+def add_reference_options(p):
+    """``--reference {step,sine} --amplitude --omega``."""
+    p.add_argument("--reference", choices=("step", "sine"), default="step",
+                   help="reference trajectory x_d: a step, or amplitude*sin(omega t)")
+    p.add_argument("--amplitude", type=real(-AMPLITUDE_MAX, AMPLITUDE_MAX, nonzero=True),
+                   default=1.0, metavar="UM",
+                   help=f"step height / sine amplitude in µm, non-zero, |A| <= "
+                   f"{AMPLITUDE_MAX:g}")
+    p.add_argument("--omega", type=positive(*OMEGA_RANGE), default=1.0, metavar="RAD_S",
+                   help=f"sine frequency in rad/s, within {_fmt_range(*OMEGA_RANGE)}")
+
+
+def reference_from_args(args):
+    """The :class:`~piezo_control.Reference` of the parsed reference options."""
+    from ..reference import Sine, Step
+
+    if args.reference == "step":
+        return Step(args.amplitude)
+    return Sine(args.amplitude, args.omega)
+
+
+def add_horizon_option(p, default, why="", hi=None):
+    """``--horizon T`` in s, at least :data:`HORIZON_MIN` (and at most ``hi``)."""
+    limit = f"at least {HORIZON_MIN:g}" if hi is None else \
+        f"within {_fmt_range(HORIZON_MIN, hi)}"
+    p.add_argument("--horizon", type=positive(HORIZON_MIN, hi), default=default, metavar="T",
+                   help=f"simulated time in s, {limit}{why}")
+
+
+def add_dt_option(p, default, what):
+    """``--dt`` in s."""
+    p.add_argument("--dt", type=positive(hi=1e3), default=default, metavar="DT",
+                   help=f"{what} in s")
+
+
+def add_seed_option(p):
+    """``--seed N`` (a non-negative integer; default: fresh randomness)."""
+    p.add_argument("--seed", type=integer(0), default=None, metavar="N",
+                   help="seed of the random numbers, a non-negative integer (default: none, "
+                   "a different result each run)")
+
+
+def add_out_option(p, default="results"):
+    """``--out DIR``: the output folder, replaced as a whole only on success."""
+    p.add_argument("--out", default=default, metavar="DIR",
+                   help="output folder, created if needed; written only when the whole set "
+                   "is ready (an interrupted or failed run leaves the previous set)")
+
+
+def add_json_option(p):
+    """``--json FILE``: also write the result as JSON (atomically)."""
+    p.add_argument("--json", default=None, metavar="FILE",
+                   help="also write the result as JSON to FILE (default: do not)")
+
+
+def check_dt_horizon(dt, T):
+    """``--dt`` must not exceed ``--horizon``."""
+    if dt > T:
+        raise ValueError(f"--dt ({dt:g} s) must not exceed --horizon ({T:g} s)")
+
+
+def write_json(path, data):
+    """Write ``data`` as indented JSON, atomically (never a truncated file)."""
+    from .._io import atomic_write_text
+
+    atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+# -- printing ----------------------------------------------------------------------------
+
+def num(x, digits=3):
+    """``x`` for people: ``7.86``, ``0.00123``, ``1.5e+05``; ``n/a`` for None/NaN/inf."""
+    if x is None:
+        return "n/a"
+    x = float(x)
+    if not math.isfinite(x):
+        return "n/a"
+    return f"{x:.{digits}g}"
+
+
+def plural(n, word, words=None):
+    """``1 event``, ``2 events``, ``1,234 events``."""
+    return f"{n:,} {word if n == 1 else (words or word + 's')}"

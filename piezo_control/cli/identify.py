@@ -1,0 +1,290 @@
+"""The ``identify`` and ``synth`` sub-commands of ``piezo-control``.
+
+``piezo-control identify DATA.csv`` fits the Bouc-Wen model (objective (3)) to a record and
+prints the fit report; ``piezo-control synth OUT.csv`` writes a synthetic record from any
+parameter set, with noise. Every file is written atomically (a temporary file moved into
+place): an interrupted run never leaves a half-written CSV, JSON or PNG.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from ._common import (
+    HelpFormatter,
+    add_plant_options,
+    add_seed_option,
+    integer,
+    load_params_json,
+    num,
+    positive,
+    real,
+    write_json,
+)
+from ..identify import EXCITATIONS, PARAM_NAMES
+
+__all__ = ["register", "status_line"]
+
+#: Shortest hold of a staircase level in :func:`piezo_control.identify.excitation`, s, and
+#: the share of a ``mixed`` record that is a staircase (for the up-front size check).
+STAIRCASE_HOLD = 0.1
+MIXED_STAIRCASE_SHARE = 0.4
+#: Float64 series per sample while the identification evaluates one population member.
+IDENTIFY_ROWS = 3
+
+
+def _parse_value(text, option):
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{option}: {text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{option}: {text!r} is not finite")
+    return v
+
+
+def _parse_assignments(items, option, *, names=PARAM_NAMES):
+    """``["K=58.8", ...]`` -> ``{"K": 58.8}``."""
+    out = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f"{option} expects NAME=VALUE, got {item!r}")
+        if name not in names:
+            raise ValueError(f"{option}: unknown parameter {name!r}; expected one of "
+                             f"{', '.join(names)}")
+        out[name] = _parse_value(value, f"{option} {name}")
+    return out
+
+
+def _parse_bounds(items):
+    out = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        lo, sep2, hi = value.partition(":")
+        if not sep or not sep2 or not name:
+            raise ValueError(f"--bound expects NAME=LOW:HIGH, got {item!r}")
+        if name not in PARAM_NAMES:
+            raise ValueError(f"--bound: unknown parameter {name!r}; expected one of "
+                             f"{', '.join(PARAM_NAMES)}")
+        out[name] = (_parse_value(lo, f"--bound {name}"), _parse_value(hi, f"--bound {name}"))
+    return out
+
+
+def _plot(t, u, y, ymodel, result):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4.5), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    ax1.plot(t, y, lw=0.8, label="measured")
+    ax1.plot(t, ymodel, lw=0.8, label="model")
+    ax1.plot(t, y - ymodel, lw=0.6, label="residual")
+    ax1.set_xlabel("t [s]")
+    ax1.set_ylabel("y [µm]")
+    ax1.set_title(f"measured vs model (rmse {result.rmse:.3g} µm)")
+    ax1.legend(loc="best")
+    ax2.plot(u, y, lw=0.8, label="measured")
+    ax2.plot(u, ymodel, lw=0.8, label="model")
+    ax2.set_xlabel("u [V]")
+    ax2.set_ylabel("y [µm]")
+    ax2.set_title("hysteresis loop")
+    ax2.legend(loc="best")
+    return fig
+
+
+def status_line(result):
+    """How the search ended, honestly: converged, budget exhausted, or failed.
+
+    Uses ``result.converged`` when the result has it (``None`` otherwise) and the
+    optimiser's message.
+    """
+    converged = getattr(result, "converged", None)
+    message = str(getattr(result, "message", "") or "")
+    budget = "evaluation" in message.lower() and ("maximum" in message.lower()
+                                                   or "budget" in message.lower())
+    if not result.success:
+        return f"stopped: failed ({message})"
+    if converged is True:
+        return f"converged ({message})" if message else "converged"
+    if converged is False or budget:
+        what = "evaluation budget exhausted" if budget else message or "not converged"
+        return f"stopped: {what} (fit valid, not converged)"
+    return message or "finished"
+
+
+def _report_text(result):
+    """``fit_report()`` with its ``success`` line replaced by :func:`status_line`."""
+    lines = result.fit_report().splitlines()
+    status = f"    status             = {status_line(result)}"
+    out, replaced = [], False
+    for line in lines:
+        if line.strip().startswith("success") and "=" in line:
+            out.append(status)
+            replaced = True
+        else:
+            out.append(line)
+    if not replaced:
+        out.insert(1 if out else 0, status)
+    return "\n".join(out)
+
+
+def _cmd_identify(args):
+    from .._validate import check_memory
+    from ..data import read_record
+    from ..identify import identify
+
+    rec = read_record(args.data, format=args.format)
+    if args.t_start is not None or args.t_stop is not None:
+        rec = rec.window(args.t_start, args.t_stop)
+        if len(rec) < 10:
+            raise ValueError(f"--t-start/--t-stop leave {len(rec)} samples; need at least 10")
+    fixed = _parse_assignments(args.fix, "--fix")
+    initial = _parse_assignments(args.initial, "--initial")
+    bounds = _parse_bounds(args.bound)
+    if args.popsize is not None:
+        check_memory(8.0 * IDENTIFY_ROWS * args.popsize * len(rec),
+                     f"--popsize {args.popsize:,} on {len(rec):,} samples",
+                     "use a smaller --popsize (default max(20, 5 x free parameters))")
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    kwargs = {}
+    if args.max_evals is not None:
+        kwargs["max_evals"] = args.max_evals
+    if args.popsize is not None:
+        kwargs["popsize"] = args.popsize
+    result = identify(rec.t, rec.u, rec.y, method=args.method, fixed=fixed or None,
+                      bounds=bounds or None, initial=initial or None, seed=args.seed,
+                      offset=not args.no_offset, h0=not args.no_h0, polish=not args.no_polish,
+                      progress=progress, **kwargs)
+    print(_report_text(result))
+    if args.json:
+        write_json(args.json, result.to_dict())
+    if args.plot:
+        from .._io import atomic_savefig
+
+        fig = _plot(rec.t, rec.u, rec.y, result.simulate(rec.t, rec.u), result)
+        atomic_savefig(fig, args.plot, dpi=110)
+    return 0
+
+
+def check_synth_size(args):
+    """Refuse up front a record (or its staircase) larger than the memory budget."""
+    from .._validate import check_memory, n_samples
+
+    n_samples(args.duration, args.dt, rows=6)
+    share = {"staircase": 1.0, "mixed": MIXED_STAIRCASE_SHARE}.get(args.excitation, 0.0)
+    levels = math.ceil(share * args.duration / STAIRCASE_HOLD) + 2 if share else 0
+    check_memory(8.0 * 3 * levels, f"{levels:,} staircase levels (--duration "
+                 f"{args.duration:g} s, one level per {STAIRCASE_HOLD:g}-0.3 s)",
+                 "use a shorter --duration or --excitation sine/nested")
+
+
+def _cmd_synth(args):
+    from .._io import atomic_writer
+    from ..data import write_csv
+    from ..identify import synthetic_data
+    from ..params import PZS001, BoucWenParams
+
+    check_synth_size(args)
+    base = PZS001.as_dict()
+    if args.params_json:
+        data = load_params_json(args.params_json)
+        try:
+            base.update(BoucWenParams.from_dict(data).as_dict())
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"{args.params_json}: {exc}") from None
+    base.update(_parse_assignments(args.param, "--param", names=tuple(base)))
+    params = BoucWenParams(**base)
+    data = synthetic_data(params, duration=args.duration, dt=args.dt, kind=args.excitation,
+                          amplitude=args.amplitude, frequency=args.frequency, noise=args.noise,
+                          offset=args.offset, h0=args.h0, seed=args.seed)
+    comment = ("synthetic piezo_control record: " + json.dumps(
+        {"params": params.as_dict(), "noise": args.noise, "offset": args.offset, "h0": args.h0,
+         "excitation": args.excitation, "seed": args.seed}))
+    with atomic_writer(args.output) as tmp:
+        write_csv(tmp, data.t, data.u, data.y, header_comment=comment)
+    rms = math.sqrt(float((data.y_true ** 2).mean()))
+    print(f"wrote {data.t.size:,} samples to {args.output} (noise std {num(args.noise)} µm, "
+          f"rms signal {num(rms, 4)} µm)")
+    return 0
+
+
+def register(subparsers):
+    """Add the ``identify`` and ``synth`` sub-commands."""
+    p = subparsers.add_parser(
+        "identify", formatter_class=HelpFormatter,
+        help="identify Bouc-Wen parameters from a t,u,y record (objective (3))",
+        description="Fit the Bouc-Wen model (1)-(2) to a measured record by minimising the mean "
+        "squared error (3). K is held fixed unless bounded (only M/K and B/K are identifiable); "
+        "the sensor offset and the initial hysteresis state h0 are fitted by default.")
+    p.add_argument("data", help="CSV file with header t,u,y (s, V, µm), or the SmartHysteresis "
+                   "format")
+    p.add_argument("--format", choices=("auto", "csv", "smarthysteresis"), default="auto",
+                   help="file format ('auto' tells them apart by the header)")
+    p.add_argument("--method", choices=("ade-jaya", "de", "least_squares"), default="ade-jaya",
+                   help="optimiser: aDE-Jaya, scipy's differential evolution, or a local "
+                   "least-squares fit")
+    p.add_argument("--fix", action="append", metavar="NAME=VALUE",
+                   help="hold a parameter fixed (repeatable), e.g. --fix K=58.88 (default: K "
+                   "fixed at the PZS001 value unless bounded)")
+    p.add_argument("--bound", action="append", metavar="NAME=LOW:HIGH",
+                   help="search bounds of a parameter (repeatable; default: the library's "
+                   "bounds around PZS001)")
+    p.add_argument("--initial", action="append", metavar="NAME=VALUE",
+                   help="start value (repeatable); the start of --method least_squares "
+                   "(default: the centre of the bounds)")
+    p.add_argument("--no-offset", action="store_true", help="do not fit a sensor offset")
+    p.add_argument("--no-h0", action="store_true", help="start with h0 = 0 instead of fitting it")
+    p.add_argument("--no-polish", action="store_true", help="skip the local least-squares polish")
+    add_seed_option(p)
+    p.add_argument("--max-evals", type=integer(1), default=None, metavar="N",
+                   help="budget of model evaluations (default: the library's, 30000)")
+    p.add_argument("--popsize", type=integer(5), default=None, metavar="N",
+                   help="population size of the global methods (default: max(20, 5 x free "
+                   "parameters))")
+    p.add_argument("--t-start", type=real(), default=None, metavar="T",
+                   help="use samples with t >= T (default: from the first sample)")
+    p.add_argument("--t-stop", type=real(), default=None, metavar="T",
+                   help="use samples with t < T (default: to the last sample)")
+    p.add_argument("--json", metavar="OUT",
+                   help="write params, offset, h0, mse, rmse, ... as JSON (default: do not)")
+    p.add_argument("--plot", metavar="FIT.png",
+                   help="plot measured vs model and the loop (default: do not)")
+    prog = p.add_mutually_exclusive_group()
+    prog.add_argument("--progress", dest="progress", action="store_true", default=None,
+                      help="print progress to stderr (default: when stderr is a terminal)")
+    prog.add_argument("--no-progress", dest="progress", action="store_false",
+                      help="do not print progress")
+    p.set_defaults(func=_cmd_identify)
+
+    s = subparsers.add_parser(
+        "synth", formatter_class=HelpFormatter,
+        help="write a synthetic t,u,y record from a parameter set, with noise",
+        description="Simulate the exact sampled Bouc-Wen model for an excitation and write the "
+        "record as CSV (header t,u,y); the true parameters go in a '#' comment line.")
+    s.add_argument("output", help="CSV file to write (its folder must exist)")
+    s.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="a model parameter (repeatable); others from --params-json or PZS001")
+    add_plant_options(s)
+    s.add_argument("--excitation", choices=EXCITATIONS, default="mixed",
+                   help="voltage excitation: random staircase, sine sweep, nested loops, or a "
+                   "staircase then nested loops")
+    s.add_argument("--duration", type=positive(), default=10.0, metavar="T",
+                   help="record length in s")
+    s.add_argument("--dt", type=positive(), default=5e-4, metavar="DT",
+                   help="sampling period in s")
+    s.add_argument("--amplitude", type=positive(hi=1e4), default=100.0, metavar="V",
+                   help="peak voltage in V")
+    s.add_argument("--frequency", type=positive(hi=1e6), default=1.0, metavar="HZ",
+                   help="sweep frequency in Hz")
+    s.add_argument("--noise", type=real(0.0, 1e6), default=0.0, metavar="UM",
+                   help="noise standard deviation in µm")
+    s.add_argument("--offset", type=real(-1e6, 1e6), default=0.0, metavar="UM",
+                   help="sensor offset in µm")
+    s.add_argument("--h0", type=real(-1e6, 1e6), default=0.0, metavar="UM",
+                   help="initial hysteresis state in µm")
+    add_seed_option(s)
+    s.set_defaults(func=_cmd_synth)
