@@ -46,16 +46,21 @@ def test_check_strict_and_design_options():
 
 
 @pytest.mark.parametrize("argv,needle", [
-    (["check", "--Ks", "abc"], "positive number"),
-    (["check", "--horizon", "-1"], "positive number"),
+    (["check", "--Ks", "abc"], "argument --Ks: expected a positive number, got 'abc'"),
+    (["check", "--horizon", "-1"], "argument --horizon: expected a positive number"),
     (["check", "--amplitude", "0"], "non-zero"),
-    (["compare", "--dt", "1", "--horizon", "0.1"], "--dt"),
+    (["compare", "--dt", "1", "--horizon", "0.1"], "--dt (1 s) must not exceed --horizon"),
     (["check", "--sigma", "2"], "sigma"),
+    (["check", "--reference", "sine", "--omega", "1e200"], "argument --omega"),
+    (["check", "--amplitude", "1e300"], "argument --amplitude"),
+    (["compare", "--dt", "1e-9"], "GiB"),
+    (["compare", "--phi", "nan"], "argument --phi"),
 ])
 def test_user_errors_exit_2_with_one_line(argv, needle):
     status, out, err = _run(argv)
     assert status == 2
     assert needle in err and len(err.strip().splitlines()) == 1
+    assert err.startswith(f"piezo-control {argv[0]}: error: ") and "Traceback" not in err
 
 
 def test_compare_end_to_end(tmp_path):
@@ -66,6 +71,43 @@ def test_compare_end_to_end(tmp_path):
     assert "PID + inverse" in out and "boundary-layer SMC" in out
     data = json.loads(path.read_text())
     rows = data["controllers"]
-    assert rows["periodic SMC"]["updates"] == 2001
-    assert rows["ETSMC (exact trigger)"]["updates"] < 2001
+    assert list(rows) == ["etsmc", "etsmc_sampled", "periodic_smc", "boundary_layer_smc",
+                          "pid_inverse"]
+    assert rows["periodic_smc"]["updates"] == 2001  # 0.2 s / 1e-4 s + 1 samples
+    assert rows["periodic_smc"]["label"] == "periodic SMC"
+    assert rows["etsmc"]["updates"] < 2001
     assert all(r["rmse"] > 0 for r in rows.values())
+    assert list(path.parent.iterdir()) == [path]  # no temporary file left behind
+
+
+def test_default_horizons_cover_the_paper_settling():
+    from piezo_control.cli import build_parser
+
+    p = build_parser()
+    for cmd in ("check", "compare", "reproduce"):
+        assert p.parse_args([cmd]).horizon == 15.0  # the paper's 7.9 s settling fits
+
+
+def test_check_binary_params_json_names_the_path(tmp_path):
+    bad = tmp_path / "blob.json"
+    bad.write_bytes(b"\x89PNG\xff\xfe\x00")
+    status, _, err = _run(["check", "--params-json", str(bad)])
+    assert status == 2 and str(bad) in err and "UTF-8" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_check_params_json_changes_the_plant(tmp_path):
+    fit = tmp_path / "fit.json"
+    table1 = {"M": 0.0059, "B": 0.2336, "K": 58.8796, "P": 0.0184, "alpha": 0.5724,
+              "beta": 0.0087, "gamma": 0.1137}
+    fit.write_text(json.dumps({"params": dict(table1, M=0.0118)}))
+    out = tmp_path / "c.json"
+    assert _run(["check", "--horizon", "0.05", "--params-json", str(fit),
+                 "--json", str(out)])[0] == 0
+    # ||[[0,1],[-K/M,-B/M]]||_2 with the doubled mass: about half the Table 1 value
+    K, M, B = 58.8796, 0.0118, 0.2336
+    a, b = K / M, B / M
+    tr = 1 + a * a + b * b
+    lip = math.sqrt(tr / 2 + math.sqrt(tr * tr / 4 - a * a))
+    checks = {c["key"]: c for c in json.loads(out.read_text())["checks"]}
+    assert checks["lipschitz"]["values"]["lipschitz_constant"] == pytest.approx(lip)

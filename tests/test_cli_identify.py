@@ -51,6 +51,7 @@ def test_identify_end_to_end(synth_csv, tmp_path, capsys):
     out, err = capsys.readouterr()
     assert code == 0, err
     assert "[[Variables]]" in out and "(fixed" in out
+    assert "success" not in out and "status             = " in out
     d = json.loads(out_json.read_text())
     for k, v in TRUE.items():
         assert d["params"][k] == pytest.approx(v, rel=0.03), k
@@ -85,10 +86,12 @@ def test_identify_malformed_csv(tmp_path, capsys):
     [
         (["--fix", "K"], "--fix expects NAME=VALUE"),
         (["--fix", "Q=1"], "unknown parameter 'Q'"),
-        (["--fix", "K=abc"], "'abc' is not a number"),
+        (["--fix", "K=abc"], "--fix K: expected a number, got 'abc'"),
         (["--bound", "alpha=1"], "--bound expects NAME=LOW:HIGH"),
         (["--bound", "alpha=0.9:0.1"], "must have low < high"),
-        (["--max-evals", "0"], "--max-evals must be a positive integer"),
+        (["--max-evals", "0"], "argument --max-evals: expected a positive integer, got '0'"),
+        (["--seed", "-1"], "argument --seed: expected a non-negative integer, got '-1'"),
+        (["--popsize", "100000000"], "use a smaller --popsize"),
         (["--t-start", "100"], "leave 0 samples"),
     ],
 )
@@ -101,7 +104,7 @@ def test_missing_files_and_bad_synth(tmp_path, capsys):
     one_line_error(capsys, ["synth", str(tmp_path / "x.csv"), "--param", "M=-1"],
                    contains="BoucWenParams.M must be > 0")
     one_line_error(capsys, ["synth", str(tmp_path / "no" / "x.csv")],
-                   contains="output directory does not exist")
+                   contains="output folder does not exist")
     bad_json = tmp_path / "p.json"
     bad_json.write_text("{not json")
     one_line_error(capsys, ["synth", str(tmp_path / "x.csv"), "--params-json", str(bad_json)],

@@ -108,6 +108,8 @@ def test_custom_arguments(tmp_path, capsys):
     [
         (["--amplitudes", "10", "0"], "--amplitudes"),
         (["--frequencies", "nan"], "--frequencies"),
+        (["--frequencies", "1e308"], "argument --frequencies: expected a positive number in"),
+        (["--frequencies", "1e-300"], "[0.01, 10000]"),
         (["--h0", "inf"], "--h0"),
     ],
 )
@@ -124,8 +126,44 @@ def test_bad_argument_exits_2_with_one_line(tmp_path, capsys, args, needle):
 
 
 def test_unparsable_argument_exits_2(tmp_path, capsys):
-    with pytest.raises(SystemExit) as info:
-        main(["model", "--out", str(tmp_path), "--amplitudes", "ten"])
-    assert info.value.code == 2
+    assert main(["model", "--out", str(tmp_path), "--amplitudes", "ten"]) == 2
     err_lines = capsys.readouterr().err.strip().splitlines()
     assert len(err_lines) == 1 and "--amplitudes" in err_lines[0]
+
+
+@pytest.mark.parametrize("old", [False, True])
+def test_failed_run_leaves_the_old_set_or_nothing(tmp_path, capsys, monkeypatch, old):
+    import piezo_control.plots as plots
+
+    out = tmp_path / "res"
+    if old:  # a previous complete set
+        out.mkdir()
+        for name in FILES:
+            (out / name).write_text("old " + name)
+
+    def broken(*args, **kwargs):  # the third figure fails after two PNGs were written
+        raise ValueError("bode failed")
+
+    monkeypatch.setattr(plots, "plot_branch_bode", broken)
+    assert main(["model", "--out", str(out)]) == 2
+    assert "bode failed" in capsys.readouterr().err
+    if old:
+        assert {p.name: p.read_text() for p in out.iterdir()} == {n: "old " + n for n in FILES}
+    else:
+        assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == (["res"] if old else [])  # no temp left
+
+
+def test_help_shows_every_default(capsys):
+    from piezo_control.cli import COMMANDS, build_parser
+
+    assert main(["model", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: results)" in text and "(default: 0.05)" in text
+    # every option of every sub-command has a help text
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert len(sub.choices) >= len(COMMANDS)
+    for name, p in sub.choices.items():
+        for action in p._actions:
+            assert action.help, (name, action.dest)

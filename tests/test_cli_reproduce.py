@@ -63,3 +63,58 @@ def test_console_script_runs(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "piezo_control.cli", "reproduce", "--horizon",
                           "x"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["--dt", "1e-12"], "GiB"),          # 1.5e13 samples
+        (["--horizon", "1e9"], "GiB"),       # 1e13 samples
+        (["--seed", "1"], "unrecognized"),   # reproduce has no randomness
+    ],
+)
+def test_reproduce_refuses_huge_runs_at_once(tmp_path, capsys, args, match):
+    import time
+
+    t0 = time.perf_counter()
+    assert main(["reproduce", "--out", str(tmp_path / "r"), "--quiet", *args]) == 2
+    assert time.perf_counter() - t0 < 2.0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and match in err
+    if match == "GiB":
+        assert "shorter horizon or a larger dt" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_interrupted_reproduce_keeps_the_old_set(tmp_path, capsys, monkeypatch):
+    import piezo_control.reproduce as rep
+
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"old": true}')
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rep, "check_etsmc", interrupt)
+    assert main(["reproduce", "--out", str(out), "--horizon", "0.05", "--quiet"]) == 130
+    assert capsys.readouterr().err == "piezo-control: interrupted\n"
+    assert [p.name for p in out.iterdir()] == ["metrics.json"]
+    assert json.loads((out / "metrics.json").read_text()) == {"old": True}
+    assert [p.name for p in tmp_path.iterdir()] == ["res"]
+
+
+def test_summary_line_formats_numbers_and_plurals():
+    from piezo_control.cli.reproduce import summary_line
+
+    paper = {"settling_time_s": 9.0, "steady_state_error": 3e-3}
+    m = {"paper": paper, "continuous": {"settling_time_s": 7.855207399448108,
+                                        "steady_state_error": 0.0012345678,
+                                        "events": 1, "inter_event_min_s": None}}
+    line = summary_line("step", m)
+    assert line == ("step: settling 7.86 s, steady-state error 0.00123 µm, 1 event, min T_i "
+                    "n/a (fewer than 2 events) (paper: settling 9 s, error 0.003 µm)")
+    m["continuous"].update(events=12345, inter_event_min_s=1.234e-4, settling_time_s=None)
+    line = summary_line("step", m)
+    assert "settling not reached" in line and "12,345 events" in line
+    assert "min T_i 0.123 ms" in line

@@ -22,6 +22,7 @@ import math
 __all__ = [
     "HelpFormatter",
     "real",
+    "number",
     "positive",
     "integer",
     "add_plant_options",
@@ -75,44 +76,43 @@ def _fmt_range(lo, hi):
     return f"[{lo:g}, {hi:g}]"
 
 
-def real(lo=None, hi=None, *, nonzero=False):
-    """An ``argparse`` type: a finite float, optionally within ``[lo, hi]`` and non-zero."""
-
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-        if nonzero and v == 0:
-            raise argparse.ArgumentTypeError(f"expected a non-zero number, got {text!r}")
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise argparse.ArgumentTypeError(
-                f"expected a number in {_fmt_range(lo, hi)}, got {text!r}")
-        return v
-
-    parse.__name__ = "number"
-    return parse
-
-
-def positive(lo=None, hi=None):
-    """An ``argparse`` type: a finite float ``> 0``, optionally within ``[lo, hi]``."""
+def _float_type(lo, hi, kind, ok):
+    """An ``argparse`` type: a finite float with ``ok(value)``, within ``[lo, hi]``."""
 
     def parse(text):
         try:
             v = float(text)
         except ValueError:
             v = math.nan
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+        if not (math.isfinite(v) and ok(v)):
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {text!r}")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             raise argparse.ArgumentTypeError(
-                f"expected a positive number in {_fmt_range(lo, hi)}, got {text!r}")
+                f"expected {kind} in {_fmt_range(lo, hi)}, got {text!r}")
         return v
 
-    parse.__name__ = "positive number"
+    parse.__name__ = kind
     return parse
+
+
+def real(lo=None, hi=None, *, nonzero=False):
+    """An ``argparse`` type: a finite float, optionally within ``[lo, hi]`` and non-zero."""
+    if nonzero:
+        return _float_type(lo, hi, "a non-zero number", lambda v: v != 0)
+    return _float_type(lo, hi, "a number", lambda v: True)
+
+
+def positive(lo=None, hi=None):
+    """An ``argparse`` type: a finite float ``> 0``, optionally within ``[lo, hi]``."""
+    return _float_type(lo, hi, "a positive number", lambda v: v > 0)
+
+
+def number(text, option):
+    """``text`` as a finite float for an option parsed by hand (``NAME=VALUE`` items)."""
+    try:
+        return real()(text)
+    except argparse.ArgumentTypeError as exc:
+        raise ValueError(f"{option}: {exc}") from None
 
 
 def integer(minimum=0, maximum=None):
@@ -269,9 +269,15 @@ def check_dt_horizon(dt, T):
 
 
 def write_json(path, data):
-    """Write ``data`` as indented JSON, atomically (never a truncated file)."""
+    """Write ``data`` as indented JSON, atomically (never a truncated file).
+
+    The folder of ``path`` is created if needed.
+    """
+    from pathlib import Path
+
     from .._io import atomic_write_text
 
+    Path(path).absolute().parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 

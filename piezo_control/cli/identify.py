@@ -12,6 +12,7 @@ import json
 import math
 import sys
 
+from ..identify import EXCITATIONS, PARAM_NAMES
 from ._common import (
     HelpFormatter,
     add_plant_options,
@@ -19,11 +20,11 @@ from ._common import (
     integer,
     load_params_json,
     num,
+    number,
     positive,
     real,
     write_json,
 )
-from ..identify import EXCITATIONS, PARAM_NAMES
 
 __all__ = ["register", "status_line"]
 
@@ -33,16 +34,6 @@ STAIRCASE_HOLD = 0.1
 MIXED_STAIRCASE_SHARE = 0.4
 #: Float64 series per sample while the identification evaluates one population member.
 IDENTIFY_ROWS = 3
-
-
-def _parse_value(text, option):
-    try:
-        v = float(text)
-    except ValueError:
-        raise ValueError(f"{option}: {text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{option}: {text!r} is not finite")
-    return v
 
 
 def _parse_assignments(items, option, *, names=PARAM_NAMES):
@@ -56,7 +47,7 @@ def _parse_assignments(items, option, *, names=PARAM_NAMES):
         if name not in names:
             raise ValueError(f"{option}: unknown parameter {name!r}; expected one of "
                              f"{', '.join(names)}")
-        out[name] = _parse_value(value, f"{option} {name}")
+        out[name] = number(value, f"{option} {name}")
     return out
 
 
@@ -71,7 +62,7 @@ def _parse_bounds(items):
         if name not in PARAM_NAMES:
             raise ValueError(f"--bound: unknown parameter {name!r}; expected one of "
                              f"{', '.join(PARAM_NAMES)}")
-        out[name] = (_parse_value(lo, f"--bound {name}"), _parse_value(hi, f"--bound {name}"))
+        out[name] = (number(lo, f"--bound {name}"), number(hi, f"--bound {name}"))
     return out
 
 

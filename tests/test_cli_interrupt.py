@@ -1,0 +1,74 @@
+"""Ctrl-C at random moments of ``piezo-control reproduce``: status 130, one line, and the
+output folder holds the previous complete set, the new complete set, or nothing."""
+
+import json
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]  # run this worktree's code, not an installed copy
+FILES = {"fig1.png", "fig2.png", "fig3.png", "fig4.png", "metrics.json", "report.md"}
+CMD = [sys.executable, "-m", "piezo_control.cli", "reproduce", "--horizon", "0.1", "--quiet",
+       "--out"]
+# Before about 0.1 s the interpreter itself is starting (no code of the package has run
+# yet, so nothing of it can react); from there on every moment counts, including the
+# ~1 s of importing numpy, scipy and python-control.
+EARLIEST = 0.15
+
+
+def _assert_complete(folder):
+    import matplotlib.image as mpimg
+
+    assert {p.name for p in folder.iterdir()} == FILES
+    for name in sorted(FILES):
+        path = folder / name
+        if name.endswith(".png"):
+            img = mpimg.imread(path)
+            assert img.ndim == 3 and img.shape[0] > 100
+        elif name.endswith(".json"):
+            assert set(json.loads(path.read_text())) == {"step", "sine"}
+        else:
+            assert path.read_text(encoding="utf-8").rstrip().endswith("s")  # run-time list
+
+
+def test_ctrl_c_at_random_moments(tmp_path):
+    out = tmp_path / "res"
+    t0 = time.monotonic()
+    first = subprocess.run([*CMD, str(out)], cwd=ROOT, capture_output=True, text=True,
+                           timeout=120)
+    duration = time.monotonic() - t0
+    assert first.returncode == 0, first.stderr
+    assert first.stderr == ""
+    _assert_complete(out)
+
+    rng = random.Random(20261214)
+    # one moment inside the imports for sure, five anywhere in the run
+    delays = [0.3] + [rng.uniform(EARLIEST, 0.9 * duration) for _ in range(5)]
+    interrupted = 0
+    for k, delay in enumerate(delays):
+        target = out if k % 2 == 0 else tmp_path / f"fresh{k}"  # with and without an old set
+        proc = subprocess.Popen([*CMD, str(target)], cwd=ROOT, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        finished = proc.poll() is not None
+        if not finished:
+            proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+        if finished:  # the run beat the signal (a slow machine's first run, say)
+            assert proc.returncode == 0, stderr
+        else:
+            interrupted += 1
+            assert proc.returncode == 130, (delay, stderr)
+            assert stderr == "piezo-control: interrupted\n", (delay, stderr)
+            assert "Traceback" not in stderr
+        assert stdout == ""
+        if k % 2 == 0:
+            _assert_complete(target)  # the old set, or the new one
+        elif target.exists():
+            _assert_complete(target)  # the new set, or nothing
+        # no temporary or backup folder is left behind
+        assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
+    assert interrupted >= 4
