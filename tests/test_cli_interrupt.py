@@ -72,3 +72,10 @@ def test_ctrl_c_at_random_moments(tmp_path):
         # no temporary or backup folder is left behind
         assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert interrupted >= 4
+
+
+def test_library_import_keeps_python_sigint_handler():
+    from piezo_control import _interrupt
+
+    assert not _interrupt.running_cli()  # pytest is not the command line
+    assert signal.getsignal(signal.SIGINT) is not _interrupt._quit
