@@ -4,7 +4,7 @@ Frequency-domain analysis of a hysteretic actuator
 
 Hysteresis makes the PZS001 nonlinear, but three linear views still say a lot:
 
-* on a loading or unloading *branch* the small-signal plant is linear (DESIGN fact 6):
+* on a loading or unloading *branch* the small-signal plant is linear (:ref:`exact-branches`):
   Bode diagrams, step responses and ``ct.stability_margins``, also for a linear baseline
   loop (PID with an inverse of the hysteresis);
 * the *describing function* of the actuator nonlinearity ``Φ(u) = P u - h(u)``, a gain

@@ -1,7 +1,7 @@
 """Closed-form flow of the linear mechanics of (1) under a constant force term.
 
 Between control updates the input is held, so ``u' = 0``, ``h`` is constant and
-``w = P u - h`` is constant (DESIGN fact 1). The mechanics
+``w = P u - h`` is constant (see *How the exact simulation works*). The mechanics
 ``M y'' + B y' + K y = K w`` then have the exact solution
 
 ``z(t) = z_inf + Phi(t) (z0 - z_inf)``, ``z = [y, y']``, ``z_inf = [w, 0]``,

@@ -14,7 +14,7 @@ so ``h`` depends on the *path* of ``u``, not on its speed. Along a monotone move
 
 and ``g`` can cross zero at most once (towards the side of ``sign(alpha P)``), after a
 distance ``r* = log1p(-k g0 / (alpha P)) / k``. This gives the exact jump map
-(DESIGN fact 2), written here once in two drivers: a scalar one for the event-driven
+(:ref:`exact-jump`), written here once in two drivers: a scalar one for the event-driven
 engine and a broadcasting numpy one for populations and sampled paths. Both use the same
 two formulas, :func:`_region_flow` and :func:`_crossing_distance`.
 """

@@ -3,8 +3,8 @@
 Three models of the same plant, (1)–(2):
 
 * :func:`piezo_plant` — continuous time (``dt = 0``). python-control gives an ``nlsys``
-  only ``(t, x, u, params)``, never ``u'`` (DESIGN fact 4), so either ``udot`` is an input,
-  or the voltage amplifier is modelled as a first-order lag ``v' = (u - v)/tau`` whose
+  only ``(t, x, u, params)``, never ``u'`` (:ref:`exact-input-rate`), so either ``udot``
+  is an input, or the voltage amplifier is modelled as a first-order lag ``v' = (u - v)/tau`` whose
   output ``v`` drives the stack and whose rate ``v'`` drives ``h``.
 * :func:`sampled_piezo_plant` — discrete time (``dt > 0``), *exact* for a zero-order-hold
   input: at each sample the voltage jumps (the jump map of
@@ -12,7 +12,7 @@ Three models of the same plant, (1)–(2):
 * :func:`small_signal_tf` — the linear transfer function on a loading or unloading branch.
 
 State names differ from output names (``position`` vs ``y``) so that
-``TimeResponseData.to_pandas`` keeps both (DESIGN fact 8).
+``TimeResponseData.to_pandas`` keeps both (:ref:`exact-state-names`).
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
         Time constant of a first-order amplifier lag ``v' = (u - v)/tau``. If omitted the
         block has inputs ``u`` and ``udot`` (the user supplies the voltage rate); if given it
         has the single input ``u`` and an extra state ``amplifier`` (= ``v``). For sliding
-        mode control the lag must be fast (``tau <= 1e-4`` s, DESIGN fact 4).
+        mode control the lag must be fast (``tau <= 1e-4`` s, :ref:`exact-input-rate`).
     name : str, optional
         System name used by ``ct.interconnect``.
 
@@ -115,8 +115,8 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
     -----
     Without the lag, ``M y'' + B y' + K y = K (P u - h)`` and ``h' = alpha P u' - beta |u'| h
     - gamma u' |h|`` with ``u' = udot``. With the lag, ``u`` is replaced by ``v`` in both.
-    ``ct.linearize`` on this block differentiates ``|u'|`` one-sidedly at ``u' = 0`` (DESIGN
-    fact 6); use :func:`small_signal_tf` for a branch-explicit linear model.
+    ``ct.linearize`` on this block differentiates ``|u'|`` one-sidedly at ``u' = 0``
+    (:ref:`exact-branches`); use :func:`small_signal_tf` for a branch-explicit linear model.
 
     Examples
     --------
@@ -163,7 +163,7 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
 
 
 def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
-    """Discrete-time piezo stage, exact for a zero-order-hold voltage (DESIGN facts 1–3).
+    """Discrete-time piezo stage, exact for a zero-order-hold voltage (:ref:`exact-zoh`).
 
     Parameters
     ----------
@@ -276,7 +276,7 @@ def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1, name=No
     ``sign(udot0)``. Substituting ``δudot = s δu`` gives ``K/(M s² + B s + K)·(P - k_h
     s/(s + λ))``, which tends to ``G`` as ``udot0 → 0`` (``λ → 0``) from the chosen side. At
     exactly ``udot0 = 0`` python-control's one-sided forward difference silently picks the
-    loading branch for the ``udot`` column (DESIGN fact 6); this function makes the branch
+    loading branch for the ``udot`` column (:ref:`exact-branches`); this function makes the branch
     explicit instead.
 
     Examples

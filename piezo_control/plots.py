@@ -190,7 +190,7 @@ def plot_rate_independence(frequencies=(0.1, 1.0, 10.0), params: BoucWenParams =
 
     Notes
     -----
-    python-control gives an ``nlsys`` no input derivative (DESIGN fact 4), so ``udot`` is
+    python-control gives an ``nlsys`` no input derivative (:ref:`exact-input-rate`), so ``udot`` is
     supplied as the analytic derivative of the sampled input. ``input_output_response``
     interpolates inputs linearly between time points; the loops therefore agree with the
     exact loop to ``O(1/points_per_cycle²)`` (about 1e-5 µm at the default).
