@@ -21,7 +21,8 @@ import numpy as np
 
 from piezo_control._mechanics import Mechanics
 from piezo_control.hysteresis import jump_scalar
-from piezo_control.identify import _SampledModel, identify, synthetic_data
+from piezo_control.identify import identify, synthetic_data
+from piezo_control.identify.model import SampledModel
 from piezo_control.params import PZS001
 
 TRUE = PZS001.replace(M=0.0068, B=0.26, P=0.0201, alpha=0.52, beta=0.013, gamma=0.104)
@@ -85,7 +86,7 @@ def main():
     base = np.array([TRUE.M, TRUE.B, TRUE.K, TRUE.P, TRUE.alpha, TRUE.beta, TRUE.gamma, 0.0,
                      0.0])
     theta = base * rng.uniform(0.8, 1.2, (args.pop, base.size))
-    model = _SampledModel(data.u, dt)
+    model = SampledModel(data.u, dt)
     t_vec, y_vec = best_of(lambda: model.outputs(theta), args.repeat)
     t_loop, y_loop = best_of(lambda: np.vstack([model.outputs(r[None, :]) for r in theta]),
                              args.repeat)

@@ -195,7 +195,8 @@ def _parse_float(text, where, column):
     if not math.isfinite(v):
         spelled = s.lower().lstrip("+-") in ("inf", "infinity", "nan")
         why = "" if spelled else " (the number overflows a 64-bit float)"
-        raise ValueError(f"{where}, column {column!r}: value must be finite, got {s!r}{why}")
+        shown = repr(s) if len(s) <= 40 else f"{s[:30]!r}... ({len(s)} characters)"
+        raise ValueError(f"{where}, column {column!r}: value must be finite, got {shown}{why}")
     return v
 
 

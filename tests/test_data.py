@@ -1,13 +1,16 @@
 """Tests of piezo_control.data: CSV round trip, every validation error, SmartHysteresis."""
 
 import hashlib
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from piezo_control.data import (
+    MAX_FILE_BYTES,
     Record,
+    check_readable,
     read_csv,
     read_record,
     read_smarthysteresis,
@@ -166,3 +169,74 @@ def test_read_record_formats(tmp_path):
         read_record(sh, format="csv")
     with pytest.raises(ValueError, match="`format` must be"):
         read_record(p, format="xlsx")
+
+
+# ----------------------------------------------------------------------------
+# Paths that are not regular files, huge files, overflowing numbers, argument types
+# ----------------------------------------------------------------------------
+def special_paths(tmp_path):
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)  # no writer: opening it for reading would block for ever
+    return [("/dev/zero", "a character device"), (tmp_path, "a directory"),
+            (fifo, "a named pipe (FIFO)")]
+
+
+@pytest.mark.parametrize("reader", [read_csv, read_smarthysteresis, read_record])
+def test_non_regular_paths_are_refused_before_opening(tmp_path, reader):
+    for path, kind in special_paths(tmp_path):
+        with pytest.raises(ValueError) as exc:
+            reader(path)
+        msg = str(exc.value)
+        assert msg == f"{path}: not a regular file ({kind}); expected a CSV file"
+        if kind.startswith("a named"):
+            os.unlink(path)
+
+
+def test_file_larger_than_the_limit_is_refused(tmp_path):
+    big = tmp_path / "big.csv"
+    with open(big, "wb") as fh:  # sparse: no disk space used
+        fh.truncate(MAX_FILE_BYTES + 1)
+    for reader in (read_csv, read_record):
+        with pytest.raises(ValueError, match=r"big.csv: file of 1 GiB is larger than the 1 GiB"):
+            reader(big)
+    assert check_readable(REAL) == str(REAL)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("1e999", "value must be finite, got '1e999' (the number overflows a 64-bit float)"),
+    ("-1" + "0" * 400, "overflows a 64-bit float"),
+    ("inf", "value must be finite, got 'inf'"),
+])
+def test_overflowing_numbers_are_one_line_errors(tmp_path, text, message):
+    p = write(tmp_path, "t,u,y\n" + body(3) + f"0.5,{text},2\n" + body(10, dt=1.0)[10:])
+    with pytest.raises(ValueError) as exc:
+        read_csv(p)
+    msg = str(exc.value)
+    assert "line 5, column 'u': value must be finite, got " in msg and message in msg
+    assert len(msg) < len(str(p)) + 150  # a 401-digit number is shown shortened
+    if "overflows" not in message:
+        assert "overflows" not in str(exc.value)
+
+
+def test_validate_record_types_and_uniform_sampling():
+    ok = np.arange(12.0)
+    with pytest.raises(TypeError, match="record: column 'u' must hold real numbers, got dtype "
+                                        "complex128"):
+        validate_record(ok, ok + 1j, ok)
+    with pytest.raises(TypeError, match="column 't' must hold real numbers, got None"):
+        validate_record(None, ok, ok)
+    with pytest.raises(TypeError, match="`y` must hold real numbers, got dtype bool"):
+        validate_record(ok, ok, ok > 3, source=None)
+    with pytest.raises(ValueError, match="`t` must be an array of real numbers"):
+        validate_record([0, [1, 2]], ok, ok, source=None)
+    assert validate_record(ok, ok, None).y is None
+    jitter = ok.copy()
+    jitter[5] += 0.01
+    assert validate_record(jitter, ok, ok).t[5] == 5.01  # not checked unless asked
+    with pytest.raises(ValueError, match=r"`t` must be uniformly sampled \(relative tolerance "
+                                         r"0.001\); step t\[5\] - t\[4\]"):
+        validate_record(jitter, ok, ok, source=None, dt_rtol=1e-3)
+    validate_record(jitter, ok, ok, dt_rtol=0.05)
+    with pytest.raises(ValueError, match="spans more than the float range"):
+        validate_record(np.array([-1.5e308, 0, 1.5e308]), ok[:3], ok[:3], min_samples=3,
+                        dt_rtol=0.1)

@@ -13,7 +13,6 @@ from piezo_control.data import read_smarthysteresis
 from piezo_control.hysteresis import bouc_wen_path
 from piezo_control.identify import (
     IdentificationResult,
-    _SampledModel,
     default_bounds,
     excitation,
     identify,
@@ -21,6 +20,7 @@ from piezo_control.identify import (
     simulate_output,
     synthetic_data,
 )
+from piezo_control.identify.model import SampledModel
 from piezo_control.params import PZS001
 from piezo_control.plant import sampled_piezo_plant
 
@@ -75,7 +75,7 @@ def test_slow_input_follows_quasi_static_loop():
 
 
 def test_population_pass_equals_per_candidate_runs(clean):
-    model = _SampledModel(clean.u, 1e-3)
+    model = SampledModel(clean.u, 1e-3)
     rng = np.random.default_rng(0)
     base = np.array([TRUE.M, TRUE.B, TRUE.K, TRUE.P, TRUE.alpha, TRUE.beta, TRUE.gamma, 0.1, 0.0])
     theta = base * rng.uniform(0.7, 1.3, (6, base.size))

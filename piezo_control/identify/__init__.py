@@ -1,0 +1,66 @@
+"""Parameter identification of the Bouc-Wen model: objective (3), aDE-Jaya, scipy optimisers.
+
+The identified model is the plant (1)–(2) driven by a *sampled* voltage held between samples
+(zero-order hold), started in static equilibrium with the first sample::
+
+    y(t0) = P u(t0) - h0 + offset,   y'(t0) = 0,   h(t0) = h0.
+
+Its output at the sample instants is computed exactly, without an ODE solver, and for a
+whole population of candidate parameter sets in one array pass:
+
+1. the hysteresis sequence depends on ``u`` only. On each monotone run of the samples,
+   ``h_k = J(h_start, u_start, u_k)`` with the exact jump map ``J`` of
+   :mod:`piezo_control.hysteresis` (it is a flow in ``u``), evaluated as one
+   ``(population x run length)`` array;
+2. the mechanics are a linear second-order system driven by ``w_k = P u_k - h_k``, held over
+   ``[t_k, t_{k+1})``. Its exact zero-order-hold discretisation (from
+   :class:`piezo_control._mechanics.Mechanics`) is a second-order IIR filter from ``w`` to
+   ``y``, applied per candidate with :func:`scipy.signal.lfilter`.
+
+The objective is the mean squared error (3) of the paper,
+``f = (1/N) sum_i (yr_i - yBW_i)^2``, minimised by :func:`identify`.
+
+Identifiability
+---------------
+From ``u -> y`` only ``K/M`` and ``B/M`` of the mechanics are identifiable: multiplying
+``M, B, K`` by one factor leaves ``y`` unchanged (divide (1) by ``K``). :func:`identify`
+therefore holds ``K`` fixed by default (at ``initial.K`` or the PZS001 value) and fits the
+other six parameters, plus the sensor ``offset`` and the initial hysteresis state ``h0``.
+
+Modules
+-------
+:mod:`~piezo_control.identify.model`
+    the exact batch model, :func:`simulate_output` and objective (3) :func:`mse_objective`;
+:mod:`~piezo_control.identify.space`
+    the parameter table, :func:`default_bounds` and the unit-box search space;
+:mod:`~piezo_control.identify.optimisers`
+    aDE-Jaya, scipy's differential evolution, least squares (the polish);
+:mod:`~piezo_control.identify.result`
+    :class:`IdentificationResult`: report, uncertainty, status, JSON;
+:mod:`~piezo_control.identify.synthetic`
+    :func:`excitation`, :func:`synthetic_data`, :class:`SyntheticData`;
+:mod:`~piezo_control.identify.fit`
+    :func:`identify`.
+"""
+
+from .fit import METHODS, identify
+from .model import DT_RTOL, MODEL_NAMES, PARAM_NAMES, mse_objective, simulate_output
+from .result import IdentificationResult
+from .space import default_bounds
+from .synthetic import EXCITATIONS, SyntheticData, excitation, synthetic_data
+
+__all__ = [
+    "identify",
+    "IdentificationResult",
+    "simulate_output",
+    "mse_objective",
+    "default_bounds",
+    "synthetic_data",
+    "excitation",
+    "SyntheticData",
+    "MODEL_NAMES",
+    "PARAM_NAMES",
+    "EXCITATIONS",
+    "DT_RTOL",
+    "METHODS",
+]

@@ -1,0 +1,321 @@
+"""The identification entry point :func:`identify`, composed of small steps.
+
+1. check the options and the record (:func:`_options`, :func:`checked_record`);
+2. build the parameter table (:func:`~piezo_control.identify.space.build_table`);
+3. global search with the offset profiled (:func:`_global_phase`), or the start point of
+   ``least_squares``;
+4. local least-squares phase: the polish, or the whole fit (:func:`_local_phase`);
+5. result with uncertainty and an honest status (:func:`_result`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import namedtuple
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validate import boolean, check_memory, choice, integer, real
+from .model import DT_RTOL, PARAM_NAMES, SampledModel, checked_record
+from .optimisers import Problem, global_search, least_squares_fit
+from .result import IdentificationResult, failed_uncertainty, uncertainty
+from .space import build_table
+
+__all__ = ["identify", "METHODS"]
+
+#: The methods of :func:`identify`.
+METHODS = ("ade-jaya", "de", "least_squares")
+#: Bytes one entry of the convergence history may take while the fit runs.
+_HISTORY_BYTES = 128
+
+_Options = namedtuple("_Options", "method max_evals restarts tol popsize polish progress")
+
+
+@dataclass
+class _Phase:
+    """What a phase hands on: the point reached, counters, and how it stopped."""
+
+    z: np.ndarray
+    space: object
+    nfev: int = 0
+    nit: int = 0
+    converged: bool = False
+    message: str = ""
+    history: list = field(default_factory=list)
+    t0: float | None = None
+    valid: bool = True  #: some candidate of the global search gave a finite response
+    polished: bool = False  #: the polish improved the point and converged
+    problem: Problem | None = None  #: the local phase's problem (counts, penalty)
+
+
+def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=None, seed=None,
+             max_evals=30000, offset=True, h0=True, popsize=None, tol=1e-2, restarts=2,
+             polish=True, progress=False, dt_rtol=DT_RTOL):
+    """Identify the Bouc-Wen parameters by minimising the mean squared error (3).
+
+    ``f = (1/N) sum_i (yr_i - yBW_i)^2``, where ``yBW`` is the exact sampled response
+    (:func:`simulate_output`) of the model (1)–(2) to the recorded voltage held between
+    samples, started in static equilibrium ``y(t0) = P u(t0) - h0 + offset``,
+    ``y'(t0) = 0``, ``h(t0) = h0``.
+
+    Parameters
+    ----------
+    t, u, y : array_like, shape (n,)
+        Uniformly sampled times (s), voltage (V) and measured displacement (µm).
+    method : {"ade-jaya", "de", "least_squares"}, optional
+        ``"ade-jaya"`` (default): the hybrid adaptive-DE/Jaya global search (see Notes);
+        ``"de"``: :func:`scipy.optimize.differential_evolution`, evaluating the whole
+        population per call; ``"least_squares"``: local trust-region refinement
+        (:func:`scipy.optimize.least_squares`) from ``initial``.
+    bounds : dict, optional
+        ``name -> (low, high)`` overriding :func:`default_bounds` for any of
+        :data:`PARAM_NAMES`. Giving bounds for ``K`` frees ``K`` (it is then not
+        identifiable; the report says so).
+    fixed : dict, optional
+        ``name -> value`` for parameters held fixed. ``K`` is fixed by default at
+        ``initial.K`` (or the PZS001 value).
+    initial : BoucWenParams or dict, optional
+        Start values: the starting point of ``least_squares`` (the centre of the box for
+        names not given) and a member of the initial population of the global methods.
+    seed : int or numpy.random.Generator, optional
+        Seed of the global methods; the same seed gives the same result.
+    max_evals : int, optional
+        Budget of model evaluations (one candidate over the whole record each) of the global
+        search, or of ``least_squares``. The polish of a global result adds at most about
+        ``200`` evaluations per free parameter, the uncertainty estimate ``2 d``.
+    offset, h0 : bool or float, optional
+        ``True`` (default) fits the sensor offset / the initial hysteresis state; ``False``
+        holds it at 0; a number holds it at that value.
+    popsize : int, optional
+        Population size of the global methods (default ``max(20, 5 d)`` for ``d`` searched
+        parameters).
+    tol : float, optional
+        The global search stops when the population's objective values agree to this
+        relative tolerance.
+    restarts : int, optional
+        Independent restarts of the global method (fresh population; each run may use an
+        equal share of what is left of ``max_evals``). The best run is kept; the message
+        lists every run's best value, so runs ending in different basins are visible.
+        Default 2 (three runs).
+    polish : bool, optional
+        Refine the global result with ``least_squares`` (default True).
+    progress : bool, optional
+        Print the best objective value to stderr about once a second.
+    dt_rtol : float, optional
+        Allowed relative deviation of the sampling steps from their mean, in ``(0, 1)``
+        (default ``1e-3``). Non-uniform sampling beyond it is rejected (resample onto a
+        uniform grid first); :func:`default_bounds` uses the same tolerance.
+
+    Returns
+    -------
+    IdentificationResult
+        ``success`` is True only for a valid fit (finite objective) that ends at a
+        converged optimiser; ``status`` says ``"converged"``, ``"budget exhausted"``
+        (``max_evals`` was used up first; with the polish on, the result is then the local
+        optimum the polish converged to from the best point found, and ``success`` may be
+        True) or ``"failed"`` (every candidate hit the penalty for a diverging or invalid
+        response, or the final objective is not finite; ``success`` is False and
+        ``message`` says why). ``converged`` is ``status == "converged"``.
+
+    Raises
+    ------
+    ValueError
+        For invalid records (not finite, unequal lengths, fewer than 10 samples, not
+        strictly increasing or not uniformly sampled to ``dt_rtol``, values beyond
+        ``1e100``), unknown names, empty or inverted bounds, fixed values outside the
+        model's domain, an ``initial`` value outside its bounds, a sampling period too long
+        for the default bounds of ``M`` and ``B`` (give them), or a ``popsize`` or
+        ``max_evals`` whose arrays would exceed the memory budget (the message gives the
+        size).
+    TypeError
+        For arguments of the wrong type: ``t``, ``u`` or ``y`` that is ``None`` or does not
+        hold real numbers (complex included; the message names it), ``dt_rtol`` that is not
+        a number, and so on.
+
+    Notes
+    -----
+    *Identifiability.* Only ``M/K`` and ``B/K`` are identifiable from ``u -> y``: scaling
+    ``M, B, K`` together leaves ``y`` unchanged. ``K`` is therefore fixed by default.
+
+    *Offset.* During the global search the offset (a linear parameter) is eliminated exactly:
+    for every candidate it is set to the mean residual, clipped to its bounds. The polish
+    then refines all free parameters together.
+
+    *aDE-Jaya.* The exact update rules of ref. [10] are not available; this is a documented
+    interpretation on the unit box (every parameter mapped to ``[0, 1]``, logarithmically for
+    ``M, B, K, P``, by ``asinh`` for ``beta, gamma``): each generation, every individual makes
+    either a JADE move (DE/current-to-pbest/1/bin with an archive, ``F ~ Cauchy(mu_F, 0.1)``,
+    ``CR ~ N(mu_CR, 0.1)``, ``mu`` updated from successful moves by the Lehmer and the
+    arithmetic mean) or a Jaya move ``X' = X + r1 (X_best - |X|) - r2 (X_worst - |X|)``
+    (Rao 2016; ``|X| = X`` in the unit box). The probability of a Jaya move adapts to the
+    recent success rates of the two moves (clipped to ``[0.1, 0.9]``). A component leaving
+    the box is moved half-way from the parent to the bound; selection is greedy.
+    All trials of a generation are simulated in one array pass.
+
+    *Uncertainty.* ``covar = s² (JᵀJ)⁻¹`` with the Jacobian ``J`` of the model output at the
+    optimum (central differences), ``s² = SSR/(N - p)``, multiplied by
+    ``(1 + rho1)/(1 - rho1)`` for the lag-1 autocorrelation ``rho1`` of the residuals.
+    Directions with singular value below ``1e-6`` of the largest (of the column-scaled
+    finite-difference Jacobian, whose precision is about that) are reported as
+    unidentifiable (infinite standard error).
+
+    Examples
+    --------
+    >>> from piezo_control import PZS001
+    >>> from piezo_control.identify import identify, synthetic_data
+    >>> data = synthetic_data(PZS001, duration=2.0, dt=1e-3, seed=1)
+    >>> res = identify(data.t, data.u, data.y, method="least_squares", initial=PZS001,
+    ...                offset=False, h0=False)
+    >>> res.success, res.rmse < 1e-8
+    (True, True)
+    >>> round(res.params.alpha, 4)
+    0.5724
+    """
+    started = time.perf_counter()
+    opts = _options(method, max_evals, restarts, tol, popsize, polish, progress)
+    if y is None:
+        raise TypeError("`y` must be an array of real numbers, got None")
+    t, u, y, dt = checked_record(t, u, y, dt_rtol=dt_rtol)
+    table = build_table(u, y, dt, bounds=bounds, fixed=fixed, initial=initial, offset=offset,
+                        h0=h0)
+    opts = _check_sizes(opts, table, y.size)
+    model = SampledModel(u, dt)
+    if opts.method == "least_squares":
+        phase = _least_squares_start(table)
+    else:
+        phase = _global_phase(model, y, table, opts, np.random.default_rng(seed))
+    phase = _local_phase(model, y, table, phase, opts)
+    return _result(model, y, table, phase, opts, dt, started)
+
+
+def _options(method, max_evals, restarts, tol, popsize, polish, progress):
+    """The validated scalar options of :func:`identify`."""
+    choice("method", method, METHODS)
+    try:
+        max_evals = integer("max_evals", max_evals, 1)
+    except (TypeError, ValueError):
+        raise ValueError(f"`max_evals` must be a positive integer, got {max_evals!r}") from None
+    try:
+        restarts = integer("restarts", restarts, 0)
+    except (TypeError, ValueError):
+        raise ValueError(f"`restarts` must be a non-negative integer, got {restarts!r}") \
+            from None
+    tol = real("`tol`", tol, positive=True)
+    if popsize is not None:
+        try:
+            popsize = integer("popsize", popsize, 5)
+        except (TypeError, ValueError):
+            raise ValueError(f"`popsize` must be an integer >= 5, got {popsize!r}") from None
+    return _Options(method, max_evals, restarts, tol, popsize, boolean("polish", polish),
+                    boolean("progress", progress))
+
+
+def _check_sizes(opts, table, n):
+    """Default ``popsize``; refuse populations or budgets that cannot fit in memory."""
+    d = len(table.free)
+    d_global = d - (1 if "offset" in table.free and opts.method != "least_squares" else 0)
+    popsize = opts.popsize if opts.popsize is not None else max(20, 5 * max(d_global, 1))
+    rows = 2 * d if opts.method == "least_squares" else max(popsize, 2 * d)
+    check_memory(8.0 * SampledModel.ARRAYS_PER_PASS * rows * n,
+                 f"a population of {rows:,} candidates over {n:,} samples",
+                 "use a smaller `popsize` (or a shorter record)")
+    batches = opts.max_evals / (popsize if opts.method != "least_squares" else 1)
+    check_memory(_HISTORY_BYTES * (batches + opts.max_evals / (2 * d + 1) + 1),
+                 f"the convergence history of max_evals = {opts.max_evals:,}",
+                 "use a smaller `max_evals`")
+    return opts._replace(popsize=popsize)
+
+
+def _least_squares_start(table):
+    """Start of ``least_squares``: ``initial`` where given, elsewhere the box centre."""
+    space = table.space()
+    free = table.free
+    start = space.to_unit(np.array([table[n].value if table[n].given else 1.0 for n in free]))
+    return _Phase(z=np.where([table[n].given for n in free], start, 0.5), space=space)
+
+
+def _global_phase(model, y, table, opts, rng):
+    """The global search, the offset profiled; updates ``table`` with the best point."""
+    profile = "offset" in table.free
+    g_free = tuple(n for n in table.free if not (profile and n == "offset"))
+    g_space = table.space(g_free)
+    offset_bounds = (table["offset"].min, table["offset"].max)
+    prob = Problem(model, y, g_space, profile_offset=profile, offset_bounds=offset_bounds,
+                   progress=opts.progress)
+    x0 = None
+    if any(table[n].given for n in g_free):
+        x0 = np.clip(g_space.to_unit(np.array([table[n].value for n in g_free])), 0.0, 1.0)
+    zg, _, nit, converged, message = global_search(
+        prob, opts.method, rng, popsize=opts.popsize, max_evals=opts.max_evals,
+        restarts=opts.restarts, tol=opts.tol, x0=x0)
+    table.set_values(g_free, g_space.to_physical(zg)[0])
+    if profile:
+        table["offset"].value = prob.profiled_offset(zg, table["offset"].value)
+    space = table.space()
+    z = np.clip(space.to_unit(np.array([table[n].value for n in table.free])), 0.0, 1.0)
+    return _Phase(z=z, space=space, nfev=prob.nfev, nit=nit, converged=converged,
+                  message=message, history=list(prob.history), t0=prob.t0,
+                  valid=not prob.all_penalised)
+
+
+def _local_phase(model, y, table, phase, opts):
+    """``least_squares`` from the phase's point: the polish, or the whole fit."""
+    lprob = Problem(model, y, phase.space, progress=opts.progress, nfev=phase.nfev,
+                    t0=phase.t0)
+    is_ls = opts.method == "least_squares"
+    if is_ls or (opts.polish and phase.valid):  # nothing to polish if every candidate failed
+        before = float(lprob.mse(phase.z[None, :])[0])
+        zl, fl, lnfev, ok, lmsg = least_squares_fit(
+            lprob, phase.z, max_evals=max(opts.max_evals, phase.nfev + 200 * len(table.free)))
+        if is_ls:
+            phase.nit, phase.converged, phase.message = lnfev, ok, lmsg
+        elif fl <= before:
+            phase.message = f"{phase.message}; polished by least_squares ({lmsg})"
+            phase.polished = ok
+        if fl <= before or is_ls:
+            phase.z = np.clip(zl, 0.0, 1.0)
+    phase.history += lprob.history
+    phase.nfev = lprob.nfev
+    lprob.report(force=True)
+    phase.problem = lprob
+    return phase
+
+
+def _result(model, y, table, phase, opts, dt, started):
+    """The :class:`IdentificationResult`, with uncertainty and an honest status."""
+    free, z = table.free, phase.z
+    table.set_values(free, phase.space.to_physical(z)[0])
+    with np.errstate(all="ignore"):
+        resid = y - model.outputs(phase.space.theta(z))[0]
+        mse = float(np.mean(resid**2))
+    lprob = phase.problem
+    valid = (phase.valid or opts.method == "least_squares") and mse < lprob.penalty
+    if valid:
+        cov, se, corr, info = uncertainty(lprob, z, resid)
+        status = "converged" if phase.converged else "budget exhausted"
+        success = phase.converged or phase.polished
+        message = phase.message
+    else:
+        cov, se, corr, info = failed_uncertainty(free, {"yscale": float(np.ptp(y))})
+        status, success = "failed", False
+        none_valid = not phase.valid or lprob.all_penalised
+        why = ("no candidate gave a finite model response (every one hit the penalty for a "
+               "diverging or invalid response)" if none_valid else
+               f"the objective at the final point is not finite ({mse!r})")
+        message = f"{why}; check `bounds` and `fixed` [optimiser: {phase.message}]"
+    hist = np.array(phase.history, dtype=float).reshape(-1, 2)
+    hist[:, 1] = np.minimum.accumulate(hist[:, 1])  # best so far, over both phases
+    values = table.values
+    return IdentificationResult(
+        params=table.model_params(), offset=values["offset"], h0=values["h0"], mse=mse,
+        rmse=math.sqrt(mse) if mse >= 0 else math.nan, nfev=int(lprob.nfev),
+        nit=int(phase.nit), success=bool(success), message=message, method=opts.method,
+        values={n: values[n] for n in PARAM_NAMES}, free=free, fixed=table.fixed,
+        bounds=table.bounds(), stderr={n: float(s) for n, s in zip(free, se, strict=True)},
+        covar=cov, correl=corr, history=hist,
+        at_bounds=tuple(n for n, v in zip(free, z, strict=True) if v < 1e-3 or v > 1 - 1e-3),
+        ndata=int(y.size), dt=dt, elapsed=time.perf_counter() - started, uncertainty=info,
+        status=status, converged=status == "converged",
+    )

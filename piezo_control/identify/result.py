@@ -1,0 +1,391 @@
+"""The result of :func:`~piezo_control.identify.identify`: values, uncertainty, report, JSON.
+
+Outcome attributes (modelled on scipy's ``OptimizeResult`` and lmfit's ``MinimizerResult``):
+
+``status``
+    ``"converged"``: the search met its tolerance within the budget;
+    ``"budget exhausted"``: it used all of ``max_evals`` first (the result is the best point
+    found, refined by the polish when that is on);
+    ``"failed"``: no candidate gave a finite model response (every one hit the penalty), or
+    the final objective is not finite.
+``converged``
+    ``status == "converged"``.
+``success``
+    The fit is valid (finite objective, some candidate valid) **and** ends at a converged
+    optimiser: the search itself, or the least-squares polish that refined a budget-limited
+    search (a local optimum near the best point found). Never True with a non-finite ``mse``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import BoucWenParams
+from .model import PARAM_NAMES, simulate_output
+from .optimisers import fd_jacobian
+
+__all__ = ["IdentificationResult", "uncertainty", "failed_uncertainty", "STATUSES"]
+
+#: The values of :attr:`IdentificationResult.status`.
+STATUSES = ("converged", "budget exhausted", "failed")
+_RCOND = 1e-6  # relative singular value (of a finite-difference Jacobian) counted as zero
+
+
+# ----------------------------------------------------------------------------
+# Uncertainty
+# ----------------------------------------------------------------------------
+def failed_uncertainty(free, info):
+    """``(covar, stderr, correl, info)`` when no standard error can be computed."""
+    p = len(free)
+    cov = np.full((p, p), np.nan)
+    np.fill_diagonal(cov, np.inf)
+    info["singular"] = list(free)
+    return cov, np.full(p, np.inf), np.full((p, p), np.nan), info
+
+
+def _residual_stats(resid, p):
+    n = resid.size
+    dof = max(n - p, 1)
+    s2 = float(np.dot(resid, resid)) / dof
+    # lag-1 autocorrelation of the residuals: correlated residuals carry less information
+    rc = resid - resid.mean()
+    denom = float(np.dot(rc, rc))
+    rho = float(np.dot(rc[1:], rc[:-1]) / denom) if denom > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.999)
+    return {"s2": s2, "rho1": rho, "inflation": (1 + rho) / (1 - rho), "condition": math.inf,
+            "singular": [], "dof": dof}
+
+
+def uncertainty(problem, z, resid):
+    """Covariance ``s² (JᵀJ)⁻¹`` in physical units at ``z`` (free parameters of ``problem``).
+
+    Returns ``(covar, stderr, correl, info)``. Parameters along a (numerically) singular
+    direction of ``J`` get infinite standard errors and ``nan`` correlations.
+    """
+    space = problem.space
+    p = space.dim
+    info = dict(_residual_stats(resid, p), yscale=float(np.ptp(problem.y)))
+    with np.errstate(all="ignore"):
+        jz = fd_jacobian(problem.outputs, z)
+        jac = jz / space.dphys_dunit(space.to_physical(z)[0])[None, :]
+        scale = np.linalg.norm(jac, axis=0)
+    problem.nfev += 2 * p
+    if not np.all(np.isfinite(jac)) or np.any(scale == 0) or not np.all(np.isfinite(scale)):
+        return failed_uncertainty(space.free, info)
+    _, sv, vt = np.linalg.svd(jac / scale, full_matrices=False)
+    info["condition"] = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    good = sv > _RCOND * sv[0]
+    v = vt.T
+    cov_s = (v[:, good] / sv[good] ** 2) @ v[:, good].T
+    cov = info["s2"] * info["inflation"] * cov_s / np.outer(scale, scale)
+    stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    null = np.abs(v[:, ~good]).max(axis=1) > 1e-6 if np.any(~good) else np.zeros(p, bool)
+    stderr[null] = np.inf
+    cov[null, :] = np.nan
+    cov[:, null] = np.nan
+    cov[null, null] = np.inf
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correl = cov / np.outer(stderr, stderr)
+    correl[null, :] = np.nan
+    correl[:, null] = np.nan
+    np.fill_diagonal(correl, 1.0)
+    info["singular"] = [space.free[i] for i in np.flatnonzero(null)]
+    return cov, stderr, correl, info
+
+
+# ----------------------------------------------------------------------------
+# Result
+# ----------------------------------------------------------------------------
+def _finite_or_none(v):
+    """``v`` with every non-finite float replaced by ``None`` (recursively), JSON-ready."""
+    if isinstance(v, dict):
+        return {k: _finite_or_none(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_finite_or_none(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    return v
+
+
+@dataclass
+class IdentificationResult:
+    """The outcome of :func:`identify` (modelled on lmfit's ``MinimizerResult``).
+
+    Attributes
+    ----------
+    params : BoucWenParams
+        The identified model parameters (fixed ones at their fixed values).
+    offset, h0 : float
+        The identified (or fixed) sensor offset and initial hysteresis state, µm.
+    mse, rmse : float
+        Objective (3) at the optimum, µm², and its square root, µm (``nan`` when the fit
+        failed).
+    nfev : int
+        Number of model evaluations (one candidate over the whole record each).
+    nit : int
+        Iterations (generations) of the global method, or of ``least_squares``.
+    success : bool
+        The fit is valid and ends at a converged optimiser: the global search, or the
+        polish that refined it (a budget-limited search whose polish converged succeeds,
+        with ``status == "budget exhausted"`` saying so). Never True with a non-finite
+        ``mse``.
+    message : str
+        The optimisers' messages (and, for a failed fit, why it failed).
+    method : str
+        ``"ade-jaya"``, ``"de"`` or ``"least_squares"``.
+    values : dict
+        All of :data:`PARAM_NAMES` -> value.
+    free : tuple of str
+        The fitted names, in the order of ``covar`` and ``correl``.
+    fixed : dict
+        Fixed names -> value.
+    bounds : dict
+        Search bounds of the free names.
+    stderr : dict
+        Standard errors of the free names (``inf`` where not identifiable).
+    covar, correl : ndarray
+        Covariance and correlation matrices of the free names (``nan`` rows for
+        unidentifiable ones).
+    history : ndarray, shape (m, 2)
+        Convergence history: columns ``nfev`` and best objective value so far.
+    at_bounds : tuple of str
+        Free names that ended within 0.1 % (of the search box) of a bound.
+    ndata : int
+        Number of samples.
+    dt : float
+        Sampling period, s.
+    elapsed : float
+        Wall-clock time, s.
+    uncertainty : dict
+        ``s2`` (residual variance), ``rho1`` (lag-1 autocorrelation of the residuals),
+        ``inflation`` (the covariance factor ``(1 + rho1)/(1 - rho1)``), ``condition``
+        (of the column-scaled Jacobian), ``singular`` (unidentifiable names), ``dof``.
+    status : str
+        ``"converged"``, ``"budget exhausted"`` (the search used all of ``max_evals``
+        before meeting its tolerance) or ``"failed"`` (no valid candidate, or a non-finite
+        objective); see :mod:`piezo_control.identify.result`.
+    converged : bool
+        ``status == "converged"``: the search met its tolerance within the budget.
+    """
+
+    params: BoucWenParams
+    offset: float
+    h0: float
+    mse: float
+    rmse: float
+    nfev: int
+    nit: int
+    success: bool
+    message: str
+    method: str
+    values: dict
+    free: tuple
+    fixed: dict
+    bounds: dict
+    stderr: dict
+    covar: np.ndarray
+    correl: np.ndarray
+    history: np.ndarray
+    at_bounds: tuple
+    ndata: int
+    dt: float
+    elapsed: float
+    uncertainty: dict = field(default_factory=dict)
+    status: str = "converged"
+    converged: bool = True
+
+    def simulate(self, t, u):
+        """The identified model's displacement for the record ``t, u``.
+
+        The model starts, at ``t[0]``, in static equilibrium with ``h = h0`` (the fitted
+        initial state) and includes the fitted ``offset``; to validate on later data,
+        simulate from the start of the training record through the validation window.
+        """
+        return simulate_output(t, u, self.params, h0=self.h0, offset=self.offset)
+
+    def _scale(self, name):
+        """The size a standard error of ``name`` is compared with."""
+        v = abs(self.values[name])
+        if name in ("offset", "h0"):  # may legitimately be 0: compare with the data range
+            v = max(v, 0.01 * self.uncertainty.get("yscale", 0.0))
+        return v
+
+    def poorly_determined(self, rel=0.5):
+        """Free names whose standard error exceeds ``rel`` times their size (or is inf).
+
+        The size is ``|value|``; for ``offset`` and ``h0`` (which may be 0) at least 1 % of
+        the measured displacement range.
+        """
+        return [n for n in self.free
+                if not np.isfinite(self.stderr[n]) or self.stderr[n] > rel * self._scale(n)]
+
+    def strong_correlations(self, threshold=0.95):
+        """Pairs ``(a, b, r)`` of free names with ``|corr| >= threshold``."""
+        pairs = []
+        for i, a in enumerate(self.free):
+            for j in range(i + 1, len(self.free)):
+                r = self.correl[i, j]
+                if np.isfinite(r) and abs(r) >= threshold:
+                    pairs.append((a, self.free[j], float(r)))
+        return pairs
+
+    def to_dict(self):
+        """A JSON-ready ``dict``: ``params``, ``offset``, ``h0``, ``mse``, ``rmse``, ... .
+
+        Every non-finite number (an unidentifiable standard error, the ``mse`` of a failed
+        fit) becomes ``None`` (JSON ``null``); a failed fit has ``"success": false`` and
+        ``"status": "failed"``. The dict passes ``json.dumps(..., allow_nan=False)``.
+        """
+        return _finite_or_none({
+            "params": self.params.as_dict(),
+            "offset": self.offset,
+            "h0": self.h0,
+            "mse": self.mse,
+            "rmse": self.rmse,
+            "method": self.method,
+            "success": self.success,
+            "status": self.status,
+            "converged": self.converged,
+            "message": self.message,
+            "nfev": self.nfev,
+            "nit": self.nit,
+            "ndata": self.ndata,
+            "dt": self.dt,
+            "elapsed": self.elapsed,
+            "free": list(self.free),
+            "fixed": dict(self.fixed),
+            "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "stderr": dict(self.stderr),
+            "correl": self.correl,
+            "at_bounds": list(self.at_bounds),
+            "uncertainty": dict(self.uncertainty),
+        })
+
+    def to_json(self, path):
+        """Write :meth:`to_dict` as JSON to ``path``, atomically.
+
+        The text is produced first (strict JSON: non-finite numbers are ``null``), written
+        to a temporary file in the destination folder and moved onto ``path`` with
+        :func:`os.replace`, so ``path`` is either the old file or the complete new one,
+        never half-written.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+
+        Raises
+        ------
+        OSError
+            If the folder does not exist or is not writable.
+        """
+        text = json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+        path = os.fspath(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(prefix=".identify-", suffix=".json.tmp", dir=folder)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    def fit_report(self, correl_threshold=0.5):
+        """A readable report: fit statistics, values ± standard errors, correlations."""
+        lines = self._statistics_lines() + self._variable_lines()
+        pairs = self.strong_correlations(correl_threshold)
+        if pairs:
+            lines.append(f"[[Correlations]] (|corr| >= {correl_threshold})")
+            for a, b, r in sorted(pairs, key=lambda p: -abs(p[2])):
+                lines.append(f"    C({a}, {b}) = {r:+.4f}")
+        warnings = self._warnings()
+        if warnings:
+            lines += ["[[Warnings]]"] + [f"    {w}" for w in warnings]
+        lines += [
+            "[[Notes]]",
+            "    standard errors: s² (JᵀJ)⁻¹ at the optimum (J = Jacobian of the model output),",
+            "    inflated for residual autocorrelation. They describe the local curvature of",
+            "    objective (3) only: optimistic where the model is wrong or the excitation poor.",
+        ]
+        return "\n".join(lines)
+
+    def _status_text(self):
+        if self.status == "converged":
+            return "converged"
+        if self.status == "failed":
+            return "failed: no valid fit"
+        if self.success:
+            return ("budget exhausted: the search used max_evals before meeting its "
+                    "tolerance; the polish converged from its best point (a local optimum; "
+                    "raise max_evals to search further)")
+        return "budget exhausted: max_evals was used before the search converged"
+
+    def _statistics_lines(self):
+        u = self.uncertainty
+        lines = ["[[Fit statistics]]",
+                 f"    method             = {self.method}",
+                 f"    success            = {self.success}",
+                 f"    status             = {self._status_text()}",
+                 f"    message            = {self.message}",
+                 f"    # data points      = {self.ndata} (dt = {self.dt:.6g} s)",
+                 f"    # variables        = {len(self.free)}",
+                 f"    # evaluations      = {self.nfev}",
+                 f"    elapsed            = {self.elapsed:.2f} s",
+                 f"    mse (objective 3)  = {self.mse:.6g} µm²",
+                 f"    rmse               = {self.rmse:.6g} µm"]
+        if u:
+            lines.append(f"    residual lag-1 autocorrelation = {u.get('rho1', 0.0):.3f} "
+                         f"(covariance inflated x{u.get('inflation', 1.0):.3g})")
+            lines.append(f"    Jacobian condition number      = {u.get('condition', math.nan):.3g}")
+        return lines
+
+    def _variable_lines(self):
+        lines = ["[[Variables]]"]
+        width = max(len(n) for n in PARAM_NAMES)
+        for n in PARAM_NAMES:
+            v = self.values[n]
+            if n in self.fixed:
+                note = "(fixed)"
+                if n == "K":
+                    note = "(fixed: only M/K and B/K are identifiable from u -> y)"
+                lines.append(f"    {n:<{width}} = {v: .7g} {note}")
+                continue
+            se = self.stderr[n]
+            if not np.isfinite(se):
+                err = "+/- inf (not identifiable)"
+            else:
+                rel = abs(se / v) * 100 if v != 0 else math.inf
+                err = f"+/- {se:.3g} ({rel:.3g}%)" if math.isfinite(rel) else f"+/- {se:.3g}"
+                if se > 0.5 * self._scale(n):
+                    err += "  POORLY DETERMINED"
+            lo, hi = self.bounds[n]
+            extra = "  AT BOUND" if n in self.at_bounds else ""
+            lines.append(f"    {n:<{width}} = {v: .7g} {err}{extra}  [bounds {lo:.4g}, {hi:.4g}]")
+        return lines
+
+    def _warnings(self):
+        out = []
+        if self.status == "failed":
+            out.append("the fit failed: the values are not a fit (see message)")
+        elif self.uncertainty.get("singular"):
+            out.append("singular Jacobian: not identifiable from this record: "
+                       + ", ".join(self.uncertainty["singular"]))
+        return out
+
+    def __repr__(self):
+        return (f"IdentificationResult(method={self.method!r}, success={self.success}, "
+                f"status={self.status!r}, rmse={self.rmse:.4g}, nfev={self.nfev}, "
+                f"params={self.params!r})")
