@@ -241,3 +241,14 @@ def test_to_json_of_a_failed_fit(rec, tmp_path):
     assert d["success"] is False and d["status"] == "failed" and d["mse"] is None
     with pytest.raises(OSError):
         res.to_json(os.path.join(tmp_path, "missing-folder", "x.json"))
+
+
+@pytest.mark.parametrize("method", ["ade-jaya", "de", "least_squares"])
+def test_only_the_offset_free(method):
+    rec = synthetic_data(PZS001, duration=1.0, dt=1e-3, noise=0.001, offset=0.3, seed=1)
+    res = identify(rec.t, rec.u, rec.y, method=method, seed=0,
+                   fixed=dict(PZS001.as_dict(), h0=0.0))
+    assert res.free == ("offset",) and res.success and res.status == "converged"
+    # the least-squares offset is the mean residual of the true model
+    assert res.offset == pytest.approx(np.mean(rec.y - simulate_output(rec.t, rec.u)),
+                                       abs=1e-9)

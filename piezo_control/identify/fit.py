@@ -221,8 +221,10 @@ def _check_sizes(opts, table, n):
     check_memory(8.0 * SampledModel.ARRAYS_PER_PASS * rows * n,
                  f"a population of {rows:,} candidates over {n:,} samples",
                  "use a smaller `popsize` (or a shorter record)")
-    batches = opts.max_evals / (popsize if opts.method != "least_squares" else 1)
-    check_memory(_HISTORY_BYTES * (batches + opts.max_evals / (2 * d + 1) + 1),
+    # one history entry per population pass of the global search, per least-squares call
+    batches = 0 if opts.method == "least_squares" else opts.max_evals / popsize
+    calls = (opts.max_evals + 200 * d) / (2 * d + 1) + 10
+    check_memory(_HISTORY_BYTES * (batches + calls),
                  f"the convergence history of max_evals = {opts.max_evals:,}",
                  "use a smaller `max_evals`")
     return opts._replace(popsize=popsize)
@@ -247,9 +249,14 @@ def _global_phase(model, y, table, opts, rng):
     x0 = None
     if any(table[n].given for n in g_free):
         x0 = np.clip(g_space.to_unit(np.array([table[n].value for n in g_free])), 0.0, 1.0)
-    zg, _, nit, converged, message = global_search(
-        prob, opts.method, rng, popsize=opts.popsize, max_evals=opts.max_evals,
-        restarts=opts.restarts, tol=opts.tol, x0=x0)
+    if g_free:
+        zg, _, nit, converged, message = global_search(
+            prob, opts.method, rng, popsize=opts.popsize, max_evals=opts.max_evals,
+            restarts=opts.restarts, tol=opts.tol, x0=x0)
+    else:  # only the offset is free: the profile eliminates it exactly, nothing to search
+        zg, nit, converged = np.empty(0), 0, True
+        message = "only the offset is free: set to the mean residual"
+        prob.mse(zg[None, :])
     table.set_values(g_free, g_space.to_physical(zg)[0])
     if profile:
         table["offset"].value = prob.profiled_offset(zg, table["offset"].value)
