@@ -168,11 +168,12 @@ def _jaya_trials(rng, pop, best, worst):
 
 
 def _stop_reason(problem, f, pop, best_hist, tol, stall=30):
-    """Why the search should stop now, or ``None``."""
+    """Why the search should stop now, or ``None``; appends the best value to ``best_hist``."""
     fmin = float(f.min())
     if float(f.max()) - fmin <= tol * fmin + problem.atol \
             or float(np.ptp(pop, axis=0).max()) < 1e-9:
         return "population converged"
+    best_hist.append(fmin)
     if len(best_hist) > stall and best_hist[-stall - 1] - fmin <= tol * fmin + problem.atol:
         return f"best value improved by less than tol over the last {stall} generations"
     return None
@@ -216,7 +217,6 @@ def ade_jaya(problem, rng, *, popsize, max_evals, tol, x0=None):
         if reason is not None:
             message, converged = reason, True
             break
-        best_hist.append(float(f.min()))
     i = int(np.argmin(f))
     return pop[i].copy(), float(f[i]), nit, converged, message
 
