@@ -346,7 +346,7 @@ class IdentificationResult:
                  f"    elapsed            = {self.elapsed:.2f} s",
                  f"    mse (objective 3)  = {self.mse:.6g} µm²",
                  f"    rmse               = {self.rmse:.6g} µm"]
-        if u:
+        if "rho1" in u:  # not for a failed fit
             lines.append(f"    residual lag-1 autocorrelation = {u.get('rho1', 0.0):.3f} "
                          f"(covariance inflated x{u.get('inflation', 1.0):.3g})")
             lines.append(f"    Jacobian condition number      = {u.get('condition', math.nan):.3g}")
