@@ -58,7 +58,7 @@ def test_all_candidates_penalised_is_failure(rec, method, kwargs):
     assert not math.isfinite(res.mse) or res.mse > 1e6 * np.var(rec.y)
     report = res.fit_report()
     assert "success            = False" in report and "failed" in report
-    assert "autocorrelation" not in report  # no residual statistics for a failed fit
+    assert "residual lag-1" not in report  # no residual statistics for a failed fit
     d = strict_json(json.dumps(res.to_dict(), allow_nan=False))
     assert d["success"] is False and d["status"] == "failed"
     if not math.isfinite(res.mse):
