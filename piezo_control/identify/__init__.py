@@ -27,8 +27,8 @@ From ``u -> y`` only ``K/M`` and ``B/M`` of the mechanics are identifiable: mult
 therefore holds ``K`` fixed by default (at ``initial.K`` or the PZS001 value) and fits the
 other six parameters, plus the sensor ``offset`` and the initial hysteresis state ``h0``.
 
-Modules
--------
+The package's modules:
+
 :mod:`~piezo_control.identify.model`
     the exact batch model, :func:`simulate_output` and objective (3) :func:`mse_objective`;
 :mod:`~piezo_control.identify.space`

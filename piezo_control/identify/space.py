@@ -151,7 +151,7 @@ class ParameterTable(dict):
         return tuple(n for n, p in self.items() if p.vary)
 
     @property
-    def values(self):  # noqa: D401 - a dict of the current values, like lmfit's valuesdict
+    def values(self):  # name -> current value (lmfit: valuesdict)
         return {n: p.value for n, p in self.items()}
 
     @property
