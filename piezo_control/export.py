@@ -1,0 +1,739 @@
+"""C99 code of the sampled ETSMC (14), (21) for a controller board (DSP, microcontroller).
+
+:func:`export_c` writes ``NAME.h`` and ``NAME.c``: the event-triggered sliding-mode
+controller that :func:`piezo_control.etsmc_controller` and the periodic engine of
+:func:`piezo_control.simulate` run in Python, as plain C99 without dynamic memory, using
+only ``<math.h>`` (and ``<stddef.h>`` for ``size_t``). The generated code performs the same
+floating-point operations in the same order as the Python code (the law (8)/(14), the
+trigger (21), the exact jump map of the Bouc-Wen element (2), ``sign(0) = 0``), so that
+compiled with ``-ffp-contract=off`` (no fused multiply-adds) its commands equal the
+toolbox's to the last bit on an IEEE-754 machine. ``harness=True`` adds ``NAME_test.c``, a
+closed-loop test program with an exact zero-order-hold model of the stage that prints the
+loop as CSV, to compare on the target with the toolbox's simulation (see the docs page
+"Running the ETSMC on your controller board").
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from string import Template
+
+from ._mechanics import Mechanics
+from ._validate import as_params, boolean, choice, positive
+from .params import ETSMC, Actuator, BoucWenParams
+
+__all__ = ["export_c", "CExport", "exportable", "PRECISIONS", "C_KEYWORDS"]
+
+#: Arithmetic types the generated controller can use.
+PRECISIONS = ("double", "float")
+
+#: Keywords of C99 and C11 (and of C23), refused as ``name``.
+C_KEYWORDS = frozenset(
+    """auto break case char const continue default do double else enum extern float for goto
+    if inline int long register restrict return short signed sizeof static struct switch
+    typedef union unsigned void volatile while _Alignas _Alignof _Atomic _Bool _Complex
+    _Generic _Imaginary _Noreturn _Static_assert _Thread_local alignas alignof bool constexpr
+    false nullptr static_assert thread_local true typeof typeof_unqual""".split()
+)
+
+#: Longest ``name``: ``NAME_state_size`` must fit the 31 significant characters that C99
+#: (5.2.4.1) guarantees for external identifiers.
+MAX_NAME_LENGTH = 20
+
+_IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
+
+
+# ----------------------------------------------------------------------------
+# What can be exported: the one place to extend when other laws/triggers are added
+# ----------------------------------------------------------------------------
+def exportable(controller) -> str:
+    """Check that ``controller`` can be generated as C; return the kind of code to write.
+
+    Parameters
+    ----------
+    controller : object
+        The controller design given to :func:`export_c`.
+
+    Returns
+    -------
+    str
+        ``"etsmc"``: the event-triggered SMC (14) with trigger (21) checked at every sample.
+
+    Raises
+    ------
+    TypeError
+        For anything else (continuous SMC, boundary-layer SMC, PID, estimators, …), which
+        has no C generator yet.
+    """
+    if isinstance(controller, ETSMC):
+        return "etsmc"
+    raise TypeError(
+        "`controller` must be an ETSMC: export_c generates the event-triggered sliding-mode "
+        "controller (14) with trigger (21) only; got "
+        f"{type(controller).__name__} ({controller!r})"
+    )
+
+
+# ----------------------------------------------------------------------------
+# Result
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CExport:
+    """What :func:`export_c` wrote.
+
+    Attributes
+    ----------
+    name : str
+        Prefix of every generated C name.
+    header, source : pathlib.Path
+        ``NAME.h`` and ``NAME.c``.
+    harness : pathlib.Path or None
+        ``NAME_test.c`` when ``harness=True``.
+    precision : str
+        ``"double"`` or ``"float"``.
+    dt : float
+        Sampling period, s (``NAME_DT`` in the header).
+    constants : dict
+        The constants written into the code, as Python floats (before rounding to
+        ``float`` when ``precision="float"``): ``a = K/M``, ``b = B/M``, ``g1 = K P/M``,
+        ``c1``, ``Ks``, ``threshold = σμ/(L‖c‖)``, ``ap = αP``, ``beta``, ``gamma``,
+        ``u_min``, ``u_max`` (``±inf`` for no limit).
+    """
+
+    name: str
+    header: Path
+    source: Path
+    harness: Path | None
+    precision: str
+    dt: float
+    constants: dict = field(default_factory=dict)
+
+    @property
+    def paths(self) -> tuple[Path, ...]:
+        """Every file written."""
+        return tuple(p for p in (self.header, self.source, self.harness) if p is not None)
+
+
+# ----------------------------------------------------------------------------
+# C text helpers
+# ----------------------------------------------------------------------------
+def c_literal(x: float, precision: str = "double") -> str:
+    """``x`` as a C floating constant that reads back as exactly ``x`` (17 digits).
+
+    ``precision="float"`` appends ``f``: the compiler rounds the exact decimal to ``float``.
+    """
+    if not math.isfinite(x):
+        raise ValueError(f"cannot write the non-finite constant {x!r} as a C literal")
+    text = format(x, ".17g")
+    if not any(ch in text for ch in ".en"):
+        text += ".0"
+    return text + ("f" if precision == "float" else "")
+
+
+def _ascii(text: str) -> str:
+    """Comments in the generated code are ASCII (embedded tool chains, C99 5.2.1)."""
+    return text.encode("ascii", "replace").decode("ascii")
+
+
+#: Math functions per precision (C99 7.12 gives the ``f``-suffixed float versions).
+_MATH = {
+    "double": {"real": "double", "f": "", "fabs": "fabs", "expm1": "expm1", "log1p": "log1p",
+               "hypot": "hypot", "copysign": "copysign"},
+    "float": {"real": "float", "f": "f", "fabs": "fabsf", "expm1": "expm1f", "log1p": "log1pf",
+              "hypot": "hypotf", "copysign": "copysignf"},
+}
+
+# The exact jump map of the Bouc-Wen element (2): the C mirror of
+# piezo_control.hysteresis.jump_scalar and the two formulas it calls, operation for operation.
+_JUMP_MAP = Template("""\
+/* ---------------------------------------------------------------------------
+ * Exact jump map of the Bouc-Wen element (2) for a voltage step du.
+ * Along a monotone move of length r = |du| in direction d = sign(du), g = d h obeys
+ * dg/dr = alpha P - beta g - gamma |g|: linear on each side of g = 0 (rate
+ * k+ = beta + gamma for g > 0, k- = beta - gamma for g < 0), crossing zero at most once.
+ * Mirrors piezo_control.hysteresis.jump_scalar operation for operation.
+ * ------------------------------------------------------------------------- */
+
+/* g(r) = g0 exp(-k r) + ap (1 - exp(-k r)) / k on one side of zero (g0 + ap r if k = 0). */
+static $real ${p}region_flow($real g0, $real r, $real ap, $real k)
+{
+    const $real em1 = $expm1(-k * r);
+    $real frac;
+    if (isinf(em1)) {
+        /* a diverging branch (k < 0, h outside the invariant set): report +-inf */
+        return $copysign(INFINITY, g0 == 0.0$f ? ap : g0);
+    }
+    frac = k != 0.0$f ? -em1 / k : r;
+    return g0 * (1.0$f + em1) + ap * frac;
+}
+
+/* Distance r* at which g reaches zero from g0 (sign(g0) = -sign(ap)); inf if never. */
+static $real ${p}crossing_distance($real g0, $real ap, $real k)
+{
+    const $real x = -g0 / ap;
+    const $real kx = k * x;
+    if (kx <= -1.0$f) {
+        return INFINITY;
+    }
+    return k != 0.0$f ? $log1p(kx) / k : x;
+}
+
+/* h after a monotone input move of du (ap = alpha P). */
+static $real ${p}jump($real h, $real du, $real ap, $real beta, $real gamma)
+{
+    $real d, r, g, k;
+    int positive_side;
+    if (du == 0.0$f) {
+        return h;
+    }
+    d = du > 0.0$f ? 1.0$f : -1.0$f;
+    r = $fabs(du);
+    g = d * h;
+    if (g == 0.0$f && ap == 0.0$f) {
+        return h;
+    }
+    positive_side = g > 0.0$f || (g == 0.0$f && ap > 0.0$f);
+    k = positive_side ? beta + gamma : beta - gamma;
+    if (ap != 0.0$f && g != 0.0$f && (g > 0.0$f) != (ap > 0.0$f)) {
+        const $real rstar = ${p}crossing_distance(g, ap, k);
+        if (r >= rstar) {
+            const $real k_other = positive_side ? beta - gamma : beta + gamma;
+            return d * ${p}region_flow(0.0$f, r - rstar, ap, k_other);
+        }
+    }
+    return d * ${p}region_flow(g, r, ap, k);
+}
+""")
+
+
+def _jump_map_c(prefix: str, precision: str) -> str:
+    return _JUMP_MAP.substitute(p=prefix, **_MATH[precision])
+
+
+def _constants_c(entries, precision: str, real: str) -> str:
+    """``static const`` lines, each with its meaning and units as a comment."""
+    lines = []
+    for cname, value, meaning in entries:
+        lit = c_literal(value, precision)
+        note = _ascii(meaning)
+        if c_literal(value) != repr(value):
+            note += f" (= {value!r})"
+        lines.append(f"/* {note} */\nstatic const {real} {cname} = {lit};")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------
+# Templates of the controller
+# ----------------------------------------------------------------------------
+_HEADER = Template("""\
+/* $file -- event-triggered sliding-mode controller (ETSMC) of a piezo stage.
+ *
+ * Generated by piezo_control $version (export_c); do not edit, regenerate instead.
+ * Law (14) (= the SMC law (8) evaluated at the events and held), triggering rule (21)
+ * checked at every sample t_k = k dt, exact Bouc-Wen model (2) of the hysteresis.
+ * Units: um, V, s.
+ *
+ * Call ${N}_step once per sample period ${N}_DT, with the measured position y (um) and
+ * velocity ydot (um/s) at t_k and the reference xd (um), xd_dot (um/s), xd_ddot (um/s^2);
+ * apply the returned voltage (V) from t_k until the next call.
+$precision_note */
+#ifndef ${GUARD}
+#define ${GUARD}
+
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Sampling period the design was exported for, s. */
+#define ${N}_DT $dt
+
+/* Arithmetic type of the state and of the computation. */
+typedef $real ${N}_real;
+
+/* Controller state; initialise with ${N}_init (all zero: stage at rest, h = 0). */
+typedef struct {
+    int started;          /* 0 until the first call (the first sample is always an event) */
+    ${N}_real u_held;     /* held command u(t_k-), V */
+    ${N}_real e1_event;   /* x~1(t_i) = y - xd at the last event t_i, um */
+    ${N}_real e2_event;   /* x~2(t_i) = ydot - xd_dot at the last event t_i, um/s */
+    ${N}_real h_model;    /* h(t_k-) of the internal Bouc-Wen model (2), um */
+} ${N}_state;
+
+/* Reset the state: the stage at rest, h = 0, u(0-) = 0. */
+void ${N}_init(${N}_state *st);
+
+/* One sample: returns the voltage to apply (V); *event = 1 if rule (21) fired (and at the
+ * first call), else 0 (event may be NULL). Uses no dynamic memory; not reentrant per state. */
+double ${N}_step(${N}_state *st, double y, double ydot, double xd, double xd_dot,
+                 double xd_ddot, int *event);
+
+/* sizeof(${N}_state), for callers that allocate the state themselves. */
+size_t ${N}_state_size(void);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* ${GUARD} */
+""")
+
+_SOURCE = Template("""\
+/* $file -- event-triggered sliding-mode controller (ETSMC) of a piezo stage.
+ *
+ * Generated by piezo_control $version (export_c); do not edit, regenerate instead.
+ * Every constant is the exact value computed by the toolbox (17 significant digits).
+ * Compile with floating-point contraction off (gcc/clang: -ffp-contract=off) so that
+ * the result equals the toolbox's simulation to the last bit.
+ *
+ * Design (ETSMC): c1 = $c1, Ks = $Ks, sigma = $sigma, mu = $mu, L = $L
+ * Model of the law and of the internal hysteresis model (BoucWenParams):
+ *   $model
+ * Voltage limits: $limits
+ *   (an amplifier lag tau is a property of the amplifier, not of the controller: the
+ *    controller's internal model is driven by the commanded voltage, as in the toolbox)
+ */
+#include <math.h>
+#include <stddef.h>
+
+#include "$N.h"
+
+/* ---- constants ------------------------------------------------------------ */
+$constants
+
+$jump_map
+/* ---------------------------------------------------------------------------
+ * Sliding-mode law (8), evaluated at an event: (14). With x~ = [e1, e2] and
+ * f(x~) = [e2, -(K/M) e1 - (B/M) e2]:
+ *   s = c1 e1 + e2                                                        (7)
+ *   u = -(c^T f(x~) + Ks sign(s) - (K/M) h - xd_ddot - (K/M) xd - (B/M) xd_dot) / g1
+ * with sign(0) = 0 and h = h(t_i-), the hysteresis state just before the event.
+ * ------------------------------------------------------------------------- */
+static $real smc_law($real e1, $real e2, $real h, $real xd, $real xd_dot, $real xd_ddot)
+{
+    const $real s = C1 * e1 + e2;
+    const $real cf = C1 * e2 - A_KM * e1 - B_BM * e2;
+    const $real sw = s > 0.0$f ? 1.0$f : (s < 0.0$f ? -1.0$f : 0.0$f);
+    return -(cf + KS * sw - A_KM * h - xd_ddot - A_KM * xd - B_BM * xd_dot) / G1;
+}
+
+void ${N}_init(${N}_state *st)
+{
+    st->started = 0;
+    st->u_held = 0.0$f;
+    st->e1_event = 0.0$f;
+    st->e2_event = 0.0$f;
+    st->h_model = 0.0$f;
+}
+
+size_t ${N}_state_size(void)
+{
+    return sizeof(${N}_state);
+}
+
+double ${N}_step(${N}_state *st, double y_in, double ydot_in, double xd_in,
+                 double xd_dot_in, double xd_ddot_in, int *event)
+{
+$inputs
+    /* tracking errors x~1 = y - xd, x~2 = ydot - xd_dot (5) */
+    const $real e1 = y - xd;
+    const $real e2 = ydot - xd_dot;
+    /* triggering rule (21): L ||c|| ||x~(t_i) - x~(t_k)|| >= sigma mu, i.e.
+     * ||x~(t_i) - x~(t_k)|| >= THETA; the first sample is always an event */
+    const int fire = !st->started
+                     || $hypot(st->e1_event - e1, st->e2_event - e2) >= THETA;
+    $real u;
+    if (fire) {
+        u = smc_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot);   /* (14) */
+$clip        st->e1_event = e1;
+        st->e2_event = e2;
+    } else {
+        u = st->u_held;                                            /* zero-order hold */
+    }
+    /* the voltage step u(t_k-) -> u moves the model's h by the exact jump map of (2) */
+    st->h_model = bw_jump(st->h_model, u - st->u_held, AP, BETA, GAMMA);
+    st->u_held = u;
+    st->started = 1;
+    if (event != NULL) {
+        *event = fire;
+    }
+    return (double)u;
+}
+""")
+
+_HARNESS = Template("""\
+/* $file -- closed-loop test of ${N}.c against an exact model of the stage.
+ *
+ * Generated by piezo_control $version (export_c, harness=True).
+ * The stage (BoucWenParams) simulated here, exactly under the zero-order hold:
+ *   $stage
+ * At each sample t_k = k dt: y, ydot -> ${N}_step -> u; the voltage step moves h by the
+ * exact jump map of (2), then the mechanics (1) flow over dt in closed form:
+ *   [y, ydot](k+1) = Ad [y, ydot](k) + Bd (P u - h+),   Ad = exp(A dt), Bd = (I - Ad)[1, 0]^T.
+ * The amplifier is ideal (no lag); the voltage limits are those of the controller.
+ *
+ * Usage:  ${N}_test N step AMPLITUDE [STEP_TIME]
+ *         ${N}_test N sine AMPLITUDE OMEGA [PHASE [OFFSET]]
+ * N samples; AMPLITUDE um, STEP_TIME s, OMEGA rad/s, PHASE rad, OFFSET um. Prints the CSV
+ * t,y,ydot,u,event (17 significant digits) to stdout; compare it with the toolbox's
+ * simulate(reference, T, trigger="periodic", dt=${N}_DT) on the same reference.
+ * Build:  cc -std=c99 -O2 -ffp-contract=off ${N}_test.c ${N}.c -lm -o ${N}_test
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "$N.h"
+
+/* ---- the stage -------------------------------------------------------------- */
+$constants
+
+$jump_map
+/* strict parsing of one finite number */
+static int parse_real(const char *text, double *out)
+{
+    char *end;
+    *out = strtod(text, &end);
+    return end != text && *end == '\\0' && isfinite(*out);
+}
+
+static int usage(const char *prog)
+{
+    fprintf(stderr, "usage: %s N step AMPLITUDE [STEP_TIME]\\n"
+                    "       %s N sine AMPLITUDE OMEGA [PHASE [OFFSET]]\\n", prog, prog);
+    return 2;
+}
+
+int main(int argc, char **argv)
+{
+    /* reference: step (xd = A for t >= t0) or sine (xd = offset + A sin(w t + phase)) */
+    double amp = 0.0, t0 = 0.0, omega = 0.0, phase = 0.0, offset = 0.0;
+    int sine;
+    long n, k;
+    char *end;
+    ${N}_state st;
+    double y = 0.0, v = 0.0, h = 0.0, u_prev = 0.0;
+
+    if (argc < 4) {
+        return usage(argv[0]);
+    }
+    n = strtol(argv[1], &end, 10);
+    if (end == argv[1] || *end != '\\0' || n < 1) {
+        return usage(argv[0]);
+    }
+    if (strcmp(argv[2], "step") == 0 && argc <= 5) {
+        sine = 0;
+        if (!parse_real(argv[3], &amp) || (argc == 5 && !parse_real(argv[4], &t0))) {
+            return usage(argv[0]);
+        }
+    } else if (strcmp(argv[2], "sine") == 0 && argc >= 5 && argc <= 7) {
+        sine = 1;
+        if (!parse_real(argv[3], &amp) || !parse_real(argv[4], &omega)
+            || (argc >= 6 && !parse_real(argv[5], &phase))
+            || (argc == 7 && !parse_real(argv[6], &offset))) {
+            return usage(argv[0]);
+        }
+    } else {
+        return usage(argv[0]);
+    }
+
+    ${N}_init(&st);
+    printf("t,y,ydot,u,event\\n");
+    for (k = 0; k < n; ++k) {
+        const double t = (double)k * ${N}_DT;
+        double xd, xd_dot, xd_ddot, u, hp, w, y_next, v_next;
+        int event;
+        if (sine) {
+            const double th = omega * t + phase;
+            const double s = sin(th), c = cos(th);
+            xd = offset + amp * s;
+            xd_dot = amp * omega * c;
+            xd_ddot = -amp * omega * omega * s;
+        } else {
+            xd = t >= t0 ? amp : 0.0;
+            xd_dot = 0.0;
+            xd_ddot = 0.0;
+        }
+        u = ${N}_step(&st, y, v, xd, xd_dot, xd_ddot, &event);
+        printf("%.17g,%.17g,%.17g,%.17g,%d\\n", t, y, v, u, event);
+        /* exact zero-order-hold step of the stage */
+        hp = stage_jump(h, u - u_prev, STAGE_AP, STAGE_BETA, STAGE_GAMMA);
+        w = STAGE_P * u - hp;
+        y_next = AD00 * y + AD01 * v + BD0 * w;
+        v_next = AD10 * y + AD11 * v + BD1 * w;
+        y = y_next;
+        v = v_next;
+        h = hp;
+        u_prev = u;
+    }
+    return 0;
+}
+""")
+
+
+def _model_text(p: BoucWenParams) -> str:
+    return ", ".join(f"{k} = {v!r}" for k, v in p.as_dict().items())
+
+
+def _law_constants(controller: ETSMC, model: BoucWenParams, actuator: Actuator | None):
+    """The constants of the generated controller, from the parameter fields directly.
+
+    The same expressions as :class:`piezo_control.control.LawConstants`, so that the C
+    constants are the toolbox's to the last bit.
+    """
+    lo = -math.inf if actuator is None else actuator.u_min
+    hi = math.inf if actuator is None else actuator.u_max
+    return {
+        "a": model.K / model.M,
+        "b": model.B / model.M,
+        "g1": model.g1,
+        "c1": controller.c1,
+        "Ks": controller.Ks,
+        "threshold": controller.trigger_threshold,
+        "ap": model.alpha * model.P,
+        "beta": model.beta,
+        "gamma": model.gamma,
+        "u_min": lo,
+        "u_max": hi,
+    }
+
+
+def _controller_sources(name, k, controller, model, actuator, dt, precision):
+    from . import __version__
+
+    m = _MATH[precision]
+    real, f = m["real"], m["f"]
+    entries = [
+        ("A_KM", k["a"], "a = K/M, stiffness over mass of (1), 1/s^2"),
+        ("B_BM", k["b"], "b = B/M, damping over mass of (1), 1/s"),
+        ("G1", k["g1"], "g1 = K P / M, input gain of (4), um/(V s^2)"),
+        ("C1", k["c1"], "c1, slope of the sliding surface s = c1 x~1 + x~2 (7), 1/s"),
+        ("KS", k["Ks"], "Ks, switching gain of (8)/(14), um/s^2"),
+        ("THETA", k["threshold"], "theta = sigma mu / (L ||c||), event-error level of "
+                                  "(21), norm of [um, um/s]"),
+        ("AP", k["ap"], "alpha P, slope of the hysteresis element (2) at h = 0, um/V"),
+        ("BETA", k["beta"], "beta of (2), 1/V"),
+        ("GAMMA", k["gamma"], "gamma of (2), 1/V"),
+    ]
+    clip = ""
+    limits = []
+    if math.isfinite(k["u_min"]):
+        entries.append(("U_MIN", k["u_min"], "lower voltage limit of the amplifier, V"))
+        clip += "        if (u < U_MIN) {\n            u = U_MIN;\n        }"
+        limits.append(f"u_min = {k['u_min']!r} V")
+    if math.isfinite(k["u_max"]):
+        entries.append(("U_MAX", k["u_max"], "upper voltage limit of the amplifier, V"))
+        clip += (" else " if clip else "        ") + \
+            "if (u > U_MAX) {\n            u = U_MAX;\n        }"
+        limits.append(f"u_max = {k['u_max']!r} V")
+    if clip:
+        clip = ("        /* clip to the amplifier's limits; the clipped command is held and "
+                "drives the\n         * internal hysteresis model */\n" + clip + "\n")
+    if precision == "float":
+        inputs = "\n".join(f"    const float {v} = (float){v}_in;"
+                           for v in ("y", "ydot", "xd", "xd_dot", "xd_ddot"))
+        note = (" *\n * Precision: float. The state and all arithmetic are single precision; "
+                "the\n * interface is double: arguments are rounded to float on entry, the "
+                "result is\n * widened on return.\n")
+    else:
+        inputs = "\n".join(f"    const double {v} = {v}_in;"
+                           for v in ("y", "ydot", "xd", "xd_dot", "xd_ddot"))
+        note = " *\n * Precision: double (state, arithmetic and interface).\n"
+    guard = f"{name.upper()}_H_INCLUDED"
+    header = _HEADER.substitute(file=f"{name}.h", version=__version__, N=name, GUARD=guard,
+                                dt=c_literal(dt), real=real, precision_note=note)
+    source = _SOURCE.substitute(
+        file=f"{name}.c", version=__version__, N=name, real=real, f=f, hypot=m["hypot"],
+        c1=repr(controller.c1), Ks=repr(controller.Ks), sigma=repr(controller.sigma),
+        mu=repr(controller.mu), L=repr(controller.L), model=_model_text(model),
+        limits=", ".join(limits) if limits else "none",
+        constants=_constants_c(entries, precision, real),
+        jump_map=_jump_map_c("bw_", precision), inputs=inputs, clip=clip,
+    )
+    return header, source
+
+
+def _harness_source(name, stage: BoucWenParams, dt):
+    from . import __version__
+
+    ad, bd = Mechanics(stage).discretize(dt)
+    a0, a1, a2, a3 = (float(x) for x in ad.ravel())
+    b0, b1 = (float(x) for x in bd)
+    entries = [
+        ("AD00", a0, "Ad[0][0] of the exact ZOH discretisation of (1) over dt"),
+        ("AD01", a1, "Ad[0][1], s"),
+        ("AD10", a2, "Ad[1][0], 1/s"),
+        ("AD11", a3, "Ad[1][1]"),
+        ("BD0", b0, "Bd[0] = 1 - Ad[0][0]"),
+        ("BD1", b1, "Bd[1] = -Ad[1][0], 1/s"),
+        ("STAGE_P", stage.P, "P, piezoelectric coefficient of the stage, um/V"),
+        ("STAGE_AP", stage.alpha * stage.P, "alpha P of the stage's element (2), um/V"),
+        ("STAGE_BETA", stage.beta, "beta of the stage's element (2), 1/V"),
+        ("STAGE_GAMMA", stage.gamma, "gamma of the stage's element (2), 1/V"),
+    ]
+    return _HARNESS.substitute(
+        file=f"{name}_test.c", version=__version__, N=name, stage=_model_text(stage),
+        constants=_constants_c(entries, "double", "double"),
+        jump_map=_jump_map_c("stage_", "double"),
+    )
+
+
+# ----------------------------------------------------------------------------
+# Argument checks and file writing
+# ----------------------------------------------------------------------------
+def _check_name(name) -> str:
+    if not isinstance(name, str):
+        raise TypeError(f"`name` must be a string, got {type(name).__name__}")
+    if not _IDENTIFIER.match(name):
+        raise ValueError(f"`name` must be a C identifier (a letter, then letters, digits or "
+                         f"'_'), got {name!r}")
+    if name in C_KEYWORDS:
+        raise ValueError(f"`name` must not be a C keyword, got {name!r}")
+    if len(name) > MAX_NAME_LENGTH:
+        raise ValueError(f"`name` must have at most {MAX_NAME_LENGTH} characters (so that "
+                         f"{name}_state_size fits the 31 significant characters of C99), got "
+                         f"{name!r} ({len(name)})")
+    return name
+
+
+def _check_directory(directory) -> Path:
+    if not isinstance(directory, (str, os.PathLike)):
+        raise TypeError(f"`directory` must be a path (str or os.PathLike), got "
+                        f"{type(directory).__name__}")
+    path = Path(directory)
+    if not path.exists():
+        raise ValueError(f"`directory` does not exist: {str(path)!r}")
+    if not path.is_dir():
+        raise ValueError(f"`directory` is not a directory: {str(path)!r}")
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f"`directory` is not writable: {str(path)!r}")
+    return path
+
+
+def _write_atomic(files: dict[Path, str]) -> None:
+    """Write every file to a temporary file in its directory, then rename them all."""
+    temps = []
+    try:
+        for path, text in files.items():
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            temps.append((tmp, path))
+            with os.fdopen(fd, "w", encoding="ascii", newline="\n") as fh:
+                fh.write(text)
+            os.chmod(tmp, 0o644)
+        for tmp, path in temps:
+            os.replace(tmp, path)
+    finally:
+        for tmp, _ in temps:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
+def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="etsmc",
+             precision="double", actuator: Actuator | None = None, harness=False,
+             stage: BoucWenParams | None = None) -> CExport:
+    """Write the sampled ETSMC (14), (21) as C99 code: ``NAME.h`` and ``NAME.c``.
+
+    The generated ``NAME_step`` is, sample for sample, the controller of
+    :func:`piezo_control.etsmc_controller` and of ``simulate(..., trigger="periodic")``:
+    with ``e1 = y - xd``, ``e2 = ydot - xd_dot``, it fires at the first call and whenever
+    ``hypot(e1_event - e1, e2_event - e2) >= σμ/(L‖c‖)`` (21); then it evaluates the law
+    (8)/(14) with its internal model's ``h(t_k⁻)``, clips to the voltage limits and stores
+    the event error; otherwise it holds the voltage. The voltage step then moves the
+    internal ``h`` by the exact jump map of (2).
+
+    Parameters
+    ----------
+    controller : ETSMC
+        The design ``c1, Ks, σ, μ, L``.
+    model : BoucWenParams
+        Parameters the law and the internal hysteresis model use (usually the identified
+        model of the stage).
+    dt : float
+        Sampling period, s (> 0): the period at which ``NAME_step`` must be called
+        (``NAME_DT`` in the header). The law itself does not depend on it; the design
+        (events can only fire on the sample grid) and the harness's stage model do.
+    directory : str or os.PathLike
+        Existing, writable directory to write into.
+    name : str, optional
+        Prefix of the files and C names (a C identifier of at most 20 characters, not a C
+        keyword).
+    precision : {"double", "float"}, optional
+        Type of the state and of the arithmetic. With ``"float"`` the interface stays
+        ``double``: arguments are rounded to ``float`` on entry, the result widened on
+        return (for FPUs without double precision, e.g. a Cortex-M4F).
+    actuator : Actuator, optional
+        Voltage limits ``u_min, u_max``: the law's command is clipped, and the clipped
+        command is held and drives the internal model (:class:`~piezo_control.Actuator`).
+        ``actuator.tau`` is ignored: the lag is in the amplifier, not in the controller.
+        Default: no limits.
+    harness : bool, optional
+        Also write ``NAME_test.c``, a closed-loop test program (exact ZOH model of
+        ``stage`` in C) printing ``t,y,ydot,u,event`` as CSV.
+    stage : BoucWenParams, optional
+        The stage simulated by the harness; default ``model``.
+
+    Returns
+    -------
+    CExport
+        Paths written and the constants used.
+
+    Raises
+    ------
+    TypeError
+        If ``controller`` is not an ETSMC (see :func:`exportable`), ``model``/``stage`` is not
+        a BoucWenParams, ``actuator`` not an Actuator, or an argument has the wrong type.
+    ValueError
+        If ``dt`` is not positive and finite, ``precision`` is unknown, ``name`` is not an
+        acceptable C identifier, or ``directory`` does not exist, is not a directory or is
+        not writable.
+
+    Notes
+    -----
+    Every floating-point operation is the toolbox's, in the same order (law (8)/(14) as in
+    :func:`piezo_control.control.smc_law`, the jump map of (2) as in
+    :func:`piezo_control.hysteresis.jump_scalar`, ``sign(0) = 0``, C ``hypot``/``expm1``/
+    ``log1p`` for Python's ``math`` functions), and the constants are written with 17
+    significant digits. Compiled with ``-ffp-contract=off`` on an IEEE-754 machine, the
+    double version returns the toolbox's commands to the last bit (proved by the test
+    suite, which compiles and replays the code against the simulation). The files are
+    written atomically (temporary file, then ``os.replace``).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from piezo_control import ETSMC, PZS001
+    >>> from piezo_control.export import export_c
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     out = export_c(ETSMC(), PZS001, dt=1e-4, directory=d)
+    ...     sorted(p.name for p in out.paths)
+    ['etsmc.c', 'etsmc.h']
+    """
+    exportable(controller)
+    model = as_params(model, "model")
+    stage = model if stage is None else as_params(stage, "stage")
+    dt = positive("dt", dt)
+    precision = choice("precision", precision, PRECISIONS)
+    name = _check_name(name)
+    if actuator is not None and not isinstance(actuator, Actuator):
+        raise TypeError(f"`actuator` must be an Actuator or None, got "
+                        f"{type(actuator).__name__}")
+    harness = boolean("harness", harness)
+    path = _check_directory(directory)
+
+    k = _law_constants(controller, model, actuator)
+    header, source = _controller_sources(name, k, controller, model, actuator, dt, precision)
+    files = {path / f"{name}.h": header, path / f"{name}.c": source}
+    harness_path = None
+    if harness:
+        harness_path = path / f"{name}_test.c"
+        files[harness_path] = _harness_source(name, stage, dt)
+    _write_atomic(files)
+    return CExport(name=name, header=path / f"{name}.h", source=path / f"{name}.c",
+                   harness=harness_path, precision=precision, dt=dt, constants=k)
