@@ -21,6 +21,7 @@ import pytest
 from piezo_control import (
     ETSMC,
     PZS001,
+    Actuator,
     Multisine,
     Sine,
     SmoothStep,
@@ -421,3 +422,55 @@ def test_overwrite_is_atomic_and_leaves_no_temporary_files(tmp_path):
     second = export_c(STIFF, PZS001, dt=1e-4, directory=tmp_path)
     assert second.source.read_text() != text1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["etsmc.c", "etsmc.h"]
+
+
+# ----------------------------------------------------------------------------
+# Command line
+# ----------------------------------------------------------------------------
+def _cli(argv):
+    import argparse
+
+    from piezo_control import cli_export
+
+    parser = argparse.ArgumentParser(prog="piezo-control")
+    cli_export.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def test_cli_export_c(tmp_path, capsys):
+    import json
+
+    model = PZS001.replace(K=60.0)
+    (tmp_path / "m.json").write_text(json.dumps(model.as_dict()))
+    out_dir = tmp_path / "out" / "c"
+    code = _cli(["export-c", "--dir", str(out_dir), "--name", "stage_x", "--dt", "5e-5",
+                 "--c1", "50", "--Ks", "100", "--sigma", "0.5", "--mu", "10", "--L", "5",
+                 "--model-json", str(tmp_path / "m.json"), "--u-min", "0", "--u-max", "150",
+                 "--harness", "--precision", "float"])
+    assert code == 0
+    assert sorted(p.name for p in out_dir.iterdir()) == ["stage_x.c", "stage_x.h",
+                                                         "stage_x_test.c"]
+    assert "wrote" in capsys.readouterr().out
+    text = (out_dir / "stage_x.c").read_text()
+    expect = export_c(TRACK, model, dt=5e-5, directory=tmp_path, name="stage_x",
+                      precision="float", actuator=Actuator(u_min=0.0, u_max=150.0),
+                      harness=True)
+    assert text == expect.source.read_text()
+    assert "#define stage_x_DT 5.0000000000000002e-05" in (out_dir / "stage_x.h").read_text()
+
+
+def test_cli_export_c_defaults_and_errors(tmp_path):
+    assert _cli(["export-c", "--dir", str(tmp_path / "cli")]) == 0
+    expect = export_c(PAPER, PZS001, dt=1e-4, directory=tmp_path)
+    assert (tmp_path / "cli" / "etsmc.c").read_text() == expect.source.read_text()
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        _cli(["export-c", "--dir", str(tmp_path), "--model-json", str(tmp_path / "bad.json")])
+    (tmp_path / "few.json").write_text('{"M": 1.0}')
+    with pytest.raises(ValueError, match="missing BoucWenParams field"):
+        _cli(["export-c", "--dir", str(tmp_path), "--model-json", str(tmp_path / "few.json")])
+    with pytest.raises(ValueError, match="ETSMC.sigma"):
+        _cli(["export-c", "--dir", str(tmp_path), "--sigma", "2"])
+    with pytest.raises(ValueError, match="`name` must be a C identifier"):
+        _cli(["export-c", "--dir", str(tmp_path), "--name", "a-b"])
