@@ -1,0 +1,160 @@
+"""Benchmark of the generated C controller (not part of the test run).
+
+Measures, in one run on this machine:
+
+1. ns per ``NAME_step`` call of the C code from :func:`piezo_control.export.export_c`
+   (double and float), timed in C with ``clock_gettime`` over the measured signals of a
+   1 s periodic simulation replayed many times: the mean over a bulk loop, and the 99.9th
+   percentile and maximum of single calls (these include the ~20 ns of the clock reads);
+2. against the 100 µs budget of a 10 kHz loop;
+3. the Python controller's µs per sample (the law, trigger and jump map the periodic engine
+   calls, over the same signals) and the whole periodic engine's µs per sample, as the
+   baseline ratio.
+
+Run: ``python benchmarks/bench_export.py [--repeat 200]``.
+"""
+
+import argparse
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from piezo_control import ETSMC, PZS001, Sine, simulate
+from piezo_control.control import LawConstants, smc_law, trigger_fired
+from piezo_control.export import export_c
+from piezo_control.hysteresis import jump_scalar
+
+BENCH_C = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "NAME.h"
+
+static double now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
+}
+
+static int cmp(const void *a, const void *b)
+{
+    const double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+int main(int argc, char **argv)
+{
+    FILE *f;
+    long n, rep, i, r, m = 0;
+    double *sig, *single, t0, t1, sink = 0.0;
+    int ev, events = 0;
+    NAME_state st;
+    if (argc != 4) return 2;
+    n = atol(argv[2]);
+    rep = atol(argv[3]);
+    sig = malloc(sizeof(double) * 5 * (size_t)n);
+    single = malloc(sizeof(double) * (size_t)n);
+    f = fopen(argv[1], "rb");
+    if (!f || !sig || !single || fread(sig, sizeof(double), 5 * (size_t)n, f) != 5 * (size_t)n)
+        return 3;
+    fclose(f);
+    /* bulk loop */
+    t0 = now_ns();
+    for (r = 0; r < rep; ++r) {
+        NAME_init(&st);
+        for (i = 0; i < n; ++i) {
+            const double *s = sig + 5 * i;
+            sink += NAME_step(&st, s[0], s[1], s[2], s[3], s[4], &ev);
+            events += ev;
+        }
+    }
+    t1 = now_ns();
+    /* single calls, once over the signals */
+    NAME_init(&st);
+    for (i = 0; i < n; ++i) {
+        const double *s = sig + 5 * i;
+        const double a = now_ns();
+        sink += NAME_step(&st, s[0], s[1], s[2], s[3], s[4], &ev);
+        single[m++] = now_ns() - a;
+    }
+    qsort(single, (size_t)m, sizeof(double), cmp);
+    printf("%.6g %.6g %.6g %d %.17g\n", (t1 - t0) / ((double)n * (double)rep),
+           single[(size_t)(0.999 * (double)(m - 1))], single[m - 1], events, sink);
+    return 0;
+}
+"""
+
+
+def python_controller_us(signals, k):
+    """µs per sample of the Python controller (the functions the periodic engine calls)."""
+    y, v, xd, xd1, xd2 = (a.tolist() for a in signals)
+    t0 = time.perf_counter()
+    started, u_held, e1i, e2i, h = False, 0.0, 0.0, 0.0, 0.0
+    for i in range(len(y)):
+        e1, e2 = y[i] - xd[i], v[i] - xd1[i]
+        if not started or trigger_fired(e1i, e2i, e1, e2, k):
+            u, _ = smc_law(e1, e2, h, xd[i], xd1[i], xd2[i], k)
+            e1i, e2i = e1, e2
+        else:
+            u = u_held
+        h = jump_scalar(h, u - u_held, k.ap, k.beta, k.gamma)
+        u_held, started = u, True
+    return 1e6 * (time.perf_counter() - t0) / len(y)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=200,
+                    help="passes of the bulk loop over the 10 001 samples (default 200)")
+    ap.add_argument("--cflags", default="-O2",
+                    help="optimisation flags (default -O2; -ffp-contract=off is always added)")
+    args = ap.parse_args()
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise SystemExit("no C compiler (cc/gcc) on PATH")
+    dt, T = 1e-4, 1.0
+    controller = ETSMC(c1=50.0, Ks=100.0, sigma=0.5, mu=10.0, L=5.0)
+    ref = Sine(1.0, omega=2 * np.pi, offset=1.0)
+    r = simulate(ref, T, controller=controller, trigger="periodic", dt=dt)
+    signals = np.vstack([r.output("y"), r.output("ydot"), *r.inputs])
+    n = signals.shape[1]
+    print(f"== NAME_step over {n} samples of a 1 s sine run ({r.n_events} events), "
+          f"dt = {dt:g} s, {cc} {args.cflags} -ffp-contract=off")
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        sig = d / "signals.bin"
+        np.ascontiguousarray(signals.T, dtype="<f8").tofile(sig)
+        for precision in ("double", "float"):
+            name = f"etsmc_{precision[0]}"
+            export_c(controller, PZS001, dt=dt, directory=d, name=name, precision=precision)
+            (d / f"bench_{name}.c").write_text(BENCH_C.replace("NAME", name))
+            exe = d / f"bench_{name}"
+            subprocess.run([cc, "-std=c99", *args.cflags.split(), "-ffp-contract=off",
+                            str(d / f"bench_{name}.c"), str(d / f"{name}.c"), "-o", str(exe),
+                            "-lm"], check=True)
+            out = subprocess.run([str(exe), str(sig), str(n), str(args.repeat)], check=True,
+                                 capture_output=True, text=True).stdout.split()
+            mean, p999, worst = (float(x) for x in out[:3])
+            events = int(out[3]) // args.repeat
+            print(f"  {precision:6s}: {mean:7.1f} ns/call mean, {p999:7.1f} ns p99.9, "
+                  f"{worst:8.1f} ns max single call; {100 * mean / 100e3:.3f} % of the "
+                  f"100 us budget of a 10 kHz loop ({events} events per pass)")
+            if precision == "double":
+                c_mean = mean
+    k = LawConstants(PZS001, controller)
+    py_us = min(python_controller_us(signals, k) for _ in range(3))
+    r = simulate(ref, T, controller=controller, trigger="periodic", dt=dt)
+    engine_us = 1e6 * r.wall_time / n
+    print(f"  Python controller (law, trigger, jump map): {py_us:.2f} us/sample "
+          f"= {1e3 * py_us / c_mean:.0f} x the C double step")
+    print(f"  Python periodic engine (controller + exact plant): {engine_us:.2f} us/sample")
+
+
+if __name__ == "__main__":
+    main()
