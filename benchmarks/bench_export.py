@@ -7,9 +7,9 @@ Measures, in one run on this machine:
    1 s periodic simulation replayed many times: the mean over a bulk loop, and the 99.9th
    percentile and maximum of single calls (these include the ~20 ns of the clock reads);
 2. against the 100 µs budget of a 10 kHz loop;
-3. the Python controller's µs per sample (the law, trigger and jump map the periodic engine
-   calls, over the same signals) and the whole periodic engine's µs per sample, as the
-   baseline ratio.
+3. the Python policy's µs per sample (``ETSMCPolicy.step``, what the periodic engine calls,
+   over the same signals) and the whole periodic engine's µs per sample, as the baseline
+   ratio.
 
 Run: ``python benchmarks/bench_export.py [--repeat 200]``.
 """
@@ -24,9 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from piezo_control import ETSMC, PZS001, Sine, simulate
-from piezo_control.control import LawConstants, smc_law, trigger_fired
 from piezo_control.export import export_c
-from piezo_control.hysteresis import jump_scalar
+from piezo_control.smc import ETSMCPolicy
 
 BENCH_C = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -91,20 +90,14 @@ int main(int argc, char **argv)
 """
 
 
-def python_controller_us(signals, k):
-    """µs per sample of the Python controller (the functions the periodic engine calls)."""
+def python_policy_us(signals, policy):
+    """µs per sample of the Python policy's ``step`` (what the periodic engine calls)."""
     y, v, xd, xd1, xd2 = (a.tolist() for a in signals)
+    step = policy.step
+    state = policy.initial_state()
     t0 = time.perf_counter()
-    started, u_held, e1i, e2i, h = False, 0.0, 0.0, 0.0, 0.0
     for i in range(len(y)):
-        e1, e2 = y[i] - xd[i], v[i] - xd1[i]
-        if not started or trigger_fired(e1i, e2i, e1, e2, k):
-            u, _ = smc_law(e1, e2, h, xd[i], xd1[i], xd2[i], k)
-            e1i, e2i = e1, e2
-        else:
-            u = u_held
-        h = jump_scalar(h, u - u_held, k.ap, k.beta, k.gamma)
-        u_held, started = u, True
+        _, _, _, state = step(state, y[i], v[i], xd[i], xd1[i], xd2[i])
     return 1e6 * (time.perf_counter() - t0) / len(y)
 
 
@@ -147,11 +140,11 @@ def main():
                   f"100 us budget of a 10 kHz loop ({events} events per pass)")
             if precision == "double":
                 c_mean = mean
-    k = LawConstants(PZS001, controller)
-    py_us = min(python_controller_us(signals, k) for _ in range(3))
+    policy = ETSMCPolicy(PZS001, controller)
+    py_us = min(python_policy_us(signals, policy) for _ in range(3))
     r = simulate(ref, T, controller=controller, trigger="periodic", dt=dt)
     engine_us = 1e6 * r.wall_time / n
-    print(f"  Python controller (law, trigger, jump map): {py_us:.2f} us/sample "
+    print(f"  Python policy (ETSMCPolicy.step): {py_us:.2f} us/sample "
           f"= {1e3 * py_us / c_mean:.0f} x the C double step")
     print(f"  Python periodic engine (controller + exact plant): {engine_us:.2f} us/sample")
 

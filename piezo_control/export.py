@@ -345,9 +345,10 @@ $inputs
     const $real e1 = y - xd;
     const $real e2 = ydot - xd_dot;
     /* triggering rule (21): L ||c|| ||x~(t_i) - x~(t_k)|| >= sigma mu, i.e.
-     * ||x~(t_i) - x~(t_k)|| >= THETA; the first sample is always an event */
+     * ||x~(t_i) - x~(t_k)|| >= THETA (written "not below", so that a NaN measurement
+     * fires, as in the toolbox); the first sample is always an event */
     const int fire = !st->started
-                     || $hypot(st->e1_event - e1, st->e2_event - e2) >= THETA;
+                     || !($hypot(st->e1_event - e1, st->e2_event - e2) < THETA);
     $real u;
     if (fire) {
         u = smc_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot);   /* (14) */
@@ -485,11 +486,12 @@ def _model_text(p: BoucWenParams) -> str:
 def _law_constants(controller: ETSMC, model: BoucWenParams, actuator: Actuator | None):
     """The constants of the generated controller, from the parameter fields directly.
 
-    The same expressions as :class:`piezo_control.control.LawConstants`, so that the C
+    The same expressions as :class:`piezo_control.smc.LawConstants`, so that the C
     constants are the toolbox's to the last bit.
     """
     lo = -math.inf if actuator is None else actuator.u_min
     hi = math.inf if actuator is None else actuator.u_max
+    ap, beta, gamma = model.element
     return {
         "a": model.K / model.M,
         "b": model.B / model.M,
@@ -497,9 +499,9 @@ def _law_constants(controller: ETSMC, model: BoucWenParams, actuator: Actuator |
         "c1": controller.c1,
         "Ks": controller.Ks,
         "threshold": controller.trigger_threshold,
-        "ap": model.alpha * model.P,
-        "beta": model.beta,
-        "gamma": model.gamma,
+        "ap": ap,
+        "beta": beta,
+        "gamma": gamma,
         "u_min": lo,
         "u_max": hi,
     }
@@ -574,7 +576,7 @@ def _harness_source(name, stage: BoucWenParams, dt):
         ("BD0", b0, "Bd[0] = 1 - Ad[0][0]"),
         ("BD1", b1, "Bd[1] = -Ad[1][0], 1/s"),
         ("STAGE_P", stage.P, "P, piezoelectric coefficient of the stage, um/V"),
-        ("STAGE_AP", stage.alpha * stage.P, "alpha P of the stage's element (2), um/V"),
+        ("STAGE_AP", stage.element[0], "alpha P of the stage's element (2), um/V"),
         ("STAGE_BETA", stage.beta, "beta of the stage's element (2), 1/V"),
         ("STAGE_GAMMA", stage.gamma, "gamma of the stage's element (2), 1/V"),
     ]
@@ -696,8 +698,9 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
 
     Notes
     -----
-    Every floating-point operation is the toolbox's, in the same order (law (8)/(14) as in
-    :func:`piezo_control.control.smc_law`, the jump map of (2) as in
+    Every floating-point operation is the toolbox's, in the same order (the sample logic of
+    :class:`piezo_control.smc.ETSMCPolicy`, the law (8)/(14) as in
+    :func:`piezo_control.smc.smc_law`, the jump map of (2) as in
     :func:`piezo_control.hysteresis.jump_scalar`, ``sign(0) = 0``, C ``hypot``/``expm1``/
     ``log1p`` for Python's ``math`` functions), and the constants are written with 17
     significant digits. Compiled with ``-ffp-contract=off`` on an IEEE-754 machine, the

@@ -28,9 +28,9 @@ from piezo_control import (
     Step,
     simulate,
 )
-from piezo_control.control import LawConstants
 from piezo_control.export import C_KEYWORDS, CExport, c_literal, export_c, exportable
 from piezo_control.plant import zoh_step
+from piezo_control.smc import LawConstants
 
 CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(
@@ -191,21 +191,47 @@ def test_c_literal_round_trips():
 # ----------------------------------------------------------------------------
 # Identity with the simulation
 # ----------------------------------------------------------------------------
+MISMATCHED = PZS001.replace(K=55.0, alpha=0.6, gamma=0.1)   # the law's model ≠ the stage
+LIMITS = Actuator(u_min=0.0, u_max=150.0)
+
+
+class Case:
+    """One identity case: design, reference, horizon, sampling period, model, limits."""
+
+    def __init__(self, controller, reference, T, dt, *, model=None, actuator=None):
+        self.controller, self.reference, self.T, self.dt = controller, reference, T, dt
+        self.model, self.actuator = model, actuator
+
+    def simulate(self):
+        return periodic_run(self.reference, self.T, self.dt, self.controller, model=self.model,
+                            actuator=self.actuator)
+
+    def export(self, directory, **kw):
+        return export_c(self.controller, PZS001 if self.model is None else self.model,
+                        dt=self.dt, directory=directory, actuator=self.actuator, **kw)
+
+
 CASES = {
-    "paper-step": (PAPER, Step(1.0), 0.05, 1e-4),
-    "paper-sine-5Hz": (PAPER, Sine(2.0, omega=2 * np.pi * 5, offset=0.5), 0.4, 1e-4),
-    "stiff-multisine": (STIFF, Multisine([1.0, 0.4], [2 * np.pi * 3, 2 * np.pi * 17]), 0.3,
-                        5e-5),
-    "slow-smoothstep-100kHz": (SLOW, SmoothStep(3.0, rise_time=0.02), 0.06, 1e-5),
+    "paper-step": Case(PAPER, Step(1.0), 0.05, 1e-4),
+    "paper-sine-5Hz": Case(PAPER, Sine(2.0, omega=2 * np.pi * 5, offset=0.5), 0.4, 1e-4),
+    "stiff-multisine": Case(STIFF, Multisine([1.0, 0.4], [2 * np.pi * 3, 2 * np.pi * 17]),
+                            0.3, 5e-5),
+    "slow-smoothstep-100kHz": Case(SLOW, SmoothStep(3.0, rise_time=0.02), 0.06, 1e-5),
+    "track-sine-limits": Case(TRACK, Sine(2.0, omega=40.0, phase=0.3, offset=1.0), 0.3, 1e-4,
+                              actuator=LIMITS),
+    "track-sine-model-mismatch": Case(TRACK, Sine(1.0, omega=2 * np.pi * 5, offset=1.0), 0.3,
+                                      1e-4, model=MISMATCHED),
+    "paper-step-mismatch-limits": Case(PAPER, Step(2.5), 0.3, 1e-4, model=MISMATCHED,
+                                       actuator=Actuator(u_min=-10.0, u_max=120.0)),
 }
 
 
 @needs_cc
 @pytest.mark.parametrize("case", list(CASES))
 def test_replay_matches_the_simulation(case, tmp_path):
-    controller, ref, T, dt = CASES[case]
-    r = periodic_run(ref, T, dt, controller)
-    ctrl = compile_shared(export_c(controller, PZS001, dt=dt, directory=tmp_path), tmp_path)
+    c = CASES[case]
+    r = c.simulate()
+    ctrl = compile_shared(c.export(tmp_path), tmp_path)
     u, ev = replay_response(ctrl, r)
     np.testing.assert_array_equal(event_times(r, ev), r.t_events)
     assert r.n_events > 5
@@ -220,10 +246,10 @@ def test_replay_matches_the_simulation(case, tmp_path):
 @needs_cc
 @pytest.mark.parametrize("case", list(CASES))
 def test_closed_loop_with_the_python_plant_is_bit_identical(case, tmp_path):
-    controller, ref, T, dt = CASES[case]
-    r = periodic_run(ref, T, dt, controller)
-    ctrl = compile_shared(export_c(controller, PZS001, dt=dt, directory=tmp_path), tmp_path)
-    t_ev, u_ev = close_loop_with_python_plant(ctrl, ref, T, dt, PZS001)
+    c = CASES[case]
+    r = c.simulate()
+    ctrl = compile_shared(c.export(tmp_path), tmp_path)
+    t_ev, u_ev = close_loop_with_python_plant(ctrl, c.reference, c.T, c.dt, PZS001)
     np.testing.assert_array_equal(t_ev, r.t_events)
     np.testing.assert_array_equal(u_ev, r.u_events)        # to the last bit
 
@@ -231,18 +257,51 @@ def test_closed_loop_with_the_python_plant_is_bit_identical(case, tmp_path):
 @needs_cc
 def test_jump_map_crossing_zero_is_reproduced(tmp_path):
     """A run where a single voltage jump carries h across zero (the crossing branch)."""
-    controller, ref, T, dt = CASES["paper-sine-5Hz"]
-    r = periodic_run(ref, T, dt, controller)
+    c = CASES["paper-sine-5Hz"]
+    r = c.simulate()
     idx = np.searchsorted(r.time, r.t_events)
     h_before, h_after = r.h_events, r.output("h")[idx]
     crossed = np.flatnonzero(np.sign(h_before) * np.sign(h_after) < 0)
     assert crossed.size >= 2, "the test run must cross h = 0 inside a jump"
-    ctrl = compile_shared(export_c(controller, PZS001, dt=dt, directory=tmp_path), tmp_path)
+    ctrl = compile_shared(c.export(tmp_path), tmp_path)
     u, ev = replay_response(ctrl, r)
     np.testing.assert_array_equal(event_times(r, ev), r.t_events)
     # the command after each crossing (which depends on the crossed h) is the toolbox's
     after = idx[np.minimum(crossed + 1, idx.size - 1)]
     np.testing.assert_array_equal(u[after], r.output("u")[after])
+
+
+@needs_cc
+@pytest.mark.parametrize("case", ["track-sine-limits", "paper-step-mismatch-limits"])
+def test_voltage_limits_are_reproduced(case, tmp_path):
+    c = CASES[case]
+    r = c.simulate()
+    lo, hi = c.actuator.u_min, c.actuator.u_max
+    n_lo, n_hi = int(np.sum(r.u_events == lo)), int(np.sum(r.u_events == hi))
+    assert n_hi > 0 and (n_lo > 0 or case != "track-sine-limits"), "the limits must bite"
+    # without limits the law's commands leave [lo, hi]
+    free = periodic_run(c.reference, c.T, c.dt, c.controller, model=c.model)
+    assert np.min(free.u_events) < lo or np.max(free.u_events) > hi
+    out = c.export(tmp_path)
+    assert "U_MIN" in out.source.read_text() and "U_MAX" in out.source.read_text()
+    u, ev = replay_response(compile_shared(out, tmp_path), r)
+    np.testing.assert_array_equal(event_times(r, ev), r.t_events)
+    np.testing.assert_array_equal(u, r.output("u"))
+    assert np.min(u) >= lo and np.max(u) <= hi
+
+
+@needs_cc
+def test_model_differs_from_stage(tmp_path):
+    """The exported law uses the model it is given: exported with the stage instead, it
+    would not reproduce a run whose model differs from the stage."""
+    c = CASES["track-sine-model-mismatch"]
+    r = c.simulate()
+    wrong = export_c(c.controller, PZS001, dt=c.dt, directory=tmp_path, name="wrong")
+    u, _ = replay_response(compile_shared(wrong, tmp_path), r)
+    assert np.max(np.abs(u - r.output("u"))) > 1e-3
+    right = compile_shared(c.export(tmp_path), tmp_path)
+    u, _ = replay_response(right, r)
+    np.testing.assert_array_equal(u, r.output("u"))
 
 
 # ----------------------------------------------------------------------------
@@ -259,16 +318,20 @@ def run_harness(exe, n, *args):
 
 
 @needs_cc
-@pytest.mark.parametrize("which", ["step", "sine"])
+@pytest.mark.parametrize("which", ["step", "sine", "sine-limits-mismatch"])
 def test_harness_matches_the_simulation(which, tmp_path):
     dt, T = 1e-4, 0.2
     n = int(round(T / dt)) + 1
+    controller, model, actuator = STIFF, None, None
     if which == "step":
         ref, args = Step(1.5, time=0.01), ("step", 1.5, 0.01)
     else:
         ref, args = Sine(2.0, omega=40.0, phase=0.3, offset=1.0), ("sine", 2.0, 40.0, 0.3, 1.0)
-    r = periodic_run(ref, T, dt, STIFF)
-    out = export_c(STIFF, PZS001, dt=dt, directory=tmp_path, harness=True)
+    if which == "sine-limits-mismatch":
+        controller, model, actuator = TRACK, MISMATCHED, LIMITS
+    r = periodic_run(ref, T, dt, controller, model=model, actuator=actuator)
+    out = export_c(controller, PZS001 if model is None else model, dt=dt, directory=tmp_path,
+                   actuator=actuator, harness=True, stage=PZS001)
     data = run_harness(compile_harness(out, tmp_path), n, *args)
     np.testing.assert_array_equal(data[:, 0], r.time)
     np.testing.assert_array_equal(event_times(r, data[:, 4]), r.t_events)
