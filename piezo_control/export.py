@@ -27,7 +27,7 @@ from ._mechanics import Mechanics
 from ._validate import as_params, boolean, choice, positive
 from .params import ETSMC, Actuator, BoucWenParams
 
-__all__ = ["export_c", "CExport", "exportable", "PRECISIONS", "C_KEYWORDS"]
+__all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KEYWORDS"]
 
 #: Arithmetic types the generated controller can use.
 PRECISIONS = ("double", "float")
@@ -270,7 +270,8 @@ typedef struct {
 void ${N}_init(${N}_state *st);
 
 /* One sample: returns the voltage to apply (V); *event = 1 if rule (21) fired (and at the
- * first call), else 0 (event may be NULL). Uses no dynamic memory; not reentrant per state. */
+ * first call), else 0 (event may be NULL). No dynamic memory and no global state: several
+ * states may be stepped independently, but not one state from two contexts at once. */
 double ${N}_step(${N}_state *st, double y, double ydot, double xd, double xd_dot,
                  double xd_ddot, int *event);
 
