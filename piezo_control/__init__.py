@@ -39,6 +39,7 @@ from .describing import (
     smc_switching_tf,
 )
 from .engine import Policy, policy_block
+from .export import CExport, export_c
 from .hysteresis import bouc_wen_jump, bouc_wen_path, bouc_wen_rate, hysteresis_loop
 from .identify import (
     IdentificationResult,
@@ -97,6 +98,8 @@ __all__ = [
     "sliding_variable",
     "trigger_fired",
     "ETSMCPolicy",
+    "export_c",
+    "CExport",
     "Policy",
     "policy_block",
     "smc_controller",

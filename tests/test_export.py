@@ -491,13 +491,9 @@ def test_overwrite_is_atomic_and_leaves_no_temporary_files(tmp_path):
 # Command line
 # ----------------------------------------------------------------------------
 def _cli(argv):
-    import argparse
+    from piezo_control.cli import build_parser
 
-    from piezo_control import cli_export
-
-    parser = argparse.ArgumentParser(prog="piezo-control")
-    cli_export.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     return args.func(args)
 
 
@@ -506,10 +502,12 @@ def test_cli_export_c(tmp_path, capsys):
 
     model = PZS001.replace(K=60.0)
     (tmp_path / "m.json").write_text(json.dumps(model.as_dict()))
+    (tmp_path / "stage.json").write_text(json.dumps(model.as_dict()))
     out_dir = tmp_path / "out" / "c"
     code = _cli(["export-c", "--dir", str(out_dir), "--name", "stage_x", "--dt", "5e-5",
                  "--c1", "50", "--Ks", "100", "--sigma", "0.5", "--mu", "10", "--L", "5",
                  "--model-json", str(tmp_path / "m.json"), "--u-min", "0", "--u-max", "150",
+                 "--params-json", str(tmp_path / "stage.json"),
                  "--harness", "--precision", "float"])
     assert code == 0
     assert sorted(p.name for p in out_dir.iterdir()) == ["stage_x.c", "stage_x.h",

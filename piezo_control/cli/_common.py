@@ -28,6 +28,10 @@ __all__ = [
     "add_plant_options",
     "plant_from_args",
     "load_params_json",
+    "add_model_option",
+    "model_from_args",
+    "add_actuator_options",
+    "actuator_from_args",
     "add_controller_options",
     "controller_from_args",
     "add_reference_options",
@@ -176,6 +180,46 @@ def plant_from_args(args):
         return BoucWenParams.from_dict(data)
     except (TypeError, ValueError) as exc:
         raise type(exc)(f"{args.params_json}: {exc}") from None
+
+
+def add_model_option(p):
+    """``--model-json FILE``: the model the controller uses (default: the plant's)."""
+    p.add_argument("--model-json", metavar="FILE", default=None,
+                   help="JSON of the model the controller is built on (same format as "
+                   "--params-json); default: the plant itself, a perfect model")
+
+
+def model_from_args(args, plant):
+    """The model selected by ``--model-json`` (``plant`` when not given)."""
+    from ..params import BoucWenParams
+
+    path = getattr(args, "model_json", None)
+    if path is None:
+        return plant
+    data = load_params_json(path)
+    try:
+        return BoucWenParams.from_dict(data)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{path}: {exc}") from None
+
+
+def add_actuator_options(p):
+    """``--u-min --u-max [--tau]``: the amplifier's voltage limits (and lag)."""
+    g = p.add_argument_group("amplifier")
+    g.add_argument("--u-min", type=real(-1e6, 1e6), default=-math.inf, metavar="V",
+                   help="lower voltage limit of the command, V (default: none)")
+    g.add_argument("--u-max", type=real(-1e6, 1e6), default=math.inf, metavar="V",
+                   help="upper voltage limit of the command, V (default: none)")
+
+
+def actuator_from_args(args):
+    """The :class:`~piezo_control.Actuator` of the parsed options, or None (ideal)."""
+    from ..params import Actuator
+
+    tau = getattr(args, "tau", None)
+    if math.isinf(args.u_min) and math.isinf(args.u_max) and tau is None:
+        return None
+    return Actuator(tau=tau, u_min=args.u_min, u_max=args.u_max)
 
 
 # -- controller --------------------------------------------------------------------------
