@@ -103,6 +103,15 @@ class Mechanics:
         s, a = self.s, self.a
         return np.array([[e * (c - s * sn), e * sn], [-e * a * sn, e * (c + s * sn)]])
 
+    def kernel(self, t):
+        """``Φ(t) [0, a]ᵀ``: the response of ``[y, y']`` to a unit force impulse ``t`` ago.
+
+        ``z(T) = Φ(T) z0 + ∫ Φ(T - s) [0, a]ᵀ w(s) ds`` for a time-varying force term ``w``.
+        """
+        e, c, sn = self._ecs(t, math)
+        a = self.a
+        return a * e * sn, a * e * (c + self.s * sn)
+
     def discretize(self, dt):
         """Exact zero-order-hold discretisation ``z[k+1] = Ad z[k] + Bd w[k]``.
 

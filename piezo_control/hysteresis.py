@@ -119,6 +119,18 @@ def jump_scalar(h, du, ap, beta, gamma):
     return d * _region_flow(g, r, ap, k, math)
 
 
+def zero_crossing(h, direction, ap, beta, gamma):
+    """Input distance at which ``h`` reaches 0 along a monotone move (``inf`` if never).
+
+    The move is in ``direction`` (±1); the same formula as inside :func:`jump_scalar`, used
+    to split a smooth input path (an amplifier's exponential) where ``h`` changes sign.
+    """
+    g = direction * h
+    if ap == 0.0 or g == 0.0 or (g > 0.0) == (ap > 0.0):
+        return math.inf
+    return _crossing_distance(g, ap, beta - gamma if g < 0.0 else beta + gamma, math)
+
+
 def jump_array(h, du, ap, beta, gamma):
     """Broadcasting jump map (all arguments broadcast against each other)."""
     h, du, ap, beta, gamma = np.broadcast_arrays(

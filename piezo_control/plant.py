@@ -61,9 +61,11 @@ def _tau_from_call(value):
 def zoh_step(params: BoucWenParams, dt: float):
     """The exact zero-order-hold step of the plant, as a function of floats.
 
-    Returns ``step(y, ydot, h, u_prev, u) -> (y_next, ydot_next, h_plus)``: at ``t_k`` the
-    voltage jumps from ``u_prev`` to ``u`` and moves ``h`` by the exact jump map to
-    ``h_plus``; the mechanics then flow over ``dt`` with the constant force term
+    Returns ``step(y, ydot, h, u_prev, u, t=0.0) -> (y_next, ydot_next, h_plus, u, h_plus)``
+    (the step protocol of :meth:`piezo_control.engine.stage.Stage.zoh`: the next state
+    ``(y, ẏ, h, u)`` and ``h`` right after the update): at ``t_k`` the voltage jumps from
+    ``u_prev`` to ``u`` and moves ``h`` by the exact jump map to ``h_plus``; the mechanics
+    then flow over ``dt`` with the constant force term
     ``w = P u - h_plus`` (``Ad = exp(A dt)``, ``Bd = (I - Ad)[1, 0]ᵀ``). This is the one
     place where the sampled plant is written: :func:`sampled_piezo_plant`, the periodic
     event-driven engine and the baselines' sampled loop all call it, so they agree to the
@@ -75,10 +77,10 @@ def zoh_step(params: BoucWenParams, dt: float):
     P = params.P
     ap, beta, gamma = params.element
 
-    def step(y, v, h, u_prev, u):
+    def step(y, v, h, u_prev, u, t=0.0):
         hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
         w = P * u - hp
-        return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w, hp
+        return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w, hp, u, hp
 
     return step
 
@@ -162,7 +164,7 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
                     params=prm, name=name, dt=0)
 
 
-def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
+def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, name="piezo"):
     """Discrete-time piezo stage, exact for a zero-order-hold voltage (:ref:`exact-zoh`).
 
     Parameters
@@ -171,6 +173,9 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
         Plant parameters (default :data:`~piezo_control.PZS001`).
     dt : float
         Sampling period in s (> 0).
+    actuator : Actuator, optional
+        The amplifier: its limits saturate the input, its lag ``tau`` filters it exactly
+        (:ref:`exact-amplifier-lag`). Default: ideal.
     name : str, optional
         System name used by ``ct.interconnect``.
 
@@ -178,9 +183,11 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
     -------
     control.NonlinearIOSystem
         ``dt = dt``; input ``u``; outputs ``y, ydot, h``; states ``position, velocity,
-        hysteresis, u_hold``. The state at sample ``k`` is ``[y(t_k), y'(t_k), h(t_k^-),
-        u_{k-1}]``, so the outputs at ``k`` depend on ``u[0..k-1]`` only (no direct
-        feed-through) and the initial state ``0`` means ``u(0^-) = 0``.
+        hysteresis, u_hold`` (``amplifier``, the stack voltage, with a lag). The state at
+        sample ``k`` is ``[y(t_k), y'(t_k), h(t_k^-), u_{k-1}]``, so the outputs at ``k``
+        depend on ``u[0..k-1]`` only (no direct feed-through) and the initial state ``0``
+        means ``u(0^-) = 0``. Its ``params`` are the seven Bouc-Wen parameters (and
+        ``actuator_tau``), overridable per simulation.
 
     Notes
     -----
@@ -189,7 +196,8 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
     dt)`` the force term ``w = P u_k - h_k^+`` is constant and
     ``[y, y'](t_{k+1}) = Ad [y, y'](t_k) + Bd w`` with the exact ``Ad = exp(A dt)``.
     No approximation is made, so this block agrees with a tightly integrated continuous
-    plant driven by the same held voltage.
+    plant driven by the same held voltage. With a lag the step is
+    :meth:`piezo_control.engine.stage.Stage.zoh`, the one the engine uses.
 
     Examples
     --------
@@ -201,22 +209,37 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, name="piezo"):
     >>> resp.outputs.shape
     (3, 500)
     """
+    from .engine.stage import Stage
+    from .params import IDEAL_AMPLIFIER, Actuator
+
     p = as_params(params)
     dt = positive("dt", dt)
     block_name(name)
+    if actuator is None:
+        actuator = IDEAL_AMPLIFIER
+    if not isinstance(actuator, Actuator):
+        raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
+    clip = actuator.clip
+    prm = p.as_dict()
+    if actuator.tau is not None:
+        prm["actuator_tau"] = actuator.tau
+
+    @functools.lru_cache(maxsize=64)
+    def stage_step(q, tau):
+        return Stage(q, tau=tau).zoh(dt)
 
     def updfcn(t, x, u, prm):
-        uk = float(u[0])
-        y, v, h = zoh_step(_from_call(prm), dt)(float(x[0]), float(x[1]), float(x[2]),
-                                                float(x[3]), uk)
-        return np.array([y, v, h, uk])
+        tau = None if actuator.tau is None else _tau_from_call(prm["actuator_tau"])
+        y, v, h, vs, _ = stage_step(_from_call(prm), tau)(
+            float(x[0]), float(x[1]), float(x[2]), float(x[3]), clip(float(u[0])), t)
+        return np.array([y, v, h, vs])
 
     def outfcn(t, x, u, prm):
         return np.array([x[0], x[1], x[2]])
 
-    return ct.nlsys(updfcn, outfcn, states=["position", "velocity", "hysteresis", "u_hold"],
-                    inputs=["u"], outputs=list(PLANT_OUTPUTS), params=p.as_dict(), name=name,
-                    dt=dt)
+    last = "u_hold" if actuator.tau is None else "amplifier"
+    return ct.nlsys(updfcn, outfcn, states=["position", "velocity", "hysteresis", last],
+                    inputs=["u"], outputs=list(PLANT_OUTPUTS), params=prm, name=name, dt=dt)
 
 
 def branch_slope(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):

@@ -70,7 +70,8 @@ class EventResponse(ct.TimeResponseData):
 
     def __init__(self, time, outputs, states, inputs, *, events, trigger, dt, status,
                  message, t_final, reference, plant_params, controller, wall_time,
-                 model=None, actuator=None, controller_name="ETSMC", aux_label="s"):
+                 model=None, actuator=None, controller_name="ETSMC", aux_label="s",
+                 disturbance=None):
         labels = list(OUTPUT_LABELS)
         labels[5] = aux_label
         super().__init__(
@@ -96,6 +97,7 @@ class EventResponse(ct.TimeResponseData):
         self.plant_params = plant_params
         self.model = plant_params if model is None else model
         self.actuator = actuator
+        self.disturbance = disturbance
         self.controller = controller
         self.controller_name = controller_name
         self.aux_label = aux_label
@@ -176,30 +178,41 @@ class EventResponse(ct.TimeResponseData):
                 f"events in [0, {self.t_final:g}] s, success={self.success}>")
 
 
-def outputs_on_grid(grid, ev, mech, ref, P):
-    """Evaluate the piecewise closed-form trajectory on ``grid`` from the segment records.
+def outputs_on_grid(grid, ev, stage, ref):
+    """Evaluate the piecewise exact trajectory on ``grid`` from the segment records.
 
-    Each record starts a segment of constant force ``w = P u - h⁺`` (the voltage is held),
-    over which the mechanics flow in closed form.
+    Each record starts a segment over which the command is held: the mechanics flow in
+    closed form for a constant force (vectorised), or, with an amplifier lag or a
+    disturbance, :meth:`~piezo_control.engine.stage.Stage.hold` gives the state.
     """
     idx = np.searchsorted(ev["t"], grid, side="right") - 1
     idx = np.clip(idx, 0, ev["t"].size - 1)
     tau = grid - ev["t"][idx]
-    w = P * ev["u"][idx] - ev["hp"][idx]
     y0, v0 = ev["y"][idx], ev["v"][idx]
-    y, v = mech.flow(y0, v0, w, tau)
+    if stage.closed_form:
+        w = stage.P * ev["u"][idx] - ev["hp"][idx]
+        y, v = stage.mech.flow(y0, v0, w, tau)
+        h = ev["hp"][idx]
+    else:
+        y, v, h = np.empty_like(grid), np.empty_like(grid), np.empty_like(grid)
+        for j, (i, dt) in enumerate(zip(idx.tolist(), tau.tolist(), strict=True)):
+            y[j], v[j], h[j], _ = stage.hold(ev["y"][i], ev["v"][i], ev["h"][i], ev["vs"][i],
+                                             ev["u"][i], ev["t"][i], dt)
     at_start = tau == 0.0      # a segment's own start: its recorded state, bit for bit
     y, v = np.where(at_start, y0, y), np.where(at_start, v0, v)
     xd, xd1, xd2, _ = ref.derivatives(grid)
-    return y, v, ev["u"][idx], ev["aux"][idx], ev["hp"][idx], xd, xd1, xd2
+    return y, v, ev["u"][idx], ev["aux"][idx], h, xd, xd1, xd2
 
 
-def build_response(run, grid, mech, reference, *, stage, model, actuator, policy, controller,
-                   trigger, dt, wall_time) -> EventResponse:
-    """The :class:`EventResponse` of an engine ``run`` on the output ``grid``."""
+def build_response(run, grid, stage, reference, *, model, actuator, policy, controller,
+                   trigger, dt, wall_time, disturbance=None) -> EventResponse:
+    """The :class:`EventResponse` of an engine ``run`` on the output ``grid``.
+
+    ``stage`` is the :class:`~piezo_control.engine.stage.Stage` that was simulated.
+    """
     ev = run.arrays()
     with np.errstate(over="ignore", invalid="ignore"):  # a failed run may hold inf
-        y, v, u, aux, h, xd, xd1, xd2 = outputs_on_grid(grid, ev, mech, reference, stage.P)
+        y, v, u, aux, h, xd, xd1, xd2 = outputs_on_grid(grid, ev, stage, reference)
         e1, e2 = y - xd, v - xd1
         if getattr(policy, "aux_label", "s") == "s":   # the SMC's s on the grid, not held
             aux = sliding_variable(e1, e2, policy.controller.c1)
@@ -216,7 +229,8 @@ def build_response(run, grid, mech, reference, *, stage, model, actuator, policy
     events["e1"], events["e2"] = events["y"] - rd[0], events["v"] - rd[1]
     return EventResponse(grid, outputs, states, inputs, events=events, trigger=trigger, dt=dt,
                          status=run.status, message=run.message, t_final=run.t_end,
-                         reference=reference, plant_params=stage, model=model,
+                         reference=reference, plant_params=stage.params, model=model,
                          actuator=actuator, controller=controller,
                          controller_name=getattr(policy, "name", "controller"),
-                         aux_label=getattr(policy, "aux_label", "s"), wall_time=wall_time)
+                         aux_label=getattr(policy, "aux_label", "s"), wall_time=wall_time,
+                         disturbance=disturbance)

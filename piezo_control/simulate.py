@@ -29,8 +29,8 @@ from ._mechanics import mechanics
 from ._validate import as_params, as_reference, choice, integer, n_samples, positive, real
 from .engine.continuous import run_continuous
 from .engine.sampled import run_sampled
+from .engine.stage import Stage
 from .params import ETSMC, PZS001, Actuator, BoucWenParams
-from .plant import zoh_step
 from .reference import Reference
 from .response import OUTPUT_LABELS, EventResponse, build_response
 from .smc import ETSMCPolicy
@@ -99,7 +99,8 @@ def _grid(timepts, T, dt, trigger):
 
 def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
              model: BoucWenParams | None = None, controller=ETSMC(), trigger="continuous",
-             dt=None, actuator: Actuator | None = None, initial_state=None, timepts=None,
+             dt=None, actuator: Actuator | None = None, disturbance: Reference | None = None,
+             initial_state=None, timepts=None,
              y_limit=1e3, max_events=5_000_000, time_tol=1e-13, zeno_tol=1e-9,
              zeno_count=1000, progress=False) -> EventResponse:
     """Simulate a control loop on the Bouc-Wen stage (1)–(2) exactly, without an ODE solver.
@@ -128,7 +129,11 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
         Sampling period for ``trigger="periodic"`` (required there, not allowed otherwise).
     actuator : Actuator, optional
         Voltage limits applied to the ETSMC's command (clipped; the clipped command also
-        drives the internal model).
+        drives the internal model) and the amplifier lag ``tau`` between the command and
+        the stack voltage ``v' = (u - v)/tau``, which drives the stage's ``h`` (exact:
+        the jump map along the exponential, quadrature of the smooth force).
+    disturbance : Reference, optional
+        Input-equivalent disturbance ``d(t)``, µm: ``M ÿ + B ẏ + K y = K (P v - h + d)``.
     initial_state : dict or sequence, optional
         ``{"y", "ydot", "h", "u"}`` (``u`` is ``u(0⁻)``, the voltage before the first
         update) or ``[y, ydot, h, u]``. Default: all zero.
@@ -200,6 +205,13 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     y0, v0, h0, u0 = _initial(initial_state)
     grid = _grid(timepts, T, dt, trigger)
 
+    if disturbance is not None:
+        as_reference(disturbance, "disturbance")
+    plant = Stage(stage, tau=None if actuator is None else actuator.tau,
+                  disturbance=disturbance)
+    if trigger == "continuous" and not plant.closed_form:
+        raise ValueError("trigger='continuous' with an amplifier lag or a disturbance is "
+                         "not available yet; use trigger='periodic' with a small dt")
     mech = mechanics(stage)
     start = _time.perf_counter()
     if trigger == "continuous":
@@ -209,13 +221,13 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     else:
         t = np.arange(n_samples(T, dt, rows=12)) * dt
         xd, xd1, xd2, _ = (a.tolist() for a in reference.derivatives(t))
-        run = run_sampled(policy, zoh_step(stage, dt), t.tolist(), xd, xd1, xd2,
+        run = run_sampled(policy, plant.zoh(dt), t.tolist(), xd, xd1, xd2,
                           y0, v0, h0, u0, y_limit=y_limit, max_events=max_events,
                           progress=progress)
     wall = _time.perf_counter() - start
-    return build_response(run, grid, mech, reference, stage=stage, model=model,
-                          actuator=actuator, policy=policy, controller=controller,
-                          trigger=trigger, dt=dt, wall_time=wall)
+    return build_response(run, grid, plant, reference, model=model, actuator=actuator,
+                          policy=policy, controller=controller, trigger=trigger, dt=dt,
+                          wall_time=wall, disturbance=disturbance)
 
 
 def _run_one(kwargs):

@@ -371,7 +371,7 @@ def etsmc_loop(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), *, d
     model : BoucWenParams, optional
         The model of the controller (default: ``params``, a perfect model).
     actuator : Actuator, optional
-        Voltage limits of the controller's command.
+        Voltage limits of the controller's command and the amplifier lag of the stage.
     name : str, optional
 
     Returns
@@ -390,7 +390,7 @@ def etsmc_loop(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), *, d
     >>> int(resp.outputs[5].sum()) >= 1    # events fired
     True
     """
-    plant = sampled_piezo_plant(params, dt=dt, name="plant")
+    plant = sampled_piezo_plant(params, dt=dt, actuator=actuator, name="plant")
     ctrl = etsmc_controller(params if model is None else model, controller, dt=dt,
                             actuator=actuator, name="controller")
     return ct.interconnect([plant, ctrl], inputs=list(REFERENCE_INPUTS),

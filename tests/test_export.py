@@ -139,7 +139,7 @@ def close_loop_with_python_plant(ctrl: CController, reference, T, dt, stage):
         if ev:
             times.append(t[i])
             volts.append(u)
-        y, v, h = step(y, v, h, u_prev, u)
+        y, v, h, _, _ = step(y, v, h, u_prev, u)
         u_prev = u
     return np.array(times), np.array(volts)
 

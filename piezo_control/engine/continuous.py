@@ -95,7 +95,7 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
         u, s, state = law_step(state, y, v, xd, xd1, xd2)
         e1, e2 = state[2], state[3]
         hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
-        rows.append((t, y, v, h, hp, u, s, True))
+        rows.append((t, y, v, h, hp, u, s, True, u_prev))
         if not (math.isfinite(u) and math.isfinite(hp) and math.isfinite(v)
                 and -y_limit < y < y_limit):
             status = DIVERGED if math.isfinite(y) and math.isfinite(u) and \

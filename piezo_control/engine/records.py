@@ -19,9 +19,10 @@ STATUS = {
 OK, MAX_EVENTS, ZENO, NONFINITE, DIVERGED = range(5)
 
 #: Fields of one segment row: start time, stage position and velocity at the start,
-#: stage ``h`` before and after the voltage jump, applied voltage, the policy's auxiliary
-#: output (``s`` for the SMC laws), event flag (1 where the law was evaluated).
-FIELDS = ("t", "y", "v", "h", "hp", "u", "aux", "event")
+#: stage ``h`` before and after the voltage jump (equal with an amplifier lag), the
+#: commanded voltage, the policy's auxiliary output (``s`` for the SMC laws), event flag
+#: (1 where the law was evaluated), stack voltage at the start (``u(t⁻)`` without a lag).
+FIELDS = ("t", "y", "v", "h", "hp", "u", "aux", "event", "vs")
 
 
 class Run:

@@ -24,12 +24,13 @@ def run_sampled(policy, stage_step, t, xd, xd1, xd2, y, v, h, u_prev, *, h_model
     ----------
     policy : Policy
     stage_step : callable
-        ``(y, ydot, h, u_prev, u) -> (y_next, ydot_next, h_plus)``, the exact ZOH step of
-        the stage (e.g. :func:`piezo_control.plant.zoh_step`).
+        ``(y, ydot, h, vs, u, t) -> (y', ydot', h', vs', h_plus)``, the exact step of the
+        stage over one sample (:meth:`piezo_control.engine.stage.Stage.zoh`); ``vs`` is the
+        stack voltage (``u(t⁻)`` without an amplifier lag).
     t, xd, xd1, xd2 : list of float
         Sample instants and the reference with its derivatives there.
     y, v, h, u_prev : float
-        Initial stage state (``u_prev = u(0⁻)``).
+        Initial stage state (``u_prev = u(0⁻)``, also the initial stack voltage).
     h_model : float, optional
         Initial ``h`` of the policy's internal model (default ``h``).
     y_limit : float, optional
@@ -52,10 +53,11 @@ def run_sampled(policy, stage_step, t, xd, xd1, xd2, y, v, h, u_prev, *, h_model
     max_events = math.inf if max_events is None else max_events
     prog = Progress(progress, t[-1] if t[-1] > 0 else 1.0, policy.name)
     every = max(1, n // 10)
+    vs = u_prev
     for i in range(n):
         u, aux, event, state = step(state, y, v, xd[i], xd1[i], xd2[i])
-        y1, v1, hp = stage_step(y, v, h, u_prev, u)
-        append((t[i], y, v, h, hp, u, aux, event))
+        y1, v1, h1, vs1, hp = stage_step(y, v, h, vs, u, t[i])
+        append((t[i], y, v, h, hp, u, aux, event, vs))
         if not -y_limit < y1 < y_limit:
             status = NONFINITE if math.isnan(y1) or math.isinf(y1) else DIVERGED
             tt = t[i + 1] if i + 1 < n else t[i]
@@ -65,7 +67,7 @@ def run_sampled(policy, stage_step, t, xd, xd1, xd2, y, v, h, u_prev, *, h_model
             if n_events >= max_events:
                 return Run(rows, MAX_EVENTS, f"max_events = {max_events} reached at "
                            f"t = {t[i]:.9g} s", t[i])
-        y, v, h, u_prev = y1, v1, hp, u
+        y, v, h, vs = y1, v1, h1, vs1
         if progress and i % every == 0:
             prog.update(t[i])
     return Run(rows, OK, f"reached the horizon T = {t[-1]:g} s ({n} samples)", t[-1])

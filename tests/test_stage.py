@@ -1,0 +1,198 @@
+"""The real stage: amplifier lag, voltage limits, disturbance, model error, divergence.
+
+References: a tight ``solve_ivp`` of the stage's ODE (rate form (2) with the lag state),
+the controller written out here from the paper's equations (law (8), trigger (21)), and
+the internal model's jump computed by integrating dh/du (conftest ``bw_ref.jump``).
+"""
+
+import math
+
+import control as ct
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from piezo_control import (
+    ETSMC,
+    PZS001,
+    PZS001_AMPLIFIER,
+    Actuator,
+    PeriodicSMC,
+    Sine,
+    SmoothStep,
+    Step,
+    etsmc_loop,
+    sampled_piezo_plant,
+    simulate,
+)
+from piezo_control.engine.stage import Stage
+
+
+def _stage_rhs(p, tau, u, d=None):
+    def rhs(t, x):
+        y, v, h, vs = x
+        vdot = 0.0 if tau is None else (u - vs) / tau
+        force = p.P * vs - h + (0.0 if d is None else d(t))
+        hdot = p.alpha * p.P * vdot - p.beta * abs(vdot) * h - p.gamma * vdot * abs(h)
+        return [v, p.K / p.M * (force - y) - p.B / p.M * v, hdot, vdot]
+    return rhs
+
+
+def _law(e1, e2, h, xd, xd1, xd2, m, c):
+    """Law (8) written out from the paper."""
+    a, b, g1 = m.K / m.M, m.B / m.M, m.K * m.P / m.M
+    s = c.c1 * e1 + e2
+    cf = c.c1 * e2 + (-a * e1 - b * e2)
+    return -(cf + c.Ks * np.sign(s) - a * h - xd2 - a * xd - b * xd1) / g1
+
+
+def _reference_loop(ref, T, dt, stage, model, c, act, bw_ref, d=None):
+    """The sampled ETSMC on the lagged stage, with solve_ivp between samples."""
+    n = int(math.floor(T / dt + 1e-9)) + 1
+    x = np.zeros(4)
+    hm, u_held, started, ev = 0.0, 0.0, False, (0.0, 0.0)
+    ys, events = [], []
+    theta = c.sigma * c.mu / (c.L * math.hypot(c.c1, 1.0))
+    for k in range(n):
+        t = k * dt
+        xd, xd1, xd2, _ = ref.evaluate(t)
+        e1, e2 = x[0] - xd, x[1] - xd1
+        ys.append(x[0])
+        if not started or math.hypot(ev[0] - e1, ev[1] - e2) >= theta:
+            u = min(max(_law(e1, e2, hm, xd, xd1, xd2, model, c), act.u_min), act.u_max)
+            hm = bw_ref.jump(hm, u_held, u, model)
+            u_held, ev, started = u, (e1, e2), True
+            events.append(k)
+        if act.tau is None:
+            x[2] = bw_ref.jump(x[2], x[3], u_held, stage)
+            x[3] = u_held
+        sol = solve_ivp(_stage_rhs(stage, act.tau, u_held, d), (t, t + dt), x,
+                        method="DOP853", rtol=1e-12, atol=1e-15)
+        x = sol.y[:, -1].copy()
+    return np.array(ys), np.array(events)
+
+
+def test_stage_hold_with_lag_matches_solve_ivp_on_random_moves():
+    p, tau = PZS001.replace(beta=0.02, gamma=0.09), 1e-4
+    st = Stage(p, tau=tau)
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(25):
+        x0 = [rng.normal(), 10 * rng.normal(), rng.uniform(-0.08, 0.08), rng.uniform(-150, 150)]
+        u, T = rng.uniform(-150, 150), 10 ** rng.uniform(-5, -2.3)
+        ref = solve_ivp(_stage_rhs(p, tau, u), (0, T), x0, method="DOP853", rtol=1e-13,
+                        atol=1e-16).y[:, -1]
+        got = st.hold(*x0, u, 0.0, T)
+        worst = max(worst, abs(got[0] - ref[0]), abs(got[2] - ref[2]))
+    assert worst <= 1e-10
+
+
+def test_stage_hold_splits_where_h_changes_sign():
+    # h starts negative and the lagged voltage rises far enough to carry it through zero
+    p, tau = PZS001, 1e-4
+    x0 = [0.0, 0.0, -0.05, 0.0]
+    st = Stage(p, tau=tau)
+    y, v, h, vs = st.hold(*x0, 120.0, 0.0, 5e-4)
+    assert h > 0
+    ref = solve_ivp(_stage_rhs(p, tau, 120.0), (0, 5e-4), x0, method="DOP853", rtol=1e-13,
+                    atol=1e-16).y[:, -1]
+    assert abs(y - ref[0]) <= 1e-10 and abs(h - ref[2]) <= 1e-12
+
+
+@pytest.mark.parametrize("case", ["lag+limits+mismatch", "lag-sine", "disturbance"])
+def test_periodic_loop_on_the_real_stage_matches_independent_integration(case, bw_ref):
+    dt, T = 1e-4, 0.03
+    c = ETSMC(c1=40.0, Ks=120.0, sigma=0.5, mu=10.0, L=5.0)
+    if case == "lag+limits+mismatch":
+        stage, model = PZS001.replace(P=0.0187, beta=0.01), PZS001
+        act, ref, d = Actuator(tau=1e-4, u_min=0.0, u_max=3.0), Step(1.0), None
+    elif case == "lag-sine":
+        stage, model = PZS001.replace(alpha=0.6), PZS001
+        act, ref, d = Actuator(tau=5e-5), Sine(1.0, 40.0, offset=1.0), None
+    else:
+        stage, model = PZS001, PZS001
+        act, ref, d = Actuator(u_min=-50.0, u_max=150.0), SmoothStep(1.0, 0.01), \
+            Sine(0.05, 300.0)
+    r = simulate(ref, T, params=stage, model=model, controller=c, trigger="periodic", dt=dt,
+                 actuator=act, disturbance=d)
+    assert r.success, r.message
+    ys, events = _reference_loop(ref, T, dt, stage, model, c, act, bw_ref,
+                                 None if d is None else (lambda t: d.evaluate(t)[0]))
+    assert np.max(np.abs(r.output("y") - ys)) <= 1e-8
+    assert np.array_equal(np.rint(r.t_events / dt).astype(int), events)
+    if act.limited:
+        assert np.all((r.u_events >= act.u_min) & (r.u_events <= act.u_max))
+    if case == "lag+limits+mismatch":
+        assert np.any(r.u_events == act.u_max)     # the limit was active
+
+
+def test_engine_and_python_control_blocks_agree_with_lag_and_limits():
+    dt = 1e-4
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)
+    stage, model = PZS001.replace(P=0.0183), PZS001
+    c = ETSMC(c1=30.0, Ks=100.0, sigma=0.5, mu=10.0, L=5.0)
+    ref = Sine(1.0, 20.0, offset=2.0)
+    t = np.arange(300) * dt
+    loop = etsmc_loop(stage, c, dt=dt, model=model, actuator=act)
+    pc = ct.input_output_response(loop, t, ref.as_inputs(t))
+    en = simulate(ref, t[-1], params=stage, model=model, controller=c, trigger="periodic",
+                  dt=dt, actuator=act)
+    assert np.array_equal(pc.outputs[0], en.output("y"))
+    assert np.array_equal(pc.outputs[3], en.output("u"))
+
+
+def test_sampled_plant_saturates_and_lags():
+    act = Actuator(tau=2e-4, u_min=0.0, u_max=100.0)
+    plant = sampled_piezo_plant(dt=1e-4, actuator=act)
+    assert plant.state_labels[-1] == "amplifier"
+    t = np.arange(50) * 1e-4
+    r = ct.input_output_response(plant, t, np.full(t.size, 500.0), return_x=True)
+    v = r.states[3]
+    assert np.allclose(v, 100.0 * (1 - np.exp(-t / 2e-4)), rtol=0, atol=1e-10)
+    # a params= override of the lag changes the trajectory
+    r2 = ct.input_output_response(plant, t, np.full(t.size, 500.0), params={"actuator_tau": 1e-4},
+                                  return_x=True)
+    assert not np.allclose(r2.states[3], v)
+
+
+def test_clipped_command_drives_the_internal_model():
+    # with a 0-150 V amplifier a sine about zero needs negative voltages: clipped
+    free = simulate(Sine(1.0, 5.0), 1.5, trigger="periodic", dt=1e-4)
+    assert free.u_events.min() < -10.0
+    r = simulate(Sine(1.0, 5.0), 1.5, actuator=PZS001_AMPLIFIER, trigger="periodic", dt=1e-4)
+    assert r.u_events.min() == 0.0 and r.u_events.max() <= 150.0
+    # internal model = stage here, so the stage's h after each jump is the model's
+    assert np.all(np.isfinite(r.h_plus_events))
+
+
+def test_paper_design_with_one_percent_gain_error_is_reported_diverged():
+    r = simulate(Step(1.0), 2.0, params=PZS001.replace(P=PZS001.P * 1.01), model=PZS001,
+                 trigger="periodic", dt=1e-4)
+    # the stage's gain is 1 % above the model's: net negative stiffness, divergence
+    assert not r.success and r.status_name == "diverged" and r.status == 4
+    assert "y_limit" in r.message and "t =" in r.message
+    assert np.isnan(r.output("y")[-1])
+    # 1 % below: the loop stalls far from the step (reported by the liveness check)
+    low = simulate(Step(1.0), 2.0, params=PZS001.replace(P=PZS001.P * 0.99), model=PZS001,
+                   trigger="periodic", dt=1e-4)
+    assert abs(low.output("e")[-1]) > 0.5
+    ok = simulate(Step(1.0), 0.5, params=PZS001, trigger="periodic", dt=1e-4)
+    assert ok.success
+
+
+def test_stage_arguments_are_validated():
+    with pytest.raises(TypeError, match="actuator"):
+        simulate(Step(1.0), 0.1, actuator=1.0)
+    with pytest.raises(TypeError, match="disturbance"):
+        simulate(Step(1.0), 0.1, disturbance=0.1, trigger="periodic", dt=1e-4)
+    with pytest.raises(ValueError, match="continuous"):
+        simulate(Step(1.0), 0.1, actuator=Actuator(tau=1e-4))
+    with pytest.raises(ValueError, match="Actuator.tau"):
+        Actuator(tau=-1.0)
+    with pytest.raises(ValueError, match="u_min must be < u_max"):
+        Actuator(u_min=5.0, u_max=5.0)
+    with pytest.raises(TypeError, match="`model`"):
+        simulate(Step(1.0), 0.1, model=PZS001, controller=PeriodicSMC(), trigger="periodic",
+                 dt=1e-4)
+    with pytest.raises(ValueError, match="y_limit"):
+        simulate(Step(1.0), 0.1, y_limit=-1.0)
