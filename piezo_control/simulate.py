@@ -25,9 +25,8 @@ import time as _time
 
 import numpy as np
 
-from ._mechanics import mechanics
 from ._validate import as_params, as_reference, choice, integer, n_samples, positive, real
-from .engine.continuous import run_continuous
+from .engine.continuous import check_reference_bounds, run_continuous
 from .engine.sampled import run_sampled
 from .engine.stage import Stage
 from .params import ETSMC, PZS001, Actuator, BoucWenParams
@@ -209,13 +208,11 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
         as_reference(disturbance, "disturbance")
     plant = Stage(stage, tau=None if actuator is None else actuator.tau,
                   disturbance=disturbance)
-    if trigger == "continuous" and not plant.closed_form:
-        raise ValueError("trigger='continuous' with an amplifier lag or a disturbance is "
-                         "not available yet; use trigger='periodic' with a small dt")
-    mech = mechanics(stage)
+    if trigger == "continuous" and disturbance is not None:
+        check_reference_bounds(disturbance, "disturbance")
     start = _time.perf_counter()
     if trigger == "continuous":
-        run = run_continuous(policy, stage, mech, reference, T, y0, v0, h0, u0,
+        run = run_continuous(policy, plant, reference, T, y0, v0, h0, u0,
                              y_limit=y_limit, max_events=max_events, time_tol=time_tol,
                              zeno_tol=zeno_tol, zeno_count=zeno_count, progress=progress)
     else:

@@ -17,6 +17,7 @@ from piezo_control import (
     PZS001,
     PZS001_AMPLIFIER,
     Actuator,
+    FunctionReference,
     PeriodicSMC,
     Sine,
     SmoothStep,
@@ -185,8 +186,9 @@ def test_stage_arguments_are_validated():
         simulate(Step(1.0), 0.1, actuator=1.0)
     with pytest.raises(TypeError, match="disturbance"):
         simulate(Step(1.0), 0.1, disturbance=0.1, trigger="periodic", dt=1e-4)
-    with pytest.raises(ValueError, match="continuous"):
-        simulate(Step(1.0), 0.1, actuator=Actuator(tau=1e-4))
+    with pytest.raises(ValueError, match="disturbance"):
+        zero = FunctionReference(np.zeros_like, np.zeros_like, np.zeros_like)  # no bounds
+        simulate(Step(1.0), 0.1, disturbance=zero)
     with pytest.raises(ValueError, match="Actuator.tau"):
         Actuator(tau=-1.0)
     with pytest.raises(ValueError, match="u_min must be < u_max"):
@@ -196,3 +198,57 @@ def test_stage_arguments_are_validated():
                  dt=1e-4)
     with pytest.raises(ValueError, match="y_limit"):
         simulate(Step(1.0), 0.1, y_limit=-1.0)
+
+
+def _reference_continuous(ref, T, stage, model, c, act, bw_ref, d=None, n_max=400):
+    """Exact event instants of (21) on the lagged stage: solve_ivp with terminal events."""
+    theta = c.sigma * c.mu / (c.L * math.hypot(c.c1, 1.0))
+    t, x = 0.0, np.zeros(4)
+    hm, u_held = 0.0, 0.0
+    times, ys = [], []
+    while t < T and len(times) < n_max:
+        xd, xd1, xd2, _ = ref.evaluate(t)
+        e1i, e2i = x[0] - xd, x[1] - xd1
+        u = min(max(_law(e1i, e2i, hm, xd, xd1, xd2, model, c), act.u_min), act.u_max)
+        hm = bw_ref.jump(hm, u_held, u, model)
+        u_held = u
+        times.append(t)
+        ys.append(x[0])
+        if act.tau is None:
+            x[2] = bw_ref.jump(x[2], x[3], u, stage)
+            x[3] = u
+
+        def trig(tt, z, e1i=e1i, e2i=e2i):
+            r0, r1, _, _ = ref.evaluate(tt)
+            return math.hypot(e1i - (z[0] - r0), e2i - (z[1] - r1)) - theta
+
+        trig.terminal, trig.direction = True, 1
+        sol = solve_ivp(_stage_rhs(stage, act.tau, u, d), (t, T), x, method="DOP853",
+                        rtol=1e-12, atol=1e-15, events=trig)
+        if sol.t_events[0].size == 0:
+            break
+        t = float(sol.t_events[0][0])
+        x = sol.y_events[0][0].copy()
+    return np.array(times), np.array(ys)
+
+
+@pytest.mark.parametrize("case", ["lag+limits+mismatch", "disturbance"])
+def test_continuous_trigger_on_the_real_stage_matches_solve_ivp_events(case, bw_ref):
+    c = ETSMC(c1=40.0, Ks=120.0, sigma=0.5, mu=10.0, L=5.0)
+    if case == "lag+limits+mismatch":
+        stage, model, d = PZS001.replace(P=0.0186, gamma=0.1), PZS001, None
+        act, ref, T = Actuator(tau=1e-4, u_min=0.0, u_max=1.5), Step(1.0), 0.012
+    else:
+        stage, model = PZS001, PZS001
+        act, ref, T = Actuator(), Sine(1.0, 30.0), 0.004
+        d = Sine(0.05, 200.0)
+    r = simulate(ref, T, params=stage, model=model, controller=c, actuator=act,
+                 disturbance=d)
+    assert r.success, r.message
+    times, ys = _reference_continuous(ref, T, stage, model, c, act, bw_ref,
+                                      None if d is None else (lambda t: d.evaluate(t)[0]))
+    assert r.n_events == times.size > 20
+    assert np.max(np.abs(r.t_events - times)) <= 1e-9
+    assert np.max(np.abs(r.y_events - ys)) <= 1e-8
+    if case == "lag+limits+mismatch":
+        assert np.any(r.u_events == act.u_max)

@@ -20,6 +20,7 @@ times are located to ``<= 10·time_tol``.
 
 from __future__ import annotations
 
+import functools
 import math
 
 from ..hysteresis import jump_scalar
@@ -29,13 +30,14 @@ from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, ZENO, Progress, Run, s
 __all__ = ["run_continuous", "check_reference_bounds", "safe_step"]
 
 
-def check_reference_bounds(ref):
+def check_reference_bounds(ref, name="reference"):
     """Raise unless ``ref`` has finite bounds on ``|xd''|`` and ``|xd'''|`` (no-miss proof)."""
     acc_b, jerk_b = ref.derivative_bounds
     if not (math.isfinite(acc_b) and math.isfinite(jerk_b)):
         raise ValueError(
-            f"the continuous trigger needs finite bounds on |xd''| and |xd'''| to guarantee no "
-            f"event is missed; {ref!r} has derivative_bounds={ref.derivative_bounds!r} "
+            f"the continuous trigger needs finite bounds on the 2nd and 3rd derivatives of the "
+            f"{name} to guarantee no event is missed; {ref!r} has derivative_bounds="
+            f"{ref.derivative_bounds!r} "
             "(give acc_bound= and jerk_bound= to FunctionReference, or use trigger='periodic')"
         )
     return math.hypot(acc_b, jerk_b)
@@ -54,7 +56,7 @@ def safe_step(gap, gnorm, d2b):
                math.sqrt(gap / d2b * 0.5) if d2b > 0.0 else math.inf)
 
 
-def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None,
+def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
                    y_limit=math.inf, max_events, time_tol, zeno_tol, zeno_count,
                    progress) -> Run:
     """The ETSMC loop with the exact event instants of (21) (module notes).
@@ -63,29 +65,35 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
     ----------
     policy : ETSMCPolicy
         Supplies ``law_step`` (the event) and ``threshold`` (θ).
-    stage : BoucWenParams
-        The stage (its jump map and gain); ``mech`` its :class:`Mechanics`.
+    plant : Stage
+        The stage (:class:`~piezo_control.engine.stage.Stage`): closed-form flow between
+        events, or, with an amplifier lag or a disturbance, its exact evaluator and the
+        bound of the integral of ``|f''|`` of its force, which enters the bound ``D2``.
     ref : Reference
     T : float
     y, v, h, u_prev : float
         Initial stage state.
     """
     rows = []
+    mech = plant.mech
     a, b = mech.a, mech.b
     ef = mech.euclid_factor
     ref_d2 = check_reference_bounds(ref)
     theta = policy.threshold
-    P = stage.P
-    ap, beta, gamma = stage.element
+    P = plant.P
+    ap, beta, gamma = plant.element
+    closed, lag = plant.closed_form, plant.tau is not None
     law_step = policy.law_step
     rev = ref.evaluate
     flow = mech.flow_scalar
-    bps = [bp for bp in sorted(ref.breakpoints) if 0.0 < bp < T]
+    kinks = set(ref.breakpoints) | set(plant.breakpoints)
+    bps = [bp for bp in sorted(kinks) if 0.0 < bp < T]
     ibp = 0
     probe = 10.0 * time_tol
     # the search must advance: steps below this floor are counted, and too many stop the run
     min_step = max(time_tol, 1e-15 * T)
     state = policy.initial_state(u_prev, h if h_model is None else h_model)
+    vs = u_prev
     t = 0.0
     status, message = OK, f"reached the horizon T = {T:g} s"
     small = 0
@@ -94,8 +102,8 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
         xd, xd1, xd2, _ = rev(t)
         u, s, state = law_step(state, y, v, xd, xd1, xd2)
         e1, e2 = state[2], state[3]
-        hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
-        rows.append((t, y, v, h, hp, u, s, True, u_prev))
+        hp = h if lag else jump_scalar(h, u - vs, ap, beta, gamma)
+        rows.append((t, y, v, h, hp, u, s, True, vs))
         if not (math.isfinite(u) and math.isfinite(hp) and math.isfinite(v)
                 and -y_limit < y < y_limit):
             status = DIVERGED if math.isfinite(y) and math.isfinite(u) and \
@@ -112,6 +120,10 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
         while ibp < len(bps) and bps[ibp] <= t:
             ibp += 1
         t_stop = bps[ibp] if ibp < len(bps) else T
+        if closed:
+            at = functools.partial(flow, y, v, w)
+        else:
+            at = plant.evaluator(y, v, h, vs, u, t, T - t + 2.0 * probe)
         # ---- find the next event by safe stepping on phi(tau) ----
         tau = 0.0
         yk, vk = y, v
@@ -119,8 +131,15 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
         event_tau = None
         crawl = 0
         while True:
-            acc = -a * (yk - w) - b * vk
-            jerk = -a * vk - b * acc
+            if closed:
+                acc = -a * (yk - w) - b * vk
+                jerk = -a * vk - b * acc
+                d2b = ef * math.sqrt(a * acc * acc + jerk * jerk) + ref_d2
+            else:
+                f, fp, bound = plant.force_derivatives(h, vs, u, t, tau, hp, t_stop - t - tau)
+                acc = -a * (yk - f) - b * vk
+                jerk = -a * (vk - fp) - b * acc
+                d2b = ef * (math.sqrt(a * acc * acc + jerk * jerk) + a * bound) + ref_d2
             d1, d2 = vk - r1, acc - r2           # x̃'(τ)
             g1e, g2e = e1 - (yk - r0), e2 - (vk - r1)   # event error e(τ)
             phi = math.hypot(g1e, g2e)
@@ -129,7 +148,6 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
                 event_tau = tau
                 break
             gnorm = math.hypot(d1, d2)
-            d2b = ef * math.sqrt(a * acc * acc + jerk * jerk) + ref_d2
             dtau = safe_step(gap, gnorm, d2b)
             if not dtau == dtau:   # NaN from a non-finite state
                 event_tau = None
@@ -144,7 +162,7 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
                 if dphi > 0.0 and gap <= dphi * probe:
                     event_tau = tau + gap / dphi
                     break
-                yp, vp = flow(y, v, w, tau + probe)
+                yp, vp = at(tau + probe)
                 q0, q1, _, _ = rev(t + tau + probe)
                 if event_error(e1, e2, yp - q0, vp - q1) >= theta:
                     event_tau = tau + dtau
@@ -161,7 +179,7 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
             tnew = tau + dtau
             if t + tnew >= t_stop:
                 tnew = t_stop - t
-                yk, vk = flow(y, v, w, tnew)
+                yk, vk = at(tnew)
                 if t_stop >= T:
                     event_tau = None
                     tau = tnew
@@ -176,15 +194,19 @@ def run_continuous(policy, stage, mech, ref, T, y, v, h, u_prev, *, h_model=None
                 tau = tnew
                 continue
             tau = tnew
-            yk, vk = flow(y, v, w, tau)
+            yk, vk = at(tau)
             r0, r1, r2, _ = rev(t + tau)
         if status != OK:
             t = t + tau
             break
         if event_tau is None:
             break
-        y, v = flow(y, v, w, event_tau)
-        h, u_prev = hp, u
+        y, v = at(event_tau)
+        if lag:
+            vs_new = plant.voltage(vs, u, event_tau)
+            h, vs = jump_scalar(h, vs_new - vs, ap, beta, gamma), vs_new
+        else:
+            h, vs = hp, u
         t_new = t + event_tau
         if event_tau < zeno_tol:
             small += 1

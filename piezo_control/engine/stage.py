@@ -68,7 +68,8 @@ class Stage:
         self.P = params.P
         self.element = params.element
         self.closed_form = tau is None and disturbance is None
-        self._dist_bps = () if disturbance is None else tuple(sorted(disturbance.breakpoints))
+        #: Instants where the disturbance (hence the force) has a kink.
+        self.breakpoints = () if disturbance is None else tuple(sorted(disturbance.breakpoints))
 
     # -- the force and its pieces -----------------------------------------------------
     def voltage(self, vs0, u, s):
@@ -108,7 +109,7 @@ class Stage:
                 if 0.0 < tc < T:
                     cuts.add(tc)
         if self.disturbance is not None:
-            cuts.update(bp - t0 for bp in self._dist_bps if t0 < bp < t0 + T)
+            cuts.update(bp - t0 for bp in self.breakpoints if t0 < bp < t0 + T)
             edges = sorted(cuts)
             for a, b in zip(edges[:-1], edges[1:], strict=True):
                 n = math.ceil((b - a) / DIST_PIECE)
@@ -121,6 +122,45 @@ class Stage:
                                                 a < LAG_SETTLED * self.tau)
 
     # -- one hold ----------------------------------------------------------------------
+    def evaluator(self, y, v, h, vs, u, t0, T_max):
+        """``at(s) -> (y, ẏ)`` for ``0 <= s`` in the hold that starts at ``t0``.
+
+        ``(y, v, h, vs)`` is the state at the update (before the jump). Calls must come in
+        increasing ``s`` (the event search moves forward): the state at each piece
+        boundary up to ``s`` is propagated once and kept. Pieces are laid out up to
+        ``T_max``; beyond it the last piece is continued.
+        """
+        ap, beta, gamma = self.element
+        hp = jump_scalar(h, u - vs, ap, beta, gamma) if self.tau is None else h
+        flow, kernel, force = self.mech.flow_scalar, self.mech.kernel, self.force
+        edges = self._breaks(h, vs, u, t0, T_max)
+        known = [0, y, v]               # index of the last boundary reached, state there
+
+        def partial(a, b, ya, va):
+            if not self._forced(a, b):
+                return flow(ya, va, force(h, vs, u, t0, a, hp), b - a)
+            yb, vb = flow(ya, va, 0.0, b - a)          # Φ(b − a) z(a)
+            half = 0.5 * (b - a)
+            for x, w in zip(_X, _W, strict=True):
+                s = a + half * (x + 1.0)
+                ky, kv = kernel(b - s)
+                f = force(h, vs, u, t0, s, hp) * w * half
+                yb += ky * f
+                vb += kv * f
+            return yb, vb
+
+        def at(s):
+            i, ya, va = known
+            while i + 2 < len(edges) and edges[i + 1] <= s:
+                ya, va = partial(edges[i], edges[i + 1], ya, va)
+                i += 1
+            known[:] = (i, ya, va)
+            if s == edges[i]:
+                return ya, va
+            return partial(edges[i], s, ya, va)
+
+        return at
+
     def hold(self, y, v, h, vs, u, t0, T):
         """The stage state ``(y, ẏ, h, vs)`` a time ``T >= 0`` after the update to ``u``.
 
@@ -132,54 +172,44 @@ class Stage:
             if self.disturbance is None:
                 y1, v1 = self.mech.flow_scalar(y, v, self.P * u - hp, T)
                 return y1, v1, hp, u
-        else:
-            hp = h
-        flow = self.mech.flow_scalar
-        kernel = self.mech.kernel
-        edges = self._breaks(h, vs, u, t0, T)
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
-            if not self._forced(a, b):
-                y, v = flow(y, v, self.force(h, vs, u, t0, a, hp), b - a)
-                continue
-            y, v = flow(y, v, 0.0, b - a)          # Φ(b − a) z(a)
-            half = 0.5 * (b - a)
-            for x, w in zip(_X, _W, strict=True):
-                s = a + half * (x + 1.0)
-                ky, kv = kernel(b - s)
-                f = self.force(h, vs, u, t0, s, hp) * w * half
-                y += ky * f
-                v += kv * f
+            y1, v1 = self.evaluator(y, v, h, vs, u, t0, T)(T)
+            return y1, v1, hp, u
+        y1, v1 = self.evaluator(y, v, h, vs, u, t0, T)(T)
         v_end = self.voltage(vs, u, T)
-        h_end = hp if self.tau is None else jump_scalar(h, v_end - vs, ap, beta, gamma)
-        return y, v, h_end, v_end
+        return y1, v1, jump_scalar(h, v_end - vs, ap, beta, gamma), v_end
 
-    def force_derivatives(self, h0, vs0, u, t0, s):
-        """``(f, f', bound of ∫_s^∞ |f''|)`` a time ``s`` after the update (lag only).
+    def force_derivatives(self, h0, vs0, u, t0, s, hp, rest):
+        """``(f, f', B)``: the force, its rate, and ``B >= ∫ |f''|`` over the next ``rest`` s.
 
-        ``f' = (P − κ) v'`` with ``κ = dh/dv`` (:func:`~piezo_control.hysteresis.slope`);
-        ``|f''| <= |P − κ| |v''| + |κ'| v'²`` with ``|κ'| <= (|β| + |γ|) |κ|``, and
+        With a lag, ``f' = (P − κ) v'`` with ``κ = dh/dv`` (:func:`~piezo_control.hysteresis.
+        slope`) and ``|f''| <= |P − κ| |v''| + |κ'| v'²`` with ``|κ'| <= (|β| + |γ|) |κ|``;
         ``v' = −Δ e^{−s/τ}/τ`` (``Δ = v₀ − u``), so the integral has a closed-form bound.
         Along a monotone input move ``h`` is monotone, so ``|h|`` stays within its end
-        values, which bounds ``κ``.
+        values, which bounds ``κ``. A disturbance adds ``d, d'`` and
+        ``rest · sup |d''|`` (its :attr:`~piezo_control.Reference.derivative_bounds`).
         """
-        ap, beta, gamma = self.element
-        tau = self.tau
-        delta = vs0 - u
-        e = math.exp(-s / tau)
-        v = u + delta * e
-        h = jump_scalar(h0, v - vs0, ap, beta, gamma)
-        direction = 1.0 if u > vs0 else -1.0
-        kappa = slope(h, direction, ap, beta, gamma)
-        dv = -delta * e / tau
-        f = self.P * v - h
-        fp = (self.P - kappa) * dv
-        h_end = jump_scalar(h0, u - vs0, ap, beta, gamma)
-        hb = max(abs(h), abs(h_end))
-        kb = abs(ap) + (abs(beta) + abs(gamma)) * hb
-        pk = abs(self.P) + kb
-        ad = abs(delta) * e
-        integral = pk * ad / tau + (abs(beta) + abs(gamma)) * kb * ad * ad / (2.0 * tau)
-        return f, fp, integral
+        if self.tau is None:
+            f, fp, bound = self.P * u - hp, 0.0, 0.0
+        else:
+            ap, beta, gamma = self.element
+            tau = self.tau
+            delta = vs0 - u
+            e = math.exp(-s / tau)
+            v = u + delta * e
+            h = jump_scalar(h0, v - vs0, ap, beta, gamma)
+            kappa = slope(h, 1.0 if u > vs0 else -1.0, ap, beta, gamma)
+            f = self.P * v - h
+            fp = (self.P - kappa) * (-delta * e / tau)
+            hb = max(abs(h), abs(jump_scalar(h0, u - vs0, ap, beta, gamma)))
+            kb = abs(ap) + (abs(beta) + abs(gamma)) * hb
+            ad = abs(delta) * e
+            bound = (abs(self.P) + kb) * ad / tau + \
+                (abs(beta) + abs(gamma)) * kb * ad * ad / (2.0 * tau)
+        if self.disturbance is not None:
+            d, d1, _, _ = self.disturbance.evaluate(t0 + s)
+            f, fp = f + d, fp + d1
+            bound += rest * self.disturbance.derivative_bounds[0]
+        return f, fp, bound
 
     # -- the sampled loop's step -------------------------------------------------------
     def zoh(self, dt):
