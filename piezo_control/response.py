@@ -54,7 +54,8 @@ class EventResponse(ct.TimeResponseData):
         False if the run stopped early (see ``status`` and ``message``).
     status : int
         0 reached the horizon; 1 ``max_events`` reached; 2 Zeno behaviour or a stalled
-        event search; 3 non-finite state; 4 diverged (``|y| >= y_limit``).
+        event search; 3 non-finite state; 4 diverged (``|y| >= y_limit``); 5 stalled (the
+        ETSMC's trigger stopped firing while ``|s|`` stays above the band of (20)).
         :attr:`status_name` gives the name.
     message : str
         What happened, and when.

@@ -252,3 +252,16 @@ def test_continuous_trigger_on_the_real_stage_matches_solve_ivp_events(case, bw_
     assert np.max(np.abs(r.y_events - ys)) <= 1e-8
     if case == "lag+limits+mismatch":
         assert np.any(r.u_events == act.u_max)
+
+
+@pytest.mark.parametrize("trigger", ["continuous", "periodic"])
+def test_a_trigger_that_stops_firing_far_from_the_surface_is_reported_stalled(trigger):
+    # theta = sigma mu / (L |c|) = 0.040: one event at t = 0, then x̃1 = -1 µm forever
+    c = ETSMC(sigma=0.9, mu=0.5, L=10.0)
+    kw = {"dt": 1e-4} if trigger == "periodic" else {}
+    r = simulate(Step(1.0), 1.0, controller=c, trigger=trigger, **kw)
+    assert r.n_events == 1 and abs(r.output("e")[-1] + 1.0) < 0.05
+    assert not r.success and r.status == 5 and r.status_name == "stalled"
+    assert "band" in r.message
+    # the paper's design keeps firing: not stalled
+    assert simulate(Step(1.0), 1.0, trigger=trigger, **kw).success

@@ -15,8 +15,9 @@ STATUS = {
     2: "zeno",
     3: "nonfinite",
     4: "diverged",
+    5: "stalled",
 }
-OK, MAX_EVENTS, ZENO, NONFINITE, DIVERGED = range(5)
+OK, MAX_EVENTS, ZENO, NONFINITE, DIVERGED, STALLED = range(6)
 
 #: Fields of one segment row: start time, stage position and velocity at the start,
 #: stage ``h`` before and after the voltage jump (equal with an amplifier lag), the
