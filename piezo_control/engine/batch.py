@@ -1,0 +1,387 @@
+"""The sampled ETSMC loop vectorised over *lanes*: many stages and designs in one numpy step.
+
+A lane is one closed loop: a stage (:class:`~piezo_control.BoucWenParams`), the model its
+controller uses, an :class:`~piezo_control.ETSMC` design and actuator limits. All lanes share
+the reference, the horizon and the sampling period ``dt``; at every sample ``t_k = k dt``
+one numpy step advances all of them:
+
+* the trigger (21) is checked on every lane (:func:`trigger_fired_array`);
+* on the lanes where it fires, the law (14) (:func:`~piezo_control.smc.smc_law`, called with
+  arrays) is evaluated, clipped to the lane's limits and held; the controller's model and the
+  stage jump by the exact jump map (the broadcasting kernel of
+  :mod:`piezo_control.hysteresis`);
+* every stage is advanced by its exact zero-order-hold step with its own ``Ad, Bd``
+  (:meth:`Mechanics.discretize`, as :func:`piezo_control.plant.zoh_step` does).
+
+A lane that diverges (``|y| >= y_limit``), turns non-finite or reaches ``max_events`` stops
+there with its status, message and time, exactly as :func:`piezo_control.simulate` would
+stop it; the other lanes go on.
+
+Agreement with the scalar engine
+--------------------------------
+Each lane performs the scalar engine's floating-point operations in the same order, with
+two exceptions, measured by the tests:
+
+* the trigger's norm uses ``np.hypot`` (``math.hypot`` in the scalar engine), which can
+  differ by one ulp; wherever the two could fall on different sides of the threshold (within
+  4 ulp of it) the decision is re-taken with the scalar :func:`~piezo_control.smc.event_error`,
+  so the decisions are identical;
+* numpy's ``expm1``/``log1p`` (in the jump map) may differ from ``math``'s by an ulp. The
+  resulting difference in ``y`` is of the order of 1e-15 µm; the tests require 1e-12 µm and
+  identical event instants on mixed batches.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+from .._mechanics import mechanics
+from .._validate import check_memory, n_samples
+from ..hysteresis import jump_array
+from ..smc import LawConstants, event_error, sliding_variable, smc_law
+from .records import DIVERGED, FIELDS, MAX_EVENTS, NONFINITE, OK, Progress, Run, stop_message
+
+__all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs"]
+
+#: Rows of the per-lane tables (one column per lane): constants used at every sample ...
+_EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
+#: ... constants used where the trigger fires (the jump constants as (model, stage) pairs) ...
+_FIRED = ("a", "b", "g1", "c1", "Ks", "u_min", "u_max", "P",
+          "ap_m", "ap", "beta_m", "beta", "gamma_m", "gamma")
+#: ... and the state: the controller model's h and the stage's h (a pair), the force term
+#: ``w = P u - h``, the held voltage, x̃ at the last event, the event count, max |u|.
+_STATE = ("h_model", "h", "w", "u", "e1_event", "e2_event", "events", "max_abs_u")
+_F = {k: i for i, k in enumerate(_FIRED)}
+_S = {k: i for i, k in enumerate(_STATE)}
+_ULP_GUARD = 4.0
+
+
+class Lane:
+    """One closed loop of a batch: stage, controller model, ETSMC design, limits, y_limit.
+
+    Parameters
+    ----------
+    stage, model : BoucWenParams
+        The stage and the model its controller uses (validated by the caller).
+    controller : ETSMC
+    actuator : Actuator
+    y_limit : float
+    """
+
+    __slots__ = ("stage", "model", "controller", "actuator", "y_limit")
+
+    def __init__(self, stage, model, controller, actuator, y_limit):
+        self.stage, self.model, self.controller = stage, model, controller
+        self.actuator, self.y_limit = actuator, y_limit
+
+    def constants(self, dt) -> tuple:
+        """The lane's columns of the two constant tables (``_EVERY`` and ``_FIRED``)."""
+        ad, bd = mechanics(self.stage).discretize(dt)
+        k = LawConstants(self.model, self.controller)
+        ap, beta, gamma = self.stage.element
+        every = [*ad.ravel().tolist(), *bd.tolist(), k.threshold,
+                 _ULP_GUARD * math.ulp(k.threshold), self.y_limit, k.c1]
+        fired = [k.a, k.b, k.g1, k.c1, k.Ks, self.actuator.u_min, self.actuator.u_max,
+                 self.stage.P, k.ap, ap, k.beta, beta, k.gamma, gamma]
+        return every, fired
+
+
+def trigger_fired_array(e1_event, e2_event, e1, e2, threshold, guard=None):
+    """Rule (21) on arrays: ``event_error(...) >= threshold``, the scalar engine's decision.
+
+    The norm is ``np.hypot``; where it lies within 4 ulp of ``threshold`` (where it and
+    ``math.hypot`` could disagree) the decision is taken by the scalar
+    :func:`~piezo_control.smc.event_error`, so that every lane decides exactly as the scalar
+    engine does. Like the scalar engine's ``not err < θ``, a NaN error fires.
+
+    Parameters
+    ----------
+    e1_event, e2_event, e1, e2, threshold : ndarray
+        ``x̃(t_i)`` of the last event, ``x̃(t_k)`` now, and ``σμ/(L‖c‖)``, per lane.
+    guard : ndarray, optional
+        ``4 ulp(threshold)`` (precomputed by the engine).
+
+    Returns
+    -------
+    ndarray of bool
+    """
+    d1, d2 = e1_event - e1, e2_event - e2
+    err = np.hypot(d1, d2)
+    if guard is None:
+        guard = _ULP_GUARD * np.spacing(threshold)
+    close = np.abs(err - threshold) <= guard
+    if close.any():
+        for j in np.flatnonzero(close).tolist():
+            err[j] = event_error(float(e1_event[j]), float(e2_event[j]), float(e1[j]),
+                                 float(e2[j]))
+    return ~(err < threshold)
+
+
+class BatchRun:
+    """What :func:`run_batch` returns.
+
+    Attributes
+    ----------
+    t : ndarray
+        Sample instants.
+    status : ndarray of int
+        Per lane, the codes of :data:`~piezo_control.engine.records.STATUS`.
+    message : list of str
+    t_end : ndarray
+        Time reached per lane.
+    n_rows : ndarray of int
+        Samples recorded per lane (the sample where a lane stopped included).
+    events : ndarray of int
+        Control updates per lane (the one at ``t = 0`` included).
+    max_abs_u : ndarray
+        Largest ``|u|`` commanded per lane.
+    settle : dict
+        Per lane, the last sample where ``|x̃1| > band`` (``last``, -1 if none) and ``|x̃1|``
+        there and at the next sample (``a_last``, ``a_next``).
+    sse : ndarray
+        ``max |x̃1|`` over the samples with ``t >= t[-1] - window``.
+    bias_sum, bias_count : ndarray, int
+        Sum of ``x̃1`` over the samples with ``t >= 0.8 t[-1]``, and their number.
+    e_grid, grid : ndarray
+        ``x̃1`` at every ``grid_stride``-th sample (``(len(grid), lanes)``, NaN after a
+        lane stopped) and those instants.
+    rows : dict of ndarray or None
+        With ``record="full"``: each field of :data:`~piezo_control.engine.records.FIELDS`
+        as an ``(n, lanes)`` array.
+    wall_time : float
+    """
+
+
+def _block_reduce(out, buf, m, r0, band, i_sse, i_bias, stride):
+    """Fold rows ``r0 .. r0+m-1`` of ``x̃1`` (``buf[:m]``) into the per-lane metrics."""
+    blk = buf[:m]
+    a = np.abs(blk)
+    st = out.settle
+    pend = st["pending"]
+    if pend.any():       # the sample after a block's last exceedance is this block's first
+        st["a_next"][pend] = a[0, pend]
+        pend[:] = False
+    ex = a > band
+    hit = ex.any(axis=0)
+    if hit.any():
+        cols = np.flatnonzero(hit)
+        last = m - 1 - np.argmax(ex[::-1, cols], axis=0)
+        st["last"][cols] = r0 + last
+        st["a_last"][cols] = a[last, cols]
+        inner = last < m - 1
+        st["a_next"][cols[inner]] = a[last[inner] + 1, cols[inner]]
+        pend[cols[~inner]] = True
+    if r0 + m > i_sse:
+        out.sse = np.fmax(out.sse, a[max(0, i_sse - r0):].max(axis=0))
+    if r0 + m > i_bias:
+        sel = blk[max(0, i_bias - r0):]
+        out.bias_sum += sel.sum(axis=0)
+        out.bias_count += sel.shape[0]
+    first = -r0 % stride
+    if first < m:
+        g0 = (r0 + first) // stride
+        take = blk[first::stride]
+        out.e_grid[g0:g0 + take.shape[0]] = take
+
+
+def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics", band=None,
+              window=1.0, bias_fraction=0.2, grid_points=1000, block=512,
+              progress=False) -> BatchRun:
+    """Run the periodic ETSMC loop of every lane together (module notes).
+
+    Parameters
+    ----------
+    lanes : sequence of Lane
+        Validated lanes (see :func:`piezo_control.engine.batch.lanes_from`).
+    reference : Reference
+        Shared by all lanes.
+    T, dt : float
+        Horizon and sampling period, s (validated by the caller, ``dt <= T``).
+    max_events : int, optional
+    record : {"metrics", "full"}, optional
+        ``"full"`` also keeps every field of every sample (to build full responses).
+    band : float, optional
+        Settling band on ``|x̃1|`` (default ``0.02 |reference.amplitude|``).
+    window : float, optional
+        Steady-state window, s.
+    bias_fraction : float, optional
+        The bias is the mean ``x̃1`` over the last ``bias_fraction`` of the horizon.
+    grid_points : int, optional
+        About this many samples of ``x̃1`` are kept per lane (``e_grid``).
+    block : int, optional
+        Samples buffered between two metric reductions.
+    progress : bool, optional
+
+    Returns
+    -------
+    BatchRun
+    """
+    import time
+
+    start = time.perf_counter()
+    nl = len(lanes)
+    t = np.arange(n_samples(T, dt, rows=12)) * dt
+    n = t.size
+    xd, xd1, xd2, _ = (a.tolist() for a in reference.derivatives(t))
+    tl = t.tolist()
+    tables = [lane.constants(dt) for lane in lanes]
+    E = np.array([tb[0] for tb in tables], dtype=float).T.copy()
+    F = np.array([tb[1] for tb in tables], dtype=float).T.copy()
+    S = np.zeros((len(_STATE), nl))
+    y, v = np.zeros(nl), np.zeros(nl)
+    cols = np.arange(nl)
+    c = SimpleNamespace(**dict(zip(_EVERY, E, strict=True)))
+    s = SimpleNamespace(**dict(zip(_STATE, S, strict=True)))
+    HM, W, U, E1, E2, EV, MU = (_S[k] for k in ("h_model", "w", "u", "e1_event", "e2_event",
+                                                "events", "max_abs_u"))
+    AP, BE, GA, P, LO, HI = (_F[k] for k in ("ap_m", "beta_m", "gamma_m", "P", "u_min",
+                                              "u_max"))
+
+    out = BatchRun()
+    out.t = t
+    out.status = np.full(nl, OK)
+    out.message = [f"reached the horizon T = {t[-1]:g} s ({n} samples)"] * nl
+    out.t_end = np.full(nl, t[-1])
+    out.n_rows = np.full(nl, n)
+    out.events = np.zeros(nl, dtype=np.int64)
+    out.max_abs_u = np.zeros(nl)
+    band = 0.02 * abs(reference.amplitude) if band is None else band
+    out.band = band
+    out.settle = {"last": np.full(nl, -1), "a_last": np.full(nl, np.nan),
+                  "a_next": np.full(nl, np.nan), "pending": np.zeros(nl, dtype=bool)}
+    out.sse = np.full(nl, -np.inf)
+    out.bias_sum = np.zeros(nl)
+    out.bias_count = 0
+    stride = max(1, n // grid_points)
+    out.grid = t[::stride]
+    out.e_grid = np.full((out.grid.size, nl), np.nan)
+    i_sse = int(np.argmax(t >= t[-1] - window))
+    i_bias = int(np.argmax(t >= t[-1] * (1.0 - bias_fraction)))
+    block = min(block, n)
+    buf = np.full((block, nl), np.nan)
+    full = record == "full"
+    if full:
+        check_memory(8.0 * n * nl * len(FIELDS), f"full records of {nl} lanes x {n:,} samples",
+                     "use record='metrics' or fewer lanes")
+        rows = {k: np.full((n, nl), np.nan) for k in FIELDS}
+        rows["t"][:] = t[:, None]
+    out.rows = rows if full else None
+    prog = Progress(progress, t[-1] if t[-1] > 0 else 1.0, f"batch of {nl} lanes")
+    every = max(1, n // 10)
+    all_active = True
+    r0 = 0
+
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for i in range(n):
+            j = i - r0
+            e1 = np.subtract(y, xd[i], out=buf[j]) if all_active else y - xd[i]
+            if not all_active:
+                buf[j, cols] = e1
+            e2 = v - xd1[i]
+            if i == 0:
+                fire = np.ones(cols.size, dtype=bool)
+            else:
+                fire = trigger_fired_array(s.e1_event, s.e2_event, e1, e2, c.threshold,
+                                           c.guard)
+            if full:
+                for k, val in (("y", y), ("v", v), ("h", s.h)):
+                    rows[k][i, cols] = val
+                rows["aux"][i, cols] = sliding_variable(e1, e2, c.c1)
+                rows["event"][i, cols] = fire
+            idx = np.flatnonzero(fire)
+            if idx.size:
+                Ff, Sf = F[:, idx], S[:, idx]
+                k = SimpleNamespace(**{n: Ff[_F[n]] for n in ("a", "b", "g1", "c1", "Ks")})
+                e1f, e2f = e1[idx], e2[idx]
+                u, _ = smc_law(e1f, e2f, Sf[HM], xd[i], xd1[i], xd2[i], k)
+                lo, hi = Ff[LO], Ff[HI]
+                u = np.where(u < lo, lo, np.where(u > hi, hi, u))
+                # the model's and the stage's jumps (rows HM, HM+1) in one call
+                hh = jump_array(Sf[HM:HM + 2], u - Sf[U], Ff[AP:AP + 2], Ff[BE:BE + 2],
+                                Ff[GA:GA + 2])
+                Sf[HM:HM + 2] = hh
+                Sf[W] = Ff[P] * u - hh[1]
+                Sf[U] = u
+                Sf[E1] = e1f
+                Sf[E2] = e2f
+                Sf[EV] += 1.0
+                Sf[MU] = np.fmax(Sf[MU], np.abs(u))
+                S[:, idx] = Sf
+            if full:
+                rows["hp"][i, cols] = s.h
+                rows["u"][i, cols] = s.u
+            y, v = (c.a0 * y + c.a1 * v + c.b0 * s.w, c.a2 * y + c.a3 * v + c.b1 * s.w)
+            ok = np.abs(y) < c.y_limit
+            stop = None
+            if not ok.all():
+                stop = ~ok
+                tt = tl[i + 1] if i + 1 < n else tl[i]
+                for jj in np.flatnonzero(stop).tolist():
+                    lane = int(cols[jj])
+                    yj = float(y[jj])
+                    st = NONFINITE if math.isnan(yj) or math.isinf(yj) else DIVERGED
+                    out.status[lane] = st
+                    out.message[lane] = stop_message(st, tt, yj, float(c.y_limit[jj]))
+                    out.t_end[lane], out.n_rows[lane] = tt, i + 1
+            if idx.size and max_events <= n:
+                capped = (s.events >= max_events) & (ok if stop is None else ~stop)
+                if capped.any():
+                    for jj in np.flatnonzero(capped).tolist():
+                        lane = int(cols[jj])
+                        out.status[lane] = MAX_EVENTS
+                        out.message[lane] = (f"max_events = {max_events} reached at "
+                                             f"t = {tl[i]:.9g} s")
+                        out.t_end[lane], out.n_rows[lane] = tl[i], i + 1
+                    stop = capped if stop is None else stop | capped
+            if stop is not None:
+                out.events[cols[stop]] = s.events[stop].astype(np.int64)
+                out.max_abs_u[cols[stop]] = s.max_abs_u[stop]
+                keep = ~stop
+                E, F, S = E[:, keep], F[:, keep], S[:, keep]
+                cols, y, v = cols[keep], y[keep], v[keep]
+                c = SimpleNamespace(**dict(zip(_EVERY, E, strict=True)))
+                s = SimpleNamespace(**dict(zip(_STATE, S, strict=True)))
+                all_active = False
+            if j == block - 1 or i == n - 1:
+                _block_reduce(out, buf, j + 1, r0, band, i_sse, i_bias, stride)
+                buf.fill(np.nan)
+                r0 = i + 1
+            if progress and i % every == 0:
+                prog.update(tl[i])
+            if cols.size == 0:
+                if r0 <= i:
+                    _block_reduce(out, buf, i - r0 + 1, r0, band, i_sse, i_bias, stride)
+                break
+    out.events[cols] = s.events.astype(np.int64)
+    out.max_abs_u[cols] = s.max_abs_u
+    out.wall_time = time.perf_counter() - start
+    return out
+
+
+class _ArrayRun(Run):
+    """A :class:`Run` whose fields are already arrays (one lane of a full batch record)."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data, status, message, t_end):
+        super().__init__(None, status, message, t_end)
+        self.data = data
+
+    def arrays(self) -> dict:
+        return self.data
+
+
+def lane_runs(batch: BatchRun) -> list:
+    """Per-lane :class:`~piezo_control.engine.records.Run` objects of a full record."""
+    if batch.rows is None:
+        raise ValueError("the batch was run with record='metrics': no rows to build from")
+    out = []
+    for lane in range(batch.status.size):
+        nr = int(batch.n_rows[lane])
+        data = {k: batch.rows[k][:nr, lane].copy() for k in FIELDS}
+        out.append(_ArrayRun(data, int(batch.status[lane]), batch.message[lane],
+                             float(batch.t_end[lane])))
+    return out
