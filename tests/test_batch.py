@@ -83,8 +83,8 @@ def test_array_trigger_decides_as_the_scalar_rule_even_at_the_threshold():
     rad = thr * (1.0 + rng.integers(-3, 4, n) * 2.2e-16)
     e1ev, e2ev = e1 + rad * np.cos(ang), e2 + rad * np.sin(ang)
     got = trigger_fired_array(e1ev, e2ev, e1, e2, np.full(n, thr))
-    want = [trigger_fired(a, b, c, d, k) for a, b, c, d in zip(e1ev.tolist(), e2ev.tolist(),
-                                                              e1.tolist(), e2.tolist())]
+    cols = (e1ev.tolist(), e2ev.tolist(), e1.tolist(), e2.tolist())
+    want = [trigger_fired(a, b, c, d, k) for a, b, c, d in zip(*cols, strict=True)]
     np.testing.assert_array_equal(got, want)
     assert 0 < got.sum() < n
     # NaN fires, as in the scalar engine's `not err < threshold`

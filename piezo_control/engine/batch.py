@@ -178,7 +178,7 @@ def _block_reduce(out, buf, m, r0, band, i_sse, i_bias, stride):
         out.sse = np.fmax(out.sse, a[max(0, i_sse - r0):].max(axis=0))
     if r0 + m > i_bias:
         sel = blk[max(0, i_bias - r0):]
-        out.bias_sum += sel.sum(axis=0)
+        out.bias_sum += sel.cumsum(axis=0)[-1]   # sequential: the same for any lane count
         out.bias_count += sel.shape[0]
     first = -r0 % stride
     if first < m:
