@@ -65,7 +65,7 @@ def run_seed(seed, index) -> np.random.SeedSequence:
 
     Examples
     --------
-    >>> run_seed(7, 3).generate_state(1)[0] == run_seed(7, 3).generate_state(1)[0]
+    >>> bool(run_seed(7, 3).generate_state(1)[0] == run_seed(7, 3).generate_state(1)[0])
     True
     """
     return np.random.SeedSequence([int(seed), int(index)])
