@@ -38,10 +38,10 @@ import sys
 
 import numpy as np
 
-from ._mechanics import mechanics
 from ._validate import as_params, as_reference, boolean, choice, integer, n_samples, positive
 from .engine.batch import Lane, lane_runs, run_batch
 from .engine.records import STATUS
+from .engine.stage import Stage
 from .metrics import settling_time, steady_state_error
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
 from .response import build_response
@@ -130,8 +130,7 @@ def _responses(batch, lanes, models, acts, reference, T, dt, wall):
     out = []
     for lane, md, act, run in zip(lanes, models, acts, lane_runs(batch), strict=True):
         policy = ETSMCPolicy(lane.model, lane.controller, act)
-        out.append(build_response(run, grid, mechanics(lane.stage), reference,
-                                  stage=lane.stage, model=md,
+        out.append(build_response(run, grid, Stage(lane.stage), reference, model=md,
                                   actuator=None if act is IDEAL_AMPLIFIER else act,
                                   policy=policy, controller=lane.controller,
                                   trigger="periodic", dt=dt, wall_time=wall))

@@ -27,7 +27,7 @@ import numpy as np
 
 from ._validate import as_params, as_reference, choice, integer, n_samples, positive, real
 from .engine.continuous import check_reference_bounds, run_continuous
-from .engine.records import OK, STALLED
+from .engine.records import OK, STALLED, stall_message
 from .engine.sampled import run_sampled
 from .engine.stage import Stage
 from .params import ETSMC, PZS001, Actuator, BoucWenParams
@@ -231,28 +231,15 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
 
 
 def _check_liveness(run, policy, reference, T):
-    """Mark a run ``stalled`` whose trigger stopped firing far from the surface.
-
-    The trigger (21) fires on the *change* of ``x̃`` since the last event; with a large
-    threshold (or a stage the model does not match) the loop can settle with the
-    trigger silent and the error outside the band ``|s| < μ/L`` of (20) — a dead
-    controller that would otherwise count as a success. Criterion: no event during the
-    last half of the horizon and ``|s(T)|`` above the band.
-    """
+    """Mark a run ``stalled`` (status 5) by :func:`~piezo_control.engine.records.stall_message`."""
     last = run.rows[-1]
     events = [row[0] for row in run.rows if row[7]]
-    t_last = events[-1] if events else 0.0
-    if T - t_last <= 0.5 * T:
-        return
-    y, v = last[1], last[2]
     xd, xd1, _, _ = reference.evaluate(last[0])
-    s_end = sliding_variable(y - xd, v - xd1, policy.controller.c1)
-    band = policy.controller.mu / policy.controller.L
-    if abs(s_end) > band:
-        run.status = STALLED
-        run.message = (f"stalled: no event since t = {t_last:.6g} s while |s| = "
-                       f"{abs(s_end):.3g} stays above the band mu/L = {band:.3g} (20); the "
-                       "trigger threshold is too large for this loop")
+    c = policy.controller
+    msg = stall_message(events[-1] if events else 0.0, T,
+                        sliding_variable(last[1] - xd, last[2] - xd1, c.c1), c.mu / c.L)
+    if msg is not None:
+        run.status, run.message = STALLED, msg
 
 
 def _run_one(kwargs):

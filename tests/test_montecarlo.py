@@ -141,7 +141,7 @@ def test_summary_pandas_plot_and_failures():
         mc.metrics["steady_state_error"][ok])
     assert s["metrics"]["events"]["min"] <= s["metrics"]["events"]["q50"]
     assert {f["index"] for f in mc.failures} == set(np.flatnonzero(~ok).tolist())
-    assert all(f["status_name"] == "diverged" for f in mc.failures)
+    assert all(f["status_name"] in ("diverged", "stalled") for f in mc.failures)
     df = mc.to_pandas()
     assert list(df.columns[:len(METRICS)]) == list(METRICS) and len(df) == 8
     assert df["P"].tolist() == [p.P for p in st]

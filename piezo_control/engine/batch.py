@@ -42,7 +42,18 @@ from .._mechanics import mechanics
 from .._validate import check_memory, n_samples
 from ..hysteresis import jump_array
 from ..smc import LawConstants, event_error, sliding_variable, smc_law
-from .records import DIVERGED, FIELDS, MAX_EVENTS, NONFINITE, OK, Progress, Run, stop_message
+from .records import (
+    DIVERGED,
+    FIELDS,
+    MAX_EVENTS,
+    NONFINITE,
+    OK,
+    STALLED,
+    Progress,
+    Run,
+    stall_message,
+    stop_message,
+)
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs"]
 
@@ -269,6 +280,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
         rows = {k: np.full((n, nl), np.nan) for k in FIELDS}
         rows["t"][:] = t[:, None]
     out.rows = rows if full else None
+    last_fire = np.zeros(nl)
     prog = Progress(progress, t[-1] if t[-1] > 0 else 1.0, f"batch of {nl} lanes")
     every = max(1, n // 10)
     all_active = True
@@ -293,6 +305,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 rows["event"][i, cols] = fire
             idx = np.flatnonzero(fire)
             if idx.size:
+                last_fire[cols[idx]] = tl[i]
                 Ff, Sf = F[:, idx], S[:, idx]
                 k = SimpleNamespace(**{n: Ff[_F[n]] for n in ("a", "b", "g1", "c1", "Ks")})
                 e1f, e2f = e1[idx], e2[idx]
@@ -357,6 +370,13 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 break
     out.events[cols] = s.events.astype(np.int64)
     out.max_abs_u[cols] = s.max_abs_u
+    if cols.size:       # liveness of the lanes that reached the horizon, as simulate()
+        s_end = sliding_variable(e1, e2, c.c1)
+        for jj, lane in enumerate(cols.tolist()):
+            ctrl = lanes[lane].controller
+            msg = stall_message(last_fire[lane], tl[-1], float(s_end[jj]), ctrl.mu / ctrl.L)
+            if msg is not None:
+                out.status[lane], out.message[lane] = STALLED, msg
     out.wall_time = time.perf_counter() - start
     return out
 

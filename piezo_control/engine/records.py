@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-__all__ = ["Run", "Progress", "STATUS", "FIELDS"]
+__all__ = ["Run", "Progress", "STATUS", "FIELDS", "stall_message"]
 
 #: Status codes of every run, with their names (``status`` of a response).
 STATUS = {
@@ -47,6 +47,22 @@ def stop_message(status, t, y=None, y_limit=None):
     if status == DIVERGED:
         return f"diverged: |y| = {abs(y):.3g} µm > y_limit = {y_limit:g} µm at t = {t:.9g} s"
     raise ValueError(status)
+
+
+def stall_message(t_last, T, s_end, band):
+    """The message of a *stalled* ETSMC run, or None if it is not stalled.
+
+    The trigger (21) fires on the *change* of ``x̃`` since the last event; with a large
+    threshold (or a stage the model does not match) the loop can settle with the trigger
+    silent and the error outside the band ``|s| < μ/L`` of (20) — a dead controller that
+    would otherwise count as a success. Criterion: no event during the last half of the
+    horizon ``T`` and ``|s|`` at the last sample above ``band``.
+    """
+    if T - t_last <= 0.5 * T or not abs(s_end) > band:
+        return None
+    return (f"stalled: no event since t = {t_last:.6g} s while |s| = {abs(s_end):.3g} stays "
+            f"above the band mu/L = {band:.3g} (20); the trigger threshold is too large for "
+            "this loop")
 
 
 class Progress:
