@@ -152,6 +152,8 @@ def quantise(y, quantum):
     if isinstance(y, numbers.Real) and not isinstance(y, (bool, np.bool_)):
         return quantise_scalar(real("`y`", y), quantum)
     arr = real_array("y", y, ndim=None)
+    if quantum == 0.0:
+        return arr
     with np.errstate(over="ignore", invalid="ignore"):
         return np.where(np.abs(arr) < quantum * _TWO52,
                         quantum * np.floor(arr / quantum + 0.5), arr)
