@@ -2,7 +2,7 @@
 
 The law (8)/(14) and the trigger (21) need ``ẏ`` (and ``h``), but a stage measures its
 position only, through a noisy, quantised sensor. A :class:`Sensor` describes that
-measurement chain; at every sample ``t_k`` the controller sees
+measurement chain; at every sample ``t_k`` the law and the trigger see
 
 * the measured position ``y_meas = quantise(y + n_k, quantum)``, with seeded Gaussian
   noise ``n_k ~ N(0, noise_std²)`` (noise first, then the converter's quantisation), and
@@ -10,42 +10,53 @@ measurement chain; at every sample ``t_k`` the controller sees
   an estimate from ``y_meas`` (and, for the observer, the applied voltage).
 
 The hysteresis state ``h`` is never measured: the controllers run their own model of it.
+:class:`Measurement` is that per-sample path as a pure function of floats; the estimators
+themselves are in :mod:`piezo_control.estimators`. The python-control blocks
+:func:`noise_signal`, :func:`quantiser_block`, :func:`differentiator_block` and
+:func:`sensor_block` run the same pure steps, bit for bit.
 
-Which velocity estimate to use
-------------------------------
+Notes
+-----
+**Which velocity estimate to use.** The trigger (21) fires when the event error reaches
+``σ μ / (L ‖c‖)`` (about 9e-4 for the paper's settings), so a velocity estimate whose noise
+exceeds that fires it at nearly every sample. Measured on the PZS001 at ``dt = 1e-4`` s
+with ``noise_std = 1e-3`` µm (velocity up to 100 µm/s), the rms velocity errors are about
+14 µm/s (difference), 4.6 µm/s (Levant, default ``L``) and 0.026 µm/s (Kalman observer).
+
 ``"exact"``
     The true ``ẏ``: a reference for what ideal sensing would achieve, not a real sensor.
 ``"difference"``
-    Backward difference ``(y_k - y_{k-1})/dt``. Model-free, exact for a ramp, half a sample
-    late; its noise is ``√2 noise_std / dt`` and a quantum ``q`` gives steps of ``q/dt``,
-    so it suits clean sensors and slow sampling only.
+    Backward difference ``(y_k - y_{k-1})/dt``. Model-free, exact for a ramp, half a
+    sample late; its noise is ``√2 noise_std / dt`` and a quantum ``q`` gives steps of
+    ``q/dt``, so it suits clean sensors and slow sampling only.
 ``"levant"``
     Levant's robust exact differentiator (the sliding-mode standard). Model-free; exact in
     finite time while ``|ÿ| <= L`` (``levant_L``, default
     :func:`~piezo_control.estimators.default_levant_L`); error ``O(L dt)`` without noise,
-    ``O(√(noise·L))`` with it. Use it when the model is uncertain and ``L`` is known.
+    ``O(√(ε L))`` with noise of magnitude ``ε``. Use it when the model is poor and a bound
+    on the acceleration is known.
 ``"observer"``
-    A discrete observer that runs the model (mechanics and Bouc-Wen element) with the
-    applied voltage and corrects it with ``y_meas``: a steady-state Kalman filter
-    (``observer="kalman"``, from ``noise_std``, ``quantum`` and ``process_noise``) or a
-    Luenberger observer (``observer="luenberger"`` with ``observer_poles``). By far the
-    least noisy when the model is good; a model error biases it (a 1 % error in ``P`` gives
-    a velocity error of a few % of the velocity). This is the usual remedy for a trigger
-    that fires on noise.
+    A discrete observer that runs the model (exact ZOH mechanics and the Bouc-Wen jump
+    map) with the applied voltage and corrects it with ``y_meas``: a steady-state Kalman
+    filter (``observer="kalman"``, from ``noise_std``, ``quantum`` and
+    ``process_noise``) or a Luenberger observer (``observer="luenberger"`` with
+    ``observer_poles``). By far the least noisy when the model is good; a model error
+    biases it (a 1 % error in ``P`` gave a velocity error of about 2 % of the peak
+    velocity in a 7 Hz sweep).
+    The usual remedy for a trigger that fires on noise.
 
-Reproducible noise
-------------------
-:meth:`Sensor.noise` draws from ``numpy.random.Generator(PCG64(seed))``: the same seed
-gives the same samples on every machine and run. For Monte Carlo studies,
-:func:`run_seed` derives the seed of run ``index`` from a study seed as
-``SeedSequence(study_seed, spawn_key=(index,))`` — the ``index``-th child of
-``SeedSequence(study_seed).spawn(...)`` — a pure function of the two integers, so the
-noise of a run does not depend on how runs are split over workers.
+**Reproducible noise.** :meth:`Sensor.noise` draws from
+``numpy.random.Generator(PCG64(seed))``: the same seed gives the same samples on every
+machine and run. For Monte Carlo studies, :func:`run_seed` derives the seed of run
+``index`` from a study seed as ``SeedSequence(study_seed, spawn_key=(index,))`` — the
+``index``-th child of ``SeedSequence(study_seed).spawn(...)`` — a pure function of the two
+integers, so the noise of a run does not depend on how runs are split over workers.
 
-python-control blocks
----------------------
-:func:`noise_signal`, :func:`quantiser_block`, :func:`differentiator_block` and
-:func:`sensor_block` run the same pure steps as the loop engine, bit for bit.
+References
+----------
+A. Levant, "Robust exact differentiation via sliding mode technique", *Automatica* 34(3),
+pp. 379–384, 1998. A. Levant, "Higher-order sliding modes, differentiation and
+output-feedback control", *Int. J. Control* 76(9/10), pp. 924–941, 2003.
 """
 
 from __future__ import annotations

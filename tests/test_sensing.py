@@ -10,6 +10,7 @@ sampled mechanics from ``scipy.linalg.expm``, a Riccati recursion iterated by ha
 
 import concurrent.futures
 import math
+import multiprocessing
 
 import control as ct
 import numpy as np
@@ -23,6 +24,7 @@ from piezo_control import (
     PZS001,
     Step,
     bouc_wen_jump,
+    bouc_wen_path,
     etsmc_controller,
     sampled_piezo_plant,
 )
@@ -158,20 +160,14 @@ def test_run_seed_is_the_spawned_child():
     assert len(seeds) == 250
 
 
-def _seeds(args):
-    return [run_seed(s, i) for s, i in args]
-
-
 def test_run_seed_independent_of_worker_count_and_order():
-    jobs = [(11, i) for i in range(40)]
-    serial = _seeds(jobs)
-    assert _seeds(jobs[::-1]) == serial[::-1]
-    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
-        parts = list(pool.map(_seeds, [jobs[i::3] for i in range(3)]))
-    merged = [None] * len(jobs)
-    for j, part in enumerate(parts):
-        merged[j::3] = part
-    assert merged == serial
+    studies, index = [11] * 40, list(range(40))
+    serial = [run_seed(s, i) for s, i in zip(studies, index, strict=True)]
+    assert [run_seed(11, i) for i in index[::-1]] == serial[::-1]
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+        for chunksize in (1, 7):
+            assert list(pool.map(run_seed, studies, index, chunksize=chunksize)) == serial
 
 
 # ---------------------------------------------------------------------------
@@ -233,6 +229,23 @@ def test_levant_converges_in_finite_time_to_O_L_dt(name, dt):
     assert t_min <= t_conv < 0.1  # finite time (measured 29 - 71 ms, the same for both dt)
     assert late <= bound
     assert late >= 0.5 * LEVANT_LAMBDA0 * L * dt  # it does chatter at the O(L dt) level
+
+
+def test_levant_is_the_euler_sampled_differentiator():
+    """One step = explicit Euler of ż0 = -λ1 √L |e|^½ sign e + z1, ż1 = -λ0 L sign e."""
+    dt, L = 1e-4, 3000.0
+    rng = np.random.default_rng(2)
+    y = np.cumsum(rng.normal(0.0, 1e-3, 500))
+    est = LevantDifferentiator(dt, L)
+    state = est.initial_state(0.01, -2.0)
+    z = np.array([0.01, -2.0])
+    for yk in y.tolist():
+        e = z[0] - yk
+        z = z + dt * np.array([-1.5 * np.sqrt(L * abs(e)) * np.sign(e) + z[1],
+                               -1.1 * L * np.sign(e)])
+        v, state = est.step(state, yk, 0.0)
+        assert v == pytest.approx(z[1], rel=1e-12, abs=1e-12)
+        assert state == pytest.approx(tuple(z), rel=1e-12, abs=1e-12)
 
 
 def test_levant_noise_error_is_of_order_sqrt_noise_L():
@@ -303,8 +316,11 @@ def test_observer_converges_exactly_without_noise(sensor):
     u = _voltage(n)
     y, v = _plant_run(u, y0=0.05, v0=-3.0)
     est = sensor.estimator(PZS001, DT)
-    got, _ = _run(est, est.initial_state(0.0, 0.0), y, _applied(u))  # wrong y0, ẏ0
+    got, state = _run(est, est.initial_state(0.0, 0.0), y, _applied(u))  # wrong y0, ẏ0
     err = np.abs(got - v)
+    # its Bouc-Wen model followed the applied voltage: h(t_{n-1}⁻) by the path of u_0..u_{n-2}
+    assert state[2] == pytest.approx(bouc_wen_path(np.r_[0.0, u[:-1]])[-1], rel=1e-10)
+    assert state[3] == u[-2]
     print(f"{est.name}: |error| {err[0]:.3g} at t=0, {err[-200:].max():.2g} at the end")
     assert err[0] > 1.0
     assert err[-200:].max() <= 1e-9
