@@ -95,7 +95,8 @@ def default_levant_L(model: BoucWenParams = PZS001, u_span=None) -> float:
     ``ÿ = -a (y - w) - b ẏ`` (1) with ``a = K/M``, ``b = B/M`` and the held force term
     ``w = P u - h``. While the voltage is held the energy ``E = √(a (y-w)² + ẏ²)`` does not
     grow, and ``|ÿ| <= a |y - w| + b |ẏ| <= (√a + b) E``. A full-range voltage step from rest
-    gives ``E = √a P u_span``, hence the default ``L = (a + b √a) P u_span`` with
+    moves ``w`` by at most ``P u_span`` (for the PZS001 ``0 <= dh/du <= αP < P``), so
+    ``E <= √a P u_span``, hence the default ``L = (a + b √a) P u_span`` with
     ``u_span = 150 V`` (the PZS001 amplifier's range).
 
     It bounds the stage's acceleration under a tracking controller, not under an arbitrary
@@ -151,7 +152,7 @@ class LevantDifferentiator:
 
     and the estimate at ``t_k`` is the updated ``z₁``. For exact samples the error after the
     transient is ``O(L dt)`` (a chattering of a few ``λ₀ L dt``); with measurement noise of
-    magnitude ``ε`` it is ``O(√(ε L))`` (Levant 1998, Theorem 2): a large ``L`` is fast and
+    magnitude ``ε`` it is ``O(√(ε L))`` (Levant 1998): a large ``L`` is fast and
     noisy, a small one smooth but wrong whenever ``|ÿ| > L``. State ``(z0, z1)``;
     :meth:`initial_state` starts at ``(y0, ydot0)``. ``u_applied`` is not used.
     """
