@@ -53,6 +53,7 @@ from .identify import (
 )
 from .linear import baseline_open_loops, branch_margins, branch_plants, pid_gains
 from .metrics import event_metrics, response_metrics, settling_time, steady_state_error
+from .montecarlo import MonteCarloResult, monte_carlo, simulate_batch
 from .params import (
     ETSMC,
     IDEAL_AMPLIFIER,
@@ -64,6 +65,7 @@ from .params import (
 )
 from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf
 from .reference import FunctionReference, Multisine, Reference, Sine, SmoothStep, Step
+from .sensing import Sensor, noise_signal, quantise, quantiser_block, run_seed, sensor_block
 from .simulate import EventResponse, simulate, simulate_many
 from .smc import (
     ETSMCPolicy,
@@ -75,6 +77,7 @@ from .smc import (
     smc_loop,
     trigger_fired,
 )
+from .uncertainty import Stages, perturbed
 
 __version__ = "0.1.0"
 
@@ -114,6 +117,17 @@ __all__ = [
     "FunctionReference",
     "simulate",
     "simulate_many",
+    "simulate_batch",
+    "monte_carlo",
+    "MonteCarloResult",
+    "perturbed",
+    "Stages",
+    "Sensor",
+    "quantise",
+    "noise_signal",
+    "quantiser_block",
+    "sensor_block",
+    "run_seed",
     "EventResponse",
     "settling_time",
     "steady_state_error",

@@ -26,8 +26,9 @@ or on a remote scheduler, with the same code::
 Every task is a chunk of runs; its arguments must be picklable (references built from
 module-level functions). The results do not depend on the executor, the number of workers
 or the chunk size: each lane of the batch engine is computed independently of the others,
-and each run's random stream (for future noisy studies) is
-``numpy.random.SeedSequence([seed, index])`` (:func:`run_seed`).
+and each run's noise seed (with a :class:`~piezo_control.Sensor`) is
+a pure function of the study seed and the run index
+(:func:`piezo_control.run_seed`).
 """
 
 from __future__ import annotations
@@ -45,10 +46,11 @@ from .engine.stage import Stage
 from .metrics import settling_time, steady_state_error
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
 from .response import build_response
+from .sensing import run_seed
 from .simulate import simulate
 from .smc import ETSMCPolicy
 
-__all__ = ["simulate_batch", "monte_carlo", "MonteCarloResult", "run_seed", "METRICS"]
+__all__ = ["simulate_batch", "monte_carlo", "MonteCarloResult", "METRICS"]
 
 #: Per-run metrics of a :class:`MonteCarloResult`, in order.
 METRICS = ("settling_time_s", "steady_state_error", "bias", "events", "updates_per_s",
@@ -57,18 +59,6 @@ METRICS = ("settling_time_s", "steady_state_error", "bias", "events", "updates_p
 ERROR = -1
 #: Fraction of the horizon over which the bias (mean x̃1) is taken.
 BIAS_FRACTION = 0.2
-
-
-def run_seed(seed, index) -> np.random.SeedSequence:
-    """The random stream of run ``index`` of a study seeded ``seed``: ``SeedSequence([seed,
-    index])``, the same whatever the executor, the chunking or the order of execution.
-
-    Examples
-    --------
-    >>> bool(run_seed(7, 3).generate_state(1)[0] == run_seed(7, 3).generate_state(1)[0])
-    True
-    """
-    return np.random.SeedSequence([int(seed), int(index)])
 
 
 def _broadcast(name, value, n, check):
@@ -307,7 +297,7 @@ class _Bar:
 
 
 def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="periodic",
-                dt=1e-4, actuator=None, executor=None, chunksize=None, seed=None,
+                dt=1e-4, actuator=None, sensor=None, executor=None, chunksize=None, seed=None,
                 progress=False, keep_responses=False, y_limit=1e3, max_events=5_000_000,
                 band_fraction=0.02, window=1.0, grid_points=1000) -> MonteCarloResult:
     """Run the ETSMC loop on every stage of ``plants``; metrics per run, and their spread.
@@ -329,7 +319,13 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
     dt : float, optional
         Sampling period of the periodic trigger, s (ignored by the continuous trigger).
     actuator : Actuator, optional
-        Voltage limits.
+        Voltage limits and amplifier lag.
+    sensor : Sensor, optional
+        Position noise, quantisation and velocity estimate; run ``i`` draws its noise with
+        the seed :func:`~piezo_control.run_seed` ``(seed, i)``, so results do not depend on
+        the executor. With a sensor or an amplifier lag every run goes through
+        :func:`~piezo_control.simulate` (the batch engine covers the ideal actuator and
+        exact sensing).
     executor : concurrent.futures.Executor, optional
         Where the chunks run (module notes); None runs them in this process.
     chunksize : int, optional
@@ -337,7 +333,8 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
         the runs per task (periodic: the batch engine's cost per sample is mostly fixed,
         so few large chunks are fastest) or an eighth (continuous).
     seed : int, optional
-        Study seed of the per-run streams :func:`run_seed` (default: fresh entropy, kept
+        Study seed of the per-run noise seeds :func:`~piezo_control.run_seed` (default:
+        fresh entropy, kept
         in ``.seed``).
     progress : bool, optional
         A progress line on stderr.
@@ -416,7 +413,13 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
             "window": window, "grid_points": grid_points}
     starts = list(range(0, n, chunksize))
     tasks = []
-    if trigger == "periodic":
+    per_run = trigger == "continuous" or sensor is not None or act.tau is not None
+    if sensor is not None:
+        from .sensing import Sensor
+
+        if not isinstance(sensor, Sensor):
+            raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
+    if not per_run:
         T, dt = _check_horizon(reference, T, dt)
         lanes, models, acts = _lanes(stages, model, controller, act, y_limit)
         grid = np.arange(n_samples(T, dt))[::max(1, n_samples(T, dt) // grid_points)] * dt
@@ -425,12 +428,19 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
             tasks.append((_periodic_task, (lanes[sl], models[sl], acts[sl], reference, T, dt,
                                            opts)))
     else:
-        grid = np.linspace(0.0, T, grid_points + 1)
         y_limit = positive("y_limit", y_limit) if y_limit != math.inf else math.inf
-        kws = [{"reference": reference, "T": T, "params": st, "model": model,
-                "controller": controller, "trigger": "continuous",
-                "actuator": actuator, "y_limit": y_limit, "max_events": max_events}
-               for st in stages]
+        common = {"reference": reference, "model": model, "controller": controller,
+                  "trigger": trigger, "actuator": actuator, "y_limit": y_limit,
+                  "max_events": max_events}
+        if trigger == "periodic":
+            T, dt = _check_horizon(reference, T, dt)
+            common["dt"] = dt
+            grid = np.arange(n_samples(T, dt))[::max(1, n_samples(T, dt) // grid_points)] * dt
+        else:
+            grid = np.linspace(0.0, T, grid_points + 1)
+        kws = [{**common, "T": T, "params": st,
+                **({} if sensor is None else {"sensor": sensor.replace(seed=run_seed(seed, i))})}
+               for i, st in enumerate(stages)]
         for s0 in starts:
             tasks.append((_continuous_task, (kws[s0:s0 + chunksize], grid, opts)))
     bar = _Bar(progress, n)
@@ -490,8 +500,8 @@ class MonteCarloResult:
     def __len__(self):
         return len(self.plants)
 
-    def run_seed(self, index) -> np.random.SeedSequence:
-        """The random stream of run ``index`` (:func:`run_seed` of the study seed)."""
+    def run_seed(self, index) -> int:
+        """The noise seed of run ``index`` (:func:`~piezo_control.run_seed` of the study's)."""
         return run_seed(self.seed, index)
 
     @property

@@ -27,6 +27,7 @@ import numpy as np
 
 from ._validate import as_params, as_reference, choice, integer, n_samples, positive, real
 from .engine.continuous import check_reference_bounds, run_continuous
+from .engine.policy import SensedPolicy
 from .engine.records import OK, STALLED, stall_message
 from .engine.sampled import run_sampled
 from .engine.stage import Stage
@@ -100,7 +101,7 @@ def _grid(timepts, T, dt, trigger):
 def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
              model: BoucWenParams | None = None, controller=ETSMC(), trigger="continuous",
              dt=None, actuator: Actuator | None = None, disturbance: Reference | None = None,
-             initial_state=None, timepts=None,
+             sensor=None, initial_state=None, timepts=None,
              y_limit=1e3, max_events=5_000_000, time_tol=1e-13, zeno_tol=1e-9,
              zeno_count=1000, progress=False) -> EventResponse:
     """Simulate a control loop on the Bouc-Wen stage (1)–(2) exactly, without an ODE solver.
@@ -134,6 +135,10 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
         the jump map along the exponential, quadrature of the smooth force).
     disturbance : Reference, optional
         Input-equivalent disturbance ``d(t)``, µm: ``M ÿ + B ẏ + K y = K (P v - h + d)``.
+    sensor : Sensor, optional
+        What the controller sees: ``quantise(y + noise)`` and a velocity estimate
+        (:class:`~piezo_control.Sensor`; default exact ``y, ẏ``). Its seeded noise is the
+        same run to run. Sampled sensing: only with ``trigger="periodic"``.
     initial_state : dict or sequence, optional
         ``{"y", "ydot", "h", "u"}`` (``u`` is ``u(0⁻)``, the voltage before the first
         update) or ``[y, ydot, h, u]``. Default: all zero.
@@ -211,6 +216,9 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
                   disturbance=disturbance)
     if trigger == "continuous" and disturbance is not None:
         check_reference_bounds(disturbance, "disturbance")
+    if sensor is not None:
+        policy = _sensed(policy, sensor, stage if model is None else model, trigger, dt, T,
+                         y0, v0)
     start = _time.perf_counter()
     if trigger == "continuous":
         run = run_continuous(policy, plant, reference, T, y0, v0, h0, u0,
@@ -223,11 +231,27 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
                           y0, v0, h0, u0, y_limit=y_limit, max_events=max_events,
                           progress=progress)
     wall = _time.perf_counter() - start
-    if run.status == OK and isinstance(policy, ETSMCPolicy):
+    if run.status == OK and isinstance(getattr(policy, "inner", policy), ETSMCPolicy):
         _check_liveness(run, policy, reference, T)
     return build_response(run, grid, plant, reference, model=model, actuator=actuator,
                           policy=policy, controller=controller, trigger=trigger, dt=dt,
                           wall_time=wall, disturbance=disturbance)
+
+
+def _sensed(policy, sensor, model, trigger, dt, T, y0, v0):
+    """``policy`` behind the sensor's measurement chain (validated here)."""
+    from .sensing import Sensor
+
+    if not isinstance(sensor, Sensor):
+        raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
+    if trigger != "periodic":
+        if sensor.noise_std == 0 and sensor.quantum == 0 and sensor.velocity == "exact":
+            return policy
+        raise ValueError("a sensor with noise, quantisation or an estimated velocity is "
+                         "sampled: use trigger='periodic' with a `dt`")
+    n = n_samples(T, dt, rows=2)
+    return SensedPolicy(policy, sensor.measurement(model, dt), sensor.noise(n).tolist(),
+                        y0=y0, ydot0=v0)
 
 
 def _check_liveness(run, policy, reference, T):

@@ -19,7 +19,8 @@ from piezo_control import (
     simulate,
     simulate_many,
 )
-from piezo_control.montecarlo import METRICS, monte_carlo, run_seed
+from piezo_control.montecarlo import METRICS, monte_carlo
+from piezo_control.sensing import run_seed
 from piezo_control.uncertainty import perturbed
 
 matplotlib.use("Agg")
@@ -148,7 +149,7 @@ def test_summary_pandas_plot_and_failures():
     fig = mc.plot()
     assert len(fig.axes) == 4
     matplotlib.pyplot.close(fig)
-    assert run_seed(5, 2).entropy == mc.run_seed(2).entropy == [5, 2]
+    assert run_seed(5, 2) == mc.run_seed(2) != mc.run_seed(3)
 
 
 def test_monte_carlo_refuses_bad_input():
@@ -213,3 +214,19 @@ def test_keep_responses_and_progress(capsys):
     for s, r in zip(st, mc.responses, strict=True):
         ref = simulate(Step(1.0), 0.05, params=s, model=PZS001, trigger="periodic", dt=1e-4)
         np.testing.assert_array_equal(r.output("y"), ref.output("y"))
+
+
+def test_sensor_and_lag_runs_are_the_simulate_runs_with_derived_seeds():
+    from piezo_control import ETSMC, Actuator, Sensor, simulate
+
+    st = perturbed(PZS001, {"P": 0.005, "alpha": 0.05}, 3, seed=4)
+    sen = Sensor(noise_std=1e-3, velocity="observer")
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)
+    c = ETSMC(c1=40.0, Ks=120.0, sigma=0.5, mu=10.0, L=5.0)
+    mc = monte_carlo(st, Step(1.0), 0.1, model=PZS001, controller=c, actuator=act,
+                     sensor=sen, seed=9, keep_responses=True)
+    for i, stage in enumerate(st):
+        r = simulate(Step(1.0), 0.1, params=stage, model=PZS001, controller=c, actuator=act,
+                     sensor=sen.replace(seed=run_seed(9, i)), trigger="periodic", dt=1e-4)
+        assert np.array_equal(r.output("y"), mc.responses[i].output("y"))
+        assert mc.metrics["events"][i] == r.n_events

@@ -265,3 +265,53 @@ def test_a_trigger_that_stops_firing_far_from_the_surface_is_reported_stalled(tr
     assert "band" in r.message
     # the paper's design keeps firing: not stalled
     assert simulate(Step(1.0), 1.0, trigger=trigger, **kw).success
+
+
+# ----------------------------------------------------------------------------
+# sensing in the engine
+# ----------------------------------------------------------------------------
+@pytest.mark.parametrize("velocity", ["levant", "observer", "difference"])
+def test_engine_with_a_sensor_equals_the_python_control_loop(velocity):
+    from piezo_control import etsmc_controller
+    from piezo_control.sensing import Sensor, noise_signal, sensor_block
+
+    dt = 1e-4
+    sen = Sensor(noise_std=2e-3, quantum=1e-3, velocity=velocity, seed=3)
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)
+    c = ETSMC(c1=40.0, Ks=120.0, sigma=0.5, mu=10.0, L=5.0)
+    stage, model = PZS001.replace(P=0.0183), PZS001
+    ref = Step(1.0)
+    t = np.arange(400) * dt
+    ctrl = etsmc_controller(model, c, dt=dt, actuator=act, name="controller")
+    ctrl.update_names(inputs=["y_meas", "ydot_meas", "xd", "xd_dot", "xd_ddot"])
+    loop = ct.interconnect(
+        [sampled_piezo_plant(stage, dt=dt, actuator=act, name="plant"),
+         sensor_block(sen, dt, model=model), ctrl],
+        inputs=["xd", "xd_dot", "xd_ddot", "noise"], outputs=["y", "u", "y_meas"],
+        check_unused=False)
+    U = np.vstack([ref.as_inputs(t), noise_signal(sen, t)])
+    pc = ct.input_output_response(loop, t, U)
+    en = simulate(ref, t[-1], params=stage, model=model, controller=c, trigger="periodic",
+                  dt=dt, actuator=act, sensor=sen)
+    assert np.array_equal(pc.outputs[0], en.output("y"))
+    assert np.array_equal(pc.outputs[1], en.output("u"))
+
+
+def test_seeded_noise_is_reproducible_and_sensing_needs_samples():
+    from piezo_control.sensing import Sensor
+
+    sen = Sensor(noise_std=1e-3, velocity="observer", seed=11)
+    kw = dict(controller=ETSMC(c1=40.0, Ks=120.0, sigma=0.5, mu=10.0, L=5.0),
+              trigger="periodic", dt=1e-4, sensor=sen)
+    a, b = simulate(Step(1.0), 0.2, **kw), simulate(Step(1.0), 0.2, **kw)
+    assert np.array_equal(a.output("u"), b.output("u"))
+    other = simulate(Step(1.0), 0.2, **{**kw, "sensor": sen.replace(seed=12)})
+    assert not np.array_equal(a.output("u"), other.output("u"))
+    with pytest.raises(ValueError, match="periodic"):
+        simulate(Step(1.0), 0.1, sensor=sen)
+    with pytest.raises(TypeError, match="`sensor`"):
+        simulate(Step(1.0), 0.1, sensor="noisy", trigger="periodic", dt=1e-4)
+    # an exact, noise-free sensor changes nothing, even with the continuous trigger
+    exact = Sensor()
+    assert simulate(Step(1.0), 0.05, sensor=exact).n_events == \
+        simulate(Step(1.0), 0.05).n_events

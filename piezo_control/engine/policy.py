@@ -103,3 +103,37 @@ def policy_block(policy, *, dt, name="controller", outputs=None):
         outputs = ("u", policy.aux_label, "event")
     return ct.nlsys(updfcn, outfcn, inputs=list(POLICY_INPUTS), outputs=list(outputs),
                     states=list(policy.state_names), params=defaults, name=name, dt=dt)
+
+
+class SensedPolicy:
+    """A policy that sees the stage through a sensor: measured ``y``, estimated ``ẏ``.
+
+    At sample ``k`` the measurement chain (:class:`piezo_control.sensing.Measurement`)
+    turns the true ``y, ẏ`` and the noise sample ``noise[k]`` into ``y_meas, ẏ_meas``
+    (its estimator is driven by the voltage commanded at the previous sample), and the
+    wrapped policy runs on those. Pure like every policy: state
+    ``(policy_state, measurement_state, k, u_previous)``.
+    """
+
+    aux_label = "s"
+
+    def __init__(self, inner, measurement, noise, *, y0=0.0, ydot0=0.0):
+        self.inner = inner
+        self.measurement = measurement
+        self.noise = list(noise)
+        self.name, self.key = inner.name, inner.key
+        self.aux_label = inner.aux_label
+        self.controller = getattr(inner, "controller", None)
+        self._y0, self._v0 = y0, ydot0
+
+    def initial_state(self, u0=0.0, h0=0.0):
+        """The inner policy's and the estimator's initial states."""
+        return (self.inner.initial_state(u0, h0),
+                self.measurement.initial_state(self._y0, self._v0, h0, u0), 0, float(u0))
+
+    def step(self, state, y, ydot, xd, xd1, xd2):
+        """Measure, then run the inner policy: ``(u, aux, event, new_state)``."""
+        ps, ms, k, u_prev = state
+        ym, vm, ms = self.measurement.step(ms, y, ydot, self.noise[k], u_prev)
+        u, aux, event, ps = self.inner.step(ps, ym, vm, xd, xd1, xd2)
+        return u, aux, event, (ps, ms, k + 1, u)
