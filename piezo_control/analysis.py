@@ -82,6 +82,7 @@ from .linear import (  # noqa: F401  (re-exported for backward compatibility)
 )
 from .params import ETSMC, PZS001, BoucWenParams
 from .reference import Reference, Step
+from .robustness import check_liveness, check_model_error
 from .smc import sliding_variable
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
@@ -524,6 +525,8 @@ class _Run:
     response: object
     samples: dict
     min_inter_event: float
+    model_tolerance: float = 0.01
+    liveness_window: float = 0.1
 
     @property
     def inter_event_times(self) -> np.ndarray:
@@ -650,13 +653,14 @@ def _check_sliding(run: _Run) -> Check:
 
 #: The checks of :func:`check_etsmc`, in report order (adding a check: one function here).
 _CHECKS = (_check_ks_gt_mu, _check_lipschitz, _check_band, _check_inter_event, _check_zeno,
-           _check_sliding)
+           _check_sliding, check_model_error, check_liveness)
 
 
 def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
                 reference: Reference | None = None, T=None, *, response=None,
                 initial_state=None, min_inter_event=1e-9, points_per_hold=6,
-                max_events=2_000_000) -> CheckReport:
+                max_events=2_000_000, model_tolerance=0.01,
+                liveness_window=0.1) -> CheckReport:
     """Evaluate the conditions of Theorems 2–3 for a design and compare with a simulation.
 
     Parameters
@@ -684,6 +688,11 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
         evaluated for the observed band and drift.
     max_events : int, optional
         Passed to the simulation.
+    model_tolerance : float, optional
+        Model error (relative, e.g. 0.01 = 1 %) every parameter must tolerate for the
+        ``model_error`` check (> 0).
+    liveness_window : float, optional
+        Final fraction of the horizon examined by the ``liveness`` check (0 < w <= 1).
 
     Returns
     -------
@@ -708,6 +717,13 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
             :func:`hold_drift` (with the observed longest hold) is below ``Ks``. Also
             reports the observed drift and the fraction of holds in which it points away
             from the surface (``d sign(s(t_i)) > Ks``, the only drift that breaks (19)).
+        ``model_error``
+            Every margin of :func:`~piezo_control.robustness.robustness_margin` (all
+            seven plant parameters, both signs) exceeds ``model_tolerance``; fails for the
+            paper's design (the margin in ``P`` is below 0.1 %).
+        ``liveness``
+            The trigger (21) keeps firing while ``|s| > μ/L``: fails when no event occurs
+            in the last ``liveness_window`` of the run although ``|s|`` stays off the band.
 
     Raises
     ------
@@ -732,6 +748,10 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     c = as_controller(controller)
     min_inter_event = positive("min_inter_event", min_inter_event)
     points_per_hold = integer("points_per_hold", points_per_hold, minimum=2)
+    model_tolerance = positive("model_tolerance", model_tolerance)
+    liveness_window = positive("liveness_window", liveness_window)
+    if liveness_window > 1:
+        raise ValueError(f"`liveness_window` must lie in (0, 1], got {liveness_window!r}")
     if response is not None:
         response = _event_response(response, "response")
         if response.trigger != "continuous":
@@ -750,6 +770,7 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
                             initial_state=initial_state, max_events=max_events)
     run = _Run(params=p, controller=c, reference=reference, T=T, response=response,
                samples=_hold_samples(response, points_per_hold),
-               min_inter_event=min_inter_event)
+               min_inter_event=min_inter_event, model_tolerance=model_tolerance,
+               liveness_window=liveness_window)
     return CheckReport([check(run) for check in _CHECKS], params=p, controller=c,
                        reference=reference, T=T, response=response)

@@ -200,7 +200,7 @@ def paper_step():
 def test_paper_settings_lipschitz_fails_and_Ks_gt_mu_passes(paper_step):
     rep = paper_step
     assert [ch.key for ch in rep.checks] == ["Ks_gt_mu", "lipschitz", "band", "inter_event",
-                                             "zeno", "sliding"]
+                                             "zeno", "sliding", "model_error", "liveness"]
     assert rep["Ks_gt_mu"].passed
     assert not rep["lipschitz"].passed
     assert "9980" in rep["lipschitz"].detail and "10" in rep["lipschitz"].detail
