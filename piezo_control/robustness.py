@@ -1,108 +1,76 @@
 """Robustness of the SMC/ETSMC law (8)/(14) to model error, and a liveness check.
 
-The law (8) cancels the stage's stiffness, damping and hysteresis *through the model*. When
-the stage ``p`` and the model ``m`` differ, the cancellation leaves a residual in the
-sliding dynamics, and the sliding condition holds only while that residual is smaller than
-the switching term. This module derives the residual exactly
-(:func:`sliding_residual`, :func:`residual_terms`), bounds it over the reference's
-operating range and finds, parameter by parameter, the largest model error for which the
-bound still proves the sliding condition (:func:`robustness_margin`). It also runs the
-loop with the model at and beyond the margin (:func:`classify_run`,
-:func:`simulated_margin`), and provides two items of
-:func:`~piezo_control.analysis.check_etsmc` (:func:`check_model_error`,
-:func:`check_liveness`).
+The law (8) cancels the stage's stiffness, damping and hysteresis *through the model*;
+when stage ``p`` and model ``m`` differ, a residual is left in the sliding dynamics. This
+module derives it exactly (:func:`sliding_residual`, :func:`residual_terms`), bounds it over
+a reference's operating range, finds per parameter the largest model error for which the
+bound proves the sliding condition (:func:`robustness_margin`), checks the margins by
+simulation (:func:`classify_run`, :func:`simulated_margin`, :func:`confirm_margin`) and
+provides two items of :func:`~piezo_control.analysis.check_etsmc`
+(:func:`check_model_error`, :func:`check_liveness`).
 
 The residual
 ------------
-Write ``a = K/M``, ``b = B/M``, ``g1 = K P / M`` (4) with a subscript ``p`` for the stage
-and ``m`` for the model, and ``r = g1p / g1m``. The law (8), built on the model, is
-
-``g1m u = am (y + h_m) + bm ẏ + ẍd - c1 x̃2 - Ks sign(s)``
-
-(``h_m`` is the model's hysteresis state). The stage (1) gives ``ÿ = ap (Pp u - h_p - y)
-- bp ẏ``, and (7) differentiated gives ``ṡ = c1 x̃2 + ÿ - ẍd``. Substituting,
-
-``ṡ = -r Ks sign(s) + Δ``, with the residual
+With ``a = K/M``, ``b = B/M``, ``g1 = K P / M`` (4), subscripts ``p`` (stage) and ``m``
+(model), and ``r = g1p / g1m``: the law (8) is ``g1m u = am (y + h_m) + bm ẏ + ẍd - c1 x̃2
+- Ks sign(s)``, the stage (1) ``ÿ = ap (Pp u - h_p - y) - bp ẏ``, and (7) differentiated
+``ṡ = c1 x̃2 + ÿ - ẍd``. Substituting, ``ṡ = -r Ks sign(s) + Δ`` with
 
 ``Δ = (r am - ap) y + (r bm - bp) ẏ + (r am h_m - ap h_p) + (r - 1) ẍd - (r - 1) c1 x̃2``
 
-(terms named ``stiffness``, ``damping``, ``hysteresis``, ``reference`` and ``error``).
-``Δ = 0`` when the model is exact. Note that the switching term itself is scaled by ``r``:
-the sliding (reaching) condition ``s ṡ < 0`` holds exactly when ``Δ sign(s) < r Ks``, and
-``sup |Δ| < r Ks`` is sufficient. Some consequences, for one parameter in error at a time:
+(terms ``stiffness``, ``damping``, ``hysteresis``, ``reference``, ``error``); ``Δ = 0`` for
+an exact model. The switching term is scaled by ``r`` too: ``s ṡ < 0`` holds exactly when
+``Δ sign(s) < r Ks``, and ``sup |Δ| < r Ks`` is sufficient. One parameter in error:
 
-* ``P`` (or ``K``, ``M``) in error: the stage's and the model's hysteresis, driven by the
-  same voltage from the same rest state, are proportional (``h`` scales with ``αP``: divide
-  (2) by ``αP``), so ``h_p = (Pp/Pm) h_m`` and the hysteresis term vanishes; an error in
-  ``P`` leaves ``Δ = (r - 1)(ap y + bp ẏ + ẍd - c1 x̃2)``, a negative (``r > 1``) or positive
-  (``r < 1``) *stiffness* left over after the cancellation — the loop diverges or stalls
-  once ``|r - 1| ap |y|`` exceeds ``r Ks``;
-* ``K`` in error: ``r am = ap``, only ``(r - 1)(bp ẏ + ẍd - c1 x̃2)`` remains (the
-  equilibrium voltage ``(y + h)/P`` does not depend on ``K``);
-* ``M`` in error: ``r am = ap`` and ``r bm = bp``; only ``(r - 1)(ẍd - c1 x̃2)`` remains;
-* ``α, β, γ`` in error: ``r = 1``, only the hysteresis term ``ap (h_m - h_p)`` remains.
+* ``P``: the two hysteresis states, driven by the same voltage from rest, are proportional
+  (``h`` scales with ``αP``: divide (2) by ``αP``), so the hysteresis term vanishes and
+  ``Δ = (r - 1)(ap y + bp ẏ + ẍd - c1 x̃2)``: a stiffness left over by the cancellation,
+  negative for ``r > 1`` (divergence) and positive for ``r < 1`` (stall at
+  ``|y| ≈ r Ks / (|r - 1| ap)``);
+* ``K``: ``r am = ap``, only ``(r - 1)(bp ẏ + ẍd - c1 x̃2)`` is left; ``M``: only
+  ``(r - 1)(ẍd - c1 x̃2)``; ``α, β, γ``: ``r = 1``, only ``ap (h_m - h_p)``.
 
 The operating range and the bound
 ---------------------------------
-The bound is taken over the *sliding-relevant set* of a reference: every time ``t`` of a
-grid over ``[0, T]`` (``T`` the horizon; one period ``2π/ω`` for a
-:class:`~piezo_control.Sine`), with the tracking error anywhere in a box ``|x̃1| <= E1``,
-``|x̃2| <= E2`` — by default the ultimate band of Theorem 2, ``E1 = μ/(L c1)``,
-``E2 = 2μ/L`` (20), or a user-given bound. ``Δ`` is affine in ``(x̃1, x̃2)`` at fixed
-``t`` (with ``y = xd + x̃1``, ``ẏ = ẋd + x̃2``), so its supremum over the box is exact:
+``Δ`` is bounded over a grid of ``[0, T]`` (``T`` the horizon; one period ``2π/ω`` for a
+:class:`~piezo_control.Sine`) with the error anywhere in a box ``|x̃1| <= E1``,
+``|x̃2| <= E2`` (default the band of Theorem 2, ``E1 = μ/(L c1)``, ``E2 = 2μ/L`` (20)).
+``Δ`` is affine in ``(x̃1, x̃2)`` (``y = xd + x̃1``, ``ẏ = ẋd + x̃2``), so over the box
 
-``sup |Δ| = max_t |Δ(t, 0, 0)| + |r am - ap| E1 + |r bm - bp - (r - 1) c1| E2``.
+``sup |Δ| = max_t |Δ(t, 0, 0)| + |r am - ap| E1 + |r bm - bp - (r - 1) c1| E2``
 
-The hysteresis states are evaluated along the *operating voltage path*: the voltage that
-makes the stage follow the reference exactly, ``Pp u - h_p(u) = xd + (Bp ẋd + Mp ẍd)/Kp``
-(1), from rest (``u = h = 0``), found sample by sample with the exact inverse
-:func:`~piezo_control.baselines.invert_hysteresis`; ``h_p`` is the stage's loop and ``h_m``
-the model's (:func:`~piezo_control.bouc_wen_path`) along the same path. This is exact for
-the ``P``, ``K`` and ``M`` errors (the hysteresis term is then zero whatever the path) and
-an approximation for ``α, β, γ``: the voltage's excursions around the path (the error box,
-the switching) move the hysteresis states too and are not included.
+exactly. The hysteresis states are evaluated along the *operating voltage path*, the
+voltage that makes the stage follow the reference exactly, ``Pp u - h_p(u) = xd + (Bp ẋd +
+Mp ẍd)/Kp`` (1), from rest, found with the exact inverse
+:func:`~piezo_control.baselines.invert_hysteresis`; ``h_p`` and ``h_m`` are the stage's and
+the model's loops along it (:func:`~piezo_control.bouc_wen_path`). This is exact for ``P,
+K, M, B`` (the hysteresis term is zero whatever the path) and an approximation for ``α, β,
+γ`` (the voltage's excursions around the path are not included).
 
-Each margin is then found by a monotone bisection on ``δ``: the ratio
-``sup |Δ| / (r Ks)`` is evaluated on a geometric grid of ``δ`` up to ``max_error``; the
-first grid point where it reaches 1 and the last one below bracket the crossing, which is
-bisected to a relative tolerance of 1e-6 (the ratio is monotone in ``|δ|`` for ``P, K, M,
-B`` — it is ``|δ|`` times a constant for ``P`` — and the grid guards the others).
-
-Convention: **model value = stage value × (1 + δ)**, one parameter at a time; the
-margin on the ``+`` side is the largest ``δ > 0`` (a model that over-estimates the
-parameter), on the ``-`` side the largest ``|δ|`` with ``δ < 0``. The other parameters of
-the model are those of ``model`` (default: the stage's).
+Convention: **model value = stage value × (1 + δ)**, one parameter at a time (the others
+as in ``model``, default the stage's); the ``+`` margin is the largest ``δ > 0``, the
+``-`` margin the largest ``|δ|``, ``δ < 0``. Each is found by a monotone bisection: the
+ratio ``sup |Δ| / (r Ks)`` is scanned on a geometric grid of ``δ`` up to ``max_error``, and
+the first crossing of 1 is bisected to 1e-6 relative (the ratio is ``|δ|`` times a constant
+for ``P``, monotone in ``|δ|`` for ``K, M, B``; the grid guards ``α, β, γ``).
 
 What the bound means
 --------------------
-The margin is a *sufficient* condition for the continuous law (8): inside it the sliding
-condition provably holds on the operating range (exactly so for ``P, K, M, B``; along the
-operating path for ``α, β, γ``). It is not necessary: the box and the supremum over the
-whole horizon are worst cases. :func:`simulated_margin` measures the breaking point by
-simulation (bisection on ``δ`` until :func:`classify_run` no longer says ``"tracks"``).
-For the paper's design (Table 1, ``c1 = 0.5, Ks = 8, σ = μ = 0.1, L = 10``) the analytic
-margin in ``P`` is 0.0786 % (either sign; the stiffness term dominates) on ``Step(1)`` and
-on ``Sine(1, 1)``, and the measured breaking points (runs at ``dt = 0.1 ms``, 20 s for the
-step, one period for the sine, to 1 %) are:
-
-==================================  ==============  ==============
-law (simulated breaking point)      Step(1), −/+     Sine(1, 1), −/+
-==================================  ==============  ==============
-(8) at every sample (PeriodicSMC)   0.081 / 0.089 %  0.083 / 0.088 %
-ETSMC (14), periodic trigger        0.084 / 0.079 %  0.050 / 0.069 %
-==================================  ==============  ==============
-
-so the bound is conservative by 3–13 % for the law it is proven for. The event-triggered
-law (14) holds the voltage between events, and the hold drift
-(:func:`~piezo_control.analysis.hold_drift`) comes on top of ``Δ``: on the sine the ETSMC
-breaks *inside* the margin of (8) (at 64–88 % of it), so for the ETSMC the margin is an
-upper estimate, not a guarantee.
+It is *sufficient* for the continuous law (8), not necessary. For the paper's design
+(Table 1, ``c1 = 0.5, Ks = 8, σ = μ = 0.1, L = 10``) the margin in ``P`` is 0.0786 % on
+``Step(1)`` and on ``Sine(1, 1)`` (stiffness term). Simulated breaking points
+(:func:`simulated_margin`, ``dt = 0.1 ms``, 20 s for the step, one period for the sine,
+to 1 %, sides −/+): the law (8) at every sample (PeriodicSMC) 0.081/0.089 % (step) and
+0.083/0.088 % (sine), so the bound is conservative by 3–13 %; the ETSMC (14)
+0.084/0.079 % (step) but 0.050/0.069 % (sine). The ETSMC holds the voltage between events
+and its hold drift (:func:`~piezo_control.analysis.hold_drift`) adds to ``Δ``: on the sine
+it breaks *inside* the margin of (8), which for the ETSMC is an estimate, not a guarantee.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -124,6 +92,7 @@ __all__ = [
     "robustness_margin",
     "classify_run",
     "simulated_margin",
+    "confirm_margin",
     "check_model_error",
     "check_liveness",
 ]
@@ -137,9 +106,7 @@ RESIDUAL_TERMS = ("stiffness", "damping", "hysteresis", "reference", "error")
 _PAPER = ETSMC()
 
 
-# ----------------------------------------------------------------------------
-# the residual (one equation, one place)
-# ----------------------------------------------------------------------------
+# -- the residual (one equation, one place) ------------------------------------------------
 def _coefficients(stage: BoucWenParams, model: BoucWenParams):
     """``r, ap, am, r am - ap, r bm - bp`` of the residual."""
     r = stage.g1 / model.g1
@@ -175,7 +142,7 @@ def residual_terms(y, ydot, h_stage, h_model, xd_dot, xd_ddot, *,
 
     Notes
     -----
-    Derived in the module notes from (1), (4), (7) and (8): ``ṡ = -r Ks sign(s) + Δ``.
+    (1), (4), (7) and (8) combined (module notes): ``ṡ = -r Ks sign(s) + Δ``.
 
     Examples
     --------
@@ -217,9 +184,7 @@ def sliding_residual(y, ydot, h_stage, h_model, xd_dot, xd_ddot, *,
                           model=model, controller=controller)["total"]
 
 
-# ----------------------------------------------------------------------------
-# the operating range
-# ----------------------------------------------------------------------------
+# -- the operating range -------------------------------------------------------------------
 @dataclass(frozen=True)
 class OperatingRange:
     """The reference on a grid, the operating voltage path and the error box.
@@ -227,15 +192,11 @@ class OperatingRange:
     Attributes
     ----------
     t, xd, xd_dot, xd_ddot : ndarray
-        The grid over ``[0, T]`` and the reference on it.
-    u : ndarray
-        The operating voltage path (module notes), from rest.
-    h_stage : ndarray
-        The stage's hysteresis state along ``u``.
+        The grid over ``[0, T]`` (``T``, s) and the reference on it.
+    u, h_stage : ndarray
+        The operating voltage path (module notes), from rest, and the stage's ``h`` on it.
     e1, e2 : float
         The error box ``|x̃1| <= e1``, ``|x̃2| <= e2``.
-    T : float
-        Horizon, s.
     """
 
     t: np.ndarray
@@ -291,8 +252,8 @@ def operating_range(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
 
     Raises
     ------
-    ValueError
-        If the stage's hysteresis cannot be inverted (``k_max >= P``), or for bad values.
+    TypeError, ValueError
+        For bad arguments, or a stage whose hysteresis cannot be inverted (``k_max >= P``).
     """
     from .reference import Step
 
@@ -305,12 +266,11 @@ def operating_range(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     t = np.linspace(0.0, T, n)
     xd, v, acc, _ = reference.derivatives(t)
     w = xd + (p.B * v + p.M * acc) / p.K        # (1) with y = xd: P u - h = w
-    u, h = np.empty(n), np.empty(n)
+    u = np.empty(n)
     u_prev = h_prev = 0.0                        # from rest
     for i, wi in enumerate(w.tolist()):
-        u_prev = invert_hysteresis(wi, h_prev, u_prev, p)
+        u[i] = u_prev = invert_hysteresis(wi, h_prev, u_prev, p)
         h_prev = p.P * u_prev - wi
-        u[i], h[i] = u_prev, h_prev
     h = bouc_wen_path(np.concatenate(([0.0], u)), 0.0, p)[1:]   # exact loop along the path
     return OperatingRange(t=t, xd=xd, xd_dot=v, xd_ddot=acc, u=u, h_stage=h, e1=e1, e2=e2,
                           T=T)
@@ -340,9 +300,7 @@ def _dominant(sups):
     return name if sups[name] > 0 else "none"
 
 
-# ----------------------------------------------------------------------------
-# the margin
-# ----------------------------------------------------------------------------
+# -- the margin ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RobustnessMargin:
     """Result of :func:`robustness_margin`.
@@ -360,10 +318,9 @@ class RobustnessMargin:
         the margin.
     per_percent : dict
         ``{parameter: (sup|Δ|, dominant term)}`` with the model 1 % above the stage.
-    nominal_residual : float
-        ``sup |Δ|`` over the operating range for the given ``model`` (0 when it is the
-        stage); ``nominal_terms`` the supremum of each term, ``nominal_dominant`` the
-        largest (``"none"`` if all vanish), ``nominal_ratio`` ``sup|Δ| / (r Ks)``.
+    nominal_residual, nominal_terms, nominal_dominant, nominal_ratio
+        For the given ``model`` (0 and ``"none"`` when it is the stage): ``sup |Δ|`` over
+        the operating range, each term's supremum, the largest term, ``sup|Δ| / (r Ks)``.
     params, model, controller, reference, T, error_bound, max_error
         The inputs.
     """
@@ -383,7 +340,6 @@ class RobustnessMargin:
     T: float
     error_bound: tuple
     max_error: float
-    _order: tuple = field(default=(), repr=False)
 
     def margin(self, parameter) -> float:
         """The smaller of the two sides' margins for ``parameter``."""
@@ -401,13 +357,12 @@ class RobustnessMargin:
         """JSON-ready ``dict`` of the result."""
         return {
             "convention": "model value = stage value * (1 + delta)",
-            "margins": {k: {"minus": v[0], "plus": v[1], "minus_capped": self.capped[k][0],
-                            "plus_capped": self.capped[k][1],
-                            "dominant_minus": self.dominant[k][0],
-                            "dominant_plus": self.dominant[k][1],
+            "margins": {k: {"minus": lo, "plus": hi, "minus_capped": self.capped[k][0],
+                            "plus_capped": self.capped[k][1], "dominant_minus":
+                            self.dominant[k][0], "dominant_plus": self.dominant[k][1],
                             "residual_per_percent": self.per_percent[k][0],
                             "dominant_per_percent": self.per_percent[k][1]}
-                        for k, v in self.margins.items()},
+                        for k, (lo, hi) in self.margins.items()},
             "nominal_residual": self.nominal_residual, "nominal_terms": dict(self.nominal_terms),
             "nominal_dominant": self.nominal_dominant, "nominal_ratio": self.nominal_ratio,
             "params": self.params.as_dict(), "model": self.model.as_dict(),
@@ -415,9 +370,6 @@ class RobustnessMargin:
             "T": self.T, "error_bound": list(self.error_bound), "max_error": self.max_error}
 
     def __str__(self):
-        def pct(x, cap):
-            return (">=" if cap else "") + f"{100 * x:.4g} %"
-
         head = (f"{'parameter':<10}{'margin -':>14}{'margin +':>14}  {'dominant (-/+)':<24}"
                 f"{'sup|Δ| at +1 %':>16}")
         lines = [f"Robustness to model error (model = stage × (1 + δ)): {self.reference!r}, "
@@ -427,12 +379,16 @@ class RobustnessMargin:
         for k, (lo, hi) in self.margins.items():
             dm, dp = self.dominant[k]
             cm, cp = self.capped[k]
-            lines.append(f"{k:<10}{pct(lo, cm):>14}{pct(hi, cp):>14}  {dm + ' / ' + dp:<24}"
+            lines.append(f"{k:<10}{_pct(lo, cm, 4):>14}{_pct(hi, cp, 4):>14}  {dm + ' / ' + dp:<24}"
                          f"{self.per_percent[k][0]:>16.4g}")
         lines.append(f"given model: sup|Δ| = {self.nominal_residual:.4g} "
                      f"({self.nominal_ratio:.3g} × r Ks), dominant term: "
                      f"{self.nominal_dominant}")
         return "\n".join(lines)
+
+
+def _pct(x, capped, digits=3):
+    return (">=" if capped else "") + f"{100 * x:.{digits}g} %"
 
 
 def _perturbed(model, stage, name, delta):
@@ -450,12 +406,10 @@ class _Evaluator:
 
     def __call__(self, delta):
         m = _perturbed(self.model, self.stage, self.name, delta)
-        if self.name in ("beta", "gamma"):
+        if self.name in ("beta", "gamma") or self.ap_base == 0.0:
             hm = _model_hysteresis(self.rng, m)
-        elif self.ap_base != 0.0:          # h scales with αP along a fixed path
+        else:                              # h scales with αP along a fixed path
             hm = self.h_base * (m.alpha * m.P / self.ap_base)
-        else:
-            hm = _model_hysteresis(self.rng, m)
         return _sup(self.rng, self.stage, m, self.c, hm)
 
 
@@ -521,11 +475,9 @@ def robustness_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER
 
     Raises
     ------
-    TypeError
-        For arguments of the wrong type.
-    ValueError
-        For an unknown parameter name, an empty ``parameters``, out-of-range values, or a
-        stage whose hysteresis cannot be inverted.
+    TypeError, ValueError
+        For arguments of the wrong type; for an unknown or no parameter name, out-of-range
+        values, or a stage whose hysteresis cannot be inverted.
 
     Notes
     -----
@@ -576,9 +528,7 @@ def robustness_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER
         error_bound=(rng.e1, rng.e2), max_error=cap)
 
 
-# ----------------------------------------------------------------------------
-# confirmation by simulation
-# ----------------------------------------------------------------------------
+# -- confirmation by simulation ------------------------------------------------------------
 def classify_run(resp, *, stall_fraction=0.1, band_factor=2.0, window=0.1) -> str:
     """What a run with a mismatched model did: ``"tracks"``, ``"stalled"``, ``"diverged"``…
 
@@ -608,10 +558,8 @@ def classify_run(resp, *, stall_fraction=0.1, band_factor=2.0, window=0.1) -> st
 
     Raises
     ------
-    TypeError
-        If ``resp`` is not an SMC/ETSMC EventResponse.
-    ValueError
-        For ``stall_fraction``, ``band_factor`` or ``window`` out of range.
+    TypeError, ValueError
+        If ``resp`` is not an SMC/ETSMC EventResponse; for options out of range.
 
     Examples
     --------
@@ -649,6 +597,21 @@ def classify_run(resp, *, stall_fraction=0.1, band_factor=2.0, window=0.1) -> st
     return "stalled" if np.any(big & (s[start:] > factor * band)) else "tracks"
 
 
+def _default_y_limit(reference, T):
+    return 100.0 * float(np.max(np.abs(reference(np.linspace(0.0, T, 2001))))) + 10.0
+
+
+def _mismatched_run(reference, T, stage, model, c, law, trigger, dt, y_limit):
+    """One run of the stage with the law built on ``model`` (ETSMC or law (8) sampled)."""
+    from .simulate import simulate
+
+    if law == "smc":
+        return simulate(reference, T, params=stage, controller=PeriodicSMC(model, c),
+                        trigger="periodic", dt=dt, y_limit=y_limit)
+    return simulate(reference, T, params=stage, model=model, controller=c, trigger=trigger,
+                    dt=dt, y_limit=y_limit)
+
+
 def simulated_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
                      reference: Reference | None = None, T=2.0, *, parameter="P", sign=1,
                      model: BoucWenParams | None = None, start=1e-3, max_error=1.0,
@@ -664,22 +627,19 @@ def simulated_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     ----------
     params, controller, reference, T
         Stage, design, reference (default ``Step(1.0)``) and horizon of each run, s.
-    parameter : str, optional
-        One of :data:`PARAMETERS`.
-    sign : {1, -1}, optional
-        Side of the error.
+    parameter, sign : str, {1, -1}, optional
+        One of :data:`PARAMETERS`, and the side of the error.
     model : BoucWenParams, optional
         The other model parameters (default the stage's).
     start, max_error, rtol : float, optional
         First trial ``δ``, the largest tried and the relative width of the final bracket.
+    law : {"etsmc", "smc"}, optional
+        The ETSMC (14) with ``trigger`` (default), or the law (8) the margin is proven
+        for, evaluated at every sample (:class:`~piezo_control.PeriodicSMC`, ``dt``).
     trigger, dt : optional
         As in :func:`~piezo_control.simulate` (default: periodic at 0.1 ms, fast).
     y_limit : float, optional
         Divergence limit of each run, µm (default ``100 × max |xd| + 10``).
-    law : {"etsmc", "smc"}, optional
-        The event-triggered law (14) with ``trigger`` (default), or the law (8) evaluated
-        at every sample, :class:`~piezo_control.PeriodicSMC` (periodic, ``dt``) — the
-        law the analytic margin is proven for.
     **classify
         ``stall_fraction``, ``band_factor``, ``window`` of :func:`classify_run`.
 
@@ -695,7 +655,6 @@ def simulated_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
         If the run with an exact model does not track, or for bad arguments.
     """
     from .reference import Step
-    from .simulate import simulate
 
     p = as_params(params)
     c = as_controller(controller)
@@ -708,18 +667,13 @@ def simulated_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     base = p if model is None else as_params(model, "model")
     start, cap, rtol = (positive(n, v) for n, v in (("start", start), ("max_error", max_error),
                                                       ("rtol", rtol)))
-    if y_limit is None:
-        y_limit = 100.0 * float(np.max(np.abs(reference(np.linspace(0.0, T, 2001))))) + 10.0
+    y_limit = _default_y_limit(reference, T) if y_limit is None else positive("y_limit",
+                                                                                 y_limit)
 
     def outcome(delta):
         m = _perturbed(base, p, parameter, sign * delta)
-        if law == "smc":
-            r = simulate(reference, T, params=p, controller=PeriodicSMC(m, c),
-                         trigger="periodic", dt=dt, y_limit=y_limit)
-        else:
-            r = simulate(reference, T, params=p, model=m, controller=c, trigger=trigger,
-                         dt=dt, y_limit=y_limit)
-        return classify_run(r, **classify)
+        return classify_run(_mismatched_run(reference, T, p, m, c, law, trigger, dt, y_limit),
+                            **classify)
 
     if outcome(0.0) != "tracks":
         raise ValueError("the run with the model's parameter exact does not track: no margin "
@@ -739,9 +693,60 @@ def simulated_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     return hi, res
 
 
-# ----------------------------------------------------------------------------
-# items of check_etsmc (called with the analysis module's run record)
-# ----------------------------------------------------------------------------
+def confirm_margin(margin: RobustnessMargin, parameter="P", T=2.0, *, factors=(0.9, 3.0),
+                   law="etsmc", dt=1e-4, y_limit=None, **classify) -> dict:
+    """Simulate with the model at ``stage value × (1 ± k · margin)`` for each ``k``.
+
+    Inside the margin (``k < 1``) the law (8) tracks; outside (``k > 1``) it is expected
+    to stall or diverge once the operating range is reached (module notes: the bound is
+    sufficient, not necessary, and the ETSMC's hold adds to it).
+
+    Parameters
+    ----------
+    margin : RobustnessMargin
+        From :func:`robustness_margin` (its stage, model, design and reference are used).
+    parameter : str, optional
+        A parameter of ``margin``.
+    T : float, optional
+        Horizon of each run, s.
+    factors : sequence of float, optional
+        The multiples ``k`` of the margin (> 0).
+    law, dt, y_limit, **classify
+        As in :func:`simulated_margin` (always the periodic trigger at ``dt``).
+
+    Returns
+    -------
+    dict
+        ``{(sign, k): outcome}`` with ``sign`` in ``(-1, 1)``.
+
+    Examples
+    --------
+    >>> from piezo_control import Step
+    >>> from piezo_control.robustness import confirm_margin, robustness_margin
+    >>> rm = robustness_margin(reference=Step(1.0), parameters=("P",))
+    >>> confirm_margin(rm, "P", 2.0, factors=(0.9,))
+    {(-1, 0.9): 'tracks', (1, 0.9): 'tracks'}
+    """
+    if not isinstance(margin, RobustnessMargin):
+        raise TypeError(f"`margin` must be a RobustnessMargin, got {type(margin).__name__}")
+    if parameter not in margin.margins:
+        raise ValueError(f"`parameter` must be one of {list(margin.margins)}, got "
+                         f"{parameter!r}")
+    T = positive("T", T)
+    choice("law", law, ("etsmc", "smc"))
+    ks = [positive("factors", k) for k in factors]
+    ref, p, c = margin.reference, margin.params, margin.controller
+    y_limit = _default_y_limit(ref, T) if y_limit is None else positive("y_limit", y_limit)
+    out = {}
+    for sign, side in ((-1, 0), (1, 1)):
+        for k in ks:
+            m = _perturbed(margin.model, p, parameter, sign * k * margin.margins[parameter][side])
+            r = _mismatched_run(ref, T, p, m, c, law, "periodic", dt, y_limit)
+            out[(sign, k)] = classify_run(r, **classify)
+    return out
+
+
+# -- items of check_etsmc (called with the analysis module's run record) -------------------
 def check_model_error(run) -> Check:
     """``check_etsmc`` item: every margin of :func:`robustness_margin` exceeds the tolerance."""
     tol = run.model_tolerance
@@ -751,10 +756,7 @@ def check_model_error(run) -> Check:
     except ValueError as exc:
         return Check("model_error", name, False, f"no margin: {exc}", {})
     worst, margin = rm.smallest
-    def pct(x, capped):
-        return (">=" if capped else "") + f"{100 * x:.3g} %"
-
-    detail = ", ".join(f"{k} -{pct(lo, rm.capped[k][0])}/+{pct(hi, rm.capped[k][1])}"
+    detail = ", ".join(f"{k} -{_pct(lo, rm.capped[k][0])}/+{_pct(hi, rm.capped[k][1])}"
                        for k, (lo, hi) in rm.margins.items())
     return Check(
         "model_error", name, margin > tol,

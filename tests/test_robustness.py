@@ -6,6 +6,7 @@ the P and α margins against their closed forms; the hysteresis path against the
 monotone branch of (2); the margins against simulations inside and outside them.
 """
 
+import json
 import math
 
 import numpy as np
@@ -17,6 +18,7 @@ from piezo_control.analysis import check_etsmc
 from piezo_control.robustness import (
     PARAMETERS,
     classify_run,
+    confirm_margin,
     operating_range,
     residual_terms,
     robustness_margin,
@@ -154,6 +156,7 @@ def test_paper_design_margin_in_P_is_well_under_one_percent():
     d = rm.as_dict()
     assert d["margins"]["P"]["minus"] == rm.margins["P"][0]
     assert d["convention"].startswith("model value = stage value")
+    assert json.loads(json.dumps(d))["margins"]["alpha"]["dominant_plus"] == "hysteresis"
 
 
 def test_alpha_margin_closed_form():
@@ -307,3 +310,14 @@ def test_bad_input():
         check_etsmc(T=0.01, model_tolerance=-0.01)
     with pytest.raises(ValueError, match="liveness_window"):
         check_etsmc(T=0.01, liveness_window=1.5)
+
+
+def test_confirm_margin_helper():
+    rm = robustness_margin(PZS001, PAPER, Step(1.0), parameters=("P",))
+    out = confirm_margin(rm, "P", 2.0, factors=(0.9, 3.0), y_limit=5.0)
+    assert out == {(-1, 0.9): "tracks", (-1, 3.0): "stalled", (1, 0.9): "tracks",
+                   (1, 3.0): "stalled"}
+    with pytest.raises(TypeError, match="margin"):
+        confirm_margin(0.001)
+    with pytest.raises(ValueError, match="parameter"):
+        confirm_margin(rm, "K")
