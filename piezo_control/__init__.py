@@ -65,6 +65,14 @@ from .params import (
 )
 from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf
 from .reference import FunctionReference, Multisine, Reference, Sine, SmoothStep, Step
+from .robustness import (
+    RobustnessMargin,
+    classify_run,
+    confirm_margin,
+    robustness_margin,
+    simulated_margin,
+    sliding_residual,
+)
 from .sensing import Sensor, noise_signal, quantise, quantiser_block, run_seed, sensor_block
 from .simulate import EventResponse, simulate, simulate_many
 from .smc import (
@@ -141,6 +149,12 @@ __all__ = [
     "sliding_dynamics",
     "sliding_settling_time",
     "check_etsmc",
+    "robustness_margin",
+    "RobustnessMargin",
+    "sliding_residual",
+    "classify_run",
+    "simulated_margin",
+    "confirm_margin",
     "CheckReport",
     "Check",
     "branch_plants",

@@ -549,12 +549,13 @@ def classify_run(resp, *, stall_fraction=0.1, band_factor=2.0, window=0.1) -> st
     Returns
     -------
     str
-        ``"diverged"`` (status 4, ``|y| >= y_limit``); ``"failed"`` (any other early
-        stop); ``"stalled"`` when, after ``|s|`` first entered ``μ/L`` (or in the last
+        ``"diverged"`` (status 4, ``|y| >= y_limit``); ``"stalled"`` for status 5 (the
+        engine saw the trigger fall silent off the band) and when, after ``|s|`` first entered ``μ/L`` (or in the last
         ``window`` of the run if it never did), there is a time with
         ``|x̃1| > f |amplitude|`` while ``|s| > band_factor μ/L`` — a large error off the
         sliding band: the sliding mode is lost (a large error *on* the surface is the slow
-        decay ``exp(-c1 t)`` of (7) and does not count); ``"tracks"`` otherwise.
+        decay ``exp(-c1 t)`` of (7) and does not count); ``"failed"`` for any other early
+        stop; ``"tracks"`` otherwise.
 
     Raises
     ------
@@ -585,7 +586,7 @@ def classify_run(resp, *, stall_fraction=0.1, band_factor=2.0, window=0.1) -> st
     if window > 1:
         raise ValueError(f"`window` must lie in (0, 1], got {window!r}")
     if not resp.success:
-        return "diverged" if resp.status == 4 else "failed"
+        return {4: "diverged", 5: "stalled"}.get(resp.status, "failed")
     band = design.mu / design.L
     t = np.asarray(resp.time, dtype=float)
     e = np.abs(np.asarray(resp.output("e"), dtype=float))
