@@ -550,8 +550,9 @@ def classify_run(resp, *, stall_fraction=0.1, band_factor=2.0, window=0.1) -> st
     -------
     str
         ``"diverged"`` (status 4, ``|y| >= y_limit``); ``"stalled"`` for status 5 (the
-        engine saw the trigger fall silent off the band) and when, after ``|s|`` first entered ``μ/L`` (or in the last
-        ``window`` of the run if it never did), there is a time with
+        engine saw the trigger fall silent off the band) and when, after ``|s|`` first
+        entered ``μ/L`` (or in the last ``window`` of the run if it never did), there is a
+        time with
         ``|x̃1| > f |amplitude|`` while ``|s| > band_factor μ/L`` — a large error off the
         sliding band: the sliding mode is lost (a large error *on* the surface is the slow
         decay ``exp(-c1 t)`` of (7) and does not count); ``"failed"`` for any other early

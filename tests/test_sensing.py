@@ -78,7 +78,7 @@ def _plant_run(u, p=PZS001, dt=DT, y0=0.0, v0=0.0, h0=0.0, u_prev=0.0):
     ys, vs = np.empty(len(u)), np.empty(len(u))
     for k, uk in enumerate(u.tolist()):
         ys[k], vs[k] = y, v
-        y, v, h = step(y, v, h, u_prev, uk)
+        y, v, h, _, _ = step(y, v, h, u_prev, uk)
         u_prev = uk
     return ys, vs
 
@@ -513,7 +513,7 @@ def test_closed_loop_interconnect_equals_pure_loop():
         u, _, _, st_p = pol.step(st_p, ym, vm, *(float(r[k]) for r in ref))
         ys.append(y)
         us.append(u)
-        y, v, h = step(y, v, h, u_prev, u)
+        y, v, h, _, _ = step(y, v, h, u_prev, u)
         u_prev = u
     np.testing.assert_array_equal(resp.outputs[0], ys)
     np.testing.assert_array_equal(resp.outputs[2], us)
