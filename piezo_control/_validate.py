@@ -14,6 +14,7 @@ import numpy as np
 
 __all__ = [
     "real",
+    "extended_real",
     "positive",
     "integer",
     "boolean",
@@ -52,6 +53,16 @@ def real(label: str, value, *, positive=False, nonneg=False) -> float:
     ValueError
         If it is not finite (huge integers included) or out of range.
     """
+    value = extended_real(label, value, allow_inf=False)
+    if positive and value <= 0:
+        raise ValueError(f"{label} must be > 0, got {value!r}")
+    if nonneg and value < 0:
+        raise ValueError(f"{label} must be >= 0, got {value!r}")
+    return value
+
+
+def extended_real(label: str, value, *, allow_inf=True) -> float:
+    """``value`` as a float that may be ``±inf`` but not NaN (e.g. a voltage limit)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise TypeError(f"{label} must be a real number, got {value!r}")
     try:
@@ -59,12 +70,9 @@ def real(label: str, value, *, positive=False, nonneg=False) -> float:
     except OverflowError:
         raise ValueError(f"{label} must be finite, got an integer of "
                          f"{len(str(abs(int(value))))} digits") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{label} must be finite, got {value!r}")
-    if positive and value <= 0:
-        raise ValueError(f"{label} must be > 0, got {value!r}")
-    if nonneg and value < 0:
-        raise ValueError(f"{label} must be >= 0, got {value!r}")
+    if math.isnan(value) or not (allow_inf or math.isfinite(value)):
+        raise ValueError(f"{label} must be finite{' or ±inf' if allow_inf else ''}, "
+                         f"got {value!r}")
     return value
 
 

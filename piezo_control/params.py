@@ -6,11 +6,10 @@ Units throughout the toolbox: displacement in µm, voltage in V, time in s.
 from __future__ import annotations
 
 import math
-import numbers
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
 
-from ._validate import real
+from ._validate import extended_real, real
 
 __all__ = ["BoucWenParams", "PZS001", "ETSMC", "DesignWarning"]
 
@@ -286,17 +285,7 @@ class Actuator:
         if self.tau is not None:
             object.__setattr__(self, "tau", real("Actuator.tau", self.tau, positive=True))
         for name in ("u_min", "u_max"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
-                raise TypeError(f"Actuator.{name} must be a real number, got {value!r}")
-            try:
-                value = float(value)
-            except OverflowError:
-                raise ValueError(f"Actuator.{name} must be a real number or ±inf, got an "
-                                 f"integer of {len(str(abs(int(value))))} digits") from None
-            if math.isnan(value):
-                raise ValueError(f"Actuator.{name} must not be NaN")
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, extended_real(f"Actuator.{name}", getattr(self, name)))
         if not self.u_min < self.u_max:
             raise ValueError(f"Actuator.u_min must be < u_max, got u_min={self.u_min!r}, "
                              f"u_max={self.u_max!r}")

@@ -21,6 +21,9 @@ __all__ = ["EventResponse", "OUTPUT_LABELS"]
 OUTPUT_LABELS = ("y", "ydot", "e", "edot", "u", "s", "h")
 _STATE_LABELS = ("position", "velocity", "hysteresis")
 _INPUT_LABELS = ("xd", "xd_dot", "xd_ddot")
+#: Event arrays of the response and the record fields they come from.
+_EVENT_FIELDS = (("t_events", "t"), ("u_events", "u"), ("s_events", "aux"), ("h_events", "h"),
+                 ("h_plus_events", "hp"), ("y_events", "y"), ("ydot_events", "v"))
 _UNITS = {"y": "µm", "ydot": "µm/s", "e": "µm", "edot": "µm/s", "u": "V", "s": "µm/s",
           "h": "µm", "w": "µm"}
 
@@ -82,27 +85,15 @@ class EventResponse(ct.TimeResponseData):
             title=f"{controller_name}, {trigger} trigger", sysname=controller_name,
             success=status == 0, message=message, plot_inputs=False,
         )
-        self.t_events = events["t"]
-        self.u_events = events["u"]
-        self.s_events = events["aux"]
-        self.h_events = events["h"]
-        self.h_plus_events = events["hp"]
-        self.y_events = events["y"]
-        self.ydot_events = events["v"]
+        for attr, key in _EVENT_FIELDS:
+            setattr(self, attr, events[key])
         self.e_events = np.vstack([events["e1"], events["e2"]])
-        self.status = status
-        self.trigger = trigger
-        self.dt = dt
-        self.t_final = t_final
-        self.reference = reference
-        self.plant_params = plant_params
         self.model = plant_params if model is None else model
-        self.actuator = actuator
-        self.disturbance = disturbance
-        self.controller = controller
-        self.controller_name = controller_name
-        self.aux_label = aux_label
-        self.wall_time = wall_time
+        self.__dict__.update(
+            status=status, trigger=trigger, dt=dt, t_final=t_final, reference=reference,
+            plant_params=plant_params, actuator=actuator, disturbance=disturbance,
+            controller=controller, controller_name=controller_name, aux_label=aux_label,
+            wall_time=wall_time)
 
     @property
     def status_name(self) -> str:
