@@ -206,8 +206,8 @@ def test_smc_block_and_engine_use_the_one_law():
         assert tuple(out) == smc_law(y - xd, v - xd1, h, xd, xd1, xd2, k)
     # the exact continuous engine: every applied voltage is the law at the event state
     r = simulate(Sine(1.0, 1.0), 0.3)
-    xd, xd1, xd2, _ = (np.array(a) for a in zip(*(Sine(1.0, 1.0).evaluate(t)
-                                                   for t in r.t_events)))
+    ref = np.array([Sine(1.0, 1.0).evaluate(t) for t in r.t_events]).T
+    xd, xd1, xd2 = ref[0], ref[1], ref[2]
     u, s = smc_law(r.y_events - xd, r.ydot_events - xd1, r.h_events, xd, xd1, xd2, k)
     np.testing.assert_array_equal(r.u_events, u)
     np.testing.assert_array_equal(r.s_events, s)
