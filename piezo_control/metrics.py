@@ -138,8 +138,11 @@ def response_metrics(resp, *, band_fraction=0.02, window=1.0):
     -------
     dict
         ``settling_time_s`` (``None`` if it never settles), ``steady_state_error``,
-        ``events``, ``inter_event_min_s``, ``inter_event_max_s``, ``inter_event_mean_s``,
-        ``max_abs_s_last_window``, ``success``.
+        ``steady_state_window_s`` (the window actually used) and
+        ``steady_state_is_whole_run`` (True when ``window`` covers the whole run: then the
+        "steady-state" error includes the transient — run longer or give a shorter
+        window), ``events``, ``inter_event_min_s``, ``inter_event_max_s``,
+        ``inter_event_mean_s``, ``max_abs_s_last_window``, ``success``.
 
     Raises
     ------
@@ -169,6 +172,8 @@ def response_metrics(resp, *, band_fraction=0.02, window=1.0):
     out = {
         "settling_time_s": None if math.isinf(ts) else ts,
         "steady_state_error": steady_state_error(t, e, window),
+        "steady_state_window_s": float(min(window, t[-1] - t[0])),
+        "steady_state_is_whole_run": bool(window >= t[-1] - t[0]),
         "max_abs_s_last_window": float(np.max(np.abs(s[t >= t[-1] - window]))),
     }
     out.update(event_metrics(resp.t_events))

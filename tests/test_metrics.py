@@ -90,3 +90,12 @@ def test_response_metrics_on_a_simulation():
     assert m["steady_state_error"] == pytest.approx(np.max(np.abs(e[r.time >= 0.0])))
     assert m["settling_time_s"] is None  # 1 s is far too short for a 2 % band
     assert m["success"] is True
+
+
+def test_response_metrics_says_when_the_window_is_the_whole_run():
+    from piezo_control import Step, response_metrics, simulate
+
+    short = response_metrics(simulate(Step(1.0), 0.5))
+    assert short["steady_state_is_whole_run"] and short["steady_state_window_s"] == 0.5
+    long = response_metrics(simulate(Step(1.0), 1.5), window=1.0)
+    assert not long["steady_state_is_whole_run"] and long["steady_state_window_s"] == 1.0
