@@ -74,14 +74,19 @@ axs[1].legend(loc="upper right", markerscale=8)
 # The toolbox holds the *whole* voltage (14) between events. Substituting it in (17) gives
 # ``ṡ = -Ks sign(s(t_i)) + d(t)``, where the drift ``d`` collects what the held law no longer
 # cancels: the state change ``cᵀA (x̃ - x̃(t_i))``, the jump of ``h`` caused by the voltage
-# jump (the law uses ``h(t_i⁻)``), and the motion of the reference. When ``s`` switches
-# sign, the hysteresis alone answers with ``2α Ks``; for the PZS001 ``α = 0.57 > 1/2``, so
-# right after such an event ``ṡ`` briefly has the wrong sign. The a-priori bound and the
-# observed drift:
+# jump (the law uses ``h(t_i⁻)``), and the motion of the reference. Only drift *away* from
+# the surface, ``d·sign(s(t_i)) > Ks``, can break sliding; drift towards it is harmless.
+# The a-priori bound is loose: its hysteresis part, ``2α Ks``, is the worst case of an
+# isolated switch of ``s`` near ``h ≈ 0``. In alternating chattering ``h(t_i⁻)`` already
+# holds the previous jump, and in the exact runs ``ṡ`` has the right sign right after every
+# event; the few violating holds fail late, in long holds, where the jump offset and the
+# drift of the state and the reference add up. The bound and what the run shows:
 
 d = hold_drift(PZS001, paper, Step(1.0), 1.0)
+sl = report["sliding"].values
 print(f"drift bound D = {d.total:.3g} (state {d.state:.3g}, hysteresis {d.hysteresis:.3g}) "
-      f"vs Ks = {paper.Ks:g}; observed {report['sliding'].values['observed_max']:.3g}")
+      f"vs Ks = {paper.Ks:g}; observed away from the surface {sl['observed_max_away']:.3g}, "
+      f"in {100 * sl['fraction_of_holds_violating']:.2g} % of the holds")
 
 # %%
 # A sinusoid, started on the reference

@@ -35,6 +35,12 @@ __all__ = [
     "bouc_wen_jump",
     "bouc_wen_path",
     "hysteresis_loop",
+    "rate",
+    "slope",
+    "zero_crossing",
+    "jump_scalar",
+    "jump_array",
+    "monotone_runs",
 ]
 
 

@@ -11,7 +11,8 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from ._validate import extended_real, real
 
-__all__ = ["BoucWenParams", "PZS001", "ETSMC", "DesignWarning"]
+__all__ = ["BoucWenParams", "PZS001", "ETSMC", "DesignWarning", "Actuator", "IDEAL_AMPLIFIER",
+           "PZS001_AMPLIFIER"]
 
 
 class DesignWarning(UserWarning):

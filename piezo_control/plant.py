@@ -29,7 +29,8 @@ from ._validate import as_params, block_name, positive
 from .hysteresis import jump_scalar, rate, slope
 from .params import PZS001, BoucWenParams
 
-__all__ = ["piezo_plant", "sampled_piezo_plant", "small_signal_tf", "PLANT_OUTPUTS"]
+__all__ = ["piezo_plant", "sampled_piezo_plant", "small_signal_tf", "branch_slope", "zoh_step",
+           "PLANT_OUTPUTS"]
 
 #: Output names shared by every plant block.
 PLANT_OUTPUTS = ("y", "ydot", "h")

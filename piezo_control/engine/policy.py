@@ -31,7 +31,7 @@ import numpy as np
 
 from .._validate import block_name, positive
 
-__all__ = ["Policy", "policy_block", "POLICY_INPUTS"]
+__all__ = ["Policy", "policy_block", "SensedPolicy", "POLICY_INPUTS"]
 
 #: Inputs of every policy block: the measured stage outputs, then the reference.
 POLICY_INPUTS = ("y", "ydot", "xd", "xd_dot", "xd_ddot")
