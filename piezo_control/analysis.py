@@ -613,8 +613,9 @@ def _check_zeno(run: _Run) -> Check:
     ok = bool(r.success) and tmin >= run.min_inter_event
     return Check(
         "zeno", "Zeno-freeness (Theorem 3)", ok,
-        f"{r.n_events} events in {r.t_final:.3g} s, min T_i = {_fmt(tmin)} s "
-        f"(threshold {run.min_inter_event:g} s); simulation: {r.message}",
+        f"{r.n_events} event{'s' if r.n_events != 1 else ''} in {r.t_final:.3g} s, "
+        + (f"min T_i = {_fmt(tmin)} s" if Ti.size else "min T_i: n/a (fewer than 2 events)")
+        + f" (threshold {run.min_inter_event:g} s); simulation: {r.message}",
         {"events": r.n_events, "observed_min": tmin, "threshold": run.min_inter_event,
          "success": bool(r.success)})
 
