@@ -161,6 +161,12 @@ PZS001 = BoucWenParams(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, be
                        gamma=0.1137)
 
 
+#: Law variants of :class:`ETSMC` (``"paper"``: (14) as published).
+LAWS = ("paper",)
+#: Trigger rules of :class:`ETSMC` (``"paper"``: (21) as published).
+RULES = ("paper",)
+
+
 @dataclass(frozen=True)
 class ETSMC:
     """Settings of the (event-triggered) sliding-mode controller, (7), (14), (21).
@@ -198,10 +204,21 @@ class ETSMC:
     sigma: float = 0.1
     mu: float = 0.1
     L: float = 10.0
+    # -- law variant (the law's own settings follow `law`) --------------------------------
+    law: str = "paper"
+    # -- trigger rule (the rule's own settings follow `rule`) ------------------------------
+    rule: str = "paper"
 
     def __post_init__(self):
         for f in fields(self):
-            object.__setattr__(self, f.name, _check_real("ETSMC", f.name, getattr(self, f.name)))
+            if f.type in ("float", float):
+                object.__setattr__(self, f.name,
+                                   _check_real("ETSMC", f.name, getattr(self, f.name)))
+        for name, options in (("law", LAWS), ("rule", RULES)):
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in options:
+                raise ValueError(f"ETSMC.{name} must be one of {', '.join(map(repr, options))}, "
+                                 f"got {value!r}")
         for name in ("c1", "Ks", "mu", "L"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"ETSMC.{name} must be > 0, got {getattr(self, name)!r}")
@@ -243,7 +260,7 @@ class ETSMC:
         return new
 
     def as_dict(self) -> dict:
-        """The five settings as a plain ``dict``."""
+        """The settings as a plain ``dict``."""
         return asdict(self)
 
 

@@ -239,15 +239,15 @@ class ETSMCPolicy:
     def block_params(self) -> dict:
         """This policy's settings as a python-control ``params`` dict."""
         prm = {f"model_{n}": v for n, v in self.model.as_dict().items()}
-        prm.update(self.controller.as_dict())
+        prm.update({k: getattr(self.controller, k) for k in CONTROLLER_KEYS})
         prm.update(u_min=self.u_min, u_max=self.u_max)
         return prm
 
     def with_block_params(self, values: tuple) -> ETSMCPolicy:
         """The policy for the values of :attr:`param_keys` (in that order)."""
         model = BoucWenParams(*values[:7])
-        return type(self)(model, ETSMC(*values[7:12]),
-                          Actuator(u_min=values[12], u_max=values[13]))
+        design = self.controller.replace(**dict(zip(CONTROLLER_KEYS, values[7:12], strict=True)))
+        return type(self)(model, design, Actuator(u_min=values[12], u_max=values[13]))
 
     def __repr__(self):
         return f"ETSMCPolicy(model={self.model!r}, controller={self.controller!r})"

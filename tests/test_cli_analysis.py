@@ -33,7 +33,8 @@ def test_check_paper_settings_table_and_json(tmp_path):
     det = a * a
     lip = math.sqrt(tr / 2 + math.sqrt(tr * tr / 4 - det))
     assert checks["lipschitz"]["values"]["lipschitz_constant"] == pytest.approx(lip)
-    assert data["controller"] == {"c1": 0.5, "Ks": 8.0, "sigma": 0.1, "mu": 0.1, "L": 10.0}
+    assert data["controller"] == {"c1": 0.5, "Ks": 8.0, "sigma": 0.1, "mu": 0.1, "L": 10.0,
+                                  "law": "paper", "rule": "paper"}
 
 
 def test_check_strict_and_design_options():

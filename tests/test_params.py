@@ -38,7 +38,12 @@ def test_etsmc_defaults_are_the_papers_settings():
     s = ETSMC()
     assert (s.c1, s.Ks, s.sigma, s.mu, s.L) == (0.5, 8.0, 0.1, 0.1, 10.0)
     assert s.c == (0.5, 1.0)
-    assert s.as_dict() == {"c1": 0.5, "Ks": 8.0, "sigma": 0.1, "mu": 0.1, "L": 10.0}
+    assert s.as_dict() == {"c1": 0.5, "Ks": 8.0, "sigma": 0.1, "mu": 0.1, "L": 10.0,
+                           "law": "paper", "rule": "paper"}
+    with pytest.raises(ValueError, match="ETSMC.law"):
+        ETSMC(law="nope")
+    with pytest.raises(ValueError, match="ETSMC.rule"):
+        ETSMC(rule=3)
 
 
 def test_params_are_frozen():
