@@ -9,14 +9,15 @@ from __future__ import annotations
 
 from string import Template
 
-__all__ = ["MATH", "JUMP_MAP", "HEADER", "SOURCE", "HARNESS"]
+__all__ = ["MATH", "JUMP_MAP", "HEADER", "SOURCE", "HARNESS", "ESTIMATOR_FIELDS",
+           "ESTIMATORS", "ADC"]
 
 #: Math functions per precision (C99 7.12 gives the ``f``-suffixed float versions).
 MATH = {
     "double": {"real": "double", "f": "", "fabs": "fabs", "expm1": "expm1", "log1p": "log1p",
-               "hypot": "hypot", "copysign": "copysign"},
+               "hypot": "hypot", "copysign": "copysign", "sqrt": "sqrt"},
     "float": {"real": "float", "f": "f", "fabs": "fabsf", "expm1": "expm1f", "log1p": "log1pf",
-              "hypot": "hypotf", "copysign": "copysignf"},
+              "hypot": "hypotf", "copysign": "copysignf", "sqrt": "sqrtf"},
 }
 
 # The exact jump map of the Bouc-Wen element (2): the C mirror of
@@ -93,10 +94,7 @@ HEADER = Template("""\
  * checked at every sample t_k = k dt, exact Bouc-Wen model (2) of the hysteresis.
  * Units: um, V, s.
  *
- * Call ${N}_step once per sample period ${N}_DT, with the measured position y (um) and
- * velocity ydot (um/s) at t_k and the reference xd (um), xd_dot (um/s), xd_ddot (um/s^2);
- * apply the returned voltage (V) from t_k until the next call.
-$precision_note */
+$call_note$precision_note */
 #ifndef ${GUARD}
 #define ${GUARD}
 
@@ -109,6 +107,9 @@ extern "C" {
 /* Sampling period the design was exported for, s. */
 #define ${N}_DT $dt
 
+/* 1 if the controller estimates the velocity itself (the ydot argument is ignored). */
+#define ${N}_VELOCITY_ESTIMATED $estimated
+
 /* Arithmetic type of the state and of the computation. */
 typedef $real ${N}_real;
 
@@ -119,9 +120,9 @@ typedef struct {
     ${N}_real e1_event;   /* x~1(t_i) = y - xd at the last event t_i, um */
     ${N}_real e2_event;   /* x~2(t_i) = ydot - xd_dot at the last event t_i, um/s */
     ${N}_real h_model;    /* h(t_k-) of the internal Bouc-Wen model (2), um */
-} ${N}_state;
+$state_fields} ${N}_state;
 
-/* Reset the state: the stage at rest, h = 0, u(0-) = 0. */
+/* Reset the state: the stage at rest, h = 0, u(0-) = 0$init_note. */
 void ${N}_init(${N}_state *st);
 
 /* One sample: returns the voltage to apply (V); *event = 1 if rule (21) fired (and at the
@@ -152,7 +153,7 @@ SOURCE = Template("""\
  * Model of the law and of the internal hysteresis model (BoucWenParams):
  *   $model
  * Voltage limits: $limits
- *   (an amplifier lag tau is a property of the amplifier, not of the controller: the
+$velocity *   (an amplifier lag tau is a property of the amplifier, not of the controller: the
  *    controller's internal model is driven by the commanded voltage, as in the toolbox)
  */
 #include <math.h>
@@ -178,7 +179,7 @@ static $real smc_law($real e1, $real e2, $real h, $real xd, $real xd_dot, $real 
     const $real sw = s > 0.0$f ? 1.0$f : (s < 0.0$f ? -1.0$f : 0.0$f);
     return -(cf + KS * sw - A_KM * h - xd_ddot - A_KM * xd - B_BM * xd_dot) / G1;
 }
-
+$estimator
 void ${N}_init(${N}_state *st)
 {
     st->started = 0;
@@ -186,7 +187,7 @@ void ${N}_init(${N}_state *st)
     st->e1_event = 0.0$f;
     st->e2_event = 0.0$f;
     st->h_model = 0.0$f;
-}
+$init_fields}
 
 size_t ${N}_state_size(void)
 {
@@ -196,7 +197,7 @@ size_t ${N}_state_size(void)
 double ${N}_step(${N}_state *st, double y_in, double ydot_in, double xd_in,
                  double xd_dot_in, double xd_ddot_in, int *event)
 {
-$inputs
+$inputs$velocity_code
     /* tracking errors x~1 = y - xd, x~2 = ydot - xd_dot (5) */
     const $real e1 = y - xd;
     const $real e2 = ydot - xd_dot;
@@ -234,7 +235,7 @@ HARNESS = Template("""\
  * exact jump map of (2), then the mechanics (1) flow over dt in closed form:
  *   [y, ydot](k+1) = Ad [y, ydot](k) + Bd (P u - h+),   Ad = exp(A dt), Bd = (I - Ad)[1, 0]^T.
  * The amplifier is ideal (no lag); the voltage limits are those of the controller.
- *
+$sensor_note *
  * Usage:  ${N}_test N step AMPLITUDE [STEP_TIME]
  *         ${N}_test N sine AMPLITUDE OMEGA [PHASE [OFFSET]]
  * N samples; AMPLITUDE um, STEP_TIME s, OMEGA rad/s, PHASE rad, OFFSET um. Prints the CSV
@@ -252,7 +253,7 @@ HARNESS = Template("""\
 /* ---- the stage -------------------------------------------------------------- */
 $constants
 
-$jump_map
+$jump_map$adc
 /* strict parsing of one finite number */
 static int parse_real(const char *text, double *out)
 {
@@ -318,7 +319,7 @@ int main(int argc, char **argv)
             xd_dot = 0.0;
             xd_ddot = 0.0;
         }
-        u = ${N}_step(&st, y, v, xd, xd_dot, xd_ddot, &event);
+        u = ${N}_step(&st, $measured_y, v, xd, xd_dot, xd_ddot, &event);
         printf("%.17g,%.17g,%.17g,%.17g,%d\\n", t, y, v, u, event);
         /* exact zero-order-hold step of the stage */
         hp = stage_jump(h, u - u_prev, STAGE_AP, STAGE_BETA, STAGE_GAMMA);
@@ -333,3 +334,98 @@ int main(int argc, char **argv)
     return 0;
 }
 """)
+
+
+# ----------------------------------------------------------------------------
+# Velocity estimators (sensing): the C mirrors of piezo_control.estimators
+# ----------------------------------------------------------------------------
+#: State fields, per estimator (after ``h_model`` in ``NAME_state``).
+ESTIMATOR_FIELDS = {
+    "difference": (
+        ("y_prev", "measured position at the previous sample (backward difference), um"),
+    ),
+    "levant": (
+        ("z0", "z0 of the Levant differentiator: its estimate of y, um"),
+        ("z1", "z1 of the Levant differentiator: its estimate of ydot, um/s"),
+    ),
+    "observer": (
+        ("y_hat", "observer's estimate of y at the previous sample, um"),
+        ("ydot_hat", "observer's estimate of ydot at the previous sample, um/s"),
+    ),
+}
+
+#: ``estimate_velocity(st, y)``, per estimator: the estimate at ``t_k`` from the measured
+#: ``y`` and the voltage ``st->u_held`` commanded at the previous sample.
+ESTIMATORS = {
+    "difference": Template("""\
+/* ---------------------------------------------------------------------------
+ * Velocity estimate: backward difference ydot_k = (y_k - y_{k-1}) / dt.
+ * Mirrors piezo_control.estimators.BackwardDifference.
+ * ------------------------------------------------------------------------- */
+static $real estimate_velocity(${N}_state *st, $real y)
+{
+    const $real v = (y - st->y_prev) * INV_DT;
+    st->y_prev = y;
+    return v;
+}
+"""),
+    "levant": Template("""\
+/* ---------------------------------------------------------------------------
+ * Velocity estimate: Levant's robust exact differentiator, explicit Euler at the samples,
+ * with e = z0 - y_k:
+ *   z0 <- z0 + dt z1 - lambda1 sqrt(L) dt sqrt(|e|) sign(e),   z1 <- z1 - lambda0 L dt sign(e)
+ * the estimate is the updated z1. Mirrors piezo_control.estimators.LevantDifferentiator.
+ * ------------------------------------------------------------------------- */
+static $real estimate_velocity(${N}_state *st, $real y)
+{
+    const $real e = st->z0 - y;
+    if (e > 0.0$f) {
+        st->z0 = st->z0 + LEV_DT * st->z1 - LEV_K1 * $sqrt(e);
+        st->z1 = st->z1 - LEV_K0;
+    } else if (e < 0.0$f) {
+        st->z0 = st->z0 + LEV_DT * st->z1 + LEV_K1 * $sqrt(-e);
+        st->z1 = st->z1 + LEV_K0;
+    } else {
+        st->z0 = st->z0 + LEV_DT * st->z1;
+    }
+    return st->z1;
+}
+"""),
+    "observer": Template("""\
+/* ---------------------------------------------------------------------------
+ * Velocity estimate: $observer of [y, ydot] running the model with the voltage
+ * u_{k-1} = st->u_held commanded at the previous sample:
+ *   1. h+ = J(h, u_{k-1} - u_{k-2}), the exact jump map of (2), and w = P u_{k-1} - h+;
+ *   2. predict with the exact ZOH mechanics (1): z- = Ad z + Bd w;
+ *   3. correct with the measured y: z = z- + [KY, KV] (y - y-); the estimate is z[1].
+ * The jump of step 1 is the one the law's internal model has already made at the
+ * previous sample (same model, same voltages, same jump map): h+ = st->h_model, h(t_k-).
+ * Mirrors piezo_control.estimators.ModelObserver.
+ * ------------------------------------------------------------------------- */
+static $real estimate_velocity(${N}_state *st, $real y)
+{
+    const $real w = OBS_P * st->u_held - st->h_model;
+    const $real yp = AD00 * st->y_hat + AD01 * st->ydot_hat + BD0 * w;
+    const $real r = y - yp;
+    const $real vn = AD10 * st->y_hat + AD11 * st->ydot_hat + BD1 * w + OBS_KV * r;
+    st->y_hat = yp + OBS_KY * r;
+    st->ydot_hat = vn;
+    return vn;
+}
+"""),
+}
+
+#: The harness's position converter: the C mirror of piezo_control.sensing.quantise_scalar.
+ADC = Template("""\
+/* the position converter: quantise(y, quantum) = quantum floor(y/quantum + 1/2), values
+ * on the grid to machine precision (|y| >= quantum 2^52, and quantum = 0) unchanged;
+ * the sensor noise is not simulated here (noise_std treated as 0) */
+static double adc(double y)
+{
+    if (fabs(y) < SENSOR_QUANTUM * 4503599627370496.0) {
+        return SENSOR_QUANTUM * floor(y / SENSOR_QUANTUM + 0.5);
+    }
+    return y;
+}
+""")
+

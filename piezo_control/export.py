@@ -19,12 +19,29 @@ import math
 import os
 import re
 import tempfile
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
+from string import Template
 
-from ._export_c_templates import HARNESS, HEADER, JUMP_MAP, MATH, SOURCE
-from ._mechanics import Mechanics
+from ._export_c_templates import (
+    ADC,
+    ESTIMATOR_FIELDS,
+    ESTIMATORS,
+    HARNESS,
+    HEADER,
+    JUMP_MAP,
+    MATH,
+    SOURCE,
+)
+from ._mechanics import mechanics
 from ._validate import as_params, boolean, choice, positive
+from .estimators import (
+    LEVANT_LAMBDA0,
+    LEVANT_LAMBDA1,
+    BackwardDifference,
+    LevantDifferentiator,
+)
 from .params import ETSMC, Actuator, BoucWenParams
 
 __all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KEYWORDS"]
@@ -51,32 +68,60 @@ _IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 # ----------------------------------------------------------------------------
 # What can be exported: the one place to extend when other laws/triggers are added
 # ----------------------------------------------------------------------------
-def exportable(controller) -> str:
-    """Check that ``controller`` can be generated as C; return the kind of code to write.
+def exportable(controller, sensor=None) -> str:
+    """Check that ``controller`` (and ``sensor``) can be generated as C; return the kind.
 
     Parameters
     ----------
     controller : object
         The controller design given to :func:`export_c`.
+    sensor : Sensor or None, optional
+        The measurement chain given to :func:`export_c` (:class:`~piezo_control.Sensor`).
 
     Returns
     -------
     str
-        ``"etsmc"``: the event-triggered SMC (14) with trigger (21) checked at every sample.
+        ``"etsmc"``: the event-triggered SMC (14) with trigger (21) checked at every sample,
+        fed the measured ``y`` and ``ydot`` (no sensor, or ``velocity="exact"``);
+        ``"etsmc+difference"``, ``"etsmc+levant"``, ``"etsmc+kalman"`` or
+        ``"etsmc+luenberger"``: the same controller with that velocity estimator in front
+        of it, fed the measured ``y`` only.
 
     Raises
     ------
     TypeError
-        For anything else (continuous SMC, boundary-layer SMC, PID, estimators, …), which
-        has no C generator yet.
+        For a controller other than an :class:`~piezo_control.ETSMC` (continuous SMC,
+        boundary-layer SMC, PID, …), which has no C generator, or a ``sensor`` that is not
+        a :class:`~piezo_control.Sensor` (an estimator object, a string, …).
+
+    Examples
+    --------
+    >>> from piezo_control import ETSMC, Sensor
+    >>> from piezo_control.export import exportable
+    >>> exportable(ETSMC()), exportable(ETSMC(), Sensor(velocity="observer"))
+    ('etsmc', 'etsmc+kalman')
     """
-    if isinstance(controller, ETSMC):
+    from .sensing import Sensor
+
+    if not isinstance(controller, ETSMC):
+        raise TypeError(
+            "`controller` must be an ETSMC: export_c generates the event-triggered "
+            "sliding-mode controller (14) with trigger (21) only; got "
+            f"{type(controller).__name__} ({controller!r})"
+        )
+    if sensor is None:
         return "etsmc"
-    raise TypeError(
-        "`controller` must be an ETSMC: export_c generates the event-triggered sliding-mode "
-        "controller (14) with trigger (21) only; got "
-        f"{type(controller).__name__} ({controller!r})"
-    )
+    if not isinstance(sensor, Sensor):
+        raise TypeError(
+            "`sensor` must be a piezo_control.Sensor (or None): export_c generates the "
+            "velocity estimators of Sensor(velocity='difference'|'levant'|'observer'); got "
+            f"{type(sensor).__name__} ({sensor!r})"
+        )
+    if sensor.velocity == "exact":
+        return "etsmc"
+    if sensor.velocity == "observer":
+        return f"etsmc+{sensor.observer}"
+    return f"etsmc+{sensor.velocity}"
 
 
 # ----------------------------------------------------------------------------
@@ -102,7 +147,12 @@ class CExport:
         The constants written into the code, as Python floats (before rounding to
         ``float`` when ``precision="float"``): ``a = K/M``, ``b = B/M``, ``g1 = K P/M``,
         ``c1``, ``Ks``, ``threshold = σμ/(L‖c‖)``, ``ap = αP``, ``beta``, ``gamma``,
-        ``u_min``, ``u_max`` (``±inf`` for no limit).
+        ``u_min``, ``u_max`` (``±inf`` for no limit); with an estimated velocity also the
+        estimator's: ``inv_dt = 1/dt`` (difference); ``levant_L``, ``levant_k1 = λ₁√L dt``,
+        ``levant_k0 = λ₀ L dt`` (Levant); ``ad`` (2×2 tuple), ``bd``, ``P``, ``gain =
+        (k_y, k_v)`` (observer).
+    kind : str
+        What was generated (:func:`exportable`): ``"etsmc"`` or ``"etsmc+<estimator>"``.
     """
 
     name: str
@@ -112,6 +162,7 @@ class CExport:
     precision: str
     dt: float
     constants: dict = field(default_factory=dict)
+    kind: str = "etsmc"
 
     @property
     def paths(self) -> tuple[Path, ...]:
@@ -186,7 +237,114 @@ def _law_constants(controller: ETSMC, model: BoucWenParams, actuator: Actuator |
     }
 
 
-def _controller_sources(name, k, controller, model, actuator, dt, precision):
+def _zoh_entries(params: BoucWenParams, dt, prefix, what):
+    """``Ad``, ``Bd`` of the exact ZOH discretisation of (1) as constant entries."""
+    ad, bd = mechanics(params).discretize(dt)
+    a0, a1, a2, a3 = (float(x) for x in ad.ravel())
+    b0, b1 = (float(x) for x in bd)
+    entries = [
+        (f"{prefix}AD00", a0, f"Ad[0][0] of the exact ZOH discretisation of (1) over dt "
+                              f"({what})"),
+        (f"{prefix}AD01", a1, "Ad[0][1], s"),
+        (f"{prefix}AD10", a2, "Ad[1][0], 1/s"),
+        (f"{prefix}AD11", a3, "Ad[1][1]"),
+        (f"{prefix}BD0", b0, "Bd[0] = 1 - Ad[0][0]"),
+        (f"{prefix}BD1", b1, "Bd[1] = -Ad[1][0], 1/s"),
+    ]
+    return entries, ((a0, a1), (a2, a3)), (b0, b1)
+
+
+@dataclass
+class _Estimator:
+    """The C pieces of a velocity estimator (nothing for the exact velocity)."""
+
+    kind: str = "exact"
+    text: str = "measured (the ydot argument)"
+    entries: list = field(default_factory=list)
+    constants: dict = field(default_factory=dict)
+    initial: tuple = ()
+
+
+def _estimator(sensor, model: BoucWenParams, dt) -> _Estimator:
+    """The constants of the sensor's estimator, from the toolbox's own estimator object."""
+    est = None if sensor is None else sensor.estimator(model, dt)
+    if est is None:
+        return _Estimator()
+    initial = est.initial_state(0.0, 0.0, 0.0, 0.0)
+    if isinstance(est, BackwardDifference):
+        inv = 1.0 / est.dt
+        return _Estimator("difference", "estimated by a backward difference",
+                          [("INV_DT", inv, "1/dt of the backward difference, 1/s")],
+                          {"inv_dt": inv}, initial)
+    if isinstance(est, LevantDifferentiator):
+        # the gains of LevantDifferentiator, the same expressions
+        k1 = LEVANT_LAMBDA1 * math.sqrt(est.L) * est.dt
+        k0 = LEVANT_LAMBDA0 * est.L * est.dt
+        entries = [
+            ("LEV_DT", est.dt, "dt, Euler step of the Levant differentiator, s"),
+            ("LEV_K1", k1, f"lambda1 sqrt(L) dt, lambda1 = {LEVANT_LAMBDA1!r}, L = "
+                           f"{est.L!r} um/s^2 (bound on |yddot|), um^(1/2)"),
+            ("LEV_K0", k0, f"lambda0 L dt, lambda0 = {LEVANT_LAMBDA0!r}, um/s"),
+        ]
+        return _Estimator("levant", f"estimated by a Levant differentiator, L = {est.L!r} "
+                          f"um/s^2", entries,
+                          {"levant_L": est.L, "levant_k1": k1, "levant_k0": k0}, initial)
+    zoh, ad, bd = _zoh_entries(est.model, est.dt, "", "the observer's model")
+    ky, kv = est.gain
+    kind = sensor.observer
+    design = (f"Kalman gain for noise_std = {sensor.noise_std!r} um, quantum = "
+              f"{sensor.quantum!r} um, process_noise = {sensor.process_noise_std!r} um"
+              if kind == "kalman" else f"Luenberger poles {sensor.observer_poles!r}")
+    entries = [*zoh,
+               ("OBS_P", est.model.P, "P of the observer's model, um/V"),
+               ("OBS_KY", ky, f"k_y, position gain of the observer ({design})"),
+               ("OBS_KV", kv, "k_v, velocity gain of the observer, 1/s")]
+    return _Estimator(kind, f"estimated by a {est.name} ({design})", entries,
+                      {"ad": ad, "bd": bd, "P": est.model.P, "gain": (ky, kv)}, initial[:2])
+
+
+def _estimator_c(name, est: _Estimator, precision):
+    """The estimator's state fields, init lines, function and call, as C text."""
+    if est.kind == "exact":
+        return {"state_fields": "", "init_fields": "", "estimator": "", "velocity_code": ""}
+    m = MATH[precision]
+    code_kind = "observer" if est.kind in ("kalman", "luenberger") else est.kind
+    fields = ESTIMATOR_FIELDS[code_kind]
+    observer = "a Kalman filter" if est.kind == "kalman" else "a Luenberger observer"
+    return {
+        "state_fields": "".join(f"    {name}_real {n + ';':10s}/* {c} */\n" for n, c in fields),
+        "init_fields": "".join(f"    st->{n} = {c_literal(v, precision)};\n"
+                               for (n, _), v in zip(fields, est.initial, strict=True)),
+        "estimator": "\n" + ESTIMATORS[code_kind].substitute(N=name, observer=observer, **m),
+        "velocity_code": ("\n    /* the velocity is estimated from y and the voltage "
+                          "commanded at the previous\n     * sample (st->u_held): the ydot "
+                          "argument is ignored */\n    const "
+                          f"{m['real']} ydot = estimate_velocity(st, y);\n    (void)ydot_in;"),
+    }
+
+
+_CALL_EXACT = (" * Call ${N}_step once per sample period ${N}_DT, with the measured position y "
+               "(um) and\n * velocity ydot (um/s) at t_k and the reference xd (um), xd_dot "
+               "(um/s), xd_ddot (um/s^2);\n * apply the returned voltage (V) from t_k until "
+               "the next call.\n")
+_CALL_ESTIMATED = (
+    "Call ${N}_step once per sample period ${N}_DT, with the measured position y (um) at t_k "
+    "and the reference xd (um), xd_dot (um/s), xd_ddot (um/s^2); apply the returned voltage "
+    "(V) from t_k until the next call. y is the converter's value as it is: noise and "
+    "quantisation are the sensor's, this code neither adds noise nor quantises. The velocity "
+    "is $velocity inside the controller, from y and the voltage it commanded at the previous "
+    "sample: the ydot argument is IGNORED (pass 0; ${N}_VELOCITY_ESTIMATED is 1)."
+)
+
+
+def _comment(text, indent=" * ", first=" * "):
+    """``text`` wrapped into lines of a C block comment (ASCII, at most 90 columns)."""
+    return textwrap.fill(_ascii(text), width=90, initial_indent=first,
+                         subsequent_indent=indent, break_on_hyphens=False) + "\n"
+
+
+def _controller_sources(name, k, controller, model, actuator, dt, precision,
+                        est: _Estimator):
     from . import __version__
 
     m = MATH[precision]
@@ -202,6 +360,7 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision):
         ("AP", k["ap"], "alpha P, slope of the hysteresis element (2) at h = 0, um/V"),
         ("BETA", k["beta"], "beta of (2), 1/V"),
         ("GAMMA", k["gamma"], "gamma of (2), 1/V"),
+        *est.entries,
     ]
     clip = ""
     limits = []
@@ -217,19 +376,28 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision):
     if clip:
         clip = ("        /* clip to the amplifier's limits; the clipped command is held and "
                 "drives the\n         * internal hysteresis model */\n" + clip + "\n")
+    names = ("y", "ydot", "xd", "xd_dot", "xd_ddot")
+    if est.kind != "exact":
+        names = ("y", "xd", "xd_dot", "xd_ddot")
     if precision == "float":
-        inputs = "\n".join(f"    const float {v} = (float){v}_in;"
-                           for v in ("y", "ydot", "xd", "xd_dot", "xd_ddot"))
+        inputs = "\n".join(f"    const float {v} = (float){v}_in;" for v in names)
         note = (" *\n * Precision: float. The state and all arithmetic are single precision; "
                 "the\n * interface is double: arguments are rounded to float on entry, the "
                 "result is\n * widened on return.\n")
     else:
-        inputs = "\n".join(f"    const double {v} = {v}_in;"
-                           for v in ("y", "ydot", "xd", "xd_dot", "xd_ddot"))
+        inputs = "\n".join(f"    const double {v} = {v}_in;" for v in names)
         note = " *\n * Precision: double (state, arithmetic and interface).\n"
     guard = f"{name.upper()}_H_INCLUDED"
-    header = HEADER.substitute(file=f"{name}.h", version=__version__, N=name, GUARD=guard,
-                                dt=c_literal(dt), real=real, precision_note=note)
+    estimated = est.kind != "exact"
+    parts = _estimator_c(name, est, precision)
+    call = Template(_CALL_EXACT).substitute(N=name)
+    if estimated:
+        call = _comment(Template(_CALL_ESTIMATED).substitute(N=name, velocity=est.text))
+    header = HEADER.substitute(
+        file=f"{name}.h", version=__version__, N=name, GUARD=guard, dt=c_literal(dt),
+        real=real, precision_note=note, call_note=call, estimated=int(estimated),
+        state_fields=parts["state_fields"],
+        init_note="; the estimator at y = 0, ydot = 0" if estimated else "")
     source = SOURCE.substitute(
         file=f"{name}.c", version=__version__, N=name, real=real, f=f, hypot=m["hypot"],
         c1=repr(controller.c1), Ks=repr(controller.Ks), sigma=repr(controller.sigma),
@@ -237,32 +405,36 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision):
         limits=", ".join(limits) if limits else "none",
         constants=_constants_c(entries, precision, real),
         jump_map=_jump_map_c("bw_", precision), inputs=inputs, clip=clip,
+        velocity=_comment(est.text, " *   ", " * Velocity: "), estimator=parts["estimator"],
+        init_fields=parts["init_fields"], velocity_code=parts["velocity_code"],
     )
     return header, source
 
 
-def _harness_source(name, stage: BoucWenParams, dt):
+def _harness_source(name, stage: BoucWenParams, dt, sensor):
     from . import __version__
 
-    ad, bd = Mechanics(stage).discretize(dt)
-    a0, a1, a2, a3 = (float(x) for x in ad.ravel())
-    b0, b1 = (float(x) for x in bd)
     entries = [
-        ("AD00", a0, "Ad[0][0] of the exact ZOH discretisation of (1) over dt"),
-        ("AD01", a1, "Ad[0][1], s"),
-        ("AD10", a2, "Ad[1][0], 1/s"),
-        ("AD11", a3, "Ad[1][1]"),
-        ("BD0", b0, "Bd[0] = 1 - Ad[0][0]"),
-        ("BD1", b1, "Bd[1] = -Ad[1][0], 1/s"),
+        *_zoh_entries(stage, dt, "", "the stage")[0],
         ("STAGE_P", stage.P, "P, piezoelectric coefficient of the stage, um/V"),
         ("STAGE_AP", stage.element[0], "alpha P of the stage's element (2), um/V"),
         ("STAGE_BETA", stage.beta, "beta of the stage's element (2), 1/V"),
         ("STAGE_GAMMA", stage.gamma, "gamma of the stage's element (2), 1/V"),
     ]
+    adc, measured, note = "", "y", ""
+    if sensor is not None:
+        entries.append(("SENSOR_QUANTUM", sensor.quantum,
+                        "resolution of the position converter, um (0: none)"))
+        adc, measured = "\n" + ADC.template, "adc(y)"
+        note = (" * The controller sees y through the position converter, quantise(y, "
+                "SENSOR_QUANTUM);\n * the sensor noise (noise_std = "
+                f"{sensor.noise_std!r} um) is NOT simulated: compare with\n * the toolbox "
+                "run with Sensor(noise_std=0, ...). The CSV gives the true y, ydot.\n")
     return HARNESS.substitute(
         file=f"{name}_test.c", version=__version__, N=name, stage=_model_text(stage),
         constants=_constants_c(entries, "double", "double"),
-        jump_map=_jump_map_c("stage_", "double"),
+        jump_map=_jump_map_c("stage_", "double"), adc=adc, measured_y=measured,
+        sensor_note=note,
     )
 
 
@@ -318,7 +490,7 @@ def _write_atomic(files: dict[Path, str]) -> None:
 
 def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="etsmc",
              precision="double", actuator: Actuator | None = None, harness=False,
-             stage: BoucWenParams | None = None) -> CExport:
+             stage: BoucWenParams | None = None, sensor=None) -> CExport:
     """Write the sampled ETSMC (14), (21) as C99 code: ``NAME.h`` and ``NAME.c``.
 
     The generated ``NAME_step`` is, sample for sample, the controller of
@@ -397,7 +569,7 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
     ...     sorted(p.name for p in out.paths)
     ['etsmc.c', 'etsmc.h']
     """
-    exportable(controller)
+    kind = exportable(controller, sensor)
     model = as_params(model, "model")
     stage = model if stage is None else as_params(stage, "stage")
     dt = positive("dt", dt)
@@ -409,13 +581,15 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
     harness = boolean("harness", harness)
     path = _check_directory(directory)
 
-    k = _law_constants(controller, model, actuator)
-    header, source = _controller_sources(name, k, controller, model, actuator, dt, precision)
+    est = _estimator(sensor, model, dt)
+    k = {**_law_constants(controller, model, actuator), **est.constants}
+    header, source = _controller_sources(name, k, controller, model, actuator, dt, precision,
+                                         est)
     files = {path / f"{name}.h": header, path / f"{name}.c": source}
     harness_path = None
     if harness:
         harness_path = path / f"{name}_test.c"
-        files[harness_path] = _harness_source(name, stage, dt)
+        files[harness_path] = _harness_source(name, stage, dt, sensor)
     _write_atomic(files)
     return CExport(name=name, header=path / f"{name}.h", source=path / f"{name}.c",
-                   harness=harness_path, precision=precision, dt=dt, constants=k)
+                   harness=harness_path, precision=precision, dt=dt, constants=k, kind=kind)
