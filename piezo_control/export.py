@@ -204,7 +204,10 @@ def _constants_c(entries, precision: str, real: str) -> str:
         note = _ascii(meaning)
         if c_literal(value) != repr(value):
             note += f" (= {value!r})"
-        lines.append(f"/* {note} */\nstatic const {real} {cname} = {lit};")
+        comment = f"/* {note} */"
+        if len(comment) > 90:
+            comment = "/*" + _comment(note)[2:] + " */"
+        lines.append(f"{comment}\nstatic const {real} {cname} = {lit};")
     return "\n".join(lines)
 
 

@@ -330,3 +330,52 @@ def test_exportable_refuses_what_it_cannot_export(tmp_path):
     assert exportable(PAPER, Sensor(velocity="observer", observer="luenberger",
                                     observer_poles=POLES)) == "etsmc+luenberger"
     assert exportable(PAPER, Sensor()) == exportable(PAPER) == "etsmc"
+
+
+# ----------------------------------------------------------------------------
+# Command line
+# ----------------------------------------------------------------------------
+def _cli(argv):
+    from piezo_control.cli import build_parser
+
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+@pytest.mark.parametrize(
+    ("options", "sensor"),
+    [
+        (["--velocity", "difference"], Sensor(velocity="difference")),
+        (["--velocity", "levant", "--levant-L", "2e4"], Sensor(velocity="levant",
+                                                               levant_L=2e4)),
+        (["--velocity", "levant"], Sensor(velocity="levant")),
+        (["--velocity", "observer", "--noise-std", "1e-3", "--quantum", "5e-4"],
+         Sensor(noise_std=1e-3, quantum=5e-4, velocity="observer")),
+    ],
+)
+def test_cli_export_c_with_velocity_estimator(options, sensor, tmp_path, capsys):
+    out_dir = tmp_path / "cli"
+    code = _cli(["export-c", "--dir", str(out_dir), "--dt", "5e-5", "--c1", "50", "--Ks",
+                 "100", "--sigma", "0.5", "--mu", "10", "--L", "5", "--harness", *options])
+    assert code == 0 and "wrote" in capsys.readouterr().out
+    expect = export_c(TRACK, PZS001, dt=5e-5, directory=tmp_path, harness=True,
+                      sensor=sensor)
+    for f in ("etsmc.h", "etsmc.c", "etsmc_test.c"):
+        assert (out_dir / f).read_text() == (tmp_path / f).read_text(), f
+    assert "#define etsmc_VELOCITY_ESTIMATED 1" in expect.header.read_text()
+
+
+def test_cli_export_c_sensing_errors_and_exact(tmp_path):
+    with pytest.raises(ValueError, match="--levant-L is only used with --velocity levant"):
+        _cli(["export-c", "--dir", str(tmp_path), "--velocity", "observer", "--levant-L", "1"])
+    with pytest.raises(SystemExit):
+        _cli(["export-c", "--dir", str(tmp_path), "--velocity", "spline"])
+    with pytest.raises(SystemExit):
+        _cli(["export-c", "--dir", str(tmp_path), "--quantum", "-1"])
+    # --velocity exact with a quantum: the controller as without sensing, the harness
+    # quantises
+    assert _cli(["export-c", "--dir", str(tmp_path / "q"), "--quantum", "1e-3",
+                 "--harness"]) == 0
+    plain = export_c(PAPER, PZS001, dt=1e-4, directory=tmp_path)
+    assert (tmp_path / "q" / "etsmc.c").read_text() == plain.source.read_text()
+    assert "SENSOR_QUANTUM = 0.001" in (tmp_path / "q" / "etsmc_test.c").read_text()
