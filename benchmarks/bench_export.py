@@ -7,7 +7,10 @@ Measures, in one run on this machine:
    1 s periodic simulation replayed many times: the mean over a bulk loop, and the 99.9th
    percentile and maximum of single calls (these include the ~20 ns of the clock reads);
 2. against the 100 µs budget of a 10 kHz loop;
-3. the Python policy's µs per sample (``ETSMCPolicy.step``, what the periodic engine calls,
+3. the same with each velocity estimator in the controller (``export_c(...,
+   sensor=Sensor(velocity=...))``, double), over the measured positions
+   ``quantise(y + noise)`` of a sensed run (noise 1e-4 µm, quantum 1e-4 µm);
+4. the Python policy's µs per sample (``ETSMCPolicy.step``, what the periodic engine calls,
    over the same signals) and the whole periodic engine's µs per sample, as the baseline
    ratio.
 
@@ -23,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from piezo_control import ETSMC, PZS001, Sine, simulate
+from piezo_control import ETSMC, PZS001, Sensor, Sine, simulate
 from piezo_control.export import export_c
+from piezo_control.sensing import quantise
 from piezo_control.smc import ETSMCPolicy
 
 BENCH_C = r"""
@@ -90,6 +94,37 @@ int main(int argc, char **argv)
 """
 
 
+SENSORS = {
+    "difference": Sensor(noise_std=1e-4, quantum=1e-4, velocity="difference", seed=1),
+    "levant": Sensor(noise_std=1e-4, quantum=1e-4, velocity="levant", seed=1),
+    "kalman": Sensor(noise_std=1e-4, quantum=1e-4, velocity="observer", seed=1),
+    "luenberger": Sensor(noise_std=1e-4, quantum=1e-4, velocity="observer",
+                         observer="luenberger", observer_poles=(0.6 + 0.2j, 0.6 - 0.2j),
+                         seed=1),
+}
+
+
+def time_c(cc, cflags, d, name, signals, repeat):
+    """Compile the exported ``name`` with the bench driver; ``(mean, p999, max, events)``."""
+    sig = d / f"signals_{name}.bin"
+    np.ascontiguousarray(signals.T, dtype="<f8").tofile(sig)
+    (d / f"bench_{name}.c").write_text(BENCH_C.replace("NAME", name))
+    exe = d / f"bench_{name}"
+    subprocess.run([cc, "-std=c99", *cflags.split(), "-ffp-contract=off",
+                    str(d / f"bench_{name}.c"), str(d / f"{name}.c"), "-o", str(exe), "-lm"],
+                   check=True)
+    out = subprocess.run([str(exe), str(sig), str(signals.shape[1]), str(repeat)], check=True,
+                         capture_output=True, text=True).stdout.split()
+    mean, p999, worst = (float(x) for x in out[:3])
+    return mean, p999, worst, int(out[3]) // repeat
+
+
+def report(label, mean, p999, worst, events):
+    print(f"  {label:10s}: {mean:7.1f} ns/call mean, {p999:7.1f} ns p99.9, "
+          f"{worst:8.1f} ns max single call; {100 * mean / 100e3:.3f} % of the "
+          f"100 us budget of a 10 kHz loop ({events} events per pass)")
+
+
 def python_policy_us(signals, policy):
     """µs per sample of the Python policy's ``step`` (what the periodic engine calls)."""
     y, v, xd, xd1, xd2 = (a.tolist() for a in signals)
@@ -121,25 +156,23 @@ def main():
           f"dt = {dt:g} s, {cc} {args.cflags} -ffp-contract=off")
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
-        sig = d / "signals.bin"
-        np.ascontiguousarray(signals.T, dtype="<f8").tofile(sig)
         for precision in ("double", "float"):
             name = f"etsmc_{precision[0]}"
             export_c(controller, PZS001, dt=dt, directory=d, name=name, precision=precision)
-            (d / f"bench_{name}.c").write_text(BENCH_C.replace("NAME", name))
-            exe = d / f"bench_{name}"
-            subprocess.run([cc, "-std=c99", *args.cflags.split(), "-ffp-contract=off",
-                            str(d / f"bench_{name}.c"), str(d / f"{name}.c"), "-o", str(exe),
-                            "-lm"], check=True)
-            out = subprocess.run([str(exe), str(sig), str(n), str(args.repeat)], check=True,
-                                 capture_output=True, text=True).stdout.split()
-            mean, p999, worst = (float(x) for x in out[:3])
-            events = int(out[3]) // args.repeat
-            print(f"  {precision:6s}: {mean:7.1f} ns/call mean, {p999:7.1f} ns p99.9, "
-                  f"{worst:8.1f} ns max single call; {100 * mean / 100e3:.3f} % of the "
-                  f"100 us budget of a 10 kHz loop ({events} events per pass)")
+            res = time_c(cc, args.cflags, d, name, signals, args.repeat)
+            report(precision, *res)
             if precision == "double":
-                c_mean = mean
+                c_mean = res[0]
+        print("== with the velocity estimated in the controller (double; measured y of a "
+              "sensed run, noise 1e-4 um, quantum 1e-4 um)")
+        for label, sensor in SENSORS.items():
+            rs = simulate(ref, T, controller=controller, trigger="periodic", dt=dt,
+                          sensor=sensor)
+            ym = quantise(rs.output("y") + sensor.noise(n), sensor.quantum)
+            sig = np.vstack([ym, np.zeros(n), *rs.inputs])
+            name = f"etsmc_{label}"
+            export_c(controller, PZS001, dt=dt, directory=d, name=name, sensor=sensor)
+            report(label, *time_c(cc, args.cflags, d, name, sig, args.repeat))
     policy = ETSMCPolicy(PZS001, controller)
     py_us = min(python_policy_us(signals, policy) for _ in range(3))
     r = simulate(ref, T, controller=controller, trigger="periodic", dt=dt)

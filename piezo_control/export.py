@@ -10,7 +10,10 @@ compiled with ``-ffp-contract=off`` (no fused multiply-adds) its commands equal 
 toolbox's to the last bit on an IEEE-754 machine. ``harness=True`` adds ``NAME_test.c``, a
 closed-loop test program with an exact zero-order-hold model of the stage that prints the
 loop as CSV, to compare on the target with the toolbox's simulation (see the docs page
-"Running the ETSMC on your controller board").
+"Running the ETSMC on your controller board"). ``sensor=`` adds the velocity estimator of
+a :class:`~piezo_control.Sensor` (backward difference, Levant differentiator, Kalman or
+Luenberger observer) to the generated controller, which then needs the measured position
+only.
 """
 
 from __future__ import annotations
@@ -534,6 +537,15 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
         ``stage`` in C) printing ``t,y,ydot,u,event`` as CSV.
     stage : BoucWenParams, optional
         The stage simulated by the harness; default ``model``.
+    sensor : Sensor, optional
+        The measurement chain of ``simulate(..., sensor=...)``
+        (:class:`~piezo_control.Sensor`). With an estimated velocity (``"difference"``,
+        ``"levant"``, ``"observer"``) the estimator runs inside ``NAME_step`` on the
+        measured ``y`` and the voltage it commanded at the previous sample, and the
+        ``ydot`` argument is ignored (``NAME_VELOCITY_ESTIMATED`` is 1); the observer uses
+        ``model``. ``y`` is taken as the converter gives it: the code adds no noise and does
+        not quantise. The harness quantises ``y`` with ``sensor.quantum`` and simulates no
+        noise. ``velocity="exact"`` (or ``None``) generates the controller fed ``y, ydot``.
 
     Returns
     -------
@@ -543,8 +555,9 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
     Raises
     ------
     TypeError
-        If ``controller`` is not an ETSMC (see :func:`exportable`), ``model``/``stage`` is not
-        a BoucWenParams, ``actuator`` not an Actuator, or an argument has the wrong type.
+        If ``controller`` is not an ETSMC or ``sensor`` not a Sensor (see
+        :func:`exportable`), ``model``/``stage`` is not a BoucWenParams, ``actuator`` not
+        an Actuator, or an argument has the wrong type.
     ValueError
         If ``dt`` is not positive and finite, ``precision`` is unknown, ``name`` is not an
         acceptable C identifier, or ``directory`` does not exist, is not a directory or is
