@@ -10,7 +10,10 @@ compiled with ``-ffp-contract=off`` (no fused multiply-adds) its commands equal 
 toolbox's to the last bit on an IEEE-754 machine. ``harness=True`` adds ``NAME_test.c``, a
 closed-loop test program with an exact zero-order-hold model of the stage that prints the
 loop as CSV, to compare on the target with the toolbox's simulation (see the docs page
-"Running the ETSMC on your controller board").
+"Running the ETSMC on your controller board"). ``sensor=`` adds the velocity estimator of
+a :class:`~piezo_control.Sensor` (backward difference, Levant differentiator, Kalman or
+Luenberger observer) to the generated controller, which then needs the measured position
+only.
 """
 
 from __future__ import annotations
@@ -19,12 +22,29 @@ import math
 import os
 import re
 import tempfile
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 from string import Template
 
-from ._mechanics import Mechanics
+from ._export_c_templates import (
+    ADC,
+    ESTIMATOR_FIELDS,
+    ESTIMATORS,
+    HARNESS,
+    HEADER,
+    JUMP_MAP,
+    MATH,
+    SOURCE,
+)
+from ._mechanics import mechanics
 from ._validate import as_params, boolean, choice, positive
+from .estimators import (
+    LEVANT_LAMBDA0,
+    LEVANT_LAMBDA1,
+    BackwardDifference,
+    LevantDifferentiator,
+)
 from .params import ETSMC, Actuator, BoucWenParams
 
 __all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KEYWORDS"]
@@ -51,32 +71,60 @@ _IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 # ----------------------------------------------------------------------------
 # What can be exported: the one place to extend when other laws/triggers are added
 # ----------------------------------------------------------------------------
-def exportable(controller) -> str:
-    """Check that ``controller`` can be generated as C; return the kind of code to write.
+def exportable(controller, sensor=None) -> str:
+    """Check that ``controller`` (and ``sensor``) can be generated as C; return the kind.
 
     Parameters
     ----------
     controller : object
         The controller design given to :func:`export_c`.
+    sensor : Sensor or None, optional
+        The measurement chain given to :func:`export_c` (:class:`~piezo_control.Sensor`).
 
     Returns
     -------
     str
-        ``"etsmc"``: the event-triggered SMC (14) with trigger (21) checked at every sample.
+        ``"etsmc"``: the event-triggered SMC (14) with trigger (21) checked at every sample,
+        fed the measured ``y`` and ``ydot`` (no sensor, or ``velocity="exact"``);
+        ``"etsmc+difference"``, ``"etsmc+levant"``, ``"etsmc+kalman"`` or
+        ``"etsmc+luenberger"``: the same controller with that velocity estimator in front
+        of it, fed the measured ``y`` only.
 
     Raises
     ------
     TypeError
-        For anything else (continuous SMC, boundary-layer SMC, PID, estimators, …), which
-        has no C generator yet.
+        For a controller other than an :class:`~piezo_control.ETSMC` (continuous SMC,
+        boundary-layer SMC, PID, …), which has no C generator, or a ``sensor`` that is not
+        a :class:`~piezo_control.Sensor` (an estimator object, a string, …).
+
+    Examples
+    --------
+    >>> from piezo_control import ETSMC, Sensor
+    >>> from piezo_control.export import exportable
+    >>> exportable(ETSMC()), exportable(ETSMC(), Sensor(velocity="observer"))
+    ('etsmc', 'etsmc+kalman')
     """
-    if isinstance(controller, ETSMC):
+    from .sensing import Sensor
+
+    if not isinstance(controller, ETSMC):
+        raise TypeError(
+            "`controller` must be an ETSMC: export_c generates the event-triggered "
+            "sliding-mode controller (14) with trigger (21) only; got "
+            f"{type(controller).__name__} ({controller!r})"
+        )
+    if sensor is None:
         return "etsmc"
-    raise TypeError(
-        "`controller` must be an ETSMC: export_c generates the event-triggered sliding-mode "
-        "controller (14) with trigger (21) only; got "
-        f"{type(controller).__name__} ({controller!r})"
-    )
+    if not isinstance(sensor, Sensor):
+        raise TypeError(
+            "`sensor` must be a piezo_control.Sensor (or None): export_c generates the "
+            "velocity estimators of Sensor(velocity='difference'|'levant'|'observer'); got "
+            f"{type(sensor).__name__} ({sensor!r})"
+        )
+    if sensor.velocity == "exact":
+        return "etsmc"
+    if sensor.velocity == "observer":
+        return f"etsmc+{sensor.observer}"
+    return f"etsmc+{sensor.velocity}"
 
 
 # ----------------------------------------------------------------------------
@@ -102,7 +150,12 @@ class CExport:
         The constants written into the code, as Python floats (before rounding to
         ``float`` when ``precision="float"``): ``a = K/M``, ``b = B/M``, ``g1 = K P/M``,
         ``c1``, ``Ks``, ``threshold = σμ/(L‖c‖)``, ``ap = αP``, ``beta``, ``gamma``,
-        ``u_min``, ``u_max`` (``±inf`` for no limit).
+        ``u_min``, ``u_max`` (``±inf`` for no limit); with an estimated velocity also the
+        estimator's: ``inv_dt = 1/dt`` (difference); ``levant_L``, ``levant_k1 = λ₁√L dt``,
+        ``levant_k0 = λ₀ L dt`` (Levant); ``ad`` (2×2 tuple), ``bd``, ``P``, ``gain =
+        (k_y, k_v)`` (observer).
+    kind : str
+        What was generated (:func:`exportable`): ``"etsmc"`` or ``"etsmc+<estimator>"``.
     """
 
     name: str
@@ -112,6 +165,7 @@ class CExport:
     precision: str
     dt: float
     constants: dict = field(default_factory=dict)
+    kind: str = "etsmc"
 
     @property
     def paths(self) -> tuple[Path, ...]:
@@ -140,79 +194,9 @@ def _ascii(text: str) -> str:
     return text.encode("ascii", "replace").decode("ascii")
 
 
-#: Math functions per precision (C99 7.12 gives the ``f``-suffixed float versions).
-_MATH = {
-    "double": {"real": "double", "f": "", "fabs": "fabs", "expm1": "expm1", "log1p": "log1p",
-               "hypot": "hypot", "copysign": "copysign"},
-    "float": {"real": "float", "f": "f", "fabs": "fabsf", "expm1": "expm1f", "log1p": "log1pf",
-              "hypot": "hypotf", "copysign": "copysignf"},
-}
-
-# The exact jump map of the Bouc-Wen element (2): the C mirror of
-# piezo_control.hysteresis.jump_scalar and the two formulas it calls, operation for operation.
-_JUMP_MAP = Template("""\
-/* ---------------------------------------------------------------------------
- * Exact jump map of the Bouc-Wen element (2) for a voltage step du.
- * Along a monotone move of length r = |du| in direction d = sign(du), g = d h obeys
- * dg/dr = alpha P - beta g - gamma |g|: linear on each side of g = 0 (rate
- * k+ = beta + gamma for g > 0, k- = beta - gamma for g < 0), crossing zero at most once.
- * Mirrors piezo_control.hysteresis.jump_scalar operation for operation.
- * ------------------------------------------------------------------------- */
-
-/* g(r) = g0 exp(-k r) + ap (1 - exp(-k r)) / k on one side of zero (g0 + ap r if k = 0). */
-static $real ${p}region_flow($real g0, $real r, $real ap, $real k)
-{
-    const $real em1 = $expm1(-k * r);
-    $real frac;
-    if (isinf(em1)) {
-        /* a diverging branch (k < 0, h outside the invariant set): report +-inf */
-        return $copysign(INFINITY, g0 == 0.0$f ? ap : g0);
-    }
-    frac = k != 0.0$f ? -em1 / k : r;
-    return g0 * (1.0$f + em1) + ap * frac;
-}
-
-/* Distance r* at which g reaches zero from g0 (sign(g0) = -sign(ap)); inf if never. */
-static $real ${p}crossing_distance($real g0, $real ap, $real k)
-{
-    const $real x = -g0 / ap;
-    const $real kx = k * x;
-    if (kx <= -1.0$f) {
-        return INFINITY;
-    }
-    return k != 0.0$f ? $log1p(kx) / k : x;
-}
-
-/* h after a monotone input move of du (ap = alpha P). */
-static $real ${p}jump($real h, $real du, $real ap, $real beta, $real gamma)
-{
-    $real d, r, g, k;
-    int positive_side;
-    if (du == 0.0$f) {
-        return h;
-    }
-    d = du > 0.0$f ? 1.0$f : -1.0$f;
-    r = $fabs(du);
-    g = d * h;
-    if (g == 0.0$f && ap == 0.0$f) {
-        return h;
-    }
-    positive_side = g > 0.0$f || (g == 0.0$f && ap > 0.0$f);
-    k = positive_side ? beta + gamma : beta - gamma;
-    if (ap != 0.0$f && g != 0.0$f && (g > 0.0$f) != (ap > 0.0$f)) {
-        const $real rstar = ${p}crossing_distance(g, ap, k);
-        if (r >= rstar) {
-            const $real k_other = positive_side ? beta - gamma : beta + gamma;
-            return d * ${p}region_flow(0.0$f, r - rstar, ap, k_other);
-        }
-    }
-    return d * ${p}region_flow(g, r, ap, k);
-}
-""")
-
 
 def _jump_map_c(prefix: str, precision: str) -> str:
-    return _JUMP_MAP.substitute(p=prefix, **_MATH[precision])
+    return JUMP_MAP.substitute(p=prefix, **MATH[precision])
 
 
 def _constants_c(entries, precision: str, real: str) -> str:
@@ -223,261 +207,12 @@ def _constants_c(entries, precision: str, real: str) -> str:
         note = _ascii(meaning)
         if c_literal(value) != repr(value):
             note += f" (= {value!r})"
-        lines.append(f"/* {note} */\nstatic const {real} {cname} = {lit};")
+        comment = f"/* {note} */"
+        if len(comment) > 90:
+            comment = "/*" + _comment(note)[2:] + " */"
+        lines.append(f"{comment}\nstatic const {real} {cname} = {lit};")
     return "\n".join(lines)
 
-
-# ----------------------------------------------------------------------------
-# Templates of the controller
-# ----------------------------------------------------------------------------
-_HEADER = Template("""\
-/* $file -- event-triggered sliding-mode controller (ETSMC) of a piezo stage.
- *
- * Generated by piezo_control $version (export_c); do not edit, regenerate instead.
- * Law (14) (= the SMC law (8) evaluated at the events and held), triggering rule (21)
- * checked at every sample t_k = k dt, exact Bouc-Wen model (2) of the hysteresis.
- * Units: um, V, s.
- *
- * Call ${N}_step once per sample period ${N}_DT, with the measured position y (um) and
- * velocity ydot (um/s) at t_k and the reference xd (um), xd_dot (um/s), xd_ddot (um/s^2);
- * apply the returned voltage (V) from t_k until the next call.
-$precision_note */
-#ifndef ${GUARD}
-#define ${GUARD}
-
-#include <stddef.h>
-
-#ifdef __cplusplus
-extern "C" {
-#endif
-
-/* Sampling period the design was exported for, s. */
-#define ${N}_DT $dt
-
-/* Arithmetic type of the state and of the computation. */
-typedef $real ${N}_real;
-
-/* Controller state; initialise with ${N}_init (all zero: stage at rest, h = 0). */
-typedef struct {
-    int started;          /* 0 until the first call (the first sample is always an event) */
-    ${N}_real u_held;     /* held command u(t_k-), V */
-    ${N}_real e1_event;   /* x~1(t_i) = y - xd at the last event t_i, um */
-    ${N}_real e2_event;   /* x~2(t_i) = ydot - xd_dot at the last event t_i, um/s */
-    ${N}_real h_model;    /* h(t_k-) of the internal Bouc-Wen model (2), um */
-} ${N}_state;
-
-/* Reset the state: the stage at rest, h = 0, u(0-) = 0. */
-void ${N}_init(${N}_state *st);
-
-/* One sample: returns the voltage to apply (V); *event = 1 if rule (21) fired (and at the
- * first call), else 0 (event may be NULL). No dynamic memory and no global state: several
- * states may be stepped independently, but not one state from two contexts at once. */
-double ${N}_step(${N}_state *st, double y, double ydot, double xd, double xd_dot,
-                 double xd_ddot, int *event);
-
-/* sizeof(${N}_state), for callers that allocate the state themselves. */
-size_t ${N}_state_size(void);
-
-#ifdef __cplusplus
-}
-#endif
-
-#endif /* ${GUARD} */
-""")
-
-_SOURCE = Template("""\
-/* $file -- event-triggered sliding-mode controller (ETSMC) of a piezo stage.
- *
- * Generated by piezo_control $version (export_c); do not edit, regenerate instead.
- * Every constant is the exact value computed by the toolbox (17 significant digits).
- * Compile with floating-point contraction off (gcc/clang: -ffp-contract=off) so that
- * the result equals the toolbox's simulation to the last bit.
- *
- * Design (ETSMC): c1 = $c1, Ks = $Ks, sigma = $sigma, mu = $mu, L = $L
- * Model of the law and of the internal hysteresis model (BoucWenParams):
- *   $model
- * Voltage limits: $limits
- *   (an amplifier lag tau is a property of the amplifier, not of the controller: the
- *    controller's internal model is driven by the commanded voltage, as in the toolbox)
- */
-#include <math.h>
-#include <stddef.h>
-
-#include "$N.h"
-
-/* ---- constants ------------------------------------------------------------ */
-$constants
-
-$jump_map
-/* ---------------------------------------------------------------------------
- * Sliding-mode law (8), evaluated at an event: (14). With x~ = [e1, e2] and
- * f(x~) = [e2, -(K/M) e1 - (B/M) e2]:
- *   s = c1 e1 + e2                                                        (7)
- *   u = -(c^T f(x~) + Ks sign(s) - (K/M) h - xd_ddot - (K/M) xd - (B/M) xd_dot) / g1
- * with sign(0) = 0 and h = h(t_i-), the hysteresis state just before the event.
- * ------------------------------------------------------------------------- */
-static $real smc_law($real e1, $real e2, $real h, $real xd, $real xd_dot, $real xd_ddot)
-{
-    const $real s = C1 * e1 + e2;
-    const $real cf = C1 * e2 - A_KM * e1 - B_BM * e2;
-    const $real sw = s > 0.0$f ? 1.0$f : (s < 0.0$f ? -1.0$f : 0.0$f);
-    return -(cf + KS * sw - A_KM * h - xd_ddot - A_KM * xd - B_BM * xd_dot) / G1;
-}
-
-void ${N}_init(${N}_state *st)
-{
-    st->started = 0;
-    st->u_held = 0.0$f;
-    st->e1_event = 0.0$f;
-    st->e2_event = 0.0$f;
-    st->h_model = 0.0$f;
-}
-
-size_t ${N}_state_size(void)
-{
-    return sizeof(${N}_state);
-}
-
-double ${N}_step(${N}_state *st, double y_in, double ydot_in, double xd_in,
-                 double xd_dot_in, double xd_ddot_in, int *event)
-{
-$inputs
-    /* tracking errors x~1 = y - xd, x~2 = ydot - xd_dot (5) */
-    const $real e1 = y - xd;
-    const $real e2 = ydot - xd_dot;
-    /* triggering rule (21): L ||c|| ||x~(t_i) - x~(t_k)|| >= sigma mu, i.e.
-     * ||x~(t_i) - x~(t_k)|| >= THETA (written "not below", so that a NaN measurement
-     * fires, as in the toolbox); the first sample is always an event */
-    const int fire = !st->started
-                     || !($hypot(st->e1_event - e1, st->e2_event - e2) < THETA);
-    $real u;
-    if (fire) {
-        u = smc_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot);   /* (14) */
-$clip        st->e1_event = e1;
-        st->e2_event = e2;
-    } else {
-        u = st->u_held;                                            /* zero-order hold */
-    }
-    /* the voltage step u(t_k-) -> u moves the model's h by the exact jump map of (2) */
-    st->h_model = bw_jump(st->h_model, u - st->u_held, AP, BETA, GAMMA);
-    st->u_held = u;
-    st->started = 1;
-    if (event != NULL) {
-        *event = fire;
-    }
-    return (double)u;
-}
-""")
-
-_HARNESS = Template("""\
-/* $file -- closed-loop test of ${N}.c against an exact model of the stage.
- *
- * Generated by piezo_control $version (export_c, harness=True).
- * The stage (BoucWenParams) simulated here, exactly under the zero-order hold:
- *   $stage
- * At each sample t_k = k dt: y, ydot -> ${N}_step -> u; the voltage step moves h by the
- * exact jump map of (2), then the mechanics (1) flow over dt in closed form:
- *   [y, ydot](k+1) = Ad [y, ydot](k) + Bd (P u - h+),   Ad = exp(A dt), Bd = (I - Ad)[1, 0]^T.
- * The amplifier is ideal (no lag); the voltage limits are those of the controller.
- *
- * Usage:  ${N}_test N step AMPLITUDE [STEP_TIME]
- *         ${N}_test N sine AMPLITUDE OMEGA [PHASE [OFFSET]]
- * N samples; AMPLITUDE um, STEP_TIME s, OMEGA rad/s, PHASE rad, OFFSET um. Prints the CSV
- * t,y,ydot,u,event (17 significant digits) to stdout; compare it with the toolbox's
- * simulate(reference, T, trigger="periodic", dt=${N}_DT) on the same reference.
- * Build:  cc -std=c99 -O2 -ffp-contract=off ${N}_test.c ${N}.c -lm -o ${N}_test
- */
-#include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-
-#include "$N.h"
-
-/* ---- the stage -------------------------------------------------------------- */
-$constants
-
-$jump_map
-/* strict parsing of one finite number */
-static int parse_real(const char *text, double *out)
-{
-    char *end;
-    *out = strtod(text, &end);
-    return end != text && *end == '\\0' && isfinite(*out);
-}
-
-static int usage(const char *prog)
-{
-    fprintf(stderr, "usage: %s N step AMPLITUDE [STEP_TIME]\\n"
-                    "       %s N sine AMPLITUDE OMEGA [PHASE [OFFSET]]\\n", prog, prog);
-    return 2;
-}
-
-int main(int argc, char **argv)
-{
-    /* reference: step (xd = A for t >= t0) or sine (xd = offset + A sin(w t + phase)) */
-    double amp = 0.0, t0 = 0.0, omega = 0.0, phase = 0.0, offset = 0.0;
-    int sine;
-    long n, k;
-    char *end;
-    ${N}_state st;
-    double y = 0.0, v = 0.0, h = 0.0, u_prev = 0.0;
-
-    if (argc < 4) {
-        return usage(argv[0]);
-    }
-    n = strtol(argv[1], &end, 10);
-    if (end == argv[1] || *end != '\\0' || n < 1) {
-        return usage(argv[0]);
-    }
-    if (strcmp(argv[2], "step") == 0 && argc <= 5) {
-        sine = 0;
-        if (!parse_real(argv[3], &amp) || (argc == 5 && !parse_real(argv[4], &t0))) {
-            return usage(argv[0]);
-        }
-    } else if (strcmp(argv[2], "sine") == 0 && argc >= 5 && argc <= 7) {
-        sine = 1;
-        if (!parse_real(argv[3], &amp) || !parse_real(argv[4], &omega)
-            || (argc >= 6 && !parse_real(argv[5], &phase))
-            || (argc == 7 && !parse_real(argv[6], &offset))) {
-            return usage(argv[0]);
-        }
-    } else {
-        return usage(argv[0]);
-    }
-
-    ${N}_init(&st);
-    printf("t,y,ydot,u,event\\n");
-    for (k = 0; k < n; ++k) {
-        const double t = (double)k * ${N}_DT;
-        double xd, xd_dot, xd_ddot, u, hp, w, y_next, v_next;
-        int event;
-        if (sine) {
-            const double th = omega * t + phase;
-            const double s = sin(th), c = cos(th);
-            xd = offset + amp * s;
-            xd_dot = amp * omega * c;
-            xd_ddot = -amp * omega * omega * s;
-        } else {
-            xd = t >= t0 ? amp : 0.0;
-            xd_dot = 0.0;
-            xd_ddot = 0.0;
-        }
-        u = ${N}_step(&st, y, v, xd, xd_dot, xd_ddot, &event);
-        printf("%.17g,%.17g,%.17g,%.17g,%d\\n", t, y, v, u, event);
-        /* exact zero-order-hold step of the stage */
-        hp = stage_jump(h, u - u_prev, STAGE_AP, STAGE_BETA, STAGE_GAMMA);
-        w = STAGE_P * u - hp;
-        y_next = AD00 * y + AD01 * v + BD0 * w;
-        v_next = AD10 * y + AD11 * v + BD1 * w;
-        y = y_next;
-        v = v_next;
-        h = hp;
-        u_prev = u;
-    }
-    return 0;
-}
-""")
 
 
 def _model_text(p: BoucWenParams) -> str:
@@ -508,10 +243,117 @@ def _law_constants(controller: ETSMC, model: BoucWenParams, actuator: Actuator |
     }
 
 
-def _controller_sources(name, k, controller, model, actuator, dt, precision):
+def _zoh_entries(params: BoucWenParams, dt, prefix, what):
+    """``Ad``, ``Bd`` of the exact ZOH discretisation of (1) as constant entries."""
+    ad, bd = mechanics(params).discretize(dt)
+    a0, a1, a2, a3 = (float(x) for x in ad.ravel())
+    b0, b1 = (float(x) for x in bd)
+    entries = [
+        (f"{prefix}AD00", a0, f"Ad[0][0] of the exact ZOH discretisation of (1) over dt "
+                              f"({what})"),
+        (f"{prefix}AD01", a1, "Ad[0][1], s"),
+        (f"{prefix}AD10", a2, "Ad[1][0], 1/s"),
+        (f"{prefix}AD11", a3, "Ad[1][1]"),
+        (f"{prefix}BD0", b0, "Bd[0] = 1 - Ad[0][0]"),
+        (f"{prefix}BD1", b1, "Bd[1] = -Ad[1][0], 1/s"),
+    ]
+    return entries, ((a0, a1), (a2, a3)), (b0, b1)
+
+
+@dataclass
+class _Estimator:
+    """The C pieces of a velocity estimator (nothing for the exact velocity)."""
+
+    kind: str = "exact"
+    text: str = "measured (the ydot argument)"
+    entries: list = field(default_factory=list)
+    constants: dict = field(default_factory=dict)
+    initial: tuple = ()
+
+
+def _estimator(sensor, model: BoucWenParams, dt) -> _Estimator:
+    """The constants of the sensor's estimator, from the toolbox's own estimator object."""
+    est = None if sensor is None else sensor.estimator(model, dt)
+    if est is None:
+        return _Estimator()
+    initial = est.initial_state(0.0, 0.0, 0.0, 0.0)
+    if isinstance(est, BackwardDifference):
+        inv = 1.0 / est.dt
+        return _Estimator("difference", "estimated by a backward difference",
+                          [("INV_DT", inv, "1/dt of the backward difference, 1/s")],
+                          {"inv_dt": inv}, initial)
+    if isinstance(est, LevantDifferentiator):
+        # the gains of LevantDifferentiator, the same expressions
+        k1 = LEVANT_LAMBDA1 * math.sqrt(est.L) * est.dt
+        k0 = LEVANT_LAMBDA0 * est.L * est.dt
+        entries = [
+            ("LEV_DT", est.dt, "dt, Euler step of the Levant differentiator, s"),
+            ("LEV_K1", k1, f"lambda1 sqrt(L) dt, lambda1 = {LEVANT_LAMBDA1!r}, L = "
+                           f"{est.L!r} um/s^2 (bound on |yddot|), um^(1/2)"),
+            ("LEV_K0", k0, f"lambda0 L dt, lambda0 = {LEVANT_LAMBDA0!r}, um/s"),
+        ]
+        return _Estimator("levant", f"estimated by a Levant differentiator, L = {est.L!r} "
+                          f"um/s^2", entries,
+                          {"levant_L": est.L, "levant_k1": k1, "levant_k0": k0}, initial)
+    zoh, ad, bd = _zoh_entries(est.model, est.dt, "", "the observer's model")
+    ky, kv = est.gain
+    kind = sensor.observer
+    design = (f"Kalman gain for noise_std = {sensor.noise_std!r} um, quantum = "
+              f"{sensor.quantum!r} um, process_noise = {sensor.process_noise_std!r} um"
+              if kind == "kalman" else f"Luenberger poles {sensor.observer_poles!r}")
+    entries = [*zoh,
+               ("OBS_P", est.model.P, "P of the observer's model, um/V"),
+               ("OBS_KY", ky, f"k_y, position gain of the observer ({design})"),
+               ("OBS_KV", kv, "k_v, velocity gain of the observer, 1/s")]
+    return _Estimator(kind, f"estimated by a {est.name} ({design})", entries,
+                      {"ad": ad, "bd": bd, "P": est.model.P, "gain": (ky, kv)}, initial[:2])
+
+
+def _estimator_c(name, est: _Estimator, precision):
+    """The estimator's state fields, init lines, function and call, as C text."""
+    if est.kind == "exact":
+        return {"state_fields": "", "init_fields": "", "estimator": "", "velocity_code": ""}
+    m = MATH[precision]
+    code_kind = "observer" if est.kind in ("kalman", "luenberger") else est.kind
+    fields = ESTIMATOR_FIELDS[code_kind]
+    observer = "a Kalman filter" if est.kind == "kalman" else "a Luenberger observer"
+    return {
+        "state_fields": "".join(f"    {name}_real {n + ';':10s}/* {c} */\n" for n, c in fields),
+        "init_fields": "".join(f"    st->{n} = {c_literal(v, precision)};\n"
+                               for (n, _), v in zip(fields, est.initial, strict=True)),
+        "estimator": "\n" + ESTIMATORS[code_kind].substitute(N=name, observer=observer, **m),
+        "velocity_code": ("\n    /* the velocity is estimated from y and the voltage "
+                          "commanded at the previous\n     * sample (st->u_held): the ydot "
+                          "argument is ignored */\n    const "
+                          f"{m['real']} ydot = estimate_velocity(st, y);\n    (void)ydot_in;"),
+    }
+
+
+_CALL_EXACT = (" * Call ${N}_step once per sample period ${N}_DT, with the measured position y "
+               "(um) and\n * velocity ydot (um/s) at t_k and the reference xd (um), xd_dot "
+               "(um/s), xd_ddot (um/s^2);\n * apply the returned voltage (V) from t_k until "
+               "the next call.\n")
+_CALL_ESTIMATED = (
+    "Call ${N}_step once per sample period ${N}_DT, with the measured position y (um) at t_k "
+    "and the reference xd (um), xd_dot (um/s), xd_ddot (um/s^2); apply the returned voltage "
+    "(V) from t_k until the next call. y is the converter's value as it is: noise and "
+    "quantisation are the sensor's, this code neither adds noise nor quantises. The velocity "
+    "is $velocity inside the controller, from y and the voltage it commanded at the previous "
+    "sample: the ydot argument is IGNORED (pass 0; ${N}_VELOCITY_ESTIMATED is 1)."
+)
+
+
+def _comment(text, indent=" * ", first=" * "):
+    """``text`` wrapped into lines of a C block comment (ASCII, at most 90 columns)."""
+    return textwrap.fill(_ascii(text), width=90, initial_indent=first,
+                         subsequent_indent=indent, break_on_hyphens=False) + "\n"
+
+
+def _controller_sources(name, k, controller, model, actuator, dt, precision,
+                        est: _Estimator):
     from . import __version__
 
-    m = _MATH[precision]
+    m = MATH[precision]
     real, f = m["real"], m["f"]
     entries = [
         ("A_KM", k["a"], "a = K/M, stiffness over mass of (1), 1/s^2"),
@@ -524,6 +366,7 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision):
         ("AP", k["ap"], "alpha P, slope of the hysteresis element (2) at h = 0, um/V"),
         ("BETA", k["beta"], "beta of (2), 1/V"),
         ("GAMMA", k["gamma"], "gamma of (2), 1/V"),
+        *est.entries,
     ]
     clip = ""
     limits = []
@@ -539,52 +382,65 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision):
     if clip:
         clip = ("        /* clip to the amplifier's limits; the clipped command is held and "
                 "drives the\n         * internal hysteresis model */\n" + clip + "\n")
+    names = ("y", "ydot", "xd", "xd_dot", "xd_ddot")
+    if est.kind != "exact":
+        names = ("y", "xd", "xd_dot", "xd_ddot")
     if precision == "float":
-        inputs = "\n".join(f"    const float {v} = (float){v}_in;"
-                           for v in ("y", "ydot", "xd", "xd_dot", "xd_ddot"))
+        inputs = "\n".join(f"    const float {v} = (float){v}_in;" for v in names)
         note = (" *\n * Precision: float. The state and all arithmetic are single precision; "
                 "the\n * interface is double: arguments are rounded to float on entry, the "
                 "result is\n * widened on return.\n")
     else:
-        inputs = "\n".join(f"    const double {v} = {v}_in;"
-                           for v in ("y", "ydot", "xd", "xd_dot", "xd_ddot"))
+        inputs = "\n".join(f"    const double {v} = {v}_in;" for v in names)
         note = " *\n * Precision: double (state, arithmetic and interface).\n"
     guard = f"{name.upper()}_H_INCLUDED"
-    header = _HEADER.substitute(file=f"{name}.h", version=__version__, N=name, GUARD=guard,
-                                dt=c_literal(dt), real=real, precision_note=note)
-    source = _SOURCE.substitute(
+    estimated = est.kind != "exact"
+    parts = _estimator_c(name, est, precision)
+    call = Template(_CALL_EXACT).substitute(N=name)
+    if estimated:
+        call = _comment(Template(_CALL_ESTIMATED).substitute(N=name, velocity=est.text))
+    header = HEADER.substitute(
+        file=f"{name}.h", version=__version__, N=name, GUARD=guard, dt=c_literal(dt),
+        real=real, precision_note=note, call_note=call, estimated=int(estimated),
+        state_fields=parts["state_fields"],
+        init_note="; the estimator at y = 0, ydot = 0" if estimated else "")
+    source = SOURCE.substitute(
         file=f"{name}.c", version=__version__, N=name, real=real, f=f, hypot=m["hypot"],
         c1=repr(controller.c1), Ks=repr(controller.Ks), sigma=repr(controller.sigma),
         mu=repr(controller.mu), L=repr(controller.L), model=_model_text(model),
         limits=", ".join(limits) if limits else "none",
         constants=_constants_c(entries, precision, real),
         jump_map=_jump_map_c("bw_", precision), inputs=inputs, clip=clip,
+        velocity=_comment(est.text, " *   ", " * Velocity: "), estimator=parts["estimator"],
+        init_fields=parts["init_fields"], velocity_code=parts["velocity_code"],
     )
     return header, source
 
 
-def _harness_source(name, stage: BoucWenParams, dt):
+def _harness_source(name, stage: BoucWenParams, dt, sensor):
     from . import __version__
 
-    ad, bd = Mechanics(stage).discretize(dt)
-    a0, a1, a2, a3 = (float(x) for x in ad.ravel())
-    b0, b1 = (float(x) for x in bd)
     entries = [
-        ("AD00", a0, "Ad[0][0] of the exact ZOH discretisation of (1) over dt"),
-        ("AD01", a1, "Ad[0][1], s"),
-        ("AD10", a2, "Ad[1][0], 1/s"),
-        ("AD11", a3, "Ad[1][1]"),
-        ("BD0", b0, "Bd[0] = 1 - Ad[0][0]"),
-        ("BD1", b1, "Bd[1] = -Ad[1][0], 1/s"),
+        *_zoh_entries(stage, dt, "", "the stage")[0],
         ("STAGE_P", stage.P, "P, piezoelectric coefficient of the stage, um/V"),
         ("STAGE_AP", stage.element[0], "alpha P of the stage's element (2), um/V"),
         ("STAGE_BETA", stage.beta, "beta of the stage's element (2), 1/V"),
         ("STAGE_GAMMA", stage.gamma, "gamma of the stage's element (2), 1/V"),
     ]
-    return _HARNESS.substitute(
+    adc, measured, note = "", "y", ""
+    if sensor is not None:
+        entries.append(("SENSOR_QUANTUM", sensor.quantum,
+                        "resolution of the position converter, um (0: none)"))
+        adc, measured = "\n" + ADC.template, "adc(y)"
+        note = (" * The controller sees y through the position converter, quantise(y, "
+                "SENSOR_QUANTUM);\n * the sensor noise (noise_std = "
+                f"{sensor.noise_std!r} um) is NOT simulated: compare with\n * the toolbox "
+                "run with Sensor(noise_std=0, ...). The CSV gives the true y, ydot.\n")
+    return HARNESS.substitute(
         file=f"{name}_test.c", version=__version__, N=name, stage=_model_text(stage),
         constants=_constants_c(entries, "double", "double"),
-        jump_map=_jump_map_c("stage_", "double"),
+        jump_map=_jump_map_c("stage_", "double"), adc=adc, measured_y=measured,
+        sensor_note=note,
     )
 
 
@@ -640,7 +496,7 @@ def _write_atomic(files: dict[Path, str]) -> None:
 
 def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="etsmc",
              precision="double", actuator: Actuator | None = None, harness=False,
-             stage: BoucWenParams | None = None) -> CExport:
+             stage: BoucWenParams | None = None, sensor=None) -> CExport:
     """Write the sampled ETSMC (14), (21) as C99 code: ``NAME.h`` and ``NAME.c``.
 
     The generated ``NAME_step`` is, sample for sample, the controller of
@@ -681,6 +537,15 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
         ``stage`` in C) printing ``t,y,ydot,u,event`` as CSV.
     stage : BoucWenParams, optional
         The stage simulated by the harness; default ``model``.
+    sensor : Sensor, optional
+        The measurement chain of ``simulate(..., sensor=...)``
+        (:class:`~piezo_control.Sensor`). With an estimated velocity (``"difference"``,
+        ``"levant"``, ``"observer"``) the estimator runs inside ``NAME_step`` on the
+        measured ``y`` and the voltage it commanded at the previous sample, and the
+        ``ydot`` argument is ignored (``NAME_VELOCITY_ESTIMATED`` is 1); the observer uses
+        ``model``. ``y`` is taken as the converter gives it: the code adds no noise and does
+        not quantise. The harness quantises ``y`` with ``sensor.quantum`` and simulates no
+        noise. ``velocity="exact"`` (or ``None``) generates the controller fed ``y, ydot``.
 
     Returns
     -------
@@ -690,8 +555,9 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
     Raises
     ------
     TypeError
-        If ``controller`` is not an ETSMC (see :func:`exportable`), ``model``/``stage`` is not
-        a BoucWenParams, ``actuator`` not an Actuator, or an argument has the wrong type.
+        If ``controller`` is not an ETSMC or ``sensor`` not a Sensor (see
+        :func:`exportable`), ``model``/``stage`` is not a BoucWenParams, ``actuator`` not
+        an Actuator, or an argument has the wrong type.
     ValueError
         If ``dt`` is not positive and finite, ``precision`` is unknown, ``name`` is not an
         acceptable C identifier, or ``directory`` does not exist, is not a directory or is
@@ -719,7 +585,7 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
     ...     sorted(p.name for p in out.paths)
     ['etsmc.c', 'etsmc.h']
     """
-    exportable(controller)
+    kind = exportable(controller, sensor)
     model = as_params(model, "model")
     stage = model if stage is None else as_params(stage, "stage")
     dt = positive("dt", dt)
@@ -731,13 +597,15 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
     harness = boolean("harness", harness)
     path = _check_directory(directory)
 
-    k = _law_constants(controller, model, actuator)
-    header, source = _controller_sources(name, k, controller, model, actuator, dt, precision)
+    est = _estimator(sensor, model, dt)
+    k = {**_law_constants(controller, model, actuator), **est.constants}
+    header, source = _controller_sources(name, k, controller, model, actuator, dt, precision,
+                                         est)
     files = {path / f"{name}.h": header, path / f"{name}.c": source}
     harness_path = None
     if harness:
         harness_path = path / f"{name}_test.c"
-        files[harness_path] = _harness_source(name, stage, dt)
+        files[harness_path] = _harness_source(name, stage, dt, sensor)
     _write_atomic(files)
     return CExport(name=name, header=path / f"{name}.h", source=path / f"{name}.c",
-                   harness=harness_path, precision=precision, dt=dt, constants=k)
+                   harness=harness_path, precision=precision, dt=dt, constants=k, kind=kind)
