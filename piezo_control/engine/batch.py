@@ -29,6 +29,16 @@ two exceptions, measured by the tests:
 * numpy's ``expm1``/``log1p`` (in the jump map) may differ from ``math``'s by an ulp. The
   resulting difference in ``y`` is of the order of 1e-15 µm; the tests require 1e-12 µm and
   identical event instants on mixed batches.
+
+Backends
+--------
+``run_batch(backend="numba")`` runs the same loop compiled by numba, lane after lane with
+scalar arithmetic (:mod:`piezo_control.engine._batch_numba`): the scalar engine's results
+bit for bit, at about 30 ns per lane and sample instead of numpy's ~150 µs per sample
+(whatever the number of lanes). numba is optional (the ``fast`` extra); the default
+``backend="auto"`` uses it when it can be imported, else this numpy loop. The two give the
+same statuses, messages, events and metrics, and ``y`` within 1e-12 µm (the numpy path's
+ulp differences above).
 """
 
 from __future__ import annotations
@@ -39,7 +49,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .._mechanics import mechanics
-from .._validate import check_memory, n_samples
+from .._validate import check_memory, choice, n_samples
 from ..hysteresis import jump_array
 from ..smc import LawConstants, event_error, sliding_variable, smc_law
 from .records import (
@@ -55,7 +65,8 @@ from .records import (
     stop_message,
 )
 
-__all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs"]
+__all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
+           "numba_available"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
@@ -198,9 +209,18 @@ def _block_reduce(out, buf, m, r0, band, i_sse, i_bias, stride):
         out.e_grid[g0:g0 + take.shape[0]] = take
 
 
+def numba_available() -> bool:
+    """Whether the numba backend of :func:`run_batch` can be used (numba importable)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics", band=None,
               window=1.0, bias_fraction=0.2, grid_points=1000, block=512,
-              progress=False) -> BatchRun:
+              progress=False, backend="auto") -> BatchRun:
     """Run the periodic ETSMC loop of every lane together (module notes).
 
     Parameters
@@ -225,14 +245,29 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     block : int, optional
         Samples buffered between two metric reductions.
     progress : bool, optional
+    backend : {"auto", "numba", "numpy"}, optional
+        ``"numba"``: the compiled loop (module notes; numba must be installed);
+        ``"numpy"``: the numpy loop; ``"auto"``: numba if it can be imported.
 
     Returns
     -------
     BatchRun
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``backend``.
+    ImportError
+        For ``backend="numba"`` without numba.
     """
     import time
 
     start = time.perf_counter()
+    choice("backend", backend, ("auto", "numba", "numpy"))
+    if backend == "auto":
+        backend = "numba" if numba_available() else "numpy"
+    if backend == "numba" and not numba_available():
+        raise ImportError("backend='numba' needs numba: pip install 'piezo_control[fast]'")
     nl = len(lanes)
     t = np.arange(n_samples(T, dt, rows=12)) * dt
     n = t.size
@@ -285,6 +320,14 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     every = max(1, n // 10)
     all_active = True
     r0 = 0
+    if backend == "numba":
+        from ._batch_numba import run_lanes
+
+        run_lanes(out, lanes, E, F, np.array(xd), np.array(xd1), np.array(xd2), t,
+                  max_events=max_events, band=band, i_sse=i_sse, i_bias=i_bias,
+                  stride=stride, block=block, rows=rows if full else None, progress=progress)
+        out.wall_time = time.perf_counter() - start
+        return out
 
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for i in range(n):
