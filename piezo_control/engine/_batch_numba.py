@@ -55,6 +55,7 @@ import numba
 import numpy as np
 
 from .. import hysteresis, smc
+from . import records
 from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, STALLED, stall_message, stop_message
 
 __all__ = ["compiled", "region_flow", "crossing_distance", "cpython_hypot", "sign",
@@ -233,7 +234,7 @@ fired = compiled(smc.trigger_fired, event_error=error)
 def _fingerprint() -> str:
     """Hash of the sources the kernel is compiled from (part of numba's cache key)."""
     h = hashlib.sha256()
-    for mod in (hysteresis, smc, sys.modules[__name__]):
+    for mod in (hysteresis, smc, records, sys.modules[__name__]):
         with open(inspect.getsourcefile(mod), "rb") as f:
             h.update(f.read())
     h.update(repr(sys.version_info[:2]).encode())
@@ -266,8 +267,7 @@ def _lane(j, E, F, xd, xd1, xd2, t, max_events, band, i_sse, i_bias, stride, blo
           rows, out_i, out_f, e_grid):
     """Lane ``j`` over every sample: the scalar engine's step, then the metric accumulators.
 
-    ``E``/``F``: the lane tables of :class:`~piezo_control.engine.batch.Lane` (rows in the
-    order of ``_EVERY``/``_FIRED`` there).
+    ``E``/``F``: the lane tables, rows in the order of :data:`EVERY` and :data:`FIRED`.
     """
     a0, a1, a2, a3, b0, b1 = E[0, j], E[1, j], E[2, j], E[3, j], E[4, j], E[5, j]
     threshold, y_limit = E[6, j], E[8, j]
@@ -365,14 +365,24 @@ def kernel():
     return _KERNEL
 
 
-def run_lanes(out, lanes, E, F, xd, xd1, xd2, t, *, max_events, band, i_sse, i_bias,
+#: The rows of the lane tables in the order :func:`_lane` reads them.
+EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit")
+FIRED = ("a", "b", "g1", "c1", "Ks", "u_min", "u_max", "P", "ap_m", "ap", "beta_m", "beta",
+         "gamma_m", "gamma")
+
+
+def run_lanes(out, lanes, tables, xd, xd1, xd2, t, *, max_events, band, i_sse, i_bias,
               stride, block, rows, progress=False):
     """Fill the :class:`~piezo_control.engine.batch.BatchRun` ``out`` with the kernel.
 
-    ``E, F`` are the lane tables, ``xd, xd1, xd2, t`` float arrays, ``rows`` the full
-    record's dict of ``(n, lanes)`` arrays or None. The liveness rule
-    (:func:`~piezo_control.engine.records.stall_message`) and the messages are applied here.
+    ``tables`` maps the names of :data:`EVERY` and :data:`FIRED` to one value per lane
+    (the rows of :meth:`~piezo_control.engine.batch.Lane.constants`); ``xd, xd1, xd2, t`` are
+    float arrays, ``rows`` the full record's dict of ``(n, lanes)`` arrays or None. The
+    liveness rule (:func:`~piezo_control.engine.records.stall_message`) and the messages are
+    applied here.
     """
+    E = np.array([tables[name] for name in EVERY], dtype=float)
+    F = np.array([tables[name] for name in FIRED], dtype=float)
     nl, n = E.shape[1], t.size
     full = rows is not None
     out_i = np.zeros((len(_I), nl), dtype=np.int64)

@@ -323,7 +323,8 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     if backend == "numba":
         from ._batch_numba import run_lanes
 
-        run_lanes(out, lanes, E, F, np.array(xd), np.array(xd1), np.array(xd2), t,
+        named = {**dict(zip(_EVERY, E, strict=True)), **dict(zip(_FIRED, F, strict=True))}
+        run_lanes(out, lanes, named, np.array(xd), np.array(xd1), np.array(xd2), t,
                   max_events=max_events, band=band, i_sse=i_sse, i_bias=i_bias,
                   stride=stride, block=block, rows=rows if full else None, progress=progress)
         out.wall_time = time.perf_counter() - start
