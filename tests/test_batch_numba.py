@@ -82,6 +82,29 @@ def test_trigger_and_event_error_are_the_python_rule_bit_for_bit():
         assert _same(nb.error(*r), event_error(*r)), r
 
 
+def test_the_kernels_shortcut_decides_as_the_python_rule():
+    # decide(): the squared-error shortcut, then event_error; at, around and far from the
+    # threshold, for thresholds whose square is tiny, huge or subnormal, and non-finite errors
+    rng = np.random.default_rng(6)
+    n = 6000
+    for thr in (LawConstants().threshold, 1.0, 3e-140, 1e-160, 1e150, 1e170):
+        k = LawConstants()
+        k.threshold = thr
+        low = nb.certainly_below(thr)
+        e1, e2 = rng.normal(size=n) * thr, rng.normal(size=n) * thr
+        ang = rng.uniform(0, 2 * np.pi, n)
+        rad = thr * (1.0 + rng.integers(-4, 5, n) * 2.2e-16) * np.where(
+            np.arange(n) % 3 == 0, 1.0 - rng.uniform(0, 1e-8, n), 1.0)
+        e1ev, e2ev = e1 + rad * np.cos(ang), e2 + rad * np.sin(ang)
+        rows = list(zip(e1ev.tolist(), e2ev.tolist(), e1.tolist(), e2.tolist(), strict=True))
+        rows += [(a, b, 0.0, 0.0) for a, b in itertools.product(EXTREMES, repeat=2)]
+        got = [nb.decide(*r, thr, low) for r in rows]
+        # ETSMCPolicy.step's test (a NaN error fires), = trigger_fired where it is a number
+        assert got == [not event_error(*r) < thr for r in rows], thr
+        assert got[:n] == [trigger_fired(*r, k) for r in rows[:n]]
+        assert 0 < sum(got[:n]) < n
+
+
 def test_law_is_smc_law_bit_for_bit_including_s_equal_zero():
     rng = np.random.default_rng(3)
     for model, ctrl in ((PZS001, ETSMC()), (PZS001.replace(M=0.7 * PZS001.M), ETSMC(c1=0.37))):

@@ -28,8 +28,10 @@ equivalents:
   about 1 case in 1,000. :func:`cpython_hypot` is that algorithm, as the running CPython
   version computes it.
 
-The sampled ETSMC step (:meth:`~piezo_control.smc.ETSMCPolicy.step`: trigger, law, clip,
-hold, the model's jump) and the plant's zero-order-hold step
+The trigger is decided by :func:`decide`: the compiled ``event_error`` wherever the squared
+error is not certainly below the threshold (a cheap test that leaves every decision
+unchanged, see there). The sampled ETSMC step (:meth:`~piezo_control.smc.ETSMCPolicy.step`:
+trigger, law, clip, hold, the model's jump) and the plant's zero-order-hold step
 (:func:`~piezo_control.plant.zoh_step`) are re-stated in :func:`_lane` operation for
 operation, as the numpy batch engine re-states them. The tests bind every piece to the
 Python definitions: the compiled law, trigger, ``hypot`` and jump map against the Python
@@ -59,7 +61,8 @@ from . import records
 from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, STALLED, stall_message, stop_message
 
 __all__ = ["compiled", "region_flow", "crossing_distance", "cpython_hypot", "sign",
-           "jump", "law", "error", "fired", "sliding", "LawTuple", "run_lanes"]
+           "jump", "law", "error", "fired", "sliding", "decide", "certainly_below", "LawTuple",
+           "run_lanes"]
 
 _jit = numba.njit(error_model="numpy")
 
@@ -231,6 +234,32 @@ error = compiled(smc.event_error, math=_CPYTHON_MATH)
 fired = compiled(smc.trigger_fired, event_error=error)
 
 
+@_jit
+def certainly_below(threshold):
+    """``θ² (1 - 1e-9)``: a squared event error below it is certainly below ``θ`` (21).
+
+    0 (no shortcut) unless ``θ²`` is a normal number far from overflow.
+    """
+    q = threshold * threshold
+    return q * (1.0 - 1e-9) if 1e-290 < q < 1e290 else 0.0
+
+
+@_jit
+def decide(e1_event, e2_event, e1, e2, threshold, low):
+    """The scalar engine's decision ``not event_error(...) < threshold`` (rule (21)).
+
+    Shortcut: where ``d1² + d2² < low`` (:func:`certainly_below`) the error is below the
+    threshold by ~5e-10 relative, far more than the few ulp that rounding the squares and
+    ``hypot`` (within one ulp) can move it, so the decision is the same without computing
+    the norm (about half of the kernel's time otherwise); elsewhere, and for non-finite or
+    overflowing differences, :func:`~piezo_control.smc.event_error` decides.
+    """
+    d1, d2 = e1_event - e1, e2_event - e2
+    if d1 * d1 + d2 * d2 < low:
+        return False
+    return not error(e1_event, e2_event, e1, e2) < threshold
+
+
 def _fingerprint() -> str:
     """Hash of the sources the kernel is compiled from (part of numba's cache key)."""
     h = hashlib.sha256()
@@ -271,6 +300,7 @@ def _lane(j, E, F, xd, xd1, xd2, t, max_events, band, i_sse, i_bias, stride, blo
     """
     a0, a1, a2, a3, b0, b1 = E[0, j], E[1, j], E[2, j], E[3, j], E[4, j], E[5, j]
     threshold, y_limit = E[6, j], E[8, j]
+    low = certainly_below(threshold)
     k = LawTuple(F[0, j], F[1, j], F[2, j], F[3, j], F[4, j], threshold)
     u_min, u_max, P = F[5, j], F[6, j], F[7, j]
     ap_m, ap, beta_m, beta, gamma_m, gamma = F[8, j], F[9, j], F[10, j], F[11, j], F[12, j], \
@@ -297,7 +327,7 @@ def _lane(j, E, F, xd, xd1, xd2, t, max_events, band, i_sse, i_bias, stride, blo
         # ETSMCPolicy.step: the trigger (21), else the law (14) clipped and held, the
         # model's jump; then the stage's exact ZOH step (zoh_step)
         e1, e2 = y - xd[i], v - xd1[i]
-        event = not started or not error(e1_ev, e2_ev, e1, e2) < threshold
+        event = not started or decide(e1_ev, e2_ev, e1, e2, threshold, low)
         if event:
             un, s = law(e1, e2, h_model, xd[i], xd1[i], xd2[i], k)
             un = u_min if un < u_min else (u_max if un > u_max else un)

@@ -34,7 +34,7 @@ Backends
 --------
 ``run_batch(backend="numba")`` runs the same loop compiled by numba, lane after lane with
 scalar arithmetic (:mod:`piezo_control.engine._batch_numba`): the scalar engine's results
-bit for bit, at about 30 ns per lane and sample instead of numpy's ~150 µs per sample
+bit for bit, at about 15 ns per lane and sample instead of numpy's ~150 µs per sample
 (whatever the number of lanes). numba is optional (the ``fast`` extra); the default
 ``backend="auto"`` uses it when it can be imported, else this numpy loop. The two give the
 same statuses, messages, events and metrics, and ``y`` within 1e-12 µm (the numpy path's
