@@ -161,8 +161,31 @@ PZS001 = BoucWenParams(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, be
                        gamma=0.1137)
 
 
-#: Law variants of :class:`ETSMC` (``"paper"``: (14) as published).
-LAWS = ("paper",)
+#: Law variants of :class:`ETSMC` (``"paper"``: (14) as published; the others are
+#: documented in :mod:`piezo_control.laws`).
+LAWS = ("paper", "post_jump", "desired", "integral", "adaptive", "boundary")
+#: The numeric settings each law uses (ETSMC fields; exposed in python-control ``params``).
+LAW_KEYS = {"paper": (), "post_jump": (), "desired": (), "integral": ("ki",),
+            "adaptive": ("ka", "sigma_a", "Ks_min", "Ks_max"), "boundary": ("phi",)}
+
+
+def law_settings(c) -> dict:
+    """The settings of ``c.law`` with their defaults resolved (``ki = c1²/4``, ``Ks_min = Ks``,
+    ``Ks_max = 10 Ks``, ``phi = μ/L``), validated; raises ``ValueError`` naming the field."""
+    default = {"ki": c.c1 * c.c1 / 4.0, "Ks_min": c.Ks, "Ks_max": 10.0 * c.Ks,
+               "phi": c.mu / c.L}
+    out = {}
+    for name in ("ki", "ka", "sigma_a", "Ks_min", "Ks_max", "phi"):
+        v = getattr(c, name)
+        v = default[name] if v is None else _check_real("ETSMC", name, v)
+        strict = name in ("Ks_min", "Ks_max", "phi")
+        if v < 0 or (strict and v == 0):
+            raise ValueError(f"ETSMC.{name} must be {'>' if strict else '>='} 0, got {v!r}")
+        out[name] = v
+    if not out["Ks_min"] <= c.Ks <= out["Ks_max"]:
+        raise ValueError(f"ETSMC needs Ks_min <= Ks <= Ks_max, got Ks_min={out['Ks_min']!r}, "
+                         f"Ks={c.Ks!r}, Ks_max={out['Ks_max']!r}")
+    return {k: out[k] for k in LAW_KEYS[c.law]}
 #: Trigger rules of :class:`ETSMC` (``"paper"``: (21) as published).
 RULES = ("paper",)
 
@@ -206,6 +229,12 @@ class ETSMC:
     L: float = 10.0
     # -- law variant (the law's own settings follow `law`) --------------------------------
     law: str = "paper"
+    ki: float | None = None      # "integral": gain of ∫x̃1 in s (>= 0; default c1²/4)
+    ka: float = 50.0             # "adaptive": adaptation gain of Ks (>= 0)
+    sigma_a: float = 5.0         # "adaptive": σ-modification (leakage) rate, 1/s (>= 0)
+    Ks_min: float | None = None  # "adaptive": lower clip of the gain (default Ks)
+    Ks_max: float | None = None  # "adaptive": upper clip of the gain (default 10 Ks)
+    phi: float | None = None     # "boundary": boundary-layer width of sat(s/φ) (default μ/L)
     # -- trigger rule (the rule's own settings follow `rule`) ------------------------------
     rule: str = "paper"
 
@@ -224,6 +253,7 @@ class ETSMC:
                 raise ValueError(f"ETSMC.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0.0 < self.sigma < 1.0:
             raise ValueError(f"ETSMC.sigma must lie in (0, 1), got {self.sigma!r}")
+        law_settings(self)   # the law's settings (validated for every law)
         if not self.Ks > self.mu:
             warnings.warn(
                 f"ETSMC.Ks={self.Ks!r} does not exceed mu={self.mu!r}: condition (16) Ks > mu "
@@ -260,8 +290,9 @@ class ETSMC:
         return new
 
     def as_dict(self) -> dict:
-        """The settings as a plain ``dict``."""
-        return asdict(self)
+        """The settings as a plain ``dict`` (of the law variants' settings, the chosen law's)."""
+        unused = {k for keys in LAW_KEYS.values() for k in keys} - set(LAW_KEYS[self.law])
+        return {k: v for k, v in asdict(self).items() if k not in unused}
 
 
 @dataclass(frozen=True)

@@ -202,6 +202,8 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     elif not isinstance(policy, ETSMCPolicy):
         raise ValueError(f"{policy.name} is a sampled controller: use trigger='periodic' "
                          "with a `dt`")
+    if trigger == "periodic" and isinstance(policy, ETSMCPolicy):
+        policy = policy.sampled(dt)   # a law variant's integral/adaptation needs the period
     max_events = integer("max_events", max_events, 1)
     zeno_count = integer("zeno_count", zeno_count, 1)
     time_tol = positive("time_tol", time_tol)

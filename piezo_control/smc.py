@@ -29,6 +29,7 @@ import numpy as np
 from ._validate import as_controller, as_params, block_name, positive
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar
+from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, law_settings
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
 from .plant import PLANT_OUTPUTS, piezo_plant, sampled_piezo_plant
 
@@ -200,8 +201,11 @@ class ETSMCPolicy:
     state_names = ("started", "u_held", "e1_event", "e2_event", "h_model")
     param_keys = MODEL_KEYS + CONTROLLER_KEYS + LIMIT_KEYS
 
+    #: The law (8), for the law variants of :mod:`piezo_control.laws`.
+    paper_law = staticmethod(smc_law)
+
     def __init__(self, model: BoucWenParams = PZS001, controller: ETSMC = ETSMC(),
-                 actuator: Actuator | None = None):
+                 actuator: Actuator | None = None, *, dt=None):
         self.model = as_params(model, "model")
         self.controller = as_controller(controller)
         if actuator is None:
@@ -212,15 +216,53 @@ class ETSMCPolicy:
         self.k = LawConstants(self.model, self.controller)
         self.u_min, self.u_max = actuator.u_min, actuator.u_max
         self.threshold = self.k.threshold
+        self._init_law(dt)
+
+    def _init_law(self, dt):
+        """The law variant (:mod:`piezo_control.laws`): its step, states and settings."""
+        law = self.controller.law
+        self.dt = None if dt is None else positive("dt", dt)
+        self.spec = LAW_SPECS.get(law)
+        self.settings = law_settings(self.controller)
+        self.state_names = type(self).state_names + (self.spec.states if self.spec else ())
+        self.param_keys = type(self).param_keys + LAW_KEYS[law]
+        self.advance_hold = self.spec.hold if self.spec else None
+        if law == "post_jump":
+            m = self.model
+            if not m.has_bounded_hysteresis or not contraction_factor(
+                    *m.element, m.P, m.hysteresis_bound) < 1.0:
+                raise ValueError(f"law='post_jump' needs a contraction: a model with bounded "
+                                 f"hysteresis and alpha*max(1, 2 beta/(beta+gamma)) < 1, got "
+                                 f"{m!r}")
+            self.h_bound = m.hysteresis_bound
+
+    def sampled(self, dt) -> ETSMCPolicy:
+        """This policy run at the sampling period ``dt`` (used by the sampled integral and
+        the adaptation of the law variants; ``"paper"`` does not need it)."""
+        return type(self)(self.model, self.controller, self.actuator, dt=dt)
+
+    def clip(self, u):
+        """``u`` clipped to ``[u_min, u_max]`` (NaN stays NaN)."""
+        return self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+
+    def surface(self, state, e1, e2):
+        """The law's sliding variable: (7), plus ``ki ∫x̃1`` for ``law="integral"``."""
+        s = sliding_variable(e1, e2, self.k.c1)
+        return s + self.settings["ki"] * state[5] if self.controller.law == "integral" else s
 
     def initial_state(self, u0=0.0, h0=0.0):
         """State at ``k = 0`` for a stage at ``u(0⁻) = u0`` whose model starts at ``h0``."""
-        return (0.0, float(u0), 0.0, 0.0, float(h0))
+        base = (0.0, float(u0), 0.0, 0.0, float(h0))
+        return base if self.spec is None or self.spec.initial is None else base + tuple(
+            float(v) for v in self.spec.initial(self.controller, u0, h0))
 
     def law_step(self, state, y, ydot, xd, xd1, xd2):
         """An event at this sample: ``(u, s, new_state)`` (the law (14), clipped, held)."""
         e1, e2 = y - xd, ydot - xd1
         k = self.k
+        if self.spec is not None:   # a law variant (piezo_control.laws)
+            u, s, hp, extra = self.spec.step(self, state, e1, e2, xd, xd1, xd2)
+            return u, s, (1.0, u, e1, e2, hp, *extra)
         u, s = smc_law(e1, e2, state[4], xd, xd1, xd2, k)
         u = self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
         return u, s, (1.0, u, e1, e2, jump_scalar(state[4], u - state[1], k.ap, k.beta,
@@ -230,8 +272,13 @@ class ETSMCPolicy:
         """One sample: ``(u, s, event, new_state)``."""
         if state[0] > 0.5:
             e1, e2 = y - xd, ydot - xd1
+            if self.advance_hold is not None:   # the law's state flows over the sample
+                if self.dt is None:
+                    raise ValueError(f"law={self.controller.law!r} needs the sampling period: "
+                                     "ETSMCPolicy(..., dt=...)")
+                state = self.spec.sample(state, self.dt, e1)
             if event_error(state[2], state[3], e1, e2) < self.threshold:
-                return state[1], sliding_variable(e1, e2, self.k.c1), False, state
+                return state[1], self.surface(state, e1, e2), False, state
         u, s, new = self.law_step(state, y, ydot, xd, xd1, xd2)
         return u, s, True, new
 
@@ -241,13 +288,17 @@ class ETSMCPolicy:
         prm = {f"model_{n}": v for n, v in self.model.as_dict().items()}
         prm.update({k: getattr(self.controller, k) for k in CONTROLLER_KEYS})
         prm.update(u_min=self.u_min, u_max=self.u_max)
+        prm.update(self.settings)
         return prm
 
     def with_block_params(self, values: tuple) -> ETSMCPolicy:
         """The policy for the values of :attr:`param_keys` (in that order)."""
         model = BoucWenParams(*values[:7])
-        design = self.controller.replace(**dict(zip(CONTROLLER_KEYS, values[7:12], strict=True)))
-        return type(self)(model, design, Actuator(u_min=values[12], u_max=values[13]))
+        named = dict(zip(self.param_keys, values, strict=True))
+        design = self.controller.replace(**{k: named[k] for k in CONTROLLER_KEYS},
+                                         **{k: named[k] for k in LAW_KEYS[self.controller.law]})
+        return type(self)(model, design, Actuator(u_min=named["u_min"], u_max=named["u_max"]),
+                          dt=self.dt)
 
     def __repr__(self):
         return f"ETSMCPolicy(model={self.model!r}, controller={self.controller!r})"
@@ -352,7 +403,7 @@ def etsmc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()
     >>> loop.ninputs, loop.noutputs, loop.dt
     (3, 2, 0.0001)
     """
-    policy = ETSMCPolicy(as_params(params), controller, actuator)
+    policy = ETSMCPolicy(as_params(params), controller, actuator, dt=dt)
     return policy_block(policy, dt=dt, name=name, outputs=("u", "s", "event"))
 
 

@@ -24,6 +24,7 @@ import functools
 import math
 
 from ..hysteresis import jump_scalar
+from ..laws import hold_error_integral
 from ..smc import event_error
 from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, ZENO, Progress, Run, stop_message
 
@@ -84,6 +85,7 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
     ap, beta, gamma = plant.element
     closed, lag = plant.closed_form, plant.tau is not None
     law_step = policy.law_step
+    advance = getattr(policy, "advance_hold", None)   # a law's state that flows (laws.py)
     rev = ref.evaluate
     flow = mech.flow_scalar
     kinks = set(ref.breakpoints) | set(plant.breakpoints)
@@ -201,7 +203,12 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
             break
         if event_tau is None:
             break
-        y, v = at(event_tau)
+        y1, v1 = at(event_tau)
+        if advance is not None:
+            state = advance(state, event_tau, functools.partial(
+                hold_error_integral, at, rev, t, event_tau, y, v, y1, v1,
+                w if closed else None, a, b, kinks), y1 - rev(t + event_tau)[0])
+        y, v = y1, v1
         if lag:
             vs_new = plant.voltage(vs, u, event_tau)
             h, vs = jump_scalar(h, vs_new - vs, ap, beta, gamma), vs_new
