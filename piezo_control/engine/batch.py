@@ -85,6 +85,8 @@ class Lane:
     __slots__ = ("stage", "model", "controller", "actuator", "y_limit")
 
     def __init__(self, stage, model, controller, actuator, y_limit):
+        if controller.law != "paper":   # the vectorised kernel runs (14) only
+            raise ValueError(f"the batch engine runs law='paper' only, got {controller.law!r}")
         self.stage, self.model, self.controller = stage, model, controller
         self.actuator, self.y_limit = actuator, y_limit
 
