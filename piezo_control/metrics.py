@@ -270,7 +270,7 @@ def switching_frequency(t, s, *, start=None, end=None):
         values at the update instants (``EventResponse.t_events``, ``s_events``): the SMC's
         discontinuous term switches exactly where ``sign s(t_i)`` changes.
     start, end : float, optional
-        The interval, s (default the first and the last sample).
+        The interval, s (default the first and the last sample, both included).
 
     Returns
     -------
@@ -298,11 +298,10 @@ def switching_frequency(t, s, *, start=None, end=None):
     10
     """
     t, s = _series(t, s, ("t", "s"))
+    closed = end is None
     start, end = _interval(float(t[-1]), float(t[0]) if start is None else start, end,
                            "switching")
-    sel = (t >= start) & (t < end) & (s != 0)
-    if end == t[-1]:
-        sel[-1] = s[-1] != 0
+    sel = (t >= start) & ((t <= end) if closed else (t < end)) & (s != 0)
     sg = np.sign(s[sel])
     return float(np.count_nonzero(sg[1:] != sg[:-1]) / (end - start))
 
