@@ -1,20 +1,24 @@
 """Compare the ETSMC with the baselines on one reference: :func:`compare`.
 
 Every controller runs through the same engine (:func:`~piezo_control.simulate`), on the same
-stage, with the same model and voltage limits, and returns the same response class; the
-table reports RMSE, maximum error, settling time, number of control updates and the total
-variation of the applied voltage.
+stage, with the same model, voltage limits, sensor and disturbance, and returns the same
+response class; the table reports RMSE, maximum error, settling time, number of control
+updates and the total variation of the applied voltage, then the chattering and offset
+metrics of :func:`~piezo_control.response_metrics` (long-run bias, limit cycles, switching
+and update rates, ``|Δu|`` per second). Named ETSMC designs can be added as extra rows.
 """
 
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Mapping
 
 import numpy as np
 
 from ._validate import as_controller, as_params, as_reference, n_samples, positive
 from .baselines import BoundaryLayerSMC, PeriodicSMC, PIDInverse
-from .metrics import settling_time
+from .metrics import CHATTERING_KEYS, response_metrics, settling_time
 from .params import ETSMC, PZS001, Actuator, BoucWenParams
 from .simulate import simulate
 
@@ -28,6 +32,22 @@ CONTROLLERS = {
     "boundary_layer_smc": BoundaryLayerSMC.name,
     "pid_inverse": PIDInverse.name,
 }
+_DESIGN_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,39}")
+
+#: Second table of ``str(Comparison)``: column, heading, format.
+_CHATTER_TABLE = (
+    ("bias", "bias [µm]", ".3g"), ("bias_stderr", "± s.e. [µm]", ".2g"),
+    ("limit_cycle_e", "LC x̃1 [µm]", ".3g"), ("limit_cycle_s", "LC s [µm/s]", ".3g"),
+    ("updates_per_s", "updates/s", ".4g"), ("switching_per_s", "switches/s*", ".4g"),
+    ("updates_per_s_settled", "updates/s*", ".4g"), ("du_per_s_settled", "|Δu|/s* [V/s]",
+                                                     ".4g"),
+)
+
+
+def _cell(v, fmt):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    return format(v, fmt)
 
 
 class Comparison:
@@ -37,21 +57,26 @@ class Comparison:
     ----------
     rows : dict
         Display name → ``{"key", "rmse", "max_error", "settling_time", "updates",
-        "total_variation_u", "max_abs_u", "success"}`` (errors in µm, times in s, voltages
-        in V).
+        "total_variation_u", "max_abs_u", "bias", "bias_stderr", "limit_cycle_e",
+        "limit_cycle_s", "updates_per_s", "switching_per_s", "updates_per_s_settled",
+        "du_per_s_settled", "success"}`` (errors in µm, times in s, voltages in V, rates in
+        1/s and V/s; the chattering keys as in :func:`~piezo_control.response_metrics`,
+        ``None`` where undefined).
     responses : dict
         Display name → its :class:`~piezo_control.EventResponse`.
-    reference, T, dt : the common setting.
+    reference, T, dt, band, window : the common setting.
 
-    ``str()`` gives a table, :meth:`as_dict` a JSON-ready dict keyed by machine keys.
+    ``str()`` gives two tables, :meth:`as_dict` a JSON-ready dict keyed by machine keys,
+    :meth:`to_pandas` a DataFrame, :meth:`plot` a figure.
     """
 
     COLUMNS = ("rmse", "max_error", "settling_time", "updates", "total_variation_u",
-               "max_abs_u")
+               "max_abs_u") + CHATTERING_KEYS
 
-    def __init__(self, rows, responses, *, reference, T, dt, band):
+    def __init__(self, rows, responses, *, reference, T, dt, band, window=1.0):
         self.rows, self.responses = rows, responses
         self.reference, self.T, self.dt, self.band = reference, T, dt, band
+        self.window = window
 
     def as_dict(self):
         """JSON-ready dict keyed by machine key (``None`` for a settling time not reached)."""
@@ -62,7 +87,72 @@ class Comparison:
             row["label"] = name
             rows[r["key"]] = row
         return {"reference": repr(self.reference), "T": self.T, "dt": self.dt,
-                "settling_band": self.band, "controllers": rows}
+                "settling_band": self.band, "window": self.window, "controllers": rows}
+
+    def to_pandas(self):
+        """The rows as a ``pandas.DataFrame`` indexed by display name.
+
+        Columns ``key``, :attr:`COLUMNS` and ``success``; undefined values are NaN.
+
+        Raises
+        ------
+        ImportError
+            If pandas is not installed.
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("Comparison.to_pandas() needs pandas (pip install pandas)") \
+                from None
+        cols = ("key",) + self.COLUMNS + ("success",)
+        data = [[np.nan if r[c] is None else r[c] for c in cols] for r in self.rows.values()]
+        return pd.DataFrame(data, index=pd.Index(list(self.rows), name="controller"),
+                            columns=list(cols))
+
+    def plot(self):
+        """Figure: ``x̃1``, ``log |x̃1|`` and ``u`` of every controller; updates and bias.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            Top row: ``x̃1`` (µm), ``|x̃1|`` on a log axis, the applied voltage ``u`` (V),
+            against time; bottom row: bar charts of the number of control updates (log
+            axis) and of the long-run bias with its standard error (µm, over the last
+            :attr:`window` seconds).
+        """
+        import matplotlib.pyplot as plt
+
+        fig = plt.figure(figsize=(13, 7), layout="constrained")
+        gs = fig.add_gridspec(2, 6)
+        ax_e, ax_log, ax_u = (fig.add_subplot(gs[0, 2 * i:2 * i + 2]) for i in range(3))
+        ax_n, ax_b = fig.add_subplot(gs[1, :3]), fig.add_subplot(gs[1, 3:])
+        names = list(self.rows)
+        for name in names:
+            r = self.responses[name]
+            e = r.output("e")
+            ax_e.plot(r.time, e, lw=0.8, label=name)
+            ax_log.semilogy(r.time, np.abs(e), lw=0.6)
+            ax_u.step(r.time, r.output("u"), where="post", lw=0.6)
+        for a, lab in ((ax_e, "x̃1 [µm]"), (ax_log, "|x̃1| [µm]"), (ax_u, "u [V]")):
+            a.set_xlabel("t [s]")
+            a.set_ylabel(lab)
+        ax_e.legend(fontsize="small", loc="best")
+        pos = np.arange(len(names))
+        ax_n.bar(pos, [self.rows[n]["updates"] for n in names], color="C0")
+        ax_n.set_yscale("log")
+        ax_n.set_ylabel("control updates")
+        bias = [np.nan if self.rows[n]["bias"] is None else self.rows[n]["bias"]
+                for n in names]
+        err = [0.0 if self.rows[n]["bias_stderr"] is None else self.rows[n]["bias_stderr"]
+               for n in names]
+        ax_b.bar(pos, bias, yerr=err, color="C1", capsize=3)
+        ax_b.axhline(0.0, color="0.3", lw=0.6)
+        ax_b.set_ylabel(f"bias, last {self.window:g} s [µm]")
+        for a in (ax_n, ax_b):
+            a.set_xticks(pos, names, rotation=25, ha="right", fontsize="small")
+        fig.suptitle(f"{self.reference!r}, T = {self.T:g} s, dt = {self.dt:g} s",
+                     fontsize="medium")
+        return fig
 
     def __str__(self):
         heads = ("controller", "RMSE [µm]", "max |e| [µm]", "settling [s]", "updates",
@@ -78,26 +168,63 @@ class Comparison:
             lines.append(f"{name:<{w}}{r['rmse']:>14.3g}{r['max_error']:>14.3g}{st:>14}"
                          f"{r['updates']:>14d}{r['total_variation_u']:>14.4g}"
                          f"{r['max_abs_u']:>14.4g}{flag}")
+        lines.append("")
+        lines.append(f"Chattering and offset: bias and limit cycles (LC, half peak-to-peak) "
+                     f"over the last {self.window:g} s; * after settling")
+        lines.append(f"{'controller':<{w}}" + "".join(f"{h:>15}" for _, h, _ in
+                                                       _CHATTER_TABLE))
+        for name, r in self.rows.items():
+            lines.append(f"{name:<{w}}" + "".join(f"{_cell(r[k], f):>15}" for k, _, f in
+                                                   _CHATTER_TABLE))
         return "\n".join(lines)
 
 
-def _row(key, r, band):
+def _row(key, r, band, band_fraction, window):
     t, e = r.time, r.output("e")
     good = np.isfinite(e)
     t, e = t[good], e[good]
     u = r.u_events[np.isfinite(r.u_events)]
     tv = float(np.sum(np.abs(np.diff(np.concatenate([[0.0], u])))))
-    return {"key": key, "rmse": float(np.sqrt(np.mean(e * e))) if e.size else math.nan,
-            "max_error": float(np.max(np.abs(e))) if e.size else math.nan,
-            "settling_time": settling_time(t, e, band) if e.size > 1 else math.inf,
-            "updates": int(r.n_updates), "total_variation_u": tv,
-            "max_abs_u": float(np.max(np.abs(u))) if u.size else math.nan,
-            "success": bool(r.success)}
+    row = {"key": key, "rmse": float(np.sqrt(np.mean(e * e))) if e.size else math.nan,
+           "max_error": float(np.max(np.abs(e))) if e.size else math.nan,
+           "settling_time": settling_time(t, e, band) if e.size > 1 else math.inf,
+           "updates": int(r.n_updates), "total_variation_u": tv,
+           "max_abs_u": float(np.max(np.abs(u))) if u.size else math.nan}
+    m = response_metrics(r, band_fraction=band_fraction, window=window) if e.size > 1 \
+        else {}
+    row.update({k: m.get(k) for k in CHATTERING_KEYS})
+    row["success"] = bool(r.success)
+    return row
+
+
+def _sampled_sensor(sensor):
+    """True if ``sensor`` needs the sampled loop (noise, quantisation, estimated velocity)."""
+    return sensor is not None and not (sensor.noise_std == 0 and sensor.quantum == 0
+                                       and sensor.velocity == "exact")
+
+
+def _designs(designs):
+    """The named extra ETSMC designs, validated: ``{name: ETSMC}``."""
+    if designs is None:
+        return {}
+    if not isinstance(designs, Mapping):
+        raise TypeError(f"`designs` must be a dict of name → ETSMC, got "
+                        f"{type(designs).__name__}")
+    out = {}
+    for name, c in designs.items():
+        if not isinstance(name, str) or not _DESIGN_NAME.fullmatch(name):
+            raise ValueError(f"`designs`: a name must be a letter then up to 39 letters, "
+                             f"digits, '_' or '-', got {name!r}")
+        if name == "sampled":
+            raise ValueError("`designs`: the name 'sampled' is taken (key etsmc_sampled)")
+        out[name] = as_controller(c, f"designs[{name!r}]")
+    return out
 
 
 def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParams | None = None,
             controller: ETSMC = ETSMC(), dt=1e-4, actuator: Actuator | None = None, phi=None,
-            gains=None, band_fraction=0.02, include=None) -> Comparison:
+            gains=None, band_fraction=0.02, include=None, designs=None, sensor=None,
+            disturbance=None, window=1.0) -> Comparison:
     """Run the ETSMC and the baselines on one reference and tabulate their performance.
 
     Parameters
@@ -108,13 +235,14 @@ def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParam
     params : BoucWenParams, optional
         The stage.
     model : BoucWenParams, optional
-        The model every controller is built on (default ``params``).
+        The model every controller is built on (default ``params``; a different one
+        compares the designs on a mismatched stage).
     controller : ETSMC, optional
         ETSMC settings; the SMC baselines use its ``c1`` and ``Ks``.
     dt : float, optional
         Sampling period of the sampled controllers and the evaluation grid, s.
     actuator : Actuator, optional
-        Voltage limits applied to every controller's command.
+        Voltage limits (and amplifier lag) applied to every controller's command.
     phi : float, optional
         Boundary-layer width (default ``μ/L``).
     gains : dict, optional
@@ -122,7 +250,21 @@ def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParam
     band_fraction : float, optional
         Settling band as a fraction of ``|reference.amplitude|``.
     include : sequence of str, optional
-        Subset of the keys of :data:`CONTROLLERS` (default all).
+        Subset of the keys of :data:`CONTROLLERS` (default all; with a sensor that needs
+        the sampled loop, all but ``"etsmc"``).
+    designs : dict, optional
+        Extra named ETSMC designs ``{name: ETSMC(...)}`` (a name is a letter then letters,
+        digits, ``_`` or ``-``), e.g. another law or trigger rule. Each gets the rows the
+        default design gets: ``etsmc_<name>`` (exact trigger) if ``"etsmc"`` is included,
+        ``etsmc_<name>_sampled`` if ``"etsmc_sampled"`` is; they follow the default ETSMC
+        rows.
+    sensor : Sensor, optional
+        What every controller sees (:class:`~piezo_control.Sensor`); one with noise,
+        quantisation or an estimated velocity runs only the sampled loops.
+    disturbance : Reference, optional
+        Input-equivalent disturbance ``d(t)``, µm, on the stage of every run.
+    window : float, optional
+        Final window of the bias and limit-cycle metrics, s.
 
     Returns
     -------
@@ -130,14 +272,22 @@ def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParam
         Per controller: RMSE and maximum of ``|x̃1|`` on the grid ``t_k = k dt``, settling
         time (:func:`~piezo_control.settling_time`), number of control updates (events for
         the ETSMC (14)/(21), samples for the time-triggered baselines), the total variation
-        ``Σ|Δu|`` of the applied voltage (from ``u(0⁻) = 0``) and ``max |u|``.
+        ``Σ|Δu|`` of the applied voltage (from ``u(0⁻) = 0``), ``max |u|``, and the
+        chattering and offset metrics of :func:`~piezo_control.response_metrics`.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For invalid arguments (the message names the argument), an unknown controller key,
+        or ``"etsmc"`` requested with a sensor that needs the sampled loop.
 
     Examples
     --------
-    >>> from piezo_control import Step, compare
-    >>> cmp = compare(Step(1.0), 0.05, include=["etsmc", "pid_inverse"])
+    >>> from piezo_control import ETSMC, Step, compare
+    >>> cmp = compare(Step(1.0), 0.05, include=["etsmc", "pid_inverse"],
+    ...               designs={"fast": ETSMC(c1=2.0)})
     >>> sorted(cmp.rows)
-    ['ETSMC (exact trigger)', 'PID + inverse']
+    ['ETSMC (exact trigger)', 'ETSMC fast (exact trigger)', 'PID + inverse']
     """
     as_reference(reference)
     stage = as_params(params)
@@ -145,41 +295,50 @@ def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParam
     c = as_controller(controller)
     T = positive("T", T)
     dt = positive("dt", dt)
+    window = positive("window", window)
     if dt > T:
         raise ValueError(f"`dt` must not exceed `T` = {T!r}, got {dt!r}")
-    include = tuple(CONTROLLERS) if include is None else tuple(include)
+    extra = _designs(designs)
+    sampled_only = _sampled_sensor(sensor)
+    if include is None:
+        include = tuple(k for k in CONTROLLERS if not (sampled_only and k == "etsmc"))
+    else:
+        include = tuple(include)
     unknown = [k for k in include if k not in CONTROLLERS]
     if unknown:
         raise ValueError(f"unknown controller(s) {unknown}; choose from {list(CONTROLLERS)}")
+    if sampled_only and "etsmc" in include:
+        raise ValueError(f"`sensor` {sensor!r} needs the sampled loop: leave 'etsmc' (exact "
+                         "trigger) out of `include`")
     band = band_fraction * abs(reference.amplitude)
     if not band > 0:
         raise ValueError(f"the settling band must be > 0, got {band!r}")
     grid = np.arange(n_samples(T, dt, rows=24)) * dt
-    common = {"params": stage, "timepts": grid}
-    runs = {}
-    if "etsmc" in include:
-        runs["etsmc"] = dict(controller=c, model=m, actuator=actuator, trigger="continuous")
-    if "etsmc_sampled" in include:
-        runs["etsmc_sampled"] = dict(controller=c, model=m, actuator=actuator,
-                                     trigger="periodic", dt=dt)
-    if "periodic_smc" in include:
-        runs["periodic_smc"] = dict(controller=PeriodicSMC(m, c, actuator=actuator))
-    if "boundary_layer_smc" in include:
-        runs["boundary_layer_smc"] = dict(
-            controller=BoundaryLayerSMC(m, c, phi=phi, actuator=actuator))
-    if "pid_inverse" in include:
-        runs["pid_inverse"] = dict(controller=PIDInverse(m, dt=dt, gains=gains,
-                                                         actuator=actuator))
+    common = {"params": stage, "timepts": grid, "sensor": sensor, "disturbance": disturbance}
+    etsmc = {"model": m, "actuator": actuator}
+    runs = {}     # machine key → (display name, simulate() arguments)
+    for name, design in {None: c, **extra}.items():
+        tag = "etsmc" if name is None else f"etsmc_{name}"
+        label = "ETSMC" if name is None else f"ETSMC {name}"
+        if "etsmc" in include:
+            runs[tag] = (f"{label} (exact trigger)",
+                         dict(controller=design, trigger="continuous", **etsmc))
+        if "etsmc_sampled" in include:
+            runs[f"{tag}_sampled"] = (f"{label} (checked every {dt:g} s)",
+                                      dict(controller=design, dt=dt, **etsmc))
+    policies = {
+        "periodic_smc": lambda: PeriodicSMC(m, c, actuator=actuator),
+        "boundary_layer_smc": lambda: BoundaryLayerSMC(m, c, phi=phi, actuator=actuator),
+        "pid_inverse": lambda: PIDInverse(m, dt=dt, gains=gains, actuator=actuator),
+    }
+    for key, make in policies.items():
+        if key in include:
+            runs[key] = (CONTROLLERS[key], dict(controller=make(), dt=dt))
     rows, resps = {}, {}
-    for key in include:
-        kw = runs[key]
+    for key, (name, kw) in runs.items():
         kw.setdefault("trigger", "periodic")
-        if kw["trigger"] == "periodic":
-            kw.setdefault("dt", dt)
         r = simulate(reference, grid[-1], **common, **kw)
-        name = CONTROLLERS[key]
-        if key == "etsmc_sampled":
-            name = f"ETSMC (checked every {dt:g} s)"
-        rows[name] = _row(key, r, band)
+        rows[name] = _row(key, r, band, band_fraction, window)
         resps[name] = r
-    return Comparison(rows, resps, reference=reference, T=float(grid[-1]), dt=dt, band=band)
+    return Comparison(rows, resps, reference=reference, T=float(grid[-1]), dt=dt, band=band,
+                      window=window)

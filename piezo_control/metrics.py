@@ -33,9 +33,13 @@ import numpy as np
 
 from ._validate import integer, positive, real, real_array
 
-__all__ = ["settling_time", "steady_state_error", "event_metrics", "response_metrics",
-           "long_run_bias", "limit_cycle_amplitude", "switching_frequency", "update_rate",
-           "voltage_variation_rate"]
+__all__ = ["CHATTERING_KEYS", "settling_time", "steady_state_error", "event_metrics",
+           "response_metrics", "long_run_bias", "limit_cycle_amplitude", "switching_frequency",
+           "update_rate", "voltage_variation_rate"]
+
+#: The chattering and offset keys of :func:`response_metrics`, in order.
+CHATTERING_KEYS = ("bias", "bias_stderr", "limit_cycle_e", "limit_cycle_s", "updates_per_s",
+                   "switching_per_s", "updates_per_s_settled", "du_per_s_settled")
 
 
 def _series(t, e, names=("t", "e"), *, strict=True):
@@ -399,7 +403,10 @@ def _chattering(resp, t, e, s, ts, window):
     ok = np.isfinite(te) & np.isfinite(resp.u_events) & np.all(np.isfinite(resp.e_events), 0)
     te, ue, ee, se = te[ok], resp.u_events[ok], resp.e_events[:, ok], resp.s_events[ok]
     end = float(resp.t_final)
-    bias, stderr = long_run_bias(t, e, window)
+    n = int(np.count_nonzero(t >= t[-1] - window))
+    bias = stderr = None
+    if n >= 4:       # a short record: fewer batches (at least 2 of 2 samples)
+        bias, stderr = long_run_bias(t, e, window, batches=min(10, n // 2))
     lc_e = limit_cycle_amplitude(*_merged(t, e, te, ee[0]), window)
     c = resp.controller if isinstance(resp.controller, ETSMC) else \
         getattr(resp.controller, "controller", None)
@@ -455,7 +462,8 @@ def response_metrics(resp, *, band_fraction=0.02, window=1.0):
         window), ``max_abs_s_last_window`` (µm/s; ``None`` without a sliding variable).
 
         Chattering and offset (see the module notes): ``bias`` and ``bias_stderr``
-        (:func:`long_run_bias` of ``x̃1`` over the window, µm); ``limit_cycle_e`` (µm) and
+        (:func:`long_run_bias` of ``x̃1`` over the window, 10 batches — fewer if the window
+        holds fewer than 20 samples, ``None`` below 4 —, µm); ``limit_cycle_e`` (µm) and
         ``limit_cycle_s`` (µm/s; ``None`` for a loop without a sliding variable, e.g. the
         PID) by :func:`limit_cycle_amplitude` over the window, on the grid merged with the
         values at the update instants; ``updates_per_s`` (whole run, 1/s); after settling,
@@ -472,9 +480,8 @@ def response_metrics(resp, *, band_fraction=0.02, window=1.0):
     TypeError
         If ``resp`` is not an EventResponse.
     ValueError
-        If ``band_fraction`` or ``window`` is not a positive finite number, the reference
-        has zero amplitude (no settling band), or the window holds fewer than 20 samples
-        (the batches of the bias's standard error).
+        If ``band_fraction`` or ``window`` is not a positive finite number, or the
+        reference has zero amplitude (no settling band).
 
     Examples
     --------

@@ -130,7 +130,9 @@ def test_compare_reports_every_controller():
                               "periodic SMC", "boundary-layer SMC", "PID + inverse"]
     for name, row in cmp.rows.items():
         assert set(row) == {"key", "rmse", "max_error", "settling_time", "updates",
-                            "total_variation_u", "max_abs_u", "success"}
+                            "total_variation_u", "max_abs_u", "success", "bias",
+                            "bias_stderr", "limit_cycle_e", "limit_cycle_s", "updates_per_s",
+                            "switching_per_s", "updates_per_s_settled", "du_per_s_settled"}
         resp = cmp.responses[name]
         e = resp.output("e")
         assert row["rmse"] == pytest.approx(math.sqrt(np.mean(e ** 2)))
