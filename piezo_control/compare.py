@@ -199,7 +199,13 @@ def _row(key, r, band, band_fraction, window):
 
 def _sampled_sensor(sensor):
     """True if ``sensor`` needs the sampled loop (noise, quantisation, estimated velocity)."""
-    return sensor is not None and not (sensor.noise_std == 0 and sensor.quantum == 0
+    from .sensing import Sensor
+
+    if sensor is None:
+        return False
+    if not isinstance(sensor, Sensor):
+        raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
+    return not (sensor.noise_std == 0 and sensor.quantum == 0
                                        and sensor.velocity == "exact")
 
 
@@ -299,6 +305,8 @@ def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParam
     if dt > T:
         raise ValueError(f"`dt` must not exceed `T` = {T!r}, got {dt!r}")
     extra = _designs(designs)
+    if disturbance is not None:
+        as_reference(disturbance, "disturbance")
     sampled_only = _sampled_sensor(sensor)
     if include is None:
         include = tuple(k for k in CONTROLLERS if not (sampled_only and k == "etsmc"))

@@ -112,3 +112,73 @@ def test_check_params_json_changes_the_plant(tmp_path):
     lip = math.sqrt(tr / 2 + math.sqrt(tr * tr / 4 - a * a))
     checks = {c["key"]: c for c in json.loads(out.read_text())["checks"]}
     assert checks["lipschitz"]["values"]["lipschitz_constant"] == pytest.approx(lip)
+
+
+def test_compare_designs_plot_and_chattering_columns(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "cmp.json"
+    status, out, _ = _run(["compare", "--horizon", "0.1", "--window", "0.05",
+                           "--design", "robust:c1=40,Ks=120,sigma=0.5,mu=10,L=5",
+                           "--design", "slow:c1=0.2", "--json", str(path), "--plot"])
+    assert status == 0
+    assert "ETSMC robust (exact trigger)" in out and "switches/s" in out and "bias" in out
+    rows = json.loads(path.read_text())["controllers"]
+    assert list(rows) == ["etsmc", "etsmc_sampled", "etsmc_robust", "etsmc_robust_sampled",
+                          "etsmc_slow", "etsmc_slow_sampled", "periodic_smc",
+                          "boundary_layer_smc", "pid_inverse"]
+    assert rows["etsmc_robust"]["label"] == "ETSMC robust (exact trigger)"
+    for r in rows.values():
+        assert r["bias"] is not None and r["updates_per_s"] > 0
+    assert rows["pid_inverse"]["limit_cycle_s"] is None       # no sliding variable
+    assert rows["periodic_smc"]["updates_per_s"] == pytest.approx(1e4)
+    # the robust design differs from the paper's; the unnamed settings are --c1 ... --L
+    assert rows["etsmc_robust"]["updates"] != rows["etsmc"]["updates"]
+    png = tmp_path / "compare.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cmp.json", "compare.png"]
+
+
+def test_compare_design_is_the_library_design(tmp_path):
+    from piezo_control import ETSMC, Step, compare
+
+    path = tmp_path / "c.json"
+    assert _run(["compare", "--horizon", "0.05", "--Ks", "9", "--design", "a:c1=2",
+                 "--json", str(path)])[0] == 0
+    row = json.loads(path.read_text())["controllers"]["etsmc_a"]
+    lib = compare(Step(1.0), 0.05, include=["etsmc"], controller=ETSMC(Ks=9.0),
+                  designs={"a": ETSMC(c1=2.0, Ks=9.0)})
+    assert row["updates"] == lib.rows["ETSMC a (exact trigger)"]["updates"]
+    assert row["rmse"] == pytest.approx(lib.rows["ETSMC a (exact trigger)"]["rmse"],
+                                        rel=1e-12)
+
+
+def test_compare_model_and_voltage_limits(tmp_path):
+    table1 = {"M": 0.0059, "B": 0.2336, "K": 58.8796, "P": 0.0184, "alpha": 0.5724,
+              "beta": 0.0087, "gamma": 0.1137}
+    fit = tmp_path / "model.json"
+    fit.write_text(json.dumps(dict(table1, K=1.2 * table1["K"])))
+    path = tmp_path / "c.json"
+    assert _run(["compare", "--horizon", "0.1", "--model-json", str(fit), "--u-max", "20",
+                 "--json", str(path)])[0] == 0
+    rows = json.loads(path.read_text())["controllers"]
+    assert all(r["max_abs_u"] <= 20 + 1e-12 for r in rows.values())
+    ref = tmp_path / "r.json"
+    assert _run(["compare", "--horizon", "0.1", "--json", str(ref)])[0] == 0
+    base = json.loads(ref.read_text())["controllers"]
+    assert rows["etsmc"]["rmse"] != base["etsmc"]["rmse"]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["compare", "--design", "robust"], "expected NAME:K=V"),
+    (["compare", "--design", "r:c2=1"], "K one of"),
+    (["compare", "--design", "r:c1=x"], "r:c1=x"),
+    (["compare", "--design", "r:c1=1,c1=2"], "given twice"),
+    (["compare", "--design", "r:sigma=2"], "sigma"),
+    (["compare", "--design", "r:c1=1", "--design", "r:c1=2"], "'r' is given twice"),
+    (["compare", "--design", "9r:c1=1", "--horizon", "0.01"], "designs"),
+    (["compare", "--window", "0"], "argument --window"),
+])
+def test_compare_design_errors_exit_2(argv, needle):
+    status, _, err = _run(argv)
+    assert status == 2
+    assert needle in err and len(err.strip().splitlines()) == 1
