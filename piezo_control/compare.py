@@ -32,7 +32,7 @@ CONTROLLERS = {
     "boundary_layer_smc": BoundaryLayerSMC.name,
     "pid_inverse": PIDInverse.name,
 }
-_DESIGN_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,39}")
+_NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,39}")
 
 #: Second table of ``str(Comparison)``: column, heading, format.
 _CHATTER_TABLE = (
@@ -93,17 +93,13 @@ class Comparison:
         """The rows as a ``pandas.DataFrame`` indexed by display name.
 
         Columns ``key``, :attr:`COLUMNS` and ``success``; undefined values are NaN.
-
-        Raises
-        ------
-        ImportError
-            If pandas is not installed.
+        pandas is an optional dependency: without it this raises ``ImportError``.
         """
         try:
             import pandas as pd
-        except ImportError:
+        except ImportError as exc:
             raise ImportError("Comparison.to_pandas() needs pandas (pip install pandas)") \
-                from None
+                from exc
         cols = ("key",) + self.COLUMNS + ("success",)
         data = [[np.nan if r[c] is None else r[c] for c in cols] for r in self.rows.values()]
         return pd.DataFrame(data, index=pd.Index(list(self.rows), name="controller"),
@@ -218,7 +214,7 @@ def _designs(designs):
                         f"{type(designs).__name__}")
     out = {}
     for name, c in designs.items():
-        if not isinstance(name, str) or not _DESIGN_NAME.fullmatch(name):
+        if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
             raise ValueError(f"`designs`: a name must be a letter then up to 39 letters, "
                              f"digits, '_' or '-', got {name!r}")
         if name == "sampled":

@@ -40,8 +40,8 @@ DEFAULT_HORIZON = 15.0
 #: The controllers compared, by machine key, in the order of the table.
 KEYS = tuple(CONTROLLERS)
 #: Settings a ``--design`` may give: the numeric ETSMC settings, and its law and rule.
-_DESIGN_FIELDS = tuple(name for name, _, _ in CONTROLLER_OPTIONS)
-_DESIGN_TEXT = ("law", "rule")
+_SETTINGS = tuple(name for name, _, _ in CONTROLLER_OPTIONS)
+_SETTING_NAMES_TEXT = ("law", "rule")
 
 
 def register(subparsers):
@@ -65,7 +65,7 @@ def register(subparsers):
                    help="final window of the bias and limit-cycle metrics, s")
     q.add_argument("--design", action="append", default=[], metavar="NAME:K=V,...",
                    help="an extra ETSMC design, e.g. robust:c1=40,Ks=120,sigma=0.5,mu=10,L=5 "
-                   "(settings " + ", ".join(_DESIGN_FIELDS + _DESIGN_TEXT) + "; the ones "
+                   "(settings " + ", ".join(_SETTINGS + _SETTING_NAMES_TEXT) + "; the ones "
                    "not given are those of --c1 ... --L); repeatable")
     q.add_argument("--plot", nargs="?", const="compare.png", default=None, metavar="FILE",
                    help="also write the figure (x̃1, log |x̃1|, u, updates, bias) to FILE "
@@ -96,12 +96,12 @@ def parse_design(text, base):
     for item in filter(None, (i.strip() for i in items.split(","))):
         key, eq, value = item.partition("=")
         key = key.strip()
-        if not eq or key not in _DESIGN_FIELDS + _DESIGN_TEXT:
+        if not eq or key not in _SETTINGS + _SETTING_NAMES_TEXT:
             raise ValueError(f"{opt}: expected K=V with K one of "
-                             f"{', '.join(_DESIGN_FIELDS + _DESIGN_TEXT)}, got {item!r}")
+                             f"{', '.join(_SETTINGS + _SETTING_NAMES_TEXT)}, got {item!r}")
         if key in changes:
             raise ValueError(f"{opt}: {key} given twice")
-        changes[key] = value.strip() if key in _DESIGN_TEXT else number(value, opt)
+        changes[key] = value.strip() if key in _SETTING_NAMES_TEXT else number(value, opt)
     try:
         return name, base.replace(**changes)
     except (TypeError, ValueError) as exc:
