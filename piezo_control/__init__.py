@@ -52,7 +52,17 @@ from .identify import (
     synthetic_data,
 )
 from .linear import baseline_open_loops, branch_margins, branch_plants, pid_gains
-from .metrics import event_metrics, response_metrics, settling_time, steady_state_error
+from .metrics import (
+    event_metrics,
+    limit_cycle_amplitude,
+    long_run_bias,
+    response_metrics,
+    settling_time,
+    steady_state_error,
+    switching_frequency,
+    update_rate,
+    voltage_variation_rate,
+)
 from .montecarlo import MonteCarloResult, monte_carlo, simulate_batch
 from .params import (
     ETSMC,
@@ -141,6 +151,11 @@ __all__ = [
     "steady_state_error",
     "event_metrics",
     "response_metrics",
+    "long_run_bias",
+    "limit_cycle_amplitude",
+    "switching_frequency",
+    "update_rate",
+    "voltage_variation_rate",
     "lipschitz_constant",
     "ultimate_band",
     "inter_event_lower_bound",

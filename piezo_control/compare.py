@@ -201,8 +201,7 @@ def _sampled_sensor(sensor):
         return False
     if not isinstance(sensor, Sensor):
         raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
-    return not (sensor.noise_std == 0 and sensor.quantum == 0
-                                       and sensor.velocity == "exact")
+    return not sensor.is_ideal
 
 
 def _designs(designs):

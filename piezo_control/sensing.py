@@ -320,6 +320,12 @@ class Sensor:
 
     # -- derived settings ----------------------------------------------------
     @property
+    def is_ideal(self) -> bool:
+        """True for exact sensing (no noise, no quantisation, the true velocity): such a
+        sensor changes nothing and works with the continuous trigger too."""
+        return self.noise_std == 0 and self.quantum == 0 and self.velocity == "exact"
+
+    @property
     def measurement_std(self) -> float:
         """``√(noise_std² + quantum²/12)``: the position error the Kalman design assumes."""
         return math.sqrt(self.noise_std ** 2 + self.quantum ** 2 / 12.0)

@@ -219,7 +219,8 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     if trigger == "continuous" and disturbance is not None:
         check_reference_bounds(disturbance, "disturbance")
     if sensor is not None:
-        policy = _sensed(policy, sensor, stage if model is None else model, trigger, dt, T,
+        # the estimator uses the controller's model: the ETSMC's `model`, a baseline's own
+        policy = _sensed(policy, sensor, getattr(policy, "model", stage), trigger, dt, T,
                          y0, v0)
     start = _time.perf_counter()
     if trigger == "continuous":
@@ -247,7 +248,7 @@ def _sensed(policy, sensor, model, trigger, dt, T, y0, v0):
     if not isinstance(sensor, Sensor):
         raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
     if trigger != "periodic":
-        if sensor.noise_std == 0 and sensor.quantum == 0 and sensor.velocity == "exact":
+        if sensor.is_ideal:
             return policy
         raise ValueError("a sensor with noise, quantisation or an estimated velocity is "
                          "sampled: use trigger='periodic' with a `dt`")
