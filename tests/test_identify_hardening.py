@@ -17,7 +17,6 @@ from piezo_control.identify import (
     simulate_output,
     synthetic_data,
 )
-from piezo_control.identify import result as result_module
 from piezo_control.params import PZS001
 
 REAL = Path(__file__).resolve().parents[1] / "docs" / "data" / "smarthysteresis" / \
@@ -226,7 +225,7 @@ def test_to_json_never_half_written(fitted, tmp_path, monkeypatch):
     def broken_replace(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(result_module.os, "replace", broken_replace)
+    monkeypatch.setattr(os, "replace", broken_replace)
     with pytest.raises(OSError, match="disk full"):
         fitted.to_json(path)
     assert path.read_text(encoding="utf-8") == "old"

@@ -145,23 +145,22 @@ def add_plant_options(p):
     """``--params-json FILE``: the plant parameters (default: PZS001 of Table 1)."""
     p.add_argument("--params-json", metavar="FILE", default=None,
                    help="JSON object with the seven Bouc-Wen parameters M, B, K, P, alpha, "
-                   "beta, gamma (or an 'identify --json' output); default: the PZS001 of "
-                   "Table 1")
+                   "beta, gamma, or a stage-model file ('identify --json'); default: the "
+                   "PZS001 of Table 1")
 
 
 def load_params_json(path):
-    """The parameter mapping stored in ``path`` (errors name the file)."""
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not a UTF-8 text file (byte {exc.start}); expected JSON "
-                         "parameters") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    """The seven Bouc-Wen parameters stored in ``path`` (errors name the file).
+
+    Accepts a stage-model file (:mod:`piezo_control.stagefile`, as written by
+    ``identify --json``; its ``params``), an older ``identify --json`` output with a
+    ``params`` object, or a flat JSON object of the parameters.
+    """
+    from ..stagefile import decode, is_stage_model, load_json
+
+    data = load_json(path)
+    if is_stage_model(data):
+        return decode(data, str(path)).params.as_dict()
     if isinstance(data, dict) and isinstance(data.get("params"), dict):
         data = data["params"]
     if not isinstance(data, dict):

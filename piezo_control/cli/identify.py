@@ -8,9 +8,11 @@ place): an interrupted run never leaves a half-written CSV, JSON or PNG.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import sys
+import warnings
 
 from ..identify import EXCITATIONS, PARAM_NAMES
 from ._common import (
@@ -23,7 +25,6 @@ from ._common import (
     number,
     positive,
     real,
-    write_json,
 )
 
 __all__ = ["register", "status_line"]
@@ -66,6 +67,24 @@ def _parse_bounds(items):
     return out
 
 
+def _window(text):
+    """``--validate T0:T1`` -> ``(t0, t1)`` (``T1`` empty: ``inf``)."""
+    import argparse
+
+    lo, sep, hi = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        t0 = real()(lo)
+        t1 = math.inf if hi.strip() == "" else real()(hi)
+    except (ValueError, argparse.ArgumentTypeError):
+        raise argparse.ArgumentTypeError(f"expected T0:T1 (seconds; T1 may be empty), got "
+                                         f"{text!r}") from None
+    if not t0 < t1:
+        raise argparse.ArgumentTypeError(f"expected T0 < T1, got {text!r}")
+    return t0, t1
+
+
 def _plot(t, u, y, ymodel, result):
     from matplotlib.figure import Figure
 
@@ -74,6 +93,10 @@ def _plot(t, u, y, ymodel, result):
     ax1.plot(t, y, lw=0.8, label="measured")
     ax1.plot(t, ymodel, lw=0.8, label="model")
     ax1.plot(t, y - ymodel, lw=0.6, label="residual")
+    v = result.validation
+    if v:
+        ax1.axvspan(max(v["t0"], t[0]), min(v["t1"], t[-1]), color="C3", alpha=0.12,
+                    label=f"validation (rmse {v['rmse']:.3g} µm)")
     ax1.set_xlabel("t [s]")
     ax1.set_ylabel("y [µm]")
     ax1.set_title(f"measured vs model (rmse {result.rmse:.3g} µm)")
@@ -126,7 +149,8 @@ def _report_text(result):
 def _cmd_identify(args):
     from .._validate import check_memory
     from ..data import read_record
-    from ..identify import identify
+    from ..identify import NotAtRestWarning, identify
+    from ..identify.fit import provenance
 
     rec = read_record(args.data, format=args.format)
     if args.t_start is not None or args.t_stop is not None:
@@ -146,13 +170,27 @@ def _cmd_identify(args):
         kwargs["max_evals"] = args.max_evals
     if args.popsize is not None:
         kwargs["popsize"] = args.popsize
-    result = identify(rec.t, rec.u, rec.y, method=args.method, fixed=fixed or None,
-                      bounds=bounds or None, initial=initial or None, seed=args.seed,
-                      offset=not args.no_offset, h0=not args.no_h0, polish=not args.no_polish,
-                      progress=progress, **kwargs)
+    if args.validate is not None:
+        kwargs["validate"] = args.validate
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotAtRestWarning)  # printed below, as lines
+        result = identify(rec.t, rec.u, rec.y, method=args.method, fixed=fixed or None,
+                          bounds=bounds or None, initial=initial or None, seed=args.seed,
+                          offset=not args.no_offset, h0=not args.no_h0,
+                          polish=not args.no_polish, progress=progress, **kwargs)
+    for note in result.warnings:
+        print(f"warning: {note}")
     print(_report_text(result))
     if args.json:
-        write_json(args.json, result.to_dict())
+        from pathlib import Path
+
+        from ..stagefile import write_stage_model
+
+        digest = hashlib.sha256(Path(args.data).read_bytes()).hexdigest()
+        result.data = provenance(rec.t, rec.u, rec.y, result.dt, file=Path(args.data).name,
+                                 sha256=digest)
+        Path(args.json).absolute().parent.mkdir(parents=True, exist_ok=True)
+        write_stage_model(args.json, result)
     if args.plot:
         from .._io import atomic_savefig
 
@@ -240,8 +278,13 @@ def register(subparsers):
                    help="use samples with t >= T (default: from the first sample)")
     p.add_argument("--t-stop", type=real(), default=None, metavar="T",
                    help="use samples with t < T (default: to the last sample)")
+    p.add_argument("--validate", type=_window, default=None, metavar="T0:T1",
+                   help="hold the samples with T0 <= t < T1 out of the fit (T1 may be empty: "
+                   "to the end) and report the model's RMSE on them (default: fit all)")
     p.add_argument("--json", metavar="OUT",
-                   help="write params, offset, h0, mse, rmse, ... as JSON (default: do not)")
+                   help="write the stage-model file (parameters, covariance, fixed/fitted, "
+                   "bounds, RMSE, data provenance; see piezo_control.stagefile) "
+                   "(default: do not)")
     p.add_argument("--plot", metavar="FIT.png",
                    help="plot measured vs model and the loop (default: do not)")
     prog = p.add_mutually_exclusive_group()

@@ -43,7 +43,7 @@ The package's modules:
     :func:`identify`.
 """
 
-from .fit import METHODS, identify
+from .fit import METHODS, NotAtRestWarning, identify, rest_check
 from .model import DT_RTOL, MODEL_NAMES, PARAM_NAMES, mse_objective, simulate_output
 from .result import IdentificationResult
 from .space import default_bounds
@@ -52,6 +52,8 @@ from .synthetic import EXCITATIONS, SyntheticData, excitation, synthetic_data
 __all__ = [
     "identify",
     "IdentificationResult",
+    "NotAtRestWarning",
+    "rest_check",
     "simulate_output",
     "mse_objective",
     "default_bounds",

@@ -10,27 +10,137 @@
 
 from __future__ import annotations
 
+import concurrent.futures
+import hashlib
 import math
 import time
+import warnings
 from collections import namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .._validate import boolean, check_memory, choice, integer, real
+from ..data import MIN_SAMPLES
 from .model import DT_RTOL, PARAM_NAMES, SampledModel, checked_record
 from .optimisers import Problem, global_search, least_squares_fit
 from .result import IdentificationResult, failed_uncertainty, uncertainty
 from .space import build_table
 
-__all__ = ["identify", "METHODS"]
+__all__ = ["identify", "METHODS", "NotAtRestWarning", "rest_check", "provenance",
+           "JUMP_FRACTION", "MOTION_FRACTION"]
+
+#: A voltage step between two of the first samples larger than this fraction of the
+#: record's voltage range means the record does not start at rest (:func:`rest_check`).
+JUMP_FRACTION = 0.05
+#: Displacement over the first samples, beyond what the voltage explains, larger than this
+#: fraction of the record's displacement range means the stage moves at the start.
+MOTION_FRACTION = 0.05
+
+
+class NotAtRestWarning(UserWarning):
+    """The record does not start at rest (:func:`rest_check`); the fit may be biased.
+
+    The model of :func:`identify` starts in static equilibrium with the first sample
+    (``y' = 0``); a record cut in the middle of a transient starts elsewhere.
+    """
+
+
+def _head(n):
+    """Number of first samples :func:`rest_check` looks at: ``max(10, ceil(n / 1000))``."""
+    return min(n, max(10, math.ceil(n / 1000)))
+
+
+def rest_check(t, u, y):
+    """Why a validated record does not start at rest (an empty list if it does).
+
+    Parameters
+    ----------
+    t, u, y : ndarray, shape (n,)
+        The record (s, V, µm), already validated.
+
+    Returns
+    -------
+    list of str
+        One message per failed test.
+
+    Notes
+    -----
+    The tests look at the first ``m = max(10, ceil(n/1000))`` samples:
+
+    1. *voltage jump*: some step ``|u[k+1] - u[k]|`` with ``k + 1 < m`` exceeds
+       :data:`JUMP_FRACTION` (5 %) of the voltage range ``ptp(u)``: the voltage was
+       switched as the recording began, so the stage is moving from an unknown state;
+    2. *initial motion*: the displacement moves, between the means of the first and second
+       halves of those samples, by more than :data:`MOTION_FRACTION` (5 %) of ``ptp(y)``
+       beyond what the voltage change explains, ``|Δy - s Δu|`` with ``s`` the
+       least-squares slope of ``y`` on ``u`` over the record: the stage is still moving
+       (a transient after a jump just before the record, or creep).
+
+    A record that starts with the voltage held (or moving slowly) and the stage still
+    passes; a step of the voltage later in the record is not a start away from rest (the
+    model holds each sample exactly).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.arange(100) * 1e-3
+    >>> rest_check(t, np.where(t > 0.002, 50.0, 0.0), np.zeros(100) + t)[0][:29]
+    'the record does not start at'
+    """
+    out = []
+    m = _head(t.size)
+    du = np.abs(np.diff(u[:m]))
+    U, Y = float(np.ptp(u)), float(np.ptp(y))
+    if du.size and U > 0 and du.max() > JUMP_FRACTION * U:
+        k = int(np.argmax(du))
+        out.append(f"the record does not start at rest: the voltage jumps by {du[k]:.4g} V "
+                   f"({100 * du[k] / U:.3g} % of its range) at t = {t[k + 1]:.6g} s, among "
+                   f"the first {m} samples; start the record before the jump or once the "
+                   "stage has settled")
+    h = m // 2
+    if Y > 0 and h >= 1:
+        uc = u - u.mean()
+        den = float(np.dot(uc, uc))
+        s = float(np.dot(uc, y - y.mean()) / den) if den > 0 else 0.0
+        dy = float(y[h:m].mean() - y[:h].mean())
+        dv = float(u[h:m].mean() - u[:h].mean())
+        moved = abs(dy - s * dv)
+        if moved > MOTION_FRACTION * Y:
+            out.append(f"the record does not start at rest: the displacement moves by "
+                       f"{moved:.4g} µm ({100 * moved / Y:.3g} % of its range) over the first "
+                       f"{m} samples beyond what the voltage explains; the model starts in "
+                       "static equilibrium (y' = 0): start the record where the stage is "
+                       "still")
+    return out
+
+
+def provenance(t, u, y, dt, *, file=None, sha256=None):
+    """The ``data`` field of a stage-model file for a validated record.
+
+    ``sha256`` defaults to the SHA-256 of the little-endian float64 bytes of ``t``, then
+    ``u``, then ``y`` (``"sha256_of": "arrays"``); give the file's own digest with
+    ``file`` to record ``"sha256_of": "file"``.
+    """
+    if sha256 is None:
+        h = hashlib.sha256()
+        for a in (t, u, y):
+            h.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
+        sha256, of = h.hexdigest(), "arrays"
+    else:
+        of = "file"
+    return {"file": None if file is None else str(file), "sha256": sha256, "sha256_of": of,
+            "samples": int(t.size), "dt": float(dt), "t_start": float(t[0]),
+            "t_stop": float(t[-1])}
+
 
 #: The methods of :func:`identify`.
 METHODS = ("ade-jaya", "de", "least_squares")
 #: Bytes one entry of the convergence history may take while the fit runs.
 _HISTORY_BYTES = 128
 
-_Options = namedtuple("_Options", "method max_evals restarts tol popsize polish progress")
+_Options = namedtuple("_Options",
+                      "method max_evals restarts tol popsize polish progress executor")
 
 
 @dataclass
@@ -52,7 +162,7 @@ class _Phase:
 
 def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=None, seed=None,
              max_evals=30000, offset=True, h0=True, popsize=None, tol=1e-2, restarts=2,
-             polish=True, progress=False, dt_rtol=DT_RTOL):
+             polish=True, progress=False, dt_rtol=DT_RTOL, validate=None, executor=None):
     """Identify the Bouc-Wen parameters by minimising the mean squared error (3).
 
     ``f = (1/N) sum_i (yr_i - yBW_i)^2``, where ``yBW`` is the exact sampled response
@@ -80,7 +190,8 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
         Start values: the starting point of ``least_squares`` (the centre of the box for
         names not given) and a member of the initial population of the global methods.
     seed : int or numpy.random.Generator, optional
-        Seed of the global methods; the same seed gives the same result.
+        Seed of the global methods; the same seed gives the same result (whatever the
+        ``executor``: run ``k`` is seeded from the seed and ``k``).
     max_evals : int, optional
         Budget of model evaluations (one candidate over the whole record each) of the global
         search, or of ``least_squares``. The polish of a global result adds at most about
@@ -95,10 +206,10 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
         The global search stops when the population's objective values agree to this
         relative tolerance.
     restarts : int, optional
-        Independent restarts of the global method (fresh population; each run may use an
-        equal share of what is left of ``max_evals``). The best run is kept; the message
-        lists every run's best value, so runs ending in different basins are visible.
-        Default 2 (three runs).
+        Independent restarts of the global method (fresh population and seed; each run
+        has an equal share of ``max_evals``). The best run is kept; the message lists every
+        run's best value, so runs ending in different basins are visible. Default 2 (three
+        runs).
     polish : bool, optional
         Refine the global result with ``least_squares`` (default True).
     progress : bool, optional
@@ -107,6 +218,17 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
         Allowed relative deviation of the sampling steps from their mean, in ``(0, 1)``
         (default ``1e-3``). Non-uniform sampling beyond it is rejected (resample onto a
         uniform grid first); :func:`default_bounds` uses the same tolerance.
+    validate : tuple (t0, t1), optional
+        A validation window: the samples with ``t0 <= t < t1`` (``t1`` may be ``inf``) are
+        held out of objective (3). The model is still simulated through them (from the
+        first sample: its state is continuous), the fit uses the rest, and the model's RMSE
+        on the window goes into :attr:`IdentificationResult.validation`. At least 10
+        samples must remain for the fit and one in the window.
+    executor : concurrent.futures.Executor, optional
+        Where the runs of the global method go (a ``ProcessPoolExecutor`` with the
+        ``"spawn"`` context, Dask's ``Client.get_executor()``, ...); None runs them here,
+        one after the other. The result is the same either way (the runs are independent
+        and seeded from ``seed`` and their index). Ignored by ``"least_squares"``.
 
     Returns
     -------
@@ -117,7 +239,15 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
         optimum the polish converged to from the best point found, and ``success`` may be
         True) or ``"failed"`` (every candidate hit the penalty for a diverging or invalid
         response, or the final objective is not finite; ``success`` is False and
-        ``message`` says why). ``converged`` is ``status == "converged"``.
+        ``message`` says why). ``converged`` is ``status == "converged"``. ``data`` holds
+        the record's provenance (SHA-256 of the arrays, samples, ``dt``, time range) and
+        ``warnings`` the messages of :class:`NotAtRestWarning`.
+
+    Warns
+    -----
+    NotAtRestWarning
+        When the record does not start at rest (:func:`rest_check`): the model starts in
+        static equilibrium, so its first samples would be fitted to the wrong state.
 
     Raises
     ------
@@ -174,25 +304,77 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
     0.5724
     """
     started = time.perf_counter()
-    opts = _options(method, max_evals, restarts, tol, popsize, polish, progress)
+    opts = _options(method, max_evals, restarts, tol, popsize, polish, progress, executor)
     if y is None:
         raise TypeError("`y` must be an array of real numbers, got None")
     t, u, y, dt = checked_record(t, u, y, dt_rtol=dt_rtol)
-    table = build_table(u, y, dt, bounds=bounds, fixed=fixed, initial=initial, offset=offset,
-                        h0=h0)
-    opts = _check_sizes(opts, table, y.size)
-    model = SampledModel(u, dt)
+    fit = _split(t, y, validate)
+    u_fit = u[:fit.n] if fit.where is None else u[:fit.n][fit.where]
+    table = build_table(u_fit, fit.y, dt, bounds=bounds, fixed=fixed,
+                        initial=initial, offset=offset, h0=h0)
+    opts = _check_sizes(opts, table, fit.n)
+    notes = rest_check(t, u, y)
+    for note in notes:
+        warnings.warn(note, NotAtRestWarning, stacklevel=2)
+    model = SampledModel(u[:fit.n], dt)
     if opts.method == "least_squares":
         phase = _least_squares_start(table)
     else:
-        phase = _global_phase(model, y, table, opts, np.random.default_rng(seed))
-    phase = _local_phase(model, y, table, phase, opts)
-    return _result(model, y, table, phase, opts, dt, started)
+        phase = _global_phase(model, fit, table, opts, seed)
+    phase = _local_phase(model, fit, table, phase, opts)
+    res = _result(model, fit, table, phase, opts, dt, started)
+    res.data = provenance(t, u, y, dt)
+    res.warnings = notes
+    if fit.window is not None:
+        full = SampledModel(u, dt).outputs(phase.space.theta(phase.z))[0]
+        r = (y - full)[fit.window]
+        with np.errstate(all="ignore"):
+            rm = math.sqrt(float(np.mean(r * r)))
+        res.validation = {"t0": fit.t0, "t1": fit.t1, "samples": int(fit.window.sum()),
+                          "rmse": rm}
+    res.elapsed = time.perf_counter() - started
+    return res
 
 
-def _options(method, max_evals, restarts, tol, popsize, polish, progress):
+#: What :func:`identify` fits: the samples ``[:n]`` simulated, ``where`` of them fitted
+#: (None: all), their values ``y``; ``window`` (mask over the whole record) held out.
+_Fit = namedtuple("_Fit", "n where y window t0 t1")
+
+
+def _split(t, y, validate):
+    """The fitted samples and the validation window ``validate = (t0, t1)`` (or None)."""
+    if validate is None:
+        return _Fit(y.size, None, y, None, None, None)
+    try:
+        t0, t1 = validate
+    except (TypeError, ValueError):
+        raise TypeError(f"`validate` must be a pair (t0, t1), got {validate!r}") from None
+    t0 = real("`validate[0]`", t0)
+    if t1 is None or (isinstance(t1, float) and t1 == math.inf):
+        t1 = math.inf
+    else:
+        t1 = real("`validate[1]`", t1)
+    if not t0 < t1:
+        raise ValueError(f"`validate` must have t0 < t1, got ({t0!r}, {t1!r})")
+    window = (t >= t0) & (t < t1)
+    train = ~window
+    if not window.any():
+        raise ValueError(f"`validate` = ({t0!r}, {t1!r}) holds no sample of the record "
+                         f"[{t[0]!r}, {t[-1]!r}]")
+    if train.sum() < MIN_SAMPLES:
+        raise ValueError(f"`validate` = ({t0!r}, {t1!r}) leaves {int(train.sum())} samples to "
+                         f"fit; need at least {MIN_SAMPLES}")
+    n = int(np.flatnonzero(train)[-1]) + 1
+    where = None if train[:n].all() else train[:n]
+    return _Fit(n, where, y[:n] if where is None else y[:n][where], window, t0, t1)
+
+
+def _options(method, max_evals, restarts, tol, popsize, polish, progress, executor):
     """The validated scalar options of :func:`identify`."""
     choice("method", method, METHODS)
+    if executor is not None and not isinstance(executor, concurrent.futures.Executor):
+        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
+                        f"{type(executor).__name__}")
     try:
         max_evals = integer("max_evals", max_evals, 1)
     except (TypeError, ValueError):
@@ -209,7 +391,7 @@ def _options(method, max_evals, restarts, tol, popsize, polish, progress):
         except (TypeError, ValueError):
             raise ValueError(f"`popsize` must be an integer >= 5, got {popsize!r}") from None
     return _Options(method, max_evals, restarts, tol, popsize, boolean("polish", polish),
-                    boolean("progress", progress))
+                    boolean("progress", progress), executor)
 
 
 def _check_sizes(opts, table, n):
@@ -238,21 +420,21 @@ def _least_squares_start(table):
     return _Phase(z=np.where([table[n].given for n in free], start, 0.5), space=space)
 
 
-def _global_phase(model, y, table, opts, rng):
+def _global_phase(model, fit, table, opts, seed):
     """The global search, the offset profiled; updates ``table`` with the best point."""
     profile = "offset" in table.free
     g_free = tuple(n for n in table.free if not (profile and n == "offset"))
     g_space = table.space(g_free)
     offset_bounds = (table["offset"].min, table["offset"].max)
-    prob = Problem(model, y, g_space, profile_offset=profile, offset_bounds=offset_bounds,
-                   progress=opts.progress)
+    prob = Problem(model, fit.y, g_space, profile_offset=profile, offset_bounds=offset_bounds,
+                   progress=opts.progress, mask=fit.where)
     x0 = None
     if any(table[n].given for n in g_free):
         x0 = np.clip(g_space.to_unit(np.array([table[n].value for n in g_free])), 0.0, 1.0)
     if g_free:
         zg, _, nit, converged, message = global_search(
-            prob, opts.method, rng, popsize=opts.popsize, max_evals=opts.max_evals,
-            restarts=opts.restarts, tol=opts.tol, x0=x0)
+            prob, opts.method, seed, popsize=opts.popsize, max_evals=opts.max_evals,
+            restarts=opts.restarts, tol=opts.tol, x0=x0, executor=opts.executor)
     else:  # only the offset is free: the profile eliminates it exactly, nothing to search
         zg, nit, converged = np.empty(0), 0, True
         message = "only the offset is free: set to the mean residual"
@@ -267,10 +449,10 @@ def _global_phase(model, y, table, opts, rng):
                   valid=not prob.all_penalised)
 
 
-def _local_phase(model, y, table, phase, opts):
+def _local_phase(model, fit, table, phase, opts):
     """``least_squares`` from the phase's point: the polish, or the whole fit."""
-    lprob = Problem(model, y, phase.space, progress=opts.progress, nfev=phase.nfev,
-                    t0=phase.t0)
+    lprob = Problem(model, fit.y, phase.space, progress=opts.progress, nfev=phase.nfev,
+                    t0=phase.t0, mask=fit.where)
     is_ls = opts.method == "least_squares"
     if is_ls or (opts.polish and phase.valid):  # nothing to polish if every candidate failed
         before = float(lprob.mse(phase.z[None, :])[0])
@@ -290,12 +472,12 @@ def _local_phase(model, y, table, phase, opts):
     return phase
 
 
-def _result(model, y, table, phase, opts, dt, started):
+def _result(model, fit, table, phase, opts, dt, started):
     """The :class:`IdentificationResult`, with uncertainty and an honest status."""
-    free, z = table.free, phase.z
+    free, z, y = table.free, phase.z, fit.y
     table.set_values(free, phase.space.to_physical(z)[0])
     with np.errstate(all="ignore"):
-        resid = y - model.outputs(phase.space.theta(z))[0]
+        resid = y - phase.problem.outputs(z[None, :])[0]
         mse = float(np.mean(resid**2))
     lprob = phase.problem
     valid = (phase.valid or opts.method == "least_squares") and mse < lprob.penalty

@@ -20,7 +20,7 @@ import numpy as np
 from scipy import optimize
 
 __all__ = ["Problem", "ade_jaya", "scipy_de", "least_squares_fit", "global_search",
-           "fd_jacobian", "BUDGET_MESSAGE"]
+           "fd_jacobian", "restart_seeds", "BUDGET_MESSAGE"]
 
 #: The message of a global run stopped by ``max_evals``.
 BUDGET_MESSAGE = "maximum number of evaluations reached"
@@ -29,13 +29,16 @@ BUDGET_MESSAGE = "maximum number of evaluations reached"
 class Problem:
     """Objective (3) over a search space, counting evaluations and keeping the history.
 
+    ``y`` holds the fitted samples: all of the model's output, or those selected by the
+    boolean ``mask`` (the rest, e.g. a validation window, is simulated but not fitted).
     Diverging or invalid candidates get a finite ``penalty`` (it keeps the optimisers'
     statistics finite); :attr:`all_penalised` tells whether every candidate so far got it.
     """
 
     def __init__(self, model, y, space, *, profile_offset=False, offset_bounds=None,
-                 progress=False, nfev=0, t0=None):
+                 progress=False, nfev=0, t0=None, mask=None):
         self.model = model
+        self.mask = mask  #: samples of the model output that are fitted (None: all)
         self.y = y
         self.n = y.size
         self.space = space
@@ -52,13 +55,21 @@ class Problem:
         # absolute tolerance on the objective: noise-free data can reach mse = 0
         self.atol = 1e-12 * float(np.mean(y**2))
 
+    def fresh(self, *, progress=None):
+        """A copy with no evaluation counted yet (same data, space and settings)."""
+        return Problem(self.model, self.y, self.space, profile_offset=self.profile_offset,
+                       offset_bounds=self.offset_bounds,
+                       progress=self.progress if progress is None else progress, t0=self.t0,
+                       mask=self.mask)
+
     @property
     def all_penalised(self):
         """True while no candidate has given a finite objective below the penalty."""
         return not self.best < self.penalty
 
     def outputs(self, z):
-        return self.model.outputs(self.space.theta(z))
+        out = self.model.outputs(self.space.theta(z))
+        return out if self.mask is None else out[:, self.mask]
 
     def mse(self, z):
         """Objective (3) for rows ``z`` of the unit box (offset profiled when requested)."""
@@ -248,30 +259,63 @@ def scipy_de(problem, rng, *, popsize, max_evals, tol, x0=None):
 GLOBAL_METHODS = {"ade-jaya": ade_jaya, "de": scipy_de}
 
 
-def global_search(problem, method, rng, *, popsize, max_evals, restarts, tol, x0=None):
-    """A global method with independent restarts (fresh population) while budget allows.
+def restart_seeds(seed, runs):
+    """The :class:`numpy.random.SeedSequence` of each of ``runs`` global runs.
 
-    Run ``k`` may use an equal share of what is left of ``max_evals``; the best run is
-    kept. Returns ``(z_best, f_best, nit, converged, message)``; the message lists every
-    run's best value.
+    Run ``k`` is seeded by child ``k`` of ``SeedSequence(seed)`` (a pure function of the
+    study seed and the run index). ``seed`` may be an int, None (fresh entropy) or a
+    :class:`numpy.random.Generator` (one integer is drawn from it as the study seed).
     """
-    runner = GLOBAL_METHODS[method]
+    if isinstance(seed, np.random.Generator):
+        seed = int(seed.integers(2**63))
+    return np.random.SeedSequence(seed).spawn(runs)
 
-    def share(k):  # budget of run k: an equal share of what is left
-        return problem.nfev + (max_evals - problem.nfev) // (restarts + 1 - k)
 
-    zg, fg, nit, converged, message = runner(problem, rng, popsize=popsize,
-                                             max_evals=share(0), tol=tol, x0=x0)
-    runs = [fg]
-    while len(runs) <= restarts and problem.nfev + 2 * popsize <= max_evals:
-        zr, fr, nr, cr, mr = runner(problem, rng, popsize=popsize, max_evals=share(len(runs)),
-                                    tol=tol)
-        runs.append(fr)
-        nit += nr
-        if fr < fg:
-            zg, fg, converged, message = zr, fr, cr, mr
-    message = f"{message} (best of {len(runs)} run(s): " + \
-        ", ".join(f"{v:.4g}" for v in runs) + ")"
+def _global_run(problem, method, seed_seq, popsize, max_evals, tol, x0):
+    """One global run on a fresh copy of ``problem`` (picklable: runs on any executor).
+
+    Returns ``(z, f, nit, converged, message, nfev, history)``; ``nfev`` and the history's
+    counts are those of this run alone.
+    """
+    problem = problem.fresh()
+    z, f, nit, converged, message = GLOBAL_METHODS[method](
+        problem, np.random.default_rng(seed_seq), popsize=popsize, max_evals=max_evals,
+        tol=tol, x0=x0)
+    return z, f, nit, converged, message, problem.nfev, problem.history
+
+
+def global_search(problem, method, seed, *, popsize, max_evals, restarts, tol, x0=None,
+                  executor=None):
+    """A global method with independent restarts (fresh population each), best run kept.
+
+    The ``restarts + 1`` runs (fewer if ``max_evals`` cannot give each at least two
+    populations' worth) each get an equal share of ``max_evals`` and their own seed
+    (:func:`restart_seeds`); run 0 starts from ``x0`` when given. The runs are independent,
+    so they give the same result whether they run here one after the other or on an
+    ``executor`` (any :class:`concurrent.futures.Executor`). ``problem`` counts the
+    evaluations of all runs and keeps their history (in run order). Returns
+    ``(z_best, f_best, nit, converged, message)``; the message lists every run's best value.
+    """
+    runs = max(1, min(restarts + 1, max_evals // (2 * popsize)))
+    share = max_evals // runs
+    seeds = restart_seeds(seed, runs)
+    args = [(problem, method, seeds[k], popsize, share, tol, x0 if k == 0 else None)
+            for k in range(runs)]
+    if executor is None:
+        outs = [_global_run(*a) for a in args]
+    else:
+        quiet = problem.fresh(progress=False)
+        futures = [executor.submit(_global_run, quiet, *a[1:]) for a in args]
+        outs = [f.result() for f in futures]
+    best = min(range(runs), key=lambda k: (outs[k][1], k))
+    for out in outs:
+        problem.history += [(problem.nfev + c, v) for c, v in out[6]]
+        problem.nfev += out[5]
+        problem.record(float(out[1]))
+    zg, fg, _, converged, message = outs[best][:5]
+    nit = sum(o[2] for o in outs)
+    message = f"{message} (best of {runs} run(s): " + \
+        ", ".join(f"{o[1]:.4g}" for o in outs) + ")"
     return zg, fg, nit, converged, message
 
 

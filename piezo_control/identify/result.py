@@ -18,16 +18,16 @@ Outcome attributes (modelled on scipy's ``OptimizeResult`` and lmfit's ``Minimiz
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._validate import integer
 from ..params import BoucWenParams
-from .model import PARAM_NAMES, simulate_output
+from ..stagefile import decode, encode, load_json, write_stage_model
+from ..uncertainty import MAX_DRAWS_PER_STAGE, Stages
+from .model import MODEL_NAMES, PARAM_NAMES, simulate_output
 from .optimisers import fd_jacobian
 
 __all__ = ["IdentificationResult", "uncertainty", "failed_uncertainty", "STATUSES"]
@@ -102,19 +102,12 @@ def uncertainty(problem, z, resid):
 # ----------------------------------------------------------------------------
 # Result
 # ----------------------------------------------------------------------------
-def _finite_or_none(v):
-    """``v`` with every non-finite float replaced by ``None`` (recursively), JSON-ready."""
-    if isinstance(v, dict):
-        return {k: _finite_or_none(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_finite_or_none(x) for x in v]
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else None
-    return v
+def _stage(base, names, row):
+    """The parameter set ``base`` with ``names`` set to ``row``, or None if refused."""
+    try:
+        return BoucWenParams(**dict(base, **dict(zip(names, row, strict=True))))
+    except ValueError:
+        return None
 
 
 @dataclass
@@ -176,6 +169,13 @@ class IdentificationResult:
         objective); see :mod:`piezo_control.identify.result`.
     converged : bool
         ``status == "converged"``: the search met its tolerance within the budget.
+    validation : dict or None
+        ``{"t0", "t1", "samples", "rmse"}``: the window held out of the fit (``validate=``
+        of :func:`identify`) and the model's RMSE on it, µm.
+    data : dict or None
+        Provenance of the record (see :mod:`piezo_control.stagefile`).
+    warnings : list of str
+        Messages about the record (:class:`NotAtRestWarning`).
     """
 
     params: BoucWenParams
@@ -203,6 +203,9 @@ class IdentificationResult:
     uncertainty: dict = field(default_factory=dict)
     status: str = "converged"
     converged: bool = True
+    validation: dict | None = None
+    data: dict | None = None
+    warnings: list = field(default_factory=list)
 
     def simulate(self, t, u):
         """The identified model's displacement for the record ``t, u``.
@@ -240,18 +243,29 @@ class IdentificationResult:
         return pairs
 
     def to_dict(self):
-        """A JSON-ready ``dict``: ``params``, ``offset``, ``h0``, ``mse``, ``rmse``, ... .
+        """The stage-model object of :mod:`piezo_control.stagefile` (format version 1).
 
-        Every non-finite number (an unidentifiable standard error, the ``mse`` of a failed
-        fit) becomes ``None`` (JSON ``null``); a failed fit has ``"success": false`` and
-        ``"status": "failed"``. The dict passes ``json.dumps(..., allow_nan=False)``.
+        JSON-ready: every non-finite number (an unidentifiable standard error, the ``mse``
+        of a failed fit) becomes ``None`` (JSON ``null``); a failed fit has
+        ``"success": false`` and ``"status": "failed"``. The dict passes
+        ``json.dumps(..., allow_nan=False)``, and :meth:`from_dict` reads it back.
         """
-        return _finite_or_none({
+        return encode({
             "params": self.params.as_dict(),
             "offset": self.offset,
             "h0": self.h0,
+            "free": list(self.free),
+            "fixed": dict(self.fixed),
+            "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "stderr": dict(self.stderr),
+            "covariance": self.covar,
+            "correlation": self.correl,
             "mse": self.mse,
             "rmse": self.rmse,
+            "rmse_train": self.rmse,
+            "validation": self.validation,
+            "data": self.data,
+            "warnings": list(self.warnings),
             "method": self.method,
             "success": self.success,
             "status": self.status,
@@ -262,22 +276,17 @@ class IdentificationResult:
             "ndata": self.ndata,
             "dt": self.dt,
             "elapsed": self.elapsed,
-            "free": list(self.free),
-            "fixed": dict(self.fixed),
-            "bounds": {k: list(v) for k, v in self.bounds.items()},
-            "stderr": dict(self.stderr),
-            "correl": self.correl,
             "at_bounds": list(self.at_bounds),
             "uncertainty": dict(self.uncertainty),
         })
 
     def to_json(self, path):
-        """Write :meth:`to_dict` as JSON to ``path``, atomically.
+        """Write the stage-model file (:meth:`to_dict`) to ``path``, atomically.
 
         The text is produced first (strict JSON: non-finite numbers are ``null``), written
         to a temporary file in the destination folder and moved onto ``path`` with
         :func:`os.replace`, so ``path`` is either the old file or the complete new one,
-        never half-written.
+        never half-written. See :func:`piezo_control.stagefile.write_stage_model`.
 
         Parameters
         ----------
@@ -288,20 +297,154 @@ class IdentificationResult:
         OSError
             If the folder does not exist or is not writable.
         """
-        text = json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
-        path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix=".identify-", suffix=".json.tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        write_stage_model(path, self)
+
+    @classmethod
+    def from_dict(cls, data, *, source="<stage model>"):
+        """The result stored in a stage-model object (the inverse of :meth:`to_dict`).
+
+        The convergence history is not stored: it comes back empty. ``null`` values come
+        back as documented in :mod:`piezo_control.stagefile` (an infinite standard error
+        or variance, otherwise ``nan``).
+
+        Raises
+        ------
+        ValueError
+            If ``data`` is not a stage-model object (the message names ``source``).
+        """
+        m = decode(data, source)
+        fit = m.fit
+        values = dict(m.params.as_dict(), offset=m.offset, h0=m.h0)
+        mse = math.nan if fit.get("mse") is None else float(fit["mse"])
+        unc = {k: (math.inf if v is None and k == "condition" else v)
+               for k, v in (fit.get("uncertainty") or {}).items()}
+        status = fit.get("status") or "converged"
+        return cls(
+            params=m.params, offset=m.offset, h0=m.h0, mse=mse, rmse=m.rmse,
+            nfev=int(fit.get("nfev") or 0), nit=int(fit.get("nit") or 0),
+            success=bool(fit.get("success", True)), message=str(fit.get("message") or ""),
+            method=str(fit.get("method") or "given"), values=values, free=m.free,
+            fixed=m.fixed, bounds=m.bounds, stderr=m.stderr, covar=m.covariance,
+            correl=m.correlation, history=np.zeros((0, 2)),
+            at_bounds=tuple(fit.get("at_bounds") or ()), ndata=int(fit.get("ndata") or 0),
+            dt=math.nan if fit.get("dt") is None else float(fit["dt"]),
+            elapsed=float(fit.get("elapsed") or 0.0), uncertainty=unc, status=status,
+            converged=bool(fit.get("converged", status == "converged")),
+            validation=m.validation, data=m.data, warnings=list(fit.get("warnings") or ()))
+
+    @classmethod
+    def from_json(cls, path):
+        """Read a stage-model file written by :meth:`to_json` (or ``identify --json``).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+
+        Returns
+        -------
+        IdentificationResult
+            With the same numbers as the result that wrote the file (floats round-trip
+            exactly), an empty ``history``.
+
+        Raises
+        ------
+        OSError
+            If the file cannot be read.
+        ValueError
+            If it is not a stage-model file (the message names the file).
+        """
+        import os
+
+        return cls.from_dict(load_json(path), source=os.fspath(path))
+
+    def sample(self, n, *, seed) -> Stages:
+        """Stages drawn from the fit's uncertainty: ``N(values, covar)`` of the fitted names.
+
+        Parameters
+        ----------
+        n : int
+            Number of stages (``>= 1``).
+        seed : int or None
+            Seed of ``numpy.random.default_rng``: the same seed gives the same stages.
+
+        Returns
+        -------
+        Stages
+            ``n`` :class:`~piezo_control.BoucWenParams`; ``.nominal`` is :attr:`params`,
+            ``.rel`` the relative standard error of each varied parameter, ``.kind``
+            ``"covariance"`` and ``.rejected`` the draws discarded.
+
+        Raises
+        ------
+        ValueError
+            If no model parameter was fitted, a fitted one is not identifiable (infinite
+            standard error: fix it or give a richer record), or more than ``20 n`` draws
+            were needed.
+
+        Notes
+        -----
+        The fitted model parameters (of ``M, B, K, P, alpha, beta, gamma``; the sensor
+        ``offset`` and ``h0`` do not define a stage) are drawn jointly from the normal law
+        with the fit's mean and the corresponding block of :attr:`covar` (so their
+        correlations are kept: the block is the marginal of the full law); the fixed ones
+        keep their values exactly. A draw is rejected, counted in ``.rejected`` and
+        replaced, when a drawn value leaves the fit's search bounds, when
+        :class:`~piezo_control.BoucWenParams` refuses it, or when it loses the bound on
+        ``|h|`` the fit has (``alpha >= 0``, ``beta >= 0``, ``beta + gamma > 0``). Draws
+        are made in blocks of ``n`` (``z = mean + A ξ`` with ``A = V sqrt(Λ)`` from the
+        eigen-decomposition of the covariance block, ``ξ`` standard normal), so the stages
+        depend only on ``seed`` and ``n``.
+
+        Examples
+        --------
+        >>> from piezo_control import PZS001
+        >>> from piezo_control.identify import identify, synthetic_data
+        >>> d = synthetic_data(PZS001, duration=2.0, dt=1e-3, noise=0.01, seed=1)
+        >>> res = identify(d.t, d.u, d.y, method="least_squares", initial=PZS001)
+        >>> st = res.sample(5, seed=0)
+        >>> len(st), all(s.K == PZS001.K for s in st)
+        (5, True)
+        """
+        n = integer("n", n, 1)
+        if seed is not None:
+            seed = integer("seed", seed, 0)
+        names = [k for k in self.free if k in MODEL_NAMES]
+        if not names:
+            raise ValueError("cannot sample stages: no model parameter was fitted")
+        bad = [k for k in names if not math.isfinite(self.stderr.get(k, math.inf))]
+        if bad:
+            raise ValueError(f"cannot sample stages: {', '.join(bad)} not identifiable "
+                             "(infinite standard error); fix them or fit a richer record")
+        idx = [self.free.index(k) for k in names]
+        cov = np.asarray(self.covar, dtype=float)[np.ix_(idx, idx)]
+        lam, vec = np.linalg.eigh(0.5 * (cov + cov.T))
+        a = vec * np.sqrt(np.clip(lam, 0.0, None))
+        mean = np.array([self.values[k] for k in names])
+        lo = np.array([self.bounds[k][0] for k in names])
+        hi = np.array([self.bounds[k][1] for k in names])
+        base = self.params.as_dict()
+        bounded = self.params.has_bounded_hysteresis
+        rng = np.random.default_rng(seed)
+        stages, rejected = [], 0
+        while len(stages) < n:
+            z = mean + rng.standard_normal((n, len(names))) @ a.T
+            inside = np.all((z >= lo) & (z <= hi), axis=1)
+            for row, ok in zip(z.tolist(), inside.tolist(), strict=True):
+                if len(stages) == n:
+                    break
+                p = _stage(base, names, row) if ok else None
+                if p is None or (bounded and not p.has_bounded_hysteresis):
+                    rejected += 1
+                else:
+                    stages.append(p)
+            if rejected > MAX_DRAWS_PER_STAGE * n:
+                raise ValueError(f"more than {MAX_DRAWS_PER_STAGE * n} draws rejected for "
+                                 f"n = {n} stages: the fit's uncertainty reaches far outside "
+                                 "its bounds")
+        rel = {k: self.stderr[k] / abs(self.values[k]) if self.values[k] else math.inf
+               for k in names}
+        return Stages(stages, nominal=self.params, rel=rel, kind="covariance", seed=seed,
+                      rejected=rejected)
 
     def fit_report(self, correl_threshold=0.5):
         """A readable report: fit statistics, values ± standard errors, correlations."""
@@ -346,6 +489,12 @@ class IdentificationResult:
                  f"    elapsed            = {self.elapsed:.2f} s",
                  f"    mse (objective 3)  = {self.mse:.6g} µm²",
                  f"    rmse               = {self.rmse:.6g} µm"]
+        v = self.validation
+        if v:
+            rm = v.get("rmse")
+            lines.append(f"    rmse (validation)  = {math.nan if rm is None else rm:.6g} µm "
+                         f"on t in [{v['t0']:.6g}, {v['t1']:.6g}) s ({v['samples']} samples, "
+                         "not fitted)")
         if "rho1" in u:  # not for a failed fit
             lines.append(f"    residual lag-1 autocorrelation = {u.get('rho1', 0.0):.3f} "
                          f"(covariance inflated x{u.get('inflation', 1.0):.3g})")
@@ -377,7 +526,7 @@ class IdentificationResult:
         return lines
 
     def _warnings(self):
-        out = []
+        out = list(self.warnings)
         if self.status == "failed":
             out.append("the fit failed: the values are not a fit (see message)")
         elif self.uncertainty.get("singular"):
