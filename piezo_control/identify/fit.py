@@ -33,9 +33,9 @@ __all__ = ["identify", "METHODS", "NotAtRestWarning", "rest_check", "provenance"
 #: A voltage step between two of the first samples larger than this fraction of the
 #: record's voltage range means the record does not start at rest (:func:`rest_check`).
 JUMP_FRACTION = 0.05
-#: Displacement over the first samples, beyond what the voltage explains, larger than this
-#: fraction of the record's displacement range means the stage moves at the start.
-MOTION_FRACTION = 0.05
+#: Variation of the displacement over the first samples, beyond what the voltage explains,
+#: larger than this fraction of the record's displacement range means the stage moves.
+MOTION_FRACTION = 0.02
 
 
 class NotAtRestWarning(UserWarning):
@@ -71,11 +71,12 @@ def rest_check(t, u, y):
     1. *voltage jump*: some step ``|u[k+1] - u[k]|`` with ``k + 1 < m`` exceeds
        :data:`JUMP_FRACTION` (5 %) of the voltage range ``ptp(u)``: the voltage was
        switched as the recording began, so the stage is moving from an unknown state;
-    2. *initial motion*: the displacement moves, between the means of the first and second
-       halves of those samples, by more than :data:`MOTION_FRACTION` (5 %) of ``ptp(y)``
-       beyond what the voltage change explains, ``|Δy - s Δu|`` with ``s`` the
-       least-squares slope of ``y`` on ``u`` over the record: the stage is still moving
-       (a transient after a jump just before the record, or creep).
+    2. *initial motion*: the standard deviation of ``y - s u`` over those samples (the
+       displacement beyond what the voltage explains, ``s`` the least-squares slope of
+       ``y`` on ``u`` over the record) exceeds :data:`MOTION_FRACTION` (2 %) of
+       ``ptp(y)``: the stage is still moving or ringing (a transient after a jump just
+       before the record, or creep). A record whose noise alone exceeds 2 % of its range
+       also fails this test.
 
     A record that starts with the voltage held (or moving slowly) and the stage still
     passes; a step of the voltage later in the record is not a start away from rest (the
@@ -98,20 +99,17 @@ def rest_check(t, u, y):
                    f"({100 * du[k] / U:.3g} % of its range) at t = {t[k + 1]:.6g} s, among "
                    f"the first {m} samples; start the record before the jump or once the "
                    "stage has settled")
-    h = m // 2
-    if Y > 0 and h >= 1:
+    if Y > 0:
         uc = u - u.mean()
         den = float(np.dot(uc, uc))
         s = float(np.dot(uc, y - y.mean()) / den) if den > 0 else 0.0
-        dy = float(y[h:m].mean() - y[:h].mean())
-        dv = float(u[h:m].mean() - u[:h].mean())
-        moved = abs(dy - s * dv)
+        moved = float(np.std(y[:m] - s * u[:m]))
         if moved > MOTION_FRACTION * Y:
-            out.append(f"the record does not start at rest: the displacement moves by "
-                       f"{moved:.4g} µm ({100 * moved / Y:.3g} % of its range) over the first "
-                       f"{m} samples beyond what the voltage explains; the model starts in "
-                       "static equilibrium (y' = 0): start the record where the stage is "
-                       "still")
+            out.append(f"the record does not start at rest: the displacement varies by "
+                       f"{moved:.4g} µm (standard deviation, {100 * moved / Y:.3g} % of its "
+                       f"range) over the first {m} samples beyond what the voltage explains; "
+                       "the model starts in static equilibrium (y' = 0): start the record "
+                       "where the stage is still")
     return out
 
 
