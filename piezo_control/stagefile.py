@@ -65,7 +65,7 @@ import numpy as np
 from .params import BoucWenParams
 
 __all__ = ["FORMAT", "VERSION", "StageModel", "read_stage_model", "write_stage_model",
-           "encode", "is_stage_model"]
+           "encode", "decode", "is_stage_model", "load_json", "json_ready"]
 
 #: The ``format`` field of a stage-model file.
 FORMAT = "piezo_control.stage_model"
@@ -74,12 +74,12 @@ VERSION = 1
 _PARAMS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
 
 
-def _finite_or_none(v):
+def json_ready(v):
     """``v`` with every non-finite float replaced by ``None`` (recursively), JSON-ready."""
     if isinstance(v, dict):
-        return {k: _finite_or_none(x) for k, x in v.items()}
+        return {k: json_ready(x) for k, x in v.items()}
     if isinstance(v, (list, tuple, np.ndarray)):
-        return [_finite_or_none(x) for x in v]
+        return [json_ready(x) for x in v]
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, (int, np.integer)):
@@ -144,7 +144,7 @@ def encode(fields: dict) -> dict:
     out.update(fields)
     if isinstance(out.get("params"), BoucWenParams):
         out["params"] = out["params"].as_dict()
-    return _finite_or_none(out)
+    return json_ready(out)
 
 
 def _matrix(rows, p, name, path):
@@ -299,7 +299,7 @@ def write_stage_model(path, result_or_params, *, offset=0.0, h0=0.0, data=None):
     elif hasattr(result_or_params, "to_dict") and hasattr(result_or_params, "covar"):
         obj = result_or_params.to_dict()
         if data is not None:
-            obj["data"] = _finite_or_none(data)
+            obj["data"] = json_ready(data)
     else:
         raise TypeError(f"`result_or_params` must be an IdentificationResult or a "
                         f"BoucWenParams, got {type(result_or_params).__name__}")

@@ -5,7 +5,7 @@ that adds its ``argparse`` parser and sets ``func``, which takes the parsed argu
 returns an exit status. :data:`COMMANDS` lists them, in the order of ``--help``; adding a
 sub-command is one module plus one entry there::
 
-    from . import check, compare, export_c, identify, model, reproduce, my_command
+    from . import check, compare, export_c, identify, model, reproduce, robustness, my_command
     COMMANDS = (model, reproduce, identify, check, compare, my_command)
 
 Shared options and value parsers live in :mod:`piezo_control.cli._common`; a sub-command
@@ -23,13 +23,13 @@ import argparse
 import sys
 
 from .. import _interrupt
-from . import check, compare, export_c, identify, model, reproduce
+from . import check, compare, export_c, identify, model, reproduce, robustness
 from ._common import HelpFormatter
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: The sub-command modules, in the order shown by ``--help``.
-COMMANDS = (model, reproduce, identify, check, compare, export_c)
+COMMANDS = (model, reproduce, identify, check, compare, export_c, robustness)
 
 
 class _Parser(argparse.ArgumentParser):
