@@ -10,11 +10,17 @@ a parameter set that is not PZS001):
    per-candidate loop over the same exact model, and against a plain scalar per-sample
    loop (jump map + ZOH mechanics step by step), all measured in the same run.
 
+With ``--workers N`` the default identification is run twice, serially and with its
+restarts on an ``N``-worker spawn ``ProcessPoolExecutor`` (``identify(executor=...)``; the
+pool is started before the clock), and the two results are checked to be identical.
+
 Ratios are against baselines measured in the same run (the machines are shared and noisy).
-Run: ``python benchmarks/bench_identify.py [--method de] [--skip-fit]``.
+Run: ``python benchmarks/bench_identify.py [--method de] [--skip-fit] [--workers 2]``.
 """
 
 import argparse
+import concurrent.futures
+import multiprocessing
 import time
 
 import numpy as np
@@ -57,12 +63,28 @@ def scalar_loop(u, dt, row):
     return out
 
 
+def fit(data, method, executor, label):
+    print(f"\n== identify(method={method!r}), defaults, {label}")
+    c0, t0 = time.process_time(), time.perf_counter()
+    res = identify(data.t, data.u, data.y, method=method, seed=0, executor=executor)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    err = max(abs(res.values[k] / getattr(TRUE, k) - 1) for k in NAMES)
+    print(f"time to converge: {wall:.1f} s wall, {cpu:.1f} s CPU (this process); "
+          f"nfev = {res.nfev}; success = {res.success}")
+    print(f"mse / noise variance = {res.mse / 1e-4:.4f}; max relative parameter error = "
+          f"{err * 100:.3f} %")
+    print(f"message: {res.message}")
+    return res
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--method", default="ade-jaya", choices=("ade-jaya", "de"))
     ap.add_argument("--pop", type=int, default=40, help="population size of the pass")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--skip-fit", action="store_true", help="only measure evaluations/s")
+    ap.add_argument("--workers", type=int, default=0,
+                    help="also run the fit with its restarts on N spawn worker processes")
     args = ap.parse_args()
 
     data = synthetic_data(TRUE, duration=9.9995, dt=5e-4, noise=0.01, seed=2024)
@@ -70,16 +92,14 @@ def main():
     print(f"record: {n} samples, dt = {dt} s, noise std 0.01 µm, excitation 'mixed'")
 
     if not args.skip_fit:
-        print(f"\n== identify(method={args.method!r}), defaults")
-        c0, t0 = time.process_time(), time.perf_counter()
-        res = identify(data.t, data.u, data.y, method=args.method, seed=0)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        err = max(abs(res.values[k] / getattr(TRUE, k) - 1) for k in NAMES)
-        print(f"time to converge: {wall:.1f} s wall, {cpu:.1f} s CPU; nfev = {res.nfev}; "
-              f"success = {res.success}")
-        print(f"mse / noise variance = {res.mse / 1e-4:.4f}; max relative parameter error = "
-              f"{err * 100:.3f} %")
-        print(f"message: {res.message}")
+        res = fit(data, args.method, None, "serial")
+        if args.workers:
+            ctx = multiprocessing.get_context("spawn")
+            with concurrent.futures.ProcessPoolExecutor(args.workers, mp_context=ctx) as pool:
+                list(pool.map(abs, range(args.workers)))  # start the workers first
+                par = fit(data, args.method, pool, f"{args.workers} workers")
+            same = par.params == res.params and par.mse == res.mse and par.nfev == res.nfev
+            print(f"\nidentical to the serial result: {same}")
 
     print(f"\n== evaluations/s of objective (3), population of {args.pop}")
     rng = np.random.default_rng(0)
