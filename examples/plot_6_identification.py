@@ -88,7 +88,7 @@ print(f"line: slope {line[0]:.4f} µm/V; RMSE train {line_train:.3f} µm, "
 # (only ``M/K`` and ``B/K`` are identifiable from voltage to displacement), the other six
 # parameters, ``offset`` and ``h0`` are fitted. The message lists the best value of each run:
 # on this record runs can end in different basins (see below).
-fit = identify(train4.t, train4.u, train4.y, seed=0)
+fit = identify(train4.t, train4.u, train4.y, seed=3)
 print(fit.fit_report())
 print(fit.message)
 

@@ -86,7 +86,7 @@ def rest_check(t, u, y):
     --------
     >>> import numpy as np
     >>> t = np.arange(100) * 1e-3
-    >>> rest_check(t, np.where(t > 0.002, 50.0, 0.0), np.zeros(100) + t)[0][:29]
+    >>> rest_check(t, np.where(t > 0.002, 50.0, 0.0), np.zeros(100) + t)[0][:28]
     'the record does not start at'
     """
     out = []

@@ -309,11 +309,14 @@ class Space:
         return len(self.free)
 
     def to_physical(self, z):
+        """Physical values of unit-box rows ``z``; the box maps into the bounds exactly
+        (clipped: ``exp(log(lo))`` may differ from ``lo`` in the last bit)."""
         z = np.atleast_2d(z)
         s = self.a + z * (self.b - self.a)
         with np.errstate(over="ignore"):
-            return np.select([self.kind == self._LOG, self.kind == self._ASINH],
-                             [np.exp(s), self.x0 * np.sinh(s)], s)
+            x = np.select([self.kind == self._LOG, self.kind == self._ASINH],
+                          [np.exp(s), self.x0 * np.sinh(s)], s)
+        return np.clip(x, self.lo, self.hi)
 
     def to_unit(self, x):
         with np.errstate(invalid="ignore", over="ignore"):
