@@ -163,8 +163,23 @@ PZS001 = BoucWenParams(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, be
 
 #: Law variants of :class:`ETSMC` (``"paper"``: (14) as published).
 LAWS = ("paper",)
-#: Trigger rules of :class:`ETSMC` (``"paper"``: (21) as published).
-RULES = ("paper",)
+#: Trigger rules of :class:`ETSMC` (``"paper"``: (21) as published; the others: see
+#: :mod:`piezo_control.triggers`).
+RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell")
+
+
+#: The settings of each rule (fields of :class:`ETSMC`); only the active rule's are reported
+#: by :meth:`ETSMC.as_dict`.
+RULE_SETTINGS = {"paper": (), "relative": ("sigma_r",), "dynamic": ("lam", "theta_eta"),
+                 "s_based": ("theta_s",), "petc": ("h_check",), "dwell": ("t_min",)}
+
+
+def _check_rule_settings(c) -> None:
+    """Range checks of the trigger rules' settings (``sigma_r, t_min >= 0``, others > 0)."""
+    for name in sum(RULE_SETTINGS.values(), ()):
+        value, zero_ok = getattr(c, name), name in ("sigma_r", "t_min")
+        if not (value >= 0 if zero_ok else value > 0):
+            raise ValueError(f"ETSMC.{name} must be {'>=' if zero_ok else '>'} 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -208,6 +223,18 @@ class ETSMC:
     law: str = "paper"
     # -- trigger rule (the rule's own settings follow `rule`) ------------------------------
     rule: str = "paper"
+    #: ``"relative"``: the relative part σ_r of ``‖e‖ >= σ_r ‖x̃‖ + θ`` (>= 0).
+    sigma_r: float = 0.5
+    #: ``"dynamic"``: the decay rate λ (1/s) of ``η' = -λη + (θ - ‖e‖)`` (> 0) ...
+    lam: float = 100.0
+    #: ... and θ_η (s) of its event condition ``η + θ_η (θ - ‖e‖) <= 0`` (> 0).
+    theta_eta: float = 0.01
+    #: ``"s_based"``: the level θ_s (µm/s) of ``|s(t) - s(t_i)| >= θ_s`` (> 0).
+    theta_s: float = 1e-3
+    #: ``"petc"``: the check period h (s) of (21) checked at ``t = k h`` (> 0).
+    h_check: float = 1e-4
+    #: ``"dwell"``: the minimum time t_min (s) between two events (>= 0).
+    t_min: float = 1e-4
 
     def __post_init__(self):
         for f in fields(self):
@@ -219,6 +246,7 @@ class ETSMC:
             if not isinstance(value, str) or value not in options:
                 raise ValueError(f"ETSMC.{name} must be one of {', '.join(map(repr, options))}, "
                                  f"got {value!r}")
+        _check_rule_settings(self)
         for name in ("c1", "Ks", "mu", "L"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"ETSMC.{name} must be > 0, got {getattr(self, name)!r}")
@@ -260,8 +288,9 @@ class ETSMC:
         return new
 
     def as_dict(self) -> dict:
-        """The settings as a plain ``dict``."""
-        return asdict(self)
+        """The settings as a plain ``dict`` (of the trigger rules' settings, the active one's)."""
+        idle = set(sum(RULE_SETTINGS.values(), ())) - set(RULE_SETTINGS[self.rule])
+        return {k: v for k, v in asdict(self).items() if k not in idle}
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from .engine.policy import policy_block
 from .hysteresis import jump_scalar
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
 from .plant import PLANT_OUTPUTS, piezo_plant, sampled_piezo_plant
+from .triggers import RULE_FIELDS, make_trigger
 
 __all__ = [
     "LawConstants",
@@ -184,11 +185,16 @@ class ETSMCPolicy:
         ``c1, Ks, σ, μ, L``.
     actuator : Actuator, optional
         Its voltage limits clip the law's command (the lag is the stage's business).
+    dt : float, optional
+        Sampling period: needed by the sampled decision of the rules ``"dynamic"``,
+        ``"petc"`` and ``"dwell"`` (:mod:`piezo_control.triggers`).
 
     Notes
     -----
-    State ``(started, u_held, e1_event, e2_event, h_model)``. At a sample the trigger (21)
-    is checked against ``x̃(t_i)`` of the last event (always fires at the first sample);
+    State ``(started, u_held, e1_event, e2_event, h_model)``, followed by the trigger rule's
+    own state (``eta``, ``petc_k`` or ``dwell_m``; none for ``"paper"``). At a sample the
+    trigger (``ETSMC.rule``; (21) by default) is checked against ``x̃(t_i)`` of the last
+    event (always fires at the first sample);
     on an event the law (14) is evaluated with ``h_model = h(t_k⁻)``, clipped to
     ``[u_min, u_max]``, held, and the internal model jumps by the exact jump map driven by
     the clipped command.
@@ -201,7 +207,7 @@ class ETSMCPolicy:
     param_keys = MODEL_KEYS + CONTROLLER_KEYS + LIMIT_KEYS
 
     def __init__(self, model: BoucWenParams = PZS001, controller: ETSMC = ETSMC(),
-                 actuator: Actuator | None = None):
+                 actuator: Actuator | None = None, *, dt=None):
         self.model = as_params(model, "model")
         self.controller = as_controller(controller)
         if actuator is None:
@@ -212,10 +218,20 @@ class ETSMCPolicy:
         self.k = LawConstants(self.model, self.controller)
         self.u_min, self.u_max = actuator.u_min, actuator.u_max
         self.threshold = self.k.threshold
+        # the trigger rule: None for (21) (the fast path), else its sampled decision
+        self.dt = None if dt is None else positive("dt", dt)
+        rule = self.controller.rule
+        self._trig = None if rule == "paper" else make_trigger(self.controller, self.dt)
+        self._rule_keys = RULE_FIELDS[rule]
+        if self._trig is not None:
+            self.state_names = type(self).state_names + self._trig.state_names
+            self.param_keys = type(self).param_keys + self._rule_keys
+        self._r0 = len(self.state_names) - len(self._trig.state_names if self._trig else ())
 
     def initial_state(self, u0=0.0, h0=0.0):
         """State at ``k = 0`` for a stage at ``u(0⁻) = u0`` whose model starts at ``h0``."""
-        return (0.0, float(u0), 0.0, 0.0, float(h0))
+        base = (0.0, float(u0), 0.0, 0.0, float(h0))
+        return base if self._trig is None else base + self._trig.initial_state()
 
     def law_step(self, state, y, ydot, xd, xd1, xd2):
         """An event at this sample: ``(u, s, new_state)`` (the law (14), clipped, held)."""
@@ -228,6 +244,9 @@ class ETSMCPolicy:
 
     def step(self, state, y, ydot, xd, xd1, xd2):
         """One sample: ``(u, s, event, new_state)``."""
+        trig = self._trig
+        if trig is not None:
+            return self._rule_step(trig, state, y, ydot, xd, xd1, xd2)
         if state[0] > 0.5:
             e1, e2 = y - xd, ydot - xd1
             if event_error(state[2], state[3], e1, e2) < self.threshold:
@@ -235,19 +254,37 @@ class ETSMCPolicy:
         u, s, new = self.law_step(state, y, ydot, xd, xd1, xd2)
         return u, s, True, new
 
+    def _rule_step(self, trig, state, y, ydot, xd, xd1, xd2):
+        """:meth:`step` with a rule other than (21) (its state follows the law's)."""
+        r0 = self._r0
+        rs = state[r0:]
+        if state[0] > 0.5:
+            e1, e2 = y - xd, ydot - xd1
+            quiet = trig.check(rs, state[2], state[3], e1, e2)
+            if quiet is not None:
+                return (state[1], sliding_variable(e1, e2, self.k.c1), False,
+                        state[:r0] + quiet)
+        u, s, new = self.law_step(state[:r0], y, ydot, xd, xd1, xd2)
+        return u, s, True, new + trig.after_event(rs)
+
     # -- python-control params ------------------------------------------------
     def block_params(self) -> dict:
         """This policy's settings as a python-control ``params`` dict."""
         prm = {f"model_{n}": v for n, v in self.model.as_dict().items()}
         prm.update({k: getattr(self.controller, k) for k in CONTROLLER_KEYS})
         prm.update(u_min=self.u_min, u_max=self.u_max)
+        prm.update({k: getattr(self.controller, k) for k in self._rule_keys})
         return prm
 
     def with_block_params(self, values: tuple) -> ETSMCPolicy:
         """The policy for the values of :attr:`param_keys` (in that order)."""
         model = BoucWenParams(*values[:7])
         design = self.controller.replace(**dict(zip(CONTROLLER_KEYS, values[7:12], strict=True)))
-        return type(self)(model, design, Actuator(u_min=values[12], u_max=values[13]))
+        nr = len(self._rule_keys)
+        if nr:
+            design = design.replace(**dict(zip(self._rule_keys, values[-nr:], strict=True)))
+        return type(self)(model, design, Actuator(u_min=values[12], u_max=values[13]),
+                          dt=self.dt)
 
     def __repr__(self):
         return f"ETSMCPolicy(model={self.model!r}, controller={self.controller!r})"
@@ -352,7 +389,7 @@ def etsmc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()
     >>> loop.ninputs, loop.noutputs, loop.dt
     (3, 2, 0.0001)
     """
-    policy = ETSMCPolicy(as_params(params), controller, actuator)
+    policy = ETSMCPolicy(as_params(params), controller, actuator, dt=dt)
     return policy_block(policy, dt=dt, name=name, outputs=("u", "s", "event"))
 
 

@@ -1,21 +1,25 @@
-"""Exact event instants of rule (21) for the ETSMC: the continuous trigger.
+"""Exact event instants of the ETSMC's trigger rule: the continuous trigger.
 
 Between two events the voltage is held, so the stage's ``h`` is constant and its mechanics
 are linear with a constant force term: their flow is closed form. At an event the policy
 evaluates the law (14) and the voltage jump moves ``h`` by the exact jump map (see
 :ref:`exact-events`).
 
-The first crossing of ``‖x̃(t_i) - x̃(t)‖ = θ`` (``θ = σμ/(L‖c‖)``) is found by *safe
-stepping* on the analytic event-error norm ``φ(τ)``: from a point ``τ_k`` with
-``φ(τ_k) < θ`` the next point is the largest ``Δ`` with
-``φ(τ_k) + ‖x̃'(τ_k)‖ Δ + D₂ Δ²/2 <= θ``, where ``D₂`` bounds ``‖x̃''‖`` for the rest of the
-hold: the stage part ``[ÿ, y⃛]`` solves the homogeneous mechanics, whose energy norm
-``sqrt((K/M) p² + q²)`` never grows when ``B >= 0``, and the reference part is bounded by
-:attr:`~piezo_control.Reference.derivative_bounds`. Since ``φ' <= ‖x̃'‖``, no crossing can
-lie before the next point: none is ever missed. The iteration converges to the crossing
-from below and stops when the step is below ``time_tol`` and a probe ``10·time_tol`` later
-is past the threshold (or the Newton estimate of the crossing lies within it), so event
-times are located to ``<= 10·time_tol``.
+The first instant where the rule fires is found by *safe stepping* on the rule's *gap*
+``g(τ)`` (an event when ``g <= 0``; for (21), ``g = θ - φ`` with the analytic event-error
+norm ``φ(τ) = ‖x̃(t_i) - x̃(τ)‖`` and ``θ = σμ/(L‖c‖)``): from a point ``τ_k`` with
+``g(τ_k) > 0`` the next point is the largest ``Δ`` for which the rule's *lower bound* of
+``g`` over ``[τ_k, τ_k + Δ]`` stays ``>= 0`` (:mod:`piezo_control.triggers`; for (21)
+``φ(τ_k) + ‖x̃'(τ_k)‖ Δ + D₂ Δ²/2 <= θ``). The bounds are built from ``x̃(τ_k)``,
+``x̃'(τ_k)`` and ``D₂``, a bound of ``‖x̃''‖`` for the rest of the hold: the stage part
+``[ÿ, y⃛]`` solves the homogeneous mechanics, whose energy norm ``sqrt((K/M) p² + q²)``
+never grows when ``B >= 0``, and the reference part is bounded by
+:attr:`~piezo_control.Reference.derivative_bounds`. Since for (21) ``φ' <= ‖x̃'‖``,
+``φ(τ+Δ) <= φ(τ) + ‖x̃'‖Δ + D₂Δ²/2``: no crossing can lie before the next point, none is
+ever missed. The iteration converges to the crossing from below and stops when the step is
+below ``time_tol`` and a probe ``10·time_tol`` later is past the threshold (or the Newton
+estimate of the crossing lies within it), so event times are located to ``<= 10·time_tol``.
+The time-based rules (``"petc"``, ``"dwell"``) step straight to their check instants.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import functools
 import math
 
 from ..hysteresis import jump_scalar
-from ..smc import event_error
+from ..triggers import make_trigger, safe_step
 from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, ZENO, Progress, Run, stop_message
 
 __all__ = ["run_continuous", "check_reference_bounds", "safe_step"]
@@ -43,28 +47,15 @@ def check_reference_bounds(ref, name="reference"):
     return math.hypot(acc_b, jerk_b)
 
 
-def safe_step(gap, gnorm, d2b):
-    """The largest ``Δ`` with ``gnorm Δ + d2b Δ²/2 <= gap``, or a lower bound of it.
-
-    ``2 gap / (gnorm + sqrt(gnorm² + 2 d2b gap))``; where that overflows, the bound
-    ``min(gap / (2 gnorm), sqrt(gap / (2 d2b)))``, which is never larger.
-    """
-    den = gnorm + math.sqrt(gnorm * gnorm + 2.0 * d2b * gap)
-    if den < math.inf:
-        return 2.0 * gap / den if den > 0.0 else math.inf
-    return min(gap / (2.0 * gnorm) if gnorm > 0.0 else math.inf,
-               math.sqrt(gap / d2b * 0.5) if d2b > 0.0 else math.inf)
-
-
 def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
                    y_limit=math.inf, max_events, time_tol, zeno_tol, zeno_count,
                    progress) -> Run:
-    """The ETSMC loop with the exact event instants of (21) (module notes).
+    """The ETSMC loop with the exact event instants of its trigger rule (module notes).
 
     Parameters
     ----------
     policy : ETSMCPolicy
-        Supplies ``law_step`` (the event) and ``threshold`` (θ).
+        Supplies ``law_step`` (the event) and ``controller`` (the rule, ``ETSMC.rule``).
     plant : Stage
         The stage (:class:`~piezo_control.engine.stage.Stage`): closed-form flow between
         events, or, with an amplifier lag or a disturbance, its exact evaluator and the
@@ -79,7 +70,8 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
     a, b = mech.a, mech.b
     ef = mech.euclid_factor
     ref_d2 = check_reference_bounds(ref)
-    theta = policy.threshold
+    rule = make_trigger(policy.controller, mech=mech)
+    rstate = rule.initial_state()
     P = plant.P
     ap, beta, gamma = plant.element
     closed, lag = plant.closed_form, plant.tau is not None
@@ -124,7 +116,9 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
             at = functools.partial(flow, y, v, w)
         else:
             at = plant.evaluator(y, v, h, vs, u, t, T - t + 2.0 * probe)
-        # ---- find the next event by safe stepping on phi(tau) ----
+        # ---- find the next event by safe stepping on the rule's gap g(tau) ----
+        hold = rule.hold(t, e1, e2, rstate, at, rev)
+        geval, gap_at = hold.eval, hold.gap_at
         tau = 0.0
         yk, vk = y, v
         r0, r1, r2 = xd, xd1, xd2
@@ -141,30 +135,25 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
                 jerk = -a * (vk - fp) - b * acc
                 d2b = ef * (math.sqrt(a * acc * acc + jerk * jerk) + a * bound) + ref_d2
             d1, d2 = vk - r1, acc - r2           # x̃'(τ)
-            g1e, g2e = e1 - (yk - r0), e2 - (vk - r1)   # event error e(τ)
-            phi = math.hypot(g1e, g2e)
-            gap = theta - phi
+            gap, dtau, dgap = geval(tau, yk - r0, vk - r1, d1, d2, d2b)
             if gap <= 0.0:
                 event_tau = tau
                 break
-            gnorm = math.hypot(d1, d2)
-            dtau = safe_step(gap, gnorm, d2b)
             if not dtau == dtau:   # NaN from a non-finite state
                 event_tau = None
                 status = NONFINITE
                 message = f"non-finite event search at t = {t + tau:.9g} s"
                 break
             if dtau <= time_tol:
-                # Converged from below. If φ is rising fast enough (φ' = -(e·x̃')/φ), the
-                # crossing is within gap/φ' <= probe of τ: take the Newton estimate.
+                # Converged from below. If g is falling fast enough (rate -g' = dgap), the
+                # crossing is within gap/dgap <= probe of τ: take the Newton estimate.
                 # Otherwise confirm with a probe point.
-                dphi = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
-                if dphi > 0.0 and gap <= dphi * probe:
-                    event_tau = tau + gap / dphi
+                if dgap > 0.0 and gap <= dgap * probe:
+                    event_tau = tau + gap / dgap
                     break
                 yp, vp = at(tau + probe)
                 q0, q1, _, _ = rev(t + tau + probe)
-                if event_error(e1, e2, yp - q0, vp - q1) >= theta:
+                if gap_at(tau + probe, yp - q0, vp - q1) <= 0.0:
                     event_tau = tau + dtau
                     break
                 dtau = probe
@@ -186,7 +175,7 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
                     break
                 # a breakpoint of the reference: check the trigger with its right limit
                 r0, r1, r2, _ = rev(t_stop)
-                if event_error(e1, e2, yk - r0, vk - r1) >= theta:
+                if gap_at(tnew, yk - r0, vk - r1) <= 0.0:
                     event_tau = tnew
                     break
                 ibp += 1
@@ -202,6 +191,7 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
         if event_tau is None:
             break
         y, v = at(event_tau)
+        rstate = hold.end(event_tau)
         if lag:
             vs_new = plant.voltage(vs, u, event_tau)
             h, vs = jump_scalar(h, vs_new - vs, ap, beta, gamma), vs_new
