@@ -112,6 +112,8 @@ def exportable(controller, sensor=None) -> str:
             "sliding-mode controller (14) with trigger (21) only; got "
             f"{type(controller).__name__} ({controller!r})"
         )
+    if controller.rule != "paper":
+        raise ValueError(f"export_c generates rule (21) only, got rule={controller.rule!r}")
     if sensor is None:
         return "etsmc"
     if not isinstance(sensor, Sensor):

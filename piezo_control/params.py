@@ -224,7 +224,7 @@ class ETSMC:
     # -- trigger rule (the rule's own settings follow `rule`) ------------------------------
     rule: str = "paper"
     #: ``"relative"``: the relative part σ_r of ``‖e‖ >= σ_r ‖x̃‖ + θ`` (>= 0).
-    sigma_r: float = 0.5
+    sigma_r: float = 0.01
     #: ``"dynamic"``: the decay rate λ (1/s) of ``η' = -λη + (θ - ‖e‖)`` (> 0) ...
     lam: float = 100.0
     #: ... and θ_η (s) of its event condition ``η + θ_η (θ - ‖e‖) <= 0`` (> 0).

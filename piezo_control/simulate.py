@@ -202,6 +202,8 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     elif not isinstance(policy, ETSMCPolicy):
         raise ValueError(f"{policy.name} is a sampled controller: use trigger='periodic' "
                          "with a `dt`")
+    if dt is not None and isinstance(controller, ETSMC):   # the sampled rules need dt
+        policy = ETSMCPolicy(policy.model, controller, actuator, dt=dt)
     max_events = integer("max_events", max_events, 1)
     zeno_count = integer("zeno_count", zeno_count, 1)
     time_tol = positive("time_tol", time_tol)

@@ -124,6 +124,11 @@ class Trigger:
         """The rule's state at ``k = 0``."""
         return ()
 
+    def _need_dt(self):
+        if self.dt is None:
+            raise ValueError(f"rule={self.controller.rule!r} needs the sampling period: build "
+                             "the ETSMCPolicy with dt=")
+
     # -- sampled ------------------------------------------------------------------------
     def check(self, rstate, e1i, e2i, e1, e2):
         """``None`` if the rule fires at this sample, else the rule state at the next one."""
@@ -274,18 +279,19 @@ class Dynamic(Trigger):
 
     Notes
     -----
-    *Bound.* With ``m = θ - φ(τ)`` and ``η >= 0``, over a step ``Δ <= θ_η``:
-    ``η(τ+Δ) >= e^{-λΔ} η + w (m - ψ(Δ))`` with ``w = (1 - e^{-λΔ})/λ <= Δ``, hence
-    ``g(τ+Δ) >= g(τ) - Δ (λη + max(-m, 0)) - 2 θ_η ψ(Δ)``, a quadratic in ``Δ`` that the
+    *Bound.* With ``m = θ - φ(τ)`` and ``η >= 0``, over a step ``Δ <= θ_η/10``: since
+    ``θ - φ(τ+s) >= m - ψ(Δ)`` on the step, ``η(τ+Δ) >= e^{-λΔ} η + w (m - ψ(Δ))`` with
+    ``w = (1 - e^{-λΔ})/λ <= Δ``, and ``e^{-λΔ} >= 1 - λΔ``; hence
+    ``g(τ+Δ) >= g(τ) - Δ (λη + max(-m, 0)) - 1.1 θ_η ψ(Δ)``, a quadratic in ``Δ`` that the
     step keeps ``>= 0``: no event is missed.
 
     *Integration of η.* Along the hold, ``η(τ_{k+1}) = e^{-λΔ} η(τ_k) +
     ∫ e^{-λ(Δ-s)} (θ - φ(τ_k + s)) ds`` with ``φ`` evaluated on the exact flow: six-node
-    Gauss–Legendre quadrature on each step of the search. ``φ`` is analytic on a step
-    (``φ > 0`` there, since ``φ = 0`` only at ``τ = 0``), and steps are capped at
-    ``0.1/ω`` (``ω = sqrt(K/M) + B/M + λ``), where the Gauss error (order 12) is below
-    1e-15 relative; the tests hold the event instants against a tight ``solve_ivp`` of
-    the mechanics and ``η`` together.
+    Gauss–Legendre quadrature on each step of the search. ``φ = ‖e‖`` is analytic wherever
+    ``e ≠ 0`` (``e = 0`` at ``τ = 0`` and, non-generically, at isolated instants), and steps
+    are capped at ``0.1/ω`` (``ω = sqrt(K/M) + B/M + λ``) and ``θ_η/10``, where the Gauss
+    error (order 12) is below 1e-15 relative; the tests hold the event instants against a
+    tight ``solve_ivp`` of the mechanics and ``η`` together.
     """
 
     state_names = ("eta",)
@@ -312,11 +318,6 @@ class Dynamic(Trigger):
         self._need_dt()
         return (self.a * rstate[0] + self.b * self.theta,)
 
-    def _need_dt(self):
-        if self.dt is None:
-            raise ValueError("rule='dynamic' needs the sampling period: build the "
-                             "ETSMCPolicy with dt=")
-
     def hold(self, t, e1, e2, rstate, at, rev):
         return _DynamicHold(self, t, e1, e2, rstate[0], at, rev)
 
@@ -327,7 +328,7 @@ class _DynamicHold:
     def __init__(self, rule, t, e1, e2, eta, at, rev):
         self.r, self.t, self.e1, self.e2 = rule, t, e1, e2
         self.tau, self.eta, self.at, self.rev = 0.0, eta, at, rev
-        self.cap = min(rule.th, 0.1 / (rule.omega + rule.lam))
+        self.cap = min(0.1 * rule.th, 0.1 / (rule.omega + rule.lam))
 
     def _m(self, tau):
         y, v = self.at(tau)
@@ -358,8 +359,8 @@ class _DynamicHold:
             return gap, 0.0, 0.0
         dphi = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
         rate = r.lam * eta - m + r.th * dphi       # -g'(τ)
-        lin = r.lam * max(eta, 0.0) + max(-m, 0.0) + 2.0 * r.th * math.hypot(d1, d2)
-        return gap, min(self.cap, safe_step(gap, lin, 2.0 * r.th * d2b)), rate
+        lin = r.lam * max(eta, 0.0) + max(-m, 0.0) + 1.1 * r.th * math.hypot(d1, d2)
+        return gap, min(self.cap, safe_step(gap, lin, 1.1 * r.th * d2b)), rate
 
     def gap_at(self, tau, x1, x2):
         return self._eta(tau) + self.r.th * (self.r.theta - math.hypot(self.e1 - x1,
@@ -394,15 +395,14 @@ class PETC(Trigger):
         return (0.0,)
 
     def check(self, rstate, e1i, e2i, e1, e2):
-        if self.dt is None:
-            raise ValueError("rule='petc' needs the sampling period: build the ETSMCPolicy "
-                             "with dt=")
+        self._need_dt()
         k = rstate[0]
         if k % self.n == 0 and event_fired(e1i, e2i, e1, e2, self.theta):
             return None
         return (k + 1.0,)
 
     def after_event(self, rstate):
+        self._need_dt()
         return (rstate[0] + 1.0,)
 
     def hold(self, t, e1, e2, rstate, at, rev):
@@ -456,15 +456,14 @@ class Dwell(Trigger):
         return (0.0,)
 
     def check(self, rstate, e1i, e2i, e1, e2):
-        if self.dt is None:
-            raise ValueError("rule='dwell' needs the sampling period: build the ETSMCPolicy "
-                             "with dt=")
+        self._need_dt()
         m = rstate[0]
         if m >= self.m_min and event_fired(e1i, e2i, e1, e2, self.theta):
             return None
         return (m + 1.0,)
 
     def after_event(self, rstate):
+        self._need_dt()
         return (1.0,)
 
     def hold(self, t, e1, e2, rstate, at, rev):

@@ -85,6 +85,9 @@ class Lane:
     __slots__ = ("stage", "model", "controller", "actuator", "y_limit")
 
     def __init__(self, stage, model, controller, actuator, y_limit):
+        if controller.rule != "paper":
+            raise ValueError(f"the batch engine runs trigger (21) only (rule='paper'), got "
+                             f"rule={controller.rule!r}; use simulate()")
         self.stage, self.model, self.controller = stage, model, controller
         self.actuator, self.y_limit = actuator, y_limit
 
