@@ -156,10 +156,11 @@ def event_fired(e1i, e2i, e1, e2, theta) -> bool:
 
 
 class _PaperHold:
-    __slots__ = ("theta", "e1", "e2")
+    # x: the rule's own setting (σ_r of "relative", t_min of "dwell")
+    __slots__ = ("theta", "e1", "e2", "x")
 
-    def __init__(self, theta, e1, e2):
-        self.theta, self.e1, self.e2 = theta, e1, e2
+    def __init__(self, theta, e1, e2, x=None):
+        self.theta, self.e1, self.e2, self.x = theta, e1, e2, x
 
     def eval(self, tau, x1, x2, d1, d2, d2b):
         g1e, g2e = self.e1 - x1, self.e2 - x2
@@ -200,32 +201,29 @@ class Relative(Trigger):
         return None if fire else rstate
 
     def hold(self, t, e1, e2, rstate, at, rev):
-        return _RelativeHold(self.theta, self.sr, e1, e2)
+        return _RelativeHold(self.theta, e1, e2, self.sr)
 
 
 class _RelativeHold(_PaperHold):
-    __slots__ = ("sr",)
-
-    def __init__(self, theta, sr, e1, e2):
-        super().__init__(theta, e1, e2)
-        self.sr = sr
+    __slots__ = ()
 
     def eval(self, tau, x1, x2, d1, d2, d2b):
         g1e, g2e = self.e1 - x1, self.e2 - x2
         phi = math.hypot(g1e, g2e)
         nx = math.hypot(x1, x2)
-        gap = self.sr * nx + self.theta - phi
+        sr = self.x
+        gap = sr * nx + self.theta - phi
         if gap <= 0.0:
             return gap, 0.0, 0.0
-        k = 1.0 + self.sr
+        k = 1.0 + sr
         rate = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
         if nx > 0.0:
-            rate -= self.sr * (x1 * d1 + x2 * d2) / nx
+            rate -= sr * (x1 * d1 + x2 * d2) / nx
         return gap, safe_step(gap / k, math.hypot(d1, d2), d2b), rate
 
     def gap_at(self, tau, x1, x2):
-        return self.sr * math.hypot(x1, x2) + self.theta - math.hypot(self.e1 - x1,
-                                                                      self.e2 - x2)
+        return self.x * math.hypot(x1, x2) + self.theta - math.hypot(self.e1 - x1,
+                                                                     self.e2 - x2)
 
 
 class SBased(Trigger):
@@ -467,22 +465,18 @@ class Dwell(Trigger):
         return (1.0,)
 
     def hold(self, t, e1, e2, rstate, at, rev):
-        return _DwellHold(self.theta, self.t_min, e1, e2)
+        return _DwellHold(self.theta, e1, e2, self.t_min)
 
 
 class _DwellHold(_PaperHold):
-    __slots__ = ("t_min",)
-
-    def __init__(self, theta, t_min, e1, e2):
-        super().__init__(theta, e1, e2)
-        self.t_min = t_min
+    __slots__ = ()
 
     def _blocked(self, tau):
-        return tau < self.t_min and self.t_min - tau > 4.0 * math.ulp(self.t_min)
+        return tau < self.x and self.x - tau > 4.0 * math.ulp(self.x)
 
     def eval(self, tau, x1, x2, d1, d2, d2b):
         if self._blocked(tau):
-            return math.inf, self.t_min - tau, 0.0
+            return math.inf, self.x - tau, 0.0
         return _PaperHold.eval(self, tau, x1, x2, d1, d2, d2b)
 
     def gap_at(self, tau, x1, x2):

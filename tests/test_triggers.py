@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from piezo_control import ETSMC, PZS001, ETSMCPolicy, Sine, Step, etsmc_loop, simulate
+from piezo_control import ETSMC, PZS001, Actuator, ETSMCPolicy, Sine, Step, etsmc_loop, simulate
 from piezo_control.export import exportable
 from piezo_control.montecarlo import simulate_batch
 
@@ -46,63 +46,68 @@ def _rule_gap(c, ei, x, eta=0.0):
     return theta - phi
 
 
-def _reference_events(c, T, bw_ref, n_max=60):
-    """Event instants of ``c.rule`` by solve_ivp (terminal events; grid checks for petc)."""
+def _reference_events(c, T, bw_ref, tau=None, d=None, n_max=60):
+    """Event instants of ``c.rule`` by solve_ivp (terminal events; grid checks for petc).
+
+    The stage ``[y, ẏ, h, v]`` (``v`` the stack voltage, lagged by ``tau``; ``d`` an input
+    disturbance), plus ``η`` for the dynamic rule; the controller's model is exact.
+    """
     p, ref = STAGE, REF
     theta = c.sigma * c.mu / (c.L * math.hypot(c.c1, 1.0))
-    t, x, h, u_prev, eta = 0.0, np.zeros(2), 0.0, 0.0, 0.0
+    dyn = c.rule == "dynamic"
+    t, z, hm, u_prev = 0.0, np.zeros(5 if dyn else 4), 0.0, 0.0
     times = []
     while t < T and len(times) < n_max:
         xd, xd1, xd2, _ = ref.evaluate(t)
-        ei = (x[0] - xd, x[1] - xd1)
-        u = _law(ei[0], ei[1], h, xd, xd1, xd2, p, c)
-        h = bw_ref.jump(h, u_prev, u, p)
+        ei = (z[0] - xd, z[1] - xd1)
+        u = _law(ei[0], ei[1], hm, xd, xd1, xd2, p, c)
+        hm = bw_ref.jump(hm, u_prev, u, p)
         u_prev = u
+        if tau is None:
+            z[2], z[3] = bw_ref.jump(z[2], z[3], u, p), u
         times.append(t)
 
-        def err(tt, z, ei=ei):
+        def err(tt, x):
             r0, r1, _, _ = ref.evaluate(tt)
-            return (z[0] - r0, z[1] - r1)
+            return (x[0] - r0, x[1] - r1)
 
-        def rhs(tt, z, u=u, h=h, err=err, ei=ei):
-            dz = [z[1], (p.K * (p.P * u - h - z[0]) - p.B * z[1]) / p.M]
-            if c.rule == "dynamic":
-                e = err(tt, z)
-                dz.append(-c.lam * z[2] + theta - math.hypot(ei[0] - e[0], ei[1] - e[1]))
-            return dz
+        def rhs(tt, x, u=u, ei=ei):
+            vdot = 0.0 if tau is None else (u - x[3]) / tau
+            force = p.P * x[3] - x[2] + (0.0 if d is None else d.evaluate(tt)[0])
+            hdot = p.alpha * p.P * vdot - p.beta * abs(vdot) * x[2] - p.gamma * vdot * abs(x[2])
+            dx = [x[1], p.K / p.M * (force - x[0]) - p.B / p.M * x[1], hdot, vdot]
+            if dyn:
+                e = err(tt, x)
+                dx.append(-c.lam * x[4] + theta - math.hypot(ei[0] - e[0], ei[1] - e[1]))
+            return dx
 
-        def gap(tt, z, err=err, ei=ei):
-            return _rule_gap(c, ei, err(tt, z), z[2] if c.rule == "dynamic" else 0.0)
+        def gap(tt, x, ei=ei):
+            return _rule_gap(c, ei, err(tt, x), x[4] if dyn else 0.0)
 
         gap.terminal, gap.direction = True, -1
-        z0 = [*x, eta] if c.rule == "dynamic" else list(x)
         opts = dict(method="DOP853", rtol=1e-12, atol=1e-15, max_step=2e-5)
-        if c.rule == "petc":
-            k0 = math.floor(t / c.h_check + 1e-9) + 1
-            grid = np.arange(k0, min(k0 + 40, int(T / c.h_check) + 1)) * c.h_check
-            if grid.size == 0:
+        if c.rule == "petc":   # (21) at the grid instants only: integrate grid to grid
+            k = math.floor(t / c.h_check + 1e-9) + 1
+            while k * c.h_check <= T:
+                z = solve_ivp(rhs, (t, k * c.h_check), z, **opts).y[:, -1].copy()
+                t = k * c.h_check
+                if gap(t, z) <= 0.0:
+                    break
+                k += 1
+            else:
                 break
-            sol = solve_ivp(rhs, (t, grid[-1]), z0, t_eval=grid, **opts)
-            hit = [j for j in range(grid.size) if gap(grid[j], sol.y[:, j]) <= 0.0]
-            if not hit:
-                break
-            t, x = float(grid[hit[0]]), sol.y[:, hit[0]].copy()
             continue
         t0 = t
         if c.rule == "dwell":
             t0 = t + c.t_min
-            sol = solve_ivp(rhs, (t, t0), z0, **opts)
-            z0 = sol.y[:, -1]
-            if gap(t0, z0) <= 0.0:
-                t, x = t0, np.array(z0[:2])
+            z = solve_ivp(rhs, (t, t0), z, **opts).y[:, -1].copy()
+            if gap(t0, z) <= 0.0:
+                t = t0
                 continue
-        sol = solve_ivp(rhs, (t0, T), z0, events=gap, **opts)
+        sol = solve_ivp(rhs, (t0, T), z, events=gap, **opts)
         if sol.t_events[0].size == 0:
             break
-        t, z = float(sol.t_events[0][0]), sol.y_events[0][0]
-        x = np.array(z[:2])
-        if c.rule == "dynamic":
-            eta = float(z[2])
+        t, z = float(sol.t_events[0][0]), sol.y_events[0][0].copy()
     return np.array(times)
 
 
@@ -119,6 +124,22 @@ def test_continuous_event_instants_match_solve_ivp(rule, bw_ref):
     paper = simulate(REF, T, params=STAGE, controller=DESIGNS["paper"])
     k = min(m, paper.n_events)
     assert np.max(np.abs(paper.t_events[:k] - r.t_events[:k])) > 1e-6
+
+
+@pytest.mark.parametrize("rule, tau, d", [
+    ("dynamic", 1e-4, None),
+    ("relative", None, Sine(0.03, 150.0)),
+    ("s_based", 5e-5, Sine(0.02, 90.0, phase=1.0)),
+])
+def test_rules_on_a_stage_with_lag_or_disturbance_match_solve_ivp(rule, tau, d, bw_ref):
+    c, T = DESIGNS[rule], 0.012
+    t_ref = _reference_events(c, T, bw_ref, tau=tau, d=d)
+    r = simulate(REF, T, params=STAGE, controller=c, actuator=Actuator(tau=tau),
+                 disturbance=d)
+    assert r.success, r.message
+    m = min(t_ref.size, r.n_events)
+    assert m >= 15
+    assert np.max(np.abs(r.t_events[:m] - t_ref[:m])) <= 1e-9
 
 
 def test_dwell_time_and_petc_grid():
