@@ -169,7 +169,12 @@ class _PaperHold:
         if gap <= 0.0:
             return gap, 0.0, 0.0
         dphi = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
-        return gap, safe_step(gap, math.hypot(d1, d2), d2b), dphi
+        # safe_step(gap, ‖x̃'‖, d2b), its usual branch inlined (the hot loop of the engine)
+        gnorm = math.hypot(d1, d2)
+        den = gnorm + math.sqrt(gnorm * gnorm + 2.0 * d2b * gap)
+        if 0.0 < den < math.inf:
+            return gap, 2.0 * gap / den, dphi
+        return gap, safe_step(gap, gnorm, d2b), dphi
 
     def gap_at(self, tau, x1, x2):
         return self.theta - math.hypot(self.e1 - x1, self.e2 - x2)
@@ -182,6 +187,8 @@ class Paper(Trigger):
     """Rule (21): an event when ``‖x̃(t_i) - x̃(t)‖ >= σμ/(L‖c‖)``.
 
     No miss: ``φ(τ + Δ) <= φ(τ) + ψ(Δ)`` and the step keeps ``φ(τ) + ψ(Δ) <= θ``.
+    Liveness: the inter-event time is at least ``θ / sup‖x̃'‖`` (no Zeno behaviour on a
+    bounded trajectory); the run is marked stalled if the rule stops firing off the band.
     """
 
 
@@ -190,6 +197,8 @@ class Relative(Trigger):
 
     No miss: over a step ``Δ``, ``φ`` grows by at most ``ψ(Δ)`` and ``‖x̃‖`` falls by at most
     ``ψ(Δ)``, so ``g(τ + Δ) >= g(τ) - (1 + σ_r) ψ(Δ)``; the step keeps that ``>= 0``.
+    Liveness: the level is at least (21)'s, so inter-event times are at least those of
+    (21) from the same state; far from the surface it may stop firing (reported stalled).
     """
 
     def __init__(self, controller, dt=None):
@@ -231,7 +240,9 @@ class SBased(Trigger):
 
     No miss: ``s'' = cᵀ x̃''`` so ``|s''| <= ‖c‖ D₂`` and
     ``|s(τ+Δ) - s_i| <= |s(τ) - s_i| + |s'(τ)| Δ + ‖c‖ D₂ Δ²/2``; the step keeps that
-    ``<= θ_s``.
+    ``<= θ_s``. Liveness: ``|s - s_i| <= ‖c‖ φ``, so no event before (21) with the level
+    ``θ_s/‖c‖`` would fire (no Zeno); the rule is blind to errors along the surface
+    (``cᵀ e = 0``), where it can stop firing — reported stalled.
     """
 
     def __init__(self, controller, dt=None):
@@ -282,6 +293,11 @@ class Dynamic(Trigger):
     ``w = (1 - e^{-λΔ})/λ <= Δ``, and ``e^{-λΔ} >= 1 - λΔ``; hence
     ``g(τ+Δ) >= g(τ) - Δ (λη + max(-m, 0)) - 1.1 θ_η ψ(Δ)``, a quadratic in ``Δ`` that the
     step keeps ``>= 0``: no event is missed.
+
+    *Liveness.* ``η >= 0`` makes the rule fire no earlier than (21)'s level ``θ`` would
+    (an event needs ``φ >= θ + η/θ_η``); it fires at the latest when ``η`` has decayed
+    with ``φ > θ`` (``η' = -λη + (θ - φ) < 0`` then), so it cannot stay silent while
+    ``φ > θ``.
 
     *Integration of η.* Along the hold, ``η(τ_{k+1}) = e^{-λΔ} η(τ_k) +
     ∫ e^{-λ(Δ-s)} (θ - φ(τ_k + s)) ds`` with ``φ`` evaluated on the exact flow: six-node
@@ -374,7 +390,8 @@ class PETC(Trigger):
     Continuous engine: the hold visits the grid instants after the event and fires at the
     first where (21) holds — exact by construction, nothing to miss between checks.
     Sampled: ``h_check`` must be a multiple ``n dt`` of the period; the check runs at every
-    ``n``-th sample (state ``petc_k``, the sample count).
+    ``n``-th sample (state ``petc_k``, the sample count). Liveness: inter-event times are
+    multiples of ``h_check`` (no Zeno); stalling is reported as for (21).
     """
 
     state_names = ("petc_k",)
@@ -439,7 +456,8 @@ class Dwell(Trigger):
 
     Continuous engine: the search jumps to ``τ = t_min`` (nothing can fire before), then
     runs the bound of (21). Sampled: (21) is checked once ``m dt >= t_min`` (state
-    ``dwell_m``, samples since the event).
+    ``dwell_m``, samples since the event). Liveness: inter-event times ``>= t_min`` (no
+    Zeno); stalling is reported as for (21).
     """
 
     state_names = ("dwell_m",)
