@@ -366,8 +366,10 @@ def etsmc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()
     control.NonlinearIOSystem
         Discrete (``dt``). Inputs ``y, ydot, xd, xd_dot, xd_ddot``; outputs ``u`` (the held
         voltage), ``s`` (sliding variable at the sample), ``event`` (1 where the trigger
-        fired). States ``started, u_held, e1_event, e2_event, h_model``. Its python-control
-        ``params`` are ``model_M, …, model_gamma, c1, Ks, sigma, mu, L, u_min, u_max``:
+        fired). States ``started, u_held, e1_event, e2_event, h_model`` (then the trigger
+        rule's own state, e.g. ``eta`` for ``rule="dynamic"``). Its python-control
+        ``params`` are ``model_M, …, model_gamma, c1, Ks, sigma, mu, L, u_min, u_max`` (then
+        the rule's settings, e.g. ``t_min`` for ``rule="dwell"``):
         ``ct.input_output_response(..., params={"Ks": 2.0})`` changes the design for one
         simulation, ``params={"model_P": ...}`` the model (the stage's own ``P`` is the
         plant block's ``P``).

@@ -139,15 +139,20 @@ class Trigger:
         return rstate
 
     # -- continuous ---------------------------------------------------------------------
-    def hold(self, t, e1, e2, rstate, at, rev):
-        """The gap functions of one hold from the event at ``t`` with ``x̃(t) = (e1, e2)``.
+    #: the setting a hold of (21)'s kind reads (σ_r of "relative", t_min of "dwell")
+    hold_setting = None
 
-        Returns an object with ``eval(tau, x1, x2, d1, d2, d2b) -> (gap, dtau, rate)`` (the
-        gap at ``τ``, the safe step, an estimate ``max(0, -g'(τ))`` for the final Newton
-        step or 0), ``gap_at(tau, x1, x2)`` and ``end(tau)`` (the rule state after an event
-        at ``τ``). ``at(τ)`` is the stage's exact flow and ``rev`` the reference.
+    def hold(self, rev):
+        """The gap functions along the holds of one run (``rev``: the reference).
+
+        Returns an object with ``start(t, e1, e2, rstate, at)`` (a hold from the event at
+        ``t`` with ``x̃(t) = (e1, e2)``, the rule state ``rstate``; ``at(τ)`` is the stage's
+        exact flow from there), then ``eval(tau, x1, x2, d1, d2, d2b) -> (gap, dtau)`` (the gap
+        at ``τ`` and the safe step; called at increasing ``τ``), ``rate(tau, x1, x2, d1, d2)``
+        (``-g'(τ)`` at the last ``eval`` point, for the final Newton step; 0 if unknown),
+        ``gap_at(tau, x1, x2)`` and ``end(tau)`` (the rule state after an event at ``τ``).
         """
-        return _PaperHold(self.theta, e1, e2)
+        return self._hold(self, rev)
 
 
 def event_fired(e1i, e2i, e1, e2, theta) -> bool:
@@ -159,22 +164,31 @@ class _PaperHold:
     # x: the rule's own setting (σ_r of "relative", t_min of "dwell")
     __slots__ = ("theta", "e1", "e2", "x")
 
-    def __init__(self, theta, e1, e2, x=None):
-        self.theta, self.e1, self.e2, self.x = theta, e1, e2, x
+    def __init__(self, rule, rev):
+        self.theta, self.x = rule.theta, rule.hold_setting
+        self.e1 = self.e2 = 0.0
+
+    def start(self, t, e1, e2, rstate, at):
+        self.e1, self.e2 = e1, e2
 
     def eval(self, tau, x1, x2, d1, d2, d2b):
         g1e, g2e = self.e1 - x1, self.e2 - x2
         phi = math.hypot(g1e, g2e)
         gap = self.theta - phi
         if gap <= 0.0:
-            return gap, 0.0, 0.0
-        dphi = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
+            return gap, 0.0
         # safe_step(gap, ‖x̃'‖, d2b), its usual branch inlined (the hot loop of the engine)
         gnorm = math.hypot(d1, d2)
         den = gnorm + math.sqrt(gnorm * gnorm + 2.0 * d2b * gap)
         if 0.0 < den < math.inf:
-            return gap, 2.0 * gap / den, dphi
-        return gap, safe_step(gap, gnorm, d2b), dphi
+            return gap, 2.0 * gap / den
+        return gap, safe_step(gap, gnorm, d2b)
+
+    def rate(self, tau, x1, x2, d1, d2):
+        """``φ'(τ) = -(e·x̃')/φ``."""
+        g1e, g2e = self.e1 - x1, self.e2 - x2
+        phi = math.hypot(g1e, g2e)
+        return -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
 
     def gap_at(self, tau, x1, x2):
         return self.theta - math.hypot(self.e1 - x1, self.e2 - x2)
@@ -203,14 +217,12 @@ class Relative(Trigger):
 
     def __init__(self, controller, dt=None):
         super().__init__(controller, dt)
-        self.sr = controller.sigma_r
+        self.sr = self.hold_setting = controller.sigma_r
 
     def check(self, rstate, e1i, e2i, e1, e2):
         fire = math.hypot(e1i - e1, e2i - e2) >= self.sr * math.hypot(e1, e2) + self.theta
         return None if fire else rstate
 
-    def hold(self, t, e1, e2, rstate, at, rev):
-        return _RelativeHold(self.theta, e1, e2, self.sr)
 
 
 class _RelativeHold(_PaperHold):
@@ -220,15 +232,15 @@ class _RelativeHold(_PaperHold):
         g1e, g2e = self.e1 - x1, self.e2 - x2
         phi = math.hypot(g1e, g2e)
         nx = math.hypot(x1, x2)
-        sr = self.x
-        gap = sr * nx + self.theta - phi
+        gap = self.x * nx + self.theta - phi
         if gap <= 0.0:
-            return gap, 0.0, 0.0
-        k = 1.0 + sr
-        rate = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
-        if nx > 0.0:
-            rate -= sr * (x1 * d1 + x2 * d2) / nx
-        return gap, safe_step(gap / k, math.hypot(d1, d2), d2b), rate
+            return gap, 0.0
+        return gap, safe_step(gap / (1.0 + self.x), math.hypot(d1, d2), d2b)
+
+    def rate(self, tau, x1, x2, d1, d2):
+        nx = math.hypot(x1, x2)
+        rate = _PaperHold.rate(self, tau, x1, x2, d1, d2)
+        return rate - self.x * (x1 * d1 + x2 * d2) / nx if nx > 0.0 else rate
 
     def gap_at(self, tau, x1, x2):
         return self.x * math.hypot(x1, x2) + self.theta - math.hypot(self.e1 - x1,
@@ -254,25 +266,29 @@ class SBased(Trigger):
         fire = abs(self.c1 * (e1 - e1i) + (e2 - e2i)) >= self.theta_s
         return None if fire else rstate
 
-    def hold(self, t, e1, e2, rstate, at, rev):
-        return _SHold(self, e1, e2)
 
 
 class _SHold:
     __slots__ = ("r", "e1", "e2")
 
-    def __init__(self, rule, e1, e2):
-        self.r, self.e1, self.e2 = rule, e1, e2
+    def __init__(self, rule, rev):
+        self.r, self.e1, self.e2 = rule, 0.0, 0.0
+
+    def start(self, t, e1, e2, rstate, at):
+        self.e1, self.e2 = e1, e2
 
     def eval(self, tau, x1, x2, d1, d2, d2b):
         r = self.r
         ds = r.c1 * (x1 - self.e1) + (x2 - self.e2)
         gap = r.theta_s - abs(ds)
         if gap <= 0.0:
-            return gap, 0.0, 0.0
-        sp = r.c1 * d1 + d2
-        rate = sp if ds > 0.0 else (-sp if ds < 0.0 else abs(sp))
-        return gap, safe_step(gap, abs(sp), r.cn * d2b), rate
+            return gap, 0.0
+        return gap, safe_step(gap, abs(r.c1 * d1 + d2), r.cn * d2b)
+
+    def rate(self, tau, x1, x2, d1, d2):
+        ds = self.r.c1 * (x1 - self.e1) + (x2 - self.e2)
+        sp = self.r.c1 * d1 + d2
+        return sp if ds > 0.0 else (-sp if ds < 0.0 else abs(sp))
 
     def gap_at(self, tau, x1, x2):
         return self.r.theta_s - abs(self.r.c1 * (x1 - self.e1) + (x2 - self.e2))
@@ -332,17 +348,18 @@ class Dynamic(Trigger):
         self._need_dt()
         return (self.a * rstate[0] + self.b * self.theta,)
 
-    def hold(self, t, e1, e2, rstate, at, rev):
-        return _DynamicHold(self, t, e1, e2, rstate[0], at, rev)
 
 
 class _DynamicHold:
     __slots__ = ("r", "t", "e1", "e2", "tau", "eta", "at", "rev", "cap")
 
-    def __init__(self, rule, t, e1, e2, eta, at, rev):
-        self.r, self.t, self.e1, self.e2 = rule, t, e1, e2
-        self.tau, self.eta, self.at, self.rev = 0.0, eta, at, rev
+    def __init__(self, rule, rev):
+        self.r, self.rev = rule, rev
         self.cap = min(0.1 * rule.th, 0.1 / (rule.omega + rule.lam))
+
+    def start(self, t, e1, e2, rstate, at):
+        self.t, self.e1, self.e2 = t, e1, e2
+        self.tau, self.eta, self.at = 0.0, rstate[0], at
 
     def _m(self, tau):
         y, v = self.at(tau)
@@ -370,11 +387,17 @@ class _DynamicHold:
         m = r.theta - phi
         gap = eta + r.th * m
         if gap <= 0.0:
-            return gap, 0.0, 0.0
-        dphi = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
-        rate = r.lam * eta - m + r.th * dphi       # -g'(τ)
+            return gap, 0.0
         lin = r.lam * max(eta, 0.0) + max(-m, 0.0) + 1.1 * r.th * math.hypot(d1, d2)
-        return gap, min(self.cap, safe_step(gap, lin, 1.1 * r.th * d2b)), rate
+        return gap, min(self.cap, safe_step(gap, lin, 1.1 * r.th * d2b))
+
+    def rate(self, tau, x1, x2, d1, d2):
+        """``-g' = λη - (θ - φ) + θ_η φ'`` at the last evaluated point."""
+        r = self.r
+        g1e, g2e = self.e1 - x1, self.e2 - x2
+        phi = math.hypot(g1e, g2e)
+        dphi = -(g1e * d1 + g2e * d2) / phi if phi > 0.0 else 0.0
+        return r.lam * self.eta - (r.theta - phi) + r.th * dphi
 
     def gap_at(self, tau, x1, x2):
         return self._eta(tau) + self.r.th * (self.r.theta - math.hypot(self.e1 - x1,
@@ -420,16 +443,17 @@ class PETC(Trigger):
         self._need_dt()
         return (rstate[0] + 1.0,)
 
-    def hold(self, t, e1, e2, rstate, at, rev):
-        return _GridHold(self, t, e1, e2)
 
 
 class _GridHold(_PaperHold):
     __slots__ = ("t", "h")
 
-    def __init__(self, rule, t, e1, e2):
-        super().__init__(rule.theta, e1, e2)
-        self.t, self.h = t, rule.h
+    def __init__(self, rule, rev):
+        super().__init__(rule, rev)
+        self.t, self.h = 0.0, rule.h
+
+    def start(self, t, e1, e2, rstate, at):
+        self.t, self.e1, self.e2 = t, e1, e2
 
     def _next(self, tau):
         """The step to the next grid instant after ``t + τ``."""
@@ -441,8 +465,11 @@ class _GridHold(_PaperHold):
         if tau > 0.0:
             gap = self.gap_at(tau, x1, x2)
             if gap <= 0.0:
-                return gap, 0.0, 0.0
-        return math.inf, self._next(tau), 0.0
+                return gap, 0.0
+        return math.inf, self._next(tau)
+
+    def rate(self, tau, x1, x2, d1, d2):
+        return 0.0           # no Newton step: events only on the grid
 
     def gap_at(self, tau, x1, x2):
         tk = (self.t + tau) / self.h
@@ -464,7 +491,7 @@ class Dwell(Trigger):
 
     def __init__(self, controller, dt=None):
         super().__init__(controller, dt)
-        self.t_min = controller.t_min
+        self.t_min = self.hold_setting = controller.t_min
         if dt is not None:
             self.m_min = max(0, math.ceil(self.t_min / dt - 1e-9))
 
@@ -482,8 +509,6 @@ class Dwell(Trigger):
         self._need_dt()
         return (1.0,)
 
-    def hold(self, t, e1, e2, rstate, at, rev):
-        return _DwellHold(self.theta, e1, e2, self.t_min)
 
 
 class _DwellHold(_PaperHold):
@@ -494,12 +519,16 @@ class _DwellHold(_PaperHold):
 
     def eval(self, tau, x1, x2, d1, d2, d2b):
         if self._blocked(tau):
-            return math.inf, self.x - tau, 0.0
+            return math.inf, self.x - tau
         return _PaperHold.eval(self, tau, x1, x2, d1, d2, d2b)
 
     def gap_at(self, tau, x1, x2):
         return math.inf if self._blocked(tau) else _PaperHold.gap_at(self, tau, x1, x2)
 
+
+# each rule's hold class (defined after the rules, which they read)
+Paper._hold, Relative._hold, SBased._hold = _PaperHold, _RelativeHold, _SHold
+Dynamic._hold, PETC._hold, Dwell._hold = _DynamicHold, _GridHold, _DwellHold
 
 _RULES = {"paper": Paper, "relative": Relative, "dynamic": Dynamic, "s_based": SBased,
           "petc": PETC, "dwell": Dwell}

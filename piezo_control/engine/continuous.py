@@ -72,6 +72,9 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
     ref_d2 = check_reference_bounds(ref)
     rule = make_trigger(policy.controller, mech=mech)
     rstate = rule.initial_state()
+    hold = rule.hold(ref.evaluate)
+    start, geval, gap_at, rate, end = hold.start, hold.eval, hold.gap_at, hold.rate, hold.end
+    stateful = bool(rstate)
     P = plant.P
     ap, beta, gamma = plant.element
     closed, lag = plant.closed_form, plant.tau is not None
@@ -117,8 +120,7 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
         else:
             at = plant.evaluator(y, v, h, vs, u, t, T - t + 2.0 * probe)
         # ---- find the next event by safe stepping on the rule's gap g(tau) ----
-        hold = rule.hold(t, e1, e2, rstate, at, rev)
-        geval, gap_at = hold.eval, hold.gap_at
+        start(t, e1, e2, rstate, at)
         tau = 0.0
         yk, vk = y, v
         r0, r1, r2 = xd, xd1, xd2
@@ -135,7 +137,7 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
                 jerk = -a * (vk - fp) - b * acc
                 d2b = ef * (math.sqrt(a * acc * acc + jerk * jerk) + a * bound) + ref_d2
             d1, d2 = vk - r1, acc - r2           # x̃'(τ)
-            gap, dtau, dgap = geval(tau, yk - r0, vk - r1, d1, d2, d2b)
+            gap, dtau = geval(tau, yk - r0, vk - r1, d1, d2, d2b)
             if gap <= 0.0:
                 event_tau = tau
                 break
@@ -148,6 +150,7 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
                 # Converged from below. If g is falling fast enough (rate -g' = dgap), the
                 # crossing is within gap/dgap <= probe of τ: take the Newton estimate.
                 # Otherwise confirm with a probe point.
+                dgap = rate(tau, yk - r0, vk - r1, d1, d2)
                 if dgap > 0.0 and gap <= dgap * probe:
                     event_tau = tau + gap / dgap
                     break
@@ -191,7 +194,8 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
         if event_tau is None:
             break
         y, v = at(event_tau)
-        rstate = hold.end(event_tau)
+        if stateful:
+            rstate = end(event_tau)
         if lag:
             vs_new = plant.voltage(vs, u, event_tau)
             h, vs = jump_scalar(h, vs_new - vs, ap, beta, gamma), vs_new
