@@ -239,3 +239,26 @@ def test_a_silent_trigger_is_reported_stalled_for_every_rule(rule):
          "dynamic": ETSMC(**big, rule="dynamic", lam=10.0, theta_eta=0.1)}[rule]
     r = simulate(Step(1.0), 0.4, controller=c)
     assert not r.success and r.status == 5 and r.n_events == 1, r.message
+
+
+@pytest.mark.parametrize("rule", ["relative", "dynamic", "s_based"])
+def test_sampled_decisions_recomputed_from_the_recorded_errors(rule):
+    # the decision of each sample rewritten from the rule's definition (η by its exact
+    # solution with ‖e‖ held over the sample)
+    c, dt = DESIGNS[rule], 5e-5
+    r = simulate(REF, 0.02, params=STAGE, controller=c, trigger="periodic", dt=dt)
+    e1, e2 = r.output("e"), r.output("edot")
+    fired_at = set(np.round(r.t_events / dt).astype(int).tolist())
+    theta = c.sigma * c.mu / (c.L * math.hypot(c.c1, 1.0))
+    ei, eta, decisions = None, 0.0, []
+    for k in range(e1.size):
+        x = (e1[k], e2[k])
+        fire = ei is None or _rule_gap(c, ei, x, eta) <= 0.0
+        decisions.append(fire)
+        if fire:
+            ei = x
+        if rule == "dynamic":
+            m = theta - math.hypot(ei[0] - x[0], ei[1] - x[1])
+            eta = math.exp(-c.lam * dt) * eta + (1 - math.exp(-c.lam * dt)) / c.lam * m
+    assert {k for k, f in enumerate(decisions) if f} == fired_at
+    assert len(fired_at) > 20

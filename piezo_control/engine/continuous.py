@@ -141,7 +141,7 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
             if gap <= 0.0:
                 event_tau = tau
                 break
-            if not dtau == dtau:   # NaN from a non-finite state
+            if not (dtau == dtau and gap == gap):   # NaN from a non-finite state
                 event_tau = None
                 status = NONFINITE
                 message = f"non-finite event search at t = {t + tau:.9g} s"
