@@ -114,6 +114,8 @@ def exportable(controller, sensor=None) -> str:
         )
     if controller.law != "paper":
         raise ValueError(f"export_c generates law='paper' (14) only, got {controller.law!r}")
+    if controller.rule != "paper":
+        raise ValueError(f"export_c generates rule (21) only, got rule={controller.rule!r}")
     if sensor is None:
         return "etsmc"
     if not isinstance(sensor, Sensor):

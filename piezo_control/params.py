@@ -186,8 +186,25 @@ def law_settings(c) -> dict:
         raise ValueError(f"ETSMC needs Ks_min <= Ks <= Ks_max, got Ks_min={out['Ks_min']!r}, "
                          f"Ks={c.Ks!r}, Ks_max={out['Ks_max']!r}")
     return {k: out[k] for k in LAW_KEYS[c.law]}
-#: Trigger rules of :class:`ETSMC` (``"paper"``: (21) as published).
-RULES = ("paper",)
+
+
+#: Trigger rules of :class:`ETSMC` (``"paper"``: (21) as published; the others: see
+#: :mod:`piezo_control.triggers`).
+RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell")
+
+
+#: The settings of each rule (fields of :class:`ETSMC`); only the active rule's are reported
+#: by :meth:`ETSMC.as_dict`.
+RULE_SETTINGS = {"paper": (), "relative": ("sigma_r",), "dynamic": ("lam", "theta_eta"),
+                 "s_based": ("theta_s",), "petc": ("h_check",), "dwell": ("t_min",)}
+
+
+def _check_rule_settings(c) -> None:
+    """Range checks of the trigger rules' settings (``sigma_r, t_min >= 0``, others > 0)."""
+    for name in sum(RULE_SETTINGS.values(), ()):
+        value, zero_ok = getattr(c, name), name in ("sigma_r", "t_min")
+        if not (value >= 0 if zero_ok else value > 0):
+            raise ValueError(f"ETSMC.{name} must be {'>=' if zero_ok else '>'} 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -237,6 +254,18 @@ class ETSMC:
     phi: float | None = None     # "boundary": boundary-layer width of sat(s/φ) (default μ/L)
     # -- trigger rule (the rule's own settings follow `rule`) ------------------------------
     rule: str = "paper"
+    #: ``"relative"``: the relative part σ_r of ``‖e‖ >= σ_r ‖x̃‖ + θ`` (>= 0).
+    sigma_r: float = 0.01
+    #: ``"dynamic"``: the decay rate λ (1/s) of ``η' = -λη + (θ - ‖e‖)`` (> 0) ...
+    lam: float = 100.0
+    #: ... and θ_η (s) of its event condition ``η + θ_η (θ - ‖e‖) <= 0`` (> 0).
+    theta_eta: float = 0.01
+    #: ``"s_based"``: the level θ_s (µm/s) of ``|s(t) - s(t_i)| >= θ_s`` (> 0).
+    theta_s: float = 1e-3
+    #: ``"petc"``: the check period h (s) of (21) checked at ``t = k h`` (> 0).
+    h_check: float = 1e-4
+    #: ``"dwell"``: the minimum time t_min (s) between two events (>= 0).
+    t_min: float = 1e-4
 
     def __post_init__(self):
         for f in fields(self):
@@ -248,6 +277,7 @@ class ETSMC:
             if not isinstance(value, str) or value not in options:
                 raise ValueError(f"ETSMC.{name} must be one of {', '.join(map(repr, options))}, "
                                  f"got {value!r}")
+        _check_rule_settings(self)
         for name in ("c1", "Ks", "mu", "L"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"ETSMC.{name} must be > 0, got {getattr(self, name)!r}")
@@ -290,9 +320,11 @@ class ETSMC:
         return new
 
     def as_dict(self) -> dict:
-        """The settings as a plain ``dict`` (of the law variants' settings, the chosen law's)."""
-        unused = {k for keys in LAW_KEYS.values() for k in keys} - set(LAW_KEYS[self.law])
-        return {k: v for k, v in asdict(self).items() if k not in unused}
+        """The settings as a plain ``dict`` (of the variants' settings, the chosen law's and
+        rule's only)."""
+        idle = ({k for keys in LAW_KEYS.values() for k in keys} - set(LAW_KEYS[self.law])) | \
+            (set(sum(RULE_SETTINGS.values(), ())) - set(RULE_SETTINGS[self.rule]))
+        return {k: v for k, v in asdict(self).items() if k not in idle}
 
 
 @dataclass(frozen=True)

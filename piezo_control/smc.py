@@ -32,6 +32,7 @@ from .hysteresis import jump_scalar
 from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, law_settings
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
 from .plant import PLANT_OUTPUTS, piezo_plant, sampled_piezo_plant
+from .triggers import RULE_FIELDS, make_trigger
 
 __all__ = [
     "LawConstants",
@@ -185,11 +186,16 @@ class ETSMCPolicy:
         ``c1, Ks, σ, μ, L``.
     actuator : Actuator, optional
         Its voltage limits clip the law's command (the lag is the stage's business).
+    dt : float, optional
+        Sampling period: needed by the sampled decision of the rules ``"dynamic"``,
+        ``"petc"`` and ``"dwell"`` (:mod:`piezo_control.triggers`).
 
     Notes
     -----
-    State ``(started, u_held, e1_event, e2_event, h_model)``. At a sample the trigger (21)
-    is checked against ``x̃(t_i)`` of the last event (always fires at the first sample);
+    State ``(started, u_held, e1_event, e2_event, h_model)``, followed by the trigger rule's
+    own state (``eta``, ``petc_k`` or ``dwell_m``; none for ``"paper"``). At a sample the
+    trigger (``ETSMC.rule``; (21) by default) is checked against ``x̃(t_i)`` of the last
+    event (always fires at the first sample);
     on an event the law (14) is evaluated with ``h_model = h(t_k⁻)``, clipped to
     ``[u_min, u_max]``, held, and the internal model jumps by the exact jump map driven by
     the clipped command.
@@ -217,6 +223,14 @@ class ETSMCPolicy:
         self.u_min, self.u_max = actuator.u_min, actuator.u_max
         self.threshold = self.k.threshold
         self._init_law(dt)
+        # the trigger rule: None for (21) (the fast path), else its sampled decision
+        rule = self.controller.rule
+        self._trig = None if rule == "paper" else make_trigger(self.controller, self.dt)
+        self._rule_keys = RULE_FIELDS[rule]
+        self._r0 = len(self.state_names)       # the rule's state follows the law's
+        if self._trig is not None:
+            self.state_names = self.state_names + self._trig.state_names
+            self.param_keys = self.param_keys + self._rule_keys
 
     def _init_law(self, dt):
         """The law variant (:mod:`piezo_control.laws`): its step, states and settings."""
@@ -237,8 +251,8 @@ class ETSMCPolicy:
             self.h_bound = m.hysteresis_bound
 
     def sampled(self, dt) -> ETSMCPolicy:
-        """This policy run at the sampling period ``dt`` (used by the sampled integral and
-        the adaptation of the law variants; ``"paper"`` does not need it)."""
+        """This policy run at the sampling period ``dt`` (the sampled integral and
+        adaptation of the law variants and the sampled trigger rules need it)."""
         return type(self)(self.model, self.controller, self.actuator, dt=dt)
 
     def clip(self, u):
@@ -253,8 +267,9 @@ class ETSMCPolicy:
     def initial_state(self, u0=0.0, h0=0.0):
         """State at ``k = 0`` for a stage at ``u(0⁻) = u0`` whose model starts at ``h0``."""
         base = (0.0, float(u0), 0.0, 0.0, float(h0))
-        return base if self.spec is None or self.spec.initial is None else base + tuple(
-            float(v) for v in self.spec.initial(self.controller, u0, h0))
+        if self.spec is not None and self.spec.initial is not None:
+            base = base + tuple(float(v) for v in self.spec.initial(self.controller, u0, h0))
+        return base if self._trig is None else base + self._trig.initial_state()
 
     def law_step(self, state, y, ydot, xd, xd1, xd2):
         """An event at this sample: ``(u, s, new_state)`` (the law (14), clipped, held)."""
@@ -270,17 +285,23 @@ class ETSMCPolicy:
 
     def step(self, state, y, ydot, xd, xd1, xd2):
         """One sample: ``(u, s, event, new_state)``."""
+        trig, r0 = self._trig, self._r0
         if state[0] > 0.5:
             e1, e2 = y - xd, ydot - xd1
             if self.advance_hold is not None:   # the law's state flows over the sample
                 if self.dt is None:
                     raise ValueError(f"law={self.controller.law!r} needs the sampling period: "
                                      "ETSMCPolicy(..., dt=...)")
-                state = self.spec.sample(state, self.dt, e1)
-            if event_error(state[2], state[3], e1, e2) < self.threshold:
-                return state[1], self.surface(state, e1, e2), False, state
-        u, s, new = self.law_step(state, y, ydot, xd, xd1, xd2)
-        return u, s, True, new
+                state = self.spec.sample(state[:r0], self.dt, e1) + state[r0:]
+            if trig is None:
+                if event_error(state[2], state[3], e1, e2) < self.threshold:
+                    return state[1], self.surface(state, e1, e2), False, state
+            else:
+                quiet = trig.check(state[r0:], state[2], state[3], e1, e2)
+                if quiet is not None:
+                    return state[1], self.surface(state, e1, e2), False, state[:r0] + quiet
+        u, s, new = self.law_step(state[:r0], y, ydot, xd, xd1, xd2)
+        return u, s, True, (new if trig is None else new + trig.after_event(state[r0:]))
 
     # -- python-control params ------------------------------------------------
     def block_params(self) -> dict:
@@ -289,6 +310,7 @@ class ETSMCPolicy:
         prm.update({k: getattr(self.controller, k) for k in CONTROLLER_KEYS})
         prm.update(u_min=self.u_min, u_max=self.u_max)
         prm.update(self.settings)
+        prm.update({k: getattr(self.controller, k) for k in self._rule_keys})
         return prm
 
     def with_block_params(self, values: tuple) -> ETSMCPolicy:
@@ -296,7 +318,8 @@ class ETSMCPolicy:
         model = BoucWenParams(*values[:7])
         named = dict(zip(self.param_keys, values, strict=True))
         design = self.controller.replace(**{k: named[k] for k in CONTROLLER_KEYS},
-                                         **{k: named[k] for k in LAW_KEYS[self.controller.law]})
+                                         **{k: named[k] for k in LAW_KEYS[self.controller.law]},
+                                         **{k: named[k] for k in self._rule_keys})
         return type(self)(model, design, Actuator(u_min=named["u_min"], u_max=named["u_max"]),
                           dt=self.dt)
 
@@ -380,8 +403,10 @@ def etsmc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC()
     control.NonlinearIOSystem
         Discrete (``dt``). Inputs ``y, ydot, xd, xd_dot, xd_ddot``; outputs ``u`` (the held
         voltage), ``s`` (sliding variable at the sample), ``event`` (1 where the trigger
-        fired). States ``started, u_held, e1_event, e2_event, h_model``. Its python-control
-        ``params`` are ``model_M, …, model_gamma, c1, Ks, sigma, mu, L, u_min, u_max``:
+        fired). States ``started, u_held, e1_event, e2_event, h_model`` (then the trigger
+        rule's own state, e.g. ``eta`` for ``rule="dynamic"``). Its python-control
+        ``params`` are ``model_M, …, model_gamma, c1, Ks, sigma, mu, L, u_min, u_max`` (then
+        the rule's settings, e.g. ``t_min`` for ``rule="dwell"``):
         ``ct.input_output_response(..., params={"Ks": 2.0})`` changes the design for one
         simulation, ``params={"model_P": ...}`` the model (the stage's own ``P`` is the
         plant block's ``P``).

@@ -9,6 +9,7 @@ its single function.
 import ast
 import math
 import pathlib
+import re
 
 import control as ct
 import numpy as np
@@ -105,7 +106,8 @@ def test_no_private_names_imported_across_modules():
 def test_the_documentation_stands_alone():
     files = [*PKG.rglob("*.py"), *(ROOT / "docs").glob("*.rst"), *(ROOT / "examples").glob("*.py"),
              ROOT / "README.md"]
-    hits = [str(f) for f in files if f.exists() and "DESIGN" in f.read_text(encoding="utf-8")]
+    cite = re.compile(r"DESIGN(\.md|\s+facts?\b)")      # the internal note, cited
+    hits = [str(f) for f in files if f.exists() and cite.search(f.read_text(encoding="utf-8"))]
     assert hits == []
 
 
@@ -232,3 +234,20 @@ def test_trigger_rule_is_one_function_in_both_engines():
     idx = np.rint(r.t_events / DT).astype(int)
     assert np.array_equal(np.flatnonzero(fired), idx)
     assert math.isclose(k.threshold, ETSMC().trigger_threshold)
+
+
+@pytest.mark.parametrize("law,rule", [("integral", "dwell"), ("adaptive", "dynamic"),
+                                      ("post_jump", "relative"), ("desired", "petc"),
+                                      ("boundary", "s_based")])
+def test_law_variants_and_trigger_rules_combine_in_engine_and_block(law, rule):
+    c = ETSMC(c1=40.0, Ks=120.0, sigma=0.5, mu=10.0, L=5.0, law=law, rule=rule)
+    t = np.arange(200) * DT
+    ref = Sine(1.0, 30.0)
+    loop = pc.etsmc_loop(PZS001, c, dt=DT)
+    blk = ct.input_output_response(loop, t, ref.as_inputs(t))
+    en = simulate(ref, t[-1], controller=c, trigger="periodic", dt=DT)
+    assert en.success
+    assert np.array_equal(blk.outputs[0], en.output("y"))
+    assert np.array_equal(blk.outputs[3], en.output("u"))
+    ex = simulate(ref, 0.01, controller=c)          # the exact trigger takes it too
+    assert ex.success and ex.n_events > 5

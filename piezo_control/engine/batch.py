@@ -98,6 +98,9 @@ class Lane:
     def __init__(self, stage, model, controller, actuator, y_limit):
         if controller.law != "paper":   # the vectorised kernel runs (14) only
             raise ValueError(f"the batch engine runs law='paper' only, got {controller.law!r}")
+        if controller.rule != "paper":
+            raise ValueError(f"the batch engine runs trigger (21) only (rule='paper'), got "
+                             f"rule={controller.rule!r}; use simulate()")
         self.stage, self.model, self.controller = stage, model, controller
         self.actuator, self.y_limit = actuator, y_limit
 
