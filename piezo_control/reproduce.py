@@ -23,6 +23,7 @@ from .analysis import check_etsmc, lipschitz_constant
 from .metrics import response_metrics
 from .params import ETSMC, PZS001
 from .reference import Sine, Step
+from .reproduce_stage import plot_real_stage, real_stage_section, real_stage_study
 from .simulate import simulate
 
 __all__ = ["PAPER_RESULTS", "reproduce", "plot_tracking", "plot_sliding_and_events",
@@ -139,7 +140,7 @@ def plot_sliding_and_events(runs, *, controller=ETSMC(), title=None):
     return fig
 
 
-def _report(metrics, settings, walls, extra_notes, checks=None):
+def _report(metrics, settings, walls, extra_notes, checks=None, stage_lines=()):
     c = settings["controller"]
     lines = [
         "# Reproduction of Section IV (ETSMC of the PZS001)",
@@ -161,7 +162,7 @@ def _report(metrics, settings, walls, extra_notes, checks=None):
         "## Results",
         "",
     ]
-    for name in metrics:
+    for name in CASES:
         lines += [f"### {name}", "",
                   "| metric | paper | continuous (exact) | periodic (10 kHz) |",
                   "|---|---|---|---|"]
@@ -182,6 +183,9 @@ def _report(metrics, settings, walls, extra_notes, checks=None):
                   "above.", ""]
         for name, rep in checks.items():
             lines += [f"### {name}", "", rep.table(markdown=True), ""]
+        lines.pop()
+    if stage_lines:
+        lines += ["", *stage_lines]
         lines.pop()
     lines += ["", "## Run time", ""]
     lines += [f"- {k}: {v:.2f} s" for k, v in walls.items()]
@@ -328,8 +332,14 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
     for name, runs in runs_by_case.items():
         say(f"[{name}] stability checks ...")
         checks[name] = check_etsmc(response=runs["continuous"])
+    t0 = time.perf_counter()
+    study, stage_runs = real_stage_study({name: ref for name, (ref, _) in CASES.items()}, T,
+                                         dt=dt, params=params, controller=controller, say=say)
+    walls["real stage (all cases)"] = time.perf_counter() - t0
+    figs["fig5.png"] = plot_real_stage(stage_runs)
     report = _report(metrics, settings, walls, _notes(metrics, controller, params, hyp),
-                     checks)
+                     checks, real_stage_section(study, stage_runs))
+    metrics["real_stage"] = study
     # the whole set is written into a temporary sibling folder and moved into place only
     # when complete: an interrupted or failed run leaves the previous set (or nothing)
     try:

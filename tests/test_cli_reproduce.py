@@ -14,10 +14,16 @@ from piezo_control.cli import main
 def test_reproduce_writes_everything(tmp_path, capsys):
     out = tmp_path / "res"
     assert main(["reproduce", "--out", str(out), "--horizon", "1.0", "--dt", "1e-4"]) == 0
-    for name in ("fig1.png", "fig2.png", "fig3.png", "fig4.png", "metrics.json", "report.md"):
+    for name in ("fig1.png", "fig2.png", "fig3.png", "fig4.png", "fig5.png", "metrics.json",
+                 "report.md"):
         assert (out / name).stat().st_size > 1000 or name == "metrics.json"
     m = json.loads((out / "metrics.json").read_text())
-    assert set(m) == {"step", "sine"}
+    assert set(m) == {"step", "sine", "real_stage"}
+    stage = m["real_stage"]
+    assert set(stage) == {"settings", "margins", "cases"}
+    assert set(stage["cases"]) == {"step", "sine"}
+    assert stage["cases"]["step"]["P+5% periodic"]["outcome"] == "diverged"  # at 0.57 s
+    assert stage["cases"]["sine"]["P+5% periodic"]["status_name"] == "diverged"
     assert m["step"]["paper"] == {"settling_time_s": 9.0, "steady_state_error": 3e-3,
                                   "inter_event_min_s": 0.005, "inter_event_max_s": 0.02,
                                   "events": None}
@@ -35,8 +41,13 @@ def test_reproduce_writes_everything(tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "| metric | paper | continuous (exact) | periodic (10 kHz) |" in report
     assert "Lipschitz" in report and "sin(t)" in report
-    err = capsys.readouterr().err
-    assert "[step] continuous trigger" in err  # progress is shown
+    assert "## The paper's design on a real stage" in report
+    assert report.index("## Stability checks") < report.index("real stage") < \
+        report.index("## Run time")
+    captured = capsys.readouterr()
+    assert "[step] continuous trigger" in captured.err  # progress is shown
+    assert "[real stage, sine] amplifier lag" in captured.err
+    assert "step on a real stage: " in captured.out and "(report.md, fig5.png)" in captured.out
 
 
 @pytest.mark.parametrize(

@@ -31,7 +31,8 @@ def register(subparsers):
     """Add the ``reproduce`` sub-command."""
     p = subparsers.add_parser(
         "reproduce", formatter_class=HelpFormatter,
-        help="run the paper's two simulation cases; write fig1-4.png, metrics.json, report.md",
+        help="run the paper's two simulation cases and the real-stage study; write "
+        "fig1-5.png, metrics.json, report.md",
         description="Reproduce Section IV of the ETSMC paper (step and sine cases, exact and "
         "periodic triggering) and write the figures, metrics.json and report.md.",
     )
@@ -68,6 +69,15 @@ def summary_line(case, m):
             f"error {num(paper['steady_state_error'])} µm)")
 
 
+def stage_line(case, rows):
+    """One line per case of the real-stage section: how many runs ended how."""
+    counts = {}
+    for row in rows.values():
+        counts[row["outcome"]] = counts.get(row["outcome"], 0) + 1
+    return (f"{case} on a real stage: " + ", ".join(f"{n} {k}" for k, n in counts.items())
+            + f" of {len(rows)} runs (report.md, fig5.png)")
+
+
 def run(args):
     """Run the reproduction; return the exit status."""
     check_size(args.horizon, args.dt)
@@ -80,5 +90,8 @@ def run(args):
                         controller=controller, progress=not args.quiet)
     if not args.quiet:
         for case, m in metrics.items():
-            print(summary_line(case, m))
+            if case != "real_stage":
+                print(summary_line(case, m))
+        for case, rows in metrics["real_stage"]["cases"].items():
+            print(stage_line(case, rows))
     return 0
