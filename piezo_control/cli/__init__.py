@@ -23,13 +23,13 @@ import argparse
 import sys
 
 from .. import _interrupt
-from . import check, compare, export_c, identify, model, reproduce
+from . import check, compare, export_c, identify, model, reproduce, simulate
 from ._common import HelpFormatter
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: The sub-command modules, in the order shown by ``--help``.
-COMMANDS = (model, reproduce, identify, check, compare, export_c)
+COMMANDS = (model, reproduce, simulate, identify, check, compare, export_c)
 
 
 class _Parser(argparse.ArgumentParser):
