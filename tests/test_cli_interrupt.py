@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]  # run this worktree's code, not an installed copy
-FILES = {"fig1.png", "fig2.png", "fig3.png", "fig4.png", "metrics.json", "report.md"}
+FILES = {"fig1.png", "fig2.png", "fig3.png", "fig4.png", "fig5.png",
+         "metrics.json", "report.md"}
 CMD = [sys.executable, "-m", "piezo_control.cli", "reproduce", "--horizon", "0.1", "--quiet",
        "--out"]
 # Before about 0.1 s the interpreter itself is starting (no code of the package has run
@@ -29,7 +30,7 @@ def _assert_complete(folder):
             img = mpimg.imread(path)
             assert img.ndim == 3 and img.shape[0] > 100
         elif name.endswith(".json"):
-            assert set(json.loads(path.read_text())) == {"step", "sine"}
+            assert set(json.loads(path.read_text())) == {"step", "sine", "real_stage"}
         else:
             assert path.read_text(encoding="utf-8").rstrip().endswith("s")  # run-time list
 
