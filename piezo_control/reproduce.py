@@ -4,7 +4,9 @@
 ``Ks = 8``, ``σ = 0.1``, ``μ = 0.1``, ``L = 10``), each with exact continuous triggering
 and with periodic triggering at 10 kHz, and writes the figure replicas, ``metrics.json``
 and ``report.md``. The paper states neither the step amplitude nor the sinusoid; this
-toolbox assumes a 1 µm step and ``x_d = sin(t)`` µm and says so in the report.
+toolbox assumes a 1 µm step and ``x_d = sin(t)`` µm and says so in the report. The report
+ends with the paper's design on a real stage (``fig5.png``, the ``real_stage`` key of
+``metrics.json``; :mod:`piezo_control.reproduce_stage`).
 """
 
 from __future__ import annotations
