@@ -23,6 +23,7 @@ __all__ = [
     "as_controller",
     "as_reference",
     "real_array",
+    "signal",
     "n_samples",
     "check_memory",
     "positive_text",
@@ -149,6 +150,19 @@ def real_array(name: str, value, *, ndim=1, finite=True) -> np.ndarray:
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"`{name}` must be finite (it holds NaN or inf)")
     return arr
+
+
+def signal(name: str, value):
+    """A finite real number (as ``float``) or array of them (as a float array).
+
+    For the numeric arguments of the element-wise formulas (``bouc_wen_rate``, the law
+    (8)): a scalar is checked like :func:`real`, anything else like :func:`real_array`
+    of any dimension. NaN and inf are refused, naming ``name``.
+    """
+    if isinstance(value, (numbers.Number, np.generic)) or value is None \
+            or isinstance(value, (str, bytes)):
+        return real(f"`{name}`", value)
+    return real_array(name, value, ndim=None)
 
 
 def check_memory(n_bytes: float, what: str, how: str = "") -> None:

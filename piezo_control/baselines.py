@@ -33,13 +33,13 @@ from __future__ import annotations
 
 import control as ct
 
-from ._validate import as_controller, as_params, positive, real
+from ._validate import as_controller, as_params, integer, positive, real
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar, slope, slope_bound
 from .linear import pid_gains
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
 from .plant import PLANT_OUTPUTS, sampled_piezo_plant
-from .smc import LIMIT_KEYS, MODEL_KEYS, REFERENCE_INPUTS, LawConstants, smc_law
+from .smc import LIMIT_KEYS, MODEL_KEYS, REFERENCE_INPUTS, LawConstants, law
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
 _PAPER = ETSMC()
@@ -132,7 +132,7 @@ class PeriodicSMC(_ModelPolicy):
     def step(self, state, y, ydot, xd, xd1, xd2):
         """One sample: ``(u, s, True, new_state)``."""
         u_held, h_model = state
-        u, s = smc_law(y - xd, ydot - xd1, h_model, xd, xd1, xd2, self.k,
+        u, s = law(y - xd, ydot - xd1, h_model, xd, xd1, xd2, self.k,
                        switch=self._switch)
         u, h_next = self._hold(u, u_held, h_model)
         return u, s, True, (u, h_next)
@@ -212,8 +212,11 @@ def invert_hysteresis(w, h, u_prev, params: BoucWenParams = PZS001, *, tol=1e-12
 
     Raises
     ------
+    TypeError
+        If ``w``, ``h`` or ``u_prev`` is not a real number.
     ValueError
-        If ``k_max >= P`` (then ``g`` need not be monotone and the inverse need not exist).
+        If ``w``, ``h`` or ``u_prev`` is not finite, or ``k_max >= P`` (then ``g`` need not
+        be monotone and the inverse need not exist).
 
     Examples
     --------
@@ -224,8 +227,9 @@ def invert_hysteresis(w, h, u_prev, params: BoucWenParams = PZS001, *, tol=1e-12
     0.5
     """
     p = as_params(params)
-    return _inverse(float(w), float(h), float(u_prev), p.P, *p.element,
-                    p.P - slope_bound(p), tol, maxiter)
+    w, h, u_prev = (real(f"`{name}`", v) for name, v in (("w", w), ("h", h), ("u_prev", u_prev)))
+    return _inverse(w, h, u_prev, p.P, *p.element, p.P - slope_bound(p),
+                    real("`tol`", tol, positive=True), integer("maxiter", maxiter, minimum=1))
 
 
 def _inverse(w, h, u_prev, P, ap, beta, gamma, slope_min, tol=1e-12, maxiter=100):

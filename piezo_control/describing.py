@@ -38,7 +38,7 @@ from ._validate import as_controller, as_params, integer, positive, real
 from .hysteresis import bouc_wen_rate, jump_array, jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import branch_slope
-from .smc import LawConstants, sliding_variable, smc_law
+from .smc import LawConstants, law, sliding_variable
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
 _PAPER = ETSMC()
@@ -477,7 +477,7 @@ def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAP
 
     def rhs(t, x, relay):
         y, yd, v, h = x
-        u, _ = smc_law(y, yd, h, 0.0, 0.0, 0.0, k, switch=lambda _s: relay)  # (8), xd = 0
+        u, _ = law(y, yd, h, 0.0, 0.0, 0.0, k, switch=lambda _s: relay)  # (8), xd = 0
         vd = (u - v) / tau
         return [yd, mech.acceleration(y, yd, p.P * v - h), vd, bouc_wen_rate(h, vd, p)]
 

@@ -26,7 +26,7 @@ import numbers
 
 import numpy as np
 
-from ._validate import as_params
+from ._validate import as_params, check_memory, integer, real, signal
 from .params import PZS001, BoucWenParams
 
 __all__ = [
@@ -49,11 +49,14 @@ def _region_flow(g0, r, ap, k, xp):
         except OverflowError:  # a diverging branch (k < 0): report inf, as numpy does
             return math.copysign(math.inf, ap if g0 == 0.0 else g0)
         frac = -em1 / k if k != 0.0 else r
-    else:
-        em1 = xp.expm1(-k * r)
-        safe_k = xp.where(k != 0.0, k, 1.0)
-        frac = xp.where(k != 0.0, -em1 / safe_k, r)
-    return g0 * (1.0 + em1) + ap * frac
+        g = g0 * (1.0 + em1) + ap * frac
+        return g if math.isfinite(g) else math.copysign(math.inf, ap if g0 == 0.0 else g0)
+    em1 = xp.expm1(-k * r)
+    safe_k = xp.where(k != 0.0, k, 1.0)
+    frac = xp.where(k != 0.0, -em1 / safe_k, r)
+    g = g0 * (1.0 + em1) + ap * frac
+    # a diverging branch gives inf - inf: the sign of the divergence is that of g0 (or ap)
+    return xp.where(xp.isfinite(g), g, xp.copysign(xp.inf, xp.where(g0 == 0.0, ap, g0)))
 
 
 def _crossing_distance(g0, ap, k, xp):
@@ -148,7 +151,7 @@ def jump_array(h, du, ap, beta, gamma):
         safe_ap = np.where(crossing, ap, 1.0)
         rstar = np.where(crossing, _crossing_distance(np.where(crossing, g, -1.0), safe_ap, k, np),
                          np.inf)
-        crossed = r >= rstar
+        crossed = crossing & (r >= rstar)
         r_after = np.where(crossed, r - np.where(crossed, rstar, 0.0), r)
         g_new = np.where(
             crossed,
@@ -179,6 +182,13 @@ def bouc_wen_rate(h, udot, params: BoucWenParams = PZS001):
     float or ndarray
         ``h' = alpha P u' - beta |u'| h - gamma u' |h|``.
 
+    Raises
+    ------
+    TypeError
+        If ``h`` or ``udot`` is not real (complex, text, bool).
+    ValueError
+        If ``h`` or ``udot`` holds NaN or inf.
+
     Examples
     --------
     >>> from piezo_control import bouc_wen_rate, PZS001
@@ -186,8 +196,7 @@ def bouc_wen_rate(h, udot, params: BoucWenParams = PZS001):
     True
     """
     p = as_params(params)
-    h = np.asarray(h, dtype=float) if not isinstance(h, float) else h
-    udot = np.asarray(udot, dtype=float) if not isinstance(udot, float) else udot
+    h, udot = signal("h", h), signal("udot", udot)
     return rate(h, udot, p.alpha * p.P, p.beta, p.gamma)
 
 
@@ -253,8 +262,10 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
 
     Raises
     ------
+    TypeError
+        If an input is not real (complex, text, bool).
     ValueError
-        If an input is not finite.
+        If an input is not finite, or the move ``u1 - u0`` overflows a float.
 
     Notes
     -----
@@ -284,19 +295,10 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
     if all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (h, u0, u1)):
         h, u0, u1 = float(h), float(u0), float(u1)
         for name, v in (("h", h), ("u0", u0), ("u1", u1)):
-            if not math.isfinite(v):
-                raise ValueError(f"`{name}` must be finite, got {v!r}")
-        return jump_scalar(h, u1 - u0, ap, p.beta, p.gamma)
-    arrs = []
-    for name, v in (("h", h), ("u0", u0), ("u1", u1)):
-        try:
-            arrs.append(np.asarray(v, dtype=float))
-        except (TypeError, ValueError) as exc:
-            raise TypeError(f"`{name}` must be a real number or array of them, got {v!r}") \
-                from exc
-    for name, a in zip(("h", "u0", "u1"), arrs, strict=True):
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"`{name}` must be finite, got non-finite values")
+            real(f"`{name}`", v)
+        return jump_scalar(h, _move(u0, u1, "`u1 - u0`"), ap, p.beta, p.gamma)
+    arrs = [np.asarray(signal(name, v), dtype=float)
+            for name, v in (("h", h), ("u0", u0), ("u1", u1))]
     try:
         np.broadcast_shapes(*(a.shape for a in arrs))
     except ValueError as exc:
@@ -304,7 +306,17 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
             f"`h`, `u0`, `u1` must broadcast together, got shapes "
             f"{arrs[0].shape}, {arrs[1].shape}, {arrs[2].shape}"
         ) from exc
-    return jump_array(arrs[0], arrs[2] - arrs[1], ap, p.beta, p.gamma)
+    return jump_array(arrs[0], _move(arrs[1], arrs[2], "`u1 - u0`"), ap, p.beta, p.gamma)
+
+
+def _move(u0, u1, label):
+    """``u1 - u0`` (floats or arrays), refused when the move's length overflows."""
+    with np.errstate(over="ignore"):
+        du = np.subtract(u1, u0)
+    if not np.all(np.isfinite(du)):
+        raise ValueError(f"{label} overflows: the input move is longer than the largest "
+                         "float (about 1.8e308 V)")
+    return float(du) if np.ndim(du) == 0 else du
 
 
 def monotone_runs(u):
@@ -347,23 +359,17 @@ def bouc_wen_path(u, h0=0.0, params: BoucWenParams = PZS001):
     Raises
     ------
     ValueError
-        If ``u`` is not a finite 1-D array with at least one sample, or ``h0`` is not finite.
+        If ``u`` is not a finite 1-D array with at least one sample, a step of ``u``
+        overflows a float, or ``h0`` is not finite.
+    TypeError
+        If ``u`` or ``h0`` is not real.
     """
     p = as_params(params)
-    u = np.asarray(u, dtype=float)
-    if u.ndim != 1 or u.size == 0:
-        raise ValueError(f"`u` must be a non-empty 1-D array, got shape {u.shape}")
-    if not np.all(np.isfinite(u)):
-        raise ValueError("`u` must be finite, got non-finite values")
-    try:
-        h0_arr = np.asarray(h0, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"`h0` must be a real number, got {h0!r}") from exc
-    if h0_arr.ndim != 0:
-        raise ValueError(f"`h0` must be a scalar, got shape {h0_arr.shape}")
-    h0 = float(h0_arr)
-    if not math.isfinite(h0):
-        raise ValueError(f"`h0` must be finite, got {h0!r}")
+    u = signal("u", u)
+    if np.ndim(u) != 1 or u.size == 0:
+        raise ValueError(f"`u` must be a non-empty 1-D array, got shape {np.shape(u)}")
+    h0 = real("`h0`", h0)
+    _move(u[:-1], u[1:], "a step of `u`")
     ap = p.element[0]
     out = np.empty_like(u)
     out[0] = h0
@@ -408,15 +414,17 @@ def hysteresis_loop(amplitude, *, offset=None, cycles=2, points_per_cycle=400, h
         Input, hysteresis state and quasi-static displacement ``y = P u - h`` over the
         last cycle.
     """
-    amplitude = float(amplitude)
-    if not (math.isfinite(amplitude) and amplitude > 0):
-        raise ValueError(f"`amplitude` must be a positive finite number, got {amplitude!r}")
-    if int(cycles) != cycles or cycles < 1:
-        raise ValueError(f"`cycles` must be a positive integer, got {cycles!r}")
-    if int(points_per_cycle) != points_per_cycle or points_per_cycle < 8:
-        raise ValueError(f"`points_per_cycle` must be an integer >= 8, got {points_per_cycle!r}")
-    offset = amplitude if offset is None else float(offset)
-    n = int(points_per_cycle)
+    amplitude = real("`amplitude`", amplitude, positive=True)
+    cycles = integer("cycles", cycles, minimum=1)
+    n = integer("points_per_cycle", points_per_cycle, minimum=8)
+    offset = amplitude if offset is None else real("`offset`", offset)
+    h0 = real("`h0`", h0)
+    as_params(params)
+    check_memory(8.0 * 4 * (n * cycles + 1), f"{n * cycles + 1:,} loop samples",
+                 "use fewer cycles or points_per_cycle")
+    if not math.isfinite(offset + amplitude) or not math.isfinite(offset - amplitude):
+        raise ValueError(f"`offset` ± `amplitude` overflows, got offset={offset!r}, "
+                         f"amplitude={amplitude!r}")
     theta = np.linspace(0.0, 2 * np.pi * cycles, n * cycles + 1)
     u = offset - amplitude * np.cos(theta)
     h = bouc_wen_path(u, h0=h0, params=params)

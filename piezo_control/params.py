@@ -49,7 +49,9 @@ class BoucWenParams:
     TypeError
         If a field is not a real number.
     ValueError
-        If a field is not finite or out of its range; the message names it.
+        If a field is not finite or out of its range, or a derived quantity (``K/M``,
+        ``K M``, ``B/M``, ``K P/M``, ``alpha P``, ``beta ± gamma``, ``z0``) overflows or
+        underflows to zero; the message names the fields.
 
     Examples
     --------
@@ -77,6 +79,27 @@ class BoucWenParams:
                 raise ValueError(f"BoucWenParams.{name} must be > 0, got {getattr(self, name)!r}")
         if self.B < 0:
             raise ValueError(f"BoucWenParams.B must be >= 0, got {self.B!r}")
+        self._check_derived()
+
+    def _check_derived(self):
+        """Refuse a set whose derived quantities overflow or underflow to zero."""
+        M, B, K, P = self.M, self.B, self.K, self.P
+        derived = (  # (what, value, must be > 0)
+            ("K/M", K / M, True), ("K*M", K * M, True), ("B/M", B / M, False),
+            ("K*P/M", K * P / M, True), ("alpha*P", self.alpha * P, False),
+            ("beta+gamma", self.beta + self.gamma, False),
+            ("beta-gamma", self.beta - self.gamma, False),
+        )
+        for what, value, pos in derived:
+            if not math.isfinite(value) or (pos and value <= 0):
+                raise ValueError(
+                    f"BoucWenParams: the derived quantity {what} = {value!r} is not a finite "
+                    f"{'positive ' if pos else ''}float (M={M!r}, B={B!r}, K={K!r}, P={P!r}, "
+                    f"alpha={self.alpha!r}, beta={self.beta!r}, gamma={self.gamma!r})")
+        if self.has_bounded_hysteresis and not math.isfinite(self.hysteresis_bound):
+            raise ValueError(f"BoucWenParams: the hysteresis bound alpha*P/(beta+gamma) "
+                             f"overflows (alpha={self.alpha!r}, P={P!r}, beta={self.beta!r}, "
+                             f"gamma={self.gamma!r})")
 
     # -- derived quantities ------------------------------------------------
     @property

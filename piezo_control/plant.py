@@ -209,6 +209,7 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
     >>> resp.outputs.shape
     (3, 500)
     """
+    from .engine.policy import finite_inputs
     from .engine.stage import Stage
     from .params import IDEAL_AMPLIFIER, Actuator
 
@@ -230,8 +231,9 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
 
     def updfcn(t, x, u, prm):
         tau = None if actuator.tau is None else _tau_from_call(prm["actuator_tau"])
+        (uk,) = finite_inputs(name, ("u",), u)
         y, v, h, vs, _ = stage_step(_from_call(prm), tau)(
-            float(x[0]), float(x[1]), float(x[2]), float(x[3]), clip(float(u[0])), t)
+            float(x[0]), float(x[1]), float(x[2]), float(x[3]), clip(uk), t)
         return np.array([y, v, h, vs])
 
     def outfcn(t, x, u, prm):

@@ -25,13 +25,30 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ._validate import real
+from ._validate import real, real_array
 
 __all__ = ["Reference", "Step", "Sine", "SmoothStep", "Multisine", "FunctionReference"]
 
 
 def _real(owner, name, value, *, positive=False, nonneg=False):
     return real(f"{owner}: `{name}`", value, positive=positive, nonneg=nonneg)
+
+
+def _bounds(owner, names, compute):
+    """``compute()`` (a tuple of derived bounds), refused naming ``names`` if not finite.
+
+    The derivative bounds of Assumption 1 (and the ends of the motion) must be finite
+    floats; ``Sine(1, 1e200)`` or ``SmoothStep(1, 1e-200)`` would overflow them.
+    """
+    try:
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            values = tuple(float(v) for v in compute())
+    except (OverflowError, ZeroDivisionError):
+        values = (math.inf,)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{owner}: the derivative bounds overflow for {names}; use values "
+                         "whose derivatives up to the third are finite floats")
+    return values
 
 
 class Reference:
@@ -133,7 +150,9 @@ class Sine(Reference):
         self.phase = _real("Sine", "phase", phase)
         self.offset = _real("Sine", "offset", offset)
         a, w = abs(self.amplitude), self.omega
-        self.derivative_bounds = (a * w * w, a * w ** 3)
+        bounds = _bounds("Sine", f"`amplitude`={self.amplitude!r}, `omega`={w!r}",
+                         lambda: (a * w * w, a * w * w * w, self.offset + a, w * w * w))
+        self.derivative_bounds = bounds[:2]
 
     def _eval(self, t):
         a, w = self.amplitude, self.omega
@@ -166,7 +185,12 @@ class SmoothStep(Reference):
         T, A = self.rise_time, abs(self.amplitude)
         self.breakpoints = tuple(b for b in (self.time, self.time + T) if b > 0)
         # sup |acc| at τ = (3 - √3)/6 is 10/√3 A/T²; sup |jerk| = 60 A/T³ at τ = 0, 1
-        self.derivative_bounds = (10.0 / math.sqrt(3.0) * A / T ** 2, 60.0 * A / T ** 3)
+        bounds = _bounds(
+            "SmoothStep", f"`amplitude`={self.amplitude!r}, `rise_time`={T!r}, "
+            f"`time`={self.time!r}",
+            lambda: (10.0 / math.sqrt(3.0) * (A / T) / T, 60.0 * (A / T) / T / T,
+                     1.0 / T ** 3, self.time + T))
+        self.derivative_bounds = bounds[:2]
 
     def _eval(self, t):
         A, T = self.amplitude, self.rise_time
@@ -197,23 +221,24 @@ class Multisine(Reference):
 
     def __init__(self, amplitudes: Sequence[float], omegas: Sequence[float], *, phases=None,
                  offset=0.0):
-        amps = np.asarray(amplitudes, dtype=float)
-        oms = np.asarray(omegas, dtype=float)
-        phs = np.zeros_like(amps) if phases is None else np.asarray(phases, dtype=float)
+        amps = real_array("Multisine: amplitudes", amplitudes, ndim=None)
+        oms = real_array("Multisine: omegas", omegas, ndim=None)
+        phs = np.zeros_like(amps) if phases is None else \
+            real_array("Multisine: phases", phases, ndim=None)
         if amps.ndim != 1 or amps.size == 0 or amps.shape != oms.shape or amps.shape != phs.shape:
             raise ValueError("Multisine: `amplitudes`, `omegas`, `phases` must be non-empty 1-D "
                              f"sequences of equal length, got shapes {amps.shape}, {oms.shape}, "
                              f"{phs.shape}")
-        for name, arr in (("amplitudes", amps), ("omegas", oms), ("phases", phs)):
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"Multisine: `{name}` must be finite")
         if np.any(oms <= 0):
             raise ValueError(f"Multisine: `omegas` must be > 0, got {oms.tolist()}")
         self.amplitudes, self.omegas, self.phases = amps, oms, phs
         self.offset = _real("Multisine", "offset", offset)
-        self.amplitude = float(np.sum(np.abs(amps)))
-        self.derivative_bounds = (float(np.sum(np.abs(amps) * oms ** 2)),
-                                  float(np.sum(np.abs(amps) * oms ** 3)))
+        a = np.abs(amps)
+        bounds = _bounds("Multisine", "`amplitudes`, `omegas`",
+                         lambda: (np.sum(a) + abs(self.offset), np.sum(a * oms ** 2),
+                                  np.sum(a * oms ** 3), np.max(oms) ** 3))
+        self.amplitude = float(np.sum(a))
+        self.derivative_bounds = bounds[1:3]
 
     def _eval(self, t):
         th = np.multiply.outer(t, self.omegas) + self.phases

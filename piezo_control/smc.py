@@ -26,7 +26,7 @@ import math
 import control as ct
 import numpy as np
 
-from ._validate import as_controller, as_params, block_name, positive
+from ._validate import as_controller, as_params, block_name, positive, signal
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
@@ -137,6 +137,14 @@ def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
     u, s : float or ndarray
         Control voltage and sliding variable.
 
+    Raises
+    ------
+    TypeError
+        If ``k`` is not a :class:`LawConstants`, ``switch`` is not callable, or a signal is
+        not real.
+    ValueError
+        If a signal holds NaN or inf (the message names it).
+
     Examples
     --------
     >>> from piezo_control.smc import LawConstants, smc_law
@@ -145,6 +153,18 @@ def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
     >>> s, round(u, 6) == round(k.Ks / k.g1, 6)
     (-0.5, True)
     """
+    if not isinstance(k, LawConstants):
+        raise TypeError(f"`k` must be a LawConstants, got {type(k).__name__}")
+    if switch is not None and not callable(switch):
+        raise TypeError(f"`switch` must be callable, got {switch!r}")
+    e1, e2, h, xd, xd_dot, xd_ddot = (
+        signal(name, v) for name, v in zip(("e1", "e2", "h", "xd", "xd_dot", "xd_ddot"),
+                                           (e1, e2, h, xd, xd_dot, xd_ddot), strict=True))
+    return law(e1, e2, h, xd, xd_dot, xd_ddot, k, switch=switch)
+
+
+def law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
+    """The law (8) on trusted signals: :func:`smc_law` without the checks (inner loops)."""
     s = sliding_variable(e1, e2, k.c1)
     cf = k.c1 * e2 - k.a * e1 - k.b * e2
     sw = _sign(s) if switch is None else switch(s)
@@ -221,7 +241,7 @@ class ETSMCPolicy:
         """An event at this sample: ``(u, s, new_state)`` (the law (14), clipped, held)."""
         e1, e2 = y - xd, ydot - xd1
         k = self.k
-        u, s = smc_law(e1, e2, state[4], xd, xd1, xd2, k)
+        u, s = law(e1, e2, state[4], xd, xd1, xd2, k)
         u = self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
         return u, s, (1.0, u, e1, e2, jump_scalar(state[4], u - state[1], k.ap, k.beta,
                                                    k.gamma))
@@ -284,7 +304,7 @@ def smc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), 
 
     def outfcn(t, x, u, prm):
         k = law_constants(tuple(float(prm[n]) for n in keys))
-        uu, s = smc_law(u[0] - u[3], u[1] - u[4], u[2], u[3], u[4], u[5], k)
+        uu, s = law(u[0] - u[3], u[1] - u[4], u[2], u[3], u[4], u[5], k)
         return np.array([uu, s])
 
     prm = {n: v for n, v in policy.block_params().items() if n in keys}

@@ -381,7 +381,7 @@ def test_path_bad_h0(h0):
     ({"amplitude": 1.0, "points_per_cycle": 4}, "`points_per_cycle`"),
 ])
 def test_loop_bad_arguments(kwargs, match):
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises((ValueError, TypeError), match=match):
         hysteresis_loop(**kwargs)
 
 

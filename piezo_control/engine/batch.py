@@ -41,7 +41,7 @@ import numpy as np
 from .._mechanics import mechanics
 from .._validate import check_memory, n_samples
 from ..hysteresis import jump_array
-from ..smc import LawConstants, event_error, sliding_variable, smc_law
+from ..smc import LawConstants, event_error, law, sliding_variable
 from .records import (
     DIVERGED,
     FIELDS,
@@ -309,7 +309,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 Ff, Sf = F[:, idx], S[:, idx]
                 k = SimpleNamespace(**{n: Ff[_F[n]] for n in ("a", "b", "g1", "c1", "Ks")})
                 e1f, e2f = e1[idx], e2[idx]
-                u, _ = smc_law(e1f, e2f, Sf[HM], xd[i], xd1[i], xd2[i], k)
+                u, _ = law(e1f, e2f, Sf[HM], xd[i], xd1[i], xd2[i], k)
                 lo, hi = Ff[LO], Ff[HI]
                 u = np.where(u < lo, lo, np.where(u > hi, hi, u))
                 # the model's and the stage's jumps (rows HM, HM+1) in one call

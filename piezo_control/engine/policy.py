@@ -24,6 +24,7 @@ measured), so stage and model can differ.
 from __future__ import annotations
 
 import functools
+import math
 from typing import Protocol
 
 import control as ct
@@ -31,7 +32,7 @@ import numpy as np
 
 from .._validate import block_name, positive
 
-__all__ = ["Policy", "policy_block", "POLICY_INPUTS"]
+__all__ = ["Policy", "policy_block", "POLICY_INPUTS", "finite_inputs"]
 
 #: Inputs of every policy block: the measured stage outputs, then the reference.
 POLICY_INPUTS = ("y", "ydot", "xd", "xd_dot", "xd_ddot")
@@ -53,6 +54,21 @@ class Policy(Protocol):
     def block_params(self) -> dict: ...
 
     def with_block_params(self, values: tuple): ...
+
+
+def finite_inputs(block, labels, u):
+    """The inputs ``u`` of a python-control block as floats, refused if NaN or inf.
+
+    A non-finite signal is never propagated silently through a block (python-control
+    would report a misleading "algebraic loop detected" for a NaN in a loop).
+    """
+    vals = tuple(float(v) for v in u)
+    if not all(map(math.isfinite, vals)):
+        bad = [f"`{label}` = {v!r}" for label, v in zip(labels, vals, strict=True)
+               if not math.isfinite(v)]
+        raise ValueError(f"block {block!r}: input {', '.join(bad)} must be finite (a NaN or "
+                         "inf in any input of an interconnection reaches all its blocks)")
+    return vals
 
 
 def policy_block(policy, *, dt, name="controller", outputs=None):
@@ -90,7 +106,7 @@ def policy_block(policy, *, dt, name="controller", outputs=None):
 
     def _call(x, u, prm):
         pol = resolved(tuple(float(prm[k]) for k in keys))
-        return pol.step(tuple(float(v) for v in x), *(float(v) for v in u))
+        return pol.step(tuple(float(v) for v in x), *finite_inputs(name, POLICY_INPUTS, u))
 
     def outfcn(t, x, u, prm):
         uu, aux, event, _ = _call(x, u, prm)
