@@ -40,7 +40,7 @@ def strict_json(text):
 # ----------------------------------------------------------------------------
 FAILING = [
     pytest.param(dict(bounds={"alpha": (1e300, 1e301)}), id="alpha-1e300"),
-    pytest.param(dict(fixed={"M": 1e-308}), id="M-1e-308"),
+    pytest.param(dict(fixed={"M": 1e-300}), id="M-1e-300"),  # 1e-308: K/M overflows, refused
     pytest.param(dict(bounds={"beta": (-10.0, -5.0)}), id="negative-beta"),
 ]
 

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import piezo_control as pc
-from piezo_control import ETSMC, PZS001, BoucWenParams, Step
+from piezo_control import ETSMC, PZS001, Step
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT = 10  # seconds per risky call
@@ -167,8 +167,9 @@ def test_half_written_synth_row_is_refused(tmp_path):
 @pytest.mark.parametrize("kwargs", [
     {"bounds": {"alpha": (1e300, 1e301)}},
     {"fixed": {"M": 1e-308}},
+    {"fixed": {"M": 1e-300}},
     {"bounds": {"beta": (-10.0, -1.0)}},
-], ids=["alpha-1e300", "M-1e-308", "beta-negative"])
+], ids=["alpha-1e300", "M-1e-308", "M-1e-300", "beta-negative"])
 def test_identify_all_penalised_is_not_success(kwargs):
     t, u, y = _record()
     res = promise(lambda: pc.identify(t, u, y, max_evals=300, polish=False, seed=1,
