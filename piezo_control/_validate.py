@@ -24,6 +24,8 @@ __all__ = [
     "as_reference",
     "real_array",
     "signal",
+    "signals",
+    "finite_result",
     "n_samples",
     "check_memory",
     "positive_text",
@@ -163,6 +165,34 @@ def signal(name: str, value):
             or isinstance(value, (str, bytes)):
         return real(f"`{name}`", value)
     return real_array(name, value, ndim=None)
+
+
+def signals(**named):
+    """:func:`signal` of each keyword argument, which must also broadcast together.
+
+    Returns the checked values in the order given.
+    """
+    values = [signal(name, v) for name, v in named.items()]
+    try:
+        np.broadcast_shapes(*(np.shape(v) for v in values))
+    except ValueError:
+        shapes = ", ".join(f"`{n}` {np.shape(v)}" for n, v in zip(named, values, strict=True))
+        raise ValueError(f"the arguments must broadcast together, got shapes {shapes}") \
+            from None
+    return values
+
+
+def finite_result(value, names: str):
+    """``value`` if it is finite (a float or an array), else ``ValueError`` naming ``names``.
+
+    For formulas evaluated on finite but extreme arguments: an overflow to ``±inf`` (or an
+    ``inf - inf``) is refused instead of returned.
+    """
+    with np.errstate(all="ignore"):
+        ok = np.all(np.isfinite(value))
+    if not ok:
+        raise ValueError(f"the result overflows for {names}: use smaller values")
+    return value
 
 
 def check_memory(n_bytes: float, what: str, how: str = "") -> None:

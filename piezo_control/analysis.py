@@ -83,7 +83,7 @@ from .linear import (  # noqa: F401  (re-exported for backward compatibility)
 from .params import ETSMC, PZS001, BoucWenParams
 from .reference import Reference, Step
 from .robustness import check_liveness, check_model_error
-from .smc import sliding_variable
+from .smc import surface
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
 _PAPER = ETSMC()
@@ -407,8 +407,8 @@ def _hold_samples(resp, points_per_hold=6):
     tt = te[:, None] + tau
     r0, r1, r2, _ = ref.derivatives(tt)
     acc = mech.acceleration(y, v, w[:, None])
-    s = sliding_variable(y - r0, v - r1, c.c1)           # (7)
-    sdot = sliding_variable(v - r1, acc - r2, c.c1)      # (7) differentiated: s' = cᵀ x̃'
+    s = surface(y - r0, v - r1, c.c1)           # (7)
+    sdot = surface(v - r1, acc - r2, c.c1)      # (7) differentiated: s' = cᵀ x̃'
     sgn = np.sign(np.asarray(resp.s_events, dtype=float))
     return {"t": tt, "s": s, "d": sdot + c.Ks * sgn[:, None], "sign": sgn, "h_minus": hm,
             "h_plus": hp, "u": u, "e1": y - r0, "e2": v - r1}
@@ -436,7 +436,7 @@ def observed_hold_drift(resp, *, points_per_hold=6) -> float:
     TypeError
         If ``resp`` is not an EventResponse or ``points_per_hold`` not an integer.
     ValueError
-        If ``points_per_hold < 2``.
+        If ``points_per_hold`` is not in [2, 10000].
 
     Examples
     --------
@@ -447,7 +447,7 @@ def observed_hold_drift(resp, *, points_per_hold=6) -> float:
     True
     """
     resp = _event_response(resp)
-    n = integer("points_per_hold", points_per_hold, minimum=2)
+    n = integer("points_per_hold", points_per_hold, minimum=2, maximum=10_000)
     return float(np.max(np.abs(_hold_samples(resp, n)["d"])))
 
 
@@ -747,7 +747,7 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     p = as_params(params)
     c = as_controller(controller)
     min_inter_event = positive("min_inter_event", min_inter_event)
-    points_per_hold = integer("points_per_hold", points_per_hold, minimum=2)
+    points_per_hold = integer("points_per_hold", points_per_hold, minimum=2, maximum=10_000)
     model_tolerance = positive("model_tolerance", model_tolerance)
     liveness_window = positive("liveness_window", liveness_window)
     if liveness_window > 1:

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import control as ct
 
-from ._validate import as_controller, as_params, integer, positive, real
+from ._validate import as_controller, as_params, finite_result, integer, positive, real
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar, slope, slope_bound
 from .linear import pid_gains
@@ -228,8 +228,9 @@ def invert_hysteresis(w, h, u_prev, params: BoucWenParams = PZS001, *, tol=1e-12
     """
     p = as_params(params)
     w, h, u_prev = (real(f"`{name}`", v) for name, v in (("w", w), ("h", h), ("u_prev", u_prev)))
-    return _inverse(w, h, u_prev, p.P, *p.element, p.P - slope_bound(p),
-                    real("`tol`", tol, positive=True), integer("maxiter", maxiter, minimum=1))
+    u = _inverse(w, h, u_prev, p.P, *p.element, p.P - slope_bound(p),
+                 real("`tol`", tol, positive=True), integer("maxiter", maxiter, minimum=1))
+    return finite_result(u, f"`w`={w!r}, `h`={h!r}, `u_prev`={u_prev!r}")
 
 
 def _inverse(w, h, u_prev, P, ap, beta, gamma, slope_min, tol=1e-12, maxiter=100):

@@ -86,8 +86,10 @@ def _row(key, r, band):
     good = np.isfinite(e)
     t, e = t[good], e[good]
     u = r.u_events[np.isfinite(r.u_events)]
-    tv = float(np.sum(np.abs(np.diff(np.concatenate([[0.0], u])))))
-    return {"key": key, "rmse": float(np.sqrt(np.mean(e * e))) if e.size else math.nan,
+    with np.errstate(over="ignore", invalid="ignore"):  # a blown-up (failed) run: inf
+        tv = float(np.sum(np.abs(np.diff(np.concatenate([[0.0], u])))))
+        rmse = float(np.sqrt(np.mean(e * e))) if e.size else math.nan
+    return {"key": key, "rmse": rmse,
             "max_error": float(np.max(np.abs(e))) if e.size else math.nan,
             "settling_time": settling_time(t, e, band) if e.size > 1 else math.inf,
             "updates": int(r.n_updates), "total_variation_u": tv,
@@ -151,9 +153,10 @@ def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParam
     unknown = [k for k in include if k not in CONTROLLERS]
     if unknown:
         raise ValueError(f"unknown controller(s) {unknown}; choose from {list(CONTROLLERS)}")
-    band = band_fraction * abs(reference.amplitude)
+    band = positive("band_fraction", band_fraction) * abs(reference.amplitude)
     if not band > 0:
-        raise ValueError(f"the settling band must be > 0, got {band!r}")
+        raise ValueError(f"the settling band `band_fraction` * |amplitude| must be > 0, got "
+                         f"{band!r}")
     grid = np.arange(n_samples(T, dt, rows=24)) * dt
     common = {"params": stage, "timepts": grid}
     runs = {}

@@ -38,7 +38,7 @@ from ._validate import as_controller, as_params, integer, positive, real
 from .hysteresis import bouc_wen_rate, jump_array, jump_scalar
 from .params import ETSMC, PZS001, BoucWenParams
 from .plant import branch_slope
-from .smc import LawConstants, law, sliding_variable
+from .smc import LawConstants, law, surface
 
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
 _PAPER = ETSMC()
@@ -482,7 +482,7 @@ def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAP
         return [yd, mech.acceleration(y, yd, p.P * v - h), vd, bouc_wen_rate(h, vd, p)]
 
     def crossing(t, x, relay):
-        return sliding_variable(x[0], x[1], k.c1)
+        return surface(x[0], x[1], k.c1)
 
     x = np.array([0.0, s0, 0.0, 0.0])
     t = 0.0
@@ -502,7 +502,7 @@ def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAP
             success, message = False, f"solver failed at t = {t:.6g} s: {sol.message}"
             break
         ts.append(sol.t[1:])
-        ss.append(sliding_variable(sol.y[0, 1:], sol.y[1, 1:], k.c1))
+        ss.append(surface(sol.y[0, 1:], sol.y[1, 1:], k.c1))
         x = sol.y[:, -1].copy()
         t = float(sol.t[-1])
         if sol.status == 1:

@@ -26,7 +26,15 @@ import numbers
 
 import numpy as np
 
-from ._validate import as_params, check_memory, integer, real, signal
+from ._validate import (
+    as_params,
+    check_memory,
+    finite_result,
+    integer,
+    real,
+    signal,
+    signals,
+)
 from .params import PZS001, BoucWenParams
 
 __all__ = [
@@ -196,8 +204,10 @@ def bouc_wen_rate(h, udot, params: BoucWenParams = PZS001):
     True
     """
     p = as_params(params)
-    h, udot = signal("h", h), signal("udot", udot)
-    return rate(h, udot, p.alpha * p.P, p.beta, p.gamma)
+    h, udot = signals(h=h, udot=udot)
+    with np.errstate(over="ignore", invalid="ignore"):
+        hdot = rate(h, udot, p.alpha * p.P, p.beta, p.gamma)
+    return finite_result(hdot, f"`h`={h!r}, `udot`={udot!r}")
 
 
 def slope_bound(params: BoucWenParams = PZS001) -> float:

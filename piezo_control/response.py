@@ -12,7 +12,7 @@ import control as ct
 import numpy as np
 
 from .engine.records import STATUS
-from .smc import sliding_variable
+from .smc import surface
 
 __all__ = ["EventResponse", "OUTPUT_LABELS"]
 
@@ -216,7 +216,7 @@ def build_response(run, grid, stage, reference, *, model, actuator, policy, cont
         y, v, u, aux, h, xd, xd1, xd2 = outputs_on_grid(grid, ev, stage, reference)
         e1, e2 = y - xd, v - xd1
         if getattr(policy, "aux_label", "s") == "s":   # the SMC's s on the grid, not held
-            aux = sliding_variable(e1, e2, policy.controller.c1)
+            aux = surface(e1, e2, policy.controller.c1)
     outputs = np.vstack([y, v, e1, e2, u, aux, h])
     states = np.vstack([y, v, h])
     inputs = np.vstack([xd, xd1, xd2])

@@ -34,7 +34,7 @@ from .engine.stage import Stage
 from .params import ETSMC, PZS001, Actuator, BoucWenParams
 from .reference import Reference
 from .response import OUTPUT_LABELS, EventResponse, build_response
-from .smc import ETSMCPolicy, sliding_variable
+from .smc import ETSMCPolicy, surface
 
 __all__ = ["simulate", "simulate_many", "EventResponse", "OUTPUT_LABELS", "as_policy"]
 
@@ -261,7 +261,7 @@ def _check_liveness(run, policy, reference, T):
     xd, xd1, _, _ = reference.evaluate(last[0])
     c = policy.controller
     msg = stall_message(events[-1] if events else 0.0, T,
-                        sliding_variable(last[1] - xd, last[2] - xd1, c.c1), c.mu / c.L)
+                        surface(last[1] - xd, last[2] - xd1, c.c1), c.mu / c.L)
     if msg is not None:
         run.status, run.message = STALLED, msg
 

@@ -26,7 +26,15 @@ import math
 import control as ct
 import numpy as np
 
-from ._validate import as_controller, as_params, block_name, positive, signal
+from ._validate import (
+    as_controller,
+    as_params,
+    block_name,
+    finite_result,
+    positive,
+    real,
+    signals,
+)
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
@@ -108,7 +116,29 @@ def sliding_variable(e1, e2, c1):
     Returns
     -------
     float or ndarray
+
+    Raises
+    ------
+    TypeError
+        If an argument is not real (complex, text, bool).
+    ValueError
+        If ``e1``/``e2`` hold NaN or inf, or ``c1`` is not a positive finite number.
+
+    Examples
+    --------
+    >>> from piezo_control import sliding_variable
+    >>> sliding_variable(1.0, -0.25, 0.5)
+    0.25
     """
+    c1 = real("`c1`", c1, positive=True)
+    e1, e2 = signals(e1=e1, e2=e2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        s = surface(e1, e2, c1)
+    return finite_result(s, "`e1`, `e2`, `c1`")
+
+
+def surface(e1, e2, c1):
+    """(7) on trusted values: :func:`sliding_variable` without the checks (inner loops)."""
     return c1 * e1 + e2
 
 
@@ -157,15 +187,17 @@ def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
         raise TypeError(f"`k` must be a LawConstants, got {type(k).__name__}")
     if switch is not None and not callable(switch):
         raise TypeError(f"`switch` must be callable, got {switch!r}")
-    e1, e2, h, xd, xd_dot, xd_ddot = (
-        signal(name, v) for name, v in zip(("e1", "e2", "h", "xd", "xd_dot", "xd_ddot"),
-                                           (e1, e2, h, xd, xd_dot, xd_ddot), strict=True))
-    return law(e1, e2, h, xd, xd_dot, xd_ddot, k, switch=switch)
+    e1, e2, h, xd, xd_dot, xd_ddot = signals(e1=e1, e2=e2, h=h, xd=xd, xd_dot=xd_dot,
+                                             xd_ddot=xd_ddot)
+    with np.errstate(over="ignore", invalid="ignore"):
+        u, s = law(e1, e2, h, xd, xd_dot, xd_ddot, k, switch=switch)
+    names = "`e1`, `e2`, `h`, `xd`, `xd_dot`, `xd_ddot`"
+    return finite_result(u, names), finite_result(s, names)
 
 
 def law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
     """The law (8) on trusted signals: :func:`smc_law` without the checks (inner loops)."""
-    s = sliding_variable(e1, e2, k.c1)
+    s = surface(e1, e2, k.c1)
     cf = k.c1 * e2 - k.a * e1 - k.b * e2
     sw = _sign(s) if switch is None else switch(s)
     u = -(cf + k.Ks * sw - k.a * h - xd_ddot - k.a * xd - k.b * xd_dot) / k.g1
@@ -251,7 +283,7 @@ class ETSMCPolicy:
         if state[0] > 0.5:
             e1, e2 = y - xd, ydot - xd1
             if event_error(state[2], state[3], e1, e2) < self.threshold:
-                return state[1], sliding_variable(e1, e2, self.k.c1), False, state
+                return state[1], surface(e1, e2, self.k.c1), False, state
         u, s, new = self.law_step(state, y, ydot, xd, xd1, xd2)
         return u, s, True, new
 

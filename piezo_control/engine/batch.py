@@ -41,7 +41,7 @@ import numpy as np
 from .._mechanics import mechanics
 from .._validate import check_memory, n_samples
 from ..hysteresis import jump_array
-from ..smc import LawConstants, event_error, law, sliding_variable
+from ..smc import LawConstants, event_error, law, surface
 from .records import (
     DIVERGED,
     FIELDS,
@@ -301,7 +301,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
             if full:
                 for k, val in (("y", y), ("v", v), ("h", s.h)):
                     rows[k][i, cols] = val
-                rows["aux"][i, cols] = sliding_variable(e1, e2, c.c1)
+                rows["aux"][i, cols] = surface(e1, e2, c.c1)
                 rows["event"][i, cols] = fire
             idx = np.flatnonzero(fire)
             if idx.size:
@@ -371,7 +371,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     out.events[cols] = s.events.astype(np.int64)
     out.max_abs_u[cols] = s.max_abs_u
     if cols.size:       # liveness of the lanes that reached the horizon, as simulate()
-        s_end = sliding_variable(e1, e2, c.c1)
+        s_end = surface(e1, e2, c.c1)
         for jj, lane in enumerate(cols.tolist()):
             ctrl = lanes[lane].controller
             msg = stall_message(last_fire[lane], tl[-1], float(s_end[jj]), ctrl.mu / ctrl.L)

@@ -1,0 +1,449 @@
+"""Property-based abuse of the public entry points and the command line (hypothesis).
+
+Every call gets hostile arguments (0, negatives, NaN, ±inf, integers of 400 digits, tiny
+floats, text, None, complex, bool, numpy scalars, arrays of the wrong shape) mixed with
+valid ones, and must keep the promise: a ``ValueError``/``TypeError`` whose message names
+one of the call's arguments, or a valid finite result, or ``success=False`` with a
+message. Never another exception type (numpy's RuntimeWarnings are errors here too),
+never NaN with success, never a hang (each example runs under an alarm). Horizons and
+budgets are tiny so the whole file stays well under a minute.
+"""
+
+import contextlib
+import io
+import math
+import signal
+import tempfile
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import piezo_control as pc
+from piezo_control import ETSMC, PZS001
+
+FAST = settings(max_examples=50, deadline=2000, derandomize=True, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
+                                       HealthCheck.data_too_large])
+SLOW = settings(FAST, max_examples=20, deadline=None)
+ALARM = 8  # seconds per example
+
+
+class Hang(Exception):
+    pass
+
+
+def _alarm(signum, frame):
+    raise Hang(f"no answer within {ALARM} s")
+
+
+# -- hostile values -----------------------------------------------------------------------
+
+BAD_SCALARS = st.sampled_from([
+    0, 0.0, -0.0, -1, -1.5, math.nan, math.inf, -math.inf, 10**400, -10**400, 5e-324,
+    1e-300, 1e300, 1.7e308, -1.7e308, "1", "x", "", None, 1j, 1 + 0j, True, False,
+    np.float32(1.5), np.int64(3), np.float64(math.nan), np.bool_(True), [1.0], (1.0, 2.0),
+    np.zeros((2, 2)), np.array([]), object(),
+])
+
+
+def near(lo, hi):
+    """A valid value in ``[lo, hi]`` or a hostile one."""
+    return st.one_of(st.floats(lo, hi), BAD_SCALARS)
+
+
+def any_float():
+    return st.one_of(st.floats(allow_nan=True, allow_infinity=True), BAD_SCALARS)
+
+
+def _names_argument(msg, names):
+    return any(n in msg for n in names)
+
+
+def _finite(value):
+    arr = np.asarray(value)
+    return arr.dtype.kind not in "fc" or bool(np.all(np.isfinite(arr)))
+
+
+def valid(result):
+    """A result is valid: ``success=False`` with a message, or finite numbers."""
+    success = getattr(result, "success", None)
+    if success is False:
+        assert isinstance(result.message, str) and result.message.strip()
+        return
+    for name in ("outputs", "states", "mse", "amplitude"):
+        if success is True and hasattr(result, name):
+            assert _finite(getattr(result, name)), f"success=True with non-finite {name}"
+    if isinstance(result, (tuple, list)):
+        for item in result:
+            valid(item)
+    elif isinstance(result, (float, int, np.ndarray, np.floating)):
+        assert _finite(result), f"non-finite result {result!r}"
+
+
+def keeps_promise(call, names):
+    """Run ``call()``; an error must be Value/TypeError naming one of ``names``."""
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.alarm(ALARM)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            warnings.simplefilter("ignore", pc.DesignWarning)
+            try:
+                result = call()
+            except (ValueError, TypeError) as exc:
+                msg = str(exc)
+                assert msg.strip(), "an error without a message"
+                assert _names_argument(msg, names), f"{type(exc).__name__} names none of " \
+                    f"{names}: {msg}"
+                return None
+        valid(result)
+        return result
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+# -- parameter classes ------------------------------------------------------------------------
+
+PARAM_FIELDS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
+
+
+@FAST
+@given(st.dictionaries(st.sampled_from(PARAM_FIELDS), any_float(), max_size=3))
+def test_bouc_wen_params(changes):
+    p = keeps_promise(lambda: PZS001.replace(**changes), PARAM_FIELDS)
+    if p is not None:
+        for q in (p.natural_frequency, p.damping_ratio, p.g1, *np.ravel(p.state_matrix())):
+            assert math.isfinite(q)
+
+
+@FAST
+@given(st.dictionaries(st.sampled_from(("c1", "Ks", "sigma", "mu", "L")), any_float(),
+                       max_size=3))
+def test_etsmc(changes):
+    c = keeps_promise(lambda: ETSMC(**changes), ("c1", "Ks", "sigma", "mu", "L"))
+    if c is not None:
+        assert math.isfinite(c.trigger_threshold) and c.trigger_threshold >= 0
+
+
+@FAST
+@given(near(1e-6, 1.0), near(-200, 0), near(0, 200))
+def test_actuator(tau, u_min, u_max):
+    keeps_promise(lambda: pc.Actuator(tau=tau, u_min=u_min, u_max=u_max),
+                  ("tau", "u_min", "u_max", "limits"))
+
+
+@FAST
+@given(near(0, 1.0), near(0, 1.0), st.one_of(st.sampled_from(["exact", "levant", "kalman",
+                                                               "x"]), BAD_SCALARS),
+       st.one_of(st.none(), st.integers(0, 10), BAD_SCALARS))
+def test_sensor(noise_std, quantum, velocity, seed):
+    keeps_promise(lambda: pc.Sensor(noise_std=noise_std, quantum=quantum, velocity=velocity,
+                                    seed=seed),
+                  ("noise_std", "quantum", "velocity", "seed", "levant", "observer"))
+
+
+# -- references -------------------------------------------------------------------------------
+
+TIMES = np.array([0.0, 0.3, 1.0, 7.5])
+
+
+def _evaluates(ref):
+    if ref is not None:
+        for row in ref.derivatives(TIMES):
+            assert np.all(np.isfinite(row))
+        assert all(math.isfinite(b) for b in ref.derivative_bounds)
+
+
+@FAST
+@given(any_float(), near(0, 10))
+def test_step(amplitude, time):
+    _evaluates(keeps_promise(lambda: pc.Step(amplitude, time=time), ("amplitude", "time")))
+
+
+@FAST
+@given(any_float(), any_float(), near(-3, 3), near(-10, 10))
+def test_sine(amplitude, omega, phase, offset):
+    _evaluates(keeps_promise(lambda: pc.Sine(amplitude, omega, phase=phase, offset=offset),
+                             ("amplitude", "omega", "phase", "offset")))
+
+
+@FAST
+@given(any_float(), any_float(), near(0, 10))
+def test_smooth_step(amplitude, rise_time, time):
+    _evaluates(keeps_promise(lambda: pc.SmoothStep(amplitude, rise_time, time=time),
+                             ("amplitude", "rise_time", "time")))
+
+
+ARRAYS = st.one_of(
+    st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=0, max_size=3),
+    st.lists(BAD_SCALARS, min_size=1, max_size=2), BAD_SCALARS)
+
+
+@FAST
+@given(ARRAYS, ARRAYS, st.one_of(st.none(), ARRAYS))
+def test_multisine(amplitudes, omegas, phases):
+    _evaluates(keeps_promise(lambda: pc.Multisine(amplitudes, omegas, phases=phases),
+                             ("amplitudes", "omegas", "phases")))
+
+
+# -- the element and the law ------------------------------------------------------------------
+
+SIGNALS = st.one_of(st.floats(-1e308, 1e308), any_float(),
+                    st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=3))
+
+
+@FAST
+@given(SIGNALS, SIGNALS)
+def test_bouc_wen_rate(h, udot):
+    keeps_promise(lambda: pc.bouc_wen_rate(h, udot), ("`h`", "`udot`"))
+
+
+@FAST
+@given(SIGNALS, SIGNALS, SIGNALS, st.sampled_from([PZS001, PZS001.replace(gamma=-1e3)]))
+def test_bouc_wen_jump(h, u0, u1, params):
+    inside = params.has_bounded_hysteresis and np.all(
+        np.abs(np.asarray(h, dtype=float)) <= params.hysteresis_bound) \
+        if isinstance(h, (float, list)) else False
+    if inside:
+        res = keeps_promise(lambda: pc.bouc_wen_jump(h, u0, u1, params),
+                            ("`h`", "`u0`", "`u1`"))
+    else:  # outside the invariant set a branch may diverge: ±inf (documented), never NaN
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            try:
+                res = pc.bouc_wen_jump(h, u0, u1, params)
+            except (ValueError, TypeError) as exc:
+                assert any(n in str(exc) for n in ("`h`", "`u0`", "`u1`", "broadcast")), exc
+                return
+        assert not np.any(np.isnan(res))
+    if res is None:
+        return
+    # the scalar and the array drivers agree (also on ±inf)
+    if all(isinstance(v, float) for v in (h, u0, u1)):
+        arr = pc.bouc_wen_jump([h], [u0], [u1], params)[0]
+        assert arr == pytest.approx(res, rel=1e-9, abs=1e-12)
+
+
+@FAST
+@given(st.one_of(st.lists(st.floats(-1e308, 1e308), min_size=0, max_size=6), ARRAYS),
+       near(-0.1, 0.1))
+def test_bouc_wen_path(u, h0):
+    keeps_promise(lambda: pc.bouc_wen_path(u, h0=h0), ("`u`", "`h0`"))
+
+
+@FAST
+@given(near(1e-3, 100), st.one_of(st.none(), near(-100, 100)),
+       st.one_of(st.integers(-1, 3), BAD_SCALARS), st.one_of(st.integers(0, 50), BAD_SCALARS))
+def test_hysteresis_loop(amplitude, offset, cycles, points):
+    keeps_promise(lambda: pc.hysteresis_loop(amplitude, offset=offset, cycles=cycles,
+                                             points_per_cycle=points),
+                  ("amplitude", "offset", "cycles", "points_per_cycle"))
+
+
+@FAST
+@given(st.lists(st.one_of(st.floats(-1e3, 1e3), BAD_SCALARS), min_size=6, max_size=6),
+       st.sampled_from(["ok", "x", None]))
+def test_smc_law(args, k):
+    from piezo_control.smc import LawConstants
+
+    k = LawConstants() if k == "ok" else k
+    keeps_promise(lambda: pc.smc_law(*args, k),
+                  ("`e1`", "`e2`", "`h`", "`xd`", "`xd_dot`", "`xd_ddot`", "`k`"))
+
+
+@FAST
+@given(SIGNALS, SIGNALS, near(1e-3, 10))
+def test_sliding_variable(e1, e2, c1):
+    keeps_promise(lambda: pc.sliding_variable(e1, e2, c1), ("`e1`", "`e2`", "`c1`"))
+
+
+@FAST
+@given(near(-10, 10), near(-1, 1), near(-100, 100))
+def test_invert_hysteresis(w, h, u_prev):
+    keeps_promise(lambda: pc.invert_hysteresis(w, h, u_prev), ("`w`", "`h`", "`u_prev`"))
+
+
+@FAST
+@given(st.one_of(st.lists(st.floats(0, 10), max_size=5), ARRAYS))
+def test_event_metrics(t_events):
+    keeps_promise(lambda: pc.event_metrics(t_events), ("t_events",))
+
+
+# -- engines and studies (tiny horizons) --------------------------------------------------
+
+def one_bad(**valid):
+    """Keyword arguments drawn from ``valid``, except (most of the time) one hostile one."""
+    def build(bad):
+        return st.fixed_dictionaries({k: BAD_SCALARS if k == bad else v
+                                      for k, v in valid.items()})
+    return st.sampled_from([None, *sorted(valid)]).flatmap(build)
+
+
+REFS = st.sampled_from([pc.Step(1.0), pc.Sine(1.0, 5.0), pc.SmoothStep(2.0, 0.005)])
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore", pc.DesignWarning)  # designs violating (16) on purpose
+    CONTROLLERS = st.sampled_from([ETSMC(), ETSMC(Ks=1e300), ETSMC(Ks=1e10, mu=1e300),
+                                   ETSMC(Ks=0.05), ETSMC(Ks=1e3, sigma=0.9)])
+
+
+@SLOW
+@given(REFS, st.sampled_from(["continuous", "periodic"]), one_bad(
+    T=st.floats(1e-4, 0.01), controller=CONTROLLERS,
+    initial_state=st.one_of(st.none(), st.lists(st.floats(-1, 1), min_size=4, max_size=4))))
+def test_simulate(ref, trigger, kw):
+    dt = 1e-4 if trigger == "periodic" else None
+    keeps_promise(lambda: pc.simulate(ref, trigger=trigger, dt=dt, **kw),
+                  ("`T`", "controller", "dt", "initial_state", "samples"))
+
+
+@SLOW
+@given(st.dictionaries(st.sampled_from(("M", "B", "K", "P", "gamma")),
+                       st.sampled_from([1e-6, 1e3, 1e155, 1e-100, 1e100]), max_size=2))
+def test_simulate_periodic_odd_stage(changes):
+    try:
+        params = PZS001.replace(**changes)
+    except ValueError:
+        return
+    keeps_promise(lambda: pc.simulate(pc.Step(1.0), 0.005, params=params, trigger="periodic",
+                                      dt=1e-4), ("params",))
+
+
+@SLOW
+@given(one_bad(T=st.floats(1e-3, 0.01), points_per_hold=st.integers(-1, 8),
+               controller=CONTROLLERS))
+def test_check_etsmc(kw):
+    keeps_promise(lambda: pc.check_etsmc(reference=pc.Step(1.0), **kw),
+                  ("`T`", "points_per_hold", "controller"))
+
+
+@SLOW
+@given(st.sampled_from([None, "x", 3, pc.PZS001]))
+def test_check_etsmc_response(response):
+    keeps_promise(lambda: pc.check_etsmc(response=response), ("response", "resp"))
+
+
+@SLOW
+@given(one_bad(T=st.floats(1e-3, 4e-3), dt=st.floats(2e-4, 5e-4),
+               band_fraction=st.floats(1e-3, 0.5), controller=CONTROLLERS))
+def test_compare(kw):
+    T = kw.pop("T")
+    keeps_promise(lambda: pc.compare(pc.Step(1.0), T, **kw),
+                  ("`T`", "dt", "T", "band_fraction", "controller"))
+
+
+_T = np.arange(201) * 5e-4
+_U = 50 * np.sin(2 * np.pi * _T) + 50
+_Y = pc.simulate_output(_T, _U)
+RECORD = st.sampled_from(["ok", "ok", "ok", "nan", "complex", "short", "none", "2d", "text"])
+
+
+def _column(kind, good):
+    return {"ok": good, "nan": np.where(np.arange(good.size) == 7, np.nan, good),
+            "complex": good + 1j, "short": good[:3], "none": None, "2d": good[None, :],
+            "text": ["a"] * good.size}[kind]
+
+
+@SLOW
+@given(RECORD, RECORD, RECORD, one_bad(
+    max_evals=st.integers(-1, 60), method=st.sampled_from(["ade-jaya", "de", "least_squares"]),
+    bounds=st.sampled_from([None, {"alpha": (1e300, 1e301)}, {"beta": (-10.0, -1.0)},
+                            {"K": (2.0, 1.0)}, {"zz": (0, 1)}, {"M": (1e-308, 1e-300)}]),
+    popsize=st.one_of(st.none(), st.integers(0, 10))))
+def test_identify(t, u, y, kw):
+    keeps_promise(lambda: pc.identify(_column(t, _T), _column(u, _U), _column(y, _Y),
+                                      polish=False, seed=0, **kw),
+                  ("`t`", "`u`", "`y`", "max_evals", "method", "bounds", "alpha", "beta",
+                   "K", "zz", "popsize", "M"))
+
+
+@FAST
+@given(st.one_of(near(0, 0.5), BAD_SCALARS), st.one_of(st.none(), st.integers(-1, 5),
+                                                       BAD_SCALARS),
+       st.one_of(st.integers(0, 10), BAD_SCALARS), st.sampled_from(["uniform", "normal",
+                                                                    "x"]))
+def test_perturbed(rel, n, seed, kind):
+    stages = keeps_promise(lambda: pc.perturbed(PZS001, rel, n, seed=seed, kind=kind),
+                           ("rel", "`n`", "seed", "kind"))
+    for stage in stages or ():
+        assert isinstance(stage, pc.BoucWenParams)
+
+
+@SLOW
+@given(one_bad(n_points=st.integers(2, 50), max_error=st.floats(1e-3, 10),
+               T=st.one_of(st.none(), st.floats(1e-3, 0.05)), controller=CONTROLLERS))
+def test_robustness_margin(kw):
+    keeps_promise(lambda: pc.robustness_margin(reference=pc.Step(1.0), parameters=("P", "K"),
+                                               **kw),
+                  ("n_points", "max_error", "`T`", "T", "controller"))
+
+
+@FAST
+@given(near(1e-5, 1e-3), st.one_of(st.sampled_from(["etsmc", "my_ctrl", "1bad", "a-b", ""]),
+                                   BAD_SCALARS),
+       st.one_of(st.sampled_from(["double", "float", "x"]), BAD_SCALARS))
+def test_export_c_arguments(dt, name, precision):
+    with tempfile.TemporaryDirectory() as folder:
+        keeps_promise(lambda: pc.export_c(ETSMC(), PZS001, dt=dt, directory=folder,
+                                          name=name, precision=precision),
+                      ("dt", "name", "precision"))
+
+
+# -- the command line, in process -----------------------------------------------------------
+
+CLI_VALUES = st.sampled_from(["nan", "inf", "-inf", "-1", "0", "1e400", "1e-300", "1e308",
+                              "abc", "", "1", "0.5", "-0", "1e-12", "100000000"])
+CLI_CASES = {
+    "check": (["--horizon", "0.005"], ["--horizon", "--omega", "--amplitude", "--Ks",
+                                       "--mu", "--sigma", "--reference", "--seed"]),
+    "compare": (["--horizon", "0.004"], ["--horizon", "--dt", "--amplitude", "--phi",
+                                         "--omega"]),
+    "model": (["--amplitudes", "10", "--frequencies", "1"], ["--amplitudes", "--frequencies",
+                                                              "--h0"]),
+    "synth": (["{dir}/s.csv", "--duration", "0.05"], ["--duration", "--dt", "--amplitude",
+                                                      "--frequency", "--noise", "--seed",
+                                                      "--param"]),
+    "export-c": (["--dir", "{dir}"], ["--dt", "--name", "--precision", "--Ks", "--u-max"]),
+}
+
+
+def _run_cli(argv):
+    from piezo_control.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = exc.code
+    return code, err.getvalue()
+
+
+@SLOW
+@given(st.sampled_from(sorted(CLI_CASES)), st.data())
+def test_cli_argv(command, data):
+    base, options = CLI_CASES[command]
+    option = data.draw(st.sampled_from(options))
+    value = data.draw(CLI_VALUES)
+    with tempfile.TemporaryDirectory() as folder:
+        argv = [command, *(a.format(dir=folder) for a in base)]
+        if command in ("check", "compare", "model"):
+            argv += ["--out", folder] if command != "compare" else []
+        argv += [option, value]
+        old = signal.signal(signal.SIGALRM, _alarm)
+        signal.alarm(ALARM)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", pc.DesignWarning)
+                code, err = _run_cli(argv)
+        finally:
+            signal.alarm(0)
+            signal.signal(signal.SIGALRM, old)
+    assert code in (0, 1, 2), (argv, code, err)
+    assert "Traceback" not in err, (argv, err)
+    if code == 2:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, (argv, err)
