@@ -69,7 +69,7 @@ import numpy as np
 
 from ._mechanics import Mechanics
 from ._report import Check, CheckReport
-from ._validate import as_controller, as_params, as_reference, integer, positive, real
+from ._validate import as_controller, as_params, as_reference, integer, positive, real, signal
 from .hysteresis import jump_array, slope_bound
 from .linear import (  # noqa: F401  (re-exported for backward compatibility)
     baseline_open_loops,
@@ -248,12 +248,13 @@ def inter_event_lower_bound(params: BoucWenParams = PZS001, controller: ETSMC = 
         L = lipschitz_constant(p)
     else:
         L = positive("L", L)
-    xn = np.asarray(xtilde_norm, dtype=float)
-    if not np.all(np.isfinite(xn)) or np.any(xn < 0):
+    xn = np.asarray(signal("xtilde_norm", xtilde_norm), dtype=float)
+    if np.any(xn < 0):
         raise ValueError(f"`xtilde_norm` must be finite and >= 0, got {xtilde_norm!r}")
     cn = c.c_norm
-    rho = (1.0 + cn) * L * xn
-    out = np.log1p(c.sigma * c.mu / (cn * (rho + c.Ks))) / L
+    with np.errstate(over="ignore"):  # ‖x̃‖ → inf: the bound tends to 0
+        rho = (1.0 + cn) * L * xn
+        out = np.log1p(c.sigma * c.mu / (cn * (rho + c.Ks))) / L
     return float(out) if out.ndim == 0 else out
 
 

@@ -265,9 +265,16 @@ def smc_switching_tf(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     k = branch_slope(p, h0=0.0, branch=1) if kh is None else real("`kh`", kh)
     a, b, P = p.K / p.M, p.B / p.M, p.P
     s = ct.tf("s")
-    G = a * (P - k) / (s ** 2 + b * s + a)
-    D = a * P * (tau * s + 1) - a * k - (a - (c.c1 - b) * s) * G
-    H = ct.minreal((c.c1 + s) * G / D, verbose=False)
+    with np.errstate(all="ignore"):
+        G = a * (P - k) / (s ** 2 + b * s + a)
+        D = a * P * (tau * s + 1) - a * k - (a - (c.c1 - b) * s) * G
+        ratio = (c.c1 + s) * G / D
+    coefficients = np.concatenate([np.ravel(ratio.num_array[0, 0]),
+                                   np.ravel(ratio.den_array[0, 0])])
+    if not np.all(np.isfinite(coefficients)):
+        raise ValueError(f"the switching loop overflows for `actuator_tau`={tau!r}, "
+                         f"`kh`={k!r} with this stage: its coefficients are not finite")
+    H = ct.minreal(ratio, verbose=False)
     return ct.tf(H.num, H.den, inputs="w", outputs="s", name="switching loop")
 
 
@@ -348,8 +355,26 @@ def chattering_prediction(params: BoucWenParams = PZS001, controller: ETSMC = _P
     c = as_controller(controller)
     H = smc_switching_tf(params, c, actuator_tau=actuator_tau, kh=kh)
     delay = real("`delay`", delay, nonneg=True)
-    pade_order = integer("pade_order", pade_order, minimum=1)
+    pade_order = integer("pade_order", pade_order, minimum=1, maximum=20)
+    if delay > 0.0:  # the Padé approximant (and the crossing frequency ~1/delay) overflow
+        try:
+            with np.errstate(all="ignore"):
+                pade_ok = np.all(np.isfinite(np.concatenate(ct.pade(delay, pade_order))))
+        except (ZeroDivisionError, OverflowError):
+            pade_ok = False
+        if not pade_ok or delay < 1e-150:  # 1/delay² must stay a finite float
+            raise ValueError(f"`delay`={delay!r} is too small for this analysis (its Padé "
+                             f"approximant of order {pade_order} overflows)")
 
+    try:
+        return _predict(H, c, delay, pade_order)
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+        raise ValueError(f"no chattering prediction for `actuator_tau`={actuator_tau!r}, "
+                         f"`delay`={delay!r}, `kh`={kh!r}: the analysis fails "
+                         f"({type(exc).__name__}: {exc})") from None
+
+
+def _predict(H, c, delay, pade_order):
     def phase(w):
         return float(np.angle(H(1j * w))) - w * delay  # H's phase stays in (-180°, 0)
 
@@ -470,6 +495,8 @@ def simulate_chattering(params: BoucWenParams = PZS001, controller: ETSMC = _PAP
         raise ValueError(f"`window` must be a fraction of the horizon in (0, 1], got {window!r}")
     s0 = real("`s0`", s0)
     rtol = positive("rtol", rtol)
+    if rtol < 1e-13:  # below this scipy silently raises it (and warns)
+        raise ValueError(f"`rtol` must be >= 1e-13, got {rtol!r}")
     atol = positive("atol", atol)
     max_switches = integer("max_switches", max_switches, minimum=1)
     k = LawConstants(p, c)

@@ -303,9 +303,7 @@ def bouc_wen_jump(h, u0, u1, params: BoucWenParams = PZS001):
     p = as_params(params)
     ap = p.element[0]
     if all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (h, u0, u1)):
-        h, u0, u1 = float(h), float(u0), float(u1)
-        for name, v in (("h", h), ("u0", u0), ("u1", u1)):
-            real(f"`{name}`", v)
+        h, u0, u1 = (real(f"`{name}`", v) for name, v in (("h", h), ("u0", u0), ("u1", u1)))
         return jump_scalar(h, _move(u0, u1, "`u1 - u0`"), ap, p.beta, p.gamma)
     arrs = [np.asarray(signal(name, v), dtype=float)
             for name, v in (("h", h), ("u0", u0), ("u1", u1))]
@@ -425,8 +423,8 @@ def hysteresis_loop(amplitude, *, offset=None, cycles=2, points_per_cycle=400, h
         last cycle.
     """
     amplitude = real("`amplitude`", amplitude, positive=True)
-    cycles = integer("cycles", cycles, minimum=1)
-    n = integer("points_per_cycle", points_per_cycle, minimum=8)
+    cycles = integer("cycles", cycles, minimum=1, maximum=10**6)
+    n = integer("points_per_cycle", points_per_cycle, minimum=8, maximum=10**7)
     offset = amplitude if offset is None else real("`offset`", offset)
     h0 = real("`h0`", h0)
     as_params(params)

@@ -230,6 +230,11 @@ class ETSMC:
                 raise ValueError(f"ETSMC.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0.0 < self.sigma < 1.0:
             raise ValueError(f"ETSMC.sigma must lie in (0, 1), got {self.sigma!r}")
+        threshold = self.sigma * self.mu / (self.L * self.c_norm)
+        if not (math.isfinite(threshold) and threshold > 0 and math.isfinite(self.c_norm)):
+            raise ValueError(f"ETSMC: the trigger threshold sigma*mu/(L*|c|) = {threshold!r} "
+                             f"is not a finite positive float (c1={self.c1!r}, "
+                             f"sigma={self.sigma!r}, mu={self.mu!r}, L={self.L!r})")
         if not self.Ks > self.mu:
             warnings.warn(
                 f"ETSMC.Ks={self.Ks!r} does not exceed mu={self.mu!r}: condition (16) Ks > mu "

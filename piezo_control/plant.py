@@ -18,14 +18,13 @@ State names differ from output names (``position`` vs ``y``) so that
 from __future__ import annotations
 
 import functools
-import math
 import numbers
 
 import control as ct
 import numpy as np
 
 from ._mechanics import mechanics
-from ._validate import as_params, block_name, positive
+from ._validate import as_params, block_name, finite_result, positive, real
 from .hysteresis import jump_scalar, rate, slope
 from .params import PZS001, BoucWenParams
 
@@ -256,11 +255,11 @@ def branch_slope(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
         ``+1`` loading (``u' > 0``), ``-1`` unloading (``u' < 0``).
     """
     p = as_params(params)
-    if isinstance(branch, bool) or branch not in (1, -1):
+    if isinstance(branch, (bool, np.bool_)) or not isinstance(branch, numbers.Real) \
+            or branch not in (1, -1):
         raise ValueError(f"`branch` must be +1 (loading) or -1 (unloading), got {branch!r}")
-    if isinstance(h0, bool) or not isinstance(h0, numbers.Real) or not math.isfinite(h0):
-        raise ValueError(f"`h0` must be a finite real number, got {h0!r}")
-    return slope(float(h0), branch, *p.element)
+    h0 = real("`h0`", h0)
+    return finite_result(slope(h0, branch, *p.element), f"`h0`={h0!r}")
 
 
 def small_signal_tf(params: BoucWenParams = PZS001, *, h0=0.0, branch=1, name=None):

@@ -232,7 +232,18 @@ def test_bouc_wen_jump(h, u0, u1, params):
 @given(st.one_of(st.lists(st.floats(-1e308, 1e308), min_size=0, max_size=6), ARRAYS),
        near(-0.1, 0.1))
 def test_bouc_wen_path(u, h0):
-    keeps_promise(lambda: pc.bouc_wen_path(u, h0=h0), ("`u`", "`h0`"))
+    if isinstance(h0, float) and abs(h0) <= PZS001.hysteresis_bound:
+        keeps_promise(lambda: pc.bouc_wen_path(u, h0=h0), ("`u`", "`h0`"))
+        return
+    # from outside the invariant set a branch may diverge: ±inf (documented), never NaN
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            h = pc.bouc_wen_path(u, h0=h0)
+        except (ValueError, TypeError) as exc:
+            assert any(n in str(exc) for n in ("`u`", "`h0`")), exc
+            return
+    assert not np.any(np.isnan(h))
 
 
 @FAST
@@ -317,7 +328,7 @@ def test_simulate_periodic_odd_stage(changes):
                controller=CONTROLLERS))
 def test_check_etsmc(kw):
     keeps_promise(lambda: pc.check_etsmc(reference=pc.Step(1.0), **kw),
-                  ("`T`", "points_per_hold", "controller"))
+                  ("`T`", "T =", "points_per_hold", "controller"))
 
 
 @SLOW
@@ -447,3 +458,80 @@ def test_cli_argv(command, data):
     if code == 2:
         lines = err.strip().splitlines()
         assert len(lines) == 1, (argv, err)
+
+
+# -- the other numeric entry points, one hostile keyword at a time -----------------------------
+
+_TS = np.linspace(0.0, 1.0, 101)
+_ES = np.exp(-5 * _TS)
+ENTRY_POINTS = {  # name: (function, {keyword: valid strategy})
+    "small_signal_tf": (pc.small_signal_tf, {"h0": st.floats(-0.05, 0.05),
+                                             "branch": st.sampled_from([1, -1])}),
+    "branch_slope": (pc.branch_slope, {"h0": st.floats(-0.05, 0.05),
+                                       "branch": st.sampled_from([1, -1])}),
+    "piezo_plant": (pc.piezo_plant, {"actuator_tau": st.one_of(st.none(),
+                                                               st.floats(1e-6, 1e-2))}),
+    "branch_margins": (pc.branch_margins, {"h0": st.floats(-0.05, 0.05)}),
+    "pid_gains": (pc.pid_gains, {"bandwidth": st.floats(1.0, 1e4)}),
+    "chattering_prediction": (pc.chattering_prediction, {
+        "actuator_tau": st.floats(1e-5, 1e-3), "delay": st.floats(0.0, 1e-4),
+        "kh": st.one_of(st.none(), st.floats(0.0, 1.0)), "pade_order": st.integers(1, 6)}),
+    "simulate_chattering": (pc.simulate_chattering, {
+        "T": st.floats(2e-3, 5e-3), "window": st.floats(0.1, 0.9),
+        "rtol": st.floats(1e-8, 1e-4), "max_switches": st.integers(10, 2000)}),
+    "quantise": (pc.quantise, {"y": st.floats(-10, 10), "quantum": st.floats(1e-6, 1.0)}),
+    "run_seed": (pc.run_seed, {"study_seed": st.integers(0, 2**32),
+                               "index": st.integers(0, 100)}),
+    "inter_event_lower_bound": (pc.inter_event_lower_bound, {
+        "xtilde_norm": st.floats(0.0, 1.0), "L": st.one_of(st.none(), st.floats(1.0, 1e3))}),
+    "hold_drift": (pc.hold_drift, {"T": st.floats(1e-3, 0.1), "max_hold": st.floats(0, 1e-3)}),
+    "sliding_settling_time": (pc.sliding_settling_time, {"e1_0": st.floats(-10, 10),
+                                                         "band": st.floats(1e-4, 1.0)}),
+    "settling_time": (pc.settling_time, {"t": st.just(_TS), "e": st.just(_ES),
+                                         "band": st.floats(1e-3, 1.0)}),
+    "steady_state_error": (pc.steady_state_error, {"t": st.just(_TS), "e": st.just(_ES),
+                                                   "window": st.floats(1e-3, 1.0)}),
+    "excitation": (pc.excitation, {"kind": st.sampled_from(["sine", "mixed", "staircase"]),
+                                   "t": st.just(_TS), "amplitude": st.floats(1e-3, 150),
+                                   "frequency": st.floats(0.1, 100)}),
+    "synthetic_data": (pc.synthetic_data, {"duration": st.floats(1e-2, 0.1),
+                                           "dt": st.floats(1e-4, 1e-3),
+                                           "noise": st.floats(0, 1), "offset": st.floats(-1, 1),
+                                           "h0": st.floats(-0.05, 0.05)}),
+    "simulate_output": (pc.simulate_output, {"t": st.just(_T), "u": st.just(_U),
+                                             "h0": st.floats(-0.05, 0.05),
+                                             "offset": st.floats(-1, 1),
+                                             "dt_rtol": st.floats(1e-6, 0.1)}),
+    "mse_objective": (pc.mse_objective, {"t": st.just(_T), "u": st.just(_U), "y": st.just(_Y),
+                                         "h0": st.floats(-0.05, 0.05)}),
+    "default_bounds": (pc.default_bounds, {"t": st.just(_T), "u": st.just(_U),
+                                           "y": st.just(_Y), "K": st.floats(1.0, 1e3),
+                                           "dt_rtol": st.floats(1e-6, 0.1)}),
+    "smc_switching_tf": (pc.smc_switching_tf, {"actuator_tau": st.floats(1e-5, 1e-3),
+                                               "kh": st.one_of(st.none(), st.floats(0, 1))}),
+    "quantiser_block": (pc.quantiser_block, {"quantum": st.floats(1e-6, 1.0),
+                                             "dt": st.floats(1e-5, 1e-2)}),
+    "etsmc_controller": (pc.etsmc_controller, {"dt": st.floats(1e-5, 1e-2),
+                                               "controller": CONTROLLERS}),
+    "periodic_smc_controller": (pc.periodic_smc_controller, {"dt": st.floats(1e-5, 1e-2)}),
+    "baseline_open_loops": (pc.baseline_open_loops, {"h0": st.floats(-0.05, 0.05)}),
+    "ultimate_band": (pc.ultimate_band, {"controller": CONTROLLERS}),
+    "sliding_dynamics": (pc.sliding_dynamics, {"controller": CONTROLLERS}),
+    "lipschitz_constant": (pc.lipschitz_constant, {"params": st.sampled_from(
+        [PZS001, PZS001.replace(K=1e10, M=1e-10)])}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(ENTRY_POINTS))
+@settings(FAST, max_examples=15, deadline=None)
+@given(data=st.data())
+def test_entry_point(name, data):
+    func, valid_kw = ENTRY_POINTS[name]
+    kw = data.draw(one_bad(**valid_kw))
+    if name == "settling_time" and kw["t"] is _TS and kw["e"] is _ES \
+            and isinstance(kw["band"], float) and 0 < kw["band"] < math.inf:
+        # inf means "never settles" (documented)
+        assert pc.settling_time(**kw) >= 0
+        return
+    keeps_promise(lambda: func(**kw), (*kw, *(f"`{k}`" for k in kw), "params", "T =",
+                                       "controller"))

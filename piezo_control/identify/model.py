@@ -11,7 +11,7 @@ import numpy as np
 from scipy import signal
 
 from .._mechanics import Mechanics
-from .._validate import as_params, real
+from .._validate import as_params, finite_result, real
 from ..data import MIN_SAMPLES, validate_record
 from ..hysteresis import jump_array, monotone_runs
 from ..params import PZS001, BoucWenParams
@@ -211,7 +211,9 @@ def simulate_output(t, u, params: BoucWenParams = PZS001, *, h0=0.0, offset=0.0,
     h0 = real("`h0`", h0)
     offset = real("`offset`", offset)
     t, u, _, dt = checked_record(t, u, dt_rtol=dt_rtol)
-    return SampledModel(u, dt).outputs(theta_row(p, offset, h0)[None, :])[0]
+    with np.errstate(all="ignore"):
+        y = SampledModel(u, dt).outputs(theta_row(p, offset, h0)[None, :])[0]
+    return finite_result(y, f"`h0`={h0!r}, `offset`={offset!r} with this stage and `u`")
 
 
 def mse_objective(t, u, y, params: BoucWenParams = PZS001, *, h0=0.0, offset=0.0,

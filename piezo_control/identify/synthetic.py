@@ -66,6 +66,8 @@ def excitation(kind, t, *, amplitude=100.0, frequency=1.0, seed=None):
     rng = np.random.default_rng(seed)
     tau = t - t[0]
     span = tau[-1] if tau[-1] > 0 else 1.0
+    if not np.isfinite(2.0 * np.pi * frequency * span):
+        raise ValueError(f"`frequency` x duration overflows, got frequency={frequency!r}")
 
     def staircase(tt):
         holds = rng.uniform(0.1, 0.3, int(np.ceil((tt[-1] - tt[0]) / 0.1)) + 2)
