@@ -265,16 +265,18 @@ def smc_switching_tf(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     k = branch_slope(p, h0=0.0, branch=1) if kh is None else real("`kh`", kh)
     a, b, P = p.K / p.M, p.B / p.M, p.P
     s = ct.tf("s")
-    with np.errstate(all="ignore"):
-        G = a * (P - k) / (s ** 2 + b * s + a)
-        D = a * P * (tau * s + 1) - a * k - (a - (c.c1 - b) * s) * G
-        ratio = (c.c1 + s) * G / D
-    coefficients = np.concatenate([np.ravel(ratio.num_array[0, 0]),
-                                   np.ravel(ratio.den_array[0, 0])])
-    if not np.all(np.isfinite(coefficients)):
+    try:
+        with np.errstate(all="ignore"):
+            G = a * (P - k) / (s ** 2 + b * s + a)
+            D = a * P * (tau * s + 1) - a * k - (a - (c.c1 - b) * s) * G
+            H = ct.minreal((c.c1 + s) * G / D, verbose=False)
+        finite = np.all(np.isfinite(np.concatenate([np.ravel(H.num_array[0, 0]),
+                                                    np.ravel(H.den_array[0, 0])])))
+    except (ArithmeticError, np.linalg.LinAlgError):
+        finite = False
+    if not finite:
         raise ValueError(f"the switching loop overflows for `actuator_tau`={tau!r}, "
                          f"`kh`={k!r} with this stage: its coefficients are not finite")
-    H = ct.minreal(ratio, verbose=False)
     return ct.tf(H.num, H.den, inputs="w", outputs="s", name="switching loop")
 
 
