@@ -244,7 +244,7 @@ def operating_range(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
         ``(E1, E2)``, bounds on ``|x̃1|`` (µm) and ``|x̃2|`` (µm/s); default
         ``(μ/(L c1), 2μ/L)``.
     n_points : int, optional
-        Grid points over ``[0, T]`` (>= 2).
+        Grid points over ``[0, T]`` (2 to 10**6).
 
     Returns
     -------
@@ -261,7 +261,7 @@ def operating_range(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     c = as_controller(controller)
     reference = Step(1.0) if reference is None else as_reference(reference)
     T = _default_horizon(reference) if T is None else positive("T", T)
-    n = integer("n_points", n_points, minimum=2)
+    n = integer("n_points", n_points, minimum=2, maximum=10**6)
     e1, e2 = _error_box(c, error_bound)
     t = np.linspace(0.0, T, n)
     xd, v, acc, _ = reference.derivatives(t)

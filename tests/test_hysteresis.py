@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given, reject, settings
 from hypothesis import strategies as st
 
 from piezo_control import (
@@ -173,8 +173,11 @@ def bounded_params(draw, min_beta=1e-3):
 
 @st.composite
 def any_params(draw):
-    return PZS001.replace(alpha=draw(st.floats(-1.0, 1.0)), beta=draw(st.floats(-0.2, 0.3)),
-                          gamma=draw(st.floats(-0.2, 0.3)))
+    try:
+        return PZS001.replace(alpha=draw(st.floats(-1.0, 1.0)),
+                              beta=draw(st.floats(-0.2, 0.3)), gamma=draw(st.floats(-0.2, 0.3)))
+    except ValueError:  # refused: a derived quantity overflows (z0 for beta + gamma = 5e-324)
+        reject()
 
 
 def _close(a, b, rel=1e-9, abs_=1e-10):

@@ -463,7 +463,7 @@ def test_small_signal_bad_branch(branch):
 
 @pytest.mark.parametrize("h0", [math.nan, math.inf, "0.1", None])
 def test_small_signal_bad_h0(h0):
-    with pytest.raises(ValueError, match="`h0`"):
+    with pytest.raises((ValueError, TypeError), match="`h0`"):
         small_signal_tf(h0=h0)
 
 
