@@ -26,7 +26,15 @@ import math
 import control as ct
 import numpy as np
 
-from ._validate import as_controller, as_params, block_name, positive
+from ._validate import (
+    as_controller,
+    as_params,
+    block_name,
+    finite_result,
+    positive,
+    real,
+    signals,
+)
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar
 from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, law_settings
@@ -110,7 +118,29 @@ def sliding_variable(e1, e2, c1):
     Returns
     -------
     float or ndarray
+
+    Raises
+    ------
+    TypeError
+        If an argument is not real (complex, text, bool).
+    ValueError
+        If ``e1``/``e2`` hold NaN or inf, or ``c1`` is not a positive finite number.
+
+    Examples
+    --------
+    >>> from piezo_control import sliding_variable
+    >>> sliding_variable(1.0, -0.25, 0.5)
+    0.25
     """
+    c1 = real("`c1`", c1, positive=True)
+    e1, e2 = signals(e1=e1, e2=e2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        s = surface(e1, e2, c1)
+    return finite_result(s, "`e1`, `e2`, `c1`")
+
+
+def surface(e1, e2, c1):
+    """(7) on trusted values: :func:`sliding_variable` without the checks (inner loops)."""
     return c1 * e1 + e2
 
 
@@ -139,6 +169,14 @@ def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
     u, s : float or ndarray
         Control voltage and sliding variable.
 
+    Raises
+    ------
+    TypeError
+        If ``k`` is not a :class:`LawConstants`, ``switch`` is not callable, or a signal is
+        not real.
+    ValueError
+        If a signal holds NaN or inf (the message names it).
+
     Examples
     --------
     >>> from piezo_control.smc import LawConstants, smc_law
@@ -147,7 +185,21 @@ def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
     >>> s, round(u, 6) == round(k.Ks / k.g1, 6)
     (-0.5, True)
     """
-    s = sliding_variable(e1, e2, k.c1)
+    if not isinstance(k, LawConstants):
+        raise TypeError(f"`k` must be a LawConstants, got {type(k).__name__}")
+    if switch is not None and not callable(switch):
+        raise TypeError(f"`switch` must be callable, got {switch!r}")
+    e1, e2, h, xd, xd_dot, xd_ddot = signals(e1=e1, e2=e2, h=h, xd=xd, xd_dot=xd_dot,
+                                             xd_ddot=xd_ddot)
+    with np.errstate(over="ignore", invalid="ignore"):
+        u, s = law(e1, e2, h, xd, xd_dot, xd_ddot, k, switch=switch)
+    names = "`e1`, `e2`, `h`, `xd`, `xd_dot`, `xd_ddot`"
+    return finite_result(u, names), finite_result(s, names)
+
+
+def law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
+    """The law (8) on trusted signals: :func:`smc_law` without the checks (inner loops)."""
+    s = surface(e1, e2, k.c1)
     cf = k.c1 * e2 - k.a * e1 - k.b * e2
     sw = _sign(s) if switch is None else switch(s)
     u = -(cf + k.Ks * sw - k.a * h - xd_ddot - k.a * xd - k.b * xd_dot) / k.g1
@@ -208,7 +260,7 @@ class ETSMCPolicy:
     param_keys = MODEL_KEYS + CONTROLLER_KEYS + LIMIT_KEYS
 
     #: The law (8), for the law variants of :mod:`piezo_control.laws`.
-    paper_law = staticmethod(smc_law)
+    paper_law = staticmethod(law)
 
     def __init__(self, model: BoucWenParams = PZS001, controller: ETSMC = ETSMC(),
                  actuator: Actuator | None = None, *, dt=None):
@@ -261,7 +313,7 @@ class ETSMCPolicy:
 
     def surface(self, state, e1, e2):
         """The law's sliding variable: (7), plus ``ki ∫x̃1`` for ``law="integral"``."""
-        s = sliding_variable(e1, e2, self.k.c1)
+        s = surface(e1, e2, self.k.c1)
         return s + self.settings["ki"] * state[5] if self.controller.law == "integral" else s
 
     def initial_state(self, u0=0.0, h0=0.0):
@@ -278,7 +330,7 @@ class ETSMCPolicy:
         if self.spec is not None:   # a law variant (piezo_control.laws)
             u, s, hp, extra = self.spec.step(self, state, e1, e2, xd, xd1, xd2)
             return u, s, (1.0, u, e1, e2, hp, *extra)
-        u, s = smc_law(e1, e2, state[4], xd, xd1, xd2, k)
+        u, s = law(e1, e2, state[4], xd, xd1, xd2, k)
         u = self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
         return u, s, (1.0, u, e1, e2, jump_scalar(state[4], u - state[1], k.ap, k.beta,
                                                    k.gamma))
@@ -358,7 +410,7 @@ def smc_controller(params: BoucWenParams = PZS001, controller: ETSMC = ETSMC(), 
 
     def outfcn(t, x, u, prm):
         k = law_constants(tuple(float(prm[n]) for n in keys))
-        uu, s = smc_law(u[0] - u[3], u[1] - u[4], u[2], u[3], u[4], u[5], k)
+        uu, s = law(u[0] - u[3], u[1] - u[4], u[2], u[3], u[4], u[5], k)
         return np.array([uu, s])
 
     prm = {n: v for n, v in policy.block_params().items() if n in keys}

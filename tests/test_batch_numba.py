@@ -23,7 +23,7 @@ from piezo_control.engine.records import FIELDS
 from piezo_control.engine.sampled import run_sampled
 from piezo_control.engine.stage import Stage
 from piezo_control.hysteresis import jump_scalar
-from piezo_control.smc import ETSMCPolicy, LawConstants, event_error, smc_law, trigger_fired
+from piezo_control.smc import ETSMCPolicy, LawConstants, event_error, law, trigger_fired
 
 DT = 1e-4
 MARGIN_P = 7.859e-4     # the P error margin of the robustness notes (stall beyond ~3x)
@@ -105,7 +105,7 @@ def test_the_kernels_shortcut_decides_as_the_python_rule():
         assert 0 < sum(got[:n]) < n
 
 
-def test_law_is_smc_law_bit_for_bit_including_s_equal_zero():
+def test_law_is_the_law_bit_for_bit_including_s_equal_zero():
     rng = np.random.default_rng(3)
     for model, ctrl in ((PZS001, ETSMC()), (PZS001.replace(M=0.7 * PZS001.M), ETSMC(c1=0.37))):
         k = LawConstants(model, ctrl)
@@ -116,7 +116,7 @@ def test_law_is_smc_law_bit_for_bit_including_s_equal_zero():
         x[2::11, 1] = -0.0
         rows = [tuple(r) for r in x.tolist()] + [(e, -e, 0.1, 1.0, 0.0, 0.0) for e in EXTREMES]
         for r in rows:
-            got, want = nb.law(*r, kt), smc_law(*r, k)
+            got, want = nb.law(*r, kt), law(*r, k)   # the unchecked law the engines run
             assert _same(got[0], want[0]) and _same(got[1], want[1]), r
         assert nb.sliding(0.3, -0.2, k.c1) == 0.3 * k.c1 - 0.2
 

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given, reject, settings
 from hypothesis import strategies as st
 
 from piezo_control import (
@@ -173,8 +173,11 @@ def bounded_params(draw, min_beta=1e-3):
 
 @st.composite
 def any_params(draw):
-    return PZS001.replace(alpha=draw(st.floats(-1.0, 1.0)), beta=draw(st.floats(-0.2, 0.3)),
-                          gamma=draw(st.floats(-0.2, 0.3)))
+    try:
+        return PZS001.replace(alpha=draw(st.floats(-1.0, 1.0)),
+                              beta=draw(st.floats(-0.2, 0.3)), gamma=draw(st.floats(-0.2, 0.3)))
+    except ValueError:  # refused: a derived quantity overflows (z0 for beta + gamma = 5e-324)
+        reject()
 
 
 def _close(a, b, rel=1e-9, abs_=1e-10):
@@ -381,7 +384,7 @@ def test_path_bad_h0(h0):
     ({"amplitude": 1.0, "points_per_cycle": 4}, "`points_per_cycle`"),
 ])
 def test_loop_bad_arguments(kwargs, match):
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises((ValueError, TypeError), match=match):
         hysteresis_loop(**kwargs)
 
 

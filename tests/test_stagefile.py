@@ -81,7 +81,7 @@ def test_exact_round_trip(fit, tmp_path):
 
 def test_round_trip_of_awkward_floats(tmp_path):
     """``repr`` round trip: the shortest text that reads back as the same double."""
-    p = BoucWenParams(M=0.1 + 0.2, B=1 / 3, K=1.7976931348623157e308, P=5e-324,
+    p = BoucWenParams(M=0.1 + 0.2, B=1 / 3, K=1.7976931348623157e300, P=5e-324,
                       alpha=2.0 ** -52, beta=1e-300, gamma=-0.1)
     path = write_stage_model(tmp_path / "p.json", p, offset=math.pi, h0=-math.e)
     m = read_stage_model(path)

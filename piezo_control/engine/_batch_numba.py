@@ -226,10 +226,10 @@ _CPYTHON_MATH = types.ModuleType("cpython_math")
 _CPYTHON_MATH.hypot = cpython_hypot
 
 # The single definitions, compiled from their own code (module notes).
-sliding = _jit(smc.sliding_variable)
+sliding = _jit(smc.surface)
 jump = compiled(hysteresis.jump_scalar, _region_flow=region_flow,
                 _crossing_distance=crossing_distance)
-law = compiled(smc.smc_law, _sign=sign, sliding_variable=sliding)
+law = compiled(smc.law, _sign=sign, surface=sliding)
 error = compiled(smc.event_error, math=_CPYTHON_MATH)
 fired = compiled(smc.trigger_fired, event_error=error)
 

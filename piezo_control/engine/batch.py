@@ -51,7 +51,7 @@ import numpy as np
 from .._mechanics import mechanics
 from .._validate import check_memory, choice, n_samples
 from ..hysteresis import jump_array
-from ..smc import LawConstants, event_error, sliding_variable, smc_law
+from ..smc import LawConstants, event_error, law, surface
 from .records import (
     DIVERGED,
     FIELDS,
@@ -350,7 +350,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
             if full:
                 for k, val in (("y", y), ("v", v), ("h", s.h)):
                     rows[k][i, cols] = val
-                rows["aux"][i, cols] = sliding_variable(e1, e2, c.c1)
+                rows["aux"][i, cols] = surface(e1, e2, c.c1)
                 rows["event"][i, cols] = fire
             idx = np.flatnonzero(fire)
             if idx.size:
@@ -358,7 +358,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 Ff, Sf = F[:, idx], S[:, idx]
                 k = SimpleNamespace(**{n: Ff[_F[n]] for n in ("a", "b", "g1", "c1", "Ks")})
                 e1f, e2f = e1[idx], e2[idx]
-                u, _ = smc_law(e1f, e2f, Sf[HM], xd[i], xd1[i], xd2[i], k)
+                u, _ = law(e1f, e2f, Sf[HM], xd[i], xd1[i], xd2[i], k)
                 lo, hi = Ff[LO], Ff[HI]
                 u = np.where(u < lo, lo, np.where(u > hi, hi, u))
                 # the model's and the stage's jumps (rows HM, HM+1) in one call
@@ -420,7 +420,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     out.events[cols] = s.events.astype(np.int64)
     out.max_abs_u[cols] = s.max_abs_u
     if cols.size:       # liveness of the lanes that reached the horizon, as simulate()
-        s_end = sliding_variable(e1, e2, c.c1)
+        s_end = surface(e1, e2, c.c1)
         for jj, lane in enumerate(cols.tolist()):
             ctrl = lanes[lane].controller
             msg = stall_message(last_fire[lane], tl[-1], float(s_end[jj]), ctrl.mu / ctrl.L)
