@@ -198,7 +198,7 @@ def ultimate_band(controller: ETSMC = _PAPER) -> UltimateBand:
 
 
 def inter_event_lower_bound(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
-                            xtilde_norm=0.0, L=None):
+                            xtilde_norm=0.0, L=None, *, theta=None):
     """Lower bound (22) of Theorem 3 on the inter-event time ``T_i = t_{i+1} - t_i``.
 
     ``T_i >= (1/L) ln(1 + σ μ / (‖c‖ (ρ + Ks)))``, ``ρ = (1 + ‖c‖) L ‖x̃(t_i)‖``.
@@ -216,6 +216,13 @@ def inter_event_lower_bound(params: BoucWenParams = PZS001, controller: ETSMC = 
         design as given). ``"lipschitz"`` uses :func:`lipschitz_constant` of ``params``.
         (22) is evaluated with this one ``L`` everywhere, i.e. for a design whose trigger
         also uses it.
+    theta : float, optional
+        The event-error level ``‖e‖ = θ`` at which the trigger fires. Default
+        ``σμ/(L‖c‖)`` with the same ``L``, which is (22). Give the level of the trigger
+        actually simulated (``controller.trigger_threshold``) with ``L="lipschitz"`` to
+        bound the inter-event times of *that* loop from (25): ``T >= (1/L) ln(1 + L θ/(ρ +
+        Ks))`` (with ``L = 9980`` for Table 1 this is 7.5e-5 s at ``x̃ = 0``; (22) with the
+        true constant, 1.1e-7 s, also shrinks ``θ`` a thousandfold).
 
     Returns
     -------
@@ -254,7 +261,8 @@ def inter_event_lower_bound(params: BoucWenParams = PZS001, controller: ETSMC = 
     cn = c.c_norm
     with np.errstate(over="ignore"):  # ‖x̃‖ → inf: the bound tends to 0
         rho = (1.0 + cn) * L * xn
-        out = np.log1p(c.sigma * c.mu / (cn * (rho + c.Ks))) / L
+        level = c.sigma * c.mu / cn if theta is None else L * positive("theta", theta)
+        out = np.log1p(level / (rho + c.Ks)) / L
     return float(out) if out.ndim == 0 else out
 
 
@@ -596,13 +604,20 @@ def _check_inter_event(run: _Run) -> Check:
     worst = float(np.min(Ti / lb))
     lb0 = inter_event_lower_bound(p, c, 0.0)
     lb_lip = inter_event_lower_bound(p, c, 0.0, L="lipschitz")
+    # (25) with the true Lipschitz constant at the trigger level actually simulated
+    lb_sim = inter_event_lower_bound(p, c, xn, L="lipschitz", theta=c.trigger_threshold)
+    n_sim = int(np.count_nonzero(Ti < lb_sim * (1.0 - 1e-9)))
+    lb_sim0 = inter_event_lower_bound(p, c, 0.0, L="lipschitz", theta=c.trigger_threshold)
     return Check(
         "inter_event", name, n_v == 0,
         f"(22) at ‖x̃(t_i)‖ = 0: {lb0:.3g} s; observed min T_i = {Ti.min():.3g} s, max "
         f"{Ti.max():.3g} s; {n_v} of {Ti.size} inter-event times below (22) at their own "
-        f"‖x̃(t_i)‖ (worst ratio T_i/bound = {worst:.3g}); (22) with the true Lipschitz "
-        f"constant: {lb_lip:.3g} s",
+        f"‖x̃(t_i)‖ (worst ratio T_i/bound = {worst:.3g}). With the true Lipschitz "
+        f"constant at the simulated trigger level θ, (25) gives {lb_sim0:.3g} s at "
+        f"‖x̃‖ = 0 and {n_sim} of {Ti.size} below it (the often-quoted {lb_lip:.3g} s is (22) "
+        "with the true constant, which also shrinks θ)",
         {"bound_at_zero": lb0, "bound_lipschitz_at_zero": lb_lip,
+         "bound_lipschitz_simulated_theta_at_zero": lb_sim0, "violations_lipschitz": n_sim,
          "observed_min": float(Ti.min()), "observed_max": float(Ti.max()),
          "violations": n_v, "events": int(Ti.size + 1), "worst_ratio": worst})
 

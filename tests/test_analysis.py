@@ -400,3 +400,18 @@ def test_bad_input_is_refused_naming_the_argument(call, exc, match):
     r = simulate(Step(1.0), 0.01)
     with pytest.raises(exc, match=match):
         call(r)
+
+
+def test_inter_event_bound_at_the_simulated_trigger_level():
+    # (25) with the true Lipschitz constant at the θ of the trigger actually run
+    from piezo_control import ETSMC, PZS001, lipschitz_constant
+    from piezo_control.analysis import inter_event_lower_bound
+
+    c = ETSMC()
+    lf, theta = lipschitz_constant(PZS001), c.trigger_threshold
+    got = inter_event_lower_bound(PZS001, c, 0.0, L="lipschitz", theta=theta)
+    assert got == pytest.approx(math.log1p(lf * theta / c.Ks) / lf, rel=1e-12)
+    assert 7.4e-5 < got < 7.6e-5                     # the review's 7.5e-5 s
+    # the default theta is the design's own: the paper's (22)
+    assert inter_event_lower_bound(PZS001, c, 0.3, L=c.L, theta=theta) == \
+        pytest.approx(inter_event_lower_bound(PZS001, c, 0.3), rel=1e-12)
