@@ -48,6 +48,8 @@ CASES = {
 
 _METRIC_KEYS = ("settling_time_s", "steady_state_error", "inter_event_min_s",
                 "inter_event_max_s", "events")
+#: Horizon (s) and final window (s) of the runs that show the long-run bias.
+LONG_RUN, LONG_WINDOW = 40.0, 5.0
 
 
 def _fmt(v):
@@ -87,11 +89,7 @@ def plot_tracking(runs, *, title=None):
     axs[1].axhline(0, color="0.6", lw=0.6)
     axs[1].legend(loc="lower right", fontsize=9)
     inset = axs[1].inset_axes([0.45, 0.45, 0.35, 0.45])
-    for (_, r), ls in zip(runs.items(), styles, strict=False):
-        sel = r.time >= r.time[-1] - 3.0
-        inset.plot(r.time[sel], r.output("e")[sel], ls, lw=0.8)
-    inset.set_title("last 3 s", fontsize=8)
-    inset.tick_params(labelsize=7)
+    _last_seconds(inset, runs, styles, "e")
     axs[2].set_ylabel("control input $u$ [V]")
     axs[2].set_xlabel("time [s]")
     axs[2].legend(loc="lower right", fontsize=9)
@@ -100,6 +98,17 @@ def plot_tracking(runs, *, title=None):
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _last_seconds(inset, runs, styles, output, seconds=3.0):
+    """The last ``seconds`` of ``output`` in an inset; the first run (the exact trigger)
+    drawn on top, so the others do not hide it."""
+    for z, ((_, r), ls) in enumerate(zip(runs.items(), styles, strict=False)):
+        sel = r.time >= r.time[-1] - seconds
+        inset.plot(r.time[sel], r.output(output)[sel], ls, lw=0.8, zorder=10 - z)
+    inset.text(0.02, 0.95, f"last {seconds:g} s", transform=inset.transAxes, fontsize=8,
+               va="top", bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+    inset.tick_params(labelsize=7)
 
 
 def plot_sliding_and_events(runs, *, controller=ETSMC(), title=None):
@@ -122,19 +131,17 @@ def plot_sliding_and_events(runs, *, controller=ETSMC(), title=None):
         axs[1].plot(r.t_events[:-1], r.inter_event_times, mk, ms=1.5, alpha=0.6, label=label)
     axs[0].axhspan(-band, band, color="tab:green", alpha=0.15,
                    label=rf"band $|s| < \mu/L = {band:g}$ (20)")
-    axs[0].set_ylabel("sliding variable $s$")
+    axs[0].set_ylabel("sliding variable $s$ [µm/s]")
     axs[0].legend(loc="lower right", fontsize=9)
     inset = axs[0].inset_axes([0.45, 0.4, 0.35, 0.45])
-    for (_, r), ls in zip(runs.items(), styles, strict=False):
-        sel = r.time >= r.time[-1] - 3.0
-        inset.plot(r.time[sel], r.output("s")[sel], ls, lw=0.6)
     inset.axhspan(-band, band, color="tab:green", alpha=0.15)
-    inset.set_title("last 3 s", fontsize=8)
-    inset.tick_params(labelsize=7)
+    _last_seconds(inset, runs, styles, "s")
+    axs[1].axhspan(5e-3, 20e-3, color="tab:orange", alpha=0.15,
+                   label="paper's range, 5–20 ms")
     axs[1].set_yscale("log")
     axs[1].set_ylabel("inter-event period $T_i$ [s]")
     axs[1].set_xlabel("time [s]")
-    axs[1].legend(loc="upper right", fontsize=9, markerscale=6)
+    axs[1].legend(loc="upper right", fontsize=9, markerscale=3)
     for ax in axs:
         ax.grid(alpha=0.3, which="both")
     if title:
@@ -159,7 +166,9 @@ def _report(metrics, settings, walls, extra_notes, checks=None, stage_lines=()):
         "- Plant at rest at t = 0 (y = ẏ = h = 0, u(0⁻) = 0); the first event is at t = 0; "
         "sign(0) = 0; the h used by (14) is h(t_i⁻).",
         "- Settling time: smallest t after which |x̃1| ≤ 0.02·|amplitude| holds to the end; "
-        "steady-state error: max |x̃1| over the last 1 s; events counted including t = 0.",
+        "steady-state error: max |x̃1| over the last 1 s (at 15 s this is still the tail of "
+        "the step's transient: the long-run bias row shows where the loop settles); events "
+        "counted including t = 0.",
         "",
         "## Results",
         "",
@@ -175,6 +184,9 @@ def _report(metrics, settings, walls, extra_notes, checks=None, stage_lines=()):
         lines.append(f"| max \\|s\\| over last 1 s | — | "
                      f"{_fmt(m['continuous']['max_abs_s_last_window'])} | "
                      f"{_fmt(m['periodic']['max_abs_s_last_window'])} |")
+        lr = m["long_run"]
+        lines.append(f"| long-run bias, mean x̃1 over {lr['window']:g} s of a {lr['T']:g} s "
+                     f"run [µm] | — | {_fmt(lr['bias'])} ± {_fmt(lr['bias_stderr'])} | — |")
         lines.append("")
     lines += ["## Notes on the differences", ""]
     lines += [f"- {n}" for n in extra_notes]
@@ -217,9 +229,17 @@ def _notes(metrics, controller, params, hyp):
         f"{sn['continuous']['inter_event_min_s'] * 1e3:.3f} ms (sine), the maximum "
         f"{st['continuous']['inter_event_max_s'] * 1e3:.2f} ms and "
         f"{sn['continuous']['inter_event_max_s'] * 1e3:.2f} ms — one to two orders of "
-        "magnitude below the paper's 5–20 ms. These settings cannot give 5 ms between events "
-        "unless the trigger is only checked every 5 ms. A periodic run at dt = 5 ms (checked "
-        f"here) gives inter-event times from {_fmt(hyp['step']['inter_event_min_s'])} to "
+        "magnitude below the paper's 5–20 ms. Two readings come close to the paper: with "
+        "θ = σμ (the factor L‖c‖ of (21) dropped) the exact trigger gives "
+        f"{_fmt(metrics['step']['theta_sigma_mu']['inter_event_min_s'])} to "
+        f"{_fmt(metrics['step']['theta_sigma_mu']['inter_event_max_s'])} s (step) and "
+        f"{_fmt(metrics['sine']['theta_sigma_mu']['inter_event_min_s'])} to "
+        f"{_fmt(metrics['sine']['theta_sigma_mu']['inter_event_max_s'])} s (sine); and a "
+        "loop checked every 5 ms fires at "
+        f"{hyp['step']['events']:,} of {hyp['step']['samples']:,} samples (step) and "
+        f"{hyp['sine']['events']:,} of {hyp['sine']['samples']:,} (sine) — "
+        "a 200 Hz periodic SMC rather than an event-triggered one (drawn in Figs 1–4). That "
+        f"5 ms run gives inter-event times from {_fmt(hyp['step']['inter_event_min_s'])} to "
         f"{_fmt(hyp['step']['inter_event_max_s'])} s (step) and "
         f"{_fmt(hyp['sine']['inter_event_min_s'])} to "
         f"{_fmt(hyp['sine']['inter_event_max_s'])} s (sine), like the paper's figures, with "
@@ -255,8 +275,14 @@ def _notes(metrics, controller, params, hyp):
     notes.append(
         "Steady-state error. Exact triggering gives "
         f"{_fmt(st['continuous']['steady_state_error'])} "
-        f"µm (step) and {_fmt(sn['continuous']['steady_state_error'])} µm (sine), within the "
-        "paper's bounds 3e-3 and 5e-3. The toolbox does not tune any setting to match a figure."
+        f"µm (step) and {_fmt(sn['continuous']['steady_state_error'])} µm (sine) over the last "
+        "second of 15 s, within the paper's bounds 3e-3 and 5e-3 — but for the step this is "
+        "still the decaying transient. Run to "
+        f"{st['long_run']['T']:g} s the loop settles to a constant bias of "
+        f"{_fmt(st['long_run']['bias'])} µm (step) and {_fmt(sn['long_run']['bias'])} µm "
+        "(sine): event-triggered chattering leaves a DC offset because the mean of s is not "
+        "zero (an integral sliding surface, `ETSMC(law=\"integral\")`, targets it). The "
+        "toolbox does not tune any setting to match a figure."
     )
     return notes
 
@@ -313,15 +339,34 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
         r5 = simulate(ref, T, params=params, controller=controller, trigger="periodic",
                       dt=0.005)
         hyp[name] = response_metrics(r5)
+        hyp[name]["samples"] = int(r5.time.size)
+        hyp[name]["fraction_of_samples_firing"] = r5.n_events / r5.time.size
+        runs["periodic 5 ms"] = r5
+        say(f"[{name}] exact trigger with θ = σμ (the L‖c‖ factor of (21) dropped) ...")
+        rt = simulate(ref, T, params=params, controller=controller.replace(
+            L=1.0 / controller.c_norm), trigger="continuous")
+        say(f"[{name}] exact trigger to {LONG_RUN:g} s (long-run bias) ...")
+        t0 = time.perf_counter()
+        rl = simulate(ref, LONG_RUN, params=params, controller=controller)
+        walls[f"{name} long run"] = time.perf_counter() - t0
+        lm = response_metrics(rl, window=LONG_WINDOW)
         metrics[name] = {"paper": dict(PAPER_RESULTS[name]),
                          "continuous": response_metrics(runs["continuous"]),
-                         "periodic": response_metrics(runs["periodic"])}
+                         "periodic": response_metrics(runs["periodic"]),
+                         "periodic_5ms": hyp[name],
+                         "theta_sigma_mu": {**response_metrics(rt), "theta": rt.controller
+                                            .trigger_threshold},
+                         "long_run": {"T": LONG_RUN, "window": LONG_WINDOW,
+                                      **{k: lm[k] for k in ("bias", "bias_stderr",
+                                                            "limit_cycle_e",
+                                                            "steady_state_error")}}}
         runs_by_case[name] = runs
 
     figs = {}
     for k, (name, label) in enumerate((("step", "Case 1 (step)"), ("sine", "Case 2 (sine)"))):
         runs = {"exact trigger": runs_by_case[name]["continuous"],
-                f"periodic {1 / dt:g} Hz": runs_by_case[name]["periodic"]}
+                f"periodic {1 / dt:g} Hz": runs_by_case[name]["periodic"],
+                "periodic 200 Hz (dt = 5 ms)": runs_by_case[name]["periodic 5 ms"]}
         figs[f"fig{2 * k + 1}.png"] = plot_tracking(
             runs, title=f"{label}: state, error and control input (cf. paper Fig. {2 * k + 1})")
         figs[f"fig{2 * k + 2}.png"] = plot_sliding_and_events(
@@ -332,6 +377,7 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
                 "params": params.as_dict()}
     checks = {}
     for name, runs in runs_by_case.items():
+        runs.pop("periodic 5 ms")
         say(f"[{name}] stability checks ...")
         checks[name] = check_etsmc(response=runs["continuous"])
     t0 = time.perf_counter()
