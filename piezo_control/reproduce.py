@@ -184,6 +184,11 @@ def _report(metrics, settings, walls, extra_notes, checks=None, stage_lines=()):
         lines.append(f"| max \\|s\\| over last 1 s | — | "
                      f"{_fmt(m['continuous']['max_abs_s_last_window'])} | "
                      f"{_fmt(m['periodic']['max_abs_s_last_window'])} |")
+        for key, label in (("updates_per_s_settled", "updates per s after settling"),
+                           ("switching_per_s", "switches of s per s"),
+                           ("limit_cycle_s", "limit-cycle amplitude of s [µm/s]")):
+            lines.append(f"| {label} | — | {_fmt(m['continuous'].get(key))} | "
+                         f"{_fmt(m['periodic'].get(key))} |")
         lr = m["long_run"]
         lines.append(f"| long-run bias, mean x̃1 over {lr['window']:g} s of a {lr['T']:g} s "
                      f"run [µm] | — | {_fmt(lr['bias'])} ± {_fmt(lr['bias_stderr'])} | — |")
