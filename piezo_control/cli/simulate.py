@@ -13,31 +13,7 @@ from __future__ import annotations
 
 import math
 
-from ._common import (
-    OMEGA_RANGE,
-    SIMULATED_ROWS,
-    HelpFormatter,
-    actuator_from_args,
-    add_actuator_options,
-    add_controller_options,
-    add_dt_option,
-    add_horizon_option,
-    add_model_option,
-    add_out_option,
-    add_plant_options,
-    add_reference_options,
-    add_seed_option,
-    check_dt_horizon,
-    controller_from_args,
-    model_from_args,
-    num,
-    number,
-    plant_from_args,
-    plural,
-    positive,
-    real,
-    reference_from_args,
-)
+from . import _common as common
 
 __all__ = ["register", "run", "parse_disturbance", "DEFAULT_HORIZON", "DEFAULT_DT",
            "CSV_COLUMNS", "VELOCITY_CHOICES"]
@@ -55,7 +31,7 @@ VELOCITY_CHOICES = ("exact", "difference", "levant", "observer")
 def register(subparsers):
     """Add the ``simulate`` sub-command."""
     p = subparsers.add_parser(
-        "simulate", formatter_class=HelpFormatter,
+        "simulate", formatter_class=common.HelpFormatter,
         help="simulate the ETSMC on a stage (model error, amplifier, sensor); write "
         "response.png, response.csv, metrics.json",
         description="Simulate the ETSMC loop exactly on a stage (--params-json) with the "
@@ -64,31 +40,31 @@ def register(subparsers):
         "Exit status 0 when the run reaches the horizon, 1 when it stops early (diverged, "
         "stalled, ...; the files are still written), 2 on a user error.",
     )
-    add_reference_options(p)
-    add_horizon_option(p, DEFAULT_HORIZON, hi=1e4)
+    common.add_reference_options(p)
+    common.add_horizon_option(p, DEFAULT_HORIZON, hi=1e4)
     p.add_argument("--trigger", choices=("continuous", "periodic"), default="continuous",
                    help="exact event instants of (21), or the controller run every --dt")
-    add_dt_option(p, None, f"sampling period of --trigger periodic (default {DEFAULT_DT:g})")
-    add_plant_options(p)
-    add_model_option(p)
-    add_controller_options(p)
-    add_actuator_options(p)
-    p.add_argument("--tau", type=positive(1e-12, 1e3), default=None, metavar="S",
+    common.add_dt_option(p, None, f"sampling period of --trigger periodic (default {DEFAULT_DT:g})")
+    common.add_plant_options(p)
+    common.add_model_option(p)
+    common.add_controller_options(p)
+    common.add_actuator_options(p)
+    p.add_argument("--tau", type=common.positive(1e-12, 1e3), default=None, metavar="S",
                    help="time constant of the amplifier lag v' = (u - v)/tau, s (default: "
                    "none, v = u)")
     g = p.add_argument_group("sensor (sampled: needs --trigger periodic)")
-    g.add_argument("--noise-std", type=real(0.0, 1e3), default=0.0, metavar="UM",
+    g.add_argument("--noise-std", type=common.real(0.0, 1e3), default=0.0, metavar="UM",
                    help="standard deviation of the white position noise, µm")
-    g.add_argument("--quantum", type=real(0.0, 1e3), default=0.0, metavar="UM",
+    g.add_argument("--quantum", type=common.real(0.0, 1e3), default=0.0, metavar="UM",
                    help="resolution of the position converter, µm (0: none)")
     g.add_argument("--velocity", choices=VELOCITY_CHOICES, default="exact",
                    help="how the controller gets the velocity: exact, backward difference, "
                    "Levant differentiator or Kalman observer")
-    add_seed_option(g)
+    common.add_seed_option(g)
     p.add_argument("--disturbance-sine", default=None, metavar="AMP:OMEGA",
                    help="input-equivalent disturbance d(t) = AMP sin(OMEGA t), µm and rad/s "
                    "(default: none)")
-    add_out_option(p, "simulation")
+    common.add_out_option(p, "simulation")
     p.set_defaults(func=run)
     return p
 
@@ -109,9 +85,9 @@ def parse_disturbance(text):
     parts = text.split(":")
     if len(parts) != 2:
         raise ValueError(f"--disturbance-sine: expected AMP:OMEGA, got {text!r}")
-    amp = number(parts[0], "--disturbance-sine AMP")
-    omega = number(parts[1], "--disturbance-sine OMEGA")
-    lo, hi = OMEGA_RANGE
+    amp = common.number(parts[0], "--disturbance-sine AMP")
+    omega = common.number(parts[1], "--disturbance-sine OMEGA")
+    lo, hi = common.OMEGA_RANGE
     if not lo <= omega <= hi:
         raise ValueError(f"--disturbance-sine: OMEGA must lie in [{lo:g}, {hi:g}] rad/s, got "
                          f"{parts[1]!r}")
@@ -194,21 +170,21 @@ def _write(out, r, metrics):
 
 def _summary(r, m, args, out):
     tmin, tmax = m["inter_event_min_s"], m["inter_event_max_s"]
-    ti = (f", T_i {num(tmin * 1e3)}–{num(tmax * 1e3)} ms" if tmin is not None and
+    ti = (f", T_i {common.num(tmin * 1e3)}–{common.num(tmax * 1e3)} ms" if tmin is not None and
           tmax is not None else "")
     settling = "not reached" if m["settling_time_s"] is None else \
-        f"{num(m['settling_time_s'])} s"
+        f"{common.num(m['settling_time_s'])} s"
     stage = args.params_json or "PZS001 (Table 1)"
     model = args.model_json or "the stage itself"
     return "\n".join([
         f"{r.controller_name}, {r.trigger} trigger"
-        + (f" (dt = {num(r.dt)} s)" if r.dt else "") + f": {r.reference!r}, "
-        f"{num(args.horizon)} s",
+        + (f" (dt = {common.num(r.dt)} s)" if r.dt else "") + f": {r.reference!r}, "
+        f"{common.num(args.horizon)} s",
         f"stage: {stage}; model: {model}",
         f"{'ok' if r.success else 'FAILED'} ({r.status_name}): {r.message}",
         f"outcome {m['outcome']}: settling {settling}, steady-state error "
-        f"{num(m['steady_state_error'])} µm, {plural(m['events'], 'event')}{ti}, "
-        f"max |u| {num(m['max_abs_u'])} V",
+        f"{common.num(m['steady_state_error'])} µm, {common.plural(m['events'], 'event')}{ti}, "
+        f"max |u| {common.num(m['max_abs_u'])} V",
         f"wrote {out}/response.png, response.csv, metrics.json",
     ])
 
@@ -222,15 +198,15 @@ def run(args):
         raise ValueError("--dt is only used with --trigger periodic")
     dt = (DEFAULT_DT if args.dt is None else args.dt) if periodic else None
     if periodic:
-        check_dt_horizon(dt, args.horizon)
-        n_samples(args.horizon, dt, rows=SIMULATED_ROWS)
+        common.check_dt_horizon(dt, args.horizon)
+        n_samples(args.horizon, dt, rows=common.SIMULATED_ROWS)
     else:
-        n_samples(args.horizon, 1e-3, rows=SIMULATED_ROWS)
-    stage = plant_from_args(args)
-    model = model_from_args(args, stage)
-    controller = controller_from_args(args)
-    reference = reference_from_args(args)
-    actuator = actuator_from_args(args)
+        n_samples(args.horizon, 1e-3, rows=common.SIMULATED_ROWS)
+    stage = common.plant_from_args(args)
+    model = common.model_from_args(args, stage)
+    controller = common.controller_from_args(args)
+    reference = common.reference_from_args(args)
+    actuator = common.actuator_from_args(args)
     sensor = _sensor(args)
     disturbance = parse_disturbance(args.disturbance_sine)
 
