@@ -280,6 +280,8 @@ class ETSMCPolicy:
         self._trig = None if rule == "paper" else make_trigger(self.controller, self.dt)
         self._rule_keys = RULE_FIELDS[rule]
         self._r0 = len(self.state_names)       # the rule's state follows the law's
+        # the paper's law (14) and rule (21): `step` skips the variants' hooks (engine speed)
+        self._plain = self.spec is None and self._trig is None and self.advance_hold is None
         if self._trig is not None:
             self.state_names = self.state_names + self._trig.state_names
             self.param_keys = self.param_keys + self._rule_keys
@@ -337,6 +339,13 @@ class ETSMCPolicy:
 
     def step(self, state, y, ydot, xd, xd1, xd2):
         """One sample: ``(u, s, event, new_state)``."""
+        if self._plain:   # the paper's law and rule: this method with no variant hook taken
+            if state[0] > 0.5:
+                e1, e2 = y - xd, ydot - xd1
+                if event_error(state[2], state[3], e1, e2) < self.threshold:
+                    return state[1], surface(e1, e2, self.k.c1), False, state
+            u, s, new = self.law_step(state, y, ydot, xd, xd1, xd2)
+            return u, s, True, new
         trig, r0 = self._trig, self._r0
         if state[0] > 0.5:
             e1, e2 = y - xd, ydot - xd1
