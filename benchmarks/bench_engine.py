@@ -12,21 +12,12 @@ Run: ``python benchmarks/bench_engine.py [--horizon-pc 1.0]``.
 """
 
 import argparse
-import time
 
 import control as ct
 import numpy as np
+from _timing import best_of
 
 from piezo_control import Sine, Step, etsmc_loop, simulate
-
-
-def best_of(fn, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def main():

@@ -24,6 +24,7 @@ import multiprocessing
 import time
 
 import numpy as np
+from _timing import best_of
 
 from piezo_control._mechanics import Mechanics
 from piezo_control.hysteresis import jump_scalar
@@ -33,15 +34,6 @@ from piezo_control.params import PZS001
 
 TRUE = PZS001.replace(M=0.0068, B=0.26, P=0.0201, alpha=0.52, beta=0.013, gamma=0.104)
 NAMES = ("M", "B", "P", "alpha", "beta", "gamma")
-
-
-def best_of(fn, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def scalar_loop(u, dt, row):

@@ -29,6 +29,7 @@ import time
 
 import control as ct
 import numpy as np
+from _timing import best_of
 from scipy.integrate import solve_ivp
 
 from piezo_control import PZS001, Actuator, Sine, etsmc_loop, piezo_plant, simulate
@@ -38,15 +39,6 @@ DT = 1e-4
 T = 10.0
 REF = Sine(1.0, 1.0)
 P = PZS001
-
-
-def best_of(fn, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def rhs(x, u):

@@ -37,7 +37,7 @@ from ._validate import as_controller, as_params, finite_result, integer, positiv
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar, slope, slope_bound
 from .linear import pid_gains
-from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
+from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams, model_block_params
 from .plant import PLANT_OUTPUTS, sampled_piezo_plant
 from .smc import LIMIT_KEYS, MODEL_KEYS, REFERENCE_INPUTS, LawConstants, law
 
@@ -85,7 +85,7 @@ class _ModelPolicy:
         return u, jump_scalar(h_model, u - u_held, *self._element)
 
     def _base_params(self) -> dict:
-        prm = {f"model_{n}": v for n, v in self.model.as_dict().items()}
+        prm = model_block_params(self.model)
         prm.update(u_min=self.u_min, u_max=self.u_max)
         return prm
 

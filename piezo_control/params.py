@@ -179,6 +179,16 @@ class BoucWenParams:
         return cls(**{n: data[n] for n in names})
 
 
+#: The model's parameters in a controller or estimator block's python-control ``params``:
+#: prefixed, so that an interconnect with the stage's own ``M, B, K, ...`` keeps them apart.
+MODEL_KEYS = tuple(f"model_{f.name}" for f in fields(BoucWenParams))
+
+
+def model_block_params(model: BoucWenParams) -> dict:
+    """``model`` as block ``params``: ``{"model_M": M, ..., "model_gamma": gamma}``."""
+    return dict(zip(MODEL_KEYS, (getattr(model, f.name) for f in fields(model)), strict=True))
+
+
 #: Thorlabs PZS001 piezo stack, identified parameters of Table 1 of the paper.
 PZS001 = BoucWenParams(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, beta=0.0087,
                        gamma=0.1137)

@@ -87,7 +87,7 @@ from .estimators import (
     kalman_gain,
     luenberger_gain,
 )
-from .params import PZS001, BoucWenParams
+from .params import MODEL_KEYS, PZS001, BoucWenParams, model_block_params
 
 __all__ = [
     "Sensor",
@@ -113,7 +113,6 @@ OBSERVER_KINDS = ("kalman", "luenberger")
 DEFAULT_PROCESS_NOISE = 0.01
 
 _TWO52 = 2.0 ** 52
-_MODEL_KEYS = tuple(f"model_{n}" for n in PZS001.as_dict())
 
 
 # ----------------------------------------------------------------------------
@@ -482,7 +481,7 @@ def _estimator_params(sensor, model, *, with_quantum):
     if sensor.velocity == "levant":
         prm["levant_L"] = sensor.levant_constant(model)
     elif sensor.velocity == "observer":
-        prm.update({k: v for k, v in zip(_MODEL_KEYS, model.as_dict().values(), strict=True)})
+        prm.update(model_block_params(model))
         if sensor.observer == "kalman":
             prm.update(noise_std=sensor.noise_std, process_noise=sensor.process_noise_std)
     return prm
@@ -500,8 +499,8 @@ def _measurement_resolver(sensor, model, dt, defaults):
             return base
         given = dict(zip(keys, values, strict=True))
         m = model
-        if _MODEL_KEYS[0] in given:
-            m = BoucWenParams(*(given.pop(k) for k in _MODEL_KEYS))
+        if MODEL_KEYS[0] in given:
+            m = BoucWenParams(*(given.pop(k) for k in MODEL_KEYS))
         return sensor.replace(**given).measurement(m, dt)
 
     def from_params(prm):

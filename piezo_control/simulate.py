@@ -260,10 +260,10 @@ def _sensed(policy, sensor, model, trigger, dt, T, y0, v0):
 def _check_liveness(run, policy, reference, T):
     """Mark a run ``stalled`` (status 5) by :func:`~piezo_control.engine.records.stall_message`."""
     last = run.rows[-1]
-    events = [row[0] for row in run.rows if row[7]]
+    t_last = next((row[0] for row in reversed(run.rows) if row[7]), 0.0)
     xd, xd1, _, _ = reference.evaluate(last[0])
     c = policy.controller
-    msg = stall_message(events[-1] if events else 0.0, T,
+    msg = stall_message(t_last, T,
                         surface(last[1] - xd, last[2] - xd1, c.c1), c.mu / c.L)
     if msg is not None:
         run.status, run.message = STALLED, msg

@@ -38,7 +38,15 @@ from ._validate import (
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar
 from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, law_settings
-from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
+from .params import (
+    ETSMC,
+    IDEAL_AMPLIFIER,
+    MODEL_KEYS,
+    PZS001,
+    Actuator,
+    BoucWenParams,
+    model_block_params,
+)
 from .plant import PLANT_OUTPUTS, piezo_plant, sampled_piezo_plant
 from .triggers import RULE_FIELDS, make_trigger
 
@@ -59,9 +67,6 @@ __all__ = [
 #: Names of the reference inputs of every controller block.
 REFERENCE_INPUTS = ("xd", "xd_dot", "xd_ddot")
 
-#: Parameter names of the model in a controller block's ``params`` (prefixed, so that an
-#: interconnect with the stage's own ``M, B, K, ...`` keeps stage and model apart).
-MODEL_KEYS = tuple(f"model_{n}" for n in ("M", "B", "K", "P", "alpha", "beta", "gamma"))
 CONTROLLER_KEYS = ("c1", "Ks", "sigma", "mu", "L")
 LIMIT_KEYS = ("u_min", "u_max")
 
@@ -367,7 +372,7 @@ class ETSMCPolicy:
     # -- python-control params ------------------------------------------------
     def block_params(self) -> dict:
         """This policy's settings as a python-control ``params`` dict."""
-        prm = {f"model_{n}": v for n, v in self.model.as_dict().items()}
+        prm = model_block_params(self.model)
         prm.update({k: getattr(self.controller, k) for k in CONTROLLER_KEYS})
         prm.update(u_min=self.u_min, u_max=self.u_max)
         prm.update(self.settings)

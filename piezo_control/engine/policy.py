@@ -131,8 +131,6 @@ class SensedPolicy:
     ``(policy_state, measurement_state, k, u_previous)``.
     """
 
-    aux_label = "s"
-
     def __init__(self, inner, measurement, noise, *, y0=0.0, ydot0=0.0):
         self.inner = inner
         self.measurement = measurement
