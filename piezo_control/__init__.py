@@ -95,6 +95,7 @@ from .smc import (
     smc_loop,
     trigger_fired,
 )
+from .tune import Spec, TuneResult, box_stages, tune
 from .uncertainty import Stages, perturbed
 
 __version__ = "0.1.0"
@@ -110,6 +111,7 @@ __all__ = [
     "BoucWenParams",
     "boundary_layer_smc_controller",
     "BoundaryLayerSMC",
+    "box_stages",
     "branch_margins",
     "branch_plants",
     "branch_slope",
@@ -193,6 +195,7 @@ __all__ = [
     "smc_loop",
     "smc_switching_tf",
     "SmoothStep",
+    "Spec",
     "Stages",
     "steady_state_error",
     "Step",
@@ -200,6 +203,8 @@ __all__ = [
     "synthetic_data",
     "SyntheticData",
     "trigger_fired",
+    "tune",
+    "TuneResult",
     "ultimate_band",
     "update_rate",
     "validate_record",

@@ -23,13 +23,14 @@ import argparse
 import sys
 
 from .. import _interrupt
-from . import check, compare, export_c, identify, model, reproduce, robustness, simulate
+from . import check, compare, export_c, identify, model, reproduce, robustness, simulate, tune
 from ._common import HelpFormatter
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: The sub-command modules, in the order shown by ``--help``.
-COMMANDS = (model, reproduce, simulate, identify, check, compare, export_c, robustness)
+COMMANDS = (model, reproduce, simulate, identify, check, compare, export_c, robustness,
+            tune)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -42,6 +42,11 @@ __all__ = [
     "add_out_option",
     "check_dt_horizon",
     "add_json_option",
+    "add_lag_option",
+    "add_sensor_options",
+    "sensor_from_args",
+    "add_executor_options",
+    "executor_from_args",
     "write_json",
     "num",
     "plural",
@@ -297,6 +302,68 @@ def add_out_option(p, default="results"):
     p.add_argument("--out", default=default, metavar="DIR",
                    help="output folder, created if needed; written only when the whole set "
                    "is ready (an interrupted or failed run leaves the previous set)")
+
+
+def add_lag_option(p):
+    """``--tau S``: the amplifier lag (read by :func:`actuator_from_args`)."""
+    p.add_argument("--tau", type=positive(hi=1e3), default=None, metavar="S",
+                   help="amplifier lag, s (default: none)")
+
+
+#: Velocity estimates of ``--velocity`` and observer designs of ``--observer``.
+VELOCITY_CHOICES = ("exact", "difference", "levant", "observer")
+
+
+def add_sensor_options(p, observers=("kalman",)):
+    """``--noise-std --velocity [--observer]``: the position sensor and velocity estimate."""
+    g = p.add_argument_group("sensor")
+    g.add_argument("--noise-std", type=real(0.0, 1e6), default=0.0, metavar="UM",
+                   help="position noise standard deviation, µm (per-run seeds from --seed)")
+    g.add_argument("--velocity", choices=VELOCITY_CHOICES, default="exact",
+                   help="how the controller gets the velocity")
+    if len(observers) > 1:
+        g.add_argument("--observer", choices=observers, default=observers[0],
+                       help="observer design for --velocity observer")
+
+
+def sensor_from_args(args):
+    """The :class:`~piezo_control.Sensor` of the parsed options, or None (exact sensing)."""
+    if args.noise_std == 0 and args.velocity == "exact":
+        return None
+    from ..sensing import Sensor
+
+    extra = {}
+    if args.velocity == "observer" and getattr(args, "observer", None) is not None:
+        extra["observer"] = args.observer
+    return Sensor(noise_std=args.noise_std, velocity=args.velocity, **extra)
+
+
+def add_executor_options(p):
+    """``--workers N`` | ``--scheduler ADDRESS``: where the runs go."""
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=integer(1, 1024), default=None, metavar="N",
+                    help="run on a spawn process pool of N workers (default: in this process)")
+    ex.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on the Dask scheduler at ADDRESS (e.g. tcp://host:8786)")
+
+
+def executor_from_args(args, stack):
+    """The executor of ``--workers`` / ``--scheduler`` (closed with ``stack``), or None."""
+    if args.workers is not None:
+        import concurrent.futures
+        import multiprocessing
+
+        return stack.enter_context(concurrent.futures.ProcessPoolExecutor(
+            args.workers, mp_context=multiprocessing.get_context("spawn")))
+    if args.scheduler is not None:
+        try:
+            import distributed
+        except ImportError:
+            raise ValueError("--scheduler needs Dask: pip install "
+                             "\"piezo_control[distributed]\"") from None
+        client = stack.enter_context(distributed.Client(args.scheduler))
+        return client.get_executor()
+    return None
 
 
 def add_json_option(p):

@@ -23,15 +23,17 @@ from ._common import (
     HelpFormatter,
     add_actuator_options,
     add_dt_option,
+    add_executor_options,
     add_horizon_option,
+    add_lag_option,
     add_out_option,
     add_reference_options,
     add_seed_option,
+    add_sensor_options,
     check_dt_horizon,
     integer,
     num,
     positive,
-    real,
     reference_from_args,
 )
 
@@ -92,41 +94,13 @@ def register(subparsers):
     add_horizon_option(p, DEFAULT_HORIZON)
     add_dt_option(p, 1e-4, "sampling period of the periodic trigger")
     add_actuator_options(p)
-    p.add_argument("--tau", type=positive(hi=1e3), default=None, metavar="S",
-                   help="amplifier lag, s (default: none)")
-    g = p.add_argument_group("sensor")
-    g.add_argument("--noise-std", type=real(0.0, 1e6), default=0.0, metavar="UM",
-                   help="position noise standard deviation, µm (per-run seeds from --seed)")
-    g.add_argument("--velocity", choices=("exact", "difference", "levant", "observer"),
-                   default="exact", help="how the controller gets the velocity")
-    ex = p.add_mutually_exclusive_group()
-    ex.add_argument("--workers", type=integer(1, 1024), default=None, metavar="N",
-                    help="run on a spawn process pool of N workers (default: in this process)")
-    ex.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="run on the Dask scheduler at ADDRESS (e.g. tcp://host:8786)")
+    add_lag_option(p)
+    add_sensor_options(p, observers=())
+    add_executor_options(p)
     add_seed_option(p)
     add_out_option(p, default="robustness")
     p.set_defaults(func=run)
     return p
-
-
-def _executor(args, stack):
-    """The executor of ``--workers`` / ``--scheduler`` (closed with ``stack``), or None."""
-    if args.workers is not None:
-        import concurrent.futures
-        import multiprocessing
-
-        return stack.enter_context(concurrent.futures.ProcessPoolExecutor(
-            args.workers, mp_context=multiprocessing.get_context("spawn")))
-    if args.scheduler is not None:
-        try:
-            import distributed
-        except ImportError:
-            raise ValueError("--scheduler needs Dask: pip install "
-                             "\"piezo_control[distributed]\"") from None
-        client = stack.enter_context(distributed.Client(args.scheduler))
-        return client.get_executor()
-    return None
 
 
 def _row(name, s):
@@ -157,24 +131,20 @@ def run(args):
     from ..identify import IdentificationResult
     from ..montecarlo import monte_carlo
     from ..stagefile import json_ready
-    from ._common import actuator_from_args
+    from ._common import actuator_from_args, executor_from_args, sensor_from_args
 
     check_dt_horizon(args.dt, args.horizon)
     n_samples(args.horizon, args.dt)
     designs = dict(parse_design(d) for d in (args.design or ["paper"]))
     reference = reference_from_args(args)
     actuator = actuator_from_args(args)
-    sensor = None
-    if args.noise_std > 0 or args.velocity != "exact":
-        from ..sensing import Sensor
-
-        sensor = Sensor(noise_std=args.noise_std, velocity=args.velocity)
+    sensor = sensor_from_args(args)
     fit = IdentificationResult.from_json(args.model_json)
     seed = args.seed
     stages = fit.sample(args.n, seed=seed)
     summaries, results = {}, {}
     with contextlib.ExitStack() as stack:
-        executor = _executor(args, stack)
+        executor = executor_from_args(args, stack)
         for name, design in designs.items():
             mc = monte_carlo(stages, reference, args.horizon, model=fit.params,
                              controller=design, dt=args.dt, actuator=actuator, sensor=sensor,

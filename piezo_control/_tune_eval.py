@@ -1,0 +1,188 @@
+"""Evaluation of ETSMC designs for :func:`piezo_control.tune`: runs, metrics, worst cases.
+
+A *run* is one closed loop: a design, a stage, a reference, the actuator and the sensor of
+the study, simulated with the toolbox's exact engine. Its metrics against a
+:class:`~piezo_control.tune.Spec` are computed by :func:`run_metrics`; a design's metrics
+are the worst case over its runs (:func:`worst_case`), and its constraint violations follow
+from those (:func:`violations`).
+
+Runs are grouped in chunks (:func:`evaluate_chunk`, module level so that any
+:class:`concurrent.futures.Executor` can run them); the noise of run ``(stage i,
+reference j)`` is seeded by :func:`~piezo_control.run_seed` ``(seed, i · n_refs + j)``,
+the same for every design (common random numbers: designs are compared on the same noise),
+so the results do not depend on the executor or the chunking.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .metrics import settling_time
+
+__all__ = ["RUN_METRICS", "CONSTRAINTS", "EXCESS_CAP", "run_metrics", "failed_metrics",
+           "worst_case", "violations", "evaluate_chunk"]
+
+#: Per-run (and worst-case) metrics, with their units.
+RUN_METRICS = {
+    "settling_time_s": "s",     # last exit from the band (inf: never inside at the end)
+    "error_um": "µm",           # max |x̃1| over the error window
+    "updates_per_s": "1/s",     # control updates per second (whole run, or after settling)
+    "u_min_V": "V",             # smallest commanded voltage
+    "u_max_V": "V",             # largest commanded voltage
+    "max_abs_u_V": "V",
+    "bias_um": "µm",            # mean x̃1 over the error window (worst case: largest |.|)
+    "chatter_um": "µm",         # half the peak-to-peak x̃1 over the error window
+    "failed": "",               # 1 if the run did not reach the horizon (diverged, ...)
+}
+#: The constraints of a :class:`~piezo_control.tune.Spec`: (spec field, metric, sense).
+CONSTRAINTS = (("settling_time", "settling_time_s", "max"), ("error", "error_um", "max"),
+               ("updates_per_s", "updates_per_s", "max"), ("u_min", "u_min_V", "min"),
+               ("u_max", "u_max_V", "max"), ("bias", "bias_um", "abs"),
+               ("chatter", "chatter_um", "max"))
+#: Largest excess counted per constraint (a run that never settles or diverges).
+EXCESS_CAP = 10.0
+
+
+def failed_metrics():
+    """The metrics of a run that did not reach the horizon: the worst possible values."""
+    return {"settling_time_s": math.inf, "error_um": math.inf, "updates_per_s": math.inf,
+            "u_min_V": -math.inf, "u_max_V": math.inf, "max_abs_u_V": math.inf,
+            "bias_um": math.inf, "chatter_um": math.inf, "failed": 1.0}
+
+
+def run_metrics(t, e, t_events, u_events, *, success, band, window_start, after_settling):
+    """The metrics of one run (:data:`RUN_METRICS`) from its samples and its events.
+
+    Parameters
+    ----------
+    t, e : ndarray
+        Instants (s) and the true tracking error ``x̃1 = y - xd`` (µm) there.
+    t_events, u_events : ndarray
+        Update instants and the voltages commanded there.
+    success : bool
+        Whether the run reached the horizon; if not, :func:`failed_metrics`.
+    band : float
+        Settling band, µm (``band_fraction · |amplitude|``).
+    window_start : float
+        Start of the error window, s (the specification's settling deadline): the error,
+        bias and chattering are taken over ``t >= window_start``.
+    after_settling : bool
+        Count the update rate over the error window only (else over the whole run).
+
+    Returns
+    -------
+    dict
+    """
+    if not success:
+        return failed_metrics()
+    T = float(t[-1])
+    ts = float(settling_time(t, e, band))
+    win = t >= window_start
+    if not win.any():
+        raise ValueError(f"the error window starts at {window_start!r} s, after the horizon "
+                         f"T = {T!r} s")
+    ew = e[win]
+    if after_settling:
+        n = int(np.count_nonzero(t_events >= window_start))
+        span = T - window_start
+        rate = n / span if span > 0 else math.inf
+    else:
+        rate = t_events.size / T
+    return {"settling_time_s": ts, "error_um": float(np.max(np.abs(ew))),
+            "updates_per_s": float(rate), "u_min_V": float(np.min(u_events)),
+            "u_max_V": float(np.max(u_events)), "max_abs_u_V": float(np.max(np.abs(u_events))),
+            "bias_um": float(np.mean(ew)),
+            "chatter_um": 0.5 * float(np.max(ew) - np.min(ew)), "failed": 0.0}
+
+
+def worst_case(rows):
+    """The worst case of the metrics of several runs (one dict per run).
+
+    The largest value of every metric, except ``u_min_V`` (the smallest) and ``bias_um``
+    (the one of largest magnitude, with its sign); ``failed`` is the number of failed runs.
+    """
+    out = {}
+    for key in RUN_METRICS:
+        vals = np.array([r[key] for r in rows], dtype=float)
+        if key == "u_min_V":
+            out[key] = float(vals.min())
+        elif key == "bias_um":
+            out[key] = float(vals[np.argmax(np.abs(vals))])
+        elif key == "failed":
+            out[key] = float(vals.sum())
+        else:
+            out[key] = float(vals.max())
+    return out
+
+
+def _excess(value, limit, sense, span):
+    """Relative excess of ``value`` over ``limit`` (0 if within), capped at EXCESS_CAP."""
+    if sense == "abs":
+        value = abs(value)
+    if sense == "min":
+        over = limit - value
+    else:
+        over = value - limit
+    if not over > 0:
+        return 0.0 if not math.isnan(over) else EXCESS_CAP
+    if sense == "min" or (sense == "max" and span is not None):
+        x = over / span
+    else:
+        x = math.log(value / limit) if limit > 0 else EXCESS_CAP
+    return min(EXCESS_CAP, x)
+
+
+def violations(spec, worst):
+    """``{constraint: relative excess}`` of a design's worst case (0 where it is met).
+
+    Time, error, rate, bias and chattering constraints count ``log(value/limit)``; the
+    voltage limits count the excess over the span of the allowed range (or over
+    ``max(1 V, |limit|)`` for a half-open range); each is capped at :data:`EXCESS_CAP`.
+    Constraints the specification leaves open (infinite or None) are not listed.
+    """
+    span = spec.u_max - spec.u_min
+    span = span if math.isfinite(span) else None
+    out = {}
+    for field, metric, sense in CONSTRAINTS:
+        limit = getattr(spec, field)
+        if limit is None or (sense != "min" and limit == math.inf) or \
+                (sense == "min" and limit == -math.inf):
+            continue
+        if field in ("u_min", "u_max"):
+            s = span if span is not None else max(1.0, abs(limit))
+            out[field] = _excess(worst[metric], limit, "min" if field == "u_min" else
+                                 "max", s)
+        else:
+            out[field] = _excess(worst[metric], limit, sense, None)
+    return out
+
+
+def _simulate_run(job, common):
+    """One run through :func:`~piezo_control.simulate`: its metrics."""
+    from .simulate import simulate
+
+    design, stage, reference, sensor = job
+    opts = common["opts"]
+    try:
+        r = simulate(reference, common["T"], params=stage, model=common["model"],
+                     controller=design, trigger=common["trigger"], dt=common["dt"],
+                     actuator=common["actuator"], sensor=sensor, y_limit=common["y_limit"],
+                     max_events=common["max_events"])
+    except ValueError:            # a design the engine refuses for this stage
+        return failed_metrics()
+    band = opts["band_fraction"] * abs(reference.amplitude)
+    return run_metrics(r.time, r.output("e"), r.t_events, r.u_events, success=r.success,
+                       band=band, window_start=opts["window_start"],
+                       after_settling=opts["after_settling"])
+
+
+def evaluate_chunk(jobs, common):
+    """Metrics of each run of ``jobs`` (a list of ``(design, stage, reference, sensor)``).
+
+    ``common`` holds the settings shared by every run: ``T, dt, trigger, model, actuator,
+    y_limit, max_events`` and ``opts`` (``band_fraction, window_start, after_settling``).
+    Module level, so that it can be submitted to any executor.
+    """
+    return [_simulate_run(job, common) for job in jobs]

@@ -1,0 +1,604 @@
+"""Robust tuning of an ETSMC design for a specification: :class:`Spec`, :func:`tune`.
+
+A user states what the loop must do — settle within a time, stay within an error after it,
+use at most so many control updates per second, within a voltage range — and on which
+stages it must do it: the stages their identification cannot rule out
+(:meth:`~piezo_control.identify.IdentificationResult.sample`, or a box of relative errors
+around the model, :func:`box_stages`, corners included). :func:`tune` searches the settings
+of the ETSMC law (14) and trigger (21) (or a variant of either) for the design that uses
+the **fewest updates per second while meeting the specification on every one of those
+stages** (the worst case), with the toolbox's own optimiser (aDE-Jaya, the search of
+:func:`~piezo_control.identify.identify`) and its exact engine, on any executor.
+
+Every candidate is simulated on every stage and reference, with the actuator (voltage
+limits, amplifier lag) and the sensor (noise, estimated velocity) of the study. Its
+worst case over those runs is compared with the specification
+(:func:`~piezo_control._tune_eval.violations`): a design that meets every constraint is
+*feasible*; among feasible designs the one with the lowest worst-case update rate wins;
+if none is feasible, the one with the smallest total violation, and
+:attr:`TuneResult.binding` says which constraint it cannot meet. The candidates' worst
+cases give the reachable trade-off, :attr:`TuneResult.pareto` (settling time, error and
+update rate, none of which can be improved without worsening another).
+
+The search is deterministic for a given ``seed``: the optimiser's random numbers and every
+run's noise seed derive from it, and every design is evaluated on the same noise.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import sys
+import time
+import warnings
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from . import _tune_eval as ev
+from ._validate import (
+    as_params,
+    as_reference,
+    boolean,
+    choice,
+    extended_real,
+    integer,
+    positive,
+    real,
+)
+from .identify.optimisers import ade_jaya
+from .params import ETSMC, IDEAL_AMPLIFIER, Actuator, BoucWenParams, DesignWarning
+from .sensing import run_seed
+from .tune_result import TuneResult, rank
+
+__all__ = ["Spec", "tune", "TuneResult", "box_stages", "DEFAULT_BOUNDS", "TUNABLE",
+           "default_parameters"]
+
+#: Search range of each tunable ETSMC setting: ``(low, high, scale)``.
+DEFAULT_BOUNDS = {
+    "c1": (1.0, 500.0, "log"), "Ks": (1.0, 1e5, "log"), "mu": (1e-3, 1e5, "log"),
+    "sigma": (0.05, 0.95, "linear"), "L": (0.1, 1e3, "log"), "ki": (0.0, 1e4, "linear"),
+    "ka": (0.0, 1e4, "linear"), "sigma_a": (0.0, 100.0, "linear"),
+    "phi": (1e-4, 1e3, "log"), "sigma_r": (0.0, 0.5, "linear"),
+    "lam": (1.0, 1e4, "log"), "theta_eta": (1e-4, 1.0, "log"),
+    "theta_s": (1e-4, 1e3, "log"), "h_check": (1e-5, 1e-2, "log"),
+    "t_min": (0.0, 1e-2, "linear"),
+}
+#: The ETSMC settings :func:`tune` can search.
+TUNABLE = tuple(DEFAULT_BOUNDS)
+#: Settings searched by default, per law and rule (in addition to ``c1, Ks, mu``).
+_LAW_PARAMETERS = {"integral": ("ki",), "adaptive": ("ka",), "boundary": ("phi",)}
+_RULE_PARAMETERS = {"relative": ("sigma_r",), "dynamic": ("lam",), "s_based": ("theta_s",),
+                    "dwell": ("t_min",)}
+#: Fitness offset of an infeasible design: above any update rate, so that every feasible
+#: design is better than every infeasible one (the violation is added to it).
+INFEASIBLE = 1e8
+
+
+def default_parameters(law="paper", rule="paper") -> tuple:
+    """The settings :func:`tune` searches by default for a law and a trigger rule.
+
+    ``c1`` (surface (7)), ``Ks`` (switching gain) and ``mu`` (which sets the trigger
+    threshold ``σμ/(L‖c‖)`` of (21) with ``σ`` and ``L`` fixed: only their product with
+    ``μ`` matters to the law and the trigger), plus the variant's own setting.
+    """
+    return ("c1", "Ks", "mu") + _LAW_PARAMETERS.get(law, ()) + _RULE_PARAMETERS.get(rule, ())
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What a closed loop must achieve, in the worst case over the stages of a study.
+
+    Parameters
+    ----------
+    settling_time : float, optional
+        Latest settling time, s: the last exit of ``x̃1`` from the band
+        ``band_fraction · |amplitude|`` (2 % by default). ``inf``: no requirement.
+    error : float, optional
+        Largest ``|x̃1|`` after the settling deadline, µm: over ``t >= settling_time``
+        (or, without a settling requirement, over the second half of the horizon).
+    updates_per_s : float, optional
+        Budget of control updates per second (over the whole run, or after the deadline
+        with ``after_settling=True``).
+    u_min, u_max : float, optional
+        Range of the commanded voltage, V. Unless the study's actuator is given, the
+        tuner's actuator clips the command to this range.
+    bias : float, optional
+        Largest ``|mean x̃1|`` over the error window, µm (None: no requirement).
+    chatter : float, optional
+        Largest chattering amplitude (half the peak-to-peak ``x̃1``) over the error
+        window, µm (None: no requirement).
+    band_fraction : float, optional
+        Settling band as a fraction of the reference amplitude.
+    after_settling : bool, optional
+        Count the update rate over the error window only.
+    horizon : float, optional
+        Length of every run, s. Default: ``settling_time + max(0.7, settling_time)``
+        (1 s for a 0.3 s deadline), or 1 s without a settling requirement.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a non-numeric, NaN, non-positive limit (``u_min``/``u_max`` may be any
+        real or infinite, with ``u_min < u_max``), or a horizon that ends before the
+        settling deadline.
+
+    Examples
+    --------
+    >>> from piezo_control import Spec
+    >>> spec = Spec(settling_time=0.3, error=0.01, updates_per_s=2000, u_min=0, u_max=150)
+    >>> spec.T, spec.window_start
+    (1.0, 0.3)
+    """
+
+    settling_time: float = math.inf
+    error: float = math.inf
+    updates_per_s: float = math.inf
+    u_min: float = -math.inf
+    u_max: float = math.inf
+    bias: float | None = None
+    chatter: float | None = None
+    band_fraction: float = 0.02
+    after_settling: bool = False
+    horizon: float | None = None
+
+    def __post_init__(self):
+        def put(name, value):
+            object.__setattr__(self, name, value)
+
+        for name in ("settling_time", "error", "updates_per_s"):
+            value = extended_real(f"Spec.{name}", getattr(self, name))
+            if not value > 0:
+                raise ValueError(f"Spec.{name} must be > 0 (inf: no requirement), got "
+                                 f"{getattr(self, name)!r}")
+            put(name, value)
+        for name in ("u_min", "u_max"):
+            put(name, extended_real(f"Spec.{name}", getattr(self, name)))
+        if not self.u_min < self.u_max:
+            raise ValueError(f"Spec.u_min must be < Spec.u_max, got u_min={self.u_min!r}, "
+                             f"u_max={self.u_max!r}")
+        for name in ("bias", "chatter"):
+            if getattr(self, name) is not None:
+                put(name, real(f"Spec.{name}", getattr(self, name), positive=True))
+        put("band_fraction", real("Spec.band_fraction", self.band_fraction, positive=True))
+        if not self.band_fraction < 1:
+            raise ValueError(f"Spec.band_fraction must lie in (0, 1), got "
+                             f"{self.band_fraction!r}")
+        put("after_settling", boolean("Spec.after_settling", self.after_settling))
+        if self.horizon is not None:
+            put("horizon", real("Spec.horizon", self.horizon, positive=True))
+            if math.isfinite(self.settling_time) and not self.horizon > self.settling_time:
+                raise ValueError(f"Spec.horizon must exceed Spec.settling_time = "
+                                 f"{self.settling_time!r} s, got {self.horizon!r}")
+
+    @property
+    def T(self) -> float:
+        """The horizon of every run, s."""
+        if self.horizon is not None:
+            return self.horizon
+        if math.isfinite(self.settling_time):
+            return self.settling_time + max(0.7, self.settling_time)
+        return 1.0
+
+    @property
+    def window_start(self) -> float:
+        """Start of the error window, s (the settling deadline, or half the horizon)."""
+        return self.settling_time if math.isfinite(self.settling_time) else 0.5 * self.T
+
+    def as_dict(self) -> dict:
+        """The fields as a dict."""
+        return asdict(self)
+
+    def describe(self) -> str:
+        """The specification in words, one constraint per clause."""
+        parts = []
+        if math.isfinite(self.settling_time):
+            parts.append(f"settling ≤ {self.settling_time:g} s "
+                         f"({100 * self.band_fraction:g} % band)")
+        if math.isfinite(self.error):
+            parts.append(f"|x̃1| ≤ {self.error:g} µm for t ≥ {self.window_start:g} s")
+        if math.isfinite(self.updates_per_s):
+            parts.append(f"≤ {self.updates_per_s:g} updates/s" +
+                         (" after settling" if self.after_settling else ""))
+        if math.isfinite(self.u_min) or math.isfinite(self.u_max):
+            parts.append(f"u in [{self.u_min:g}, {self.u_max:g}] V")
+        if self.bias is not None:
+            parts.append(f"|bias| ≤ {self.bias:g} µm")
+        if self.chatter is not None:
+            parts.append(f"chattering ≤ {self.chatter:g} µm")
+        return ", ".join(parts) if parts else "no requirement"
+
+
+def box_stages(params, rel=0.1, n_random=0, *, names=("P", "alpha", "beta", "gamma", "M", "B"),
+               seed=0) -> list:
+    """The corners of a box of relative errors around ``params``, and random draws in it.
+
+    Parameters
+    ----------
+    params : BoucWenParams
+        The nominal stage (the model).
+    rel : float, optional
+        Relative half-width of the box (0.1: ±10 %) for every parameter of ``names``.
+    n_random : int, optional
+        Uniform draws inside the box, added after the corners.
+    names : tuple of str, optional
+        The perturbed parameters (default: ``P, alpha, beta, gamma, M, B``: 64 corners).
+    seed : int, optional
+        Seed of the random draws.
+
+    Returns
+    -------
+    list of BoucWenParams
+        The ``2**len(names)`` valid corners (:func:`~piezo_control.uncertainty.perturbed`
+        with ``kind="corners"``), then ``n_random`` uniform draws.
+    """
+    from .uncertainty import perturbed
+
+    rel = real("rel", rel, positive=True)
+    spread = dict.fromkeys(names, rel)
+    stages = list(perturbed(params, spread, seed=seed, kind="corners"))
+    n_random = integer("n_random", n_random, 0)
+    if n_random:
+        stages += list(perturbed(params, spread, n_random, seed=seed, kind="uniform"))
+    return stages
+
+
+class _Space:
+    """The unit box ``[0, 1]^d`` mapped to ETSMC settings (log or linear per setting)."""
+
+    def __init__(self, names, bounds):
+        self.names = tuple(names)
+        self.dim = len(self.names)
+        self.bounds = {k: bounds[k] for k in self.names}
+
+    def values(self, z):
+        out = {}
+        for x, name in zip(np.asarray(z, dtype=float).tolist(), self.names, strict=True):
+            lo, hi, scale = self.bounds[name]
+            x = min(1.0, max(0.0, x))
+            out[name] = lo * (hi / lo) ** x if scale == "log" else lo + (hi - lo) * x
+        return out
+
+    def point(self, design):
+        """The unit-box point of a design's settings (clipped to the box)."""
+        z = []
+        for name in self.names:
+            lo, hi, scale = self.bounds[name]
+            v = getattr(design, name)
+            v = lo if v is None else v
+            x = math.log(v / lo) / math.log(hi / lo) if scale == "log" and v > 0 else \
+                ((v - lo) / (hi - lo) if scale != "log" else 0.0)
+            z.append(min(1.0, max(0.0, x)))
+        return np.array(z)
+
+
+def _check_bounds(parameters, bounds):
+    table = dict(DEFAULT_BOUNDS)
+    if bounds is not None:
+        if not isinstance(bounds, dict):
+            raise TypeError(f"`bounds` must be a dict {{name: (low, high)}}, got "
+                            f"{type(bounds).__name__}")
+        for name, b in bounds.items():
+            if name not in TUNABLE:
+                raise ValueError(f"`bounds` has {name!r}, which is not a tunable setting; "
+                                 f"tunable: {', '.join(TUNABLE)}")
+            if not isinstance(b, (tuple, list)) or len(b) not in (2, 3):
+                raise ValueError(f"`bounds[{name!r}]` must be (low, high) or (low, high, "
+                                 f"'log'|'linear'), got {b!r}")
+            lo = real(f"bounds[{name!r}][0]", b[0])
+            hi = real(f"bounds[{name!r}][1]", b[1])
+            scale = b[2] if len(b) == 3 else table[name][2]
+            choice(f"bounds[{name!r}][2]", scale, ("log", "linear"))
+            if not lo < hi:
+                raise ValueError(f"`bounds[{name!r}]` must have low < high, got {b!r}")
+            if scale == "log" and not lo > 0:
+                raise ValueError(f"`bounds[{name!r}]`: a log scale needs low > 0, got {b!r}")
+            table[name] = (lo, hi, scale)
+    for name in parameters:
+        if name not in TUNABLE:
+            raise ValueError(f"`parameters` has {name!r}, which is not a tunable setting; "
+                             f"tunable: {', '.join(TUNABLE)}")
+    if len(set(parameters)) != len(parameters) or not parameters:
+        raise ValueError(f"`parameters` must name distinct settings, got {parameters!r}")
+    return table
+
+
+class _Study:
+    """The fixed part of a tuning study: stages, references, engine settings, executor."""
+
+    def __init__(self, *, model, plants, references, spec, actuator, sensor, trigger, dt,
+                 y_limit, executor, chunksize, seed, progress):
+        self.model, self.plants, self.references, self.spec = model, plants, references, spec
+        self.sensor, self.executor, self.progress = sensor, executor, progress
+        self.seed = seed
+        n_refs = len(references)
+        self.sensors = [None if sensor is None else sensor.replace(
+            seed=run_seed(seed, i * n_refs + j))
+            for i in range(len(plants)) for j in range(n_refs)]
+        self.common = {"T": spec.T, "dt": dt, "trigger": trigger, "model": model,
+                       "actuator": actuator, "y_limit": y_limit, "max_events": 5_000_000,
+                       "opts": {"band_fraction": spec.band_fraction,
+                                "window_start": spec.window_start,
+                                "after_settling": spec.after_settling}}
+        self.runs_per_design = len(plants) * n_refs
+        self.chunksize = chunksize
+        self.n_runs = 0
+        self.run_time = 0.0
+
+    def jobs(self, design):
+        refs = self.references
+        return [(design, st, ref, self.sensors[i * len(refs) + j])
+                for i, st in enumerate(self.plants) for j, ref in enumerate(refs)]
+
+    def evaluate(self, designs):
+        """Per design: the list of its run metrics (stages × references, in order)."""
+        t0 = time.perf_counter()
+        jobs = [job for d in designs for job in self.jobs(d)]
+        n = len(jobs)
+        if self.executor is None:
+            rows = ev.evaluate_chunk(jobs, self.common)
+        else:
+            size = self.chunksize or max(1, math.ceil(n / (4 * _workers(self.executor))))
+            parts = [self.executor.submit(ev.evaluate_chunk, jobs[i:i + size], self.common)
+                     for i in range(0, n, size)]
+            rows = [m for f in parts for m in f.result()]
+        self.n_runs += n
+        self.run_time += time.perf_counter() - t0
+        k = self.runs_per_design
+        return [rows[i * k:(i + 1) * k] for i in range(len(designs))]
+
+
+def _workers(executor):
+    for attr in ("_max_workers",):
+        n = getattr(executor, attr, None)
+        if isinstance(n, int) and n > 0:
+            return n
+    return 2
+
+
+class _Problem:
+    """The optimiser's view of a study: a batch objective on the unit box.
+
+    Duck-types :class:`~piezo_control.identify.optimisers.Problem` for
+    :func:`~piezo_control.identify.optimisers.ade_jaya` (``space.dim``, ``mse``,
+    ``nfev``, ``atol``); every evaluation is recorded in :attr:`history`.
+    """
+
+    atol = 0.0
+
+    def __init__(self, study, space, base, budget, t0):
+        self.study, self.space, self.base = study, space, base
+        self.budget, self.t0 = budget, t0
+        self.nfev = 0
+        self.generation = 0
+        self.history = []
+        self.best = math.inf
+
+    def design(self, z):
+        with warnings.catch_warnings():   # (16) is checked by TuneResult.check, not here
+            warnings.simplefilter("ignore", DesignWarning)
+            return self.base.replace(**self.space.values(z))
+
+    def mse(self, z):
+        z = np.atleast_2d(z)
+        designs = [self.design(row) for row in z]
+        results = self.study.evaluate(designs)
+        f = np.empty(len(designs))
+        for i, (d, rows) in enumerate(zip(designs, results, strict=True)):
+            rec = _record(d, rows, self.study.spec, self.space.names, self.generation)
+            self.history.append(rec)
+            f[i] = rec["fitness"]
+        self.nfev += len(designs)
+        self.generation += 1
+        self.best = min(self.best, float(f.min()))
+        if self.study.progress:
+            feas = sum(r["feasible"] for r in self.history)
+            best = min(self.history, key=rank)
+            print(f"tune: {self.nfev}/{self.budget} designs, {feas} feasible, best "
+                  f"{_fitness_text(best)} ({time.perf_counter() - self.t0:.1f} s)",
+                  file=sys.stderr, flush=True)
+        return f
+
+
+def _fitness_text(rec):
+    if rec["feasible"]:
+        return f"{rec['updates_per_s']:.0f} updates/s (feasible)"
+    return f"violation {rec['violation']:.3g} ({rec['binding']})"
+
+
+def _record(design, rows, spec, names, generation):
+    worst = ev.worst_case(rows)
+    viol = ev.violations(spec, worst)
+    total = float(sum(viol.values()))
+    feasible = total == 0.0
+    rate = worst["updates_per_s"]
+    fitness = (rate if math.isfinite(rate) else INFEASIBLE) if feasible else INFEASIBLE + total
+    binding = _binding(spec, worst, viol)
+    rec = {name: getattr(design, name) for name in names}
+    rec.update(worst)
+    rec.update(feasible=feasible, violation=total, fitness=fitness, binding=binding,
+               violations=viol, generation=generation, design=design)
+    return rec
+
+
+def _binding(spec, worst, viol):
+    """The constraint that limits the design: the worst violated one, else the tightest."""
+    bad = {k: v for k, v in viol.items() if v > 0}
+    if bad:
+        return max(bad, key=lambda k: (bad[k], k))
+    ratios = {}
+    for field, metric, sense in ev.CONSTRAINTS:
+        if field not in viol:
+            continue
+        limit, value = getattr(spec, field), worst[metric]
+        if sense == "abs":
+            value = abs(value)
+        if field in ("u_min", "u_max"):
+            continue
+        ratios[field] = value / limit if limit > 0 else 0.0
+    return max(ratios, key=lambda k: (ratios[k], k)) if ratios else None
+
+
+def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, law="paper",
+         rule="paper", trigger="periodic", dt=1e-4, base=None, parameters=None, bounds=None,
+         budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
+         chunksize=None, y_limit=1e3, progress=False) -> TuneResult:
+    """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates.
+
+    Parameters
+    ----------
+    model : BoucWenParams
+        The stage model the controller uses (the identified one).
+    plants : sequence of BoucWenParams, optional
+        The stages the design must work on (worst case), e.g.
+        :meth:`~piezo_control.identify.IdentificationResult.sample` or
+        :func:`box_stages`; default ``[model]`` alone (a nominal design).
+    references : Reference or sequence of Reference
+        The commands of the study (e.g. ``Step(1.0)``); the worst case is over stages ×
+        references.
+    spec : Spec
+    actuator : Actuator, optional
+        Voltage limits and amplifier lag of the stage; default: an ideal amplifier
+        clipping to ``[spec.u_min, spec.u_max]``.
+    sensor : Sensor, optional
+        Position noise, quantisation, velocity estimate (default: exact ``y`` and ``ẏ``).
+        Run ``(stage i, reference j)`` uses the noise seed
+        ``run_seed(study seed, i · len(references) + j)`` for every design.
+    law, rule : str, optional
+        The law variant and trigger rule of the designs (:class:`~piezo_control.ETSMC`).
+    trigger : {"periodic", "continuous"}, optional
+        The controller checked at ``t = k dt`` (an implementation on a board), or the
+        exact event instants (``dt`` unused).
+    dt : float, optional
+        Sampling period, s.
+    base : ETSMC, optional
+        The settings that are not searched (default: the paper's, with ``σ = 0.5``).
+    parameters : sequence of str, optional
+        The searched settings (:func:`default_parameters` of the law and rule).
+    bounds : dict, optional
+        ``{name: (low, high[, "log"|"linear"])}`` overriding :data:`DEFAULT_BOUNDS`.
+    budget : int, optional
+        Designs evaluated by the search (each on every stage and reference).
+    popsize : int, optional
+        Population of aDE-Jaya (default ``max(8, 4 · len(parameters))``, at most
+        ``budget // 2``).
+    start : ETSMC, optional
+        A design placed in the first population (clipped to the bounds).
+    baseline : ETSMC, optional
+        A design evaluated on the same runs for comparison (default: the paper's,
+        :class:`~piezo_control.ETSMC()` with the study's law and rule).
+    seed : int, optional
+        Seed of the search and of the noise (default: fresh entropy, kept in
+        :attr:`TuneResult.seed`).
+    executor : concurrent.futures.Executor, optional
+        Where the runs go (a spawn process pool, Dask's ``client.get_executor()``);
+        None: in this process. The result does not depend on it.
+    chunksize : int, optional
+        Runs per task on the executor (default: a quarter of a generation per worker).
+    y_limit : float, optional
+        A run with ``|y| >= y_limit`` µm is stopped as diverged (failed).
+    progress : bool, optional
+        One line per generation on stderr.
+
+    Returns
+    -------
+    TuneResult
+
+    Raises
+    ------
+    TypeError, ValueError
+        For invalid arguments, before anything runs.
+
+    Notes
+    -----
+    The objective, in the worst case over the runs: with ``V`` the sum of the relative
+    excesses over the constraints (:func:`~piezo_control._tune_eval.violations`), a
+    design's fitness is its update rate if ``V = 0``, else ``1e8 + V``. aDE-Jaya keeps a
+    trial only if it is at least as fit as its parent, so the search first reaches
+    feasibility, then lowers the update rate. A failed run (divergence, non-finite
+    state, stalled trigger, engine refusal) counts as the worst value of every metric.
+
+    Examples
+    --------
+    >>> from piezo_control import PZS001, Spec, Step, tune
+    >>> res = tune(PZS001, references=Step(1.0), spec=Spec(settling_time=0.2, horizon=0.4),
+    ...            budget=8, seed=0)
+    >>> res.n_designs, res.best.law
+    (8, 'paper')
+    """
+    t_start = time.perf_counter()
+    model = as_params(model, "model")
+    if plants is None:
+        plants = [model]
+    if isinstance(plants, BoucWenParams):
+        plants = [plants]
+    plants = [as_params(p, f"plants[{i}]") for i, p in enumerate(plants)]
+    if not plants:
+        raise ValueError("`plants` is empty")
+    refs = list(references) if isinstance(references, (list, tuple)) else [references]
+    if not refs:
+        raise ValueError("`references` is empty")
+    for i, r in enumerate(refs):
+        as_reference(r, f"references[{i}]")
+        if not abs(r.amplitude) > 0:
+            raise ValueError(f"`references[{i}]` has amplitude {r.amplitude!r}: no settling "
+                             "band")
+    if not isinstance(spec, Spec):
+        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+    if actuator is None:
+        actuator = Actuator(u_min=spec.u_min, u_max=spec.u_max) if (
+            math.isfinite(spec.u_min) or math.isfinite(spec.u_max)) else IDEAL_AMPLIFIER
+    elif not isinstance(actuator, Actuator):
+        raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
+    if sensor is not None:
+        from .sensing import Sensor
+
+        if not isinstance(sensor, Sensor):
+            raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
+    choice("trigger", trigger, ("periodic", "continuous"))
+    dt = positive("dt", dt)
+    if trigger == "periodic" and dt >= spec.T:
+        raise ValueError(f"`dt` must be below the horizon {spec.T!r} s, got {dt!r}")
+    base = ETSMC(sigma=0.5, law=law, rule=rule) if base is None else base
+    if not isinstance(base, ETSMC):
+        raise TypeError(f"`base` must be an ETSMC design, got {type(base).__name__}")
+    if base.law != law or base.rule != rule:
+        base = base.replace(law=law, rule=rule)
+    parameters = tuple(default_parameters(law, rule) if parameters is None else parameters)
+    table = _check_bounds(parameters, bounds)
+    space = _Space(parameters, table)
+    budget = integer("budget", budget, 4)
+    if popsize is None:
+        popsize = max(8, 4 * space.dim)
+    popsize = min(integer("popsize", popsize, 4), max(4, budget // 2))
+    for name, d in (("start", start), ("baseline", baseline)):
+        if d is not None and not isinstance(d, ETSMC):
+            raise TypeError(f"`{name}` must be an ETSMC design, got {type(d).__name__}")
+    baseline = ETSMC(law=law, rule=rule) if baseline is None else baseline
+    if seed is None:
+        seed = int(np.random.SeedSequence().entropy % 2**63)
+    seed = integer("seed", seed, 0)
+    if executor is not None and not isinstance(executor, concurrent.futures.Executor):
+        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
+                        f"{type(executor).__name__}")
+    if chunksize is not None:
+        chunksize = integer("chunksize", chunksize, 1)
+    y_limit = positive("y_limit", y_limit)
+    progress = boolean("progress", progress)
+
+    search_seed, noise_seed = np.random.SeedSequence(seed).generate_state(2, dtype=np.uint64)
+    study = _Study(model=model, plants=plants, references=refs, spec=spec, actuator=actuator,
+                   sensor=sensor, trigger=trigger, dt=dt, y_limit=y_limit, executor=executor,
+                   chunksize=chunksize, seed=int(noise_seed) % 2**63, progress=progress)
+    problem = _Problem(study, space, base, budget, t_start)
+    x0 = None if start is None else space.point(start.replace(law=law, rule=rule))
+    rng = np.random.default_rng(int(search_seed))
+    _, _, _, converged, message = ade_jaya(problem, rng, popsize=popsize, max_evals=budget,
+                                             tol=0.0, x0=x0)
+    base_rec = _record(baseline, study.evaluate([baseline])[0], spec, parameters, -1)
+    return TuneResult(problem.history, base_rec, spec=spec, model=model, plants=plants,
+                      references=refs, actuator=actuator, sensor=sensor, trigger=trigger,
+                      dt=dt, parameters=parameters, bounds=space.bounds, seed=seed,
+                      n_runs=study.n_runs, run_time=study.run_time,
+                      wall_time=time.perf_counter() - t_start, generations=problem.generation,
+                      message=message if converged else f"budget of {budget} designs used")

@@ -1,0 +1,290 @@
+"""The result of :func:`piezo_control.tune`: chosen design, Pareto front, report, figure."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import _tune_eval as ev
+from .params import ETSMC
+
+__all__ = ["TuneResult", "pareto_mask", "rank"]
+
+
+def rank(rec):
+    """Sort key of history records: fitness, then violation, then first found."""
+    return (rec["fitness"], rec["violation"], rec["generation"])
+
+
+def pareto_mask(points):
+    """Non-dominated rows of ``points`` (minimisation of every column)."""
+    n = points.shape[0]
+    keep = np.ones(n, dtype=bool)
+    for i in range(n):
+        if not keep[i]:
+            continue
+        le = np.all(points <= points[i], axis=1)
+        lt = np.any(points < points[i], axis=1)
+        dominated_by = le & lt
+        if dominated_by.any():
+            keep[i] = False
+    return keep
+
+
+class TuneResult:
+    """What :func:`tune` returns: the chosen design, the reachable front, the history.
+
+    Attributes
+    ----------
+    best : ETSMC
+        The feasible design with the lowest worst-case update rate, or, if no design is
+        feasible, the least violating one (:attr:`feasible` tells which).
+    feasible : bool
+    binding : str or None
+        The constraint that limits :attr:`best`: the worst violated one, or, for a feasible
+        design, the one closest to its limit.
+    metrics : dict
+        The worst case of :attr:`best` over the runs (:data:`~piezo_control._tune_eval.
+        RUN_METRICS`), with ``violations`` per constraint.
+    baseline : dict
+        The same for the baseline design (default: the paper's).
+    history : list of dict
+        Every evaluated design: its searched settings, worst-case metrics, feasibility,
+        violation, fitness, generation and the ``design`` itself.
+    spec : Spec
+    n_designs, n_runs : int
+        Designs evaluated (the baseline excluded) and closed-loop runs simulated.
+    wall_time, run_time : float
+        Seconds in :func:`tune`, and of those in the simulations.
+    runs_per_s : float
+    seed : int
+    message : str
+        Why the search stopped.
+    """
+
+    def __init__(self, history, baseline, *, spec, model, plants, references, actuator,
+                 sensor, trigger, dt, parameters, bounds, seed, n_runs, run_time, wall_time,
+                 generations, message):
+        self.history = history
+        self.baseline = baseline
+        self.spec, self.model, self.plants, self.references = spec, model, plants, references
+        self.actuator, self.sensor, self.trigger, self.dt = actuator, sensor, trigger, dt
+        self.parameters, self.bounds, self.seed = parameters, bounds, seed
+        self.n_runs, self.run_time, self.wall_time = n_runs, run_time, wall_time
+        self.generations, self.message = generations, message
+        self._best = min(history, key=rank)
+
+    # -- the choice ---------------------------------------------------------------------
+    @property
+    def best(self) -> ETSMC:
+        """The chosen design (usable as ``simulate(..., controller=result.best)``)."""
+        return self._best["design"]
+
+    @property
+    def feasible(self) -> bool:
+        """Whether :attr:`best` meets the specification on every run."""
+        return bool(self._best["feasible"])
+
+    @property
+    def binding(self):
+        """The constraint that limits :attr:`best` (see the class notes)."""
+        return self._best["binding"]
+
+    @property
+    def metrics(self) -> dict:
+        """Worst-case metrics of :attr:`best` and its violations per constraint."""
+        return {k: self._best[k] for k in (*ev.RUN_METRICS, "violations", "violation")}
+
+    @property
+    def n_designs(self) -> int:
+        return len(self.history)
+
+    @property
+    def runs_per_s(self) -> float:
+        return self.n_runs / self.run_time if self.run_time > 0 else math.nan
+
+    # -- the front ----------------------------------------------------------------------
+    def pareto_records(self) -> list:
+        """The non-dominated designs (worst-case settling, error, update rate), as dicts.
+
+        Only designs with no failed run take part; sorted by update rate.
+        """
+        ok = [r for r in self.history if r["failed"] == 0 and
+              all(math.isfinite(r[k]) for k in ("settling_time_s", "error_um",
+                                                "updates_per_s"))]
+        if not ok:
+            return []
+        pts = np.array([[r["settling_time_s"], r["error_um"], r["updates_per_s"]] for r in ok])
+        keep = pareto_mask(pts)
+        front = [ok[i] for i in np.flatnonzero(keep).tolist()]
+        seen, out = set(), []
+        for r in sorted(front, key=lambda r: (r["updates_per_s"], r["settling_time_s"])):
+            key = tuple(r[k] for k in self.parameters)
+            if key not in seen:
+                seen.add(key)
+                out.append(self._row(r))
+        return out
+
+    def _row(self, r):
+        row = {k: r[k] for k in self.parameters}
+        row.update({k: r[k] for k in ("settling_time_s", "error_um", "updates_per_s",
+                                      "max_abs_u_V", "u_min_V", "u_max_V", "bias_um",
+                                      "chatter_um")})
+        row.update(feasible=r["feasible"], violation=r["violation"], binding=r["binding"])
+        return row
+
+    @property
+    def pareto(self):
+        """The front as a pandas DataFrame (one row per non-dominated design).
+
+        Columns: the searched settings, ``settling_time_s, error_um, updates_per_s,
+        max_abs_u_V, u_min_V, u_max_V, bias_um, chatter_um`` (worst cases), ``feasible,
+        violation, binding``. Needs pandas (:meth:`pareto_records` does not).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("TuneResult.pareto needs pandas (pip install pandas); "
+                              "pareto_records() gives the same rows as dicts") from None
+        cols = [*self.parameters, "settling_time_s", "error_um", "updates_per_s",
+                "max_abs_u_V", "u_min_V", "u_max_V", "bias_um", "chatter_um", "feasible",
+                "violation", "binding"]
+        return pd.DataFrame(self.pareto_records(), columns=cols)
+
+    # -- checks, figures, report --------------------------------------------------------
+    def check(self, **kwargs):
+        """:func:`~piezo_control.check_etsmc` of :attr:`best` on the model (Theorems 2–3).
+
+        Keyword arguments go to :func:`~piezo_control.check_etsmc` (``reference``, ``T``,
+        ...). The theorems assume rule (21) and an exact model; the report says which
+        conditions the chosen design satisfies.
+        """
+        from .analysis import check_etsmc
+
+        return check_etsmc(self.model, self.best, **kwargs)
+
+    def plot(self, ax=None):
+        """The reachable front: worst-case settling time against updates/s, coloured by
+        error; the specification's limits, the baseline and the chosen design marked.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib.pyplot as plt
+        from matplotlib.colors import LogNorm
+
+        if ax is None:
+            fig, ax = plt.subplots(figsize=(7.0, 4.5), layout="constrained")
+        else:
+            fig = ax.figure
+        ok = [r for r in self.history if r["failed"] == 0 and
+              math.isfinite(r["settling_time_s"]) and math.isfinite(r["updates_per_s"])]
+        if ok:
+            x = np.array([r["updates_per_s"] for r in ok])
+            y = np.array([r["settling_time_s"] for r in ok])
+            ax.scatter(x, y, s=8, color="0.8", label="evaluated designs", zorder=1)
+        front = self.pareto_records()
+        if front:
+            x = np.array([r["updates_per_s"] for r in front])
+            y = np.array([r["settling_time_s"] for r in front])
+            c = np.array([max(r["error_um"], 1e-9) for r in front])
+            sc = ax.scatter(x, y, c=c, cmap="viridis", norm=LogNorm(), s=28, zorder=3,
+                            label="Pareto front")
+            fig.colorbar(sc, ax=ax, label="worst-case |x̃1| after the deadline [µm]")
+        spec = self.spec
+        if math.isfinite(spec.settling_time):
+            ax.axhline(spec.settling_time, color="C3", ls="--", lw=1,
+                       label="settling-time limit")
+        if math.isfinite(spec.updates_per_s):
+            ax.axvline(spec.updates_per_s, color="C3", ls=":", lw=1, label="update budget")
+        b = self._best
+        if math.isfinite(b["settling_time_s"]) and math.isfinite(b["updates_per_s"]):
+            ax.scatter([b["updates_per_s"]], [b["settling_time_s"]], marker="*", s=220,
+                       color="C1", edgecolor="k", zorder=4,
+                       label="chosen" + ("" if self.feasible else " (infeasible)"))
+        p = self.baseline
+        if math.isfinite(p["settling_time_s"]) and math.isfinite(p["updates_per_s"]):
+            ax.scatter([p["updates_per_s"]], [p["settling_time_s"]], marker="X", s=90,
+                       color="C3", zorder=4, label="baseline")
+        else:
+            ax.text(0.02, 0.97, "baseline: " + ("a run failed" if p["failed"] else
+                                                "does not settle"),
+                    transform=ax.transAxes, va="top", fontsize="small", color="C3")
+        ax.set_xlabel("worst-case updates per second")
+        ax.set_ylabel("worst-case settling time [s]")
+        ax.set_yscale("log")
+        ax.set_title(f"{len(self.history)} designs on {len(self.plants)} stages × "
+                     f"{len(self.references)} reference(s)", fontsize="medium")
+        ax.legend(fontsize="small", loc="upper right")
+        return fig
+
+    def report(self) -> str:
+        """A Markdown report: the specification, the chosen design against the baseline,
+        the binding constraint, the front and the cost of the search."""
+        def f(x, unit=""):
+            if isinstance(x, float) and not math.isfinite(x):
+                return "∞" if x > 0 else "−∞"
+            return f"{x:.4g}{unit}"
+
+        b, p = self._best, self.baseline
+        lines = [f"# Tuning for: {self.spec.describe()}", "",
+                 f"{len(self.plants)} stages × {len(self.references)} reference(s), "
+                 f"trigger {self.trigger}" + (f" (dt = {self.dt:g} s)" if self.trigger ==
+                                               "periodic" else "") +
+                 f", horizon {self.spec.T:g} s, law {self.best.law!r}, rule "
+                 f"{self.best.rule!r}; actuator {self.actuator!r}; sensor {self.sensor!r}.",
+                 "", "| worst case | chosen | baseline |", "|---|---|---|"]
+        for key, unit in ev.RUN_METRICS.items():
+            label = f"{key} [{unit}]" if unit else key
+            lines.append(f"| {label} | {f(b[key])} | {f(p[key])} |")
+        lines += ["", "Chosen design: " + ", ".join(f"{k} = {getattr(self.best, k):.6g}"
+                                                   for k in self.parameters) + ".",
+                  ""]
+        if self.feasible:
+            lines.append(f"It meets the specification on every run; the constraint closest "
+                         f"to its limit is **{self.binding}**.")
+        else:
+            viol = ", ".join(f"{k} (excess {v:.3g})" for k, v in
+                             sorted(b["violations"].items(), key=lambda kv: -kv[1]) if v > 0)
+            lines.append(f"**No evaluated design meets the specification.** The least "
+                         f"violating one fails {viol}; the binding constraint is "
+                         f"**{self.binding}**. The front below shows what can be reached.")
+        base_ok = "meets" if p["feasible"] else "does not meet"
+        lines += ["", f"The baseline {base_ok} the specification"
+                  + ("" if p["feasible"] else f" (binding: {p['binding']})") + ".", ""]
+        front = self.pareto_records()
+        lines += [f"## Pareto front ({len(front)} designs)", "",
+                  "| " + " | ".join([*self.parameters, "settling [s]", "error [µm]",
+                                      "updates/s", "max abs u [V]", "feasible"]) + " |",
+                  "|" + "---|" * (len(self.parameters) + 5)]
+        for r in front:
+            lines.append("| " + " | ".join([*(f"{r[k]:.4g}" for k in self.parameters),
+                                              f(r["settling_time_s"]), f(r["error_um"]),
+                                              f(r["updates_per_s"]), f(r["max_abs_u_V"]),
+                                              "yes" if r["feasible"] else "no"]) + " |")
+        lines += ["", f"Search: {self.n_designs} designs in {self.generations} generations, "
+                  f"{self.n_runs} closed-loop runs in {self.wall_time:.1f} s "
+                  f"({self.runs_per_s:.1f} runs/s); {self.message}; seed {self.seed}.", ""]
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary: spec, chosen design and its metrics, baseline, front."""
+        def clean(rec):
+            return {k: v for k, v in rec.items() if k != "design"}
+
+        return {"spec": self.spec.as_dict(), "best": self.best.as_dict(),
+                "feasible": self.feasible, "binding": self.binding,
+                "metrics": clean(self._best), "baseline": {"design": self.baseline[
+                    "design"].as_dict(), **clean(self.baseline)},
+                "pareto": self.pareto_records(), "n_designs": self.n_designs,
+                "n_runs": self.n_runs, "wall_time_s": self.wall_time,
+                "runs_per_s": self.runs_per_s, "seed": self.seed, "message": self.message,
+                "parameters": list(self.parameters),
+                "stages": [p.as_dict() for p in self.plants]}
+
+    def __repr__(self):
+        state = "feasible" if self.feasible else f"infeasible, binding {self.binding}"
+        return (f"<TuneResult: {self.n_designs} designs, best {state}, "
+                f"{self._best['updates_per_s']:.4g} updates/s worst case>")
