@@ -31,7 +31,7 @@ import math
 import sys
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -51,7 +51,7 @@ from .params import ETSMC, IDEAL_AMPLIFIER, Actuator, BoucWenParams, DesignWarni
 from .sensing import run_seed
 from .tune_result import TuneResult, rank
 
-__all__ = ["Spec", "tune", "TuneResult", "box_stages", "DEFAULT_BOUNDS", "TUNABLE",
+__all__ = ["Spec", "tune", "evaluate", "TuneResult", "box_stages", "DEFAULT_BOUNDS", "TUNABLE",
            "default_parameters"]
 
 #: Search range of each tunable ETSMC setting: ``(low, high, scale)``.
@@ -189,6 +189,18 @@ class Spec:
         """The fields as a dict."""
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, data) -> Spec:
+        """The specification of :meth:`as_dict` or of a JSON file (``null``: the default,
+        e.g. an open limit written as ``null`` by strict JSON)."""
+        if not isinstance(data, dict):
+            raise TypeError(f"a Spec needs a dict of its fields, got {type(data).__name__}")
+        names = {f.name: f.default for f in fields(cls)}
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise ValueError(f"unknown Spec field(s) {', '.join(map(repr, unknown))}")
+        return cls(**{k: (names[k] if v is None else v) for k, v in data.items()})
+
     def describe(self) -> str:
         """The specification in words, one constraint per clause."""
         parts = []
@@ -310,6 +322,7 @@ class _Study:
                  y_limit, executor, chunksize, seed, progress):
         self.model, self.plants, self.references, self.spec = model, plants, references, spec
         self.sensor, self.executor, self.progress = sensor, executor, progress
+        self.actuator, self.trigger, self.dt = actuator, trigger, dt
         self.seed = seed
         n_refs = len(references)
         self.sensors = [None if sensor is None else sensor.replace(
@@ -439,6 +452,103 @@ def _binding(spec, worst, viol):
     return max(ratios, key=lambda k: (ratios[k], k)) if ratios else None
 
 
+def _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed, executor,
+           chunksize, y_limit, progress):
+    """The validated :class:`_Study` of :func:`tune` and :func:`evaluate`."""
+    model = as_params(model, "model")
+    if plants is None:
+        plants = [model]
+    if isinstance(plants, BoucWenParams):
+        plants = [plants]
+    plants = [as_params(p, f"plants[{i}]") for i, p in enumerate(plants)]
+    if not plants:
+        raise ValueError("`plants` is empty")
+    refs = list(references) if isinstance(references, (list, tuple)) else [references]
+    if not refs:
+        raise ValueError("`references` is empty")
+    for i, r in enumerate(refs):
+        as_reference(r, f"references[{i}]")
+        if not abs(r.amplitude) > 0:
+            raise ValueError(f"`references[{i}]` has amplitude {r.amplitude!r}: no settling "
+                             "band")
+    if not isinstance(spec, Spec):
+        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+    if actuator is None:
+        actuator = Actuator(u_min=spec.u_min, u_max=spec.u_max) if (
+            math.isfinite(spec.u_min) or math.isfinite(spec.u_max)) else IDEAL_AMPLIFIER
+    elif not isinstance(actuator, Actuator):
+        raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
+    if sensor is not None:
+        from .sensing import Sensor
+
+        if not isinstance(sensor, Sensor):
+            raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
+    choice("trigger", trigger, ("periodic", "continuous"))
+    dt = positive("dt", dt)
+    if trigger == "periodic" and dt >= spec.T:
+        raise ValueError(f"`dt` must be below the horizon {spec.T!r} s, got {dt!r}")
+    if seed is None:
+        seed = int(np.random.SeedSequence().entropy % 2**63)
+    seed = integer("seed", seed, 0)
+    if executor is not None and not isinstance(executor, concurrent.futures.Executor):
+        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
+                        f"{type(executor).__name__}")
+    if chunksize is not None:
+        chunksize = integer("chunksize", chunksize, 1)
+    y_limit = positive("y_limit", y_limit)
+    progress = boolean("progress", progress)
+
+    return _Study(model=model, plants=plants, references=refs, spec=spec, actuator=actuator,
+                  sensor=sensor, trigger=trigger, dt=dt, y_limit=y_limit, executor=executor,
+                  chunksize=chunksize, seed=seed, progress=progress)
+
+
+def evaluate(design, model, *, plants=None, references, spec, actuator=None, sensor=None,
+             trigger="periodic", dt=1e-4, seed=0, executor=None, chunksize=None,
+             y_limit=1e3) -> dict:
+    """One design's metrics on every run of a study, their worst case and the verdict.
+
+    The evaluation :func:`tune` applies to each candidate, for any design: use it to check
+    a chosen design on other stages (a hidden set), another sensor seed or a longer
+    horizon (``Spec(horizon=...)``).
+
+    Parameters
+    ----------
+    design : ETSMC
+    model, plants, references, spec, actuator, sensor, trigger, dt, executor, chunksize, \
+y_limit
+        As for :func:`tune`.
+    seed : int, optional
+        Study seed of the noise (run ``(i, j)``: ``run_seed(seed, i · len(references) +
+        j)``); ``TuneResult.seed`` reproduces the tuner's runs.
+
+    Returns
+    -------
+    dict
+        ``runs`` (one metrics dict per stage × reference, stage-major), ``worst`` (their
+        worst case, :func:`~piezo_control._tune_eval.worst_case`), ``violations`` (relative
+        excess per constraint), ``feasible`` and ``binding``.
+
+    Examples
+    --------
+    >>> from piezo_control import ETSMC, PZS001, Spec, Step
+    >>> from piezo_control.tune import evaluate
+    >>> out = evaluate(ETSMC(c1=30, Ks=1500, sigma=0.5, mu=300), PZS001,
+    ...                references=Step(1.0), spec=Spec(settling_time=0.3, error=0.01))
+    >>> out["feasible"], len(out["runs"])
+    (True, 1)
+    """
+    if not isinstance(design, ETSMC):
+        raise TypeError(f"`design` must be an ETSMC design, got {type(design).__name__}")
+    study = _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
+                   executor, chunksize, y_limit, False)
+    runs = study.evaluate([design])[0]
+    rec = _record(design, runs, study.spec, (), 0)
+    return {"runs": runs, "worst": {k: rec[k] for k in ev.RUN_METRICS},
+            "violations": rec["violations"], "feasible": rec["feasible"],
+            "binding": rec["binding"]}
+
+
 def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, law="paper",
          rule="paper", trigger="periodic", dt=1e-4, base=None, parameters=None, bounds=None,
          budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
@@ -527,38 +637,8 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
     (8, 'paper')
     """
     t_start = time.perf_counter()
-    model = as_params(model, "model")
-    if plants is None:
-        plants = [model]
-    if isinstance(plants, BoucWenParams):
-        plants = [plants]
-    plants = [as_params(p, f"plants[{i}]") for i, p in enumerate(plants)]
-    if not plants:
-        raise ValueError("`plants` is empty")
-    refs = list(references) if isinstance(references, (list, tuple)) else [references]
-    if not refs:
-        raise ValueError("`references` is empty")
-    for i, r in enumerate(refs):
-        as_reference(r, f"references[{i}]")
-        if not abs(r.amplitude) > 0:
-            raise ValueError(f"`references[{i}]` has amplitude {r.amplitude!r}: no settling "
-                             "band")
-    if not isinstance(spec, Spec):
-        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
-    if actuator is None:
-        actuator = Actuator(u_min=spec.u_min, u_max=spec.u_max) if (
-            math.isfinite(spec.u_min) or math.isfinite(spec.u_max)) else IDEAL_AMPLIFIER
-    elif not isinstance(actuator, Actuator):
-        raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
-    if sensor is not None:
-        from .sensing import Sensor
-
-        if not isinstance(sensor, Sensor):
-            raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
-    choice("trigger", trigger, ("periodic", "continuous"))
-    dt = positive("dt", dt)
-    if trigger == "periodic" and dt >= spec.T:
-        raise ValueError(f"`dt` must be below the horizon {spec.T!r} s, got {dt!r}")
+    study = _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
+                   executor, chunksize, y_limit, progress)
     base = ETSMC(sigma=0.5, law=law, rule=rule) if base is None else base
     if not isinstance(base, ETSMC):
         raise TypeError(f"`base` must be an ETSMC design, got {type(base).__name__}")
@@ -575,30 +655,17 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
         if d is not None and not isinstance(d, ETSMC):
             raise TypeError(f"`{name}` must be an ETSMC design, got {type(d).__name__}")
     baseline = ETSMC(law=law, rule=rule) if baseline is None else baseline
-    if seed is None:
-        seed = int(np.random.SeedSequence().entropy % 2**63)
-    seed = integer("seed", seed, 0)
-    if executor is not None and not isinstance(executor, concurrent.futures.Executor):
-        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
-                        f"{type(executor).__name__}")
-    if chunksize is not None:
-        chunksize = integer("chunksize", chunksize, 1)
-    y_limit = positive("y_limit", y_limit)
-    progress = boolean("progress", progress)
-
-    search_seed, noise_seed = np.random.SeedSequence(seed).generate_state(2, dtype=np.uint64)
-    study = _Study(model=model, plants=plants, references=refs, spec=spec, actuator=actuator,
-                   sensor=sensor, trigger=trigger, dt=dt, y_limit=y_limit, executor=executor,
-                   chunksize=chunksize, seed=int(noise_seed) % 2**63, progress=progress)
+    search_seed = np.random.SeedSequence([study.seed, 1]).generate_state(1)[0]
     problem = _Problem(study, space, base, budget, t_start)
     x0 = None if start is None else space.point(start.replace(law=law, rule=rule))
     rng = np.random.default_rng(int(search_seed))
     _, _, _, converged, message = ade_jaya(problem, rng, popsize=popsize, max_evals=budget,
-                                             tol=0.0, x0=x0)
-    base_rec = _record(baseline, study.evaluate([baseline])[0], spec, parameters, -1)
-    return TuneResult(problem.history, base_rec, spec=spec, model=model, plants=plants,
-                      references=refs, actuator=actuator, sensor=sensor, trigger=trigger,
-                      dt=dt, parameters=parameters, bounds=space.bounds, seed=seed,
-                      n_runs=study.n_runs, run_time=study.run_time,
+                                           tol=0.0, x0=x0)
+    base_rec = _record(baseline, study.evaluate([baseline])[0], study.spec, parameters, -1)
+    return TuneResult(problem.history, base_rec, spec=study.spec, model=study.model,
+                      plants=study.plants, references=study.references,
+                      actuator=study.actuator, sensor=study.sensor, trigger=study.trigger,
+                      dt=study.dt, parameters=parameters, bounds=space.bounds,
+                      seed=study.seed, n_runs=study.n_runs, run_time=study.run_time,
                       wall_time=time.perf_counter() - t_start, generations=problem.generation,
                       message=message if converged else f"budget of {budget} designs used")
