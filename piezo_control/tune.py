@@ -13,7 +13,7 @@ stages** (the worst case), with the toolbox's own optimiser (aDE-Jaya, the searc
 Every candidate is simulated on every stage and reference, with the actuator (voltage
 limits, amplifier lag) and the sensor (noise, estimated velocity) of the study. Its
 worst case over those runs is compared with the specification
-(:func:`~piezo_control._tune_eval.violations`): a design that meets every constraint is
+(:func:`~piezo_control.tune_metrics.violations`): a design that meets every constraint is
 *feasible*; among feasible designs the one with the lowest worst-case update rate wins;
 if none is feasible, the one with the smallest total violation, and
 :attr:`TuneResult.binding` says which constraint it cannot meet. The candidates' worst
@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from . import _tune_eval as ev
+from . import tune_metrics as ev
 from ._validate import (
     as_params,
     as_reference,
@@ -526,7 +526,7 @@ y_limit
     -------
     dict
         ``runs`` (one metrics dict per stage × reference, stage-major), ``worst`` (their
-        worst case, :func:`~piezo_control._tune_eval.worst_case`), ``violations`` (relative
+        worst case, :func:`~piezo_control.tune_metrics.worst_case`), ``violations`` (relative
         excess per constraint), ``feasible`` and ``binding``.
 
     Examples
@@ -622,7 +622,7 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
     Notes
     -----
     The objective, in the worst case over the runs: with ``V`` the sum of the relative
-    excesses over the constraints (:func:`~piezo_control._tune_eval.violations`), a
+    excesses over the constraints (:func:`~piezo_control.tune_metrics.violations`), a
     design's fitness is its update rate if ``V = 0``, else ``1e8 + V``. aDE-Jaya keeps a
     trial only if it is at least as fit as its parent, so the search first reaches
     feasibility, then lowers the update rate. A failed run (divergence, non-finite

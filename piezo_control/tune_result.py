@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from . import _tune_eval as ev
+from . import tune_metrics as ev
 from .params import ETSMC
 
 __all__ = ["TuneResult", "pareto_mask", "rank"]
@@ -45,7 +45,7 @@ class TuneResult:
         The constraint that limits :attr:`best`: the worst violated one, or, for a feasible
         design, the one closest to its limit.
     metrics : dict
-        The worst case of :attr:`best` over the runs (:data:`~piezo_control._tune_eval.
+        The worst case of :attr:`best` over the runs (:data:`~piezo_control.tune_metrics.
         RUN_METRICS`), with ``violations`` per constraint.
     baseline : dict
         The same for the baseline design (default: the paper's).

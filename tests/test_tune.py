@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from piezo_control import ETSMC, PZS001, Actuator, DesignWarning, Spec, Step, simulate, tune
-from piezo_control._tune_eval import violations, worst_case
 from piezo_control.cli import main
 from piezo_control.sensing import Sensor, run_seed
 from piezo_control.stagefile import write_stage_model
 from piezo_control.tune import box_stages, default_parameters, evaluate
+from piezo_control.tune_metrics import violations, worst_case
 from piezo_control.tune_result import pareto_mask
 
 matplotlib.use("Agg")
