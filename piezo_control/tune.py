@@ -31,7 +31,7 @@ import math
 import sys
 import time
 import warnings
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -200,6 +200,23 @@ class Spec:
         if unknown:
             raise ValueError(f"unknown Spec field(s) {', '.join(map(repr, unknown))}")
         return cls(**{k: (names[k] if v is None else v) for k, v in data.items()})
+
+    def tightened(self, margin) -> Spec:
+        """This specification with every limit but the voltage range ``margin`` tighter.
+
+        ``settling_time``, ``error``, ``updates_per_s``, ``bias`` and ``chatter`` are
+        multiplied by ``1 - margin`` (``margin`` in ``[0, 1)``); the horizon stays.
+        """
+        margin = real("margin", margin, nonneg=True)
+        if not margin < 1:
+            raise ValueError(f"`margin` must lie in [0, 1), got {margin!r}")
+        if margin == 0:
+            return self
+        k = 1.0 - margin
+        changes = {name: getattr(self, name) * k for name in
+                   ("settling_time", "error", "updates_per_s", "bias", "chatter")
+                   if getattr(self, name) is not None}
+        return replace(self, horizon=self.T, **changes)
 
     def describe(self) -> str:
         """The specification in words, one constraint per clause."""
@@ -552,7 +569,7 @@ y_limit
 def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, law="paper",
          rule="paper", trigger="periodic", dt=1e-4, base=None, parameters=None, bounds=None,
          budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
-         chunksize=None, y_limit=1e3, progress=False) -> TuneResult:
+         chunksize=None, y_limit=1e3, margin=0.0, progress=False) -> TuneResult:
     """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates.
 
     Parameters
@@ -607,6 +624,11 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
         Runs per task on the executor (default: a quarter of a generation per worker).
     y_limit : float, optional
         A run with ``|y| >= y_limit`` µm is stopped as diverged (failed).
+    margin : float, optional
+        Safety margin in ``[0, 1)``: the search meets ``spec.tightened(margin)`` (every
+        limit but the voltage range ``margin`` tighter), so that the chosen design keeps
+        room on stages and noise it was not tuned on. :attr:`TuneResult.spec` is the
+        tightened specification, :attr:`TuneResult.target` the one given.
     progress : bool, optional
         One line per generation on stderr.
 
@@ -637,6 +659,9 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
     (8, 'paper')
     """
     t_start = time.perf_counter()
+    if not isinstance(spec, Spec):
+        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+    target, spec = spec, spec.tightened(margin)
     study = _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
                    executor, chunksize, y_limit, progress)
     base = ETSMC(sigma=0.5, law=law, rule=rule) if base is None else base
@@ -668,4 +693,5 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
                       dt=study.dt, parameters=parameters, bounds=space.bounds,
                       seed=study.seed, n_runs=study.n_runs, run_time=study.run_time,
                       wall_time=time.perf_counter() - t_start, generations=problem.generation,
+                      target=target,
                       message=message if converged else f"budget of {budget} designs used")

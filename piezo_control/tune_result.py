@@ -53,6 +53,9 @@ class TuneResult:
         Every evaluated design: its searched settings, worst-case metrics, feasibility,
         violation, fitness, generation and the ``design`` itself.
     spec : Spec
+        The specification the search met (``target.tightened(margin)``).
+    target : Spec
+        The specification given to :func:`tune` (equal to :attr:`spec` without a margin).
     n_designs, n_runs : int
         Designs evaluated (the baseline excluded) and closed-loop runs simulated.
     wall_time, run_time : float
@@ -65,10 +68,11 @@ class TuneResult:
 
     def __init__(self, history, baseline, *, spec, model, plants, references, actuator,
                  sensor, trigger, dt, parameters, bounds, seed, n_runs, run_time, wall_time,
-                 generations, message):
+                 generations, message, target=None):
         self.history = history
         self.baseline = baseline
         self.spec, self.model, self.plants, self.references = spec, model, plants, references
+        self.target = spec if target is None else target
         self.actuator, self.sensor, self.trigger, self.dt = actuator, sensor, trigger, dt
         self.parameters, self.bounds, self.seed = parameters, bounds, seed
         self.n_runs, self.run_time, self.wall_time = n_runs, run_time, wall_time
@@ -229,7 +233,10 @@ class TuneResult:
             return f"{x:.4g}{unit}"
 
         b, p = self._best, self.baseline
-        lines = [f"# Tuning for: {self.spec.describe()}", "",
+        lines = [f"# Tuning for: {self.target.describe()}", ""]
+        if self.target != self.spec:
+            lines += [f"Searched with a safety margin: {self.spec.describe()}.", ""]
+        lines += [
                  f"{len(self.plants)} stages × {len(self.references)} reference(s), "
                  f"trigger {self.trigger}" + (f" (dt = {self.dt:g} s)" if self.trigger ==
                                                "periodic" else "") +
@@ -274,7 +281,8 @@ class TuneResult:
         def clean(rec):
             return {k: v for k, v in rec.items() if k != "design"}
 
-        return {"spec": self.spec.as_dict(), "best": self.best.as_dict(),
+        return {"spec": self.spec.as_dict(), "target": self.target.as_dict(),
+                "best": self.best.as_dict(),
                 "feasible": self.feasible, "binding": self.binding,
                 "metrics": clean(self._best), "baseline": {"design": self.baseline[
                     "design"].as_dict(), **clean(self.baseline)},

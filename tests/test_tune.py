@@ -291,3 +291,25 @@ def test_cli_infeasible_exit_status_and_usage_errors(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--spec expects NAME=VALUE" in err and "Traceback" not in err
     assert not (tmp_path / "p").exists()
+
+
+def test_margin_tightens_the_search_and_spec_round_trip():
+    s = Spec(settling_time=0.3, error=0.01, updates_per_s=2000, u_min=0, u_max=150,
+             chatter=0.004)
+    t = s.tightened(0.2)
+    assert (t.settling_time, t.error, t.updates_per_s, t.chatter) == pytest.approx(
+        (0.24, 0.008, 1600, 0.0032))
+    assert (t.u_min, t.u_max, t.T, t.bias) == (0, 150, s.T, None)
+    assert s.tightened(0.0) is s
+    with pytest.raises(ValueError, match="margin"):
+        s.tightened(1.0)
+    assert Spec.from_dict(s.as_dict()) == s
+    assert Spec.from_dict({**s.as_dict(), "u_min": None}).u_min == -math.inf
+    with pytest.raises(ValueError, match="'speed'"):
+        Spec.from_dict({"speed": 1})
+    res = tune(PZS001, references=Step(1.0), spec=SPEC, budget=8, seed=3, margin=0.5)
+    assert res.target == SPEC and res.spec == SPEC.tightened(0.5)
+    assert "Searched with a safety margin" in res.report()
+    # feasibility is judged on the tightened specification
+    again = evaluate(res.best, PZS001, references=Step(1.0), spec=res.spec, seed=res.seed)
+    assert again["feasible"] == res.feasible
