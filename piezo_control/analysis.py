@@ -579,7 +579,8 @@ def _check_band(run: _Run) -> Check:
     i0 = int(inside[0])
     obs = float(np.max(np.abs(s_all[i0:])))
     e1 = np.abs(run.samples["e1"].ravel()[order])
-    e1_end = float(np.max(e1[t_all >= 0.9 * run.T]))
+    # the last 10 % of the time simulated (a run stopped early ends before run.T)
+    e1_end = float(np.max(e1[t_all >= 0.9 * min(run.T, float(t_all[-1]))]))
     return Check(
         "band", name, obs < band.s,
         f"band μ/L = {band.s:.3g}, entered at t = {t_all[i0]:.3g} s; observed max |s| "

@@ -261,6 +261,7 @@ class TuneResult:
         base_ok = "meets" if p["feasible"] else "does not meet"
         lines += ["", f"The baseline {base_ok} the specification"
                   + ("" if p["feasible"] else f" (binding: {p['binding']})") + ".", ""]
+        lines += self._check_lines()
         front = self.pareto_records()
         lines += [f"## Pareto front ({len(front)} designs)", "",
                   "| " + " | ".join([*self.parameters, "settling [s]", "error [µm]",
@@ -275,6 +276,20 @@ class TuneResult:
                   f"{self.n_runs} closed-loop runs in {self.wall_time:.1f} s "
                   f"({self.runs_per_s:.1f} runs/s); {self.message}; seed {self.seed}.", ""]
         return "\n".join(lines)
+
+    def _check_lines(self):
+        """The verdicts of :meth:`check` on the nominal model, for the report."""
+        try:
+            rep = self.check()
+        except (TypeError, ValueError) as exc:     # e.g. a rule the analysis does not cover
+            return [f"Stability conditions (check_etsmc): not evaluated ({exc}).", ""]
+        failed = [c.name for c in rep.checks if not c.passed]
+        text = (f"Stability conditions of the chosen design on the model (check_etsmc): "
+                f"{len(rep.checks) - len(failed)} of {len(rep.checks)} pass")
+        text += "." if not failed else "; not met: " + "; ".join(failed) + \
+            ". These are sufficient conditions of the paper's theorems; the simulations " \
+            "above are what the design does."
+        return [text, ""]
 
     def to_dict(self) -> dict:
         """A JSON-ready summary: spec, chosen design and its metrics, baseline, front."""

@@ -415,3 +415,24 @@ def test_inter_event_bound_at_the_simulated_trigger_level():
     # the default theta is the design's own: the paper's (22)
     assert inter_event_lower_bound(PZS001, c, 0.3, L=c.L, theta=theta) == \
         pytest.approx(inter_event_lower_bound(PZS001, c, 0.3), rel=1e-12)
+
+
+def test_check_of_a_run_stopped_early_by_max_events():
+    # found by the tuner: a huge switching gain with a tiny trigger threshold makes the
+    # continuous run stop at max_events long before T; the band check must still report
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DesignWarning)
+        d = ETSMC(c1=131.0, Ks=51714.0, sigma=0.5, mu=1.87, L=10.0)
+    rep = check_etsmc(PZS001, d, max_events=400_000)
+    assert rep.response.status_name == "max_events"
+    band = rep["band"]
+    t_end = rep.response.t_final
+    te, e1 = rep.response.t_events, np.abs(rep.response.e_events[0])
+    late = te >= 0.9 * t_end
+    assert late.sum() > 1000
+    # the reported |x̃1| is taken over the last 10 % of the time simulated (which holds
+    # the event instants there), not over an empty window
+    assert band.values["e1_observed_end"] >= e1[late].max() > 0
+    assert not rep.passed
