@@ -352,6 +352,11 @@ ESTIMATOR_FIELDS = {
         ("y_hat", "observer's estimate of y at the previous sample, um"),
         ("ydot_hat", "observer's estimate of ydot at the previous sample, um/s"),
     ),
+    "disturbance": (
+        ("y_hat", "observer's estimate of y at the previous sample, um"),
+        ("ydot_hat", "observer's estimate of ydot at the previous sample, um/s"),
+        ("d_hat", "observer's estimate of the force-term error d, um"),
+    ),
 }
 
 #: ``estimate_velocity(st, y)``, per estimator: the estimate at ``t_k`` from the measured
@@ -410,6 +415,28 @@ static $real estimate_velocity(${N}_state *st, $real y)
     const $real vn = AD10 * st->y_hat + AD11 * st->ydot_hat + BD1 * w + OBS_KV * r;
     st->y_hat = yp + OBS_KY * r;
     st->ydot_hat = vn;
+    return vn;
+}
+"""),
+    "disturbance": Template("""\
+/* ---------------------------------------------------------------------------
+ * Velocity estimate: $observer of [y, ydot, d], d a constant force-term error (random
+ * walk), running the model with the voltage u_{k-1} = st->u_held:
+ *   1. h+ = J(h, u_{k-1} - u_{k-2}) (= st->h_model, as for the plain observer) and
+ *      w = P u_{k-1} - h+ + d;
+ *   2. predict: [y-, ydot-] = Ad [y, ydot] + Bd w, d- = d;
+ *   3. correct: [y, ydot, d] = [y-, ydot-, d-] + [KY, KV, KD] (y - y-); the estimate is ydot.
+ * Mirrors piezo_control.estimators.DisturbanceObserver.
+ * ------------------------------------------------------------------------- */
+static $real estimate_velocity(${N}_state *st, $real y)
+{
+    const $real w = OBS_P * st->u_held - st->h_model + st->d_hat;
+    const $real yp = AD00 * st->y_hat + AD01 * st->ydot_hat + BD0 * w;
+    const $real r = y - yp;
+    const $real vn = AD10 * st->y_hat + AD11 * st->ydot_hat + BD1 * w + OBS_KV * r;
+    st->y_hat = yp + OBS_KY * r;
+    st->ydot_hat = vn;
+    st->d_hat = st->d_hat + OBS_KD * r;
     return vn;
 }
 """),

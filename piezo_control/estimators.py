@@ -3,7 +3,7 @@
 Every estimator follows the same protocol, so the loop engine, the python-control blocks
 of :mod:`piezo_control.sensing` and the tests run the same code::
 
-    est = BackwardDifference(dt)                 # or LevantDifferentiator, ModelObserver
+    est = BackwardDifference(dt)   # or LevantDifferentiator, ModelObserver, DisturbanceObserver
     state = est.initial_state(y0, ydot0=0.0, h0=0.0, u0=0.0)
     ydot_hat, state = est.step(state, y_meas, u_applied)     # once per sample t_k
 
@@ -27,12 +27,14 @@ from .params import PZS001, PZS001_AMPLIFIER, BoucWenParams
 
 __all__ = [
     "BackwardDifference",
+    "DisturbanceObserver",
     "LevantDifferentiator",
     "ModelObserver",
     "LEVANT_LAMBDA0",
     "LEVANT_LAMBDA1",
     "MEASUREMENT_FLOOR",
     "default_levant_L",
+    "disturbance_kalman_gain",
     "kalman_gain",
     "luenberger_gain",
 ]
@@ -226,16 +228,89 @@ def kalman_gain(model: BoucWenParams, dt, noise_std, process_noise):
     :func:`scipy.linalg.solve_discrete_are` (``a = Adᵀ``, ``b = Cᵀ``); the gain is
     ``P_prior Cᵀ / (C P_prior Cᵀ + R)`` and ``P_post = (I - gain C) P_prior``.
     """
+    ad, bd = mechanics(model).discretize(dt)
+    q = process_noise ** 2 * np.outer(bd, bd)
+    gain, p_prior, p_post = _stationary_kalman(ad, q, noise_std)
+    return (float(gain[0]), float(gain[1])), p_prior, p_post
+
+
+def _stationary_kalman(a, q, noise_std):
+    """Stationary measurement-update Kalman gain of ``z⁺ = a z + η``, ``y = z[0] + n``.
+
+    ``cov η = q``, ``var n = max(noise_std, MEASUREMENT_FLOOR)²``; returns the gain (an
+    ndarray), the prior and the posterior error covariances.
+    """
     from scipy.linalg import solve_discrete_are
 
-    ad, bd = mechanics(model).discretize(dt)
+    n = a.shape[0]
     r = max(noise_std, MEASUREMENT_FLOOR) ** 2
-    q = process_noise ** 2 * np.outer(bd, bd)
-    c = np.array([[1.0, 0.0]])
-    p_prior = solve_discrete_are(ad.T, c.T, q, np.array([[r]]))
+    c = np.zeros((1, n))
+    c[0, 0] = 1.0
+    p_prior = solve_discrete_are(a.T, c.T, q, np.array([[r]]))
     gain = p_prior[:, 0] / (p_prior[0, 0] + r)
-    p_post = (np.eye(2) - np.outer(gain, c[0])) @ p_prior
-    return (float(gain[0]), float(gain[1])), p_prior, p_post
+    p_post = (np.eye(n) - np.outer(gain, c[0])) @ p_prior
+    return gain, p_prior, p_post
+
+
+def disturbance_kalman_gain(model: BoucWenParams, dt, noise_std, process_noise,
+                            disturbance_noise):
+    """Steady-state Kalman gain of the sampled mechanics with a disturbance state.
+
+    The model of :class:`DisturbanceObserver`: the state ``x = [y, ẏ, d]`` with a
+    force-term disturbance ``d`` that walks at random,
+
+    ``x_{k+1} = A x_k + [Bd; 0] (w_k + η_k) + [0; 0; ζ_k]``,  ``y_k = [1, 0, 0] x_k + n_k``,
+    ``A = [[Ad, Bd], [0, 1]]``,
+
+    with the exact ZOH ``Ad, Bd`` of (1) (:meth:`Mechanics.discretize`), white
+    ``η ~ N(0, process_noise²)`` and ``ζ ~ N(0, disturbance_noise²)`` (µm, per sample)
+    and measurement noise ``n ~ N(0, R)``: ``Q = process_noise² [Bd; 0][Bd; 0]ᵀ +
+    diag(0, 0, disturbance_noise²)``.
+
+    Parameters
+    ----------
+    model : BoucWenParams
+    dt : float
+        Sampling period, s.
+    noise_std : float
+        Measurement standard deviation, µm; values below :data:`MEASUREMENT_FLOOR` are
+        raised to it (``R = max(noise_std, MEASUREMENT_FLOOR)²``).
+    process_noise : float
+        White force-term disturbance standard deviation, µm per sample (> 0).
+    disturbance_noise : float
+        Standard deviation of the random-walk increment of ``d``, µm per sample (> 0): the
+        larger, the faster a model error is absorbed and the noisier the estimate.
+
+    Returns
+    -------
+    gain : tuple of float
+        ``(k_y, k_v, k_d)``: ``x̂⁺ = x̂⁻ + gain (y_k - ŷ⁻)``.
+    P_prior, P_post : ndarray, shape (3, 3)
+        Stationary prior and posterior error covariances.
+
+    Notes
+    -----
+    As :func:`kalman_gain`: ``P_prior`` solves the filter Riccati equation
+    (:func:`scipy.linalg.solve_discrete_are` with ``a = Aᵀ``, ``b = Cᵀ``), the gain is
+    ``P_prior Cᵀ / (C P_prior Cᵀ + R)``, ``P_post = (I - gain C) P_prior``. The
+    disturbance mode (eigenvalue 1 of ``A``) is observable because the static gain of
+    (1) is 1 (``Bd[0] != 0``), and excited by ``ζ``: the Riccati equation has its
+    stabilising solution for ``disturbance_noise > 0``.
+    """
+    a, b = _augmented(model, dt)
+    q = process_noise ** 2 * np.outer(b, b)
+    q[2, 2] += disturbance_noise ** 2
+    gain, p_prior, p_post = _stationary_kalman(a, q, noise_std)
+    return tuple(float(g) for g in gain), p_prior, p_post
+
+
+def _augmented(model, dt):
+    """``A = [[Ad, Bd], [0, 1]]`` and ``[Bd; 0]`` of the mechanics with a disturbance."""
+    ad, bd = mechanics(model).discretize(dt)
+    a = np.eye(3)
+    a[:2, :2] = ad
+    a[:2, 2] = bd
+    return a, np.append(bd, 0.0)
 
 
 def luenberger_gain(model: BoucWenParams, dt, poles):
@@ -265,7 +340,61 @@ def luenberger_gain(model: BoucWenParams, dt, poles):
     return (float(gain[0]), float(gain[1]))
 
 
-class ModelObserver:
+def _gain(gain, n):
+    """``gain`` as a tuple of ``n`` finite floats, or raise naming it."""
+    if isinstance(gain, (str, bytes)) or not hasattr(gain, "__len__"):
+        raise TypeError(f"`gain` must be a sequence of {n} numbers, got {gain!r}")
+    if len(gain) != n:
+        raise ValueError(f"`gain` must hold {n} numbers (one per state), got {len(gain)}")
+    return tuple(real(f"gain[{i}]", g) for i, g in enumerate(gain))
+
+
+class _ModelBased:
+    """What the model observers share: the model, its exact ZOH mechanics, the gain."""
+
+    #: The estimated states (the rest of ``state_names`` is the model's ``h``, ``u``).
+    n_estimated = 2
+
+    def __init__(self, model: BoucWenParams, dt, gain, *, name="observer"):
+        self.model = as_params(model, "model")
+        self.dt = positive("dt", dt)
+        self.gain = _gain(gain, self.n_estimated)
+        self.name = name
+        ad, bd = mechanics(self.model).discretize(self.dt)
+        self._ad, self._bd = ad, bd
+        self.step = self._build_step(*ad.ravel().tolist(), *bd.tolist(), self.model.P,
+                                     *self.model.element, jump_scalar)
+
+    def _matrix(self):
+        return self._ad
+
+    @property
+    def error_matrix(self):
+        """``(I - gain C) A``: the error dynamics (its eigenvalues are the observer poles).
+
+        ``A`` is ``Ad`` (:class:`ModelObserver`) or the augmented ``[[Ad, Bd], [0, 1]]``
+        (:class:`DisturbanceObserver`), ``C = [1, 0, ...]``.
+        """
+        k = np.array(self.gain)
+        c = np.zeros(k.size)
+        c[0] = 1.0
+        return (np.eye(k.size) - np.outer(k, c)) @ self._matrix()
+
+    def initial_state(self, y0, ydot0=0.0, h0=0.0, u0=0.0):
+        """The state one sample before ``t_0`` that the model carries to ``(y0, ydot0)``
+        (with a zero disturbance estimate for :class:`DisturbanceObserver`)."""
+        y0, ydot0, h0, u0 = _initial(y0, ydot0, h0, u0)
+        w = self.model.P * u0 - h0
+        prev = np.linalg.solve(self._ad, np.array([y0, ydot0]) - self._bd * w)
+        extra = (0.0,) * (self.n_estimated - 2)
+        return (float(prev[0]), float(prev[1]), *extra, h0, u0)
+
+    def __repr__(self):
+        return (f"{type(self).__name__}(model={self.model!r}, dt={self.dt!r}, "
+                f"gain={self.gain!r})")
+
+
+class ModelObserver(_ModelBased):
     """Discrete observer of ``[y, ẏ]`` that runs the model with the applied voltage.
 
     Parameters
@@ -297,43 +426,79 @@ class ModelObserver:
 
     state_names = ("y_hat", "ydot_hat", "h_model", "u_model")
 
-    def __init__(self, model: BoucWenParams, dt, gain, *, name="observer"):
-        self.model = as_params(model, "model")
-        self.dt = positive("dt", dt)
-        self.gain = (real("gain[0]", gain[0]), real("gain[1]", gain[1]))
-        self.name = name
-        ad, bd = mechanics(self.model).discretize(self.dt)
-        self._ad, self._bd = ad, bd
-        a0, a1, a2, a3 = ad.ravel().tolist()
-        b0, b1 = bd.tolist()
-        P = self.model.P
-        ap, beta, gamma = self.model.element
-        k0, k1 = self.gain
-        jump = jump_scalar
+    def _build_step(self, a0, a1, a2, a3, b0, b1, P, ap, beta, gamma, jump):
+        update = _predict_correct(a0, a1, a2, a3, b0, b1, *self.gain)
 
         def step(state, y, u):
             yh, vh, hm, um = state
             hp = jump(hm, u - um, ap, beta, gamma) if u != um else hm
-            w = P * u - hp
-            yp = a0 * yh + a1 * vh + b0 * w
-            r = y - yp
-            vn = a2 * yh + a3 * vh + b1 * w + k1 * r
-            return vn, (yp + k0 * r, vn, hp, u)
+            yn, vn, _ = update(yh, vh, P * u - hp, y)
+            return vn, (yn, vn, hp, u)
 
-        self.step = step
+        return step
 
-    @property
-    def error_matrix(self):
-        """``(I - gain C) Ad``: the error dynamics (its eigenvalues are the observer poles)."""
-        k = np.array(self.gain)
-        return (np.eye(2) - np.outer(k, [1.0, 0.0])) @ self._ad
 
-    def initial_state(self, y0, ydot0=0.0, h0=0.0, u0=0.0):
-        """The state one sample before ``t_0`` that the model carries to ``(y0, ydot0)``."""
-        y0, ydot0, h0, u0 = _initial(y0, ydot0, h0, u0)
-        w = self.model.P * u0 - h0
-        prev = np.linalg.solve(self._ad, np.array([y0, ydot0]) - self._bd * w)
-        return (float(prev[0]), float(prev[1]), h0, u0)
+def _predict_correct(a0, a1, a2, a3, b0, b1, k0, k1, *_):
+    """``(y_hat, ydot_hat, w, y) -> (y_new, ydot_new, r)``: the ZOH prediction of (1) under
+    the held force term ``w`` and its correction by the residual ``r = y - y_pred``."""
 
-    def __repr__(self):
-        return f"ModelObserver(model={self.model!r}, dt={self.dt!r}, gain={self.gain!r})"
+    def update(yh, vh, w, y):
+        yp = a0 * yh + a1 * vh + b0 * w
+        r = y - yp
+        vn = a2 * yh + a3 * vh + b1 * w + k1 * r
+        return yp + k0 * r, vn, r
+
+    return update
+
+
+class DisturbanceObserver(_ModelBased):
+    """Observer of ``[y, ẏ]`` and of a constant force-term error ``d`` (extended state).
+
+    Parameters
+    ----------
+    model, dt, name
+        As for :class:`ModelObserver`: the model of the stage and the sampling period, s.
+    gain : triple of float
+        Measurement-update gain ``(k_y, k_v, k_d)`` (:func:`disturbance_kalman_gain`).
+
+    Notes
+    -----
+    :class:`ModelObserver` with the model's held force term ``P u - h`` corrected by an
+    estimated disturbance ``d`` (µm, constant between corrections), i.e. the model
+    ``ÿ = (K/M)(P u - h + d - y) - (B/M) ẏ`` of (1) with ``ḋ = 0``. State ``(y_hat,
+    ydot_hat, d_hat, h_model, u_model)``. A step with ``y_k`` and ``u_applied =
+    u_{k-1}``:
+
+    1. ``h⁺ = J(h_model, u_{k-1} - u_model)`` (exact jump map of (2)) and
+       ``w = P u_{k-1} - h⁺ + d̂``;
+    2. predict ``ŷ⁻ = Ad[0] [ŷ, ẏ̂] + Bd[0] w``, ``ẏ̂⁻ = Ad[1] [ŷ, ẏ̂] + Bd[1] w``,
+       ``d̂⁻ = d̂``;
+    3. correct with ``r = y_k - ŷ⁻``: ``[ŷ, ẏ̂, d̂] = [ŷ⁻, ẏ̂⁻, d̂⁻] + gain r``; the
+       estimate is ``ẏ̂``.
+
+    A model error that is a constant offset of the force term (a wrong ``P`` under a held
+    voltage, a wrong ``h``, a constant load) is an equilibrium of the augmented model:
+    at rest the estimates converge to ``ẏ̂ = 0`` and ``d̂ = `` the force-term error, where
+    :class:`ModelObserver` keeps a velocity bias. With the stage equal to the model plus
+    a constant ``d`` the error ``e = x - x̂`` obeys ``e_k = (I - gain C) A e_{k-1} + …``
+    (:attr:`error_matrix`), independent of the input. :meth:`initial_state` is
+    :class:`ModelObserver`'s with ``d̂ = 0``.
+    """
+
+    state_names = ("y_hat", "ydot_hat", "d_hat", "h_model", "u_model")
+    n_estimated = 3
+
+    def _matrix(self):
+        return _augmented(self.model, self.dt)[0]
+
+    def _build_step(self, a0, a1, a2, a3, b0, b1, P, ap, beta, gamma, jump):
+        update = _predict_correct(a0, a1, a2, a3, b0, b1, *self.gain)
+        k2 = self.gain[2]
+
+        def step(state, y, u):
+            yh, vh, dh, hm, um = state
+            hp = jump(hm, u - um, ap, beta, gamma) if u != um else hm
+            yn, vn, r = update(yh, vh, P * u - hp + dh, y)
+            return vn, (yn, vn, dh + k2 * r, hp, u)
+
+        return step

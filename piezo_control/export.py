@@ -11,9 +11,9 @@ toolbox's to the last bit on an IEEE-754 machine. ``harness=True`` adds ``NAME_t
 closed-loop test program with an exact zero-order-hold model of the stage that prints the
 loop as CSV, to compare on the target with the toolbox's simulation (see the docs page
 "Running the ETSMC on your controller board"). ``sensor=`` adds the velocity estimator of
-a :class:`~piezo_control.Sensor` (backward difference, Levant differentiator, Kalman or
-Luenberger observer) to the generated controller, which then needs the measured position
-only.
+a :class:`~piezo_control.Sensor` (backward difference, Levant differentiator, Kalman,
+Luenberger or disturbance observer) to the generated controller, which then needs the
+measured position only.
 """
 
 from __future__ import annotations
@@ -86,9 +86,9 @@ def exportable(controller, sensor=None) -> str:
     str
         ``"etsmc"``: the event-triggered SMC (14) with trigger (21) checked at every sample,
         fed the measured ``y`` and ``ydot`` (no sensor, or ``velocity="exact"``);
-        ``"etsmc+difference"``, ``"etsmc+levant"``, ``"etsmc+kalman"`` or
-        ``"etsmc+luenberger"``: the same controller with that velocity estimator in front
-        of it, fed the measured ``y`` only.
+        ``"etsmc+difference"``, ``"etsmc+levant"``, ``"etsmc+kalman"``,
+        ``"etsmc+luenberger"`` or ``"etsmc+disturbance"``: the same controller with that
+        velocity estimator in front of it, fed the measured ``y`` only.
 
     Raises
     ------
@@ -157,7 +157,7 @@ class CExport:
         ``u_min``, ``u_max`` (``±inf`` for no limit); with an estimated velocity also the
         estimator's: ``inv_dt = 1/dt`` (difference); ``levant_L``, ``levant_k1 = λ₁√L dt``,
         ``levant_k0 = λ₀ L dt`` (Levant); ``ad`` (2×2 tuple), ``bd``, ``P``, ``gain =
-        (k_y, k_v)`` (observer).
+        (k_y, k_v)`` (observer; ``(k_y, k_v, k_d)`` for the disturbance observer).
     kind : str
         What was generated (:func:`exportable`): ``"etsmc"`` or ``"etsmc+<estimator>"``.
     """
@@ -300,17 +300,23 @@ def _estimator(sensor, model: BoucWenParams, dt) -> _Estimator:
                           f"um/s^2", entries,
                           {"levant_L": est.L, "levant_k1": k1, "levant_k0": k0}, initial)
     zoh, ad, bd = _zoh_entries(est.model, est.dt, "", "the observer's model")
-    ky, kv = est.gain
+    ky, kv = est.gain[:2]
     kind = sensor.observer
     design = (f"Kalman gain for noise_std = {sensor.noise_std!r} um, quantum = "
               f"{sensor.quantum!r} um, process_noise = {sensor.process_noise_std!r} um"
-              if kind == "kalman" else f"Luenberger poles {sensor.observer_poles!r}")
+              if kind != "luenberger" else f"Luenberger poles {sensor.observer_poles!r}")
+    if kind == "disturbance":
+        design += f", disturbance_noise = {sensor.disturbance_noise_std!r} um"
     entries = [*zoh,
                ("OBS_P", est.model.P, "P of the observer's model, um/V"),
                ("OBS_KY", ky, f"k_y, position gain of the observer ({design})"),
                ("OBS_KV", kv, "k_v, velocity gain of the observer, 1/s")]
+    if kind == "disturbance":
+        entries.append(("OBS_KD", est.gain[2], "k_d, disturbance gain of the observer"))
+    n_est = len(est.gain)  # the estimated states lead the state: y_hat, ydot_hat[, d_hat]
     return _Estimator(kind, f"estimated by a {est.name} ({design})", entries,
-                      {"ad": ad, "bd": bd, "P": est.model.P, "gain": (ky, kv)}, initial[:2])
+                      {"ad": ad, "bd": bd, "P": est.model.P, "gain": est.gain},
+                      initial[:n_est])
 
 
 def _estimator_c(name, est: _Estimator, precision):
@@ -320,7 +326,7 @@ def _estimator_c(name, est: _Estimator, precision):
     m = MATH[precision]
     code_kind = "observer" if est.kind in ("kalman", "luenberger") else est.kind
     fields = ESTIMATOR_FIELDS[code_kind]
-    observer = "a Kalman filter" if est.kind == "kalman" else "a Luenberger observer"
+    observer = "a Luenberger observer" if est.kind == "luenberger" else "a Kalman filter"
     return {
         "state_fields": "".join(f"    {name}_real {n + ';':10s}/* {c} */\n" for n, c in fields),
         "init_fields": "".join(f"    st->{n} = {c_literal(v, precision)};\n"
@@ -544,12 +550,13 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
     sensor : Sensor, optional
         The measurement chain of ``simulate(..., sensor=...)``
         (:class:`~piezo_control.Sensor`). With an estimated velocity (``"difference"``,
-        ``"levant"``, ``"observer"``) the estimator runs inside ``NAME_step`` on the
-        measured ``y`` and the voltage it commanded at the previous sample, and the
-        ``ydot`` argument is ignored (``NAME_VELOCITY_ESTIMATED`` is 1); the observer uses
-        ``model``. ``y`` is taken as the converter gives it: the code adds no noise and does
-        not quantise. The harness quantises ``y`` with ``sensor.quantum`` and simulates no
-        noise. ``velocity="exact"`` (or ``None``) generates the controller fed ``y, ydot``.
+        ``"levant"``, ``"observer"`` with any ``observer`` design) the estimator runs
+        inside ``NAME_step`` on the measured ``y`` and the voltage it commanded at the
+        previous sample, and the ``ydot`` argument is ignored (``NAME_VELOCITY_ESTIMATED``
+        is 1); the observer uses ``model``. ``y`` is taken as the converter gives it: the
+        code adds no noise and does not quantise. The harness quantises ``y`` with
+        ``sensor.quantum`` and simulates no noise. ``velocity="exact"`` (or ``None``)
+        generates the controller fed ``y, ydot``.
 
     Returns
     -------

@@ -81,9 +81,11 @@ from ._validate import (
 )
 from .estimators import (
     BackwardDifference,
+    DisturbanceObserver,
     LevantDifferentiator,
     ModelObserver,
     default_levant_L,
+    disturbance_kalman_gain,
     kalman_gain,
     luenberger_gain,
 )
@@ -101,16 +103,20 @@ __all__ = [
     "sensor_block",
     "VELOCITY_METHODS",
     "OBSERVER_KINDS",
+    "DEFAULT_DISTURBANCE_NOISE",
     "DEFAULT_PROCESS_NOISE",
 ]
 
 #: The velocity methods of :class:`Sensor`.
 VELOCITY_METHODS = ("exact", "difference", "levant", "observer")
 #: The observer designs of :class:`Sensor`.
-OBSERVER_KINDS = ("kalman", "luenberger")
+OBSERVER_KINDS = ("kalman", "luenberger", "disturbance")
 #: Default force-term disturbance of the Kalman design, µm per sample (about 1 % of the
 #: PZS001's force term ``P u`` at 50 V: a model error of the order of a percent).
 DEFAULT_PROCESS_NOISE = 0.01
+#: Default random-walk increment of the disturbance observer's force-term error ``d``, µm
+#: per sample (``observer="disturbance"``; see :class:`Sensor`).
+DEFAULT_DISTURBANCE_NOISE = 1e-3
 
 _TWO52 = 2.0 ** 52
 
@@ -255,14 +261,24 @@ class Sensor:
     levant_L : float, optional
         Lipschitz constant of ``ẏ`` (bound on ``|ÿ|``, µm/s², > 0) for ``"levant"``;
         default :func:`~piezo_control.estimators.default_levant_L` of the model.
-    observer : {"kalman", "luenberger"}, optional
-        Design of the ``"observer"`` gain.
+    observer : {"kalman", "luenberger", "disturbance"}, optional
+        Design of the ``"observer"``: the Kalman or Luenberger gain of
+        :class:`~piezo_control.estimators.ModelObserver`, or the Kalman gain of
+        :class:`~piezo_control.estimators.DisturbanceObserver`, which also estimates a
+        constant force-term model error (module notes).
     observer_poles : pair of complex, optional
         Discrete poles of the Luenberger observer's error dynamics (``|z| < 1``); required
         with ``observer="luenberger"`` and refused otherwise.
     process_noise : float, optional
         Standard deviation (µm per sample, > 0) of the force-term disturbance the Kalman
-        design assumes (model error); default :data:`DEFAULT_PROCESS_NOISE`.
+        design assumes (model error); default :data:`DEFAULT_PROCESS_NOISE`. Used by the
+        ``"kalman"`` and ``"disturbance"`` designs.
+    disturbance_noise : float, optional
+        Standard deviation (µm per sample, > 0) of the random-walk increment of the
+        force-term error ``d`` the ``"disturbance"`` design assumes
+        (:func:`~piezo_control.estimators.disturbance_kalman_gain`); default
+        :data:`DEFAULT_DISTURBANCE_NOISE`; refused with the other designs. Larger absorbs
+        a model error faster, with a noisier velocity.
 
     Notes
     -----
@@ -294,6 +310,7 @@ class Sensor:
     observer: str = "kalman"
     observer_poles: tuple | None = None
     process_noise: float | None = None
+    disturbance_noise: float | None = None
 
     def __post_init__(self):
         def put(name, value):
@@ -312,10 +329,17 @@ class Sensor:
                                       positive=True))
         if self.observer == "luenberger" and self.observer_poles is None:
             raise ValueError("Sensor.observer='luenberger' needs observer_poles")
-        if self.observer == "kalman" and self.observer_poles is not None:
+        if self.observer != "luenberger" and self.observer_poles is not None:
             raise ValueError(f"Sensor.observer_poles={self.observer_poles!r} are only used "
                              f"with observer='luenberger' (the Kalman gain follows from "
                              f"noise_std and process_noise)")
+        if self.disturbance_noise is not None:
+            put("disturbance_noise", real("Sensor.disturbance_noise", self.disturbance_noise,
+                                          positive=True))
+            if self.observer != "disturbance":
+                raise ValueError(f"Sensor.disturbance_noise={self.disturbance_noise!r} is only "
+                                 f"used with observer='disturbance', got "
+                                 f"observer={self.observer!r}")
 
     # -- derived settings ----------------------------------------------------
     @property
@@ -333,6 +357,12 @@ class Sensor:
     def process_noise_std(self) -> float:
         """``process_noise``, or :data:`DEFAULT_PROCESS_NOISE` when not set."""
         return DEFAULT_PROCESS_NOISE if self.process_noise is None else self.process_noise
+
+    @property
+    def disturbance_noise_std(self) -> float:
+        """``disturbance_noise``, or :data:`DEFAULT_DISTURBANCE_NOISE` when not set."""
+        return (DEFAULT_DISTURBANCE_NOISE if self.disturbance_noise is None
+                else self.disturbance_noise)
 
     def levant_constant(self, model: BoucWenParams = PZS001) -> float:
         """``levant_L``, or the default :func:`~piezo_control.estimators.default_levant_L`."""
@@ -380,7 +410,7 @@ class Sensor:
 
         Returns
         -------
-        BackwardDifference, LevantDifferentiator, ModelObserver or None
+        BackwardDifference, LevantDifferentiator, ModelObserver, DisturbanceObserver or None
             An object with ``name``, ``state_names``, ``initial_state(y0, ydot0=0, h0=0,
             u0=0)`` and the pure ``step(state, y_meas, u_applied) -> (ydot_hat,
             new_state)`` (:mod:`piezo_control.estimators`); ``None`` for
@@ -399,6 +429,11 @@ class Sensor:
         if self.observer == "kalman":
             gain = kalman_gain(model, dt, self.measurement_std, self.process_noise_std)[0]
             return ModelObserver(model, dt, gain, name="Kalman observer")
+        if self.observer == "disturbance":
+            gain = disturbance_kalman_gain(model, dt, self.measurement_std,
+                                           self.process_noise_std,
+                                           self.disturbance_noise_std)[0]
+            return DisturbanceObserver(model, dt, gain, name="disturbance observer")
         gain = luenberger_gain(model, dt, self.observer_poles)
         return ModelObserver(model, dt, gain, name="Luenberger observer")
 
@@ -482,8 +517,10 @@ def _estimator_params(sensor, model, *, with_quantum):
         prm["levant_L"] = sensor.levant_constant(model)
     elif sensor.velocity == "observer":
         prm.update(model_block_params(model))
-        if sensor.observer == "kalman":
+        if sensor.observer in ("kalman", "disturbance"):
             prm.update(noise_std=sensor.noise_std, process_noise=sensor.process_noise_std)
+        if sensor.observer == "disturbance":
+            prm["disturbance_noise"] = sensor.disturbance_noise_std
     return prm
 
 
@@ -592,8 +629,8 @@ def differentiator_block(sensor: Sensor, dt, *, model: BoucWenParams = PZS001,
         ``u_last``, the voltage of the previous sample, which is what the estimator's
         ``step`` receives as ``u_applied`` (initial state: the estimator's
         ``initial_state(...)`` followed by ``u(0⁻)``). ``params``: ``levant_L`` (Levant);
-        ``model_M, …, model_gamma`` and, for the Kalman design, ``noise_std``,
-        ``process_noise`` (observer).
+        ``model_M, …, model_gamma`` and, for the Kalman designs, ``noise_std``,
+        ``process_noise`` (observer) and ``disturbance_noise`` (``"disturbance"``).
 
     Raises
     ------
