@@ -5,9 +5,9 @@ Proof of identity for ``export_c(..., sensor=Sensor(velocity=...))``: the compil
 ``quantise(y + noise)`` of ``simulate(..., sensor=..., trigger="periodic")`` — and NaN for
 the velocity argument, which it must ignore — and has to fire at the same samples and
 return the same voltages, to the last bit, for each estimator (backward difference, Levant,
-Kalman and Luenberger observers), with noise, quantisation, voltage limits and a model that
-differs from the stage. The C harness with the sensor path is compared with the simulation
-too.
+Kalman, Luenberger and disturbance observers), with noise, quantisation, voltage limits and
+a model that differs from the stage. The C harness with the sensor path is compared with
+the simulation too.
 """
 
 from __future__ import annotations
@@ -92,6 +92,15 @@ CASES = {
         TRACK, SINE40, 0.3, 1e-4,
         Sensor(noise_std=5e-4, quantum=2e-4, velocity="observer", observer="luenberger",
                observer_poles=POLES, seed=6), model=MISMATCHED, actuator=LIMITS),
+    "disturbance-noise-quantum-mismatch-limits": SensedCase(
+        PAPER, Step(2.5), 0.3, 1e-4,
+        Sensor(noise_std=1e-3, quantum=1e-3, velocity="observer", observer="disturbance",
+               seed=7), model=MISMATCHED, actuator=Actuator(u_min=-10.0, u_max=120.0)),
+    "disturbance-sine-mismatch-limits": SensedCase(
+        TRACK, SINE40, 0.3, 1e-4,
+        Sensor(noise_std=5e-4, velocity="observer", observer="disturbance",
+               disturbance_noise=3e-3, process_noise=0.05, seed=8),
+        model=MISMATCHED, actuator=LIMITS),
 }
 
 
@@ -277,6 +286,7 @@ HARNESS_SENSORS = {
     "luenberger": Sensor(velocity="observer", observer="luenberger", observer_poles=POLES,
                          quantum=2e-4),
     "exact-quantised": Sensor(velocity="exact", quantum=1e-3),
+    "disturbance": Sensor(velocity="observer", observer="disturbance", quantum=1e-3),
 }
 
 

@@ -396,8 +396,9 @@ SENSORS = [
     Sensor(noise_std=1e-3, quantum=5e-4, velocity="observer", seed=4),
     Sensor(noise_std=1e-3, velocity="observer", observer="luenberger",
            observer_poles=(0.6 + 0.2j, 0.6 - 0.2j), seed=5),
+    Sensor(noise_std=1e-3, quantum=5e-4, velocity="observer", observer="disturbance", seed=6),
 ]
-IDS = ["exact", "difference", "levant", "kalman", "luenberger"]
+IDS = ["exact", "difference", "levant", "kalman", "luenberger", "disturbance"]
 
 
 def _pure_chain(sensor, y, v, noise, u, model=PZS001, u0=0.0):
