@@ -44,6 +44,24 @@ with ``noise_std = 1e-3`` µm (velocity up to 100 µm/s), the rms velocity error
     biases it (a 1 % error in ``P`` gave a velocity error of about 2 % of the peak
     velocity in a 7 Hz sweep).
     The usual remedy for a trigger that fires on noise.
+``"observer"`` with ``observer="disturbance"``
+    The Kalman observer with a third state, a force-term error ``d`` that walks at random
+    (:class:`~piezo_control.estimators.DisturbanceObserver`, gain
+    :func:`~piezo_control.estimators.disturbance_kalman_gain` from ``noise_std``,
+    ``quantum``, ``process_noise`` and ``disturbance_noise``). A constant model error
+    (a wrong ``P`` under a held voltage, a constant load) biases the plain observer's
+    velocity, and the ETSMC, which drives ``s = c1 x̃1 + ẏ̂`` to zero, then settles with an
+    offset; this observer absorbs it in ``d̂`` and its velocity is unbiased. Measured on
+    the PZS001 at ``dt = 1e-4`` s, stage ``P`` 10 % above the model's, 60 V held: the
+    plain Kalman observer's velocity bias is -3.9 µm/s; with the default
+    ``disturbance_noise`` (:data:`DEFAULT_DISTURBANCE_NOISE`) ``d̂`` is within 10 % of the
+    force-term error (0.10 µm) after 7 ms and, with ``noise_std = 1e-3`` µm, the velocity
+    error is 0.11 µm/s rms without bias (0.04 µm/s for ``disturbance_noise = 1e-4``,
+    absorbed in 27 ms; 0.38 µm/s for ``1e-2``). In the ETSMC step response of
+    ``tests/test_disturbance_observer.py`` (P ±10 %) the late error
+    ``max |x̃1|`` over ``[0.3, 1]`` s is 0.013 µm, as with the exact velocity, against
+    0.047–0.051 µm with the plain Kalman observer (0.023–0.027 µm with
+    ``process_noise = 0.1``). The choice when the model's gain is uncertain.
 
 **Reproducible noise.** :meth:`Sensor.noise` draws from
 ``numpy.random.Generator(PCG64(seed))``: the same seed gives the same samples on every
@@ -115,7 +133,9 @@ OBSERVER_KINDS = ("kalman", "luenberger", "disturbance")
 #: PZS001's force term ``P u`` at 50 V: a model error of the order of a percent).
 DEFAULT_PROCESS_NOISE = 0.01
 #: Default random-walk increment of the disturbance observer's force-term error ``d``, µm
-#: per sample (``observer="disturbance"``; see :class:`Sensor`).
+#: per sample (``observer="disturbance"``): at ``dt = 1e-4`` s it absorbs a 10 % error in
+#: the PZS001's ``P`` within about 7 ms, with a velocity noise of about 0.1 µm/s for 1 nm
+#: of position noise (module notes).
 DEFAULT_DISTURBANCE_NOISE = 1e-3
 
 _TWO52 = 2.0 ** 52
