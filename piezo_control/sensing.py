@@ -44,6 +44,24 @@ with ``noise_std = 1e-3`` µm (velocity up to 100 µm/s), the rms velocity error
     biases it (a 1 % error in ``P`` gave a velocity error of about 2 % of the peak
     velocity in a 7 Hz sweep).
     The usual remedy for a trigger that fires on noise.
+``"observer"`` with ``observer="disturbance"``
+    The Kalman observer with a third state, a force-term error ``d`` that walks at random
+    (:class:`~piezo_control.estimators.DisturbanceObserver`, gain
+    :func:`~piezo_control.estimators.disturbance_kalman_gain` from ``noise_std``,
+    ``quantum``, ``process_noise`` and ``disturbance_noise``). A constant model error
+    (a wrong ``P`` under a held voltage, a constant load) biases the plain observer's
+    velocity, and the ETSMC, which drives ``s = c1 x̃1 + ẏ̂`` to zero, then settles with an
+    offset; this observer absorbs it in ``d̂`` and its velocity is unbiased. Measured on
+    the PZS001 at ``dt = 1e-4`` s, stage ``P`` 10 % above the model's, 60 V held: the
+    plain Kalman observer's velocity bias is -3.9 µm/s; with the default
+    ``disturbance_noise`` (:data:`DEFAULT_DISTURBANCE_NOISE`) ``d̂`` is within 10 % of the
+    force-term error (0.10 µm) after 7 ms and, with ``noise_std = 1e-3`` µm, the velocity
+    error is 0.11 µm/s rms without bias (0.04 µm/s for ``disturbance_noise = 1e-4``,
+    absorbed in 27 ms; 0.38 µm/s for ``1e-2``). In the ETSMC step response of
+    ``tests/test_disturbance_observer.py`` (P ±10 %) the late error
+    ``max |x̃1|`` over ``[0.3, 1]`` s is 0.013 µm, as with the exact velocity, against
+    0.047–0.051 µm with the plain Kalman observer (0.023–0.027 µm with
+    ``process_noise = 0.1``). The choice when the model's gain is uncertain.
 
 **Reproducible noise.** :meth:`Sensor.noise` draws from
 ``numpy.random.Generator(PCG64(seed))``: the same seed gives the same samples on every
@@ -81,9 +99,11 @@ from ._validate import (
 )
 from .estimators import (
     BackwardDifference,
+    DisturbanceObserver,
     LevantDifferentiator,
     ModelObserver,
     default_levant_L,
+    disturbance_kalman_gain,
     kalman_gain,
     luenberger_gain,
 )
@@ -101,16 +121,22 @@ __all__ = [
     "sensor_block",
     "VELOCITY_METHODS",
     "OBSERVER_KINDS",
+    "DEFAULT_DISTURBANCE_NOISE",
     "DEFAULT_PROCESS_NOISE",
 ]
 
 #: The velocity methods of :class:`Sensor`.
 VELOCITY_METHODS = ("exact", "difference", "levant", "observer")
 #: The observer designs of :class:`Sensor`.
-OBSERVER_KINDS = ("kalman", "luenberger")
+OBSERVER_KINDS = ("kalman", "luenberger", "disturbance")
 #: Default force-term disturbance of the Kalman design, µm per sample (about 1 % of the
 #: PZS001's force term ``P u`` at 50 V: a model error of the order of a percent).
 DEFAULT_PROCESS_NOISE = 0.01
+#: Default random-walk increment of the disturbance observer's force-term error ``d``, µm
+#: per sample (``observer="disturbance"``): at ``dt = 1e-4`` s it absorbs a 10 % error in
+#: the PZS001's ``P`` within about 7 ms, with a velocity noise of about 0.1 µm/s for 1 nm
+#: of position noise (module notes).
+DEFAULT_DISTURBANCE_NOISE = 1e-3
 
 _TWO52 = 2.0 ** 52
 
@@ -255,14 +281,24 @@ class Sensor:
     levant_L : float, optional
         Lipschitz constant of ``ẏ`` (bound on ``|ÿ|``, µm/s², > 0) for ``"levant"``;
         default :func:`~piezo_control.estimators.default_levant_L` of the model.
-    observer : {"kalman", "luenberger"}, optional
-        Design of the ``"observer"`` gain.
+    observer : {"kalman", "luenberger", "disturbance"}, optional
+        Design of the ``"observer"``: the Kalman or Luenberger gain of
+        :class:`~piezo_control.estimators.ModelObserver`, or the Kalman gain of
+        :class:`~piezo_control.estimators.DisturbanceObserver`, which also estimates a
+        constant force-term model error (module notes).
     observer_poles : pair of complex, optional
         Discrete poles of the Luenberger observer's error dynamics (``|z| < 1``); required
         with ``observer="luenberger"`` and refused otherwise.
     process_noise : float, optional
         Standard deviation (µm per sample, > 0) of the force-term disturbance the Kalman
-        design assumes (model error); default :data:`DEFAULT_PROCESS_NOISE`.
+        design assumes (model error); default :data:`DEFAULT_PROCESS_NOISE`. Used by the
+        ``"kalman"`` and ``"disturbance"`` designs.
+    disturbance_noise : float, optional
+        Standard deviation (µm per sample, > 0) of the random-walk increment of the
+        force-term error ``d`` the ``"disturbance"`` design assumes
+        (:func:`~piezo_control.estimators.disturbance_kalman_gain`); default
+        :data:`DEFAULT_DISTURBANCE_NOISE`; refused with the other designs. Larger absorbs
+        a model error faster, with a noisier velocity.
 
     Notes
     -----
@@ -294,6 +330,7 @@ class Sensor:
     observer: str = "kalman"
     observer_poles: tuple | None = None
     process_noise: float | None = None
+    disturbance_noise: float | None = None
 
     def __post_init__(self):
         def put(name, value):
@@ -312,10 +349,17 @@ class Sensor:
                                       positive=True))
         if self.observer == "luenberger" and self.observer_poles is None:
             raise ValueError("Sensor.observer='luenberger' needs observer_poles")
-        if self.observer == "kalman" and self.observer_poles is not None:
+        if self.observer != "luenberger" and self.observer_poles is not None:
             raise ValueError(f"Sensor.observer_poles={self.observer_poles!r} are only used "
                              f"with observer='luenberger' (the Kalman gain follows from "
                              f"noise_std and process_noise)")
+        if self.disturbance_noise is not None:
+            put("disturbance_noise", real("Sensor.disturbance_noise", self.disturbance_noise,
+                                          positive=True))
+            if self.observer != "disturbance":
+                raise ValueError(f"Sensor.disturbance_noise={self.disturbance_noise!r} is only "
+                                 f"used with observer='disturbance', got "
+                                 f"observer={self.observer!r}")
 
     # -- derived settings ----------------------------------------------------
     @property
@@ -333,6 +377,12 @@ class Sensor:
     def process_noise_std(self) -> float:
         """``process_noise``, or :data:`DEFAULT_PROCESS_NOISE` when not set."""
         return DEFAULT_PROCESS_NOISE if self.process_noise is None else self.process_noise
+
+    @property
+    def disturbance_noise_std(self) -> float:
+        """``disturbance_noise``, or :data:`DEFAULT_DISTURBANCE_NOISE` when not set."""
+        return (DEFAULT_DISTURBANCE_NOISE if self.disturbance_noise is None
+                else self.disturbance_noise)
 
     def levant_constant(self, model: BoucWenParams = PZS001) -> float:
         """``levant_L``, or the default :func:`~piezo_control.estimators.default_levant_L`."""
@@ -380,7 +430,7 @@ class Sensor:
 
         Returns
         -------
-        BackwardDifference, LevantDifferentiator, ModelObserver or None
+        BackwardDifference, LevantDifferentiator, ModelObserver, DisturbanceObserver or None
             An object with ``name``, ``state_names``, ``initial_state(y0, ydot0=0, h0=0,
             u0=0)`` and the pure ``step(state, y_meas, u_applied) -> (ydot_hat,
             new_state)`` (:mod:`piezo_control.estimators`); ``None`` for
@@ -399,6 +449,11 @@ class Sensor:
         if self.observer == "kalman":
             gain = kalman_gain(model, dt, self.measurement_std, self.process_noise_std)[0]
             return ModelObserver(model, dt, gain, name="Kalman observer")
+        if self.observer == "disturbance":
+            gain = disturbance_kalman_gain(model, dt, self.measurement_std,
+                                           self.process_noise_std,
+                                           self.disturbance_noise_std)[0]
+            return DisturbanceObserver(model, dt, gain, name="disturbance observer")
         gain = luenberger_gain(model, dt, self.observer_poles)
         return ModelObserver(model, dt, gain, name="Luenberger observer")
 
@@ -482,8 +537,10 @@ def _estimator_params(sensor, model, *, with_quantum):
         prm["levant_L"] = sensor.levant_constant(model)
     elif sensor.velocity == "observer":
         prm.update(model_block_params(model))
-        if sensor.observer == "kalman":
+        if sensor.observer in ("kalman", "disturbance"):
             prm.update(noise_std=sensor.noise_std, process_noise=sensor.process_noise_std)
+        if sensor.observer == "disturbance":
+            prm["disturbance_noise"] = sensor.disturbance_noise_std
     return prm
 
 
@@ -592,8 +649,8 @@ def differentiator_block(sensor: Sensor, dt, *, model: BoucWenParams = PZS001,
         ``u_last``, the voltage of the previous sample, which is what the estimator's
         ``step`` receives as ``u_applied`` (initial state: the estimator's
         ``initial_state(...)`` followed by ``u(0⁻)``). ``params``: ``levant_L`` (Levant);
-        ``model_M, …, model_gamma`` and, for the Kalman design, ``noise_std``,
-        ``process_noise`` (observer).
+        ``model_M, …, model_gamma`` and, for the Kalman designs, ``noise_std``,
+        ``process_noise`` (observer) and ``disturbance_noise`` (``"disturbance"``).
 
     Raises
     ------
