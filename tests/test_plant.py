@@ -197,8 +197,10 @@ def test_piezo_plant_rate_independent_loop():
     hs = {}
     for f in (0.1, 10.0):
         t, u, udot = _cosine_cycle(f)
-        # tight on h (the loop); max_step keeps the steps within the input's linear pieces
-        opts = dict(rtol=1e-10, atol=[1e-3, 1e-1, 1e-13], max_step=t[1])
+        # tight on h (the loop); max_step keeps the steps within the input's linear pieces,
+        # a quarter of one so that the step across the kink of |h| at h = 0 is short (with
+        # whole pieces the solver's error there is 5e-8 on some machines, ~3e-10 with this)
+        opts = dict(rtol=1e-10, atol=[1e-3, 1e-1, 1e-13], max_step=t[1] / 4)
         r = ct.input_output_response(sys, t, [u, udot], solve_ivp_method="DOP853",
                                      solve_ivp_kwargs=opts)
         np.testing.assert_array_equal(r.inputs[0], u)
