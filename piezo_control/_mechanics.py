@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-__all__ = ["Mechanics", "mechanics"]
+__all__ = ["Mechanics", "mechanics", "flow_under", "kernel_under"]
 
 
 class Mechanics:
@@ -61,23 +61,23 @@ class Mechanics:
         """A float-only :meth:`flow` (the event-driven engine's hot path).
 
         The same formula as :meth:`flow`, with the under-damped case (the PZS001's) written
-        out so that one call costs one ``exp``, one ``cos`` and one ``sin``.
+        out (:func:`flow_under`) so that one call costs one ``exp``, one ``cos`` and one
+        ``sin``.
         """
         if self.kind != "under":
             return self.flow
         s, a, q = self.s, self.a, self.q
-        exp, cos, sin = math.exp, math.cos, math.sin
         inv_q = 1.0 / q
 
-        def flow_under(y0, v0, w, t):
-            e = exp(s * t)
-            qt = q * t
-            c = cos(qt)
-            sn = sin(qt) * inv_q
-            d = y0 - w
-            return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
+        def flow_scalar(y0, v0, w, t):
+            return flow_under(y0, v0, w, t, s, a, q, inv_q)
 
-        return flow_under
+        return flow_scalar
+
+    @property
+    def constants(self):
+        """``(s, a, q, 1/q)``: the arguments of :func:`flow_under` and :func:`kernel_under`."""
+        return self.s, self.a, self.q, 1.0 / self.q if self.q else math.inf
 
     # ------------------------------------------------------------------
     def _ecs(self, t, xp):
@@ -108,6 +108,8 @@ class Mechanics:
 
         ``z(T) = Φ(T) z0 + ∫ Φ(T - s) [0, a]ᵀ w(s) ds`` for a time-varying force term ``w``.
         """
+        if self.kind == "under":
+            return kernel_under(t, self.s, self.a, self.q)
         e, c, sn = self._ecs(t, math)
         a = self.a
         return a * e * sn, a * e * (c + self.s * sn)
@@ -155,6 +157,30 @@ class Mechanics:
     def euclid_factor(self):
         """``max(1, sqrt(1/a))``: ``‖v‖₂ <= euclid_factor · energy_norm(v)``."""
         return max(1.0, math.sqrt(1.0 / self.a))
+
+
+def flow_under(y0, v0, w, t, s, a, q, inv_q):
+    """The under-damped flow on floats: ``(y, y')`` a time ``t`` after ``(y0, v0)``.
+
+    ``s = -b/2``, ``a = K/M``, ``q = sqrt(a - s²)``, ``inv_q = 1/q`` (:attr:`Mechanics.
+    constants`); :meth:`Mechanics.flow` with ``S = sin(q t) inv_q``. Plain floats, so the
+    numba batch kernel compiles this very function.
+    """
+    e = math.exp(s * t)
+    qt = q * t
+    c = math.cos(qt)
+    sn = math.sin(qt) * inv_q
+    d = y0 - w
+    return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
+
+
+def kernel_under(t, s, a, q):
+    """:meth:`Mechanics.kernel` of an under-damped stage on floats (``S = sin(q t)/q``)."""
+    e = math.exp(s * t)
+    qt = q * t
+    c = math.cos(qt)
+    sn = math.sin(qt) / q
+    return a * e * sn, a * e * (c + s * sn)
 
 
 @functools.lru_cache(maxsize=256)

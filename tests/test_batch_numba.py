@@ -16,7 +16,8 @@ import pytest
 
 from piezo_control import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, Sine, Step, simulate
 from piezo_control._validate import n_samples
-from piezo_control.engine import _batch_numba as nb  # numba: in the `test` extra
+from piezo_control.engine import _batch_kernel as nk  # numba: in the `test` extra
+from piezo_control.engine import _batch_numba as nb
 from piezo_control.engine import batch as batch_mod
 from piezo_control.engine.batch import Lane, lane_runs, run_batch
 from piezo_control.engine.records import FIELDS
@@ -266,7 +267,7 @@ def test_without_numba_auto_runs_numpy_and_numba_is_refused(monkeypatch):
     def fail(*args, **kwargs):
         raise AssertionError("the numba kernel must not run")
 
-    monkeypatch.setattr(nb, "run_lanes", fail)
+    monkeypatch.setattr(nk, "run_lanes", fail)
     plain = run_batch(lanes, Step(1.0), 0.05, DT, backend="auto", record="full")
     assert plain.events.tolist() == with_numba.events.tolist()
     assert np.max(np.abs(plain.rows["y"] - with_numba.rows["y"])) <= 1e-12

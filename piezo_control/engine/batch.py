@@ -39,6 +39,16 @@ bit for bit, at about 15 ns per lane and sample instead of numpy's ~150 µs per 
 ``backend="auto"`` uses it when it can be imported, else this numpy loop. The two give the
 same statuses, messages, events and metrics, and ``y`` within 1e-12 µm (the numpy path's
 ulp differences above).
+
+Real-stage lanes (numba only)
+-----------------------------
+A lane may also have an amplifier lag (the :class:`~piezo_control.Actuator`'s ``tau``), a
+:class:`~piezo_control.Sensor` (seeded noise, quantum, velocity ``"exact"``,
+``"difference"`` or ``"observer"``) and the law ``"desired"``: the numba kernel runs them
+with the scalar engine's code (:mod:`piezo_control.engine._batch_sensed`), bit for bit;
+the numpy backend refuses them. The Levant differentiator, the other law variants and the
+other trigger rules are refused by :class:`Lane`: run those with
+:func:`~piezo_control.simulate`.
 """
 
 from __future__ import annotations
@@ -66,7 +76,7 @@ from .records import (
 )
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
-           "numba_available"]
+           "numba_available", "BATCH_LAWS", "BATCH_VELOCITIES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
@@ -79,30 +89,60 @@ _STATE = ("h_model", "h", "w", "u", "e1_event", "e2_event", "events", "max_abs_u
 _F = {k: i for i, k in enumerate(_FIRED)}
 _S = {k: i for i, k in enumerate(_STATE)}
 _ULP_GUARD = 4.0
+#: The velocity estimates the batch engine runs (numba backend).
+BATCH_VELOCITIES = ("exact", "difference", "observer")
+
+
+#: The laws the batch engine runs (the numpy backend: ``"paper"`` only).
+BATCH_LAWS = ("paper", "desired")
 
 
 class Lane:
-    """One closed loop of a batch: stage, controller model, ETSMC design, limits, y_limit.
+    """One closed loop of a batch: stage, controller model, ETSMC design, actuator, sensor.
+
+    Each lane has its own stage, model, design, actuator and sensor: a batch of designs ×
+    stages (a robust-design tuner's population) is a list of lanes, one per pair.
 
     Parameters
     ----------
     stage, model : BoucWenParams
         The stage and the model its controller uses (validated by the caller).
     controller : ETSMC
+        Law ``"paper"`` or ``"desired"``, rule ``"paper"`` (21).
     actuator : Actuator
+        Voltage limits and the amplifier lag ``tau`` (None: none).
     y_limit : float
+    sensor : Sensor, optional
+        What the controller sees (noise drawn with ``sensor.seed``, as :func:`~piezo_control.
+        simulate` draws it); None: the exact ``y, ẏ``.
+
+    Raises
+    ------
+    ValueError
+        For a law, a trigger rule or a velocity estimate the batch engine does not run
+        (use :func:`~piezo_control.simulate`).
     """
 
-    __slots__ = ("stage", "model", "controller", "actuator", "y_limit")
+    __slots__ = ("stage", "model", "controller", "actuator", "y_limit", "sensor", "tau")
 
-    def __init__(self, stage, model, controller, actuator, y_limit):
-        if controller.law != "paper":   # the vectorised kernel runs (14) only
-            raise ValueError(f"the batch engine runs law='paper' only, got {controller.law!r}")
+    def __init__(self, stage, model, controller, actuator, y_limit, sensor=None):
+        if controller.law not in BATCH_LAWS:
+            raise ValueError(f"the batch engine runs law in {BATCH_LAWS} only, got "
+                             f"law={controller.law!r}; use simulate()")
         if controller.rule != "paper":
             raise ValueError(f"the batch engine runs trigger (21) only (rule='paper'), got "
                              f"rule={controller.rule!r}; use simulate()")
+        if sensor is not None and sensor.velocity not in BATCH_VELOCITIES:
+            raise ValueError(f"the batch engine runs Sensor.velocity in {BATCH_VELOCITIES} "
+                             f"only, got {sensor.velocity!r}; use simulate()")
         self.stage, self.model, self.controller = stage, model, controller
-        self.actuator, self.y_limit = actuator, y_limit
+        self.actuator, self.y_limit, self.sensor = actuator, y_limit, sensor
+        self.tau = actuator.tau
+
+    @property
+    def plain(self) -> bool:
+        """True for a lane the numpy backend runs: law (14), no lag, exact sensing."""
+        return self.controller.law == "paper" and self.tau is None and self.sensor is None
 
     def constants(self, dt) -> tuple:
         """The lane's columns of the two constant tables (``_EVERY`` and ``_FIRED``)."""
@@ -170,6 +210,12 @@ class BatchRun:
         there and at the next sample (``a_last``, ``a_next``).
     sse : ndarray
         ``max |x̃1|`` over the samples with ``t >= t[-1] - window``.
+    e_max_after : ndarray
+        ``max |x̃1|`` over the samples with ``t >= window_start`` (``-inf`` if none).
+    events_after : ndarray of int
+        Control updates at the samples with ``t >= window_start``.
+    u_min_cmd, u_max_cmd : ndarray
+        Smallest and largest voltage commanded per lane (over every update).
     bias_sum, bias_count : ndarray, int
         Sum of ``x̃1`` over the samples with ``t >= 0.8 t[-1]``, and their number.
     e_grid, grid : ndarray
@@ -179,10 +225,15 @@ class BatchRun:
         With ``record="full"``: each field of :data:`~piezo_control.engine.records.FIELDS`
         as an ``(n, lanes)`` array.
     wall_time : float
+
+    Notes
+    -----
+    ``x̃1 = y - xd`` is the stage's true error (also with a sensor, whose measurement only
+    the controller sees).
     """
 
 
-def _block_reduce(out, buf, m, r0, band, i_sse, i_bias, stride):
+def _block_reduce(out, buf, m, r0, band, i_sse, i_bias, stride, i_after):
     """Fold rows ``r0 .. r0+m-1`` of ``x̃1`` (``buf[:m]``) into the per-lane metrics."""
     blk = buf[:m]
     a = np.abs(blk)
@@ -203,6 +254,8 @@ def _block_reduce(out, buf, m, r0, band, i_sse, i_bias, stride):
         pend[cols[~inner]] = True
     if r0 + m > i_sse:
         out.sse = np.fmax(out.sse, a[max(0, i_sse - r0):].max(axis=0))
+    if r0 + m > i_after:
+        out.e_max_after = np.fmax(out.e_max_after, a[max(0, i_after - r0):].max(axis=0))
     if r0 + m > i_bias:
         sel = blk[max(0, i_bias - r0):]
         out.bias_sum += sel.cumsum(axis=0)[-1]   # sequential: the same for any lane count
@@ -224,9 +277,20 @@ def numba_available() -> bool:
 
 
 def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics", band=None,
-              window=1.0, bias_fraction=0.2, grid_points=1000, block=512,
+              window=1.0, window_start=None, bias_fraction=0.2, grid_points=1000, block=512,
               progress=False, backend="auto") -> BatchRun:
     """Run the periodic ETSMC loop of every lane together (module notes).
+
+    Each lane has its own stage, model, design, actuator (limits, lag) and sensor, so a
+    population of designs × stages runs as one batch, e.g. for a robust-design search::
+
+        lanes = [Lane(st, PZS001, design, Actuator(tau=1e-4, u_min=0, u_max=150), 1e3,
+                      Sensor(noise_std=1e-3, velocity="observer", seed=s))
+                 for design in designs for s, st in enumerate(stages)]
+        b = run_batch(lanes, Step(1.0), 1.0, 1e-4, window_start=0.5)
+        b.e_max_after, b.events_after, b.u_min_cmd, b.u_max_cmd, b.status
+
+    (metrics only by default; :func:`~piezo_control.simulate_batch` gives responses).
 
     Parameters
     ----------
@@ -242,7 +306,10 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     band : float, optional
         Settling band on ``|x̃1|`` (default ``0.02 |reference.amplitude|``).
     window : float, optional
-        Steady-state window, s.
+        Steady-state window, s: ``sse`` is ``max |x̃1|`` over ``t >= t[-1] - window``.
+    window_start : float, optional
+        ``t_w``: ``e_max_after`` and ``events_after`` cover the samples with
+        ``t >= t_w`` (default ``t[-1] - window``, the window of ``sse``).
     bias_fraction : float, optional
         The bias is the mean ``x̃1`` over the last ``bias_fraction`` of the horizon.
     grid_points : int, optional
@@ -261,18 +328,24 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     Raises
     ------
     ValueError
-        For an unknown ``backend``.
+        For an unknown ``backend``, or lanes with an amplifier lag, a sensor or the law
+        ``"desired"`` on the numpy backend (they need numba).
     ImportError
-        For ``backend="numba"`` without numba.
+        For ``backend="numba"`` (or such lanes) without numba.
     """
     import time
 
     start = time.perf_counter()
     choice("backend", backend, ("auto", "numba", "numpy"))
+    real_stage = [j for j, lane in enumerate(lanes) if not lane.plain]
     if backend == "auto":
-        backend = "numba" if numba_available() else "numpy"
+        backend = "numba" if numba_available() or real_stage else "numpy"
     if backend == "numba" and not numba_available():
-        raise ImportError("backend='numba' needs numba: pip install 'piezo_control[fast]'")
+        raise ImportError("backend='numba' (and lanes with an amplifier lag, a sensor or "
+                          "law='desired') need numba: pip install 'piezo_control[fast]'")
+    if backend == "numpy" and real_stage:
+        raise ValueError(f"backend='numpy' runs law='paper' without amplifier lag and sensor "
+                         f"only, lane {real_stage[0]} has more: use backend='numba'")
     nl = len(lanes)
     t = np.arange(n_samples(T, dt, rows=12)) * dt
     n = t.size
@@ -304,6 +377,10 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     out.settle = {"last": np.full(nl, -1), "a_last": np.full(nl, np.nan),
                   "a_next": np.full(nl, np.nan), "pending": np.zeros(nl, dtype=bool)}
     out.sse = np.full(nl, -np.inf)
+    out.e_max_after = np.full(nl, -np.inf)
+    out.events_after = np.zeros(nl, dtype=np.int64)
+    out.u_min_cmd = np.full(nl, np.inf)
+    out.u_max_cmd = np.full(nl, -np.inf)
     out.bias_sum = np.zeros(nl)
     out.bias_count = 0
     stride = max(1, n // grid_points)
@@ -311,6 +388,8 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     out.e_grid = np.full((out.grid.size, nl), np.nan)
     i_sse = int(np.argmax(t >= t[-1] - window))
     i_bias = int(np.argmax(t >= t[-1] * (1.0 - bias_fraction)))
+    t_w = t[-1] - window if window_start is None else window_start
+    i_after = int(np.argmax(t >= t_w)) if t_w <= t[-1] else n
     block = min(block, n)
     buf = np.full((block, nl), np.nan)
     full = record == "full"
@@ -326,12 +405,13 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     all_active = True
     r0 = 0
     if backend == "numba":
-        from ._batch_numba import run_lanes
+        from ._batch_kernel import run_lanes
 
         named = {**dict(zip(_EVERY, E, strict=True)), **dict(zip(_FIRED, F, strict=True))}
-        run_lanes(out, lanes, named, np.array(xd), np.array(xd1), np.array(xd2), t,
+        run_lanes(out, lanes, named, np.array(xd), np.array(xd1), np.array(xd2), t, dt=dt,
                   max_events=max_events, band=band, i_sse=i_sse, i_bias=i_bias,
-                  stride=stride, block=block, rows=rows if full else None, progress=progress)
+                  i_after=i_after, stride=stride, block=block, rows=rows if full else None,
+                  progress=progress)
         out.wall_time = time.perf_counter() - start
         return out
 
@@ -352,6 +432,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                     rows[k][i, cols] = val
                 rows["aux"][i, cols] = surface(e1, e2, c.c1)
                 rows["event"][i, cols] = fire
+                rows["vs"][i, cols] = s.u
             idx = np.flatnonzero(fire)
             if idx.size:
                 last_fire[cols[idx]] = tl[i]
@@ -372,6 +453,11 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 Sf[EV] += 1.0
                 Sf[MU] = np.fmax(Sf[MU], np.abs(u))
                 S[:, idx] = Sf
+                lanes_f = cols[idx]
+                out.u_min_cmd[lanes_f] = np.minimum(out.u_min_cmd[lanes_f], u)
+                out.u_max_cmd[lanes_f] = np.maximum(out.u_max_cmd[lanes_f], u)
+                if i >= i_after:
+                    out.events_after[lanes_f] += 1
             if full:
                 rows["hp"][i, cols] = s.h
                 rows["u"][i, cols] = s.u
@@ -408,14 +494,15 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 s = SimpleNamespace(**dict(zip(_STATE, S, strict=True)))
                 all_active = False
             if j == block - 1 or i == n - 1:
-                _block_reduce(out, buf, j + 1, r0, band, i_sse, i_bias, stride)
+                _block_reduce(out, buf, j + 1, r0, band, i_sse, i_bias, stride, i_after)
                 buf.fill(np.nan)
                 r0 = i + 1
             if progress and i % every == 0:
                 prog.update(tl[i])
             if cols.size == 0:
                 if r0 <= i:
-                    _block_reduce(out, buf, i - r0 + 1, r0, band, i_sse, i_bias, stride)
+                    _block_reduce(out, buf, i - r0 + 1, r0, band, i_sse, i_bias, stride,
+                                  i_after)
                 break
     out.events[cols] = s.events.astype(np.int64)
     out.max_abs_u[cols] = s.max_abs_u

@@ -29,7 +29,7 @@ import numpy as np
 from .._mechanics import mechanics
 from ..hysteresis import jump_scalar, slope, zero_crossing
 
-__all__ = ["Stage"]
+__all__ = ["Stage", "lag_voltage", "lag_force", "lag_cuts", "piece", "lag_hold", "lag_step"]
 
 #: Gauss–Legendre nodes per analytic piece.
 NODES = 6
@@ -40,7 +40,129 @@ LAG_SETTLED = 40.0
 #: Longest piece for a disturbance (s): disturbances are assumed smooth on this scale.
 DIST_PIECE = 1e-4
 
-_X, _W = (a.tolist() for a in np.polynomial.legendre.leggauss(NODES))
+_X, _W = (tuple(a.tolist()) for a in np.polynomial.legendre.leggauss(NODES))
+
+
+# -- the lagged stage as plain functions of floats ----------------------------------------
+# Shared by the Python engines (through :class:`Stage`) and the numba batch kernel, which
+# compiles these very functions with the four leaf helpers below swapped for numba-ready
+# ones (:mod:`piezo_control.engine._batch_sensed`): ``mc`` is the stage's mechanics and
+# ``fa`` whatever ``_force_at`` needs to evaluate the force (here a Python callable).
+def _flow(y, v, w, t, mc):
+    return mc.flow_scalar(y, v, w, t)
+
+
+def _kernel(t, mc):
+    return mc.kernel(t)
+
+
+def _force_at(s, fa):
+    return fa(s)
+
+
+def _lag_forces(h0, vs0, u, tau, P, ap, beta, gamma):
+    return lambda s: lag_force(h0, vs0, u, s, tau, P, ap, beta, gamma)
+
+
+def _unique_sorted(cuts):
+    return sorted(set(cuts))
+
+
+def lag_voltage(vs0, u, s, tau):
+    """Stack voltage ``u + (v₀ − u) e^{−s/τ}`` a time ``s`` after the update to ``u``."""
+    return u + (vs0 - u) * math.exp(-s / tau)
+
+
+def lag_force(h0, vs0, u, s, tau, P, ap, beta, gamma):
+    """``P v(s) − J(h₀, v(s) − v₀)``: the lagged stage's force term (no disturbance)."""
+    v = lag_voltage(vs0, u, s, tau)
+    return P * v - jump_scalar(h0, v - vs0, ap, beta, gamma)
+
+
+def lag_cuts(h0, vs0, u, T, tau, ap, beta, gamma):
+    """Piece boundaries in ``[0, T]`` of a lagged hold (a list, unsorted, maybe repeated).
+
+    Pieces of ``LAG_PIECE τ``, shorter while the remaining move is large (``h(v(s))``
+    varies like ``exp(-k |Δ| e^{-s/τ})`` with ``k <= |β| + |γ|``), up to ``LAG_SETTLED τ``,
+    and the instant where ``h`` changes sign.
+    """
+    cuts = [0.0, T]
+    if u != vs0:
+        lag_end = min(T, LAG_SETTLED * tau)
+        kd = (abs(beta) + abs(gamma)) * abs(u - vs0)
+        s = 0.0
+        while s < lag_end:
+            s = min(lag_end, s + LAG_PIECE * tau / max(1.0, kd * math.exp(-s / tau)))
+            cuts.append(s)
+        r = zero_crossing(h0, 1.0 if u > vs0 else -1.0, ap, beta, gamma)
+        frac = r / abs(u - vs0)
+        if frac < 1.0:
+            tc = -tau * math.log1p(-frac)
+            if 0.0 < tc < T:
+                cuts.append(tc)
+    return cuts
+
+
+def piece(a, b, ya, va, forced, fa, mc):
+    """``(y, ẏ)`` at ``b`` from ``(ya, va)`` at ``a`` over one analytic piece of a hold.
+
+    Unforced (constant force): the closed-form flow; forced: ``Φ(b − a) z(a)`` plus the
+    Gauss–Legendre quadrature of ``∫ Φ(b − s) [0, K/M]ᵀ f(s) ds`` (:data:`NODES` nodes).
+    """
+    if not forced:
+        return _flow(ya, va, _force_at(a, fa), b - a, mc)
+    yb, vb = _flow(ya, va, 0.0, b - a, mc)          # Φ(b − a) z(a)
+    half = 0.5 * (b - a)
+    for j in range(NODES):
+        s = a + half * (_X[j] + 1.0)
+        ky, kv = _kernel(b - s, mc)
+        f = _force_at(s, fa) * _W[j] * half
+        yb += ky * f
+        vb += kv * f
+    return yb, vb
+
+
+def lag_hold(y, v, h, vs, u, T, tau, P, ap, beta, gamma, mc):
+    """The lagged stage's state ``(y, ẏ, h, vs)`` a time ``T`` after the update to ``u``.
+
+    :meth:`Stage.hold` with an amplifier lag and no disturbance, on floats.
+    """
+    edges = _unique_sorted(lag_cuts(h, vs, u, T, tau, ap, beta, gamma))
+    fa = _lag_forces(h, vs, u, tau, P, ap, beta, gamma)
+    for i in range(len(edges) - 1):
+        a = edges[i]
+        y, v = piece(a, edges[i + 1], y, v, a < LAG_SETTLED * tau, fa, mc)
+    v_end = lag_voltage(vs, u, T, tau)
+    return y, v, jump_scalar(h, v_end - vs, ap, beta, gamma), v_end
+
+
+def lag_step(y, v, h, vs, u, dt, table, e_end, kb, tau, P, ap, beta, gamma, mc):
+    """One sample period of the lagged stage: ``(y, ẏ, h, vs)`` after ``dt``.
+
+    ``table`` holds the quadrature of the usual case (a move that neither changes the
+    sign of ``h`` nor needs shorter pieces), one row per piece: ``length, forced, e^{-a/τ}``
+    then ``e^{-s/τ}, w ky, w kv`` per node (:meth:`Stage.lag_table`); other moves go
+    through :func:`lag_hold`.
+    """
+    du = u - vs
+    move = du * (1.0 - e_end)
+    if (kb * abs(du) > 1.0 or
+            zero_crossing(h, 1.0 if du > 0.0 else -1.0, ap, beta, gamma) <= abs(move)):
+        return lag_hold(y, v, h, vs, u, dt, tau, P, ap, beta, gamma, mc)
+    for p in range(len(table)):
+        row = table[p]
+        if not row[1]:
+            va = u - du * row[2]
+            y, v = _flow(y, v, P * va - jump_scalar(h, va - vs, ap, beta, gamma), row[0], mc)
+            continue
+        y, v = _flow(y, v, 0.0, row[0], mc)
+        for j in range(NODES):
+            va = u - du * row[3 + 3 * j]
+            f = P * va - jump_scalar(h, va - vs, ap, beta, gamma)
+            y += row[4 + 3 * j] * f
+            v += row[5 + 3 * j] * f
+    v_end = u - du * e_end
+    return y, v, jump_scalar(h, v_end - vs, ap, beta, gamma), v_end
 
 
 class Stage:
@@ -76,15 +198,14 @@ class Stage:
         """Stack voltage a time ``s`` after the update (``u`` without a lag)."""
         if self.tau is None:
             return u
-        return u + (vs0 - u) * math.exp(-s / self.tau)
+        return lag_voltage(vs0, u, s, self.tau)
 
     def force(self, h0, vs0, u, t0, s, h_plus):
         """``f = P v − h + d`` a time ``s`` after the update at ``t0``."""
         if self.tau is None:
             f = self.P * u - h_plus
         else:
-            v = self.voltage(vs0, u, s)
-            f = self.P * v - jump_scalar(h0, v - vs0, *self.element)
+            f = lag_force(h0, vs0, u, s, self.tau, self.P, *self.element)
         if self.disturbance is not None:
             f += self.disturbance.evaluate(t0 + s)[0]
         return f
@@ -92,22 +213,8 @@ class Stage:
     def _breaks(self, h0, vs0, u, t0, T):
         """Piece boundaries in ``[0, T]`` where the force is analytic in between."""
         cuts = {0.0, T}
-        if self.tau is not None and u != vs0:
-            # pieces of LAG_PIECE·tau, shorter while the remaining move is large: h(v(s))
-            # varies like exp(-k |Δ| e^{-s/τ}) with k <= |β| + |γ|
-            tau = self.tau
-            lag_end = min(T, LAG_SETTLED * tau)
-            kd = (abs(self.element[1]) + abs(self.element[2])) * abs(u - vs0)
-            s = 0.0
-            while s < lag_end:
-                s = min(lag_end, s + LAG_PIECE * tau / max(1.0, kd * math.exp(-s / tau)))
-                cuts.add(s)
-            r = zero_crossing(h0, 1.0 if u > vs0 else -1.0, *self.element)
-            frac = r / abs(u - vs0)
-            if frac < 1.0:
-                tc = -self.tau * math.log1p(-frac)
-                if 0.0 < tc < T:
-                    cuts.add(tc)
+        if self.tau is not None:
+            cuts.update(lag_cuts(h0, vs0, u, T, self.tau, *self.element))
         if self.disturbance is not None:
             cuts.update(bp - t0 for bp in self.breakpoints if t0 < bp < t0 + T)
             edges = sorted(cuts)
@@ -132,22 +239,13 @@ class Stage:
         """
         ap, beta, gamma = self.element
         hp = jump_scalar(h, u - vs, ap, beta, gamma) if self.tau is None else h
-        flow, kernel, force = self.mech.flow_scalar, self.mech.kernel, self.force
+        mech, force = self.mech, self.force
         edges = self._breaks(h, vs, u, t0, T_max)
         known = [0, y, v]               # index of the last boundary reached, state there
 
         def partial(a, b, ya, va):
-            if not self._forced(a, b):
-                return flow(ya, va, force(h, vs, u, t0, a, hp), b - a)
-            yb, vb = flow(ya, va, 0.0, b - a)          # Φ(b − a) z(a)
-            half = 0.5 * (b - a)
-            for x, w in zip(_X, _W, strict=True):
-                s = a + half * (x + 1.0)
-                ky, kv = kernel(b - s)
-                f = force(h, vs, u, t0, s, hp) * w * half
-                yb += ky * f
-                vb += kv * f
-            return yb, vb
+            return piece(a, b, ya, va, self._forced(a, b),
+                         lambda s: force(h, vs, u, t0, s, hp), mech)
 
         def at(s):
             i, ya, va = known
@@ -174,6 +272,8 @@ class Stage:
                 return y1, v1, hp, u
             y1, v1 = self.evaluator(y, v, h, vs, u, t0, T)(T)
             return y1, v1, hp, u
+        if self.disturbance is None:
+            return lag_hold(y, v, h, vs, u, T, self.tau, self.P, ap, beta, gamma, self.mech)
         y1, v1 = self.evaluator(y, v, h, vs, u, t0, T)(T)
         v_end = self.voltage(vs, u, T)
         return y1, v1, jump_scalar(h, v_end - vs, ap, beta, gamma), v_end
@@ -238,45 +338,36 @@ class Stage:
             return step_general
         return self._lag_step(dt)
 
-    def _lag_step(self, dt):
+    def lag_table(self, dt):
+        """``(table, e_end, kb)`` of :func:`lag_step` for the sample period ``dt``.
+
+        ``table``: one row per piece of the usual move's layout (the pieces of a move with
+        ``(|β| + |γ|) |Δ| = 1``), ``length, forced, e^{-a/τ}`` then ``e^{-s/τ}, w ky, w kv``
+        for each Gauss node ``s`` (``ky, kv`` the mechanics' impulse response, ``w`` the
+        node's weight times half the piece); ``e_end = e^{-dt/τ}``; ``kb = |β| + |γ|``.
+        """
         tau = self.tau
         ap, beta, gamma = self.element
-        P = self.P
         kb = abs(beta) + abs(gamma)
         edges = self._breaks(0.0, 0.0, 1.0 / max(kb, 1e-300), 0.0, dt)   # the kd = 1 layout
-        pieces = []
+        table = []
         for a, b in zip(edges[:-1], edges[1:], strict=True):
             half = 0.5 * (b - a)
-            nodes = []
+            row = [b - a, 1.0 if self._forced(a, b) else 0.0, math.exp(-a / tau)]
             for x, w in zip(_X, _W, strict=True):
                 s = a + half * (x + 1.0)
                 ky, kv = self.mech.kernel(b - s)
-                nodes.append((math.exp(-s / tau), ky * w * half, kv * w * half))
-            pieces.append((b - a, self._forced(a, b), math.exp(-a / tau), tuple(nodes)))
-        e_end = math.exp(-dt / tau)
-        flow = self.mech.flow_scalar
-        hold = self.hold
+                row += [math.exp(-s / tau), ky * w * half, kv * w * half]
+            table.append(tuple(row))
+        return tuple(table), math.exp(-dt / tau), kb
+
+    def _lag_step(self, dt):
+        tau, P, mech = self.tau, self.P, self.mech
+        ap, beta, gamma = self.element
+        table, e_end, kb = self.lag_table(dt)
 
         def step_lag(y, v, h, vs, u, t):
-            du = u - vs
-            move = du * (1.0 - e_end)
-            if (kb * abs(du) > 1.0 or
-                    zero_crossing(h, 1.0 if du > 0.0 else -1.0, ap, beta, gamma) <= abs(move)):
-                y1, v1, h1, vs1 = hold(y, v, h, vs, u, t, dt)
-                return y1, v1, h1, vs1, h
-            for length, forced, e_a, nodes in pieces:
-                if not forced:
-                    va = u - du * e_a
-                    y, v = flow(y, v, P * va - jump_scalar(h, va - vs, ap, beta, gamma),
-                                length)
-                    continue
-                y, v = flow(y, v, 0.0, length)
-                for e, ky, kv in nodes:
-                    va = u - du * e
-                    f = P * va - jump_scalar(h, va - vs, ap, beta, gamma)
-                    y += ky * f
-                    v += kv * f
-            v_end = u - du * e_end
-            return y, v, jump_scalar(h, v_end - vs, ap, beta, gamma), v_end, h
+            return (*lag_step(y, v, h, vs, u, dt, table, e_end, kb, tau, P, ap, beta, gamma,
+                              mech), h)
 
         return step_lag

@@ -1,0 +1,209 @@
+"""The real-stage pieces of the numba batch kernel: amplifier lag, sensor, the "desired" law.
+
+A lane of :func:`~piezo_control.engine.batch.run_batch` may have an amplifier lag
+(:class:`~piezo_control.Actuator` ``tau``), a :class:`~piezo_control.Sensor` (noise,
+quantum, a velocity estimate) and the law ``"desired"`` (:func:`~piezo_control.laws.
+desired_law`). Each piece is the scalar engine's own code, compiled by numba
+(:func:`~piezo_control.engine._batch_numba.compiled`) or, for the two estimator closures
+of :mod:`piezo_control.estimators`, ported operation for operation:
+
+* the lagged stage: :func:`~piezo_control.engine.stage.lag_step` (the usual move from a
+  precomputed quadrature table) and its fallback :func:`~piezo_control.engine.stage.
+  lag_hold`, with all their helpers, compiled from their code; only four leaf helpers are
+  swapped (the under-damped flow and impulse response :func:`~piezo_control._mechanics.
+  flow_under`/``kernel_under`` of a tuple of the stage's constants instead of a
+  :class:`~piezo_control._mechanics.Mechanics` object, the force of a tuple instead of a
+  closure, and ``sorted(set(...))`` as a sort and a scan). numba's lag lanes therefore need
+  an under-damped stage (every piezo stage of this package; others are refused);
+* the sensor: :func:`~piezo_control.sensing.quantise_scalar` compiled, the noise drawn by
+  :meth:`~piezo_control.Sensor.noise` (the same seed gives the same samples), and the
+  estimators :class:`~piezo_control.estimators.BackwardDifference` and
+  :class:`~piezo_control.estimators.ModelObserver` (:func:`observer_step`);
+* the law ``"desired"``: :func:`~piezo_control.laws.feedforward_voltage`,
+  :func:`~piezo_control.laws.desired_law` and :func:`~piezo_control.laws.sign` compiled.
+
+:func:`observer_step` is written for a gain triple ``(k_y, k_v, k_d)`` and an optional
+input-disturbance state ``d̂`` (``with_d``); the plain observer has ``with_d = False``
+and then performs exactly :class:`~piezo_control.estimators.ModelObserver`'s operations,
+in its order (the tests compare the two bit for bit).
+
+:func:`lane_extras` builds, per lane, the column of the extra table read by the kernel
+(:data:`EXTRA`) and the lag's quadrature table.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numba
+import numpy as np
+
+from .. import _mechanics, hysteresis, laws, sensing
+from .._mechanics import mechanics
+from ..estimators import BackwardDifference, ModelObserver
+from . import stage as stage_mod
+from ._batch_numba import compiled, crossing_distance, jump
+from .stage import NODES, Stage
+
+__all__ = ["flow_under", "kernel_under", "zero_crossing", "lag_voltage", "lag_force",
+           "lag_cuts", "piece", "lag_hold", "lag_step", "quantise", "observer_step",
+           "ObserverTuple", "feedforward", "desired", "law_sign", "lane_extras", "EXTRA",
+           "TABLE_COLUMNS", "VELOCITY_CODES", "unsupported"]
+
+_jit = numba.njit(error_model="numpy")
+
+flow_under = _jit(_mechanics.flow_under)
+kernel_under = _jit(_mechanics.kernel_under)
+
+
+@_jit
+def _flow(y, v, w, t, mc):
+    """``Mechanics.flow_scalar`` of the stage whose constants are ``mc = (s, a, q, 1/q)``."""
+    return flow_under(y, v, w, t, mc[0], mc[1], mc[2], mc[3])
+
+
+@_jit
+def _kernel(t, mc):
+    """``Mechanics.kernel`` of the stage whose constants are ``mc``."""
+    return kernel_under(t, mc[0], mc[1], mc[2])
+
+
+lag_voltage = _jit(stage_mod.lag_voltage)
+lag_force = compiled(stage_mod.lag_force, lag_voltage=lag_voltage, jump_scalar=jump)
+
+
+@_jit
+def _force_at(s, fa):
+    """The lag force at ``s`` for ``fa = (h0, vs0, u, tau, P, ap, beta, gamma)``."""
+    return lag_force(fa[0], fa[1], fa[2], s, fa[3], fa[4], fa[5], fa[6], fa[7])
+
+
+@_jit
+def _lag_forces(h0, vs0, u, tau, P, ap, beta, gamma):
+    return (h0, vs0, u, tau, P, ap, beta, gamma)
+
+
+@_jit
+def _unique_sorted(cuts):
+    """``sorted(set(cuts))`` for a list of finite floats."""
+    cuts.sort()
+    out = [cuts[0]]
+    for i in range(1, len(cuts)):
+        if cuts[i] != out[-1]:
+            out.append(cuts[i])
+    return out
+
+
+# The single definitions, compiled from their own code (module notes).
+zero_crossing = compiled(hysteresis.zero_crossing, _crossing_distance=crossing_distance)
+lag_cuts = compiled(stage_mod.lag_cuts, zero_crossing=zero_crossing)
+piece = compiled(stage_mod.piece, _flow=_flow, _kernel=_kernel, _force_at=_force_at)
+lag_hold = compiled(stage_mod.lag_hold, _unique_sorted=_unique_sorted, lag_cuts=lag_cuts,
+                    _lag_forces=_lag_forces, piece=piece, lag_voltage=lag_voltage,
+                    jump_scalar=jump)
+lag_step = compiled(stage_mod.lag_step, lag_hold=lag_hold, zero_crossing=zero_crossing,
+                    jump_scalar=jump, _flow=_flow)
+quantise = _jit(sensing.quantise_scalar)
+law_sign = _jit(laws.sign)
+feedforward = compiled(laws.feedforward_voltage)
+desired = compiled(laws.desired_law)
+
+#: The observer's constants as numba sees them: the model's ``Ad, Bd``, ``P``, Bouc-Wen
+#: constants, the gain triple and whether a disturbance state is estimated.
+ObserverTuple = namedtuple("ObserverTuple", ["a0", "a1", "a2", "a3", "b0", "b1", "P", "ap",
+                                             "beta", "gamma", "k0", "k1", "k2", "with_d"])
+
+
+@_jit
+def observer_step(yh, vh, dh, hm, um, y, u, o):
+    """One step of the model observer: ``(ẏ̂, y_hat, ydot_hat, d_hat, h_model, u_model)``.
+
+    :class:`~piezo_control.estimators.ModelObserver`'s step (``with_d`` false; ``dh``
+    unused): the model's hysteresis jumps with the applied voltage ``u``, the mechanics
+    predict, the measurement ``y`` corrects. With ``with_d`` the force term also holds the
+    estimated input disturbance ``d̂``, corrected with ``k_d``.
+    """
+    hp = jump(hm, u - um, o.ap, o.beta, o.gamma) if u != um else hm
+    w = o.P * u - hp
+    if o.with_d:
+        w = w + dh
+    yp = o.a0 * yh + o.a1 * vh + o.b0 * w
+    r = y - yp
+    vn = o.a2 * yh + o.a3 * vh + o.b1 * w + o.k1 * r
+    if o.with_d:
+        dh = dh + o.k2 * r
+    return vn, yp + o.k0 * r, vn, dh, hp, u
+
+
+#: Velocity methods the kernel runs, with their codes.
+VELOCITY_CODES = {"exact": 0, "difference": 1, "observer": 2}
+#: Rows of the extra lane table (one column per lane), in the order the kernel reads them.
+EXTRA = ("tau", "dt", "e_end", "kb", "n_pieces", "mc_s", "mc_a", "mc_q", "mc_iq", "sensed",
+         "velocity", "quantum", "inv_dt", "o_a0", "o_a1", "o_a2", "o_a3", "o_b0", "o_b1",
+         "o_P", "o_ap", "o_beta", "o_gamma", "o_k0", "o_k1", "o_k2", "o_d", "yh0", "vh0",
+         "dh0", "hm0", "um0", "desired")
+#: Columns of a row of the lag's quadrature table (:meth:`~piezo_control.engine.stage.
+#: Stage.lag_table`).
+TABLE_COLUMNS = 3 + 3 * NODES
+
+
+def unsupported(lane) -> str | None:
+    """Why the numba kernel cannot run ``lane`` (None if it can)."""
+    if lane.tau is not None and mechanics(lane.stage).kind != "under":
+        return (f"the batch engine runs an amplifier lag on under-damped stages only, got a "
+                f"{mechanics(lane.stage).kind}-damped stage; use simulate()")
+    if lane.sensor is not None and lane.sensor.velocity not in VELOCITY_CODES:
+        return (f"the batch engine runs Sensor.velocity in {tuple(VELOCITY_CODES)}, got "
+                f"{lane.sensor.velocity!r}; use simulate()")
+    return None
+
+
+def _observer_values(est):
+    """``o_*`` values and the initial state of a velocity estimator (module notes)."""
+    nan = math.nan
+    if est is None:
+        return [nan] * 14, [nan] * 5
+    if type(est) is BackwardDifference:
+        y_prev = est.initial_state(0.0, 0.0, 0.0, 0.0)[0]
+        return [nan] * 14, [y_prev, nan, nan, nan, nan]
+    if type(est) is ModelObserver:
+        ad, bd = mechanics(est.model).discretize(est.dt)
+        yh, vh, hm, um = est.initial_state(0.0, 0.0, 0.0, 0.0)
+        return ([*ad.ravel().tolist(), *bd.tolist(), est.model.P, *est.model.element,
+                 est.gain[0], est.gain[1], 0.0, 0.0], [yh, vh, 0.0, hm, um])
+    raise ValueError(f"the batch engine has no port of the estimator {est!r}; use simulate()")
+
+
+def lane_extras(lane, dt):
+    """The lane's column of the :data:`EXTRA` table and its lag quadrature table.
+
+    Returns
+    -------
+    column : list of float
+        One value per name of :data:`EXTRA` (NaN where unused).
+    table : ndarray, shape (pieces, TABLE_COLUMNS)
+        :meth:`~piezo_control.engine.stage.Stage.lag_table` (no rows without a lag).
+    """
+    nan = math.nan
+    reason = unsupported(lane)
+    if reason is not None:
+        raise ValueError(reason)
+    if lane.tau is None:
+        lag = [0.0, dt, nan, nan, 0.0, nan, nan, nan, nan]
+        table = np.zeros((0, TABLE_COLUMNS))
+    else:
+        rows, e_end, kb = Stage(lane.stage, tau=lane.tau).lag_table(dt)
+        table = np.array(rows, dtype=float).reshape(-1, TABLE_COLUMNS)
+        lag = [lane.tau, dt, e_end, kb, float(len(rows)), *mechanics(lane.stage).constants]
+    sensor = lane.sensor
+    if sensor is None:
+        sense = [0.0, 0.0, 0.0, nan]
+        est = None
+    else:
+        est = sensor.estimator(lane.model, dt)
+        sense = [1.0, float(VELOCITY_CODES[sensor.velocity]), sensor.quantum, 1.0 / dt]
+    obs, init = _observer_values(est)
+    column = [*lag, *sense, *obs, *init, 1.0 if lane.controller.law == "desired" else 0.0]
+    assert len(column) == len(EXTRA)
+    return column, table
