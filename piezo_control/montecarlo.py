@@ -40,7 +40,15 @@ import sys
 import numpy as np
 
 from ._validate import as_params, as_reference, boolean, choice, integer, n_samples, positive
-from .engine.batch import Lane, lane_runs, run_batch
+from .engine.batch import (
+    BATCH_LAWS,
+    BATCH_VELOCITIES,
+    Lane,
+    lag_supported,
+    lane_runs,
+    numba_available,
+    run_batch,
+)
 from .engine.records import STATUS
 from .engine.stage import Stage
 from .metrics import settling_time, steady_state_error
@@ -88,10 +96,18 @@ def _as_design(value, name):
     return value
 
 
-def _lanes(params, model, controller, actuator, y_limit):
+def _as_sensor(value, name):
+    from .sensing import Sensor
+
+    if value is not None and not isinstance(value, Sensor):
+        raise TypeError(f"`{name}` must be a Sensor, got {type(value).__name__}")
+    return value
+
+
+def _lanes(params, model, controller, actuator, y_limit, sensor=None):
     """Validated lanes from scalars or equal-length lists (the batch's broadcasting)."""
-    sizes = {len(v) for v in (params, model, controller, actuator) if isinstance(v, (list,
-                                                                                  tuple))}
+    sizes = {len(v) for v in (params, model, controller, actuator, sensor)
+             if isinstance(v, (list, tuple))}
     if len(sizes) > 1:
         raise ValueError(f"the per-lane lists have different lengths {sorted(sizes)}")
     n = sizes.pop() if sizes else 1
@@ -101,9 +117,11 @@ def _lanes(params, model, controller, actuator, y_limit):
     models = _broadcast("model", model, n, _as_model)
     designs = _broadcast("controller", controller, n, _as_design)
     acts = _broadcast("actuator", actuator, n, _as_actuator)
+    sensors = _broadcast("sensor", sensor, n, _as_sensor)
     y_limit = positive("y_limit", y_limit) if y_limit != math.inf else math.inf
-    return [Lane(st, st if md is None else md, c, a, y_limit)
-            for st, md, c, a in zip(stages, models, designs, acts, strict=True)], models, acts
+    return [Lane(st, st if md is None else md, c, a, y_limit, sn)
+            for st, md, c, a, sn in zip(stages, models, designs, acts, sensors, strict=True)
+            ], models, acts
 
 
 def _check_horizon(reference, T, dt):
@@ -120,7 +138,8 @@ def _responses(batch, lanes, models, acts, reference, T, dt, wall):
     out = []
     for lane, md, act, run in zip(lanes, models, acts, lane_runs(batch), strict=True):
         policy = ETSMCPolicy(lane.model, lane.controller, act)
-        out.append(build_response(run, grid, Stage(lane.stage), reference, model=md,
+        out.append(build_response(run, grid, Stage(lane.stage, tau=lane.tau), reference,
+                                  model=md,
                                   actuator=None if act is IDEAL_AMPLIFIER else act,
                                   policy=policy, controller=lane.controller,
                                   trigger="periodic", dt=dt, wall_time=wall))
@@ -128,16 +147,19 @@ def _responses(batch, lanes, models, acts, reference, T, dt, wall):
 
 
 def simulate_batch(reference, T, *, params: BoucWenParams | list = PZS001, model=None,
-                   controller=ETSMC(), dt, actuator=None, y_limit=1e3,
+                   controller=ETSMC(), dt, actuator=None, sensor=None, y_limit=1e3,
                    max_events=5_000_000, progress=False) -> list:
     """The periodic ETSMC loop for many stages and designs at once (the batch engine).
 
-    Each of ``params``, ``model``, ``controller`` and ``actuator`` is one value (shared by
-    every lane) or a list with one entry per lane (all lists of the same length). Lane ``i``
-    gives the same response as ``simulate(reference, T, params=params[i], model=model[i],
-    controller=controller[i], trigger="periodic", dt=dt, actuator=actuator[i])``: ``y`` to
-    1e-12 µm (in practice to the last bit), the same event instants, status and message
-    (see :mod:`piezo_control.engine.batch`). The initial state is at rest.
+    Each of ``params``, ``model``, ``controller``, ``actuator`` and ``sensor`` is one value
+    (shared by every lane) or a list with one entry per lane (all lists of the same length):
+    lists of designs and of stages of the same length run one lane per (design, stage)
+    pair. Lane ``i`` gives the same response as ``simulate(reference, T, params=params[i],
+    model=model[i], controller=controller[i], trigger="periodic", dt=dt,
+    actuator=actuator[i], sensor=sensor[i])``: ``y`` to 1e-12 µm (in practice to the last
+    bit), the same event instants, status and message (see
+    :mod:`piezo_control.engine.batch`). The initial state is at rest. For metrics only
+    (no responses) run :func:`~piezo_control.engine.batch.run_batch` on the lanes.
 
     Parameters
     ----------
@@ -148,7 +170,11 @@ def simulate_batch(reference, T, *, params: BoucWenParams | list = PZS001, model
         Stages, and the models their controllers use (None: the stage itself).
     controller : ETSMC or list of ETSMC, optional
     actuator : Actuator or list, optional
-        Voltage limits (None: none).
+        Voltage limits and amplifier lag (None: none). A lag needs numba.
+    sensor : Sensor or list, optional
+        What each controller sees (None: exact ``y, ẏ``); noise with ``sensor.seed``, as
+        :func:`~piezo_control.simulate` draws it (a shared sensor gives every lane the same
+        noise). Velocity ``"exact"``, ``"difference"`` or ``"observer"``; needs numba.
     y_limit : float, optional
         A lane stops as diverged when ``|y|`` reaches it, µm.
     max_events : int, optional
@@ -174,7 +200,7 @@ def simulate_batch(reference, T, *, params: BoucWenParams | list = PZS001, model
     ([True, True], True)
     """
     T, dt = _check_horizon(reference, T, dt)
-    lanes, models, acts = _lanes(params, model, controller, actuator, y_limit)
+    lanes, models, acts = _lanes(params, model, controller, actuator, y_limit, sensor)
     max_events = integer("max_events", max_events, 1)
     boolean("progress", progress)
     batch = run_batch(lanes, reference, T, dt, max_events=max_events, record="full",
@@ -282,6 +308,19 @@ def _failed_chunk(n, grid, exc, keep):
     return out
 
 
+def _batch_runs(controller, act, sensor, stages) -> bool:
+    """Whether the periodic runs go through the batch engine (else per-run simulate()).
+
+    The plain loop always does (numpy or numba); a lag, a sensor or the law ``"desired"``
+    need numba and an estimator the kernel runs.
+    """
+    if act.tau is None and sensor is None and controller.law == "paper":
+        return True
+    return (numba_available() and controller.law in BATCH_LAWS and controller.rule == "paper"
+            and (sensor is None or sensor.velocity in BATCH_VELOCITIES)
+            and (act.tau is None or all(map(lag_supported, stages))))
+
+
 class _Bar:
     """``monte carlo: k/N runs`` on stderr, rewritten in place (no dependency)."""
 
@@ -323,9 +362,10 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
     sensor : Sensor, optional
         Position noise, quantisation and velocity estimate; run ``i`` draws its noise with
         the seed :func:`~piezo_control.run_seed` ``(seed, i)``, so results do not depend on
-        the executor. With a sensor or an amplifier lag every run goes through
-        :func:`~piezo_control.simulate` (the batch engine covers the ideal actuator and
-        exact sensing).
+        the executor. With a sensor or an amplifier lag the periodic runs go through the
+        numba batch kernel when numba is installed and the batch engine runs the
+        velocity estimate and the law (:mod:`piezo_control.engine.batch`), else through
+        :func:`~piezo_control.simulate`: the same results either way.
     executor : concurrent.futures.Executor, optional
         Where the chunks run (module notes); None runs them in this process.
     chunksize : int, optional
@@ -413,15 +453,13 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
             "window": window, "grid_points": grid_points}
     starts = list(range(0, n, chunksize))
     tasks = []
-    per_run = trigger == "continuous" or sensor is not None or act.tau is not None
-    if sensor is not None:
-        from .sensing import Sensor
-
-        if not isinstance(sensor, Sensor):
-            raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
+    _as_sensor(sensor, "sensor")
+    per_run = trigger == "continuous" or not _batch_runs(controller, act, sensor, stages)
     if not per_run:
         T, dt = _check_horizon(reference, T, dt)
-        lanes, models, acts = _lanes(stages, model, controller, act, y_limit)
+        sensors = None if sensor is None else [sensor.replace(seed=run_seed(seed, i))
+                                               for i in range(n)]
+        lanes, models, acts = _lanes(stages, model, controller, act, y_limit, sensors)
         grid = np.arange(n_samples(T, dt))[::max(1, n_samples(T, dt) // grid_points)] * dt
         for s0 in starts:
             sl = slice(s0, s0 + chunksize)

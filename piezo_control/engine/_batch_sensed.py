@@ -14,7 +14,8 @@ of :mod:`piezo_control.estimators`, ported operation for operation:
   flow_under`/``kernel_under`` of a tuple of the stage's constants instead of a
   :class:`~piezo_control._mechanics.Mechanics` object, the force of a tuple instead of a
   closure, and ``sorted(set(...))`` as a sort and a scan). numba's lag lanes therefore need
-  an under-damped stage (every piezo stage of this package; others are refused);
+  an under-damped stage (every piezo stage of this package; :class:`~piezo_control.engine.
+  batch.Lane` refuses others);
 * the sensor: :func:`~piezo_control.sensing.quantise_scalar` compiled, the noise drawn by
   :meth:`~piezo_control.Sensor.noise` (the same seed gives the same samples), and the
   estimators :class:`~piezo_control.estimators.BackwardDifference` and
@@ -49,7 +50,7 @@ from .stage import NODES, Stage
 __all__ = ["flow_under", "kernel_under", "zero_crossing", "lag_voltage", "lag_force",
            "lag_cuts", "piece", "lag_hold", "lag_step", "quantise", "observer_step",
            "ObserverTuple", "feedforward", "desired", "law_sign", "lane_extras", "EXTRA",
-           "TABLE_COLUMNS", "VELOCITY_CODES", "unsupported"]
+           "TABLE_COLUMNS", "VELOCITY_CODES"]
 
 _jit = numba.njit(error_model="numpy")
 
@@ -148,17 +149,6 @@ EXTRA = ("tau", "dt", "e_end", "kb", "n_pieces", "mc_s", "mc_a", "mc_q", "mc_iq"
 TABLE_COLUMNS = 3 + 3 * NODES
 
 
-def unsupported(lane) -> str | None:
-    """Why the numba kernel cannot run ``lane`` (None if it can)."""
-    if lane.tau is not None and mechanics(lane.stage).kind != "under":
-        return (f"the batch engine runs an amplifier lag on under-damped stages only, got a "
-                f"{mechanics(lane.stage).kind}-damped stage; use simulate()")
-    if lane.sensor is not None and lane.sensor.velocity not in VELOCITY_CODES:
-        return (f"the batch engine runs Sensor.velocity in {tuple(VELOCITY_CODES)}, got "
-                f"{lane.sensor.velocity!r}; use simulate()")
-    return None
-
-
 def _observer_values(est):
     """``o_*`` values and the initial state of a velocity estimator (module notes)."""
     nan = math.nan
@@ -186,9 +176,6 @@ def lane_extras(lane, dt):
         :meth:`~piezo_control.engine.stage.Stage.lag_table` (no rows without a lag).
     """
     nan = math.nan
-    reason = unsupported(lane)
-    if reason is not None:
-        raise ValueError(reason)
     if lane.tau is None:
         lag = [0.0, dt, nan, nan, 0.0, nan, nan, nan, nan]
         table = np.zeros((0, TABLE_COLUMNS))
