@@ -7,4 +7,5 @@ import importlib.util
 # so its doctests are not collected; the numpy backend is tested either way.
 collect_ignore = []
 if importlib.util.find_spec("numba") is None:
-    collect_ignore.append("piezo_control/engine/_batch_numba.py")
+    collect_ignore += [f"piezo_control/engine/{m}.py"
+                       for m in ("_batch_numba", "_batch_sensed", "_batch_kernel")]

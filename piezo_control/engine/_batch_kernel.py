@@ -104,7 +104,7 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
 
     ``E``/``F``/``G``: the lane tables, rows in the order of :data:`EVERY`, :data:`FIRED`
     and :data:`~piezo_control.engine._batch_sensed.EXTRA`; ``pieces[j]`` the lag's
-    quadrature table, ``noise[:, j]`` the sensor's noise; ``idx = (i_sse, i_bias,
+    quadrature table, ``noise[j]`` the sensor's noise; ``idx = (i_sse, i_bias,
     i_after)``, the first samples of the steady-state window, the bias window and
     ``t >= t_w``.
     """
@@ -154,7 +154,7 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
         e1, e2 = y - xd[i], v - xd1[i]
         # SensedPolicy.step / Measurement: what the controller sees
         if sensed:
-            ym = quantise(y + noise[i, j], quantum)
+            ym = quantise(y + noise[j, i], quantum)
             if velocity == 1:               # BackwardDifference
                 vm = (ym - yh) * inv_dt
                 yh = ym
@@ -301,10 +301,10 @@ def run_lanes(out, lanes, tables, xd, xd1, xd2, t, *, dt, max_events, band, i_ss
         pc = np.zeros((m, max(1, n_pieces), TABLE_COLUMNS))
         for jj, (_, tb) in enumerate(extras[sl]):
             pc[jj, :tb.shape[0]] = tb
-        noise = np.zeros((n, m) if any(sensed[sl]) else (1, m))
+        noise = np.zeros((m, n) if any(sensed[sl]) else (m, 1))
         for jj, lane in enumerate(lanes[sl]):
             if lane.sensor is not None:
-                noise[:, jj] = lane.sensor.noise(n)
+                noise[jj] = lane.sensor.noise(n)
         run(np.ascontiguousarray(E[:, sl]), np.ascontiguousarray(F[:, sl]),
             np.ascontiguousarray(G[:, sl]), pc, noise, xd, xd1, xd2, t, max_events, band,
             idx, stride, block, full, pl, oi, of, eg)

@@ -34,6 +34,7 @@ in its order (the tests compare the two bit for bit).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import namedtuple
 
@@ -165,6 +166,13 @@ def _observer_values(est):
     raise ValueError(f"the batch engine has no port of the estimator {est!r}; use simulate()")
 
 
+@functools.lru_cache(maxsize=64)
+def _estimator(sensor, model, dt):
+    """``sensor.estimator(model, dt)``, once per sensor (its seed aside), model and ``dt``
+    (a Kalman gain solves a Riccati equation: milliseconds, the same for every seed)."""
+    return sensor.estimator(model, dt)
+
+
 def lane_extras(lane, dt):
     """The lane's column of the :data:`EXTRA` table and its lag quadrature table.
 
@@ -188,7 +196,7 @@ def lane_extras(lane, dt):
         sense = [0.0, 0.0, 0.0, nan]
         est = None
     else:
-        est = sensor.estimator(lane.model, dt)
+        est = _estimator(sensor.replace(seed=None), lane.model, dt)
         sense = [1.0, float(VELOCITY_CODES[sensor.velocity]), sensor.quantum, 1.0 / dt]
     obs, init = _observer_values(est)
     column = [*lag, *sense, *obs, *init, 1.0 if lane.controller.law == "desired" else 0.0]
