@@ -58,7 +58,7 @@ from .sensing import run_seed
 from .simulate import simulate
 from .smc import ETSMCPolicy
 
-__all__ = ["simulate_batch", "monte_carlo", "MonteCarloResult", "METRICS"]
+__all__ = ["simulate_batch", "batch_lanes", "monte_carlo", "MonteCarloResult", "METRICS"]
 
 #: Per-run metrics of a :class:`MonteCarloResult`, in order.
 METRICS = ("settling_time_s", "steady_state_error", "bias", "events", "updates_per_s",
@@ -122,6 +122,45 @@ def _lanes(params, model, controller, actuator, y_limit, sensor=None):
     return [Lane(st, st if md is None else md, c, a, y_limit, sn)
             for st, md, c, a, sn in zip(stages, models, designs, acts, sensors, strict=True)
             ], models, acts
+
+
+def batch_lanes(params=PZS001, model=None, controller=ETSMC(), actuator=None, sensor=None,
+                y_limit=1e3) -> list:
+    """Validated lanes of the batch engine, one per entry of the per-lane lists.
+
+    Each argument is one value shared by every lane or a list with one entry per lane (all
+    lists of the same length), as for :func:`simulate_batch`. For a population of designs
+    × stages, repeat the lists accordingly::
+
+        pairs = [(d, st) for d in designs for st in stages]
+        lanes = batch_lanes(params=[st for _, st in pairs], model=PZS001,
+                            controller=[d for d, _ in pairs],
+                            actuator=Actuator(tau=1e-4, u_min=0.0, u_max=150.0),
+                            sensor=[Sensor(noise_std=1e-3, velocity="observer", seed=i)
+                                    for i in range(len(pairs))])
+        b = run_batch(lanes, Step(1.0), 1.0, 1e-4, window_start=0.5)   # metrics only
+
+    Parameters
+    ----------
+    params, model : BoucWenParams or list, optional
+        Stages and the models of their controllers (None: the stage itself).
+    controller : ETSMC or list of ETSMC, optional
+    actuator : Actuator or list, optional
+    sensor : Sensor or list, optional
+    y_limit : float, optional
+
+    Returns
+    -------
+    list of Lane
+
+    Raises
+    ------
+    TypeError, ValueError
+        For invalid entries (the message names the argument and the lane), lists of
+        different lengths, or what the batch engine does not run (:class:`~piezo_control.
+        engine.batch.Lane`).
+    """
+    return _lanes(params, model, controller, actuator, y_limit, sensor)[0]
 
 
 def _check_horizon(reference, T, dt):

@@ -36,7 +36,7 @@ from piezo_control.engine.records import FIELDS
 from piezo_control.engine.sampled import run_sampled
 from piezo_control.engine.stage import Stage
 from piezo_control.laws import desired_law, feedforward_voltage
-from piezo_control.montecarlo import simulate_batch
+from piezo_control.montecarlo import batch_lanes, simulate_batch
 from piezo_control.sensing import quantise_scalar, run_seed
 from piezo_control.smc import ETSMCPolicy, LawConstants
 from piezo_control.uncertainty import perturbed
@@ -153,10 +153,13 @@ def _mixed():
 
 
 def _check_lanes(cases, ref, T, y_limit):
-    """Run ``cases`` as one batch; each lane against the scalar engine. Their statuses."""
+    """Run ``cases`` as one batch; each lane against the scalar engine.
+
+    Returns the statuses and the number of lanes whose command reached a voltage limit.
+    """
     lanes = [Lane(*c[:4], y_limit, c[4]) for c in cases]
     b = run_batch(lanes, ref, T, DT, record="full", backend="numba")
-    statuses = []
+    statuses, clipped = [], 0
     for i, (case, run) in enumerate(zip(cases, lane_runs(b), strict=True)):
         stage, model, design, act, sensor = case
         r = simulate(ref, T, params=stage, model=model, controller=design, actuator=act,
@@ -170,7 +173,8 @@ def _check_lanes(cases, ref, T, y_limit):
         np.testing.assert_array_equal(got["t"][got["event"] > 0.5], r.t_events)
         np.testing.assert_array_equal(got["y"], r.output("y")[:got["y"].size])
         assert b.events[i] == r.n_events
-    return statuses
+        clipped += np.isin(got["u"], (act.u_min, act.u_max)).any()
+    return statuses, clipped
 
 
 def _scalar_run(case, ref, T, y_limit, **kw):
@@ -188,8 +192,9 @@ def _scalar_run(case, ref, T, y_limit, **kw):
 
 @pytest.mark.parametrize("ref", [Step(1.0), Sine(amplitude=2.0, omega=20.0)])
 def test_real_stage_lanes_equal_the_scalar_engine_bit_for_bit(ref):
-    statuses = _check_lanes(_mixed(), ref, 0.35, 5.0)
+    statuses, clipped = _check_lanes(_mixed(), ref, 0.35, 5.0)
     assert {0, 4} <= set(statuses), "the batch must mix tracking and diverging lanes"
+    assert clipped >= 5, "the voltage limits must be active"
 
 
 def test_stalled_lanes_are_reported_as_the_scalar_engine_does():
@@ -197,7 +202,7 @@ def test_stalled_lanes_are_reported_as_the_scalar_engine_does():
              (PZS001, PZS001.replace(P=0.02), ETSMC(), Actuator(tau=1e-4),
               Sensor(quantum=1e-4, seed=1)),
              (PZS001, PZS001, ETSMC(), Actuator(tau=1e-4), KALMAN)]
-    assert _check_lanes(cases, Step(1.0), 1.0, 5.0) == [5, 5, 0]
+    assert _check_lanes(cases, Step(1.0), 1.0, 5.0)[0] == [5, 5, 0]
 
 
 def test_max_events_and_y_limit_stop_sensed_lanes_as_the_scalar_engine_does():
@@ -325,3 +330,40 @@ def test_what_the_batch_engine_refuses():
                  Lane(PZS001, PZS001, DESIRED, LIMITS, 1e3)):
         with pytest.raises(ValueError, match="backend='numpy'"):
             run_batch([lane], Step(1.0), 0.01, DT, backend="numpy")
+
+
+def test_monte_carlo_falls_back_to_simulate_for_what_the_kernel_does_not_run(monkeypatch):
+    def fail(*args, **kwargs):
+        raise AssertionError("the batch engine must not run")
+
+    monkeypatch.setattr(mc_mod, "run_batch", fail)
+    levant = Sensor(noise_std=1e-3, velocity="levant")
+    for c, sen in ((MEDIUM, levant), (ETSMC(law="integral"), KALMAN)):
+        mc = monte_carlo([PZS001], Step(1.0), 0.02, model=PZS001, controller=c, actuator=LAG,
+                         sensor=sen, seed=3)
+        r = simulate(Step(1.0), 0.02, params=PZS001, model=PZS001, controller=c, actuator=LAG,
+                     sensor=sen.replace(seed=run_seed(3, 0)), trigger="periodic", dt=DT)
+        assert mc.metrics["events"][0] == r.n_events and mc.messages[0] == r.message
+
+
+def test_designs_times_stages_in_metrics_mode_are_the_simulate_runs():
+    stages = perturbed(PZS001, {"P": 0.1, "alpha": 0.1}, 3, seed=8)
+    pairs = [(d, st) for d in (MEDIUM, STIFF, DESIRED) for st in stages]
+    sensors = [KALMAN.replace(seed=100 + i) for i in range(len(pairs))]
+    lanes = batch_lanes(params=[st for _, st in pairs], model=PZS001,
+                        controller=[d for d, _ in pairs], actuator=LAG, sensor=sensors)
+    T, t_w = 0.2, 0.08
+    b = run_batch(lanes, Step(1.0), T, DT, window_start=t_w, window=0.05)
+    for j, ((d, st), sen) in enumerate(zip(pairs, sensors, strict=True)):
+        r = simulate(Step(1.0), T, params=st, model=PZS001, controller=d, actuator=LAG,
+                     sensor=sen, trigger="periodic", dt=DT)
+        e, t = np.abs(r.output("e")), r.time
+        assert (b.status[j], b.message[j], b.events[j]) == (r.status, r.message, r.n_events)
+        assert b.e_max_after[j] == e[t >= t_w].max()
+        assert b.sse[j] == e[t >= T - 0.05].max()
+        assert b.events_after[j] == np.count_nonzero(r.t_events >= t_w)
+        assert (b.u_min_cmd[j], b.u_max_cmd[j]) == (r.u_events.min(), r.u_events.max())
+        assert b.max_abs_u[j] == np.abs(r.u_events).max()
+    with pytest.raises(ValueError, match="entries|lengths"):
+        batch_lanes(params=stages, controller=[MEDIUM, STIFF])
+

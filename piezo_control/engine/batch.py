@@ -59,7 +59,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .._mechanics import mechanics
-from .._validate import check_memory, choice, n_samples
+from .._validate import check_memory, choice, n_samples, real
 from ..hysteresis import jump_array
 from ..smc import LawConstants, event_error, law, surface
 from .records import (
@@ -303,7 +303,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     Parameters
     ----------
     lanes : sequence of Lane
-        Validated lanes (see :func:`piezo_control.engine.batch.lanes_from`).
+        Validated lanes (see :func:`piezo_control.montecarlo.batch_lanes`).
     reference : Reference
         Shared by all lanes.
     T, dt : float
@@ -396,7 +396,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     out.e_grid = np.full((out.grid.size, nl), np.nan)
     i_sse = int(np.argmax(t >= t[-1] - window))
     i_bias = int(np.argmax(t >= t[-1] * (1.0 - bias_fraction)))
-    t_w = t[-1] - window if window_start is None else window_start
+    t_w = t[-1] - window if window_start is None else real("`window_start`", window_start)
     i_after = int(np.argmax(t >= t_w)) if t_w <= t[-1] else n
     block = min(block, n)
     buf = np.full((block, nl), np.nan)
