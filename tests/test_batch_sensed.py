@@ -53,6 +53,7 @@ KALMAN = Sensor(noise_std=1e-3, velocity="observer", seed=11)
 LUENBERGER = Sensor(noise_std=1e-3, quantum=5e-4, velocity="observer", observer="luenberger",
                     observer_poles=(0.6, 0.7), seed=12)
 DIFFERENCE = Sensor(noise_std=1e-3, quantum=1e-3, velocity="difference", seed=13)
+DISTURBANCE = Sensor(noise_std=1e-3, velocity="observer", observer="disturbance", seed=15)
 EXACT_NOISY = Sensor(noise_std=1e-3, quantum=1e-3, velocity="exact", seed=14)
 
 
@@ -117,6 +118,27 @@ def test_observer_quantiser_and_desired_law_are_the_python_ones_bit_for_bit():
             got = bs.observer_step(*state[:2], 0.0, *state[2:], y, u, o)
             assert _same(got[0], vw) and all(map(_same, got[1:3] + got[4:], want)), k
             state = want
+    # the disturbance observer: the third gain and the estimated force-term error
+    est = DISTURBANCE.estimator(model, DT)
+    col, _ = bs.lane_extras(Lane(PZS001, model, ETSMC(), LIMITS, 1e3, DISTURBANCE), DT)
+    g = dict(zip(bs.EXTRA, col, strict=True))
+    o = bs.ObserverTuple(*(g[f"o_{k}"] for k in ("a0", "a1", "a2", "a3", "b0", "b1", "P", "ap",
+                                                   "beta", "gamma", "k0", "k1", "k2")),
+                         g["o_d"] > 0)
+    assert o.with_d and o.k2 == est.gain[2] != 0.0
+    state = est.initial_state(0.0)
+    assert state == (g["yh0"], g["vh0"], g["dh0"], g["hm0"], g["um0"])
+    u, moved = 0.0, 0.0
+    for k in range(3000):
+        y = 0.5 + math.sin(k * 1e-3) + rng.normal() * 1e-3
+        if k % 3:
+            u = float(np.clip(u + rng.normal() * 10.0, 0.0, 150.0))
+        vw, want = est.step(state, y, u)
+        got = bs.observer_step(*state, y, u, o)
+        assert _same(got[0], vw) and all(map(_same, got[1:], want)), k
+        moved = max(moved, abs(want[2]))
+        state = want
+    assert moved > 1e-3                         # the disturbance state really moves
     q = 1e-3
     for y in rng.normal(size=5000) * 10.0 ** rng.integers(-6, 3, 5000):
         assert _same(bs.quantise(y, q), quantise_scalar(y, q))
@@ -139,7 +161,7 @@ def _mixed():
     st_a = PZS001.replace(alpha=PZS001.alpha * 0.9)
     st_b = PZS001.replace(P=PZS001.P * 0.9, alpha=PZS001.alpha * 1.1)
     cases = []
-    for sensor in (None, KALMAN, LUENBERGER, DIFFERENCE, EXACT_NOISY):
+    for sensor in (None, KALMAN, LUENBERGER, DIFFERENCE, EXACT_NOISY, DISTURBANCE):
         for act in (LAG, LIMITS):
             cases += [(st_p, PZS001, MEDIUM, act, sensor), (st_a, PZS001, STIFF, act, sensor),
                       (st_b, PZS001, DESIRED, act, sensor)]

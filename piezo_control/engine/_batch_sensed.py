@@ -18,15 +18,18 @@ of :mod:`piezo_control.estimators`, ported operation for operation:
   batch.Lane` refuses others);
 * the sensor: :func:`~piezo_control.sensing.quantise_scalar` compiled, the noise drawn by
   :meth:`~piezo_control.Sensor.noise` (the same seed gives the same samples), and the
-  estimators :class:`~piezo_control.estimators.BackwardDifference` and
-  :class:`~piezo_control.estimators.ModelObserver` (:func:`observer_step`);
+  estimators :class:`~piezo_control.estimators.BackwardDifference`,
+  :class:`~piezo_control.estimators.ModelObserver` and
+  :class:`~piezo_control.estimators.DisturbanceObserver` (:func:`observer_step`);
 * the law ``"desired"``: :func:`~piezo_control.laws.feedforward_voltage`,
   :func:`~piezo_control.laws.desired_law` and :func:`~piezo_control.laws.sign` compiled.
 
 :func:`observer_step` is written for a gain triple ``(k_y, k_v, k_d)`` and an optional
 input-disturbance state ``d̂`` (``with_d``); the plain observer has ``with_d = False``
 and then performs exactly :class:`~piezo_control.estimators.ModelObserver`'s operations,
-in its order (the tests compare the two bit for bit).
+in its order; with ``with_d`` those of
+:class:`~piezo_control.estimators.DisturbanceObserver` (the tests compare both bit for
+bit).
 
 :func:`lane_extras` builds, per lane, the column of the extra table read by the kernel
 (:data:`EXTRA`) and the lag's quadrature table.
@@ -43,7 +46,7 @@ import numpy as np
 
 from .. import _mechanics, hysteresis, laws, sensing
 from .._mechanics import mechanics
-from ..estimators import BackwardDifference, ModelObserver
+from ..estimators import BackwardDifference, DisturbanceObserver, ModelObserver
 from . import stage as stage_mod
 from ._batch_numba import compiled, crossing_distance, jump
 from .stage import NODES, Stage
@@ -163,6 +166,11 @@ def _observer_values(est):
         yh, vh, hm, um = est.initial_state(0.0, 0.0, 0.0, 0.0)
         return ([*ad.ravel().tolist(), *bd.tolist(), est.model.P, *est.model.element,
                  est.gain[0], est.gain[1], 0.0, 0.0], [yh, vh, 0.0, hm, um])
+    if type(est) is DisturbanceObserver:
+        ad, bd = mechanics(est.model).discretize(est.dt)
+        yh, vh, dh, hm, um = est.initial_state(0.0, 0.0, 0.0, 0.0)
+        return ([*ad.ravel().tolist(), *bd.tolist(), est.model.P, *est.model.element,
+                 *est.gain, 1.0], [yh, vh, dh, hm, um])
     raise ValueError(f"the batch engine has no port of the estimator {est!r}; use simulate()")
 
 
