@@ -336,7 +336,7 @@ class _Study:
     """The fixed part of a tuning study: stages, references, engine settings, executor."""
 
     def __init__(self, *, model, plants, references, spec, actuator, sensor, trigger, dt,
-                 y_limit, executor, chunksize, seed, progress):
+                 y_limit, executor, chunksize, seed, progress, engine):
         self.model, self.plants, self.references, self.spec = model, plants, references, spec
         self.sensor, self.executor, self.progress = sensor, executor, progress
         self.actuator, self.trigger, self.dt = actuator, trigger, dt
@@ -347,7 +347,7 @@ class _Study:
             for i in range(len(plants)) for j in range(n_refs)]
         self.common = {"T": spec.T, "dt": dt, "trigger": trigger, "model": model,
                        "actuator": actuator, "y_limit": y_limit, "max_events": 5_000_000,
-                       "opts": {"band_fraction": spec.band_fraction,
+                       "engine": engine, "opts": {"band_fraction": spec.band_fraction,
                                 "window_start": spec.window_start,
                                 "after_settling": spec.after_settling}}
         self.runs_per_design = len(plants) * n_refs
@@ -368,7 +368,8 @@ class _Study:
         if self.executor is None:
             rows = ev.evaluate_chunk(jobs, self.common)
         else:
-            size = self.chunksize or max(1, math.ceil(n / (4 * _workers(self.executor))))
+            per = 1 if ev.use_batch(self.common) else 4    # the batch engine: big chunks
+            size = self.chunksize or max(1, math.ceil(n / (per * _workers(self.executor))))
             parts = [self.executor.submit(ev.evaluate_chunk, jobs[i:i + size], self.common)
                      for i in range(0, n, size)]
             rows = [m for f in parts for m in f.result()]
@@ -470,7 +471,7 @@ def _binding(spec, worst, viol):
 
 
 def _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed, executor,
-           chunksize, y_limit, progress):
+           chunksize, y_limit, progress, engine):
     """The validated :class:`_Study` of :func:`tune` and :func:`evaluate`."""
     model = as_params(model, "model")
     if plants is None:
@@ -515,14 +516,17 @@ def _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
     y_limit = positive("y_limit", y_limit)
     progress = boolean("progress", progress)
 
-    return _Study(model=model, plants=plants, references=refs, spec=spec, actuator=actuator,
-                  sensor=sensor, trigger=trigger, dt=dt, y_limit=y_limit, executor=executor,
-                  chunksize=chunksize, seed=seed, progress=progress)
+    choice("engine", engine, ev.ENGINES)
+    study = _Study(model=model, plants=plants, references=refs, spec=spec, actuator=actuator,
+                   sensor=sensor, trigger=trigger, dt=dt, y_limit=y_limit, executor=executor,
+                   chunksize=chunksize, seed=seed, progress=progress, engine=engine)
+    ev.use_batch(study.common)          # engine="batch" that cannot run: the error now
+    return study
 
 
 def evaluate(design, model, *, plants=None, references, spec, actuator=None, sensor=None,
              trigger="periodic", dt=1e-4, seed=0, executor=None, chunksize=None,
-             y_limit=1e3) -> dict:
+             y_limit=1e3, engine="auto") -> dict:
     """One design's metrics on every run of a study, their worst case and the verdict.
 
     The evaluation :func:`tune` applies to each candidate, for any design: use it to check
@@ -533,7 +537,7 @@ def evaluate(design, model, *, plants=None, references, spec, actuator=None, sen
     ----------
     design : ETSMC
     model, plants, references, spec, actuator, sensor, trigger, dt, executor, chunksize, \
-y_limit
+y_limit, engine
         As for :func:`tune`.
     seed : int, optional
         Study seed of the noise (run ``(i, j)``: ``run_seed(seed, i · len(references) +
@@ -558,7 +562,7 @@ y_limit
     if not isinstance(design, ETSMC):
         raise TypeError(f"`design` must be an ETSMC design, got {type(design).__name__}")
     study = _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
-                   executor, chunksize, y_limit, False)
+                   executor, chunksize, y_limit, False, engine)
     runs = study.evaluate([design])[0]
     rec = _record(design, runs, study.spec, (), 0)
     return {"runs": runs, "worst": {k: rec[k] for k in ev.RUN_METRICS},
@@ -569,7 +573,8 @@ y_limit
 def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, law="paper",
          rule="paper", trigger="periodic", dt=1e-4, base=None, parameters=None, bounds=None,
          budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
-         chunksize=None, y_limit=1e3, margin=0.0, progress=False) -> TuneResult:
+         chunksize=None, y_limit=1e3, margin=0.0, engine="auto",
+         progress=False) -> TuneResult:
     """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates.
 
     Parameters
@@ -624,6 +629,13 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
         Runs per task on the executor (default: a quarter of a generation per worker).
     y_limit : float, optional
         A run with ``|y| >= y_limit`` µm is stopped as diverged (failed).
+    engine : {"auto", "batch", "scalar"}, optional
+        How the runs are simulated: the numba batch engine
+        (:mod:`piezo_control.engine.batch`, periodic trigger) for every run it supports and
+        :func:`~piezo_control.simulate` for the others (``"auto"``); the batch engine only
+        (an error if a run needs another); or :func:`~piezo_control.simulate` for every run.
+        The metrics are the same (the bias to about 1e-15 relative); the batch engine is
+        about 100 times faster with a lag and a sensor.
     margin : float, optional
         Safety margin in ``[0, 1)``: the search meets ``spec.tightened(margin)`` (every
         limit but the voltage range ``margin`` tighter), so that the chosen design keeps
@@ -663,7 +675,7 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
         raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
     target, spec = spec, spec.tightened(margin)
     study = _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
-                   executor, chunksize, y_limit, progress)
+                   executor, chunksize, y_limit, progress, engine)
     base = ETSMC(sigma=0.5, law=law, rule=rule) if base is None else base
     if not isinstance(base, ETSMC):
         raise TypeError(f"`base` must be an ETSMC design, got {type(base).__name__}")

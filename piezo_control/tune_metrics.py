@@ -21,8 +21,9 @@ import numpy as np
 
 from .metrics import settling_time
 
-__all__ = ["RUN_METRICS", "CONSTRAINTS", "EXCESS_CAP", "run_metrics", "failed_metrics",
-           "worst_case", "violations", "evaluate_chunk"]
+__all__ = ["RUN_METRICS", "CONSTRAINTS", "EXCESS_CAP", "ENGINES", "run_metrics",
+           "batch_metrics", "failed_metrics", "worst_case", "violations", "evaluate_chunk",
+           "use_batch"]
 
 #: Per-run (and worst-case) metrics, with their units.
 RUN_METRICS = {
@@ -43,6 +44,9 @@ CONSTRAINTS = (("settling_time", "settling_time_s", "max"), ("error", "error_um"
                ("chatter", "chatter_um", "max"))
 #: Largest excess counted per constraint (a run that never settles or diverges).
 EXCESS_CAP = 10.0
+#: How the runs are simulated: the batch engine where it can (``"auto"``), always
+#: (``"batch"``: an error where it cannot), or one :func:`~piezo_control.simulate` per run.
+ENGINES = ("auto", "batch", "scalar")
 
 
 def failed_metrics():
@@ -160,7 +164,7 @@ def violations(spec, worst):
 
 
 def _simulate_run(job, common):
-    """One run through :func:`~piezo_control.simulate`: its metrics."""
+    """One run through :func:`~piezo_control.simulate` (the scalar engine): its metrics."""
     from .simulate import simulate
 
     design, stage, reference, sensor = job
@@ -178,11 +182,94 @@ def _simulate_run(job, common):
                        after_settling=opts["after_settling"])
 
 
+def batch_metrics(b, *, band, window_start, after_settling):
+    """The metrics of every lane of a metrics-mode batch run (:class:`~piezo_control.engine.
+    batch.BatchRun` with ``window_start``): what :func:`run_metrics` gives for each lane's
+    response, from the kernel's accumulators (the bias is summed in another order: equal to
+    about 1e-15 relative)."""
+    t = b.t
+    T = float(t[-1])
+    n_win = int(np.count_nonzero(t >= window_start))
+    out = []
+    for j in range(b.status.size):
+        if b.status[j] != 0:
+            out.append(failed_metrics())
+            continue
+        i = int(b.settle["last"][j])
+        if i < 0:
+            ts = float(t[0])
+        elif i == t.size - 1:
+            ts = math.inf
+        else:
+            ts = float(settling_time(t[i:i + 2], [b.settle["a_last"][j],
+                                                  b.settle["a_next"][j]], band))
+        if after_settling:
+            span = T - window_start
+            rate = int(b.events_after[j]) / span if span > 0 else math.inf
+        else:
+            rate = int(b.events[j]) / T
+        out.append({"settling_time_s": ts, "error_um": float(b.e_max_after[j]),
+                    "updates_per_s": float(rate), "u_min_V": float(b.u_min_cmd[j]),
+                    "u_max_V": float(b.u_max_cmd[j]), "max_abs_u_V": float(b.max_abs_u[j]),
+                    "bias_um": float(b.e_sum_after[j]) / n_win,
+                    "chatter_um": 0.5 * float(b.e_hi_after[j] - b.e_lo_after[j]),
+                    "failed": 0.0})
+    return out
+
+
+def _batch_runs(jobs, common):
+    """The jobs the batch engine can run, grouped by reference: ``{k: metrics}``."""
+    from .engine.batch import Lane, run_batch
+
+    opts = common["opts"]
+    groups = {}
+    for k, (design, stage, reference, sensor) in enumerate(jobs):
+        try:
+            lane = Lane(stage, stage if common["model"] is None else common["model"], design,
+                        common["actuator"], common["y_limit"], sensor)
+        except ValueError:
+            if common["engine"] == "batch":
+                raise
+            continue
+        groups.setdefault(id(reference), (reference, []))[1].append((k, lane))
+    out = {}
+    for reference, members in groups.values():
+        band = opts["band_fraction"] * abs(reference.amplitude)
+        b = run_batch([lane for _, lane in members], reference, common["T"], common["dt"],
+                      max_events=common["max_events"], record="metrics", band=band,
+                      window_start=opts["window_start"], backend="numba")
+        rows = batch_metrics(b, band=band, window_start=opts["window_start"],
+                             after_settling=opts["after_settling"])
+        out.update({k: m for (k, _), m in zip(members, rows, strict=True)})
+    return out
+
+
+def use_batch(common) -> bool:
+    """Whether the runs of a study go through the batch engine (numba, periodic trigger)."""
+    from .engine.batch import numba_available
+
+    if common["engine"] == "scalar" or common["trigger"] != "periodic":
+        if common["engine"] == "batch":
+            raise ValueError("engine='batch' needs trigger='periodic'")
+        return False
+    if not numba_available():
+        if common["engine"] == "batch":
+            raise ValueError("engine='batch' needs numba (pip install \"piezo_control[fast]\")")
+        return False
+    return True
+
+
 def evaluate_chunk(jobs, common):
     """Metrics of each run of ``jobs`` (a list of ``(design, stage, reference, sensor)``).
 
     ``common`` holds the settings shared by every run: ``T, dt, trigger, model, actuator,
-    y_limit, max_events`` and ``opts`` (``band_fraction, window_start, after_settling``).
-    Module level, so that it can be submitted to any executor.
+    y_limit, max_events, engine`` and ``opts`` (``band_fraction, window_start,
+    after_settling``). With ``engine="auto"`` the runs the numba batch engine supports
+    (periodic trigger; laws ``"paper"``/``"desired"``, rule (21), the estimators it ports)
+    go through it, the others through :func:`~piezo_control.simulate`; both give the same
+    metrics (the tests hold them equal). Module level, so that it can be submitted to any
+    executor.
     """
-    return [_simulate_run(job, common) for job in jobs]
+    done = _batch_runs(jobs, common) if use_batch(common) else {}
+    return [done[k] if k in done else _simulate_run(job, common)
+            for k, job in enumerate(jobs)]

@@ -259,6 +259,12 @@ def test_window_accumulators_are_the_reductions_of_the_records():
         ev = full.rows["event"][:nr, j] > 0.5
         u = full.rows["u"][:nr, j]
         assert metrics.e_max_after[j] == np.max(np.abs(e[after]), initial=-np.inf)
+        assert metrics.e_hi_after[j] == np.max(e[after], initial=-np.inf)
+        assert metrics.e_lo_after[j] == np.min(e[after], initial=np.inf)
+        s = 0.0
+        for x in e[after].tolist():      # the sum sample after sample
+            s += x
+        assert metrics.e_sum_after[j] == s
         assert metrics.sse[j] == np.max(np.abs(e[t[:nr] >= t[-1] - 0.05]), initial=-np.inf)
         assert metrics.events_after[j] == np.count_nonzero(ev & after)
         assert (metrics.u_min_cmd[j], metrics.u_max_cmd[j]) == (u.min(), u.max())
@@ -271,6 +277,8 @@ def test_window_accumulators_are_the_reductions_of_the_records():
     b = run_batch(plain, Step(1.0), T, DT, window_start=t_w, backend="numpy")
     np.testing.assert_array_equal(a.events_after, b.events_after)
     np.testing.assert_allclose(a.e_max_after, b.e_max_after, rtol=0, atol=1e-12)
+    for name in ("e_hi_after", "e_lo_after", "e_sum_after"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.u_min_cmd, b.u_min_cmd, rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.u_max_cmd, b.u_max_cmd, rtol=0, atol=1e-9)
 

@@ -313,3 +313,35 @@ def test_margin_tightens_the_search_and_spec_round_trip():
     # feasibility is judged on the tightened specification
     again = evaluate(res.best, PZS001, references=Step(1.0), spec=res.spec, seed=res.seed)
     assert again["feasible"] == res.feasible
+
+
+@pytest.mark.parametrize("after", [False, True])
+def test_batch_engine_metrics_equal_the_scalar_engine(after):
+    """The tuner's two paths: the numba batch engine and one simulate() per run."""
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)
+    spec = Spec(settling_time=0.12, error=0.01, horizon=0.25, after_settling=after)
+    sensors = [None, Sensor(noise_std=1e-3, velocity="observer", observer="disturbance"),
+               Sensor(noise_std=1e-3, quantum=1e-3, velocity="difference")]
+    for sensor in sensors:
+        for design in (DESIGN, DESIGN.replace(law="desired"), ETSMC()):
+            kw = dict(plants=STAGES, references=[Step(1.0), Step(0.4)], spec=spec,
+                      actuator=act, sensor=sensor, seed=3)
+            a = evaluate(design, PZS001, engine="batch", **kw)
+            b = evaluate(design, PZS001, engine="scalar", **kw)
+            for ra, rb in zip(a["runs"], b["runs"], strict=True):
+                assert ra.keys() == rb.keys()
+                for k in ra:
+                    if k == "bias_um":       # summed in another order
+                        assert ra[k] == pytest.approx(rb[k], rel=1e-12, abs=1e-18)
+                    else:
+                        assert ra[k] == rb[k], k
+            assert a["feasible"] == b["feasible"] and a["binding"] == b["binding"]
+    # a run the batch engine does not port: "auto" falls back, "batch" refuses
+    lev = Sensor(noise_std=1e-3, velocity="levant")
+    kw = dict(plants=STAGES[:1], references=Step(1.0), spec=spec, sensor=lev)
+    assert evaluate(DESIGN, PZS001, **kw)["runs"] == \
+        evaluate(DESIGN, PZS001, engine="scalar", **kw)["runs"]
+    with pytest.raises(ValueError, match="levant"):
+        evaluate(DESIGN, PZS001, engine="batch", **kw)
+    with pytest.raises(ValueError, match="engine"):
+        evaluate(DESIGN, PZS001, engine="gpu", **kw)

@@ -85,10 +85,11 @@ def _make_kernel(fingerprint):
 #: Columns of the kernel's integer and float outputs, per lane.
 _I = ("status", "n_rows", "events", "last", "events_after")
 _O = ("t_end", "y_stop", "max_abs_u", "t_last_event", "s_end", "a_last", "a_next", "sse",
-      "bias_sum", "e_max_after", "u_min_cmd", "u_max_cmd")
+      "bias_sum", "e_max_after", "u_min_cmd", "u_max_cmd", "e_hi_after", "e_lo_after",
+      "e_sum_after")
 I_STATUS, I_ROWS, I_EVENTS, I_LAST, I_AFTER = range(5)
 (O_TEND, O_YSTOP, O_MAXU, O_TFIRE, O_SEND, O_ALAST, O_ANEXT, O_SSE, O_BIAS, O_EAFTER, O_UMIN,
- O_UMAX) = range(12)
+ O_UMAX, O_EHI, O_ELO, O_ESUM) = range(15)
 #: Rows of the extra table (:data:`~piezo_control.engine._batch_sensed.EXTRA`), by name.
 _G = {name: i for i, name in enumerate(EXTRA)}
 G_TAU, G_DT, G_EEND, G_KB, G_NP, G_MC = (_G[k] for k in ("tau", "dt", "e_end", "kb",
@@ -146,7 +147,9 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
     last = -1
     a_last = a_next = math.nan
     pending = False
-    sse = e_after = -math.inf
+    sse = e_after = e_hi = -math.inf
+    e_lo = math.inf
+    e_sum = 0.0
     bias = 0.0
     part = 0.0
     e1 = e2 = 0.0
@@ -215,8 +218,14 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
             a_next, pending = a, False
         if i >= i_sse and a > sse:
             sse = a
-        if i >= i_after and a > e_after:
-            e_after = a
+        if i >= i_after:
+            if a > e_after:
+                e_after = a
+            if e1 > e_hi:
+                e_hi = e1
+            if e1 < e_lo:
+                e_lo = e1
+            e_sum += e1
         if i >= i_bias:
             part += e1
         if (i + 1) % block == 0 or i == n - 1:
@@ -240,6 +249,7 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
     out_f[O_ALAST, j], out_f[O_ANEXT, j], out_f[O_SSE, j] = a_last, a_next, sse
     out_f[O_BIAS, j], out_f[O_EAFTER, j] = bias, e_after
     out_f[O_UMIN, j], out_f[O_UMAX, j] = u_lo, u_hi
+    out_f[O_EHI, j], out_f[O_ELO, j], out_f[O_ESUM, j] = e_hi, e_lo, e_sum
 
 
 _KERNEL = None
@@ -324,6 +334,9 @@ def run_lanes(out, lanes, tables, xd, xd1, xd2, t, *, dt, max_events, band, i_ss
     out.e_max_after = out_f[O_EAFTER].copy()
     out.u_min_cmd = out_f[O_UMIN].copy()
     out.u_max_cmd = out_f[O_UMAX].copy()
+    out.e_hi_after = out_f[O_EHI].copy()
+    out.e_lo_after = out_f[O_ELO].copy()
+    out.e_sum_after = out_f[O_ESUM].copy()
     out.settle["last"][:] = out_i[I_LAST]
     out.settle["a_last"][:] = out_f[O_ALAST]
     out.settle["a_next"][:] = out_f[O_ANEXT]

@@ -222,6 +222,9 @@ class BatchRun:
         ``max |x̃1|`` over the samples with ``t >= window_start`` (``-inf`` if none).
     events_after : ndarray of int
         Control updates at the samples with ``t >= window_start``.
+    e_hi_after, e_lo_after, e_sum_after : ndarray
+        Largest and smallest ``x̃1`` over the samples with ``t >= window_start``, and
+        their sum, sample after sample (the chattering and the bias of a window).
     u_min_cmd, u_max_cmd : ndarray
         Smallest and largest voltage commanded per lane (over every update).
     bias_sum, bias_count : ndarray, int
@@ -263,7 +266,12 @@ def _block_reduce(out, buf, m, r0, band, i_sse, i_bias, stride, i_after):
     if r0 + m > i_sse:
         out.sse = np.fmax(out.sse, a[max(0, i_sse - r0):].max(axis=0))
     if r0 + m > i_after:
-        out.e_max_after = np.fmax(out.e_max_after, a[max(0, i_after - r0):].max(axis=0))
+        k0 = max(0, i_after - r0)
+        out.e_max_after = np.fmax(out.e_max_after, a[k0:].max(axis=0))
+        out.e_hi_after = np.fmax(out.e_hi_after, blk[k0:].max(axis=0))
+        out.e_lo_after = np.fmin(out.e_lo_after, blk[k0:].min(axis=0))
+        for row in blk[k0:]:          # sequential, sample by sample, as the numba kernel
+            out.e_sum_after += row
     if r0 + m > i_bias:
         sel = blk[max(0, i_bias - r0):]
         out.bias_sum += sel.cumsum(axis=0)[-1]   # sequential: the same for any lane count
@@ -389,6 +397,9 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     out.events_after = np.zeros(nl, dtype=np.int64)
     out.u_min_cmd = np.full(nl, np.inf)
     out.u_max_cmd = np.full(nl, -np.inf)
+    out.e_hi_after = np.full(nl, -np.inf)
+    out.e_lo_after = np.full(nl, np.inf)
+    out.e_sum_after = np.zeros(nl)
     out.bias_sum = np.zeros(nl)
     out.bias_count = 0
     stride = max(1, n // grid_points)
