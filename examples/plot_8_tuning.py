@@ -4,20 +4,21 @@ Tuning a controller for your stage and your specification
 
 The paper's ETSMC design was made for the nominal PZS001. On a stage that differs from the
 model by a few percent it diverges or stalls, and it never meets a tight specification. This
-tutorial designs a controller for the *identified* stage of the robustness tutorial instead:
+tutorial designs a controller for the *identified* stage of the robustness tutorial instead,
+with :func:`~piezo_control.tune`:
 
 1. identify the stage from its measured record, with the uncertainty of the fit;
 2. state the specification (:class:`~piezo_control.Spec`): settling time, error after
-   settling, an update budget and the 0–150 V range of the amplifier;
-3. let :func:`~piezo_control.tune` search the ETSMC settings that meet it on every stage
-   the fit cannot rule out, with the amplifier's lag, 1 nm of position noise and the
-   velocity *estimated* by a disturbance observer, using as few control updates as
-   possible;
-4. look at the reachable trade-off (the Pareto front), the chosen design against the
-   paper's, and check both on 1,000 stages drawn afresh from the fit, with new noise.
+   settling, an update budget and the 0–150 V range of the amplifier; position sensing with
+   1 nm of noise and the velocity *estimated* by a disturbance observer;
+3. tune for the nominal model alone, and see why that is not enough;
+4. tune for the stages the fit cannot rule out (draws from its covariance): the tuner says
+   which constraint binds and shows the front that can be reached;
+5. check the chosen designs and the paper's on 1,000 stages drawn afresh from the fit,
+   with new noise.
 
-The same search is one command: ``piezo-control tune --model-json FIT.json --spec
-settling_time=0.3,error=0.02,updates_per_s=2000,u_min=0,u_max=150 --tau 1e-4 --noise-std
+Each search is one command: ``piezo-control tune --model-json FIT.json --spec
+settling_time=0.3,error=0.02,updates_per_s=2000,u_min=0,u_max=150 --plants 32 --noise-std
 1e-3 --velocity observer --observer disturbance``.
 """
 
@@ -33,11 +34,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from piezo_control import ETSMC, Actuator, Spec, Step, monte_carlo, tune
+from piezo_control import ETSMC, Actuator, Spec, Step, tune
 from piezo_control.data import Record, read_smarthysteresis
 from piezo_control.identify import identify
 from piezo_control.sensing import Sensor
-from piezo_control.tune import evaluate
+from piezo_control.tune import box_stages, evaluate
 
 try:
     HERE = Path(__file__).resolve().parent
@@ -57,99 +58,132 @@ print("model:", ", ".join(f"{k}={v:.4g}" for k, v in model.as_dict().items()))
 print("relative standard errors:", ", ".join(f"{k} {100 * v:.0f} %" for k, v in rel.items()))
 
 # %%
-# The specification and the real stage
-# ------------------------------------
+# The specification and the sensor
+# --------------------------------
 # A 1 µm step must settle (2 % band) within 0.3 s and then stay within 0.02 µm, with at
-# most 2,000 control updates per second, the command within 0–150 V. The amplifier lags
-# with τ = 0.1 ms, the position sensor has 1 nm of noise and the controller gets ``ẏ``
-# from a disturbance observer (:class:`~piezo_control.sensing.Sensor`, ``observer=
-# "disturbance"``: a Kalman observer that also estimates the force error a wrong model
-# makes, so its velocity estimate is unbiased on a stage that differs from the model).
+# most 2,000 control updates per second, the command within 0–150 V. The position sensor
+# has 1 nm of noise and the controller gets ``ẏ`` from a disturbance observer
+# (:class:`~piezo_control.sensing.Sensor`, ``observer="disturbance"``: a Kalman observer
+# that also estimates the force error a wrong model makes, so that its velocity estimate
+# is unbiased on a stage that differs from the model). The amplifier's 0.1 ms lag is left
+# out to keep this page fast (``tune(actuator=Actuator(tau=1e-4, ...))`` includes it; the
+# tuner's benchmark does).
 spec = Spec(settling_time=0.3, error=0.02, updates_per_s=2000, u_min=0, u_max=150)
-actuator = Actuator(tau=1e-4, u_min=0, u_max=150)
+actuator = Actuator(u_min=0, u_max=150)
 sensor = Sensor(noise_std=1e-3, velocity="observer", observer="disturbance")
 print(spec.describe(), f"(horizon {spec.T:g} s)")
+check_stages = fit.sample(1000, seed=2)   # kept aside: stages no search will see
+
+
+def check(design, label):
+    """``design`` on the 1,000 fresh stages with new noise: how often it meets the spec."""
+    out = evaluate(design, model, plants=check_stages, references=Step(1.0), spec=spec,
+                   actuator=actuator, sensor=sensor, seed=99)
+    runs = out["runs"]
+    meets = np.mean([not r["failed"] and r["settling_time_s"] <= spec.settling_time and
+                     r["error_um"] <= spec.error and r["updates_per_s"] <= spec.updates_per_s
+                     for r in runs])
+    tracks = np.mean([r["settling_time_s"] <= spec.settling_time and
+                      r["error_um"] <= spec.error for r in runs])
+    err = np.array([r["error_um"] for r in runs])
+    ups = np.array([r["updates_per_s"] for r in runs])
+    print(f"{label:>22}: meets the whole spec on {100 * meets:5.1f} % of 1,000 fresh stages, "
+          f"settling and error on {100 * tracks:5.1f} %; error after 0.3 s: median "
+          f"{np.median(err):.3g} µm, worst {err.max():.3g} µm; updates/s: median "
+          f"{np.median(ups):.0f}, worst {ups.max():.0f}")
+    return out
+
 
 # %%
-# The stages to design for
-# ------------------------
-# The design must work on the stages the fit cannot rule out: draws from its covariance
-# (:meth:`~piezo_control.identify.IdentificationResult.sample`; the correlations between
-# ``P``, ``alpha`` and ``M`` are kept). We tune on 32 draws and keep 1,000 other draws to
-# check the result on stages the tuner never saw.
-tuning_stages = fit.sample(32, seed=1)
-check_stages = fit.sample(1000, seed=2)
-P = np.array([s.P for s in tuning_stages])
-print(f"{len(tuning_stages)} tuning stages, P in [{P.min():.3f}, {P.max():.3f}] µm/V")
-
-# %%
-# The search
-# ----------
+# A design for the nominal model
+# ------------------------------
 # :func:`~piezo_control.tune` runs aDE-Jaya (the optimiser of the identification) over
 # ``c1``, ``Ks`` and ``mu`` of the ETSMC (log scales; ``σ = 0.5`` and ``L = 10`` fixed, the
-# trigger threshold is ``σμ/(L‖c‖)``). Every candidate is simulated on every tuning stage
-# with the exact engine; its *worst case* decides. A design that meets the specification
-# everywhere beats every design that does not; among those, the fewest updates win. The
-# search is tightened by a 10 % margin (``margin=0.1``) so that the design keeps some room
-# on stages and noise it was not tuned on.
+# trigger threshold is ``σμ/(L‖c‖)``). Every candidate is simulated with the exact engine
+# on every stage of the study; its *worst case* decides: a design that meets the
+# specification everywhere beats every design that does not, and among those the fewest
+# updates win. Here the study has one stage: the model itself.
 tic = time.perf_counter()
-result = tune(model, plants=tuning_stages, references=Step(1.0), spec=spec,
-              actuator=actuator, sensor=sensor, budget=120, seed=0, margin=0.1)
-print(f"{result.n_designs} designs × {len(tuning_stages)} stages = {result.n_runs} runs in "
-      f"{time.perf_counter() - tic:.1f} s ({result.runs_per_s:.0f} runs/s)")
-print(result)
+nominal = tune(model, plants=[model], references=Step(1.0), spec=spec, actuator=actuator,
+               sensor=sensor, budget=120, seed=0, margin=0.1)
+print(nominal, f"({time.perf_counter() - tic:.1f} s)")
+print("nominal design:", {k: round(getattr(nominal.best, k), 4) for k in ("c1", "Ks", "mu")})
 
 # %%
-# The report compares the chosen design with the paper's on the same runs, names the
-# constraint that binds, and lists the front:
-print(result.report())
+# It meets the specification with very few updates — on the model. On the stages the fit
+# cannot rule out it is another matter:
+check(ETSMC(), "paper's design")
+check(nominal.best, "tuned for the nominal")
+
+# %%
+# A design for the identified uncertainty
+# ---------------------------------------
+# Now the study holds 32 draws from the fit's covariance
+# (:meth:`~piezo_control.identify.IdentificationResult.sample`; the correlations between
+# ``P``, ``alpha`` and ``M`` are kept), and the search is tightened by a 10 % margin
+# (``margin=0.1``) so that the design keeps some room on stages and noise it was not tuned
+# on.
+tuning_stages = fit.sample(32, seed=1)
+tic = time.perf_counter()
+robust = tune(model, plants=tuning_stages, references=Step(1.0), spec=spec,
+              actuator=actuator, sensor=sensor, budget=120, seed=0, margin=0.1)
+print(f"{robust.n_designs} designs × {len(tuning_stages)} stages = {robust.n_runs} runs in "
+      f"{time.perf_counter() - tic:.1f} s ({robust.runs_per_s:.0f} runs/s)")
+print(robust)
+
+# %%
+# The report compares the least violating design with the paper's on the same runs, names
+# the constraint that binds, and lists the front:
+print(robust.report())
 
 # %%
 # The front: worst-case settling time against the update rate, coloured by the error.
-# Designs to the left of the budget line and under the settling limit meet both; the
-# colour says whether they also meet the error limit.
-fig = result.plot()
+# Nothing meets the update budget: with this fit's uncertainty (``P`` known to ±24 %), every
+# design that settles on all the stages updates almost at every sample.
+fig = robust.plot()
 plt.show()
 
 # %%
-# 1,000 fresh stages, new noise
-# -----------------------------
-# Now the chosen design and the paper's on 1,000 other draws from the fit, with noise seeds
-# the tuner never used (:func:`~piezo_control.monte_carlo`, which runs the batch engine).
-# ``window=0.7`` takes the steady-state error over ``t >= 0.3 s``, the spec's window.
-designs = {"paper": ETSMC(), "tuned": result.best}
-table = {}
-for name, design in designs.items():
-    mc = monte_carlo(check_stages, Step(1.0), spec.T, model=model, controller=design,
-                     dt=1e-4, actuator=actuator, sensor=sensor, seed=99, window=0.7)
-    m = mc.metrics
-    ok = m["success"]
-    meets = (ok & (m["settling_time_s"] <= spec.settling_time) &
-             (m["steady_state_error"] <= spec.error) &
-             (m["updates_per_s"] <= spec.updates_per_s))
-    table[name] = m
-    print(f"{name:>6}: meets the spec on {100 * meets.mean():5.1f} % of the stages; "
-          f"settling ≤ 0.3 s on {100 * np.mean(ok & (m['settling_time_s'] <= 0.3)):5.1f} %, "
-          f"max error after 0.3 s {np.nanmax(np.where(ok, m['steady_state_error'], np.nan)):.3g}"
-          f" µm, updates/s {np.nanmedian(m['updates_per_s']):.0f} (median), "
-          f"{np.nanmax(m['updates_per_s']):.0f} (max)")
+# What can be reached
+# -------------------
+# The budget is the binding constraint, so drop it (``updates_per_s=inf``): the tuner now
+# finds the design with the fewest updates that meets the settling time and the error on
+# every tuning stage.
+reachable = tune(model, plants=tuning_stages, references=Step(1.0),
+                 spec=Spec(settling_time=0.3, error=0.02, u_min=0, u_max=150),
+                 actuator=actuator, sensor=sensor, budget=120, seed=0, margin=0.1)
+print(reachable)
+print("robust design:", {k: round(getattr(reachable.best, k), 4) for k in ("c1", "Ks", "mu")})
+check(reachable.best, "tuned for the fit")
 
 # %%
-# The worst of the 1,000 stages, through :func:`~piezo_control.tune.evaluate` (the same
-# metrics as the tuner's):
-worst = evaluate(result.best, model, plants=check_stages[:100], references=Step(1.0),
-                 spec=spec, actuator=actuator, sensor=sensor, seed=7)
-print("tuned design on 100 fresh stages:", "meets" if worst["feasible"] else
-      f"fails (binding: {worst['binding']})", {k: round(v, 5) for k, v in
-                                                 worst["worst"].items()})
+# With a better model
+# -------------------
+# How much would a better identification buy? Suppose a richer record pinned ``P``,
+# ``alpha``, ``M`` and ``B`` down to ±5 %: the 16 corners of that box
+# (:func:`~piezo_control.tune.box_stages`) as the study, with the original specification.
+better = tune(model, plants=box_stages(model, 0.05, names=("P", "alpha", "M", "B")),
+              references=Step(1.0), spec=spec, actuator=actuator, sensor=sensor,
+              budget=120, seed=0, margin=0.1)
+print(better)
+print({k: round(v, 4) for k, v in better.metrics.items()
+       if k in ("settling_time_s", "error_um", "updates_per_s")})
 
 # %%
 # What the numbers say
 # --------------------
 # (The script prints the figures each time it runs; read them, not this text, for the
 # numbers.) The paper's design does not settle on this stage: its switching gain is far
-# below the model error it must dominate. The tuned design pays for robustness with a large
-# switching gain and a wide trigger band, which the event trigger turns into few updates.
-# Whether it meets the specification on *every* fresh stage is checked above, not assumed:
-# a design tuned on 32 stages can miss a rarer stage in the tail of the fit's law; tune on
-# more stages, or with a larger margin, if the check shows it.
+# below the model error it must dominate. The design tuned for the nominal model is the
+# most frugal and the most fragile: it meets the specification on the model and fails on
+# most of the stages the fit allows. The design tuned for the fit's uncertainty settles and
+# tracks on most of the fresh stages (not all: 32 tuning stages do not cover the tails of
+# the fit's law; tune on more, or with a larger margin), at a price the tuner states
+# plainly: close to 10,000 updates per second, five times the budget.
+#
+# The cure is not in the controller but in the model: this record determines ``P``,
+# ``alpha`` and ``h0`` poorly (they are nearly collinear). With the model known to ±5 %,
+# the same specification comes within a few percent of the budget (the last search above
+# says whether it meets the tightened one). On the PZS001 with a ±10 % box, the tuner's
+# benchmark (``benchmarks/bench_tune.py``) meets settling ≤ 0.3 s, 0.01 µm and ≤ 2,000
+# updates/s on every stage, with the amplifier's lag.
