@@ -46,7 +46,7 @@ from ._validate import (
     positive,
     real,
 )
-from .identify.optimisers import ade_jaya
+from .identify.optimisers import GLOBAL_METHODS
 from .params import ETSMC, IDEAL_AMPLIFIER, Actuator, BoucWenParams, DesignWarning
 from .sensing import run_seed
 from .tune_result import TuneResult, rank
@@ -573,7 +573,7 @@ y_limit, engine
 def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, law="paper",
          rule="paper", trigger="periodic", dt=1e-4, base=None, parameters=None, bounds=None,
          budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
-         chunksize=None, y_limit=1e3, margin=0.0, engine="auto",
+         chunksize=None, y_limit=1e3, margin=0.0, engine="auto", method="ade-jaya",
          progress=False) -> TuneResult:
     """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates.
 
@@ -629,6 +629,10 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
         Runs per task on the executor (default: a quarter of a generation per worker).
     y_limit : float, optional
         A run with ``|y| >= y_limit`` µm is stopped as diverged (failed).
+    method : {"ade-jaya", "de"}, optional
+        The optimiser: aDE-Jaya (adaptive differential evolution hybridised with Jaya, the
+        default of :func:`~piezo_control.identify.identify`) or scipy's
+        :func:`~scipy.optimize.differential_evolution` (whole generations per call).
     engine : {"auto", "batch", "scalar"}, optional
         How the runs are simulated: the numba batch engine
         (:mod:`piezo_control.engine.batch`, periodic trigger) for every run it supports and
@@ -684,6 +688,7 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
     parameters = tuple(default_parameters(law, rule) if parameters is None else parameters)
     table = _check_bounds(parameters, bounds)
     space = _Space(parameters, table)
+    choice("method", method, tuple(GLOBAL_METHODS))
     budget = integer("budget", budget, 4)
     if popsize is None:
         popsize = max(8, 4 * space.dim)
@@ -696,8 +701,8 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
     problem = _Problem(study, space, base, budget, t_start)
     x0 = None if start is None else space.point(start.replace(law=law, rule=rule))
     rng = np.random.default_rng(int(search_seed))
-    _, _, _, converged, message = ade_jaya(problem, rng, popsize=popsize, max_evals=budget,
-                                           tol=0.0, x0=x0)
+    _, _, _, converged, message = GLOBAL_METHODS[method](
+        problem, rng, popsize=popsize, max_evals=budget, tol=0.0, x0=x0)
     base_rec = _record(baseline, study.evaluate([baseline])[0], study.spec, parameters, -1)
     return TuneResult(problem.history, base_rec, spec=study.spec, model=study.model,
                       plants=study.plants, references=study.references,

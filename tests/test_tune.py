@@ -348,3 +348,21 @@ def test_batch_engine_metrics_equal_the_scalar_engine(after):
         evaluate(DESIGN, PZS001, engine="batch", **kw)
     with pytest.raises(ValueError, match="engine"):
         evaluate(DESIGN, PZS001, engine="gpu", **kw)
+
+
+def test_scipy_de_method_and_a_dask_cluster():
+    distributed = pytest.importorskip("distributed")
+    kw = dict(plants=STAGES[:2], references=Step(1.0), spec=SPEC, budget=12, popsize=6,
+              seed=8)
+    de = tune(PZS001, method="de", **kw)
+    assert de.n_designs == 12 and [r["fitness"] for r in de.history] == \
+        [r["fitness"] for r in tune(PZS001, method="de", **kw).history]
+    with pytest.raises(ValueError, match="method"):
+        tune(PZS001, method="random", **kw)
+    serial = tune(PZS001, **kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        on_dask = tune(PZS001, executor=client.get_executor(), chunksize=3, **kw)
+    assert [(r["c1"], r["Ks"], r["mu"], r["fitness"]) for r in on_dask.history] == \
+        [(r["c1"], r["Ks"], r["mu"], r["fitness"]) for r in serial.history]
