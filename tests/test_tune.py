@@ -114,7 +114,9 @@ def test_worst_case_is_the_worst_by_brute_force(sensor):
     assert w["error_um"] == max(m["error_um"] for m in mine)
     assert w["updates_per_s"] == max(m["updates_per_s"] for m in mine)
     assert w["u_min_V"] == min(m["u_min_V"] for m in mine)
-    assert abs(w["bias_um"]) == max(abs(m["bias_um"]) for m in mine)
+    # the bias is a sum (ulps apart between engines): the worst is the largest |bias|
+    assert abs(w["bias_um"]) == pytest.approx(max(abs(m["bias_um"]) for m in mine),
+                                              rel=1e-12)
     assert out["feasible"] == all(
         m["settling_time_s"] <= SPEC.settling_time and m["error_um"] <= SPEC.error and
         m["updates_per_s"] <= SPEC.updates_per_s for m in mine)
