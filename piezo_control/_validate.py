@@ -21,6 +21,8 @@ __all__ = [
     "choice",
     "block_name",
     "as_params",
+    "as_executor",
+    "study_seed",
     "as_controller",
     "as_reference",
     "real_array",
@@ -237,3 +239,24 @@ def positive_text(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"expected a positive number, got {text!r}")
     return value
+
+
+def as_executor(value, *, optional=True):
+    """``value`` if it is a :class:`concurrent.futures.Executor` (or None when
+    ``optional``), else ``TypeError`` naming ``executor``."""
+    import concurrent.futures
+
+    if value is None and optional:
+        return None
+    if not isinstance(value, concurrent.futures.Executor):
+        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
+                        f"{type(value).__name__}")
+    return value
+
+
+def study_seed(seed) -> int:
+    """``seed`` as a non-negative int; None draws fresh entropy (kept by the caller)."""
+    if seed is None:
+        seed = int(np.random.SeedSequence().entropy % 2**63)
+    return integer("seed", seed, 0)
+

@@ -39,7 +39,17 @@ import sys
 
 import numpy as np
 
-from ._validate import as_params, as_reference, boolean, choice, integer, n_samples, positive
+from ._validate import (
+    as_executor,
+    as_params,
+    as_reference,
+    boolean,
+    choice,
+    integer,
+    n_samples,
+    positive,
+    study_seed,
+)
 from .engine.batch import (
     BATCH_LAWS,
     BATCH_VELOCITIES,
@@ -477,12 +487,8 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
         raise ValueError(f"the reference amplitude is {reference.amplitude!r}: no settling band")
     window = positive("window", window)
     grid_points = integer("grid_points", grid_points, 2)
-    if seed is None:
-        seed = int(np.random.SeedSequence().entropy % 2**63)
-    seed = integer("seed", seed, 0)
-    if executor is not None and not isinstance(executor, concurrent.futures.Executor):
-        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
-                        f"{type(executor).__name__}")
+    seed = study_seed(seed)
+    executor = as_executor(executor)
     n = len(stages)
     if chunksize is None:
         chunksize = n if executor is None else max(1, math.ceil(n / (2 if trigger ==

@@ -25,7 +25,16 @@ import time as _time
 
 import numpy as np
 
-from ._validate import as_params, as_reference, choice, integer, n_samples, positive, real
+from ._validate import (
+    as_executor,
+    as_params,
+    as_reference,
+    choice,
+    integer,
+    n_samples,
+    positive,
+    real,
+)
 from .engine.continuous import check_reference_bounds, run_continuous
 from .engine.policy import SensedPolicy
 from .engine.records import OK, STALLED, stall_message
@@ -349,11 +358,7 @@ def simulate_many(runs, *, workers=1, executor=None, chunksize=None):
 
 
 def _map_chunks(executor, runs, chunksize, *, workers):
-    import concurrent.futures
-
-    if not isinstance(executor, concurrent.futures.Executor):
-        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
-                        f"{type(executor).__name__}")
+    as_executor(executor, optional=False)
     if chunksize is None:
         per = 4 * (workers or 2)
         chunksize = max(1, math.ceil(len(runs) / per))

@@ -26,7 +26,6 @@ run's noise seed derive from it, and every design is evaluated on the same noise
 
 from __future__ import annotations
 
-import concurrent.futures
 import math
 import sys
 import time
@@ -37,6 +36,7 @@ import numpy as np
 
 from . import tune_metrics as ev
 from ._validate import (
+    as_executor,
     as_params,
     as_reference,
     boolean,
@@ -45,6 +45,7 @@ from ._validate import (
     integer,
     positive,
     real,
+    study_seed,
 )
 from .identify.optimisers import GLOBAL_METHODS
 from .params import ETSMC, IDEAL_AMPLIFIER, Actuator, BoucWenParams, DesignWarning
@@ -505,12 +506,8 @@ def _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
     dt = positive("dt", dt)
     if trigger == "periodic" and dt >= spec.T:
         raise ValueError(f"`dt` must be below the horizon {spec.T!r} s, got {dt!r}")
-    if seed is None:
-        seed = int(np.random.SeedSequence().entropy % 2**63)
-    seed = integer("seed", seed, 0)
-    if executor is not None and not isinstance(executor, concurrent.futures.Executor):
-        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
-                        f"{type(executor).__name__}")
+    seed = study_seed(seed)
+    executor = as_executor(executor)
     if chunksize is not None:
         chunksize = integer("chunksize", chunksize, 1)
     y_limit = positive("y_limit", y_limit)

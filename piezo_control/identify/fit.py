@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import concurrent.futures
 import hashlib
 import math
 import time
@@ -20,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import boolean, check_memory, choice, integer, real
+from .._validate import as_executor, boolean, check_memory, choice, integer, real
 from ..data import MIN_SAMPLES
 from .model import DT_RTOL, PARAM_NAMES, SampledModel, checked_record
 from .optimisers import Problem, global_search, least_squares_fit
@@ -370,9 +369,7 @@ def _split(t, y, validate):
 def _options(method, max_evals, restarts, tol, popsize, polish, progress, executor):
     """The validated scalar options of :func:`identify`."""
     choice("method", method, METHODS)
-    if executor is not None and not isinstance(executor, concurrent.futures.Executor):
-        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
-                        f"{type(executor).__name__}")
+    as_executor(executor)
     try:
         max_evals = integer("max_evals", max_evals, 1)
     except (TypeError, ValueError):
