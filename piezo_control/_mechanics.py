@@ -24,10 +24,13 @@ from __future__ import annotations
 
 import functools
 import math
+import types
 
 import numpy as np
 
-__all__ = ["Mechanics", "mechanics", "flow_under", "kernel_under"]
+__all__ = ["Mechanics", "mechanics", "ecs_under", "ecs_over", "ecs_critical", "flow_ecs",
+           "kernel_ecs", "flow_under", "flow_over", "flow_critical", "kernel_under",
+           "kernel_over", "kernel_critical", "KIND_CODES", "FLOWS", "KERNELS"]
 
 
 class Mechanics:
@@ -37,9 +40,18 @@ class Mechanics:
     ----------
     params : BoucWenParams
         The plant parameters (only ``M``, ``B``, ``K`` are used).
+
+    Notes
+    -----
+    The formulas are the module functions (:func:`ecs_under`, :func:`ecs_over`,
+    :func:`ecs_critical`, :func:`flow_ecs`, :func:`kernel_ecs` and the float-only
+    :func:`flow_under`, :func:`flow_over`, :func:`flow_critical`): plain functions of
+    floats that the numba batch kernel compiles as they are. Arrays of ``t`` go through the
+    same code with numpy's ``exp``, ``expm1``, ``cos``, ``sin`` for ``math``'s
+    (:func:`_on_arrays`).
     """
 
-    __slots__ = ("a", "b", "s", "q", "kind", "flow_scalar")
+    __slots__ = ("a", "b", "s", "q", "kind", "flow_scalar", "_ecs_float", "_ecs_array")
 
     def __init__(self, params):
         self.a = params.K / params.M
@@ -55,29 +67,36 @@ class Mechanics:
         else:
             self.kind = "critical"
             self.q = 0.0
+        self._ecs_float = _ECS[self.kind]
+        self._ecs_array = _ECS_ARRAYS[self.kind]
         self.flow_scalar = self._make_flow_scalar()
 
     def _make_flow_scalar(self):
         """A float-only :meth:`flow` (the event-driven engine's hot path).
 
-        The same formula as :meth:`flow`, with the under-damped case (the PZS001's) written
-        out (:func:`flow_under`) so that one call costs one ``exp``, one ``cos`` and one
-        ``sin``.
+        The same formula as :meth:`flow` written out for the stage's kind
+        (:func:`flow_under`, :func:`flow_over`, :func:`flow_critical`), so that one call
+        costs one ``exp``, one ``cos`` and one ``sin`` for the under-damped stage (the
+        PZS001's).
         """
-        if self.kind != "under":
-            return self.flow
-        s, a, q = self.s, self.a, self.q
-        inv_q = 1.0 / q
+        flow = FLOWS[self.kind]
+        s, a, q, inv_q, _ = self.constants
 
         def flow_scalar(y0, v0, w, t):
-            return flow_under(y0, v0, w, t, s, a, q, inv_q)
+            return flow(y0, v0, w, t, s, a, q, inv_q)
 
         return flow_scalar
 
     @property
     def constants(self):
-        """``(s, a, q, 1/q)``: the arguments of :func:`flow_under` and :func:`kernel_under`."""
-        return self.s, self.a, self.q, 1.0 / self.q if self.q else math.inf
+        """``(s, a, q, 1/q, code)``: the stage as the float functions take it.
+
+        The first four are the arguments of :func:`flow_under` (:func:`flow_over`,
+        :func:`flow_critical`) after ``t``; ``code`` is :data:`KIND_CODES` of :attr:`kind`
+        (a float, so that the numba kernel keeps all five in one float table).
+        """
+        return (self.s, self.a, self.q, 1.0 / self.q if self.q else math.inf,
+                KIND_CODES[self.kind])
 
     # ------------------------------------------------------------------
     def _ecs(self, t, xp):
@@ -85,17 +104,8 @@ class Mechanics:
 
         ``t`` a scalar (``xp=math``) or an array (``xp=np``).
         """
-        e = xp.exp(self.s * t)
-        if self.kind == "under":
-            qt = self.q * t
-            return e, xp.cos(qt), xp.sin(qt) / self.q
-        if self.kind == "over":
-            # e^{st} cosh(qt) and e^{st} sinh(qt)/q written with the slow mode e^{(s+q)t}
-            # factored out: cosh/sinh overflow for qt > ~710 although the products decay.
-            qt = self.q * t
-            em = xp.expm1(-2.0 * qt)
-            return xp.exp((self.s + self.q) * t), 1.0 + 0.5 * em, -0.5 * em / self.q
-        return e, 1.0 + 0.0 * t, t
+        ecs = self._ecs_array if xp is np else self._ecs_float
+        return ecs(t, self.s, self.q)
 
     def transition(self, t):
         """``Phi(t) = exp(A t)`` as a ``(2, 2)`` array (``t`` a scalar)."""
@@ -108,11 +118,7 @@ class Mechanics:
 
         ``z(T) = Φ(T) z0 + ∫ Φ(T - s) [0, a]ᵀ w(s) ds`` for a time-varying force term ``w``.
         """
-        if self.kind == "under":
-            return kernel_under(t, self.s, self.a, self.q)
-        e, c, sn = self._ecs(t, math)
-        a = self.a
-        return a * e * sn, a * e * (c + self.s * sn)
+        return KERNELS[self.kind](t, self.s, self.a, self.q)
 
     def discretize(self, dt):
         """Exact zero-order-hold discretisation ``z[k+1] = Ad z[k] + Bd w[k]``.
@@ -134,11 +140,7 @@ class Mechanics:
         """
         xp = np if isinstance(t, np.ndarray) else math
         e, c, sn = self._ecs(t, xp)
-        s, a = self.s, self.a
-        d = y0 - w
-        y = w + e * ((c - s * sn) * d + sn * v0)
-        v = e * (-a * sn * d + (c + s * sn) * v0)
-        return y, v
+        return flow_ecs(y0, v0, w, e, c, sn, self.s, self.a)
 
     def acceleration(self, y, v, w):
         """``y'' = -a (y - w) - b y'`` for the held force term ``w``."""
@@ -159,6 +161,43 @@ class Mechanics:
         return max(1.0, math.sqrt(1.0 / self.a))
 
 
+# -- the formulas, as plain functions of floats (the numba kernel compiles these) ----------
+def ecs_under(t, s, q):
+    """``(e^{s t}, cos(q t), sin(q t)/q)``: ``(e, C, S)`` of an under-damped stage."""
+    e = math.exp(s * t)
+    qt = q * t
+    return e, math.cos(qt), math.sin(qt) / q
+
+
+def ecs_over(t, s, q):
+    """``(e, C, S)`` of an over-damped stage, with ``e C = e^{st} cosh(qt)``, ``e S = e^{st}
+    sinh(qt)/q``.
+
+    Written with the slow mode ``e = e^{(s+q)t}`` factored out: ``cosh``/``sinh`` overflow
+    for ``qt > ~710`` although the products decay.
+    """
+    qt = q * t
+    em = math.expm1(-2.0 * qt)
+    return math.exp((s + q) * t), 1.0 + 0.5 * em, -0.5 * em / q
+
+
+def ecs_critical(t, s, q):
+    """``(e^{s t}, 1, t)``: ``(e, C, S)`` of a critically damped stage (``q = 0``, unused)."""
+    return math.exp(s * t), 1.0 + 0.0 * t, t
+
+
+def flow_ecs(y0, v0, w, e, c, sn, s, a):
+    """``(y, y')`` a time ``t`` after ``(y0, v0)`` from ``(e, C, S)`` at ``t`` (module notes):
+    ``z = z_inf + Phi(t) (z0 - z_inf)``."""
+    d = y0 - w
+    return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
+
+
+def kernel_ecs(e, c, sn, s, a):
+    """``Φ(t) [0, a]ᵀ`` from ``(e, C, S)`` at ``t``: :meth:`Mechanics.kernel`."""
+    return a * e * sn, a * e * (c + s * sn)
+
+
 def flow_under(y0, v0, w, t, s, a, q, inv_q):
     """The under-damped flow on floats: ``(y, y')`` a time ``t`` after ``(y0, v0)``.
 
@@ -168,19 +207,51 @@ def flow_under(y0, v0, w, t, s, a, q, inv_q):
     """
     e = math.exp(s * t)
     qt = q * t
-    c = math.cos(qt)
-    sn = math.sin(qt) * inv_q
-    d = y0 - w
-    return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
+    return flow_ecs(y0, v0, w, e, math.cos(qt), math.sin(qt) * inv_q, s, a)
+
+
+def flow_over(y0, v0, w, t, s, a, q, inv_q):
+    """The over-damped flow on floats (:func:`ecs_over`; ``inv_q`` unused)."""
+    e, c, sn = ecs_over(t, s, q)
+    return flow_ecs(y0, v0, w, e, c, sn, s, a)
+
+
+def flow_critical(y0, v0, w, t, s, a, q, inv_q):
+    """The critically damped flow on floats (:func:`ecs_critical`; ``q``, ``inv_q`` unused)."""
+    e, c, sn = ecs_critical(t, s, q)
+    return flow_ecs(y0, v0, w, e, c, sn, s, a)
 
 
 def kernel_under(t, s, a, q):
     """:meth:`Mechanics.kernel` of an under-damped stage on floats (``S = sin(q t)/q``)."""
-    e = math.exp(s * t)
-    qt = q * t
-    c = math.cos(qt)
-    sn = math.sin(qt) / q
-    return a * e * sn, a * e * (c + s * sn)
+    e, c, sn = ecs_under(t, s, q)
+    return kernel_ecs(e, c, sn, s, a)
+
+
+def kernel_over(t, s, a, q):
+    """:meth:`Mechanics.kernel` of an over-damped stage on floats (:func:`ecs_over`)."""
+    e, c, sn = ecs_over(t, s, q)
+    return kernel_ecs(e, c, sn, s, a)
+
+
+def kernel_critical(t, s, a, q):
+    """:meth:`Mechanics.kernel` of a critically damped stage on floats (``q`` unused)."""
+    e, c, sn = ecs_critical(t, s, q)
+    return kernel_ecs(e, c, sn, s, a)
+
+
+def _on_arrays(func):
+    """``func`` with ``math`` read as ``numpy``: the same formula for an array of ``t``."""
+    return types.FunctionType(func.__code__, {**func.__globals__, "math": np}, func.__name__)
+
+
+#: :attr:`Mechanics.kind` as a number (the last of :attr:`Mechanics.constants`).
+KIND_CODES = {"under": 0.0, "over": 1.0, "critical": 2.0}
+#: The float functions of each kind.
+FLOWS = {"under": flow_under, "over": flow_over, "critical": flow_critical}
+KERNELS = {"under": kernel_under, "over": kernel_over, "critical": kernel_critical}
+_ECS = {"under": ecs_under, "over": ecs_over, "critical": ecs_critical}
+_ECS_ARRAYS = {kind: _on_arrays(f) for kind, f in _ECS.items()}
 
 
 @functools.lru_cache(maxsize=256)

@@ -44,7 +44,6 @@ from .engine.batch import (
     BATCH_LAWS,
     BATCH_VELOCITIES,
     Lane,
-    lag_supported,
     lane_runs,
     numba_available,
     run_batch,
@@ -347,7 +346,7 @@ def _failed_chunk(n, grid, exc, keep):
     return out
 
 
-def _batch_runs(controller, act, sensor, stages) -> bool:
+def _batch_runs(controller, act, sensor) -> bool:
     """Whether the periodic runs go through the batch engine (else per-run simulate()).
 
     The plain loop always does (numpy or numba); a lag, a sensor or the law ``"desired"``
@@ -356,8 +355,7 @@ def _batch_runs(controller, act, sensor, stages) -> bool:
     if act.tau is None and sensor is None and controller.law == "paper":
         return True
     return (numba_available() and controller.law in BATCH_LAWS and controller.rule == "paper"
-            and (sensor is None or sensor.velocity in BATCH_VELOCITIES)
-            and (act.tau is None or all(map(lag_supported, stages))))
+            and (sensor is None or sensor.velocity in BATCH_VELOCITIES))
 
 
 class _Bar:
@@ -493,7 +491,7 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
     starts = list(range(0, n, chunksize))
     tasks = []
     _as_sensor(sensor, "sensor")
-    per_run = trigger == "continuous" or not _batch_runs(controller, act, sensor, stages)
+    per_run = trigger == "continuous" or not _batch_runs(controller, act, sensor)
     if not per_run:
         T, dt = _check_horizon(reference, T, dt)
         sensors = None if sensor is None else [sensor.replace(seed=run_seed(seed, i))

@@ -4,7 +4,8 @@
   against the Python definitions the scalar engine runs, bit for bit, on random inputs;
 * whole lanes against the scalar engine: :func:`run_sampled` with the policy and stage that
   :func:`simulate` builds (every field of every sample), and :func:`simulate` itself
-  (statuses, messages, event instants, ``y``), on mixed batches;
+  (statuses, messages, event instants, ``y``), on mixed batches, of under-damped stages and
+  of over-damped and critically damped ones;
 * the new accumulators against numpy reductions of the full records;
 * :func:`monte_carlo` with a sensor and a lag: the batch path against per-run simulate().
 """
@@ -55,6 +56,12 @@ LUENBERGER = Sensor(noise_std=1e-3, quantum=5e-4, velocity="observer", observer=
 DIFFERENCE = Sensor(noise_std=1e-3, quantum=1e-3, velocity="difference", seed=13)
 DISTURBANCE = Sensor(noise_std=1e-3, velocity="observer", observer="disturbance", seed=15)
 EXACT_NOISY = Sensor(noise_std=1e-3, quantum=1e-3, velocity="exact", seed=14)
+#: Identified-like stages that are not under-damped: the fit's extreme draw (ζ ≈ 1.7), a
+#: barely over-damped one, and a critically damped one: Mechanics calls a stage critical
+#: when ``(B/2M)² - K/M`` is exactly 0 in floats, which this ``B = 2 sqrt(K M)`` gives.
+OVER = PZS001.replace(M=4e-4, B=0.52, K=58.9)
+NEAR = PZS001.replace(B=2.0 * math.sqrt(PZS001.K * PZS001.M) * (1 + 1e-9))
+CRITICAL = PZS001.replace(M=4e-4, B=2.0 * math.sqrt(PZS001.K * 4e-4))
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -71,11 +78,15 @@ def _same(a, b):
 # ----------------------------------------------------------------------------
 # The compiled pieces against the Python definitions, bit for bit
 # ----------------------------------------------------------------------------
+@pytest.mark.parametrize("base,kind", [(PZS001, "under"), (OVER, "over"), (NEAR, "over"),
+                                       (CRITICAL, "critical")],
+                         ids=["under", "over", "barely-over", "critical"])
 @pytest.mark.parametrize("tau,dt", [(1e-4, 1e-4), (2e-5, 1e-4), (1e-4, 2.5e-5)])
-def test_lag_step_and_hold_are_the_stages_bit_for_bit(tau, dt):
+def test_lag_step_and_hold_are_the_stages_bit_for_bit(tau, dt, base, kind):
     rng = np.random.default_rng(1)
-    stage = PZS001.replace(P=PZS001.P * 1.07, alpha=PZS001.alpha * 0.93)
+    stage = base.replace(P=PZS001.P * 1.07, alpha=PZS001.alpha * 0.93)
     st = Stage(stage, tau=tau)
+    assert st.mech.kind == kind
     step = st.zoh(dt)
     table, e_end, kb = st.lag_table(dt)
     table = np.array(table)
@@ -95,6 +106,25 @@ def test_lag_step_and_hold_are_the_stages_bit_for_bit(tau, dt):
         got = bs.lag_hold(y, v, h, vs, u, T, tau, stage.P, *stage.element, mc)
         assert all(map(_same, got, want)), (y, v, h, vs, u, T)
     assert 100 < fallback < 1400, "both the tabulated move and the fallback must be hit"
+
+
+@pytest.mark.parametrize("stage", [PZS001, PZS001.replace(B=0.0), OVER, NEAR, CRITICAL,
+                                   PZS001.replace(B=100.0)])
+def test_compiled_flow_and_impulse_response_are_the_mechanics_bit_for_bit(stage):
+    m = Stage(stage).mech
+    mc = m.constants
+    assert mc[4] == {"under": 0.0, "over": 1.0, "critical": 2.0}[m.kind]
+    flow = {"under": bs.flow_under, "over": bs.flow_over, "critical": bs.flow_critical}[m.kind]
+    kern = {"under": bs.kernel_under, "over": bs.kernel_over,
+            "critical": bs.kernel_critical}[m.kind]
+    rng = np.random.default_rng(3)
+    ts = [0.0, 1e-12, 1e-4, 5.0, 50.0, *(10.0 ** rng.uniform(-8, 1, 3000)).tolist()]
+    for t in ts:
+        y, v, w = (rng.normal(size=3) * (5.0, 300.0, 5.0)).tolist()
+        assert all(map(_same, flow(y, v, w, t, *mc[:4]), m.flow_scalar(y, v, w, t))), t
+        if m.kind != "under":       # (the under-damped flow_scalar multiplies by 1/q)
+            assert all(map(_same, flow(y, v, w, t, *mc[:4]), m.flow(y, v, w, t))), t
+        assert all(map(_same, kern(t, *mc[:3]), m.kernel(t))), t
 
 
 def test_observer_quantiser_and_desired_law_are_the_python_ones_bit_for_bit():
@@ -219,6 +249,34 @@ def test_real_stage_lanes_equal_the_scalar_engine_bit_for_bit(ref):
     assert clipped >= 5, "the voltage limits must be active"
 
 
+def _damped():
+    """Lanes on over-damped and critically damped stages: lag and none, limits, sensors
+    (the disturbance observer among them), both laws, models mismatched or exact."""
+    cases = []
+    for stage in (OVER.replace(P=PZS001.P * 1.1), NEAR.replace(alpha=PZS001.alpha * 0.9),
+                  CRITICAL.replace(P=PZS001.P * 0.95)):
+        for sensor in (None, DISTURBANCE, KALMAN, DIFFERENCE):
+            for act in (LAG, LIMITS):
+                cases += [(stage, PZS001, MEDIUM, act, sensor),
+                          (stage, stage, DESIRED, act, sensor),
+                          (stage, PZS001, STIFF, act, sensor)]
+    wild = OVER.replace(P=PZS001.P * 1.3)                             # diverges (Ks = 2)
+    cases += [(wild, PZS001, ETSMC().replace(Ks=2.0), Actuator(tau=1e-4), DISTURBANCE),
+              (wild, PZS001, ETSMC().replace(Ks=2.0), Actuator(tau=1e-4), None),
+              (CRITICAL, CRITICAL, ETSMC(), Actuator(tau=5e-5), DISTURBANCE)]
+    return cases
+
+
+@pytest.mark.parametrize("ref", [Step(1.0), Sine(amplitude=2.0, omega=20.0)])
+def test_over_and_critically_damped_lanes_equal_the_scalar_engine_bit_for_bit(ref):
+    cases = _damped()
+    assert {Stage(c[0]).mech.kind for c in cases} == {"over", "critical"}
+    statuses, clipped = _check_lanes(cases, ref, 0.35, 5.0)
+    assert statuses.count(0) > len(cases) // 2, "most lanes must track"
+    assert 4 in statuses, "the batch must mix tracking and diverging lanes"
+    assert clipped >= 5, "the voltage limits must be active"
+
+
 def test_stalled_lanes_are_reported_as_the_scalar_engine_does():
     cases = [(PZS001, PZS001.replace(P=0.02), ETSMC(), Actuator(tau=1e-4), None),
              (PZS001, PZS001.replace(P=0.02), ETSMC(), Actuator(tau=1e-4),
@@ -312,10 +370,12 @@ def _counting(func, calls):
 
 
 def test_monte_carlo_with_sensor_and_lag_batch_path_equals_per_run_path(monkeypatch):
-    st = perturbed(PZS001, {"P": 0.1, "alpha": 0.1}, 10, seed=4)
+    box = perturbed(PZS001, {"P": 0.1, "alpha": 0.1}, 10, seed=4)
+    damped = [OVER, NEAR, CRITICAL, *perturbed(OVER, {"P": 0.1, "B": 0.2}, 3, seed=5)]
     kw = {"model": PZS001, "actuator": LAG, "seed": 9, "window": 0.1}
-    for c, sen in ((MEDIUM, KALMAN.replace(seed=None)), (STIFF, DIFFERENCE),
-                   (DESIRED, LUENBERGER), (ETSMC(), None)):
+    for st, c, sen in ((box, MEDIUM, KALMAN.replace(seed=None)), (box, STIFF, DIFFERENCE),
+                       (box, DESIRED, LUENBERGER), (box, ETSMC(), None),
+                       (damped, MEDIUM, DISTURBANCE.replace(seed=None))):
         calls = []
         monkeypatch.setattr(mc_mod, "run_batch", _counting(mc_mod.run_batch, calls))
         a = monte_carlo(st, Step(1.0), 0.3, controller=c, sensor=sen, **kw)
@@ -351,10 +411,6 @@ def test_what_the_batch_engine_refuses():
         Lane(PZS001, PZS001, ETSMC(rule="dynamic"), LAG, 1e3)
     with pytest.raises(ValueError, match="levant"):
         Lane(PZS001, PZS001, ETSMC(), LAG, 1e3, Sensor(velocity="levant"))
-    over = PZS001.replace(B=10 * PZS001.B)        # over-damped: no lag in the kernel
-    with pytest.raises(ValueError, match="under-damped"):
-        Lane(over, over, ETSMC(), LAG, 1e3)
-    Lane(over, over, ETSMC(), LIMITS, 1e3)
     for lane in (Lane(PZS001, PZS001, ETSMC(), LAG, 1e3),
                  Lane(PZS001, PZS001, ETSMC(), LIMITS, 1e3, KALMAN),
                  Lane(PZS001, PZS001, DESIRED, LIMITS, 1e3)):

@@ -121,7 +121,8 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
     tau, dt, e_end, kb = G[G_TAU, j], G[G_DT, j], G[G_EEND, j], G[G_KB, j]
     lag = tau > 0.0
     table = pieces[j, :int(G[G_NP, j])]
-    mc = (G[G_MC, j], G[G_MC + 1, j], G[G_MC + 2, j], G[G_MC + 3, j])
+    mc = (G[G_MC, j], G[G_MC + 1, j], G[G_MC + 2, j], G[G_MC + 3, j],
+          G[G_MC + 4, j])
     sensed = G[G_SENSED, j] > 0.0
     velocity, quantum, inv_dt = int(G[G_VEL, j]), G[G_Q, j], G[G_INVDT, j]
     c = G_OBS

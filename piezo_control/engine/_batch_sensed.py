@@ -10,12 +10,15 @@ of :mod:`piezo_control.estimators`, ported operation for operation:
 * the lagged stage: :func:`~piezo_control.engine.stage.lag_step` (the usual move from a
   precomputed quadrature table) and its fallback :func:`~piezo_control.engine.stage.
   lag_hold`, with all their helpers, compiled from their code; only four leaf helpers are
-  swapped (the under-damped flow and impulse response :func:`~piezo_control._mechanics.
-  flow_under`/``kernel_under`` of a tuple of the stage's constants instead of a
+  swapped (the flow and impulse response of a tuple of the stage's constants
+  :attr:`~piezo_control._mechanics.Mechanics.constants` instead of a
   :class:`~piezo_control._mechanics.Mechanics` object, the force of a tuple instead of a
-  closure, and ``sorted(set(...))`` as a sort and a scan). numba's lag lanes therefore need
-  an under-damped stage (every piezo stage of this package; :class:`~piezo_control.engine.
-  batch.Lane` refuses others);
+  closure, and ``sorted(set(...))`` as a sort and a scan). The flow and impulse response
+  are :mod:`piezo_control._mechanics`'s own float functions of each kind (under-damped
+  :func:`~piezo_control._mechanics.flow_under`/``kernel_under``, over-damped ``flow_over``/
+  ``kernel_over``, critically damped ``flow_critical``/``kernel_critical``), compiled, and
+  chosen by the kind's code, the last of the constants (``mc_kind``): a lag runs on a
+  stage of any damping, as :class:`~piezo_control._mechanics.Mechanics` does;
 * the sensor: :func:`~piezo_control.sensing.quantise_scalar` compiled, the noise drawn by
   :meth:`~piezo_control.Sensor.noise` (the same seed gives the same samples), and the
   estimators :class:`~piezo_control.estimators.BackwardDifference`,
@@ -51,27 +54,45 @@ from . import stage as stage_mod
 from ._batch_numba import compiled, crossing_distance, jump
 from .stage import NODES, Stage
 
-__all__ = ["flow_under", "kernel_under", "zero_crossing", "lag_voltage", "lag_force",
-           "lag_cuts", "piece", "lag_hold", "lag_step", "quantise", "observer_step",
-           "ObserverTuple", "feedforward", "desired", "law_sign", "lane_extras", "EXTRA",
-           "TABLE_COLUMNS", "VELOCITY_CODES"]
+__all__ = ["flow_under", "flow_over", "flow_critical", "kernel_under", "kernel_over",
+           "kernel_critical", "zero_crossing", "lag_voltage", "lag_force", "lag_cuts", "piece",
+           "lag_hold", "lag_step", "quantise", "observer_step", "ObserverTuple", "feedforward",
+           "desired", "law_sign", "lane_extras", "EXTRA", "TABLE_COLUMNS", "VELOCITY_CODES"]
 
 _jit = numba.njit(error_model="numpy")
 
-flow_under = _jit(_mechanics.flow_under)
-kernel_under = _jit(_mechanics.kernel_under)
+# The mechanics' float formulas of every kind (:mod:`piezo_control._mechanics`), compiled.
+ecs_under, ecs_over, ecs_critical, flow_ecs, kernel_ecs = (
+    _jit(f) for f in (_mechanics.ecs_under, _mechanics.ecs_over, _mechanics.ecs_critical,
+                      _mechanics.flow_ecs, _mechanics.kernel_ecs))
+_leaves = {"ecs_under": ecs_under, "ecs_over": ecs_over, "ecs_critical": ecs_critical,
+           "flow_ecs": flow_ecs, "kernel_ecs": kernel_ecs}
+flow_under, flow_over, flow_critical = (
+    compiled(_mechanics.FLOWS[kind], **_leaves) for kind in ("under", "over", "critical"))
+kernel_under, kernel_over, kernel_critical = (
+    compiled(_mechanics.KERNELS[kind], **_leaves) for kind in ("under", "over", "critical"))
+_UNDER, _OVER = _mechanics.KIND_CODES["under"], _mechanics.KIND_CODES["over"]
 
 
 @_jit
 def _flow(y, v, w, t, mc):
-    """``Mechanics.flow_scalar`` of the stage whose constants are ``mc = (s, a, q, 1/q)``."""
-    return flow_under(y, v, w, t, mc[0], mc[1], mc[2], mc[3])
+    """``Mechanics.flow_scalar`` of the stage whose constants are ``mc = (s, a, q, 1/q,
+    code)`` (:attr:`~piezo_control._mechanics.Mechanics.constants`)."""
+    if mc[4] == _UNDER:
+        return flow_under(y, v, w, t, mc[0], mc[1], mc[2], mc[3])
+    if mc[4] == _OVER:
+        return flow_over(y, v, w, t, mc[0], mc[1], mc[2], mc[3])
+    return flow_critical(y, v, w, t, mc[0], mc[1], mc[2], mc[3])
 
 
 @_jit
 def _kernel(t, mc):
     """``Mechanics.kernel`` of the stage whose constants are ``mc``."""
-    return kernel_under(t, mc[0], mc[1], mc[2])
+    if mc[4] == _UNDER:
+        return kernel_under(t, mc[0], mc[1], mc[2])
+    if mc[4] == _OVER:
+        return kernel_over(t, mc[0], mc[1], mc[2])
+    return kernel_critical(t, mc[0], mc[1], mc[2])
 
 
 lag_voltage = _jit(stage_mod.lag_voltage)
@@ -144,10 +165,10 @@ def observer_step(yh, vh, dh, hm, um, y, u, o):
 #: Velocity methods the kernel runs, with their codes.
 VELOCITY_CODES = {"exact": 0, "difference": 1, "observer": 2}
 #: Rows of the extra lane table (one column per lane), in the order the kernel reads them.
-EXTRA = ("tau", "dt", "e_end", "kb", "n_pieces", "mc_s", "mc_a", "mc_q", "mc_iq", "sensed",
-         "velocity", "quantum", "inv_dt", "o_a0", "o_a1", "o_a2", "o_a3", "o_b0", "o_b1",
-         "o_P", "o_ap", "o_beta", "o_gamma", "o_k0", "o_k1", "o_k2", "o_d", "yh0", "vh0",
-         "dh0", "hm0", "um0", "desired")
+EXTRA = ("tau", "dt", "e_end", "kb", "n_pieces", "mc_s", "mc_a", "mc_q", "mc_iq", "mc_kind",
+         "sensed", "velocity", "quantum", "inv_dt", "o_a0", "o_a1", "o_a2", "o_a3", "o_b0",
+         "o_b1", "o_P", "o_ap", "o_beta", "o_gamma", "o_k0", "o_k1", "o_k2", "o_d", "yh0",
+         "vh0", "dh0", "hm0", "um0", "desired")
 #: Columns of a row of the lag's quadrature table (:meth:`~piezo_control.engine.stage.
 #: Stage.lag_table`).
 TABLE_COLUMNS = 3 + 3 * NODES
@@ -193,7 +214,7 @@ def lane_extras(lane, dt):
     """
     nan = math.nan
     if lane.tau is None:
-        lag = [0.0, dt, nan, nan, 0.0, nan, nan, nan, nan]
+        lag = [0.0, dt, nan, nan, 0.0, nan, nan, nan, nan, nan]
         table = np.zeros((0, TABLE_COLUMNS))
     else:
         rows, e_end, kb = Stage(lane.stage, tau=lane.tau).lag_table(dt)

@@ -76,7 +76,7 @@ from .records import (
 )
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
-           "numba_available", "lag_supported", "BATCH_LAWS", "BATCH_VELOCITIES"]
+           "numba_available", "BATCH_LAWS", "BATCH_VELOCITIES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
@@ -95,11 +95,6 @@ BATCH_VELOCITIES = ("exact", "difference", "observer")
 
 #: The laws the batch engine runs (the numpy backend: ``"paper"`` only).
 BATCH_LAWS = ("paper", "desired")
-
-
-def lag_supported(stage) -> bool:
-    """Whether the batch engine runs ``stage`` with an amplifier lag (under-damped)."""
-    return mechanics(stage).kind == "under"
 
 
 class Lane:
@@ -137,9 +132,6 @@ class Lane:
         if controller.rule != "paper":
             raise ValueError(f"the batch engine runs trigger (21) only (rule='paper'), got "
                              f"rule={controller.rule!r}; use simulate()")
-        if actuator.tau is not None and not lag_supported(stage):
-            raise ValueError(f"the batch engine runs an amplifier lag on under-damped stages "
-                             f"only, got {stage!r}; use simulate()")
         if sensor is not None and sensor.velocity not in BATCH_VELOCITIES:
             raise ValueError(f"the batch engine runs Sensor.velocity in {BATCH_VELOCITIES} "
                              f"only, got {sensor.velocity!r}; use simulate()")
