@@ -81,7 +81,8 @@ def main():
     print(f"{a.stages} {'/'.join(sorted(kinds))}-damped stages (ζ {min(zeta):.2f} to "
           f"{max(zeta):.2f}) x {a.horizon:g} s at "
           f"{1 / DT:g} Hz, lag + {a.observer} observer + 1 nm noise, design {a.design} "
-          f"(mean {b.events.mean():.0f} updates per run, {(b.status == 0).sum()} tracking)")
+          f"(mean {b.events.mean():.0f} updates per run, {(b.status == 0).sum()} reached "
+          f"the horizon)")
     print(f"  scalar engine : {t_scalar_all:8.2f} s  ({1e6 * t_scalar_all / per:7.3f} µs per "
           f"lane-sample; {a.scalar_runs} runs measured)")
     print(f"  batch kernel  : {t_batch:8.3f} s  ({1e6 * t_batch / per:7.3f} µs per "
