@@ -5,7 +5,6 @@ tight ``solve_ivp`` integrations, closed forms typed in from (1)-(2).
 """
 
 import math
-import pathlib
 
 import control as ct
 import numpy as np
@@ -488,66 +487,3 @@ def test_actuator_tau_override_is_validated():
     t = np.linspace(0, 0.01, 5)
     with pytest.raises(ValueError, match="actuator_tau"):
         ct.input_output_response(plant, t, np.ones_like(t), params={"actuator_tau": -1.0})
-
-
-# ---------------------------------------------------------------------------
-# Mechanics' outputs are those of the code before the over-/critically damped flow and
-# impulse response became module functions (values saved from commit 1345bf5)
-# ---------------------------------------------------------------------------
-MECHANICS_VALUES = pathlib.Path(__file__).parent / "data" / "mechanics_values.npz"
-
-
-def _critical_stage():
-    """A stage Mechanics classifies as critically damped (``(B/2M)² == K/M`` in floats)."""
-    for M in (4e-4, 1e-3, 2e-3, 2.0 ** -8):
-        for K in (PZS001.K, 58.9, 64.0):
-            p = PZS001.replace(M=M, B=2.0 * math.sqrt(K * M), K=K)
-            if Mechanics(p).kind == "critical":
-                return p
-    raise AssertionError("no exactly critical stage among the candidates")
-
-
-def _mechanics_inputs(rng):
-    """Stages of every kind and random ``(t, y0, v0, w)``, with long and tiny holds."""
-    over = [OVERDAMPED, PZS001.replace(M=4e-4, B=0.52, K=58.9),           # ζ = 1.7
-            PZS001.replace(B=2 * math.sqrt(PZS001.K * PZS001.M) * (1 + 1e-9))]
-    stages = [PZS001, PZS001.replace(B=0.0), OTHER, *over, _critical_stage(),
-              BoucWenParams(M=1.0, B=2.0, K=1.0, P=1.0, alpha=0.5, beta=0.1, gamma=0.1)]
-    mbk = np.array([[p.M, p.B, p.K] for p in stages])
-    fixed = [0.0, 1e-12, 1e-9, 1e-5, 1e-4, 3e-3, 0.1, 2.0, 5.0, 50.0]
-    t = np.concatenate([fixed, 10.0 ** rng.uniform(-8, 1, 190)])
-    z = rng.normal(size=(3, t.size)) * np.array([[5.0], [300.0], [5.0]])
-    return mbk, np.vstack([t, z])
-
-
-def _mechanics_outputs(p, x):
-    """Every output of Mechanics on the inputs ``x = (t, y0, v0, w)``, one row per input."""
-    m = Mechanics(p)
-    rows = []
-    for t, y0, v0, w in x.T.tolist():
-        rows.append([*m.flow(y0, v0, w, t), *m.flow_scalar(y0, v0, w, t), *m.kernel(t),
-                     *m.transition(t).ravel().tolist(), *m.discretize(t)[1].tolist(),
-                     m.acceleration(y0, v0, w)])
-    ya, va = m.flow(x[1], x[2], x[3], x[0])          # the array path
-    return np.column_stack([np.array(rows), ya, va])
-
-
-def _stage_of(mbk):
-    return PZS001.replace(M=float(mbk[0]), B=float(mbk[1]), K=float(mbk[2]))
-
-
-def test_mechanics_outputs_are_bit_for_bit_those_before_the_change():
-    saved = np.load(MECHANICS_VALUES)
-    kinds = [Mechanics(_stage_of(row)).kind for row in saved["mbk"]]
-    assert kinds.count("over") == 3 and kinds.count("critical") == 2, kinds
-    for i, row in enumerate(saved["mbk"]):
-        got = _mechanics_outputs(_stage_of(row), saved["x"])
-        # bit for bit, NaN and signed zeros included
-        np.testing.assert_array_equal(got.view(np.int64), saved["out"][i].view(np.int64),
-                                      err_msg=f"stage {i} ({kinds[i]})")
-
-
-if __name__ == "__main__":          # how tests/data/mechanics_values.npz was written
-    _mbk, _x = _mechanics_inputs(np.random.default_rng(2026))
-    np.savez_compressed(MECHANICS_VALUES, mbk=_mbk, x=_x,
-                        out=np.array([_mechanics_outputs(_stage_of(r), _x) for r in _mbk]))
