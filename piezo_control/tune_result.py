@@ -9,7 +9,11 @@ import numpy as np
 from . import tune_metrics as ev
 from .params import ETSMC
 
-__all__ = ["TuneResult", "pareto_mask", "rank"]
+__all__ = ["TuneResult", "pareto_mask", "rank", "REPORT_CHECK_EVENTS"]
+
+#: Event budget of the check_etsmc run in :meth:`TuneResult.report` (its verdicts say when
+#: the run stopped at it).
+REPORT_CHECK_EVENTS = 100_000
 
 
 def rank(rec):
@@ -279,8 +283,8 @@ class TuneResult:
 
     def _check_lines(self):
         """The verdicts of :meth:`check` on the nominal model, for the report."""
-        try:
-            rep = self.check()
+        try:   # bounded: a stiff design's exact-trigger run can have millions of events
+            rep = self.check(max_events=REPORT_CHECK_EVENTS)
         except (TypeError, ValueError) as exc:     # e.g. a rule the analysis does not cover
             return [f"Stability conditions (check_etsmc): not evaluated ({exc}).", ""]
         failed = [c.name for c in rep.checks if not c.passed]

@@ -262,7 +262,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     code = main(["tune", "--model-json", str(fit), "--spec",
                  "settling_time=0.15,error=0.01,updates_per_s=3000,horizon=0.3",
                  "--box", "0.05", "--budget", "8", "--popsize", "4", "--seed", "2",
-                 "--u-min", "0", "--u-max", "150", "--tau", "1e-4", "--noise-std", "1e-3",
+                 "--u-min", "0", "--u-max", "150", "--noise-std", "1e-3",
                  "--velocity", "observer", "--observer", "disturbance", "--out", str(out)])
     text = capsys.readouterr().out
     assert sorted(p.name for p in out.iterdir()) == ["front.png", "pareto.csv", "tune.json",
@@ -274,7 +274,7 @@ def test_cli_end_to_end(tmp_path, capsys):
     best = ETSMC(**d["best"])
     again = evaluate(best, PZS001, plants=box_stages(PZS001, 0.05, seed=2),
                      references=Step(1.0), spec=Spec.from_dict(d["spec"]),
-                     actuator=Actuator(tau=1e-4, u_min=0.0, u_max=150.0),
+                     actuator=Actuator(u_min=0.0, u_max=150.0),
                      sensor=Sensor(noise_std=1e-3, velocity="observer",
                                    observer="disturbance"), seed=2)
     assert again["worst"]["updates_per_s"] == d["metrics"]["updates_per_s"]
