@@ -22,6 +22,8 @@ __all__ = [
     "block_name",
     "as_params",
     "as_executor",
+    "as_actuator",
+    "as_sensor",
     "study_seed",
     "as_controller",
     "as_reference",
@@ -126,6 +128,30 @@ def as_params(value, name: str = "params"):
 
     if not isinstance(value, BoucWenParams):
         raise TypeError(f"`{name}` must be a BoucWenParams, got {type(value).__name__}")
+    return value
+
+
+def as_actuator(value, name: str = "actuator"):
+    """``value`` if it is an :class:`~piezo_control.Actuator` (None: the ideal amplifier),
+    else ``TypeError``."""
+    from .params import IDEAL_AMPLIFIER, Actuator
+
+    if value is None:
+        return IDEAL_AMPLIFIER
+    if not isinstance(value, Actuator):
+        raise TypeError(f"`{name}` must be an Actuator, got {type(value).__name__}")
+    return value
+
+
+def as_sensor(value, name: str = "sensor", *, optional=True):
+    """``value`` if it is a :class:`~piezo_control.Sensor` (or None when ``optional``),
+    else ``TypeError``."""
+    from .sensing import Sensor
+
+    if value is None and optional:
+        return None
+    if not isinstance(value, Sensor):
+        raise TypeError(f"`{name}` must be a Sensor, got {type(value).__name__}")
     return value
 
 

@@ -16,7 +16,14 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ._validate import as_controller, as_params, as_reference, n_samples, positive
+from ._validate import (
+    as_controller,
+    as_params,
+    as_reference,
+    as_sensor,
+    n_samples,
+    positive,
+)
 from .baselines import BoundaryLayerSMC, PeriodicSMC, PIDInverse
 from .metrics import CHATTERING_KEYS, response_metrics, settling_time
 from .params import ETSMC, PZS001, Actuator, BoucWenParams
@@ -197,13 +204,7 @@ def _row(key, r, band, band_fraction, window):
 
 def _sampled_sensor(sensor):
     """True if ``sensor`` needs the sampled loop (noise, quantisation, estimated velocity)."""
-    from .sensing import Sensor
-
-    if sensor is None:
-        return False
-    if not isinstance(sensor, Sensor):
-        raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
-    return not sensor.is_ideal
+    return as_sensor(sensor) is not None and not sensor.is_ideal
 
 
 def _designs(designs):

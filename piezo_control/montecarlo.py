@@ -40,9 +40,11 @@ import sys
 import numpy as np
 
 from ._validate import (
+    as_actuator,
     as_executor,
     as_params,
     as_reference,
+    as_sensor,
     boolean,
     choice,
     integer,
@@ -61,7 +63,7 @@ from .engine.batch import (
 from .engine.records import STATUS
 from .engine.stage import Stage
 from .metrics import settling_time, steady_state_error
-from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams
+from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, BoucWenParams
 from .response import build_response
 from .sensing import run_seed
 from .simulate import simulate
@@ -87,14 +89,6 @@ def _broadcast(name, value, n, check):
     return [check(value, name)] * n
 
 
-def _as_actuator(value, name):
-    if value is None:
-        return IDEAL_AMPLIFIER
-    if not isinstance(value, Actuator):
-        raise TypeError(f"`{name}` must be an Actuator, got {type(value).__name__}")
-    return value
-
-
 def _as_model(value, name):
     return None if value is None else as_params(value, name)
 
@@ -102,14 +96,6 @@ def _as_model(value, name):
 def _as_design(value, name):
     if not isinstance(value, ETSMC):
         raise TypeError(f"`{name}` must be an ETSMC design, got {type(value).__name__}")
-    return value
-
-
-def _as_sensor(value, name):
-    from .sensing import Sensor
-
-    if value is not None and not isinstance(value, Sensor):
-        raise TypeError(f"`{name}` must be a Sensor, got {type(value).__name__}")
     return value
 
 
@@ -125,8 +111,8 @@ def _lanes(params, model, controller, actuator, y_limit, sensor=None):
     stages = _broadcast("params", params, n, as_params)
     models = _broadcast("model", model, n, _as_model)
     designs = _broadcast("controller", controller, n, _as_design)
-    acts = _broadcast("actuator", actuator, n, _as_actuator)
-    sensors = _broadcast("sensor", sensor, n, _as_sensor)
+    acts = _broadcast("actuator", actuator, n, as_actuator)
+    sensors = _broadcast("sensor", sensor, n, as_sensor)
     y_limit = positive("y_limit", y_limit) if y_limit != math.inf else math.inf
     return [Lane(st, st if md is None else md, c, a, y_limit, sn)
             for st, md, c, a, sn in zip(stages, models, designs, acts, sensors, strict=True)
@@ -476,7 +462,7 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
     model = _as_model(model, "model")
     _as_design(controller, "controller")
     choice("trigger", trigger, ("periodic", "continuous"))
-    act = _as_actuator(actuator, "actuator")
+    act = as_actuator(actuator, "actuator")
     progress = boolean("progress", progress)
     keep = boolean("keep_responses", keep_responses)
     max_events = integer("max_events", max_events, 1)
@@ -496,7 +482,7 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
             "window": window, "grid_points": grid_points}
     starts = list(range(0, n, chunksize))
     tasks = []
-    _as_sensor(sensor, "sensor")
+    as_sensor(sensor, "sensor")
     per_run = trigger == "continuous" or not _batch_runs(controller, act, sensor)
     if not per_run:
         T, dt = _check_horizon(reference, T, dt)

@@ -24,7 +24,7 @@ import control as ct
 import numpy as np
 
 from ._mechanics import mechanics
-from ._validate import as_params, block_name, finite_result, positive, real
+from ._validate import as_actuator, as_params, block_name, finite_result, positive, real
 from .hysteresis import jump_scalar, rate, slope
 from .params import PZS001, BoucWenParams
 
@@ -211,15 +211,11 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
     """
     from .engine.policy import finite_inputs
     from .engine.stage import Stage
-    from .params import IDEAL_AMPLIFIER, Actuator
 
     p = as_params(params)
     dt = positive("dt", dt)
     block_name(name)
-    if actuator is None:
-        actuator = IDEAL_AMPLIFIER
-    if not isinstance(actuator, Actuator):
-        raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
+    actuator = as_actuator(actuator)
     clip = actuator.clip
     prm = p.as_dict()
     if actuator.tau is not None:

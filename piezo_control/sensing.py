@@ -89,6 +89,7 @@ import numpy as np
 
 from ._validate import (
     as_params,
+    as_sensor,
     block_name,
     check_memory,
     choice,
@@ -506,12 +507,6 @@ class Measurement:
 # ----------------------------------------------------------------------------
 # python-control blocks
 # ----------------------------------------------------------------------------
-def _as_sensor(value):
-    if not isinstance(value, Sensor):
-        raise TypeError(f"`sensor` must be a Sensor, got {type(value).__name__}")
-    return value
-
-
 def noise_signal(sensor: Sensor, timepts) -> np.ndarray:
     """The sensor's seeded noise on ``timepts``, as an input of ``ct.input_output_response``.
 
@@ -526,7 +521,7 @@ def noise_signal(sensor: Sensor, timepts) -> np.ndarray:
     ndarray, shape (len(timepts),)
         ``sensor.noise(len(timepts))``: sample ``k`` is the noise at ``timepts[k]``.
     """
-    sensor = _as_sensor(sensor)
+    sensor = as_sensor(sensor, optional=False)
     return sensor.noise(real_array("timepts", timepts).size)
 
 
@@ -602,7 +597,7 @@ def _estimator_block(sensor, dt, model, name, *, with_quantum, inputs, outputs, 
     last state is the voltage input of the previous sample (``u_applied``), so the outputs
     never depend on the current ``u`` (no algebraic loop with the controller).
     """
-    sensor = _as_sensor(sensor)
+    sensor = as_sensor(sensor, optional=False)
     model = as_params(model, "model")
     dt = positive("dt", dt)
     block_name(name)
@@ -657,7 +652,7 @@ def differentiator_block(sensor: Sensor, dt, *, model: BoucWenParams = PZS001,
     ValueError
         For ``velocity="exact"`` (there is nothing to estimate).
     """
-    if _as_sensor(sensor).velocity == "exact":
+    if as_sensor(sensor, optional=False).velocity == "exact":
         raise ValueError("differentiator_block needs a sensor whose velocity is estimated, "
                          "got velocity='exact'")
 

@@ -26,9 +26,11 @@ import time as _time
 import numpy as np
 
 from ._validate import (
+    as_actuator,
     as_executor,
     as_params,
     as_reference,
+    as_sensor,
     choice,
     integer,
     n_samples,
@@ -196,8 +198,8 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
         if not isinstance(controller, ETSMC):
             raise TypeError("`model` is only used with an ETSMC design; a controller policy "
                             "carries its own model")
-    if actuator is not None and not isinstance(actuator, Actuator):
-        raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
+    if actuator is not None:
+        as_actuator(actuator)
     policy = as_policy(controller, stage if model is None else model, actuator)
     choice("trigger", trigger, ("continuous", "periodic"))
     if trigger == "periodic":
@@ -252,10 +254,7 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
 
 def _sensed(policy, sensor, model, trigger, dt, T, y0, v0):
     """``policy`` behind the sensor's measurement chain (validated here)."""
-    from .sensing import Sensor
-
-    if not isinstance(sensor, Sensor):
-        raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
+    as_sensor(sensor, optional=False)
     if trigger != "periodic":
         if sensor.is_ideal:
             return policy

@@ -27,6 +27,7 @@ import control as ct
 import numpy as np
 
 from ._validate import (
+    as_actuator,
     as_controller,
     as_params,
     block_name,
@@ -40,7 +41,6 @@ from .hysteresis import jump_scalar
 from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, law_settings
 from .params import (
     ETSMC,
-    IDEAL_AMPLIFIER,
     MODEL_KEYS,
     PZS001,
     Actuator,
@@ -271,11 +271,7 @@ class ETSMCPolicy:
                  actuator: Actuator | None = None, *, dt=None):
         self.model = as_params(model, "model")
         self.controller = as_controller(controller)
-        if actuator is None:
-            actuator = IDEAL_AMPLIFIER
-        if not isinstance(actuator, Actuator):
-            raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
-        self.actuator = actuator
+        self.actuator = actuator = as_actuator(actuator)
         self.k = LawConstants(self.model, self.controller)
         self.u_min, self.u_max = actuator.u_min, actuator.u_max
         self.threshold = self.k.threshold

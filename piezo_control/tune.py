@@ -36,9 +36,11 @@ import numpy as np
 
 from . import tune_metrics as ev
 from ._validate import (
+    as_actuator,
     as_executor,
     as_params,
     as_reference,
+    as_sensor,
     boolean,
     choice,
     extended_real,
@@ -48,7 +50,7 @@ from ._validate import (
     study_seed,
 )
 from .identify.optimisers import GLOBAL_METHODS
-from .params import ETSMC, IDEAL_AMPLIFIER, Actuator, BoucWenParams, DesignWarning
+from .params import ETSMC, Actuator, BoucWenParams, DesignWarning
 from .sensing import run_seed
 from .tune_result import TuneResult, rank
 
@@ -492,16 +494,10 @@ def _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
                              "band")
     if not isinstance(spec, Spec):
         raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
-    if actuator is None:
-        actuator = Actuator(u_min=spec.u_min, u_max=spec.u_max) if (
-            math.isfinite(spec.u_min) or math.isfinite(spec.u_max)) else IDEAL_AMPLIFIER
-    elif not isinstance(actuator, Actuator):
-        raise TypeError(f"`actuator` must be an Actuator, got {type(actuator).__name__}")
-    if sensor is not None:
-        from .sensing import Sensor
-
-        if not isinstance(sensor, Sensor):
-            raise TypeError(f"`sensor` must be a Sensor, got {type(sensor).__name__}")
+    if actuator is None and (math.isfinite(spec.u_min) or math.isfinite(spec.u_max)):
+        actuator = Actuator(u_min=spec.u_min, u_max=spec.u_max)
+    actuator = as_actuator(actuator)
+    sensor = as_sensor(sensor)
     choice("trigger", trigger, ("periodic", "continuous"))
     dt = positive("dt", dt)
     if trigger == "periodic" and dt >= spec.T:
