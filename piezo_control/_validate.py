@@ -122,13 +122,18 @@ def block_name(name):
     return name
 
 
+def _instance(value, cls, name, what):
+    """``value`` if it is a ``cls``, else ``TypeError``: ```name` must be what, got ...``."""
+    if not isinstance(value, cls):
+        raise TypeError(f"`{name}` must be {what}, got {type(value).__name__}")
+    return value
+
+
 def as_params(value, name: str = "params"):
     """``value`` if it is a :class:`~piezo_control.BoucWenParams`, else ``TypeError``."""
     from .params import BoucWenParams
 
-    if not isinstance(value, BoucWenParams):
-        raise TypeError(f"`{name}` must be a BoucWenParams, got {type(value).__name__}")
-    return value
+    return _instance(value, BoucWenParams, name, "a BoucWenParams")
 
 
 def as_actuator(value, name: str = "actuator"):
@@ -136,11 +141,8 @@ def as_actuator(value, name: str = "actuator"):
     else ``TypeError``."""
     from .params import IDEAL_AMPLIFIER, Actuator
 
-    if value is None:
-        return IDEAL_AMPLIFIER
-    if not isinstance(value, Actuator):
-        raise TypeError(f"`{name}` must be an Actuator, got {type(value).__name__}")
-    return value
+    return IDEAL_AMPLIFIER if value is None else _instance(value, Actuator, name,
+                                                           "an Actuator")
 
 
 def as_sensor(value, name: str = "sensor", *, optional=True):
@@ -148,30 +150,21 @@ def as_sensor(value, name: str = "sensor", *, optional=True):
     else ``TypeError``."""
     from .sensing import Sensor
 
-    if value is None and optional:
-        return None
-    if not isinstance(value, Sensor):
-        raise TypeError(f"`{name}` must be a Sensor, got {type(value).__name__}")
-    return value
+    return None if value is None and optional else _instance(value, Sensor, name, "a Sensor")
 
 
 def as_controller(value, name: str = "controller"):
     """``value`` if it is an :class:`~piezo_control.ETSMC`, else ``TypeError``."""
     from .params import ETSMC
 
-    if not isinstance(value, ETSMC):
-        raise TypeError(f"`{name}` must be an ETSMC, got {type(value).__name__}")
-    return value
+    return _instance(value, ETSMC, name, "an ETSMC")
 
 
 def as_reference(value, name: str = "reference"):
     """``value`` if it is a :class:`~piezo_control.Reference`, else ``TypeError``."""
     from .reference import Reference
 
-    if not isinstance(value, Reference):
-        raise TypeError(f"`{name}` must be a piezo_control Reference, got "
-                        f"{type(value).__name__}")
-    return value
+    return _instance(value, Reference, name, "a piezo_control Reference")
 
 
 def real_array(name: str, value, *, ndim=1, finite=True) -> np.ndarray:
@@ -274,10 +267,8 @@ def as_executor(value, *, optional=True):
 
     if value is None and optional:
         return None
-    if not isinstance(value, concurrent.futures.Executor):
-        raise TypeError(f"`executor` must be a concurrent.futures.Executor, got "
-                        f"{type(value).__name__}")
-    return value
+    return _instance(value, concurrent.futures.Executor, "executor",
+                     "a concurrent.futures.Executor")
 
 
 def study_seed(seed) -> int:
