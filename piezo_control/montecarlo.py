@@ -59,6 +59,7 @@ from .engine.batch import (
     lane_runs,
     numba_available,
     run_batch,
+    settling_times,
 )
 from .engine.records import STATUS
 from .engine.stage import Stage
@@ -257,18 +258,8 @@ def _batch_metrics(b):
     """Metrics of every lane of a metrics-mode :class:`BatchRun` (failed lanes: NaN)."""
     n = b.status.size
     m = _empty_metrics(n)
-    t = b.t
     ok = b.status == 0
-    last, a_last, a_next = b.settle["last"], b.settle["a_last"], b.settle["a_next"]
-    band = b.band
-    for j in np.flatnonzero(ok).tolist():
-        i = int(last[j])
-        if i < 0:
-            m["settling_time_s"][j] = t[0]
-        elif i == t.size - 1:
-            m["settling_time_s"][j] = math.inf
-        else:   # the last crossing of the band, as settling_time() interpolates it
-            m["settling_time_s"][j] = settling_time(t[i:i + 2], [a_last[j], a_next[j]], band)
+    m["settling_time_s"][:] = settling_times(b)
     m["steady_state_error"][ok] = b.sse[ok]
     m["bias"][ok] = b.bias_sum[ok] / b.bias_count
     m["events"][:] = b.events

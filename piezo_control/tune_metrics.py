@@ -131,10 +131,8 @@ def _excess(value, limit, sense, span):
         over = value - limit
     if not over > 0:
         return 0.0 if not math.isnan(over) else EXCESS_CAP
-    if sense == "min" or (sense == "max" and span is not None):
-        x = over / span
-    else:
-        x = math.log(value / limit) if limit > 0 else EXCESS_CAP
+    # the voltage limits relative to a span, the positive limits of the others in log
+    x = over / span if span is not None else math.log(value / limit)
     return min(EXCESS_CAP, x)
 
 
@@ -151,8 +149,7 @@ def violations(spec, worst):
     out = {}
     for field, metric, sense in CONSTRAINTS:
         limit = getattr(spec, field)
-        if limit is None or (sense != "min" and limit == math.inf) or \
-                (sense == "min" and limit == -math.inf):
+        if limit is None or math.isinf(limit):     # left open by the specification
             continue
         if field in ("u_min", "u_max"):
             s = span if span is not None else max(1.0, abs(limit))
@@ -182,27 +179,23 @@ def _simulate_run(job, common):
                        after_settling=opts["after_settling"])
 
 
-def batch_metrics(b, *, band, window_start, after_settling):
+def batch_metrics(b, *, window_start, after_settling):
     """The metrics of every lane of a metrics-mode batch run (:class:`~piezo_control.engine.
     batch.BatchRun` with ``window_start``): what :func:`run_metrics` gives for each lane's
     response, from the kernel's accumulators (the bias is summed in another order: equal to
     about 1e-15 relative)."""
+    from .engine.batch import settling_times
+
     t = b.t
     T = float(t[-1])
     n_win = int(np.count_nonzero(t >= window_start))
+    settled = settling_times(b)
     out = []
     for j in range(b.status.size):
         if b.status[j] != 0:
             out.append(failed_metrics())
             continue
-        i = int(b.settle["last"][j])
-        if i < 0:
-            ts = float(t[0])
-        elif i == t.size - 1:
-            ts = math.inf
-        else:
-            ts = float(settling_time(t[i:i + 2], [b.settle["a_last"][j],
-                                                  b.settle["a_next"][j]], band))
+        ts = float(settled[j])
         if after_settling:
             span = T - window_start
             rate = int(b.events_after[j]) / span if span > 0 else math.inf
@@ -238,7 +231,7 @@ def _batch_runs(jobs, common):
         b = run_batch([lane for _, lane in members], reference, common["T"], common["dt"],
                       max_events=common["max_events"], record="metrics", band=band,
                       window_start=opts["window_start"], backend="numba")
-        rows = batch_metrics(b, band=band, window_start=opts["window_start"],
+        rows = batch_metrics(b, window_start=opts["window_start"],
                              after_settling=opts["after_settling"])
         out.update({k: m for (k, _), m in zip(members, rows, strict=True)})
     return out

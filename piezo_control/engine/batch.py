@@ -76,6 +76,7 @@ from .records import (
 )
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
+           "settling_times",
            "numba_available", "BATCH_LAWS", "BATCH_VELOCITIES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
@@ -539,6 +540,31 @@ class _ArrayRun(Run):
 
     def arrays(self) -> dict:
         return self.data
+
+
+def settling_times(batch: BatchRun) -> np.ndarray:
+    """Per lane, the settling time :func:`~piezo_control.settling_time` gives the lane's
+    ``|x̃1|`` record, from the metrics mode's ``settle`` accumulators (NaN for a lane that
+    did not reach the horizon).
+
+    The last sample outside the band is ``settle["last"]``: none gives ``t[0]``, the final
+    sample ``inf``, otherwise the crossing between it and the next sample, interpolated as
+    :func:`~piezo_control.settling_time` interpolates it.
+    """
+    from ..metrics import settling_time
+
+    t, st = batch.t, batch.settle
+    out = np.full(batch.status.size, np.nan)
+    for j in np.flatnonzero(batch.status == OK).tolist():
+        i = int(st["last"][j])
+        if i < 0:
+            out[j] = t[0]
+        elif i == t.size - 1:
+            out[j] = math.inf
+        else:
+            out[j] = settling_time(t[i:i + 2], [st["a_last"][j], st["a_next"][j]],
+                                   batch.band)
+    return out
 
 
 def lane_runs(batch: BatchRun) -> list:
