@@ -383,11 +383,9 @@ class _Study:
 
 
 def _workers(executor):
-    for attr in ("_max_workers",):
-        n = getattr(executor, attr, None)
-        if isinstance(n, int) and n > 0:
-            return n
-    return 2
+    """Workers of a process or thread pool (its ``_max_workers``); 2 for other executors."""
+    n = getattr(executor, "_max_workers", None)
+    return n if isinstance(n, int) and n > 0 else 2
 
 
 class _Problem:
@@ -406,7 +404,6 @@ class _Problem:
         self.nfev = 0
         self.generation = 0
         self.history = []
-        self.best = math.inf
 
     def design(self, z):
         with warnings.catch_warnings():   # (16) is checked by TuneResult.check, not here
@@ -424,7 +421,6 @@ class _Problem:
             f[i] = rec["fitness"]
         self.nfev += len(designs)
         self.generation += 1
-        self.best = min(self.best, float(f.min()))
         if self.study.progress:
             feas = sum(r["feasible"] for r in self.history)
             best = min(self.history, key=rank)
@@ -462,14 +458,10 @@ def _binding(spec, worst, viol):
         return max(bad, key=lambda k: (bad[k], k))
     ratios = {}
     for field, metric, sense in ev.CONSTRAINTS:
-        if field not in viol:
+        if field not in viol or field in ("u_min", "u_max"):
             continue
         limit, value = getattr(spec, field), worst[metric]
-        if sense == "abs":
-            value = abs(value)
-        if field in ("u_min", "u_max"):
-            continue
-        ratios[field] = value / limit if limit > 0 else 0.0
+        ratios[field] = (abs(value) if sense == "abs" else value) / limit
     return max(ratios, key=lambda k: (ratios[k], k)) if ratios else None
 
 
@@ -619,7 +611,8 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
         Where the runs go (a spawn process pool, Dask's ``client.get_executor()``);
         None: in this process. The result does not depend on it.
     chunksize : int, optional
-        Runs per task on the executor (default: a quarter of a generation per worker).
+        Runs per task on the executor (default: a generation shared out in one task per
+        worker with the batch engine, four per worker with :func:`~piezo_control.simulate`).
     y_limit : float, optional
         A run with ``|y| >= y_limit`` µm is stopped as diverged (failed).
     method : {"ade-jaya", "de"}, optional

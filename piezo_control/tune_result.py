@@ -9,7 +9,12 @@ import numpy as np
 from . import tune_metrics as ev
 from .params import ETSMC
 
-__all__ = ["TuneResult", "pareto_mask", "rank", "REPORT_CHECK_EVENTS"]
+__all__ = ["TuneResult", "pareto_mask", "rank", "REPORT_CHECK_EVENTS", "FRONT_METRICS"]
+
+#: The worst-case metrics of a row of the front, after the searched settings; the row ends
+#: with ``feasible, violation, binding``.
+FRONT_METRICS = ("settling_time_s", "error_um", "updates_per_s", "max_abs_u_V", "u_min_V",
+                 "u_max_V", "bias_um", "chatter_um")
 
 #: Event budget of the check_etsmc run in :meth:`TuneResult.report` (its verdicts say when
 #: the run stopped at it).
@@ -23,17 +28,8 @@ def rank(rec):
 
 def pareto_mask(points):
     """Non-dominated rows of ``points`` (minimisation of every column)."""
-    n = points.shape[0]
-    keep = np.ones(n, dtype=bool)
-    for i in range(n):
-        if not keep[i]:
-            continue
-        le = np.all(points <= points[i], axis=1)
-        lt = np.any(points < points[i], axis=1)
-        dominated_by = le & lt
-        if dominated_by.any():
-            keep[i] = False
-    return keep
+    return np.array([not np.any(np.all(points <= p, axis=1) & np.any(points < p, axis=1))
+                     for p in points], dtype=bool)
 
 
 class TuneResult:
@@ -113,14 +109,17 @@ class TuneResult:
         return self.n_runs / self.run_time if self.run_time > 0 else math.nan
 
     # -- the front ----------------------------------------------------------------------
+    def _plottable(self):
+        """Evaluated designs with no failed run and a finite settling time and rate."""
+        return [r for r in self.history if r["failed"] == 0 and
+                math.isfinite(r["settling_time_s"]) and math.isfinite(r["updates_per_s"])]
+
     def pareto_records(self) -> list:
         """The non-dominated designs (worst-case settling, error, update rate), as dicts.
 
         Only designs with no failed run take part; sorted by update rate.
         """
-        ok = [r for r in self.history if r["failed"] == 0 and
-              all(math.isfinite(r[k]) for k in ("settling_time_s", "error_um",
-                                                "updates_per_s"))]
+        ok = [r for r in self._plottable() if math.isfinite(r["error_um"])]
         if not ok:
             return []
         pts = np.array([[r["settling_time_s"], r["error_um"], r["updates_per_s"]] for r in ok])
@@ -134,13 +133,14 @@ class TuneResult:
                 out.append(self._row(r))
         return out
 
+    @property
+    def pareto_columns(self) -> list:
+        """The columns of a row of the front: the searched settings, :data:`FRONT_METRICS`,
+        ``feasible, violation, binding``."""
+        return [*self.parameters, *FRONT_METRICS, "feasible", "violation", "binding"]
+
     def _row(self, r):
-        row = {k: r[k] for k in self.parameters}
-        row.update({k: r[k] for k in ("settling_time_s", "error_um", "updates_per_s",
-                                      "max_abs_u_V", "u_min_V", "u_max_V", "bias_um",
-                                      "chatter_um")})
-        row.update(feasible=r["feasible"], violation=r["violation"], binding=r["binding"])
-        return row
+        return {k: r[k] for k in self.pareto_columns}
 
     @property
     def pareto(self):
@@ -155,10 +155,7 @@ class TuneResult:
         except ImportError:
             raise ImportError("TuneResult.pareto needs pandas (pip install pandas); "
                               "pareto_records() gives the same rows as dicts") from None
-        cols = [*self.parameters, "settling_time_s", "error_um", "updates_per_s",
-                "max_abs_u_V", "u_min_V", "u_max_V", "bias_um", "chatter_um", "feasible",
-                "violation", "binding"]
-        return pd.DataFrame(self.pareto_records(), columns=cols)
+        return pd.DataFrame(self.pareto_records(), columns=self.pareto_columns)
 
     # -- checks, figures, report --------------------------------------------------------
     def check(self, **kwargs):
@@ -187,8 +184,7 @@ class TuneResult:
             fig, ax = plt.subplots(figsize=(7.0, 4.5), layout="constrained")
         else:
             fig = ax.figure
-        ok = [r for r in self.history if r["failed"] == 0 and
-              math.isfinite(r["settling_time_s"]) and math.isfinite(r["updates_per_s"])]
+        ok = self._plottable()
         if ok:
             x = np.array([r["updates_per_s"] for r in ok])
             y = np.array([r["settling_time_s"] for r in ok])
@@ -231,10 +227,10 @@ class TuneResult:
     def report(self) -> str:
         """A Markdown report: the specification, the chosen design against the baseline,
         the binding constraint, the front and the cost of the search."""
-        def f(x, unit=""):
+        def f(x):
             if isinstance(x, float) and not math.isfinite(x):
                 return "∞" if x > 0 else "−∞"
-            return f"{x:.4g}{unit}"
+            return f"{x:.4g}"
 
         b, p = self._best, self.baseline
         lines = [f"# Tuning for: {self.target.describe()}", ""]

@@ -167,15 +167,12 @@ def run(args):
     report = res.report()
     print(report, end="")
     front = res.pareto_records()
-    columns = [*res.parameters, "settling_time_s", "error_um", "updates_per_s",
-               "max_abs_u_V", "u_min_V", "u_max_V", "bias_um", "chatter_um", "feasible",
-               "violation", "binding"]
     data = json_ready({"model_json": str(args.model_json), **res.to_dict()})
     with output_folder(args.out) as tmp:
         atomic_write_text(tmp / "tune.md", report)
         atomic_write_text(tmp / "tune.json", json.dumps(data, indent=2, allow_nan=False) +
                           "\n")
-        atomic_write_text(tmp / "pareto.csv", _csv(front, columns))
+        atomic_write_text(tmp / "pareto.csv", _csv(front, res.pareto_columns))
         import matplotlib.pyplot as plt
 
         fig = res.plot()
