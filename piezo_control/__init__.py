@@ -38,6 +38,7 @@ from .describing import (
     simulate_chattering,
     smc_switching_tf,
 )
+from .design import Design
 from .engine import Policy, policy_block
 from .export import CExport, export_c
 from .hysteresis import bouc_wen_jump, bouc_wen_path, bouc_wen_rate, hysteresis_loop
@@ -125,6 +126,7 @@ __all__ = [
     "Comparison",
     "confirm_margin",
     "default_bounds",
+    "Design",
     "DesignWarning",
     "ETSMC",
     "etsmc_controller",

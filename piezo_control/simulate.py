@@ -37,6 +37,7 @@ from ._validate import (
     positive,
     real,
 )
+from .design import Design
 from .engine.continuous import check_reference_bounds, run_continuous
 from .engine.policy import SensedPolicy
 from .engine.records import OK, STALLED, stall_message
@@ -109,26 +110,39 @@ def _grid(timepts, T, dt, trigger):
     return grid
 
 
-def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
-             model: BoucWenParams | None = None, controller=ETSMC(), trigger="continuous",
-             dt=None, actuator: Actuator | None = None, disturbance: Reference | None = None,
-             sensor=None, initial_state=None, timepts=None,
-             y_limit=1e3, max_events=5_000_000, time_tol=1e-13, zeno_tol=1e-9,
+def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None = None,
+             params: BoucWenParams | None = None, model: BoucWenParams | None = None,
+             controller=None, trigger=None, dt=None, actuator: Actuator | None = None,
+             disturbance: Reference | None = None, sensor=None, initial_state=None,
+             timepts=None, y_limit=1e3, max_events=5_000_000, time_tol=1e-13, zeno_tol=1e-9,
              zeno_count=1000, progress=False) -> EventResponse:
     """Simulate a control loop on the Bouc-Wen stage (1)–(2) exactly, without an ODE solver.
 
-    By default the ETSMC (14) with trigger (21); any baseline controller (e.g.
-    :class:`~piezo_control.PeriodicSMC`) runs through the same engine.
+    ``simulate(design, reference, T, *, stage=None)`` runs a :class:`~piezo_control.Design`
+    (its model, ETSMC (14) with trigger (21), actuator, sensor, disturbance and sampling)
+    on ``stage`` (default: the design's model). The earlier form ``simulate(reference, T,
+    *, params=PZS001, model=None, controller=ETSMC(), trigger="continuous", dt=None,
+    actuator=None, disturbance=None, sensor=None)`` is kept for this release; it also runs
+    the baseline controllers (e.g. :class:`~piezo_control.PeriodicSMC`) through the same
+    engine.
 
     Parameters
     ----------
+    design : Design
+        The loop (in the earlier form: the reference).
     reference : Reference
         The desired trajectory (e.g. :class:`~piezo_control.Step`,
-        :class:`~piezo_control.Sine`).
+        :class:`~piezo_control.Sine`) (in the earlier form: the horizon ``T``).
     T : float
         Horizon, s (> 0).
+    stage : BoucWenParams, optional
+        The stage (default: the design's model, a perfect model).
+
+    Other Parameters
+    ----------------
     params : BoucWenParams, optional
-        The stage (default :data:`~piezo_control.PZS001`).
+        Earlier form only: the stage (default :data:`~piezo_control.PZS001`); the same as
+        ``stage``.
     model : BoucWenParams, optional
         The parameter set the law and the controller's internal hysteresis model use
         (default: ``params``, a perfect model). Only for an :class:`ETSMC` design.
@@ -190,9 +204,42 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     >>> r.success, float(r.t_events[0]), r.n_events > 10
     (True, 0.0, True)
     """
+    if isinstance(design, Design):
+        if T is None:
+            raise TypeError("simulate(design, reference, T): the horizon `T` is missing")
+        given = [k for k, v in (("params", params), ("model", model),
+                                ("controller", controller), ("trigger", trigger), ("dt", dt),
+                                ("actuator", actuator), ("disturbance", disturbance),
+                                ("sensor", sensor)) if v is not None]
+        if given:
+            raise TypeError(f"simulate(design, ...): {', '.join(map(repr, given))} belong to "
+                            "the design; use design.replace(...) (or `stage=` for the stage)")
+        stage = design.model if stage is None else as_params(stage, "stage")
+        model, controller, trigger, dt = design.model, design.controller, design.trigger, \
+            design.dt
+        actuator, disturbance, sensor = design.actuator, design.disturbance, design.sensor
+    else:
+        if design is None:              # the earlier form by keyword: reference=, T=
+            pass
+        elif T is None:
+            design, reference, T = None, design, reference
+        elif reference is None:
+            design, reference = None, design
+        else:
+            raise TypeError("simulate() takes (design, reference, T) or the earlier "
+                            "(reference, T, params=...): got three positional arguments "
+                            f"without a Design first ({type(design).__name__})")
+        if reference is None or T is None:
+            raise TypeError("simulate(): the reference and the horizon `T` are required")
+        if stage is not None and params is not None:
+            raise TypeError("give the stage as `stage` or as `params`, not both")
+        stage = as_params(PZS001 if stage is None and params is None else
+                          (stage if stage is not None else params),
+                          "stage" if stage is not None else "params")
+        controller = ETSMC() if controller is None else controller
+        trigger = "continuous" if trigger is None else trigger
     as_reference(reference)
     T = positive("T", T)
-    stage = as_params(params)
     if model is not None:
         model = as_params(model, "model")
         if not isinstance(controller, ETSMC):
