@@ -41,7 +41,7 @@ def test_default_run_writes_the_set(tmp_path, capsys):
     assert m["settings"]["trigger"] == "continuous" and m["settings"]["dt"] is None
     text = capsys.readouterr().out
     assert "ETSMC, continuous trigger" in text and "max |u|" in text
-    assert len(text.splitlines()) <= 10
+    assert len(text.splitlines()) <= 14     # the design (8 lines), then the run
 
 
 def test_model_error_run_fails_with_status_1(tmp_path, capsys):

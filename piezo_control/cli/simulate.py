@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 
 from . import _common as common
+from . import _design as dsg
+from ._design import parse_disturbance
 
 __all__ = ["register", "run", "parse_disturbance", "DEFAULT_HORIZON", "DEFAULT_DT",
            "CSV_COLUMNS", "VELOCITY_CHOICES"]
@@ -34,77 +36,21 @@ def register(subparsers):
         "simulate", formatter_class=common.HelpFormatter,
         help="simulate the ETSMC on a stage (model error, amplifier, sensor); write "
         "response.png, response.csv, metrics.json",
-        description="Simulate the ETSMC loop exactly on a stage (--params-json) with the "
-        "controller built on a model (--model-json), an amplifier with voltage limits and "
-        "lag, a sensor (noise, quantisation, velocity estimate) and an input disturbance. "
+        description="Simulate a design (--design FILE, or the paper's ETSMC) exactly on a "
+        "stage (--stage FILE; default: the design's model), with its amplifier (voltage "
+        "limits, lag), sensor (noise, quantisation, velocity estimate) and disturbance; any "
+        "option overrides the design file's value and says so. Without --design the "
+        "trigger is the exact one of (21). "
         "Exit status 0 when the run reaches the horizon, 1 when it stops early (diverged, "
         "stalled, ...; the files are still written), 2 on a user error.",
     )
     common.add_reference_options(p)
     common.add_horizon_option(p, DEFAULT_HORIZON, hi=1e4)
-    p.add_argument("--trigger", choices=("continuous", "periodic"), default="continuous",
-                   help="exact event instants of (21), or the controller run every --dt")
-    common.add_dt_option(p, None, f"sampling period of --trigger periodic (default {DEFAULT_DT:g})")
-    common.add_plant_options(p)
-    common.add_model_option(p)
-    common.add_controller_options(p)
-    common.add_actuator_options(p)
-    p.add_argument("--tau", type=common.positive(1e-12, 1e3), default=None, metavar="S",
-                   help="time constant of the amplifier lag v' = (u - v)/tau, s (default: "
-                   "none, v = u)")
-    g = p.add_argument_group("sensor (sampled: needs --trigger periodic)")
-    g.add_argument("--noise-std", type=common.real(0.0, 1e3), default=0.0, metavar="UM",
-                   help="standard deviation of the white position noise, µm")
-    g.add_argument("--quantum", type=common.real(0.0, 1e3), default=0.0, metavar="UM",
-                   help="resolution of the position converter, µm (0: none)")
-    g.add_argument("--velocity", choices=VELOCITY_CHOICES, default="exact",
-                   help="how the controller gets the velocity: exact, backward difference, "
-                   "Levant differentiator or Kalman observer")
-    common.add_seed_option(g)
-    p.add_argument("--disturbance-sine", default=None, metavar="AMP:OMEGA",
-                   help="input-equivalent disturbance d(t) = AMP sin(OMEGA t), µm and rad/s "
-                   "(default: none)")
+    dsg.add_design_options(p, legacy_params="stage", spec=True)
+    common.add_seed_option(p)
     common.add_out_option(p, "simulation")
     p.set_defaults(func=run)
     return p
-
-
-def parse_disturbance(text):
-    """``"AMP:OMEGA"`` as a :class:`~piezo_control.Sine` (None for None).
-
-    Raises
-    ------
-    ValueError
-        If ``text`` is not two numbers separated by ``:``, or ``OMEGA`` is not in the
-        accepted range.
-    """
-    if text is None:
-        return None
-    from ..reference import Sine
-
-    parts = text.split(":")
-    if len(parts) != 2:
-        raise ValueError(f"--disturbance-sine: expected AMP:OMEGA, got {text!r}")
-    amp = common.number(parts[0], "--disturbance-sine AMP")
-    omega = common.number(parts[1], "--disturbance-sine OMEGA")
-    lo, hi = common.OMEGA_RANGE
-    if not lo <= omega <= hi:
-        raise ValueError(f"--disturbance-sine: OMEGA must lie in [{lo:g}, {hi:g}] rad/s, got "
-                         f"{parts[1]!r}")
-    return Sine(amp, omega)
-
-
-def _sensor(args):
-    from ..sensing import Sensor
-
-    sensed = args.noise_std > 0 or args.quantum > 0 or args.velocity != "exact"
-    if sensed and args.trigger != "periodic":
-        raise ValueError("--noise-std, --quantum and --velocity are sampled sensing: use "
-                         "--trigger periodic")
-    if not sensed:
-        return None
-    return Sensor(noise_std=args.noise_std, quantum=args.quantum, velocity=args.velocity,
-                  seed=args.seed)
 
 
 def _clean(value):
@@ -174,13 +120,10 @@ def _summary(r, m, args, out):
           tmax is not None else "")
     settling = "not reached" if m["settling_time_s"] is None else \
         f"{common.num(m['settling_time_s'])} s"
-    stage = args.params_json or "PZS001 (Table 1)"
-    model = args.model_json or "the stage itself"
     return "\n".join([
         f"{r.controller_name}, {r.trigger} trigger"
         + (f" (dt = {common.num(r.dt)} s)" if r.dt else "") + f": {r.reference!r}, "
         f"{common.num(args.horizon)} s",
-        f"stage: {stage}; model: {model}",
         f"{'ok' if r.success else 'FAILED'} ({r.status_name}): {r.message}",
         f"outcome {m['outcome']}: settling {settling}, steady-state error "
         f"{common.num(m['steady_state_error'])} µm, {common.plural(m['events'], 'event')}{ti}, "
@@ -192,30 +135,24 @@ def _summary(r, m, args, out):
 def run(args):
     """Run one simulation, write the files, print the summary; return the exit status."""
     from .._validate import n_samples
-
-    periodic = args.trigger == "periodic"
-    if args.dt is not None and not periodic:
-        raise ValueError("--dt is only used with --trigger periodic")
-    dt = (DEFAULT_DT if args.dt is None else args.dt) if periodic else None
-    if periodic:
-        common.check_dt_horizon(dt, args.horizon)
-        n_samples(args.horizon, dt, rows=common.SIMULATED_ROWS)
-    else:
-        n_samples(args.horizon, 1e-3, rows=common.SIMULATED_ROWS)
-    stage = common.plant_from_args(args)
-    model = common.model_from_args(args, stage)
-    controller = common.controller_from_args(args)
-    reference = common.reference_from_args(args)
-    actuator = common.actuator_from_args(args)
-    sensor = _sensor(args)
-    disturbance = parse_disturbance(args.disturbance_sine)
-
+    from ..design import Design
     from ..simulate import simulate
 
-    r = simulate(reference, args.horizon, params=stage, model=model, controller=controller,
-                 trigger=args.trigger, dt=dt, actuator=actuator, sensor=sensor,
-                 disturbance=disturbance)
-    m = _metrics(r, args, sensor)
+    chosen = dsg.design_from_args(args, base=Design(trigger="continuous", dt=None))
+    d = chosen.design
+    if args.seed is not None and d.sensor is not None:
+        d = d.replace(sensor=d.sensor.replace(seed=args.seed))
+        chosen.design = d
+    if d.trigger == "periodic":
+        common.check_dt_horizon(d.dt, args.horizon)
+        n_samples(args.horizon, d.dt, rows=common.SIMULATED_ROWS)
+    else:
+        n_samples(args.horizon, 1e-3, rows=common.SIMULATED_ROWS)
+    reference = common.reference_from_args(args)
+    dsg.announce(chosen)
+    r = simulate(d, reference, args.horizon, stage=chosen.stage)
+    m = _metrics(r, args, d.sensor)
+    m["design"] = d.to_dict()
     _write(args.out, r, m)
     print(_summary(r, m, args, args.out))
     return 0 if r.success else 1
