@@ -3,102 +3,58 @@
 Built on python-control. The plant is the Bouc-Wen model (1)–(2) of the ETSMC paper
 (Thorlabs PZS001, Table 1); the controllers are the sliding-mode law (8) and its
 event-triggered version (14) with the triggering rule (21).
+
+The public names are imported on first use (PEP 562): ``import piezo_control`` itself
+loads neither python-control nor matplotlib, so the command line starts at once.
+``from piezo_control import simulate`` and ``piezo_control.simulate`` work as usual.
 """
+
+import importlib
+import sys
+import types
 
 # first: a quiet Ctrl-C while the command line imports the rest (see _interrupt)
 from . import _interrupt  # noqa: F401
-from .analysis import (
-    Check,
-    CheckReport,
-    check_etsmc,
-    hold_drift,
-    inter_event_lower_bound,
-    lipschitz_constant,
-    observed_hold_drift,
-    sliding_dynamics,
-    sliding_settling_time,
-    ultimate_band,
-)
-from .baselines import (
-    BoundaryLayerSMC,
-    PeriodicSMC,
-    PIDInverse,
-    baseline_loop,
-    boundary_layer_smc_controller,
-    invert_hysteresis,
-    periodic_smc_controller,
-    pid_inverse_controller,
-)
-from .compare import Comparison, compare
-from .data import Record, read_csv, read_record, read_smarthysteresis, validate_record, write_csv
-from .describing import (
-    BoucWenNonlinearity,
-    RelayNonlinearity,
-    chattering_prediction,
-    simulate_chattering,
-    smc_switching_tf,
-)
-from .engine import Policy, policy_block
-from .export import CExport, export_c
-from .hysteresis import bouc_wen_jump, bouc_wen_path, bouc_wen_rate, hysteresis_loop
-from .identify import (
-    IdentificationResult,
-    SyntheticData,
-    default_bounds,
-    excitation,
-    identify,
-    mse_objective,
-    simulate_output,
-    synthetic_data,
-)
-from .linear import baseline_open_loops, branch_margins, branch_plants, pid_gains
-from .metrics import (
-    event_metrics,
-    limit_cycle_amplitude,
-    long_run_bias,
-    response_metrics,
-    settling_time,
-    steady_state_error,
-    switching_frequency,
-    update_rate,
-    voltage_variation_rate,
-)
-from .montecarlo import MonteCarloResult, monte_carlo, simulate_batch
-from .params import (
-    ETSMC,
-    IDEAL_AMPLIFIER,
-    PZS001,
-    PZS001_AMPLIFIER,
-    Actuator,
-    BoucWenParams,
-    DesignWarning,
-)
-from .plant import branch_slope, piezo_plant, sampled_piezo_plant, small_signal_tf
-from .reference import FunctionReference, Multisine, Reference, Sine, SmoothStep, Step
-from .robustness import (
-    RobustnessMargin,
-    classify_run,
-    confirm_margin,
-    robustness_margin,
-    simulated_margin,
-    sliding_residual,
-)
-from .sensing import Sensor, noise_signal, quantise, quantiser_block, run_seed, sensor_block
-from .simulate import EventResponse, simulate, simulate_many
-from .smc import (
-    ETSMCPolicy,
-    etsmc_controller,
-    etsmc_loop,
-    sliding_variable,
-    smc_controller,
-    smc_law,
-    smc_loop,
-    trigger_fired,
-)
-from .tune import Spec, TuneResult, box_stages, tune
-from .uncertainty import Stages, perturbed
+from ._version import __version__ as __version__
 
-__version__ = "0.1.0"
+#: The submodule that defines each public name (imported when the name is first used).
+_SUBMODULES = {
+    "analysis": ("Check", "CheckReport", "check_etsmc", "hold_drift", "inter_event_lower_bound",
+                 "lipschitz_constant", "observed_hold_drift", "sliding_dynamics",
+                 "sliding_settling_time", "ultimate_band"),
+    "baselines": ("BoundaryLayerSMC", "PeriodicSMC", "PIDInverse", "baseline_loop",
+                  "boundary_layer_smc_controller", "invert_hysteresis", "periodic_smc_controller",
+                  "pid_inverse_controller"),
+    "compare": ("Comparison", "compare"),
+    "data": ("Record", "read_csv", "read_record", "read_smarthysteresis", "validate_record",
+             "write_csv"),
+    "describing": ("BoucWenNonlinearity", "RelayNonlinearity", "chattering_prediction",
+                   "simulate_chattering", "smc_switching_tf"),
+    "engine": ("Policy", "policy_block"),
+    "export": ("CExport", "export_c"),
+    "hysteresis": ("bouc_wen_jump", "bouc_wen_path", "bouc_wen_rate", "hysteresis_loop"),
+    "identify": ("IdentificationResult", "SyntheticData", "default_bounds", "excitation",
+                 "identify", "mse_objective", "simulate_output", "synthetic_data"),
+    "linear": ("baseline_open_loops", "branch_margins", "branch_plants", "pid_gains"),
+    "metrics": ("event_metrics", "limit_cycle_amplitude", "long_run_bias", "response_metrics",
+                "settling_time", "steady_state_error", "switching_frequency", "update_rate",
+                "voltage_variation_rate"),
+    "montecarlo": ("MonteCarloResult", "monte_carlo", "simulate_batch"),
+    "params": ("ETSMC", "IDEAL_AMPLIFIER", "PZS001", "PZS001_AMPLIFIER", "Actuator",
+               "BoucWenParams", "DesignWarning"),
+    "plant": ("branch_slope", "piezo_plant", "sampled_piezo_plant", "small_signal_tf"),
+    "reference": ("FunctionReference", "Multisine", "Reference", "Sine", "SmoothStep", "Step"),
+    "robustness": ("RobustnessMargin", "classify_run", "confirm_margin", "robustness_margin",
+                   "simulated_margin", "sliding_residual"),
+    "sensing": ("Sensor", "noise_signal", "quantise", "quantiser_block", "run_seed",
+                "sensor_block"),
+    "simulate": ("EventResponse", "simulate", "simulate_many"),
+    "smc": ("ETSMCPolicy", "etsmc_controller", "etsmc_loop", "sliding_variable", "smc_controller",
+            "smc_law", "smc_loop", "trigger_fired"),
+    "tune": ("Spec", "TuneResult", "box_stages", "tune"),
+    "uncertainty": ("Stages", "perturbed"),
+}
+_LAZY = {name: module for module, names in _SUBMODULES.items() for name in names}
 
 __all__ = [
     "Actuator",
@@ -211,3 +167,33 @@ __all__ = [
     "voltage_variation_rate",
     "write_csv",
 ]
+
+
+#: Submodules named like a function they define (``piezo_control.simulate`` is the function).
+_SHADOWED = frozenset(_LAZY).intersection(_SUBMODULES)
+
+
+def __getattr__(name):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+class _Package(types.ModuleType):
+    """The package module: importing a submodule named like a public function (e.g.
+    ``piezo_control.simulate``) does not replace the function by the submodule."""
+
+    def __setattr__(self, name, value):
+        if name in _SHADOWED and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -20,13 +20,9 @@ __all__ = [
     "boolean",
     "choice",
     "block_name",
-    "as_params",
+    "instance",
     "as_executor",
-    "as_actuator",
-    "as_sensor",
     "study_seed",
-    "as_controller",
-    "as_reference",
     "real_array",
     "signal",
     "signals",
@@ -122,49 +118,11 @@ def block_name(name):
     return name
 
 
-def _instance(value, cls, name, what):
+def instance(value, cls, name, what):
     """``value`` if it is a ``cls``, else ``TypeError``: ```name` must be what, got ...``."""
     if not isinstance(value, cls):
         raise TypeError(f"`{name}` must be {what}, got {type(value).__name__}")
     return value
-
-
-def as_params(value, name: str = "params"):
-    """``value`` if it is a :class:`~piezo_control.BoucWenParams`, else ``TypeError``."""
-    from .params import BoucWenParams
-
-    return _instance(value, BoucWenParams, name, "a BoucWenParams")
-
-
-def as_actuator(value, name: str = "actuator"):
-    """``value`` if it is an :class:`~piezo_control.Actuator` (None: the ideal amplifier),
-    else ``TypeError``."""
-    from .params import IDEAL_AMPLIFIER, Actuator
-
-    return IDEAL_AMPLIFIER if value is None else _instance(value, Actuator, name,
-                                                           "an Actuator")
-
-
-def as_sensor(value, name: str = "sensor", *, optional=True):
-    """``value`` if it is a :class:`~piezo_control.Sensor` (or None when ``optional``),
-    else ``TypeError``."""
-    from .sensing import Sensor
-
-    return None if value is None and optional else _instance(value, Sensor, name, "a Sensor")
-
-
-def as_controller(value, name: str = "controller"):
-    """``value`` if it is an :class:`~piezo_control.ETSMC`, else ``TypeError``."""
-    from .params import ETSMC
-
-    return _instance(value, ETSMC, name, "an ETSMC")
-
-
-def as_reference(value, name: str = "reference"):
-    """``value`` if it is a :class:`~piezo_control.Reference`, else ``TypeError``."""
-    from .reference import Reference
-
-    return _instance(value, Reference, name, "a piezo_control Reference")
 
 
 def real_array(name: str, value, *, ndim=1, finite=True) -> np.ndarray:
@@ -267,7 +225,7 @@ def as_executor(value, *, optional=True):
 
     if value is None and optional:
         return None
-    return _instance(value, concurrent.futures.Executor, "executor",
+    return instance(value, concurrent.futures.Executor, "executor",
                      "a concurrent.futures.Executor")
 
 

@@ -69,7 +69,7 @@ import numpy as np
 
 from ._mechanics import Mechanics
 from ._report import Check, CheckReport
-from ._validate import as_controller, as_params, as_reference, integer, positive, real, signal
+from ._validate import integer, positive, real, signal
 from .hysteresis import jump_array, slope_bound
 from .linear import (  # noqa: F401  (re-exported for backward compatibility)
     baseline_open_loops,
@@ -80,8 +80,8 @@ from .linear import (  # noqa: F401  (re-exported for backward compatibility)
     pid_tf,
     step,
 )
-from .params import ETSMC, PZS001, BoucWenParams
-from .reference import Reference, Step
+from .params import ETSMC, PZS001, BoucWenParams, as_controller, as_params
+from .reference import Reference, Step, as_reference
 from .robustness import check_liveness, check_model_error
 from .smc import surface
 

@@ -33,11 +33,20 @@ from __future__ import annotations
 
 import control as ct
 
-from ._validate import as_controller, as_params, finite_result, integer, positive, real
+from ._validate import finite_result, integer, positive, real
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar, slope, slope_bound
 from .linear import pid_gains
-from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams, model_block_params
+from .params import (
+    ETSMC,
+    IDEAL_AMPLIFIER,
+    PZS001,
+    Actuator,
+    BoucWenParams,
+    as_controller,
+    as_params,
+    model_block_params,
+)
 from .plant import PLANT_OUTPUTS, sampled_piezo_plant
 from .smc import LIMIT_KEYS, MODEL_KEYS, REFERENCE_INPUTS, LawConstants, law
 

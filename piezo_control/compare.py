@@ -16,17 +16,12 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ._validate import (
-    as_controller,
-    as_params,
-    as_reference,
-    as_sensor,
-    n_samples,
-    positive,
-)
+from ._validate import n_samples, positive
 from .baselines import BoundaryLayerSMC, PeriodicSMC, PIDInverse
 from .metrics import CHATTERING_KEYS, response_metrics, settling_time
-from .params import ETSMC, PZS001, Actuator, BoucWenParams
+from .params import ETSMC, PZS001, Actuator, BoucWenParams, as_controller, as_params
+from .reference import as_reference
+from .sensing import as_sensor
 from .simulate import simulate
 
 __all__ = ["Comparison", "compare", "CONTROLLERS"]

@@ -34,9 +34,9 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from ._mechanics import Mechanics
-from ._validate import as_controller, as_params, integer, positive, real
+from ._validate import integer, positive, real
 from .hysteresis import bouc_wen_rate, jump_array, jump_scalar
-from .params import ETSMC, PZS001, BoucWenParams
+from .params import ETSMC, PZS001, BoucWenParams, as_controller, as_params
 from .plant import branch_slope
 from .smc import LawConstants, law, surface
 

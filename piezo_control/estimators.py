@@ -21,9 +21,9 @@ import math
 import numpy as np
 
 from ._mechanics import mechanics
-from ._validate import as_params, positive, real
+from ._validate import positive, real
 from .hysteresis import jump_scalar
-from .params import PZS001, PZS001_AMPLIFIER, BoucWenParams
+from .params import PZS001, PZS001_AMPLIFIER, BoucWenParams, as_params
 
 __all__ = [
     "BackwardDifference",

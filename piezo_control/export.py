@@ -38,14 +38,14 @@ from ._export_c_templates import (
     SOURCE,
 )
 from ._mechanics import mechanics
-from ._validate import as_params, boolean, choice, positive
+from ._validate import boolean, choice, positive
 from .estimators import (
     LEVANT_LAMBDA0,
     LEVANT_LAMBDA1,
     BackwardDifference,
     LevantDifferentiator,
 )
-from .params import ETSMC, Actuator, BoucWenParams
+from .params import ETSMC, Actuator, BoucWenParams, as_params
 
 __all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KEYWORDS"]
 
@@ -361,7 +361,7 @@ def _comment(text, indent=" * ", first=" * "):
 
 def _controller_sources(name, k, controller, model, actuator, dt, precision,
                         est: _Estimator):
-    from . import __version__
+    from ._version import __version__
 
     m = MATH[precision]
     real, f = m["real"], m["f"]
@@ -428,7 +428,7 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision,
 
 
 def _harness_source(name, stage: BoucWenParams, dt, sensor):
-    from . import __version__
+    from ._version import __version__
 
     entries = [
         *_zoh_entries(stage, dt, "", "the stage")[0],

@@ -26,16 +26,8 @@ import numbers
 
 import numpy as np
 
-from ._validate import (
-    as_params,
-    check_memory,
-    finite_result,
-    integer,
-    real,
-    signal,
-    signals,
-)
-from .params import PZS001, BoucWenParams
+from ._validate import check_memory, finite_result, integer, real, signal, signals
+from .params import PZS001, BoucWenParams, as_params
 
 __all__ = [
     "bouc_wen_rate",

@@ -23,8 +23,8 @@ import math
 import control as ct
 import numpy as np
 
-from ._validate import as_params, positive, real
-from .params import PZS001, BoucWenParams
+from ._validate import positive, real
+from .params import PZS001, BoucWenParams, as_params
 from .plant import branch_slope, small_signal_tf
 
 __all__ = [

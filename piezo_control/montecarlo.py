@@ -39,19 +39,7 @@ import sys
 
 import numpy as np
 
-from ._validate import (
-    as_actuator,
-    as_executor,
-    as_params,
-    as_reference,
-    as_sensor,
-    boolean,
-    choice,
-    integer,
-    n_samples,
-    positive,
-    study_seed,
-)
+from ._validate import as_executor, boolean, choice, integer, n_samples, positive, study_seed
 from .engine.batch import (
     BATCH_LAWS,
     BATCH_VELOCITIES,
@@ -64,9 +52,10 @@ from .engine.batch import (
 from .engine.records import STATUS
 from .engine.stage import Stage
 from .metrics import settling_time, steady_state_error
-from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, BoucWenParams
+from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, BoucWenParams, as_actuator, as_params
+from .reference import as_reference
 from .response import build_response
-from .sensing import run_seed
+from .sensing import as_sensor, run_seed
 from .simulate import simulate
 from .smc import ETSMCPolicy
 

@@ -9,7 +9,7 @@ import math
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
 
-from ._validate import extended_real, real
+from ._validate import extended_real, instance, real
 
 __all__ = ["BoucWenParams", "PZS001", "ETSMC", "DesignWarning", "Actuator", "IDEAL_AMPLIFIER",
            "PZS001_AMPLIFIER"]
@@ -436,3 +436,19 @@ IDEAL_AMPLIFIER = Actuator()
 
 #: The unipolar 0–150 V amplifier of a PZS001 stage (e.g. Thorlabs MDT693), without lag.
 PZS001_AMPLIFIER = Actuator(u_min=0.0, u_max=150.0)
+
+
+def as_params(value, name: str = "params"):
+    """``value`` if it is a :class:`BoucWenParams`, else ``TypeError``."""
+    return instance(value, BoucWenParams, name, "a BoucWenParams")
+
+
+def as_actuator(value, name: str = "actuator"):
+    """``value`` if it is an :class:`Actuator` (None: the ideal amplifier), else
+    ``TypeError``."""
+    return IDEAL_AMPLIFIER if value is None else instance(value, Actuator, name, "an Actuator")
+
+
+def as_controller(value, name: str = "controller"):
+    """``value`` if it is an :class:`ETSMC`, else ``TypeError``."""
+    return instance(value, ETSMC, name, "an ETSMC")

@@ -24,9 +24,10 @@ import control as ct
 import numpy as np
 
 from ._mechanics import mechanics
-from ._validate import as_actuator, as_params, block_name, finite_result, positive, real
-from .hysteresis import jump_scalar, rate, slope
-from .params import PZS001, BoucWenParams
+from ._validate import block_name, finite_result, positive, real
+from .engine.stage import Stage, zoh_step
+from .hysteresis import rate, slope
+from .params import PZS001, BoucWenParams, as_actuator, as_params
 
 __all__ = ["piezo_plant", "sampled_piezo_plant", "small_signal_tf", "branch_slope", "zoh_step",
            "PLANT_OUTPUTS"]
@@ -55,34 +56,6 @@ def _from_call(params: dict) -> BoucWenParams:
 def _tau_from_call(value):
     """``actuator_tau`` as given to the block or to ``input_output_response(params=...)``."""
     return positive("actuator_tau", value)
-
-
-@functools.lru_cache(maxsize=64)
-def zoh_step(params: BoucWenParams, dt: float):
-    """The exact zero-order-hold step of the plant, as a function of floats.
-
-    Returns ``step(y, ydot, h, u_prev, u, t=0.0) -> (y_next, ydot_next, h_plus, u, h_plus)``
-    (the step protocol of :meth:`piezo_control.engine.stage.Stage.zoh`: the next state
-    ``(y, ẏ, h, u)`` and ``h`` right after the update): at ``t_k`` the voltage jumps from
-    ``u_prev`` to ``u`` and moves ``h`` by the exact jump map to ``h_plus``; the mechanics
-    then flow over ``dt`` with the constant force term
-    ``w = P u - h_plus`` (``Ad = exp(A dt)``, ``Bd = (I - Ad)[1, 0]ᵀ``). This is the one
-    place where the sampled plant is written: :func:`sampled_piezo_plant`, the periodic
-    event-driven engine and the baselines' sampled loop all call it, so they agree to the
-    last bit.
-    """
-    ad, bd = mechanics(params).discretize(dt)
-    a0, a1, a2, a3 = ad.ravel().tolist()
-    b0, b1 = bd.tolist()
-    P = params.P
-    ap, beta, gamma = params.element
-
-    def step(y, v, h, u_prev, u, t=0.0):
-        hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
-        w = P * u - hp
-        return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w, hp, u, hp
-
-    return step
 
 
 def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piezo"):
@@ -210,7 +183,6 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
     (3, 500)
     """
     from .engine.policy import finite_inputs
-    from .engine.stage import Stage
 
     p = as_params(params)
     dt = positive("dt", dt)

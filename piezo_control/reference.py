@@ -25,7 +25,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ._validate import real, real_array
+from ._validate import instance, real, real_array
 
 __all__ = ["Reference", "Step", "Sine", "SmoothStep", "Multisine", "FunctionReference"]
 
@@ -298,3 +298,8 @@ class FunctionReference(Reference):
 
     def __repr__(self):
         return f"FunctionReference({self._f[0]!r})"
+
+
+def as_reference(value, name: str = "reference"):
+    """``value`` if it is a :class:`Reference`, else ``TypeError``."""
+    return instance(value, Reference, name, "a piezo_control Reference")

@@ -75,11 +75,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._report import Check
-from ._validate import as_controller, as_params, as_reference, choice, integer, positive, real
+from ._validate import choice, integer, positive, real
 from .baselines import PeriodicSMC, invert_hysteresis
 from .hysteresis import bouc_wen_path
-from .params import ETSMC, PZS001, BoucWenParams
-from .reference import Reference, Sine
+from .params import ETSMC, PZS001, BoucWenParams, as_controller, as_params
+from .reference import Reference, Sine, as_reference
 
 __all__ = [
     "PARAMETERS",

@@ -84,15 +84,13 @@ import math
 import numbers
 from dataclasses import dataclass, replace
 
-import control as ct
 import numpy as np
 
 from ._validate import (
-    as_params,
-    as_sensor,
     block_name,
     check_memory,
     choice,
+    instance,
     integer,
     positive,
     real,
@@ -108,7 +106,7 @@ from .estimators import (
     kalman_gain,
     luenberger_gain,
 )
-from .params import MODEL_KEYS, PZS001, BoucWenParams, model_block_params
+from .params import MODEL_KEYS, PZS001, BoucWenParams, as_params, model_block_params
 
 __all__ = [
     "Sensor",
@@ -586,6 +584,8 @@ def quantiser_block(quantum, dt, *, name="quantiser"):
     def outfcn(t, x, u, prm):
         return np.array([quantise_scalar(float(u[0]), checked(float(prm["quantum"])))])
 
+    import control as ct
+
     return ct.nlsys(None, outfcn, inputs=["y"], outputs=["y_meas"],
                     params={"quantum": quantum}, name=name, dt=dt)
 
@@ -616,6 +616,8 @@ def _estimator_block(sensor, dt, model, name, *, with_quantum, inputs, outputs, 
 
     def updfcn(t, x, u, prm):
         return np.array([*_call(x, u, prm)[1], float(u[iu])])
+
+    import control as ct
 
     states = [*est_states, "u_last"]
     return ct.nlsys(updfcn, outfcn, inputs=list(inputs), outputs=list(outputs),
@@ -706,3 +708,9 @@ def sensor_block(sensor: Sensor, dt, *, model: BoucWenParams = PZS001, name="sen
     return _estimator_block(sensor, dt, model, name, with_quantum=True,
                             inputs=("y", "ydot", "noise", "u"),
                             outputs=("y_meas", "ydot_meas"), call=call)
+
+
+def as_sensor(value, name: str = "sensor", *, optional=True):
+    """``value`` if it is a :class:`Sensor` (or None when ``optional``), else
+    ``TypeError``."""
+    return None if value is None and optional else instance(value, Sensor, name, "a Sensor")

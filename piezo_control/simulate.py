@@ -25,26 +25,16 @@ import time as _time
 
 import numpy as np
 
-from ._validate import (
-    as_actuator,
-    as_executor,
-    as_params,
-    as_reference,
-    as_sensor,
-    choice,
-    integer,
-    n_samples,
-    positive,
-    real,
-)
+from ._validate import as_executor, choice, integer, n_samples, positive, real
 from .engine.continuous import check_reference_bounds, run_continuous
 from .engine.policy import SensedPolicy
 from .engine.records import OK, STALLED, stall_message
 from .engine.sampled import run_sampled
 from .engine.stage import Stage
-from .params import ETSMC, PZS001, Actuator, BoucWenParams
-from .reference import Reference
+from .params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_params
+from .reference import Reference, as_reference
 from .response import OUTPUT_LABELS, EventResponse, build_response
+from .sensing import as_sensor
 from .smc import ETSMCPolicy, surface
 
 __all__ = ["simulate", "simulate_many", "EventResponse", "OUTPUT_LABELS", "as_policy"]

@@ -26,16 +26,7 @@ import math
 import control as ct
 import numpy as np
 
-from ._validate import (
-    as_actuator,
-    as_controller,
-    as_params,
-    block_name,
-    finite_result,
-    positive,
-    real,
-    signals,
-)
+from ._validate import block_name, finite_result, positive, real, signals
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar
 from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, law_settings
@@ -45,6 +36,9 @@ from .params import (
     PZS001,
     Actuator,
     BoucWenParams,
+    as_actuator,
+    as_controller,
+    as_params,
     model_block_params,
 )
 from .plant import PLANT_OUTPUTS, piezo_plant, sampled_piezo_plant

@@ -36,11 +36,7 @@ import numpy as np
 
 from . import tune_metrics as ev
 from ._validate import (
-    as_actuator,
     as_executor,
-    as_params,
-    as_reference,
-    as_sensor,
     boolean,
     choice,
     extended_real,
@@ -50,8 +46,9 @@ from ._validate import (
     study_seed,
 )
 from .identify.optimisers import GLOBAL_METHODS
-from .params import ETSMC, Actuator, BoucWenParams, DesignWarning
-from .sensing import run_seed
+from .params import ETSMC, Actuator, BoucWenParams, DesignWarning, as_actuator, as_params
+from .reference import as_reference
+from .sensing import as_sensor, run_seed
 from .tune_result import TuneResult, rank
 
 __all__ = ["Spec", "tune", "evaluate", "TuneResult", "box_stages", "DEFAULT_BOUNDS", "TUNABLE",

@@ -12,8 +12,8 @@ from dataclasses import fields
 
 import numpy as np
 
-from ._validate import as_params, choice, integer, real
-from .params import BoucWenParams
+from ._validate import choice, integer, real
+from .params import BoucWenParams, as_params
 
 __all__ = ["Stages", "perturbed"]
 

@@ -43,20 +43,48 @@ def _modules():
         yield ".".join(parts), path
 
 
+def _resolve(package, node):
+    """The absolute module name of an ``ImportFrom`` (relative or absolute)."""
+    if not node.level:
+        return node.module or ""
+    base = package.split(".")
+    base = base[:len(base) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def _imports(name, path):
     """Package-internal modules imported at module level (resolved absolute names)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
     out = []
-    for node in tree.body:                      # module level only (lazy imports allowed)
+    for node in tree.body:                      # module level only
         if isinstance(node, ast.ImportFrom) and node.level:
-            base = package.split(".")
-            base = base[:len(base) - node.level + 1]
-            mod = ".".join(base + ([node.module] if node.module else []))
-            names = [a.name for a in node.names]
-            out.append((mod, names))
+            out.append((_resolve(package, node), [a.name for a in node.names]))
         elif isinstance(node, ast.Import):
             out.extend((a.name, []) for a in node.names if a.name.startswith("piezo_control"))
+    return out
+
+
+def _all_imports(name, path):
+    """Every import of ``name`` that runs at some point: module level, inside functions and
+    classes (``ast.walk``), and a package's lazy table (``_SUBMODULES = {"module": names}``
+    of an ``__init__``, imported by its ``__getattr__``). ``if TYPE_CHECKING:`` blocks never
+    run and are left out."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    skip = {id(k) for n in ast.walk(tree) if isinstance(n, ast.If)
+            and "TYPE_CHECKING" in ast.dump(n.test) for b in n.body for k in ast.walk(b)}
+    out = []
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.ImportFrom):
+            out.append((_resolve(package, node), [a.name for a in node.names]))
+        elif isinstance(node, ast.Import):
+            out.extend((a.name, []) for a in node.names)
+        elif (isinstance(node, ast.Assign) and path.name == "__init__.py"
+              and any(isinstance(t, ast.Name) and t.id == "_SUBMODULES" for t in node.targets)):
+            out.extend((f"{package}.{k.value}", []) for k in node.value.keys)
     return out
 
 
@@ -65,31 +93,50 @@ def test_no_module_over_800_lines():
     assert {n: k for n, k in long.items() if k > 800} == {}
 
 
-def test_no_import_cycle_inside_the_package():
+def _import_graph():
     mods = dict(_modules())
     graph = {}
     for name, path in mods.items():
         deps = set()
-        for mod, names in _imports(name, path):
-            for cand in [f"{mod}.{n}" for n in names] + [mod]:
-                if cand in mods and cand != name:
+        for mod, names in _all_imports(name, path):
+            # ``from M import a``: the submodule M.a if there is one, else M itself
+            for cand in [f"{mod}.{n}" if f"{mod}.{n}" in mods else mod for n in names] or [mod]:
+                while cand and cand not in mods:        # the nearest module of the package
+                    cand = cand.rpartition(".")[0]
+                if cand and cand != name:
                     deps.add(cand)
-                    break
         graph[name] = deps
+    return graph
+
+
+def test_no_import_cycle_inside_the_package():
+    # every import counts: module level, inside functions, and the lazy tables of the
+    # packages' __init__ (a cycle through a function-level import is still a cycle: the
+    # modules cannot be understood, tested or moved apart)
+    graph = _import_graph()
     state = {}
 
     def visit(n, stack):
         state[n] = 1
-        for d in graph[n]:
+        for d in sorted(graph[n]):
             if state.get(d) == 1:
                 raise AssertionError(f"import cycle: {' -> '.join(stack + [n, d])}")
             if d not in state:
                 visit(d, stack + [n])
         state[n] = 2
 
-    for n in graph:
+    for n in sorted(graph):
         if n not in state:
             visit(n, [])
+
+
+def test_the_import_graph_sees_every_kind_of_import():
+    graph = _import_graph()
+    # the package's lazy table (PEP 562 __getattr__) and identify's
+    assert {"piezo_control.simulate", "piezo_control.analysis"} <= graph["piezo_control"]
+    assert "piezo_control.identify.fit" in graph["piezo_control.identify"]
+    # a function-level import: cli.model imports the plots inside its run
+    assert "piezo_control.plots" in graph["piezo_control.cli.model"]
 
 
 def test_no_private_names_imported_across_modules():
@@ -99,7 +146,8 @@ def test_no_private_names_imported_across_modules():
         for mod, names in _imports(name, path):
             # a private *module* (``from . import _io``) is fine; a private name is not
             bad.extend(f"{name}: {mod}.{n}" for n in names
-                       if n.startswith("_") and f"{mod}.{n}" not in mods)
+                       if n.startswith("_") and not n.endswith("__")
+                       and f"{mod}.{n}" not in mods)
     assert bad == []
 
 

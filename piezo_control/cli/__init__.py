@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     >>> args.command, args.horizon
     ('check', 2.0)
     """
-    from .. import __version__
+    from .._version import __version__
 
     parser = _Parser(
         prog="piezo-control",

@@ -9,7 +9,6 @@ each row also giving its display ``label``; ``--plot [FILE]`` writes the figure 
 
 from __future__ import annotations
 
-from ..compare import CONTROLLERS
 from ._common import (
     CONTROLLER_OPTIONS,
     SIMULATED_ROWS,
@@ -37,8 +36,10 @@ __all__ = ["register", "KEYS", "DEFAULT_HORIZON", "parse_design"]
 
 #: Default horizon, s: the paper's 15 s, long enough for its 7.9 s settling (2 % band).
 DEFAULT_HORIZON = 15.0
-#: The controllers compared, by machine key, in the order of the table.
-KEYS = tuple(CONTROLLERS)
+#: The controllers compared, by machine key, in the order of the table: the keys of
+#: :data:`piezo_control.compare.CONTROLLERS` (a test holds them equal), written out so that
+#: ``--help`` does not import the simulations.
+KEYS = ("etsmc", "etsmc_sampled", "periodic_smc", "boundary_layer_smc", "pid_inverse")
 #: Settings a ``--design`` may give: the numeric ETSMC settings, and its law and rule.
 _SETTINGS = tuple(name for name, _, _ in CONTROLLER_OPTIONS)
 _SETTING_NAMES_TEXT = ("law", "rule")

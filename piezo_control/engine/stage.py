@@ -22,14 +22,17 @@ order ``(K/M) dt² |f|``); the tests hold the result against a tight ``solve_ivp
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
 from .._mechanics import mechanics
 from ..hysteresis import jump_scalar, slope, zero_crossing
+from ..params import BoucWenParams
 
-__all__ = ["Stage", "lag_voltage", "lag_force", "lag_cuts", "piece", "lag_hold", "lag_step"]
+__all__ = ["Stage", "zoh_step", "lag_voltage", "lag_force", "lag_cuts", "piece", "lag_hold",
+           "lag_step"]
 
 #: Gauss–Legendre nodes per analytic piece.
 NODES = 6
@@ -317,12 +320,10 @@ class Stage:
 
         Returns ``step(y, ydot, h, vs, u, t) -> (y', ydot', h', vs', h⁺)`` with ``h⁺`` the
         hysteresis right after the update at ``t`` (= ``h`` with a lag). Without a lag
-        and a disturbance this is :func:`piezo_control.plant.zoh_step`; with a lag, the
+        and a disturbance this is :func:`zoh_step`; with a lag, the
         quadrature weights of the usual case (a move that neither changes the sign of
         ``h`` nor needs shorter pieces) are precomputed once.
         """
-        from ..plant import zoh_step
-
         if self.closed_form:
             return zoh_step(self.params, dt)
         if self.disturbance is not None or self.tau is None:
@@ -371,3 +372,32 @@ class Stage:
                               mech), h)
 
         return step_lag
+
+
+# -- the exact zero-order-hold step (no lag, no disturbance) -------------------------------
+@functools.lru_cache(maxsize=64)
+def zoh_step(params: BoucWenParams, dt: float):
+    """The exact zero-order-hold step of the plant, as a function of floats.
+
+    Returns ``step(y, ydot, h, u_prev, u, t=0.0) -> (y_next, ydot_next, h_plus, u, h_plus)``
+    (the step protocol of :meth:`Stage.zoh`: the next state ``(y, ẏ, h, u)`` and ``h`` right
+    after the update): at ``t_k`` the voltage jumps from ``u_prev`` to ``u`` and moves ``h``
+    by the exact jump map to ``h_plus``; the mechanics then flow over ``dt`` with the
+    constant force term ``w = P u - h_plus`` (``Ad = exp(A dt)``, ``Bd = (I - Ad)[1, 0]ᵀ``).
+    This is the one place where the sampled plant is written:
+    :func:`~piezo_control.plant.sampled_piezo_plant` (which re-exports it as
+    ``piezo_control.plant.zoh_step``), the periodic event-driven engine and the baselines'
+    sampled loop all call it, so they agree to the last bit.
+    """
+    ad, bd = mechanics(params).discretize(dt)
+    a0, a1, a2, a3 = ad.ravel().tolist()
+    b0, b1 = bd.tolist()
+    P = params.P
+    ap, beta, gamma = params.element
+
+    def step(y, v, h, u_prev, u, t=0.0):
+        hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
+        w = P * u - hp
+        return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w, hp, u, hp
+
+    return step

@@ -43,11 +43,18 @@ The package's modules:
     :func:`identify`.
 """
 
-from .fit import METHODS, NotAtRestWarning, identify, rest_check
-from .model import DT_RTOL, MODEL_NAMES, PARAM_NAMES, mse_objective, simulate_output
-from .result import IdentificationResult
-from .space import default_bounds
-from .synthetic import EXCITATIONS, SyntheticData, excitation, synthetic_data
+import importlib
+
+#: The submodule that defines each public name (imported when the name is first used, so
+#: that ``piezo_control.identify.model`` and the command line's ``--help`` stay light).
+_SUBMODULES = {
+    "fit": ("METHODS", "NotAtRestWarning", "identify", "rest_check"),
+    "model": ("DT_RTOL", "MODEL_NAMES", "PARAM_NAMES", "mse_objective", "simulate_output"),
+    "result": ("IdentificationResult",),
+    "space": ("default_bounds",),
+    "synthetic": ("EXCITATIONS", "SyntheticData", "excitation", "synthetic_data"),
+}
+_LAZY = {name: module for module, names in _SUBMODULES.items() for name in names}
 
 __all__ = [
     "identify",
@@ -66,3 +73,16 @@ __all__ = [
     "DT_RTOL",
     "METHODS",
 ]
+
+
+def __getattr__(name):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

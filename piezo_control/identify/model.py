@@ -8,13 +8,12 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
-from scipy import signal
 
 from .._mechanics import Mechanics
-from .._validate import as_params, finite_result, real
+from .._validate import finite_result, real
 from ..data import MIN_SAMPLES, validate_record
 from ..hysteresis import jump_array, monotone_runs
-from ..params import PZS001, BoucWenParams
+from ..params import PZS001, BoucWenParams, as_params
 
 __all__ = [
     "MODEL_NAMES",
@@ -127,6 +126,8 @@ class SampledModel:
         Rows with invalid mechanics (non-positive ``M`` or ``K``, negative ``B``), mechanics
         whose discretisation is not finite, or a diverging response give rows of ``nan``.
         """
+        from scipy import signal
+
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         M, B, K, P, alpha, beta, gamma, offset, h0 = theta.T
         with np.errstate(all="ignore"):

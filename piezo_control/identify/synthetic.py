@@ -6,9 +6,9 @@ from collections import namedtuple
 
 import numpy as np
 
-from .._validate import as_params, check_memory, positive, real, real_array
+from .._validate import check_memory, positive, real, real_array
 from ..data import MIN_SAMPLES
-from ..params import PZS001, BoucWenParams
+from ..params import PZS001, BoucWenParams, as_params
 from .model import simulate_output
 
 __all__ = ["EXCITATIONS", "SyntheticData", "excitation", "synthetic_data"]

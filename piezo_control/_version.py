@@ -1,0 +1,3 @@
+"""The version of the toolbox (one place: the package, the command line, exported C)."""
+
+__version__ = "0.1.0"
