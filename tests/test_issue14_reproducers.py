@@ -4,27 +4,30 @@ garbage, no hang, no traceback"), one test each.
 The promise checked everywhere: a call gives a clear ``ValueError``/``TypeError`` whose
 message names the argument, or ``success=False`` with a status and a message, or a valid
 finite result -- never a hang (each risky call runs under a time limit), another exception
-type, or NaN/inf with success. Command-line cases run the worktree's code in a subprocess
-and check the exit status, ONE line on stderr and no traceback.
+type, or NaN/inf with success. Command-line cases run :func:`piezo_control.cli.main` in
+this process under a time limit, with Python's default warning filters (as the command
+would see them), and check the exit status, ONE line on stderr and no traceback (an
+exception escaping ``main``). The real console script, run as a subprocess, is tested in
+test_cli_reproduce.py, test_cli_identify.py and test_cli_interrupt.py.
 """
 
+import contextlib
+import io
 import json
 import math
 import os
 import signal
 import subprocess
-import sys
 import warnings
 from contextlib import contextmanager
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import piezo_control as pc
 from piezo_control import ETSMC, PZS001, Step
+from piezo_control.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
 LIMIT = 10  # seconds per risky call
 
 
@@ -101,11 +104,17 @@ def refused(call, *names, exc=(ValueError, TypeError)):
     return info.value
 
 
-def cli(*argv, timeout=60, cwd=None):
-    """Run the command line of this worktree; return the completed process."""
-    return subprocess.run([sys.executable, "-m", "piezo_control.cli", *map(str, argv)],
-                          cwd=cwd or ROOT, capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, "MPLBACKEND": "Agg"})
+def cli(*argv, timeout=60):
+    """Run the command line in this process; return its exit status, stdout and stderr."""
+    argv = [str(a) for a in argv]
+    out, err = io.StringIO(), io.StringIO()
+    with time_limit(timeout), warnings.catch_warnings(), contextlib.redirect_stdout(out), \
+            contextlib.redirect_stderr(err):
+        warnings.simplefilter("default")            # shown once, as in a fresh interpreter
+        warnings.simplefilter("ignore", DeprecationWarning)
+        status = main(argv)
+    return subprocess.CompletedProcess(["piezo-control", *argv], status, out.getvalue(),
+                                       err.getvalue())
 
 
 def assert_user_error(proc, *names):
