@@ -54,10 +54,10 @@ import os
 from dataclasses import dataclass, fields, replace
 
 from . import userfile as uf
-from ._validate import as_actuator, as_params, as_reference, as_sensor, choice, positive
-from .params import ETSMC, PZS001, Actuator, BoucWenParams
-from .reference import Multisine, Reference, Sine, SmoothStep, Step
-from .sensing import Sensor
+from ._validate import choice, positive
+from .params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_params
+from .reference import Multisine, Reference, Sine, SmoothStep, Step, as_reference
+from .sensing import Sensor, as_sensor
 from .spec import Spec
 
 __all__ = ["Design", "FORMAT", "VERSION"]

@@ -35,11 +35,7 @@ import numpy as np
 
 from . import tune_metrics as ev
 from ._validate import (
-    as_actuator,
     as_executor,
-    as_params,
-    as_reference,
-    as_sensor,
     boolean,
     choice,
     integer,
@@ -48,8 +44,9 @@ from ._validate import (
     study_seed,
 )
 from .identify.optimisers import GLOBAL_METHODS
-from .params import ETSMC, Actuator, BoucWenParams, DesignWarning
-from .sensing import run_seed
+from .params import ETSMC, Actuator, BoucWenParams, DesignWarning, as_actuator, as_params
+from .reference import as_reference
+from .sensing import as_sensor, run_seed
 from .spec import Spec
 from .tune_result import TuneResult, rank
 
