@@ -65,7 +65,8 @@ import numpy as np
 from .params import BoucWenParams
 
 __all__ = ["FORMAT", "VERSION", "StageModel", "read_stage_model", "write_stage_model",
-           "encode", "decode", "is_stage_model", "load_json", "json_ready"]
+           "encode", "decode", "is_stage_model", "load_json", "json_ready", "bare",
+           "stage_object", "COVARIANCE_RTOL"]
 
 #: The ``format`` field of a stage-model file.
 FORMAT = "piezo_control.stage_model"
@@ -147,47 +148,246 @@ def encode(fields: dict) -> dict:
     return json_ready(out)
 
 
+_NAMES = _PARAMS + ("offset", "h0")
+_KNOWN = ("format", "version", "params", "offset", "h0", "free", "fixed", "bounds", "stderr",
+          "covariance", "correlation", "mse", "rmse", "rmse_train", "validation", "data",
+          "warnings", "method", "success", "status", "converged", "message", "nfev", "nit",
+          "ndata", "dt", "elapsed", "at_bounds", "uncertainty")
+#: Relative tolerance of the symmetry and positive semi-definiteness of ``covariance``
+#: (on the matrix scaled to unit diagonal).
+COVARIANCE_RTOL = 1e-8
+
+
 def _matrix(rows, p, name, path):
+    from .userfile import FileError, number
+
     if rows is None:
         rows = []
-    a = np.array([[math.nan if v is None else v for v in row] for row in rows], dtype=float)
-    a = a.reshape(len(rows), -1) if len(rows) else np.zeros((0, 0))
-    if a.shape != (p, p):
-        raise ValueError(f"{path}: `{name}` must be a {p}x{p} matrix (the order of `free`), "
-                         f"got shape {a.shape}")
+    if not isinstance(rows, list) or not all(isinstance(r, list) for r in rows):
+        raise FileError(f"{path}: `{name}` must be a {p}x{p} matrix (a list of rows, the "
+                        "order of `free`)")
+    if len(rows) != p or any(len(r) != p for r in rows):
+        shape = (len(rows), len(rows[0]) if rows and len({len(r) for r in rows}) == 1
+                 else "ragged") if rows else (0, 0)
+        raise FileError(f"{path}: `{name}` must be a {p}x{p} matrix (the order of `free`), "
+                        f"got shape {shape}")
+    a = np.zeros((p, p))
+    for i, row in enumerate(rows):
+        for j, v in enumerate(row):
+            a[i, j] = math.nan if v is None else number(v, f"{path}: `{name}`[{i}][{j}]",
+                                                       infinite=False)
     return a
 
 
-def _float(v, default=math.nan):
-    return default if v is None else float(v)
+def _check_covariance(cov, free, path):
+    """``cov`` (null diagonal already infinite) must be a covariance: non-negative variances,
+    and on the identifiable names (finite variance) a finite, symmetric, positive
+    semi-definite block within :data:`COVARIANCE_RTOL`."""
+    from .userfile import FileError
+
+    d = np.diag(cov)
+    for i, v in enumerate(d):
+        if v < 0:
+            raise FileError(f"{path}: `covariance`: the variance of {free[i]!r} is negative "
+                            f"({v!r}); not a covariance matrix")
+    ok = np.flatnonzero(np.isfinite(d))
+    block = cov[np.ix_(ok, ok)]
+    if not np.all(np.isfinite(block)):
+        i, j = (int(k) for k in np.argwhere(~np.isfinite(block))[0])
+        raise FileError(f"{path}: `covariance`: the entry ({free[ok[i]]}, {free[ok[j]]}) of "
+                        "two identifiable names (finite variances) is null")
+    if not ok.size:
+        return
+    s = np.sqrt(np.diag(block))
+    s[s == 0] = 1.0
+    scaled = block / np.outer(s, s)
+    asym = np.abs(scaled - scaled.T)
+    if asym.max() > COVARIANCE_RTOL * max(1.0, np.abs(scaled).max()):
+        i, j = (int(k) for k in np.unravel_index(np.argmax(asym), asym.shape))
+        raise FileError(f"{path}: `covariance` is not symmetric (entries ({free[ok[i]]}, "
+                        f"{free[ok[j]]}) and ({free[ok[j]]}, {free[ok[i]]}) differ)")
+    low = float(np.linalg.eigvalsh(0.5 * (scaled + scaled.T)).min())
+    if low < -COVARIANCE_RTOL * max(1.0, float(np.abs(scaled).max())) * ok.size:
+        raise FileError(f"{path}: `covariance` is not positive semi-definite (smallest "
+                        f"eigenvalue of the correlation-scaled matrix {low:.3g}); not a "
+                        "covariance matrix")
+
+
+def _names(v, where, *, unique=True):
+    from .userfile import FileError, _kind, text
+
+    if not isinstance(v, list):
+        raise FileError(f"{where} must be an array of parameter names, got {_kind(v)}")
+    out = []
+    for i, x in enumerate(v):
+        x = text(x, f"{where}[{i}]")
+        if x not in _NAMES:
+            raise FileError(f"{where}[{i}]: unknown parameter {x!r} (names: "
+                            f"{', '.join(_NAMES)})"[:300])
+        if unique and x in out:
+            raise FileError(f"{where}: {x!r} is given twice")
+        out.append(x)
+    return tuple(out)
+
+
+def _mapping(v, where, value):
+    """A JSON object of parameter names -> ``value(x, where_k)``."""
+    from .userfile import FileError, section
+
+    if v is None:
+        return {}
+    section(v, where, optional=_NAMES)
+    if not isinstance(v, dict):  # pragma: no cover - section refuses it
+        raise FileError(f"{where} must be a JSON object")
+    return {k: value(x, f"{where}.{k}") for k, x in v.items()}
+
+
+def _opt_number(v, where, default=math.nan, *, minimum=None):
+    from .userfile import FileError, number
+
+    if v is None:
+        return default
+    x = number(v, where, infinite=False)
+    if minimum is not None and x < minimum:
+        raise FileError(f"{where} must be >= {minimum:g}, got {v!r}")
+    return x
+
+
+def _count(v, where):
+    from .userfile import FileError
+
+    if v is None:
+        return 0
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise FileError(f"{where} must be a non-negative integer, got {v!r}"[:200])
+    return v
+
+
+def _flag(v, where, default):
+    from .userfile import FileError
+
+    if v is None:
+        return default
+    if not isinstance(v, bool):
+        raise FileError(f"{where} must be true or false, got {v!r}"[:200])
+    return v
+
+
+def _check_fit_fields(data, path):
+    """The outcome fields of a fit (``method`` ... ``uncertainty``): types only."""
+    from .userfile import FileError, section, text
+
+    for k in ("method", "status", "message"):
+        text(data.get(k), f"{path}: {k}", allow_null=True)
+    for k in ("success", "converged"):
+        _flag(data.get(k), f"{path}: {k}", True)
+    for k in ("nfev", "nit", "ndata"):
+        _count(data.get(k), f"{path}: {k}")
+    for k in ("mse", "rmse", "rmse_train", "dt", "elapsed"):
+        _opt_number(data.get(k), f"{path}: {k}", minimum=0.0)
+    warnings = data.get("warnings")
+    if warnings is not None:
+        if not isinstance(warnings, list):
+            raise FileError(f"{path}: warnings must be an array of strings")
+        for i, w in enumerate(warnings):
+            text(w, f"{path}: warnings[{i}]")
+    if data.get("at_bounds") is not None:
+        _names(data["at_bounds"], f"{path}: at_bounds", unique=False)
+    unc = data.get("uncertainty")
+    if unc is not None:
+        section(unc, f"{path}: uncertainty",
+                optional=("s2", "rho1", "inflation", "condition", "singular", "dof", "yscale"))
+        for k, v in unc.items():
+            if k == "singular":
+                _names(v, f"{path}: uncertainty.singular", unique=False)
+            else:
+                _opt_number(v, f"{path}: uncertainty.{k}")
+    v = data.get("validation")
+    if v is not None:
+        section(v, f"{path}: validation", required=("t0", "t1", "samples", "rmse"))
+        _opt_number(v["t0"], f"{path}: validation.t0", default=None)
+        _opt_number(v["t1"], f"{path}: validation.t1", default=None)
+        _count(v["samples"], f"{path}: validation.samples")
+        _opt_number(v["rmse"], f"{path}: validation.rmse", minimum=0.0)
+    d = data.get("data")
+    if d is not None:
+        section(d, f"{path}: data", optional=("file", "sha256", "sha256_of", "samples", "dt",
+                                               "t_start", "t_stop"))
+        for k in ("file", "sha256", "sha256_of"):
+            text(d.get(k), f"{path}: data.{k}", allow_null=True)
+        _count(d.get("samples"), f"{path}: data.samples")
+        for k in ("dt", "t_start", "t_stop"):
+            _opt_number(d.get(k), f"{path}: data.{k}")
 
 
 def decode(data, path="<stage model>") -> StageModel:
     """The :class:`StageModel` of a decoded stage-model object ``data`` (errors name ``path``).
 
+    Every field is checked (module notes): its type, no missing or unknown keys, finite
+    numbers, ``free``/``fixed``/``bounds``/``stderr`` naming known parameters (no name both
+    free and fixed), search bounds ``[low, high]`` with ``low < high`` for every free name,
+    matrices of the shape of ``free``, and a covariance with non-negative variances whose
+    block of identifiable names is symmetric and positive semi-definite (within
+    :data:`COVARIANCE_RTOL`).
+
     Raises
     ------
     ValueError
-        If ``data`` is not a stage model of a version this module reads, or a field is
-        malformed.
+        (a :class:`~piezo_control.userfile.FileError`) If ``data`` is not a stage model of a
+        version this module reads, or a field is malformed; the message names ``path`` and
+        the field.
     """
+    from .userfile import FileError, number, section
+
     if not is_stage_model(data):
-        raise ValueError(f"{path}: not a stage-model file (expected \"format\": {FORMAT!r})")
+        raise FileError(f"{path}: not a stage-model file (expected \"format\": {FORMAT!r})")
     version = data.get("version")
     if not isinstance(version, int) or isinstance(version, bool) or not 1 <= version <= VERSION:
-        raise ValueError(f"{path}: unsupported stage-model version {version!r} (this "
-                         f"piezo_control reads versions 1 to {VERSION})")
+        raise FileError(f"{path}: unsupported stage-model version {version!r} (this "
+                        f"piezo_control reads versions 1 to {VERSION})")
+    section(data, path, required=("format", "version", "params"), optional=_KNOWN)
+    raw = data["params"]
+    if not isinstance(raw, dict):
+        raise FileError(f"{path}: `params` must be a JSON object of M, B, K, P, alpha, beta, "
+                        "gamma")
+    values = {k: number(v, f"{path}: params.{k}", infinite=False) if k in _PARAMS else v
+              for k, v in raw.items()}
     try:
-        params = BoucWenParams.from_dict(data.get("params") or {})
+        params = BoucWenParams.from_dict(values)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: `params`: {exc}") from None
-    free = tuple(data.get("free") or ())
+        raise FileError(f"{path}: `params`: {exc}") from None
+    free = () if data.get("free") is None else _names(data["free"], f"{path}: free")
     p = len(free)
+    fixed = _mapping(data.get("fixed"), f"{path}: fixed",
+                     lambda v, w: number(v, w, infinite=False))
+    both = [k for k in free if k in fixed]
+    if both:
+        raise FileError(f"{path}: fixed: {', '.join(map(repr, both))} also in `free`")
+
+    def pair(v, where):
+        if not isinstance(v, list) or len(v) != 2:
+            raise FileError(f"{where} must be [low, high], got {v!r}"[:200])
+        lo, hi = (number(x, where, infinite=False) for x in v)
+        if not lo < hi:
+            raise FileError(f"{where} must have low < high, got {v!r}"[:200])
+        return lo, hi
+
+    bounds = _mapping(data.get("bounds"), f"{path}: bounds", pair)
+    missing = [k for k in free if k not in bounds]
+    if missing:
+        raise FileError(f"{path}: bounds: missing the search bounds of the free "
+                        f"parameter(s) {', '.join(map(repr, missing))}")
+    stderr = _mapping(data.get("stderr"), f"{path}: stderr",
+                      lambda v, w: math.inf if v is None else number(v, w, infinite=False))
+    neg = [k for k, v in stderr.items() if v < 0]
+    if neg:
+        raise FileError(f"{path}: stderr.{neg[0]} must be >= 0, got {stderr[neg[0]]!r}")
     cov = _matrix(data.get("covariance"), p, "covariance", path)
     diag = np.isnan(np.diag(cov)).copy()
     cov[np.arange(p)[diag], np.arange(p)[diag]] = math.inf  # null variance = infinite
+    _check_covariance(cov, free, path)
     corr = _matrix(data.get("correlation"), p, "correlation", path)
-    stderr = {n: _float(v, math.inf) for n, v in (data.get("stderr") or {}).items()}
+    _check_fit_fields(data, path)
     validation = data.get("validation")
     if isinstance(validation, dict):
         validation = dict(validation)
@@ -198,12 +398,39 @@ def decode(data, path="<stage model>") -> StageModel:
     known = {"format", "version", "params", "offset", "h0", "free", "fixed", "bounds",
              "stderr", "covariance", "correlation", "rmse", "validation", "data"}
     return StageModel(
-        params=params, offset=_float(data.get("offset"), 0.0), h0=_float(data.get("h0"), 0.0),
-        free=free, fixed={k: float(v) for k, v in (data.get("fixed") or {}).items()},
-        bounds={k: (float(lo), float(hi)) for k, (lo, hi) in (data.get("bounds") or {}).items()},
-        stderr=stderr, covariance=cov, correlation=corr, rmse=_float(data.get("rmse")),
+        params=params, offset=_opt_number(data.get("offset"), f"{path}: offset", 0.0),
+        h0=_opt_number(data.get("h0"), f"{path}: h0", 0.0),
+        free=free, fixed=fixed, bounds=bounds, stderr=stderr, covariance=cov,
+        correlation=corr, rmse=_opt_number(data.get("rmse"), f"{path}: rmse"),
         validation=validation, data=data.get("data"),
         fit={k: v for k, v in data.items() if k not in known})
+
+
+def bare(params, *, offset=0.0, h0=0.0, data=None) -> dict:
+    """The stage-model object of a bare parameter set (no fit: ``free = []``)."""
+    from ._validate import real
+
+    return encode({
+        "params": params, "offset": real("`offset`", offset), "h0": real("`h0`", h0),
+        "free": [], "fixed": params.as_dict(), "bounds": {}, "stderr": {}, "covariance": [],
+        "correlation": [], "mse": None, "rmse": None, "rmse_train": None,
+        "validation": None, "data": data, "warnings": [], "method": None})
+
+
+def stage_object(data, path="<stage model>") -> dict:
+    """The stage-model object of a decoded stage-model *or design* file ``data``.
+
+    A design file (:mod:`piezo_control.design`) gives its ``fit`` (the identification its
+    model comes from), or, without one, the bare stage-model object of its ``model``. The
+    design file is checked as a whole (errors name ``path`` and the field).
+    """
+    from .design import FORMAT as DESIGN_FORMAT
+    from .design import Design
+
+    if isinstance(data, dict) and data.get("format") == DESIGN_FORMAT:
+        d = Design.from_dict(data, source=path)
+        return d.fit if d.fit is not None else bare(d.model)
+    return data
 
 
 def read_stage_model(path) -> StageModel:
@@ -239,23 +466,17 @@ def read_stage_model(path) -> StageModel:
     >>> m.params == PZS001, m.offset, m.has_uncertainty
     (True, -1.5, False)
     """
-    return decode(load_json(path), os.fspath(path))
+    name = os.fspath(path)
+    return decode(stage_object(load_json(path), name), name)
 
 
 def load_json(path):
-    """The decoded JSON of the UTF-8 file ``path`` (errors name the file)."""
-    with open(path, "rb") as fh:
-        raw = fh.read()
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{os.fspath(path)}: not a UTF-8 text file (byte {exc.start}); "
-                         "expected JSON") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{os.fspath(path)}: not valid JSON ({exc.msg} at line "
-                         f"{exc.lineno})") from None
+    """The decoded JSON of the user's file ``path``, through
+    :func:`piezo_control.userfile.read_json` (a regular file of reasonable size holding
+    strict, moderately nested UTF-8 JSON; errors name the file)."""
+    from .userfile import read_json
+
+    return read_json(path, "stage-model file")
 
 
 def write_stage_model(path, result_or_params, *, offset=0.0, h0=0.0, data=None):
@@ -287,15 +508,9 @@ def write_stage_model(path, result_or_params, *, offset=0.0, h0=0.0, data=None):
         If the folder does not exist or is not writable.
     """
     from ._io import atomic_write_text
-    from ._validate import real
 
     if isinstance(result_or_params, BoucWenParams):
-        p = result_or_params
-        obj = encode({
-            "params": p, "offset": real("`offset`", offset), "h0": real("`h0`", h0),
-            "free": [], "fixed": p.as_dict(), "bounds": {}, "stderr": {}, "covariance": [],
-            "correlation": [], "mse": None, "rmse": None, "rmse_train": None,
-            "validation": None, "data": data, "warnings": [], "method": None})
+        obj = bare(result_or_params, offset=offset, h0=h0, data=data)
     elif hasattr(result_or_params, "to_dict") and hasattr(result_or_params, "covar"):
         obj = result_or_params.to_dict()
         if data is not None:

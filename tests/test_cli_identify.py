@@ -52,7 +52,10 @@ def test_identify_end_to_end(synth_csv, tmp_path, capsys):
     assert code == 0, err
     assert "[[Variables]]" in out and "(fixed" in out
     assert "success" not in out and "status             = " in out
-    d = json.loads(out_json.read_text())
+    design = json.loads(out_json.read_text())
+    assert design["format"] == "piezo_control.design"
+    d = design["fit"]  # what the stage-model file held
+    assert design["model"] == d["params"]
     for k, v in TRUE.items():
         assert d["params"][k] == pytest.approx(v, rel=0.03), k
     assert d["params"]["K"] == PZS001.K
@@ -67,7 +70,7 @@ def test_identify_options(synth_csv, tmp_path, capsys):
             "--t-start", "0.5", "--json", str(out_json), "--bound", "alpha=0.2:0.9"]
     args += [f"--initial={k}={v * 1.05}" for k, v in TRUE.items()]
     assert main(args) == 0
-    d = json.loads(out_json.read_text())
+    d = json.loads(out_json.read_text())["fit"]
     assert d["method"] == "least_squares" and d["offset"] == 0.0 and d["h0"] == 0.0
     assert d["bounds"]["alpha"] == [0.2, 0.9]
     assert d["params"]["alpha"] == pytest.approx(TRUE["alpha"], rel=0.03)

@@ -179,7 +179,9 @@ def test_cli_identify_writes_provenance(rec, tmp_path, capsys):
     assert m.data["sha256"] == hashlib.sha256(csv.read_bytes()).hexdigest()
     assert m.data["samples"] == 1501 and m.data["t_start"] == pytest.approx(0.5)
     assert m.data["dt"] == pytest.approx(1e-3)
-    assert json.loads(out.read_text())["validation"]["t1"] is None  # open window: null
+    design = json.loads(out.read_text())  # a design file: the stage model is its fit
+    assert design["format"] == "piezo_control.design"
+    assert design["fit"]["validation"]["t1"] is None  # open window: null
     assert m.validation["t0"] == 1.5 and m.validation["t1"] == math.inf
     assert m.validation["samples"] == 501
     assert m.fit["ndata"] == 1000

@@ -149,41 +149,36 @@ def integer(minimum=0, maximum=None):
 def add_plant_options(p):
     """``--params-json FILE``: the plant parameters (default: PZS001 of Table 1)."""
     p.add_argument("--params-json", metavar="FILE", default=None,
-                   help="JSON object with the seven Bouc-Wen parameters M, B, K, P, alpha, "
-                   "beta, gamma, or a stage-model file ('identify --json'); default: the "
-                   "PZS001 of Table 1")
+                   help="a design file ('identify --json'; its model), a stage-model file, or "
+                   "a JSON object of the seven Bouc-Wen parameters M, B, K, P, alpha, beta, "
+                   "gamma; default: the PZS001 of Table 1")
 
 
 def load_params_json(path):
-    """The seven Bouc-Wen parameters stored in ``path`` (errors name the file).
+    """The seven Bouc-Wen parameters stored in ``path``, as a dict (errors name the file).
 
-    Accepts a stage-model file (:mod:`piezo_control.stagefile`, as written by
-    ``identify --json``; its ``params``), an older ``identify --json`` output with a
-    ``params`` object, or a flat JSON object of the parameters.
+    Accepts a design file (:mod:`piezo_control.design`, as written by ``identify --json``;
+    its ``model``), a stage-model file (:mod:`piezo_control.stagefile`; its ``params``), an
+    older ``identify --json`` output with a ``params`` object, or a flat JSON object of the
+    parameters. The file is read by :func:`piezo_control.userfile.read_json` and checked as
+    a whole (:func:`piezo_control.cli._design.load_model_file`).
     """
-    from ..stagefile import decode, is_stage_model, load_json
+    return _load_model(path).as_dict()
 
-    data = load_json(path)
-    if is_stage_model(data):
-        return decode(data, str(path)).params.as_dict()
-    if isinstance(data, dict) and isinstance(data.get("params"), dict):
-        data = data["params"]
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a JSON object of parameters")
-    return data
+
+def _load_model(path):
+    from ._design import load_model_file
+
+    return load_model_file(path)[0]
 
 
 def plant_from_args(args):
     """The :class:`~piezo_control.BoucWenParams` selected by ``--params-json``."""
-    from ..params import PZS001, BoucWenParams
+    from ..params import PZS001
 
     if getattr(args, "params_json", None) is None:
         return PZS001
-    data = load_params_json(args.params_json)
-    try:
-        return BoucWenParams.from_dict(data)
-    except (TypeError, ValueError) as exc:
-        raise type(exc)(f"{args.params_json}: {exc}") from None
+    return _load_model(args.params_json)
 
 
 def add_model_option(p):
@@ -195,16 +190,10 @@ def add_model_option(p):
 
 def model_from_args(args, plant):
     """The model selected by ``--model-json`` (``plant`` when not given)."""
-    from ..params import BoucWenParams
-
     path = getattr(args, "model_json", None)
     if path is None:
         return plant
-    data = load_params_json(path)
-    try:
-        return BoucWenParams.from_dict(data)
-    except (TypeError, ValueError) as exc:
-        raise type(exc)(f"{path}: {exc}") from None
+    return _load_model(path)
 
 
 def add_actuator_options(p):

@@ -184,13 +184,15 @@ def _cmd_identify(args):
     if args.json:
         from pathlib import Path
 
-        from ..stagefile import write_stage_model
+        from ..design import Design
 
         digest = hashlib.sha256(Path(args.data).read_bytes()).hexdigest()
         result.data = provenance(rec.t, rec.u, rec.y, result.dt, file=Path(args.data).name,
                                  sha256=digest)
         Path(args.json).absolute().parent.mkdir(parents=True, exist_ok=True)
-        write_stage_model(args.json, result)
+        Design.from_identification(result).save(args.json)
+        print(f"wrote {args.json} (a design file of the identified model, with its "
+              "uncertainty: give it to any command with --design)")
     if args.plot:
         from .._io import atomic_savefig
 
@@ -282,9 +284,10 @@ def register(subparsers):
                    help="hold the samples with T0 <= t < T1 out of the fit (T1 may be empty: "
                    "to the end) and report the model's RMSE on them (default: fit all)")
     p.add_argument("--json", metavar="OUT",
-                   help="write the stage-model file (parameters, covariance, fixed/fitted, "
-                   "bounds, RMSE, data provenance; see piezo_control.stagefile) "
-                   "(default: do not)")
+                   help="write a design file of the identified model: 'model' the "
+                   "parameters, 'fit' the stage-model object (covariance, fixed/fitted, "
+                   "bounds, RMSE, data provenance; see piezo_control.stagefile), for "
+                   "--design/--model of every command (default: do not)")
     p.add_argument("--plot", metavar="FIT.png",
                    help="plot measured vs model and the loop (default: do not)")
     prog = p.add_mutually_exclusive_group()

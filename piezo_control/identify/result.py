@@ -25,7 +25,7 @@ import numpy as np
 
 from .._validate import integer
 from ..params import BoucWenParams
-from ..stagefile import decode, encode, load_json, write_stage_model
+from ..stagefile import decode, encode, load_json, stage_object, write_stage_model
 from ..uncertainty import MAX_DRAWS_PER_STAGE, Stages
 from .model import MODEL_NAMES, PARAM_NAMES, simulate_output
 from .optimisers import fd_jacobian
@@ -334,7 +334,8 @@ class IdentificationResult:
 
     @classmethod
     def from_json(cls, path):
-        """Read a stage-model file written by :meth:`to_json` (or ``identify --json``).
+        """Read a stage-model file written by :meth:`to_json`, or a design file (written by
+        ``identify --json`` or :meth:`piezo_control.Design.save`): its ``fit``.
 
         Parameters
         ----------
@@ -344,18 +345,19 @@ class IdentificationResult:
         -------
         IdentificationResult
             With the same numbers as the result that wrote the file (floats round-trip
-            exactly), an empty ``history``.
+            exactly), an empty ``history``. A design file without a fit gives the bare
+            result of its model (``method = "given"``, no uncertainty).
 
         Raises
         ------
-        OSError
-            If the file cannot be read.
         ValueError
-            If it is not a stage-model file (the message names the file).
+            If the file cannot be read, is not a stage-model or design file, or a field is
+            malformed (the message names the file and the field).
         """
         import os
 
-        return cls.from_dict(load_json(path), source=os.fspath(path))
+        name = os.fspath(path)
+        return cls.from_dict(stage_object(load_json(path), name), source=name)
 
     def sample(self, n, *, seed) -> Stages:
         """Stages drawn from the fit's uncertainty: ``N(values, covar)`` of the fitted names.
