@@ -674,23 +674,43 @@ _CHECKS = (_check_ks_gt_mu, _check_lipschitz, _check_band, _check_inter_event, _
            _check_sliding, check_model_error, check_liveness)
 
 
-def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
-                reference: Reference | None = None, T=None, *, response=None,
+_UNSET = object()
+
+
+def check_etsmc(params=PZS001, controller=_UNSET, reference: Reference | None = None, T=None,
+                *, stage: BoucWenParams | None = None, response=None,
                 initial_state=None, min_inter_event=1e-9, points_per_hold=6,
                 max_events=2_000_000, model_tolerance=0.01,
                 liveness_window=0.1) -> CheckReport:
     """Evaluate the conditions of Theorems 2–3 for a design and compare with a simulation.
 
+    ``check_etsmc(design, reference=None, T=None, *, stage=None)`` checks a
+    :class:`~piezo_control.Design`: its ETSMC with its model, on ``stage`` (default: the
+    design's model). The earlier form ``check_etsmc(params=PZS001, controller=ETSMC(),
+    reference=None, T=None)`` (``params`` the plant and the controller's model) is kept for
+    this release.
+
+    Theorems 2–3 are about the exact trigger (21) on an ideal amplifier with exact ``y``
+    and ``ẏ``: the design's sampling (``trigger``, ``dt``), actuator, sensor and
+    disturbance are not part of them and are not used here (simulate the design with
+    :func:`~piezo_control.simulate` for them).
+
     Parameters
     ----------
-    params : BoucWenParams, optional
-        Plant (default Table 1).
+    params : Design or BoucWenParams, optional
+        The design; or, in the earlier form, the plant (default Table 1), also the
+        controller's model.
     controller : ETSMC, optional
-        Design (default: the paper's ``c1 = 0.5, Ks = 8, σ = 0.1, μ = 0.1, L = 10``).
+        Earlier form only: the controller (default: the paper's ``c1 = 0.5, Ks = 8,
+        σ = 0.1, μ = 0.1, L = 10``). In the design form the second positional argument
+        is ``reference`` and the third ``T``.
     reference : Reference, optional
         Default ``Step(1.0)``.
     T : float, optional
         Horizon of the simulation, s (default 2).
+    stage : BoucWenParams, optional
+        Design form only: the plant simulated and checked (default: the design's model,
+        no model error); the controller keeps the design's model.
     response : EventResponse, optional
         A run of :func:`~piezo_control.simulate.simulate` (continuous trigger) of this
         design to use instead of simulating again; its plant, controller, reference and
@@ -759,11 +779,30 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     >>> rep = check_etsmc(PZS001, ETSMC(), T=0.2)
     >>> rep["Ks_gt_mu"].passed, rep["lipschitz"].passed
     (True, False)
+    >>> from piezo_control import Design
+    >>> check_etsmc(Design(controller=ETSMC()), T=0.2)["Ks_gt_mu"].passed
+    True
     """
+    from .design import Design
     from .simulate import simulate
 
-    p = as_params(params)
-    c = as_controller(controller)
+    if isinstance(params, Design):
+        design = params
+        if controller is not _UNSET:  # check_etsmc(design, reference[, T])
+            if T is not None:
+                raise TypeError("check_etsmc(design, reference, T) takes 3 positional "
+                                "arguments; the controller is the design's")
+            reference, T = controller, reference
+        model = design.model
+        c = design.controller
+        p = model if stage is None else as_params(stage, "stage")
+    else:
+        if stage is not None:
+            raise TypeError("`stage` is given with a Design: check_etsmc(design, ..., "
+                            "stage=...); in the earlier form `params` is the plant")
+        p = as_params(params)
+        model = p
+        c = as_controller(_PAPER if controller is _UNSET else controller)
     min_inter_event = positive("min_inter_event", min_inter_event)
     points_per_hold = integer("points_per_hold", points_per_hold, minimum=2, maximum=10_000)
     model_tolerance = positive("model_tolerance", model_tolerance)
@@ -784,8 +823,9 @@ def check_etsmc(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER,
     else:
         reference = Step(1.0) if reference is None else as_reference(reference)
         T = 2.0 if T is None else positive("T", T)
-        response = simulate(reference, T, params=p, controller=c, trigger="continuous",
-                            initial_state=initial_state, max_events=max_events)
+        response = simulate(reference, T, params=p, model=model, controller=c,
+                            trigger="continuous", initial_state=initial_state,
+                            max_events=max_events)
     run = _Run(params=p, controller=c, reference=reference, T=T, response=response,
                samples=_hold_samples(response, points_per_hold),
                min_inter_event=min_inter_event, model_tolerance=model_tolerance,

@@ -504,10 +504,17 @@ def _write_atomic(files: dict[Path, str]) -> None:
                 os.unlink(tmp)
 
 
-def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="etsmc",
+def export_c(design, model=None, *, dt=None, directory=None, name="etsmc",
              precision="double", actuator: Actuator | None = None, harness=False,
              stage: BoucWenParams | None = None, sensor=None) -> CExport:
     """Write the sampled ETSMC (14), (21) as C99 code: ``NAME.h`` and ``NAME.c``.
+
+    ``export_c(design, directory, *, name="etsmc", precision="double", harness=False,
+    stage=None)`` generates a :class:`~piezo_control.Design`: its ETSMC, model, actuator
+    limits, sensor (velocity estimator) and sampling period ``dt``; the harness simulates
+    ``stage`` (default: the design's model). The earlier form ``export_c(controller, model,
+    *, dt, directory, name="etsmc", precision="double", actuator=None, harness=False,
+    stage=None, sensor=None)`` is kept for this release.
 
     The generated ``NAME_step`` is, sample for sample, the controller of
     :func:`piezo_control.etsmc_controller` and of ``simulate(..., trigger="periodic")``:
@@ -519,15 +526,18 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
 
     Parameters
     ----------
-    controller : ETSMC
-        The design ``c1, Ks, σ, μ, L``.
+    design : Design or ETSMC
+        The design (``trigger="periodic"``: the code runs every ``design.dt``); or, in the
+        earlier form, the controller ``c1, Ks, σ, μ, L``.
     model : BoucWenParams
-        Parameters the law and the internal hysteresis model use (usually the identified
-        model of the stage).
+        Earlier form: the parameters the law and the internal hysteresis model use
+        (usually the identified model of the stage). In the design form the second
+        positional argument is ``directory``.
     dt : float
-        Sampling period, s (> 0): the period at which ``NAME_step`` must be called
-        (``NAME_DT`` in the header). The law itself does not depend on it; the design
-        (events can only fire on the sample grid) and the harness's stage model do.
+        Earlier form: the sampling period, s (> 0): the period at which ``NAME_step`` must
+        be called (``NAME_DT`` in the header). The law itself does not depend on it; the
+        design (events can only fire on the sample grid) and the harness's stage model do.
+        In the design form it is ``design.dt`` and must not be given.
     directory : str or os.PathLike
         Existing, writable directory to write into.
     name : str, optional
@@ -538,25 +548,26 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
         ``double``: arguments are rounded to ``float`` on entry, the result widened on
         return (for FPUs without double precision, e.g. a Cortex-M4F).
     actuator : Actuator, optional
-        Voltage limits ``u_min, u_max``: the law's command is clipped, and the clipped
-        command is held and drives the internal model (:class:`~piezo_control.Actuator`).
+        Earlier form (the design's otherwise). Voltage limits ``u_min, u_max``: the law's
+        command is clipped, and the clipped command is held and drives the internal model
+        (:class:`~piezo_control.Actuator`).
         ``actuator.tau`` is ignored: the lag is in the amplifier, not in the controller.
         Default: no limits.
     harness : bool, optional
         Also write ``NAME_test.c``, a closed-loop test program (exact ZOH model of
         ``stage`` in C) printing ``t,y,ydot,u,event`` as CSV.
     stage : BoucWenParams, optional
-        The stage simulated by the harness; default ``model``.
+        The stage simulated by the harness; default ``model`` (the design's model).
     sensor : Sensor, optional
-        The measurement chain of ``simulate(..., sensor=...)``
-        (:class:`~piezo_control.Sensor`). With an estimated velocity (``"difference"``,
-        ``"levant"``, ``"observer"`` with any ``observer`` design) the estimator runs
-        inside ``NAME_step`` on the measured ``y`` and the voltage it commanded at the
-        previous sample, and the ``ydot`` argument is ignored (``NAME_VELOCITY_ESTIMATED``
-        is 1); the observer uses ``model``. ``y`` is taken as the converter gives it: the
-        code adds no noise and does not quantise. The harness quantises ``y`` with
-        ``sensor.quantum`` and simulates no noise. ``velocity="exact"`` (or ``None``)
-        generates the controller fed ``y, ydot``.
+        Earlier form (the design's otherwise). The measurement chain of ``simulate(...,
+        sensor=...)`` (:class:`~piezo_control.Sensor`). With an estimated velocity
+        (``"difference"``, ``"levant"``, ``"observer"`` with any ``observer`` design) the
+        estimator runs inside ``NAME_step`` on the measured ``y`` and the voltage it
+        commanded at the previous sample, and the ``ydot`` argument is ignored
+        (``NAME_VELOCITY_ESTIMATED`` is 1); the observer uses ``model``. ``y`` is taken as
+        the converter gives it: the code adds no noise and does not quantise. The harness
+        quantises ``y`` with ``sensor.quantum`` and simulates no noise. ``velocity="exact"``
+        (or ``None``) generates the controller fed ``y, ydot``.
 
     Returns
     -------
@@ -569,10 +580,13 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
         If ``controller`` is not an ETSMC or ``sensor`` not a Sensor (see
         :func:`exportable`), ``model``/``stage`` is not a BoucWenParams, ``actuator`` not
         an Actuator, or an argument has the wrong type.
+        In the design form, if ``dt``, ``actuator`` or ``sensor`` is given (they are the
+        design's) or ``directory`` is missing or given twice.
     ValueError
         If ``dt`` is not positive and finite, ``precision`` is unknown, ``name`` is not an
         acceptable C identifier, or ``directory`` does not exist, is not a directory or is
-        not writable.
+        not writable; if the design has ``trigger="continuous"`` (the code needs a sampling
+        period ``dt``), or a law or trigger rule other than the paper's.
 
     Notes
     -----
@@ -595,7 +609,40 @@ def export_c(controller: ETSMC, model: BoucWenParams, *, dt, directory, name="et
     ...     out = export_c(ETSMC(), PZS001, dt=1e-4, directory=d)
     ...     sorted(p.name for p in out.paths)
     ['etsmc.c', 'etsmc.h']
+    >>> from piezo_control import Design
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     export_c(Design(controller=ETSMC(), dt=5e-5), d).dt
+    5e-05
     """
+    from .design import Design
+
+    if isinstance(design, Design):
+        given = [k for k, v in (("dt", dt), ("actuator", actuator), ("sensor", sensor))
+                 if v is not None]
+        if given:
+            raise TypeError(f"export_c(design, directory): {', '.join(f'`{k}`' for k in given)}"
+                            " is the design's; change the design (Design.replace) instead")
+        if model is not None and directory is not None:
+            raise TypeError("export_c(design, directory): `directory` is given twice")
+        directory = model if directory is None else directory
+        if directory is None:
+            raise TypeError("export_c(design, directory): `directory` is missing")
+        if design.trigger != "periodic":
+            raise ValueError("export_c: the design has trigger='continuous' (exact event "
+                             "instants); the generated code runs at a sampling period: give "
+                             "a periodic design, e.g. design.replace(trigger='periodic', "
+                             "dt=1e-4)")
+        controller, model, dt = design.controller, design.model, design.dt
+        actuator, sensor = design.actuator, design.sensor
+    else:
+        controller = design
+        if model is None:
+            raise TypeError("export_c(controller, model, *, dt, directory): `model` is "
+                            "missing (or give a Design: export_c(design, directory))")
+        if dt is None or directory is None:
+            missing = [k for k, v in (("dt", dt), ("directory", directory)) if v is None]
+            raise TypeError(f"export_c(controller, model, *, dt, directory): "
+                            f"{', '.join(f'`{k}`' for k in missing)} missing")
     kind = exportable(controller, sensor)
     model = as_params(model, "model")
     stage = model if stage is None else as_params(stage, "stage")

@@ -1,9 +1,14 @@
 """The stage-model file: one versioned JSON format for an identified (or given) stage model.
 
-``piezo-control identify --json FIT.json`` writes it, :func:`read_stage_model` and
-:meth:`piezo_control.identify.IdentificationResult.from_json` read it, and every command's
-``--params-json`` / ``--model-json`` accepts it (as well as a flat object of the seven
-parameters).
+:func:`write_stage_model` and :meth:`piezo_control.identify.IdentificationResult.to_json`
+write it; ``piezo-control identify --json FIT.json`` writes a *design file*
+(:mod:`piezo_control.design`) whose ``fit`` is this object and whose ``model`` its
+``params``. Wherever a stage-model file is read, a design file is accepted too (its
+``fit``; without one, its ``model`` with no uncertainty): :func:`read_stage_model`,
+:meth:`~piezo_control.identify.IdentificationResult.from_json`,
+:meth:`piezo_control.Design.load` (a stage-model file there is a design of that model),
+and every command's ``--design``, ``--model``, ``--stage`` and earlier ``--params-json`` /
+``--model-json`` (which also accept a flat object of the seven parameters).
 
 Format, version 1
 -----------------
@@ -47,6 +52,14 @@ A JSON object (strict JSON: no ``NaN``/``Infinity``) with these keys:
 ``ndata``, ``dt``, ``elapsed``, ``at_bounds``, ``uncertainty``
     The fit's outcome, as the attributes of
     :class:`~piezo_control.identify.IdentificationResult` (``ndata``: training samples).
+
+Every field is checked when the file is read (:func:`decode`): a wrong type, a missing or
+unknown key, an unknown parameter name, a name both free and fixed, a free name without
+search bounds, a matrix of another shape than ``free``, a negative variance or a
+covariance block (of the identifiable names) that is not symmetric positive
+semi-definite is refused with one message naming the file and the field. Files are read
+by :func:`piezo_control.userfile.read_json` (regular files only, size and nesting limits,
+strict JSON).
 
 Numbers are written with Python's shortest round-trip ``repr``, so reading a file gives
 back the very same floats. A file written for a bare parameter set (no fit) has
