@@ -1,30 +1,23 @@
 """``piezo-control export-c``: the sampled ETSMC as plain C99 code.
 
 Writes ``NAME.h`` and ``NAME.c`` (and, with ``--harness``, ``NAME_test.c``, a closed-loop
-test printing CSV) with :func:`piezo_control.export.export_c`; the generated controller is
-the one :func:`piezo_control.simulate` runs with ``trigger="periodic"``. ``--velocity``
-puts a velocity estimator into the generated controller (the ``sensor=`` of
-:func:`~piezo_control.export.export_c`): the code is then fed the measured position only.
+test printing CSV) with :func:`piezo_control.export.export_c` of the design
+(``--design FILE``, or the paper's ETSMC on the PZS001 at 10 kHz, with every design option
+overriding it); the generated controller is the one :func:`piezo_control.simulate` runs
+for that design. The sensor's velocity estimator (``--velocity``, ``--observer``,
+including the disturbance observer) goes into the generated controller: the code is then
+fed the measured position only. The harness simulates the design's model unless
+``--stage FILE`` is given, and says which. Earlier options kept for one release:
+``--params-json`` (the harness's stage, and the model unless ``--model``/``--design``
+gives one) and ``--model-json`` (``--model``).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import (
-    HelpFormatter,
-    actuator_from_args,
-    add_actuator_options,
-    add_controller_options,
-    add_dt_option,
-    add_model_option,
-    add_plant_options,
-    controller_from_args,
-    model_from_args,
-    plant_from_args,
-    positive,
-    real,
-)
+from . import _design as dsg
+from ._common import HelpFormatter, positive
 
 __all__ = ["register", "run"]
 
@@ -43,55 +36,56 @@ def register(subparsers):
     p.add_argument("--dir", default=".", metavar="DIR",
                    help="output directory, created if needed")
     p.add_argument("--name", default="etsmc", help="prefix of the files and C names")
-    add_dt_option(p, 1e-4, "sampling period of the controller (1e-4: a 10 kHz loop)")
     p.add_argument("--precision", choices=PRECISIONS, default="double",
                    help="arithmetic of the controller")
     p.add_argument("--harness", action="store_true",
-                   help="also write NAME_test.c, a closed-loop test printing CSV")
-    add_controller_options(p)
-    add_plant_options(p)
-    add_model_option(p)
-    add_actuator_options(p)
-    from ..sensing import VELOCITY_METHODS
-
-    g = p.add_argument_group("sensing (velocity estimated in the controller)")
-    g.add_argument("--velocity", choices=VELOCITY_METHODS, default="exact",
-                   help="how the controller gets ydot: 'exact' takes it as an input; the others "
-                   "estimate it from the measured y (the ydot argument is then ignored)")
-    g.add_argument("--levant-L", type=positive(), default=None, metavar="UM_S2",
-                   help="bound on |yddot| of the Levant differentiator, µm/s² (default: "
-                   "from the model and a 150 V range)")
-    g.add_argument("--noise-std", type=real(0.0, 1e6), default=0.0, metavar="UM",
-                   help="position noise std of the sensor, µm (for the Kalman observer's "
-                   "design; the code does not add noise)")
-    g.add_argument("--quantum", type=real(0.0, 1e6), default=0.0, metavar="UM",
-                   help="resolution of the position converter, µm (Kalman design and "
-                   "harness; the controller does not quantise)")
+                   help="also write NAME_test.c, a closed-loop test printing CSV (it "
+                   "simulates the design's model, or --stage FILE)")
+    dsg.add_design_options(p, legacy_params="stage", spec=False, disturbance=False)
+    p.add_argument("--levant-L", type=positive(), default=None, metavar="UM_S2",
+                   help="bound on |yddot| of the Levant differentiator of --velocity levant, "
+                   "µm/s² (default: the design's, else from the model and a 150 V range)")
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
     """Run ``export-c`` with parsed arguments; returns the exit status (0)."""
-    from ..export import export_c
+    from ..design import Design
+    from ..export import export_c, exportable
 
-    plant = plant_from_args(args)
-    model = model_from_args(args, plant)
+    chosen = dsg.design_from_args(args, base=Design())
+    d = chosen.design
+    if args.levant_L is not None:
+        if d.sensor is None or d.sensor.velocity != "levant":
+            raise ValueError(f"--levant-L is only used with --velocity levant, got --velocity "
+                             f"{'exact' if d.sensor is None else d.sensor.velocity}")
+        d = chosen.design = d.replace(sensor=d.sensor.replace(levant_L=args.levant_L))
+    if d.trigger != "periodic":
+        raise ValueError("export-c generates the controller run at a sampling period: the "
+                         "design has --trigger continuous; give --trigger periodic --dt DT")
+    kind = exportable(d.controller, d.sensor)  # refuses what has no C generator, first
     directory = Path(args.dir)
+    dsg.announce(chosen)
+    print(f"  generates:   {kind} (NAME_step every dt = {d.dt:g} s)")
+    if args.harness:
+        which = f"--stage {chosen.stage_label}" if chosen.stage_label else \
+            "the design's model"
+        print(f"  harness:     simulates {which}" + ("" if chosen.stage == d.model else
+                                                     " (not the controller's model)"))
+    notes = []
+    if d.actuator is not None and d.actuator.tau is not None:
+        notes.append(f"the amplifier lag tau = {d.actuator.tau:g} s is the amplifier's: not "
+                     "in the controller" + (", nor in the harness" if args.harness else ""))
+    if d.sensor is not None and d.sensor.noise_std > 0 and args.harness:
+        notes.append("the harness simulates no sensor noise")
+    if d.disturbance is not None:
+        notes.append("the disturbance is not generated (the harness simulates none)")
+    for n in notes:
+        print(f"  note:        {n}")
     directory.mkdir(parents=True, exist_ok=True)
-    from ..sensing import Sensor
-
-    if args.levant_L is not None and args.velocity != "levant":
-        raise ValueError(f"--levant-L is only used with --velocity levant, got --velocity "
-                         f"{args.velocity}")
-    sensor = None
-    if args.velocity != "exact" or args.quantum > 0.0:
-        # with --velocity exact, --quantum only gives the harness its position converter
-        sensor = Sensor(noise_std=args.noise_std, quantum=args.quantum,
-                        velocity=args.velocity, levant_L=args.levant_L)
-    out = export_c(controller_from_args(args), model, dt=args.dt, directory=directory,
-                   name=args.name, precision=args.precision, actuator=actuator_from_args(args),
-                   harness=args.harness, stage=plant, sensor=sensor)
+    out = export_c(d, directory, name=args.name, precision=args.precision,
+                   harness=args.harness, stage=chosen.stage)
     for path in out.paths:
         print(f"wrote {path}")
     return 0
