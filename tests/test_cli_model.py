@@ -47,7 +47,8 @@ def test_default_run_writes_all_files(default_run):
         data = (out / name).read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 10_000
     lines = stdout.strip().splitlines()
-    assert lines == [f"wrote {out / name}" for name in FILES]
+    assert lines[0].startswith("model: PZS001 (Table 1): M=")  # what it runs, first
+    assert lines[1:] == [f"wrote {out / name}" for name in FILES]
 
 
 def test_json_parameters_and_derived_quantities(default_run):

@@ -15,7 +15,7 @@ import json
 import math
 from pathlib import Path
 
-from ._common import HelpFormatter, add_out_option, add_plant_options, plant_from_args, positive
+from ._common import HelpFormatter, add_out_option, positive
 from ._common import real as real_type
 
 __all__ = ["register", "model_summary", "FREQUENCY_RANGE", "AMPLITUDE_RANGE"]
@@ -41,12 +41,19 @@ def register(subparsers):
     p = subparsers.add_parser(
         "model", formatter_class=HelpFormatter,
         help="hysteresis loops, rate independence, branch Bode plots and a JSON summary",
-        description="Model the piezo stack (default: the PZS001 of Table 1): write "
+        description="Model the piezo stack (default: the PZS001 of Table 1; --design FILE: "
+        "the design's model; --model FILE: a design, stage-model or parameter file): write "
         "hysteresis_loops.png, rate_independence.png, bode_branches.png and model.json into "
         "DIR, as one set.",
     )
     add_out_option(p)
-    add_plant_options(p)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--design", metavar="FILE", default=None,
+                   help="design file ('identify --json'): its model")
+    g.add_argument("--model", "--params-json", dest="params_json", metavar="FILE",
+                   default=None,
+                   help="a design file, a stage-model file or a JSON object of M, B, K, P, "
+                   "alpha, beta, gamma (--params-json: the earlier name)")
     p.add_argument("--amplitudes", type=positive(*AMPLITUDE_RANGE), nargs="+",
                    default=list(DEFAULT_AMPLITUDES), metavar="V",
                    help="loop amplitudes in V, input 0..2A, within [0.001, 1e4] "
@@ -140,9 +147,14 @@ def run(args):
     import matplotlib.pyplot as plt
 
     from .._io import atomic_savefig, atomic_write_text, output_folder
+    from ..params import PZS001
     from ..plots import plot_branch_bode, plot_hysteresis_loops, plot_rate_independence
+    from ._design import load_model_file
 
-    params = plant_from_args(args)
+    source = args.design or args.params_json
+    params = PZS001 if source is None else load_model_file(source)[0]
+    print(f"model: {source or 'PZS001 (Table 1)'}: "
+          + ", ".join(f"{k}={v:.4g}" for k, v in params.as_dict().items()))
     with output_folder(args.out) as tmp:
         def save(fig, filename):
             try:
@@ -156,9 +168,9 @@ def run(args):
         save(plot_branch_bode(params, h0=args.h0)[0, 0].figure, FIGURES[2])
 
         summary = model_summary(params, h0=args.h0)
-        if args.params_json is not None:
+        if source is not None:
             summary["model"] = (f"Bouc-Wen piezo stage, equations (1)-(2); parameters from "
-                                f"{args.params_json}")
+                                f"{source}")
         summary["figures"] = {
             FIGURES[0]: {"amplitudes_V": list(args.amplitudes)},
             FIGURES[1]: {"frequencies_Hz": list(args.frequencies),
