@@ -410,3 +410,30 @@ def test_sampling_refuses_a_covariance_that_is_not_one(tmp_path):
     good.write_text(json.dumps(GOOD))
     stages = Design.load(good).sample(20, seed=1)
     assert all(isinstance(s, BoucWenParams) and 0.01 <= s.P <= 0.03 for s in stages)
+
+
+@pytest.mark.parametrize("command", ["robustness", "tune"])
+@pytest.mark.parametrize("change, needle", [
+    ({"bounds": None}, "bounds: missing the search bounds"),   # was KeyError 'M'
+    ({"fixed": [1]}, "fixed must be a JSON object"),
+    ({"covariance": [[-1e-8, 0.0], [0.0, 1e-4]]}, "variance of 'P' is negative"),
+], ids=["no-bounds", "fixed-array", "negative-variance"])
+def test_the_studies_refuse_a_bad_fit_file(tmp_path, capsys, command, change, needle):
+    path = _bad_file(tmp_path, change)
+    out = tmp_path / "out"
+    extra = ["--spec", "settling_time=0.3,error=0.01"] if command == "tune" else []
+    code, _, err = _run([command, "--model-json", path, "--out", out, *extra], capsys)
+    assert code == 2
+    _one_line(err, str(path), needle)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["robustness", "tune"])
+def test_the_studies_take_the_design_file_of_identify(tmp_path, command):
+    """What robustness and tune read from ``--model-json``: the design file's fit."""
+    path = Design.from_identification(IdentificationResult.from_dict(GOOD)).save(
+        tmp_path / "fit.json")
+    fit = IdentificationResult.from_json(path)
+    assert fit.params == MODEL and fit.free == ("P", "alpha")
+    stages = fit.sample(8, seed=0)
+    assert len(stages) == 8 and all(0.2 <= s.alpha <= 0.9 for s in stages)
