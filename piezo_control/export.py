@@ -639,10 +639,6 @@ def export_c(design, model=None, *, dt=None, directory=None, name="etsmc",
         if model is None:
             raise TypeError("export_c(controller, model, *, dt, directory): `model` is "
                             "missing (or give a Design: export_c(design, directory))")
-        if dt is None or directory is None:
-            missing = [k for k, v in (("dt", dt), ("directory", directory)) if v is None]
-            raise TypeError(f"export_c(controller, model, *, dt, directory): "
-                            f"{', '.join(f'`{k}`' for k in missing)} missing")
     kind = exportable(controller, sensor)
     model = as_params(model, "model")
     stage = model if stage is None else as_params(stage, "stage")
