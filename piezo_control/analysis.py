@@ -88,20 +88,9 @@ from .smc import surface
 #: The paper's Section IV design, the default everywhere (frozen, so safe to share).
 _PAPER = ETSMC()
 
-__all__ = [
-    "lipschitz_constant",
-    "UltimateBand",
-    "ultimate_band",
-    "inter_event_lower_bound",
-    "HoldDrift",
-    "hold_drift",
-    "observed_hold_drift",
-    "sliding_dynamics",
-    "sliding_settling_time",
-    "Check",
-    "CheckReport",
-    "check_etsmc",
-]
+__all__ = ["lipschitz_constant", "UltimateBand", "ultimate_band", "inter_event_lower_bound",
+           "HoldDrift", "hold_drift", "observed_hold_drift", "sliding_dynamics",
+           "sliding_settling_time", "Check", "CheckReport", "check_etsmc"]
 
 
 def _state_matrix(p):
@@ -674,43 +663,30 @@ _CHECKS = (_check_ks_gt_mu, _check_lipschitz, _check_band, _check_inter_event, _
            _check_sliding, check_model_error, check_liveness)
 
 
-_UNSET = object()
-
-
-def check_etsmc(params=PZS001, controller=_UNSET, reference: Reference | None = None, T=None,
-                *, stage: BoucWenParams | None = None, response=None,
-                initial_state=None, min_inter_event=1e-9, points_per_hold=6,
-                max_events=2_000_000, model_tolerance=0.01,
-                liveness_window=0.1) -> CheckReport:
+def check_etsmc(params=PZS001, controller=None, reference: Reference | None = None, T=None,
+                *, stage: BoucWenParams | None = None, response=None, initial_state=None,
+                min_inter_event=1e-9, points_per_hold=6, max_events=2_000_000,
+                model_tolerance=0.01, liveness_window=0.1) -> CheckReport:
     """Evaluate the conditions of Theorems 2–3 for a design and compare with a simulation.
 
-    ``check_etsmc(design, reference=None, T=None, *, stage=None)`` checks a
-    :class:`~piezo_control.Design`: its ETSMC with its model, on ``stage`` (default: the
-    design's model). The earlier form ``check_etsmc(params=PZS001, controller=ETSMC(),
-    reference=None, T=None)`` (``params`` the plant and the controller's model) is kept for
-    this release.
-
-    Theorems 2–3 are about the exact trigger (21) on an ideal amplifier with exact ``y``
-    and ``ẏ``: the design's sampling (``trigger``, ``dt``), actuator, sensor and
-    disturbance are not part of them and are not used here (simulate the design with
-    :func:`~piezo_control.simulate` for them).
+    ``check_etsmc(design, reference=None, T=None, *, stage=None)`` checks the ETSMC and
+    model of a :class:`~piezo_control.Design` on ``stage`` (default: its model), not its
+    sampling, actuator, sensor, disturbance (Theorems 2–3: exact trigger (21), ideal
+    amplifier, exact ``y``, ``ẏ``). The earlier form below is kept for this release.
 
     Parameters
     ----------
     params : Design or BoucWenParams, optional
-        The design; or, in the earlier form, the plant (default Table 1), also the
-        controller's model.
+        The design; earlier form: the model, also the plant (default Table 1).
     controller : ETSMC, optional
-        Earlier form only: the controller (default: the paper's ``c1 = 0.5, Ks = 8,
-        σ = 0.1, μ = 0.1, L = 10``). In the design form the second positional argument
-        is ``reference`` and the third ``T``.
+        Earlier form: the design (default: the paper's, ``c1=0.5, Ks=8, σ=μ=0.1, L=10``).
+        After a Design, the positional arguments are ``reference, T``.
     reference : Reference, optional
         Default ``Step(1.0)``.
     T : float, optional
         Horizon of the simulation, s (default 2).
     stage : BoucWenParams, optional
-        Design form only: the plant simulated and checked (default: the design's model,
-        no model error); the controller keeps the design's model.
+        The plant simulated and checked, if not the (design's) model.
     response : EventResponse, optional
         A run of :func:`~piezo_control.simulate.simulate` (continuous trigger) of this
         design to use instead of simulating again; its plant, controller, reference and
@@ -779,30 +755,20 @@ def check_etsmc(params=PZS001, controller=_UNSET, reference: Reference | None = 
     >>> rep = check_etsmc(PZS001, ETSMC(), T=0.2)
     >>> rep["Ks_gt_mu"].passed, rep["lipschitz"].passed
     (True, False)
-    >>> from piezo_control import Design
-    >>> check_etsmc(Design(controller=ETSMC()), T=0.2)["Ks_gt_mu"].passed
-    True
     """
     from .design import Design
     from .simulate import simulate
 
     if isinstance(params, Design):
-        design = params
-        if controller is not _UNSET:  # check_etsmc(design, reference[, T])
+        if controller is not None:  # check_etsmc(design, reference[, T])
             if T is not None:
-                raise TypeError("check_etsmc(design, reference, T) takes 3 positional "
-                                "arguments; the controller is the design's")
+                raise TypeError("check_etsmc(design, reference, T): the ETSMC is the design's")
             reference, T = controller, reference
-        model = design.model
-        c = design.controller
-        p = model if stage is None else as_params(stage, "stage")
+        model, c, p = params.model, params.controller, as_params(stage or params.model, "stage")
     else:
-        if stage is not None:
-            raise TypeError("`stage` is given with a Design: check_etsmc(design, ..., "
-                            "stage=...); in the earlier form `params` is the plant")
-        p = as_params(params)
-        model = p
-        c = as_controller(_PAPER if controller is _UNSET else controller)
+        model = as_params(params)
+        p = as_params(stage or model, "stage")
+        c = as_controller(_PAPER if controller is None else controller)
     min_inter_event = positive("min_inter_event", min_inter_event)
     points_per_hold = integer("points_per_hold", points_per_hold, minimum=2, maximum=10_000)
     model_tolerance = positive("model_tolerance", model_tolerance)

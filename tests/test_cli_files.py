@@ -142,8 +142,8 @@ def test_check_runs_the_design_file(tmp_path, capsys):
     # a stage other than the model is the plant checked
     c = check_etsmc(design, reference=Step(1.0), T=0.05, stage=PZS001)
     assert c["lipschitz"].values["lipschitz_constant"] == pytest.approx(_lipschitz(PZS001))
-    with pytest.raises(TypeError, match="stage"):
-        check_etsmc(PZS001, TRACK, Step(1.0), 0.05, stage=PZS001)
+    d = check_etsmc(heavy, TRACK, Step(1.0), 0.05, stage=PZS001)  # the earlier form too
+    assert d["lipschitz"].values["lipschitz_constant"] == pytest.approx(_lipschitz(PZS001))
 
 
 def test_check_params_json_is_still_the_model(tmp_path, capsys):
