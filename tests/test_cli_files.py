@@ -437,3 +437,30 @@ def test_the_studies_take_the_design_file_of_identify(tmp_path, command):
     assert fit.params == MODEL and fit.free == ("P", "alpha")
     stages = fit.sample(8, seed=0)
     assert len(stages) == 8 and all(0.2 <= s.alpha <= 0.9 for s in stages)
+
+
+def test_from_the_measured_record_to_the_board(tmp_path, capsys):
+    """identify --json FIT.json, then export-c --design FIT.json: the exported law is the
+    identified model's, and export-c says so first."""
+    rec = tmp_path / "rec.csv"
+    truth = PZS001.replace(alpha=0.6)
+    code, _, err = _run(["synth", rec, "--duration", "1", "--dt", "1e-3", "--noise", "0.005",
+                         "--seed", "2", "--param", "alpha=0.6"], capsys)
+    assert code == 0, err
+    fit = tmp_path / "fit.json"
+    code, text, err = _run(["identify", rec, "--method", "least_squares", "--no-progress",
+                            "--json", fit, *[f"--initial={k}={v}" for k, v in
+                                             truth.as_dict().items() if k != "K"]], capsys)
+    assert code == 0, err
+    assert f"wrote {fit}" in text
+    design = Design.load(fit)
+    assert design.has_uncertainty and design.model.alpha == pytest.approx(0.6, rel=0.05)
+    out = tmp_path / "board"
+    code, text, err = _run(["export-c", "--design", fit, "--dir", out, "--c1", "50", "--Ks",
+                            "100", "--sigma", "0.5", "--mu", "10", "--L", "5"], capsys)
+    assert code == 0, err
+    assert text.splitlines()[0] == f"design: {fit}"
+    assert f"--c1 overrides {fit}: 0.5 -> 50" in text and "(identified" in text
+    (tmp_path / "api").mkdir()
+    want = export_c(design.replace(controller=TRACK), tmp_path / "api")
+    assert (out / "etsmc.c").read_text() == want.source.read_text()
