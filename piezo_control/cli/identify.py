@@ -190,9 +190,11 @@ def _cmd_identify(args):
         result.data = provenance(rec.t, rec.u, rec.y, result.dt, file=Path(args.data).name,
                                  sha256=digest)
         Path(args.json).absolute().parent.mkdir(parents=True, exist_ok=True)
-        Design.from_identification(result).save(args.json)
-        print(f"wrote {args.json} (a design file of the identified model, with its "
-              "uncertainty: give it to any command with --design)")
+        design = Design.from_identification(result)
+        design.save(args.json)
+        print(f"wrote {args.json} (a design file of the identified model"
+              + (", with its uncertainty" if design.has_uncertainty else "")
+              + ": give it to any command with --design)")
     if args.plot:
         from .._io import atomic_savefig
 
