@@ -30,8 +30,13 @@ def register(subparsers):
         "export-c", formatter_class=HelpFormatter,
         help="write the ETSMC controller as C99 code (NAME.h, NAME.c, optional test harness)",
         description="Generate plain C99 code of the sampled event-triggered sliding-mode "
-        "controller (14) with trigger (21), identical to the toolbox's simulation "
-        "(simulate(..., trigger='periodic')).",
+        "controller (14) with trigger (21) of a design (--design FILE, e.g. written by "
+        "'identify --json', or the paper's ETSMC on the PZS001 at 10 kHz; every option "
+        "overrides it and says so), identical to the toolbox's simulation of that design, "
+        "with its sensor's velocity estimator. The harness simulates the design's model "
+        "unless --stage FILE is given. Earlier options: --model-json (--model), "
+        "--params-json (the harness's stage, and the model unless --model or --design "
+        "gives one).",
     )
     p.add_argument("--dir", default=".", metavar="DIR",
                    help="output directory, created if needed")
