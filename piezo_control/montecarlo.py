@@ -33,12 +33,12 @@ a pure function of the study seed and the run index
 
 from __future__ import annotations
 
-import concurrent.futures
 import math
 import sys
 
 import numpy as np
 
+from . import tune_metrics as tm
 from ._validate import (
     as_actuator,
     as_executor,
@@ -52,6 +52,7 @@ from ._validate import (
     positive,
     study_seed,
 )
+from .assessment import assess, assess_metrics, failed_to_run, pass_rate
 from .engine.batch import (
     BATCH_LAWS,
     BATCH_VELOCITIES,
@@ -64,6 +65,7 @@ from .engine.batch import (
 from .engine.records import STATUS
 from .engine.stage import Stage
 from .metrics import settling_time, steady_state_error
+from .parallel import error_message, parallel_map
 from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, BoucWenParams
 from .response import build_response
 from .sensing import run_seed
@@ -79,6 +81,8 @@ METRICS = ("settling_time_s", "steady_state_error", "bias", "events", "updates_p
 ERROR = -1
 #: Fraction of the horizon over which the bias (mean x̃1) is taken.
 BIAS_FRACTION = 0.2
+#: An argument not given (the earlier form's defaults, or the design's settings).
+_UNSET = object()
 
 
 def _broadcast(name, value, n, check):
@@ -293,12 +297,21 @@ def _response_metrics(r, grid, band, window):
 # ----------------------------------------------------------------------------
 def _periodic_task(lanes, models, acts, reference, T, dt, opts):
     keep = opts["keep_responses"]
+    spec = opts.get("spec")
     b = run_batch(lanes, reference, T, dt, max_events=opts["max_events"],
                   record="full" if keep else "metrics", band=opts["band"],
                   window=opts["window"], bias_fraction=BIAS_FRACTION,
-                  grid_points=opts["grid_points"])
+                  grid_points=opts["grid_points"],
+                  window_start=None if spec is None else spec.window_start)
     out = {"metrics": _batch_metrics(b), "e_grid": b.e_grid, "grid": b.grid,
            "message": list(b.message)}
+    if spec is not None:
+        rows = tm.batch_metrics(b, window_start=spec.window_start,
+                                after_settling=spec.after_settling)
+        out["assessments"] = [
+            assess_metrics(m, spec, reason="" if st == 0 else msg,
+                           stopped=None if st == 0 else STATUS.get(int(st), "error"))
+            for m, st, msg in zip(rows, b.status.tolist(), b.message, strict=True)]
     if keep:
         out["responses"] = _responses(b, lanes, models, acts, reference, T, dt, b.wall_time)
     return out
@@ -306,31 +319,47 @@ def _periodic_task(lanes, models, acts, reference, T, dt, opts):
 
 def _continuous_task(kwargs_list, grid, opts):
     n = len(kwargs_list)
+    spec = opts.get("spec")
     m = _empty_metrics(n)
     eg = np.full((grid.size, n), np.nan)
-    msgs, resps = [], []
+    msgs, resps, judged = [], [], []
     for j, kw in enumerate(kwargs_list):
         try:
             r = simulate(**kw)
             vals, eg[:, j], msg = _response_metrics(r, grid, opts["band"], opts["window"])
             for k, val in vals.items():
                 m[k][j] = val
+            if spec is not None:
+                judged.append(assess(r, spec))
         except Exception as exc:   # a failing run is recorded, never fatal to the study
-            r, msg = None, f"{type(exc).__name__}: {exc}"
+            r, msg = None, error_message(exc)
+            if spec is not None:
+                judged.append(failed_to_run(spec, msg))
         msgs.append(msg)
         resps.append(r if opts["keep_responses"] else None)
     out = {"metrics": m, "e_grid": eg, "grid": grid, "message": msgs}
+    if spec is not None:
+        out["assessments"] = judged
     if opts["keep_responses"]:
         out["responses"] = resps
     return out
 
 
-def _failed_chunk(n, grid, exc, keep):
+def _failed_chunk(n, grid, exc, keep, spec=None):
+    msg = error_message(exc)
     out = {"metrics": _empty_metrics(n), "e_grid": np.full((grid.size, n), np.nan),
-           "grid": grid, "message": [f"{type(exc).__name__}: {exc}"] * n}
+           "grid": grid, "message": [msg] * n}
+    if spec is not None:
+        out["assessments"] = [failed_to_run(spec, msg)] * n
     if keep:
         out["responses"] = [None] * n
     return out
+
+
+def _periodic_chunk(chunk, reference, T, dt, opts):
+    """:func:`_periodic_task` of a chunk of ``(lane, model, actuator)`` runs."""
+    lanes, models, acts = (list(x) for x in zip(*chunk, strict=True))
+    return _periodic_task(lanes, models, acts, reference, T, dt, opts)
 
 
 def _batch_runs(controller, act, sensor) -> bool:
@@ -359,47 +388,75 @@ class _Bar:
                   flush=True)
 
 
-def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="periodic",
-                dt=1e-4, actuator=None, sensor=None, executor=None, chunksize=None, seed=None,
-                progress=False, keep_responses=False, y_limit=1e3, max_events=5_000_000,
-                band_fraction=0.02, window=1.0, grid_points=1000) -> MonteCarloResult:
-    """Run the ETSMC loop on every stage of ``plants``; metrics per run, and their spread.
+def monte_carlo(design, stages, reference=None, T=None, *, spec=None, model=_UNSET,
+                controller=_UNSET, trigger=_UNSET, dt=_UNSET, actuator=_UNSET, sensor=_UNSET,
+                executor=None, chunksize=None, seed=None, progress=False, keep_responses=False,
+                y_limit=1e3, max_events=5_000_000, band_fraction=_UNSET, window=1.0,
+                grid_points=1000) -> MonteCarloResult:
+    """Run a loop on every stage of a population; metrics per run, their spread, pass rate.
+
+    ``monte_carlo(design, stages, reference, T=None, *, spec=None, ...)`` runs a
+    :class:`~piezo_control.Design` (its model in the controller, its ETSMC, actuator,
+    sensor, disturbance and sampling) on each stage; with a specification (the design's,
+    or ``spec=``) every run is judged by :func:`piezo_control.assessment.assess`
+    (:meth:`MonteCarloResult.assessments`, :meth:`MonteCarloResult.pass_rate`).
+
+    The earlier form ``monte_carlo(plants, reference, T, *, model, controller=ETSMC(),
+    trigger="periodic", dt=1e-4, actuator=None, sensor=None, ...)`` is kept for this
+    release (it takes ``spec=`` too).
 
     Parameters
     ----------
-    plants : sequence of BoucWenParams
-        The stages (e.g. :func:`~piezo_control.uncertainty.perturbed`).
+    design : Design
+        The loop (in the earlier form: the stages, ``plants``).
+    stages : sequence of BoucWenParams
+        The stages (e.g. :meth:`Design.sample <piezo_control.Design.sample>`,
+        :func:`~piezo_control.uncertainty.perturbed`, :func:`piezo_control.tune.box_stages`)
+        (in the earlier form: the reference).
     reference : Reference
-    T : float
-        Horizon of every run, s.
+        The desired trajectory (in the earlier form: the horizon ``T``).
+    T : float, optional
+        Horizon of every run, s. Default: the spec's horizon :attr:`Spec.T
+        <piezo_control.Spec.T>`; required without a spec.
+    spec : Spec, optional
+        What every run must achieve (default: the design's). Its settling band is the
+        study's (``band_fraction``).
+
+    Other Parameters
+    ----------------
     model : BoucWenParams or None
-        The model the controller uses in every run (the nominal stage, typically); None
-        gives each run a perfect model of its own stage.
+        Earlier form only (required there): the model the controller uses in every run
+        (the nominal stage, typically); None gives each run a perfect model of its own
+        stage.
     controller : ETSMC, optional
+        Earlier form only.
     trigger : {"periodic", "continuous"}, optional
-        ``"periodic"`` (at ``t = k dt``) runs through the batch engine; ``"continuous"``
-        (exact event instants) runs one :func:`~piezo_control.simulate` per stage.
+        Earlier form only. ``"periodic"`` (at ``t = k dt``) runs through the batch engine;
+        ``"continuous"`` (exact event instants) runs one :func:`~piezo_control.simulate`
+        per stage.
     dt : float, optional
-        Sampling period of the periodic trigger, s (ignored by the continuous trigger).
+        Earlier form only: sampling period of the periodic trigger, s (default 1e-4).
     actuator : Actuator, optional
-        Voltage limits and amplifier lag.
+        Earlier form only: voltage limits and amplifier lag.
     sensor : Sensor, optional
-        Position noise, quantisation and velocity estimate; run ``i`` draws its noise with
-        the seed :func:`~piezo_control.run_seed` ``(seed, i)``, so results do not depend on
-        the executor. With a sensor or an amplifier lag the periodic runs go through the
-        numba batch kernel when numba is installed and the batch engine runs the
-        velocity estimate and the law (:mod:`piezo_control.engine.batch`), else through
-        :func:`~piezo_control.simulate`: the same results either way.
+        Earlier form only: position noise, quantisation and velocity estimate. Run ``i``
+        draws its noise with the seed :func:`~piezo_control.run_seed` ``(seed, i)``, so
+        results do not depend on the executor. With a sensor or an amplifier lag the
+        periodic runs go through the numba batch kernel when numba is installed and the
+        batch engine runs the velocity estimate and the law
+        (:mod:`piezo_control.engine.batch`), else through :func:`~piezo_control.simulate`:
+        the same results either way. A design's disturbance runs through
+        :func:`~piezo_control.simulate` too.
     executor : concurrent.futures.Executor, optional
-        Where the chunks run (module notes); None runs them in this process.
+        Where the chunks run (module notes); None runs them in this process
+        (:func:`piezo_control.parallel.parallel_map`).
     chunksize : int, optional
         Runs per task. Default: all runs in one task serially; with an executor, half of
         the runs per task (periodic: the batch engine's cost per sample is mostly fixed,
         so few large chunks are fastest) or an eighth (continuous).
     seed : int, optional
         Study seed of the per-run noise seeds :func:`~piezo_control.run_seed` (default:
-        fresh entropy, kept
-        in ``.seed``).
+        fresh entropy, kept in ``.seed``).
     progress : bool, optional
         A progress line on stderr.
     keep_responses : bool, optional
@@ -407,9 +464,12 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
         float64 series per sample and run); by default only the metrics are kept.
     y_limit, max_events : optional
         As for :func:`~piezo_control.simulate`.
-    band_fraction, window : float, optional
-        Settling band (fraction of ``|reference.amplitude|``) and steady-state window, s,
-        as in :func:`~piezo_control.response_metrics`.
+    band_fraction : float, optional
+        Settling band (fraction of ``|reference.amplitude|``; default the spec's, else
+        0.02). With a spec it must be the spec's.
+    window : float, optional
+        Steady-state window of ``steady_state_error``, s, as in
+        :func:`~piezo_control.response_metrics`.
     grid_points : int, optional
         About this many points of ``x̃1`` kept per run for :meth:`MonteCarloResult.plot`.
 
@@ -420,30 +480,94 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
     Raises
     ------
     TypeError, ValueError
-        For invalid arguments, before anything runs. A run that fails (diverges, or raises)
-        is recorded in :attr:`MonteCarloResult.failures`.
+        For invalid arguments, before anything runs (also: an earlier-form argument given
+        with a design, a spec whose settling deadline is not before ``T``). A run that
+        fails (diverges, or raises) is recorded in :attr:`MonteCarloResult.failures`.
 
     Notes
     -----
     The metrics, per run (:data:`METRICS`): ``settling_time_s`` and
     ``steady_state_error`` as :func:`~piezo_control.response_metrics` defines them on the
     sample instants (periodic) or the 1 ms grid (continuous), with ``inf`` for a run that
-    never settles; ``bias``, the mean of ``x̃1`` over the last 20 % of the horizon (a
-    constant offset the steady-state error's ``max |x̃1|`` would not tell apart from
-    chattering); ``events`` (updates, ``t = 0`` included) and ``updates_per_s``;
-    ``max_abs_u`` (V); ``success`` and ``status`` (0–4 as for
+    never settles; ``steady_state_error`` is ``max |x̃1|`` over the last ``window`` s of
+    the run (the whole run when ``window >= T``); ``bias``, the mean of ``x̃1`` over the
+    last 20 % of the horizon; ``events`` (updates, ``t = 0`` included) and
+    ``updates_per_s``; ``max_abs_u`` (V); ``success`` and ``status`` (0–4 as for
     :class:`~piezo_control.EventResponse`, -1 if the run raised). A failed run has NaN
     tracking metrics.
 
+    With a spec, the assessment of each run uses the specification's metrics
+    (:func:`piezo_control.tune_metrics.run_metrics`: settling time, ``max |x̃1|`` after
+    the settling deadline, update rate, voltage range, bias, chattering), from the batch
+    engine's accumulators (:func:`piezo_control.tune_metrics.batch_metrics`) or from each
+    run's response: one definition, the tuner's.
+
     Examples
     --------
-    >>> from piezo_control import PZS001, Step
+    >>> from piezo_control import ETSMC, PZS001, Design, Spec, Step
     >>> from piezo_control.uncertainty import perturbed
     >>> st = perturbed(PZS001, {"P": 0.1, "alpha": 0.1}, 4, seed=0)
-    >>> mc = monte_carlo(st, Step(1.0), 0.2, model=PZS001, seed=1)
+    >>> mc = monte_carlo(st, Step(1.0), 0.2, model=PZS001, seed=1)     # the earlier form
     >>> bool(mc.metrics["success"].all()), mc.metrics["events"].shape
     (True, (4,))
+    >>> d = Design(controller=ETSMC(c1=30, Ks=1500, sigma=0.5, mu=300),
+    ...            spec=Spec(settling_time=0.3, error=0.05, horizon=0.5))
+    >>> mc = monte_carlo(d, st, Step(1.0), seed=1)
+    >>> mc.T, mc.pass_rate().passed, mc.assessments()[0].outcome
+    (0.5, 4, 'meets')
     """
+    from .design import Design
+
+    if isinstance(design, Design):
+        given = {k: v for k, v in (("model", model), ("controller", controller),
+                                    ("trigger", trigger), ("dt", dt), ("actuator", actuator),
+                                    ("sensor", sensor)) if v is not _UNSET}
+        if given:
+            raise TypeError(f"monte_carlo(design, ...): {', '.join(sorted(given))} "
+                            "come(s) from the design (Design.replace changes them)")
+        spec = design.spec if spec is None else spec
+        if reference is None:
+            raise TypeError("monte_carlo(design, stages, reference): `reference` is missing")
+        if T is None:
+            if spec is None:
+                raise TypeError("monte_carlo(design, ...) needs `T=` when the design has no "
+                                "spec (whose horizon spec.T is the default)")
+            T = spec.T
+        return _study(stages, reference, T, spec=spec, model=design.model,
+                      controller=design.controller, trigger=design.trigger,
+                      dt=design.dt if design.trigger == "periodic" else 1e-4,
+                      actuator=design.actuator, sensor=design.sensor,
+                      disturbance=design.disturbance, executor=executor,
+                      chunksize=chunksize, seed=seed, progress=progress,
+                      keep_responses=keep_responses, y_limit=y_limit, max_events=max_events,
+                      band_fraction=band_fraction, window=window, grid_points=grid_points)
+    if T is not None:
+        raise TypeError("monte_carlo(plants, reference, T, *, model, ...): too many "
+                        "positional arguments (the earlier form), or `design` is not a Design")
+    if reference is None:
+        raise TypeError("monte_carlo(plants, reference, T, *, model, ...): `T` is missing")
+    if model is _UNSET:
+        raise TypeError("monte_carlo(plants, reference, T, *, model, ...): the earlier form "
+                        "needs `model=` (the controller's model; None: each stage's own)")
+
+    def dflt(value, default):
+        return default if value is _UNSET else value
+
+    return _study(design, stages, reference, spec=spec, model=model,
+                  controller=dflt(controller, ETSMC()), trigger=dflt(trigger, "periodic"),
+                  dt=dflt(dt, 1e-4), actuator=dflt(actuator, None), sensor=dflt(sensor, None),
+                  disturbance=None, executor=executor, chunksize=chunksize, seed=seed,
+                  progress=progress, keep_responses=keep_responses, y_limit=y_limit,
+                  max_events=max_events, band_fraction=band_fraction, window=window,
+                  grid_points=grid_points)
+
+
+def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuator, sensor,
+           disturbance, executor, chunksize, seed, progress, keep_responses, y_limit,
+           max_events, band_fraction, window, grid_points) -> MonteCarloResult:
+    """:func:`monte_carlo` with every setting explicit."""
+    from .spec import Spec
+
     plants = list(plants) if not isinstance(plants, BoucWenParams) else [plants]
     if not plants:
         raise ValueError("`plants` is empty")
@@ -457,6 +581,18 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
     progress = boolean("progress", progress)
     keep = boolean("keep_responses", keep_responses)
     max_events = integer("max_events", max_events, 1)
+    if spec is not None:
+        if not isinstance(spec, Spec):
+            raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+        if band_fraction is not _UNSET and band_fraction != spec.band_fraction:
+            raise ValueError(f"`band_fraction` = {band_fraction!r} differs from the spec's "
+                             f"{spec.band_fraction!r}: change the spec")
+        band_fraction = spec.band_fraction
+        if not spec.window_start < T:
+            raise ValueError(f"the spec's settling deadline {spec.window_start:g} s is not "
+                             f"before the horizon T = {T:g} s")
+    elif band_fraction is _UNSET:
+        band_fraction = 0.02
     band = positive("band_fraction", band_fraction) * abs(reference.amplitude)
     if not band > 0:
         raise ValueError(f"the reference amplitude is {reference.amplitude!r}: no settling band")
@@ -470,58 +606,45 @@ def monte_carlo(plants, reference, T, *, model, controller=ETSMC(), trigger="per
                                                                      "periodic" else 8)))
     chunksize = integer("chunksize", chunksize, 1)
     opts = {"keep_responses": keep, "max_events": max_events, "band": band,
-            "window": window, "grid_points": grid_points}
-    starts = list(range(0, n, chunksize))
-    tasks = []
+            "window": window, "grid_points": grid_points, "spec": spec}
     as_sensor(sensor, "sensor")
-    per_run = trigger == "continuous" or not _batch_runs(controller, act, sensor)
+    if disturbance is not None:
+        as_reference(disturbance, "disturbance")
+    per_run = (trigger == "continuous" or disturbance is not None
+               or not _batch_runs(controller, act, sensor))
     if not per_run:
         T, dt = _check_horizon(reference, T, dt)
         sensors = None if sensor is None else [sensor.replace(seed=run_seed(seed, i))
                                                for i in range(n)]
         lanes, models, acts = _lanes(stages, model, controller, act, y_limit, sensors)
         grid = np.arange(n_samples(T, dt))[::max(1, n_samples(T, dt) // grid_points)] * dt
-        for s0 in starts:
-            sl = slice(s0, s0 + chunksize)
-            tasks.append((_periodic_task, (lanes[sl], models[sl], acts[sl], reference, T, dt,
-                                           opts)))
+        fn, items = _periodic_chunk, list(zip(lanes, models, acts, strict=True))
+        args = (reference, T, dt, opts)
     else:
         y_limit = positive("y_limit", y_limit) if y_limit != math.inf else math.inf
         common = {"reference": reference, "model": model, "controller": controller,
                   "trigger": trigger, "actuator": actuator, "y_limit": y_limit,
                   "max_events": max_events}
+        if disturbance is not None:
+            common["disturbance"] = disturbance
         if trigger == "periodic":
             T, dt = _check_horizon(reference, T, dt)
             common["dt"] = dt
             grid = np.arange(n_samples(T, dt))[::max(1, n_samples(T, dt) // grid_points)] * dt
         else:
             grid = np.linspace(0.0, T, grid_points + 1)
-        kws = [{**common, "T": T, "params": st,
-                **({} if sensor is None else {"sensor": sensor.replace(seed=run_seed(seed, i))})}
-               for i, st in enumerate(stages)]
-        for s0 in starts:
-            tasks.append((_continuous_task, (kws[s0:s0 + chunksize], grid, opts)))
+        items = [{**common, "T": T, "params": st,
+                  **({} if sensor is None else {"sensor": sensor.replace(seed=run_seed(seed,
+                                                                                       i))})}
+                 for i, st in enumerate(stages)]
+        fn, args = _continuous_task, (grid, opts)
     bar = _Bar(progress, n)
-    sizes = [min(chunksize, n - s0) for s0 in starts]
-    parts = [None] * len(tasks)
-    if executor is None:
-        for i, (fn, args) in enumerate(tasks):
-            try:
-                parts[i] = fn(*args)
-            except Exception as exc:   # recorded, never fatal
-                parts[i] = _failed_chunk(sizes[i], grid, exc, keep)
-            bar.add(sizes[i])
-    else:
-        futures = {executor.submit(fn, *args): i for i, (fn, args) in enumerate(tasks)}
-        for f in concurrent.futures.as_completed(futures):
-            i = futures[f]
-            try:
-                parts[i] = f.result()
-            except Exception as exc:   # a lost worker, an unpicklable result: recorded
-                parts[i] = _failed_chunk(sizes[i], grid, exc, keep)
-            bar.add(sizes[i])
+    parts = parallel_map(fn, items, executor=executor, chunksize=chunksize, progress=bar.add,
+                         args=args, on_error=lambda exc, chunk: _failed_chunk(
+                             len(chunk), grid, exc, keep, spec))
     return MonteCarloResult(parts, stages, grid, seed=seed, trigger=trigger, dt=dt if
-                            trigger == "periodic" else None, reference=reference, T=T)
+                            trigger == "periodic" else None, reference=reference, T=T,
+                            spec=spec)
 
 
 class MonteCarloResult:
@@ -544,11 +667,16 @@ class MonteCarloResult:
         The study seed (see :func:`run_seed`).
     trigger, dt, reference, T
         The study's settings.
+    spec : Spec or None
+        The specification the runs were judged against (:meth:`assessments`).
     """
 
-    def __init__(self, parts, plants, grid, *, seed, trigger, dt, reference, T):
+    def __init__(self, parts, plants, grid, *, seed, trigger, dt, reference, T, spec=None):
         self.plants, self.grid, self.seed = plants, grid, seed
         self.trigger, self.dt, self.reference, self.T = trigger, dt, reference, T
+        self.spec = spec
+        self._assessments = ([a for p in parts for a in p["assessments"]]
+                             if spec is not None else None)
         self.metrics = {k: np.concatenate([p["metrics"][k] for p in parts]) for k in METRICS}
         self.e_grid = np.concatenate([p["e_grid"] for p in parts], axis=1)
         self.messages = [m for p in parts for m in p["message"]]
@@ -557,6 +685,71 @@ class MonteCarloResult:
 
     def __len__(self):
         return len(self.plants)
+
+    def assessments(self, spec=None) -> list:
+        """Each run's :class:`~piezo_control.assessment.Assessment`, in the order of the stages.
+
+        Parameters
+        ----------
+        spec : Spec, optional
+            Default: the study's. Another specification is applied to the runs' metrics
+            when it measures them the same way (same settling deadline, band and update
+            count) or, with ``keep_responses=True``, to the responses.
+
+        Raises
+        ------
+        ValueError
+            Without a spec, or for one that measures the runs otherwise when the responses
+            were not kept (run :func:`monte_carlo` with ``spec=``).
+        """
+        if spec is None or spec == self.spec:
+            if self.spec is None:
+                raise ValueError("this study has no spec: give `spec=` (or run monte_carlo "
+                                 "with a design that has one, or with spec=)")
+            return list(self._assessments)
+        from .spec import Spec
+
+        if not isinstance(spec, Spec):
+            raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+        same = self.spec is not None and all(
+            getattr(spec, k) == getattr(self.spec, k) for k in
+            ("window_start", "band_fraction", "after_settling"))
+        if same:
+            return [failed_to_run(spec, a.reason) if not a.ran else
+                    assess_metrics(a.metrics, spec, stopped=a.stopped, reason=a.reason)
+                    for a in self._assessments]
+        if self.responses is None:
+            raise ValueError("this spec measures the runs otherwise than the study's (its "
+                             "settling deadline, band or update count): run monte_carlo "
+                             "with spec=, or keep_responses=True")
+        return [failed_to_run(spec, msg) if r is None else assess(r, spec)
+                for r, msg in zip(self.responses, self.messages, strict=True)]
+
+    def pass_rate(self, spec=None):
+        """The :class:`~piezo_control.assessment.PassRate` of :meth:`assessments`: the share
+        of runs that meet the spec, its 95 % Wilson interval, the worst run of each
+        constraint."""
+        return pass_rate(self.assessments(spec))
+
+    def worst_runs(self, k=3, spec=None) -> list:
+        """Indices of up to ``k`` worst runs: with a spec, the worst run of each
+        constraint (:meth:`pass_rate`), then the runs that miss by most; without one, the
+        largest steady-state errors."""
+        if spec is None and self.spec is None:
+            ok = self.metrics["success"]
+            sse = np.where(ok, self.metrics["steady_state_error"], -np.inf)
+            return [i for i in np.argsort(sse, kind="stable")[::-1][:k].tolist()
+                    if np.isfinite(sse[i])]
+        judged = self.assessments(spec)
+        out = []
+        for i, _ in pass_rate(judged).worst.values():
+            if i not in out:
+                out.append(i)
+        excess = [sum(a.violations.values()) for a in judged]
+        for i in np.argsort(excess, kind="stable")[::-1].tolist():
+            if excess[i] > 0 and i not in out:
+                out.append(i)
+        return out[:k]
 
     def run_seed(self, index) -> int:
         """The noise seed of run ``index`` (:func:`~piezo_control.run_seed` of the study's)."""
@@ -640,16 +833,21 @@ class MonteCarloResult:
         Parameters
         ----------
         worst : int, optional
-            Number of worst runs (largest steady-state error) drawn.
+            Number of worst runs drawn (:meth:`worst_runs`: with a spec, the worst run of
+            each constraint first).
         quantile : float, optional
             The shaded inner band is the ``[quantile, 1 - quantile]`` range at each time.
 
         Returns
         -------
         matplotlib.figure.Figure
-            Top: min-max band, quantile band and median of ``x̃1`` over the successful runs
-            on the common grid, with the worst runs; bottom: histograms of the settling
-            time, the steady-state error and the update rate.
+            Without a spec: top, min-max band, quantile band and median of ``x̃1`` over the
+            successful runs on the common grid, with the worst runs; bottom, histograms of
+            the settling time, the steady-state error and the update rate. With a spec:
+            ``|x̃1|`` on a log axis (largest over the runs, the quantile and the median)
+            with the settling band, the error limit and the settling deadline marked, the
+            worst runs, and histograms of the spec's settling time, error after the
+            deadline and update rate with their limits; the title gives the pass rate.
         """
         import matplotlib.pyplot as plt
 
@@ -658,30 +856,68 @@ class MonteCarloResult:
         ax = fig.add_subplot(gs[0, :])
         ok = self.metrics["success"]
         e = self.e_grid[:, ok]
-        if e.shape[1]:
-            ax.fill_between(self.grid, e.min(axis=1), e.max(axis=1), color="C0", alpha=0.15,
-                            label="min–max")
-            lo, med, hi = np.quantile(e, [quantile, 0.5, 1.0 - quantile], axis=1)
-            ax.fill_between(self.grid, lo, hi, color="C0", alpha=0.35,
-                            label=f"{100 * quantile:g}–{100 * (1 - quantile):g} %")
-            ax.plot(self.grid, med, color="C0", lw=1.0, label="median")
-            sse = np.where(ok, self.metrics["steady_state_error"], -np.inf)
-            for i in np.argsort(sse)[::-1][:min(worst, e.shape[1])].tolist():
+        spec = self.spec
+        picks = self.worst_runs(worst)
+        if spec is None:
+            if e.shape[1]:
+                ax.fill_between(self.grid, e.min(axis=1), e.max(axis=1), color="C0",
+                                alpha=0.15, label="min–max")
+                lo, med, hi = np.quantile(e, [quantile, 0.5, 1.0 - quantile], axis=1)
+                ax.fill_between(self.grid, lo, hi, color="C0", alpha=0.35,
+                                label=f"{100 * quantile:g}–{100 * (1 - quantile):g} %")
+                ax.plot(self.grid, med, color="C0", lw=1.0, label="median")
+            for i in picks:
                 ax.plot(self.grid, self.e_grid[:, i], lw=0.8, label=f"run {i}")
+            ax.set_ylabel("x̃1 [µm]")
+            nfail = int((~ok).sum())
+            ax.set_title(f"{len(self)} runs ({self.trigger} trigger), {nfail} failed",
+                         fontsize="medium")
+            hists = (("settling_time_s", "settling time [s]", None),
+                     ("steady_state_error", "steady-state error [µm]", None),
+                     ("updates_per_s", "updates per s", None))
+            values = self.metrics
+        else:
+            pr = self.pass_rate()
+            tiny = 1e-6 * abs(self.reference.amplitude)
+            if e.shape[1]:
+                a = np.maximum(np.abs(e), tiny)
+                hi, med = np.quantile(a, [1.0 - quantile, 0.5], axis=1)
+                ax.fill_between(self.grid, tiny, a.max(axis=1), color="C0", alpha=0.15,
+                                label="largest")
+                ax.fill_between(self.grid, tiny, hi, color="C0", alpha=0.3,
+                                label=f"{100 * (1 - quantile):g} %")
+                ax.plot(self.grid, med, color="C0", lw=1.0, label="median")
+            for i in picks:
+                ax.plot(self.grid, np.maximum(np.abs(self.e_grid[:, i]), tiny), lw=0.8,
+                        label=f"run {i} (worst)")
+            ax.set_yscale("log")
+            ax.axhline(spec.band_fraction * abs(self.reference.amplitude), color="0.3",
+                       ls="--", lw=0.8, label=f"band {100 * spec.band_fraction:g} %")
+            if math.isfinite(spec.error):
+                ax.axhline(spec.error, color="C3", ls="-", lw=0.9,
+                           label=f"error limit {spec.error:g} µm")
+            ax.axvline(spec.window_start, color="C3", ls=":", lw=0.9,
+                       label=f"deadline {spec.window_start:g} s")
+            ax.set_ylabel("|x̃1| [µm]")
+            ax.set_title(f"{len(self)} runs ({self.trigger} trigger): {pr.describe()}",
+                         fontsize="medium")
+            judged = self.assessments()
+            values = {k: np.array([x.metrics[k] for x in judged], dtype=float)
+                      for k in ("settling_time_s", "error_um", "updates_per_s")}
+            ok = np.array([x.ran and x.stopped is None for x in judged])
+            hists = (("settling_time_s", "settling time [s]", spec.settling_time),
+                     ("error_um", f"max |x̃1|, t ≥ {spec.window_start:g} s [µm]", spec.error),
+                     ("updates_per_s", "updates per s", spec.updates_per_s))
         ax.set_xlabel("t [s]")
-        ax.set_ylabel("x̃1 [µm]")
-        nfail = int((~ok).sum())
-        ax.set_title(f"{len(self)} runs ({self.trigger} trigger), {nfail} failed",
-                     fontsize="medium")
         ax.legend(loc="best", fontsize="small")
-        for j, (k, label) in enumerate((("settling_time_s", "settling time [s]"),
-                                        ("steady_state_error", "steady-state error [µm]"),
-                                        ("updates_per_s", "updates per s"))):
+        for j, (k, label, limit) in enumerate(hists):
             a = fig.add_subplot(gs[1, j])
-            v = self.metrics[k][ok]
+            v = np.asarray(values[k], dtype=float)[ok]
             v = v[np.isfinite(v)]
             if v.size:
                 a.hist(v, bins=min(30, max(5, v.size // 5)), color="C1")
+            if limit is not None and math.isfinite(limit):
+                a.axvline(limit, color="C3", lw=1.0)
             a.set_xlabel(label)
         return fig
 

@@ -404,18 +404,15 @@ def simulate_many(runs, *, workers=1, executor=None, chunksize=None):
 
 
 def _map_chunks(executor, runs, chunksize, *, workers):
+    """The runs in chunks on ``executor`` (:func:`~piezo_control.parallel.parallel_map`;
+    a chunk's TypeError/ValueError is raised with its range of runs)."""
+    from .parallel import parallel_map
+
     as_executor(executor, optional=False)
     if chunksize is None:
         per = 4 * (workers or 2)
         chunksize = max(1, math.ceil(len(runs) / per))
     else:
         chunksize = integer("chunksize", chunksize, 1)
-    starts = list(range(0, len(runs), chunksize))
-    futures = [executor.submit(_run_chunk, runs[s:s + chunksize]) for s in starts]
-    out = []
-    for s, f in zip(starts, futures, strict=True):
-        try:
-            out.extend(f.result())
-        except (TypeError, ValueError) as exc:
-            raise type(exc)(f"run in [{s}, {s + chunksize}): {exc}") from exc
-    return out
+    parts = parallel_map(_run_chunk, runs, executor=executor, chunksize=chunksize)
+    return [r for part in parts for r in part]
