@@ -92,13 +92,17 @@ class Assessment:
         return "meets" if self.meets else "misses"
 
     def miss_text(self, name) -> str:
-        """``"settling 0.99 s > 0.3 s"``: the value and the limit of one constraint."""
+        """``"settling 0.99 s > 0.3 s"``: the value and the limit of one constraint
+        (``"settling never > 0.3 s"``; ``≤``, or ``≥`` for ``u_min``, where it is met)."""
         metric, unit, words = _WORDS[name]
         value, limit = self.metrics[metric], getattr(self.spec, name)
         if name == "bias":
             value = abs(value)
-        op = "<" if name == "u_min" else ">"
-        return f"{words} {_g(value)} {unit} {op} {_g(limit)} {unit}"
+        missed = self.violations.get(name, 0) > 0
+        op = ("<" if missed else "≥") if name == "u_min" else (">" if missed else "≤")
+        shown = _g(value)
+        shown = shown if shown == "never" else f"{shown} {unit}"
+        return f"{words} {shown} {op} {_g(limit)} {unit}"
 
     def describe(self) -> str:
         """The outcome in words: ``"meets the spec"``, ``"misses: error 0.012 µm > 0.01
@@ -108,7 +112,10 @@ class Assessment:
         if self.meets:
             return "meets the spec"
         if self.stopped is not None:
-            return f"misses ({self.stopped}: {self.reason})"
+            reason = self.reason
+            if reason.startswith(f"{self.stopped}:"):     # the engine's message names it
+                reason = reason[len(self.stopped) + 1:].lstrip()
+            return f"misses ({self.stopped}: {reason})"
         return "misses: " + "; ".join(self.miss_text(k) for k in self.missed)
 
     def as_dict(self) -> dict:

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 
 N, HORIZON = 6, 1.5
 ARGS = ["--n", str(N), "--horizon", str(HORIZON), "--dt", "1e-4", "--seed", "3",
-        "--design", "paper", "--design", "c1=40,Ks=120,sigma=0.5,mu=10,L=5",
+        "--variant", "paper", "--variant", "c1=40,Ks=120,sigma=0.5,mu=10,L=5",
         "--u-min", "0", "--u-max", "150"]
 
 
@@ -44,7 +44,7 @@ def test_serial_outputs_and_numbers(fit_json, tmp_path, capsys):
         "robustness.json", "robustness.md", "robustness_1_paper.png",
         "robustness_2_c1_40_Ks_120_sigma_0_5_mu_10_L_5.png"]
     md = (out / "robustness.md").read_text(encoding="utf-8")
-    assert "| design | runs | failed |" in md and "| paper | 6 |" in md and md in text
+    assert "| variant | runs | stopped early |" in md and "| paper | 6 |" in md and md in text
     assert d["n"] == N and d["seed"] == 3 and d["actuator"]["u_max"] == 150
     # the same study run directly: stages from the fit, the fitted model in the controller
     fit = IdentificationResult.from_json(fit_json)
@@ -53,7 +53,8 @@ def test_serial_outputs_and_numbers(fit_json, tmp_path, capsys):
     for name, design in (("paper", ETSMC()),
                          ("c1=40,Ks=120,sigma=0.5,mu=10,L=5", ETSMC(**DESIGNS["robust"]))):
         mc = monte_carlo(stages, Step(1.0), HORIZON, model=fit.params, controller=design,
-                         dt=1e-4, actuator=Actuator(u_min=0.0, u_max=150.0), seed=3)
+                         dt=1e-4, actuator=Actuator(u_min=0.0, u_max=150.0), seed=3,
+                         window=HORIZON / 2)
         s = d["designs"][name]["summary"]
         assert s["runs"] == N and s["failure_rate"] == mc.summary()["failure_rate"]
         assert s["worst"]["index"] == mc.worst()
@@ -80,9 +81,9 @@ def test_parse_design():
     assert parse_design("paper") == ("paper", ETSMC())
     name, d = parse_design("Ks=20,mu=0.5")
     assert d == ETSMC(Ks=20.0, mu=0.5) and name == "Ks=20,mu=0.5"
-    with pytest.raises(ValueError, match="--design expects"):
+    with pytest.raises(ValueError, match="--variant expects"):
         parse_design("Q=1")
-    with pytest.raises(ValueError, match="--design Ks: expected a positive number"):
+    with pytest.raises(ValueError, match="--variant Ks: expected a positive number"):
         parse_design("Ks=-1")
 
 
@@ -92,7 +93,7 @@ def test_errors_are_one_line(fit_json, tmp_path, capsys):
     code = main(["robustness", "--model-json", str(flat), "--n", "2",
                  "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err
-    assert code == 2 and "not a stage-model file" in err and not (tmp_path / "x").exists()
+    assert code == 2 and "no fit uncertainty" in err and not (tmp_path / "x").exists()
     code = main(["robustness", "--model-json", str(fit_json), "--workers", "2",
                  "--scheduler", "tcp://x:1"])
     assert code == 2 and "not allowed with argument" in capsys.readouterr().err

@@ -34,7 +34,7 @@ def test_default_run_writes_the_set(tmp_path, capsys):
     assert np.allclose(e, y - xd, rtol=0, atol=1e-12)      # x̃1 = y − x_d
     m = json.loads((out / "metrics.json").read_text())
     r = simulate(Step(1.0), 1.0)
-    assert m["success"] is True and m["status"] == 0 and m["outcome"] == "tracks"
+    assert m["success"] is True and m["status"] == 0 and m["outcome"] == "ran"
     assert m["events"] == r.n_events
     assert m["max_abs_u"] == pytest.approx(np.max(np.abs(r.u_events)))
     assert np.allclose(y, r.output("y"), rtol=0, atol=1e-12)
@@ -54,7 +54,7 @@ def test_model_error_run_fails_with_status_1(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "FAILED (diverged)" in text and "y_limit" in text
     m = json.loads((out / "metrics.json").read_text())
-    assert m["success"] is False and m["status"] == 4 and m["outcome"] == "diverged"
+    assert m["success"] is False and m["status"] == 4 and m["outcome"] == "stopped"
     assert m["settings"]["params"]["P"] == pytest.approx(1.01 * PZS001.P)
     assert m["settings"]["model"]["P"] == pytest.approx(PZS001.P)
     data = _csv(out / "response.csv")

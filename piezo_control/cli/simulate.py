@@ -4,7 +4,12 @@ Runs :func:`piezo_control.simulate` and writes, as one set into ``--out``:
 ``response.png`` (the :meth:`~piezo_control.EventResponse.plot` figure), ``response.csv``
 (time, the reference and every output, one row per grid time) and ``metrics.json``
 (:func:`~piezo_control.metrics.response_metrics`, the outcome, ``success``, ``status``,
-``message``, ``max |u|`` and the settings). Exit status 0 for a run that reached the
+``message``, ``max |u|`` and the settings). With a spec (the design's or ``--spec``) the
+run is judged by :func:`piezo_control.assessment.assess`: the outcome ``meets`` /
+``misses`` (each missed constraint named with its value and limit, or why the run stopped)
+is printed and written (``outcome``, ``assessment``); without one the outcome only says
+whether the run reached its horizon (``ran``/``stopped``) and the printed ``max |x̃1|``
+names the window it is taken on. Exit status 0 for a run that reached the
 horizon, 1 for a run that stopped early (diverged, stalled, Zeno, ...: the files are
 written and the message printed), 2 for a user error.
 """
@@ -64,16 +69,22 @@ def _clean(value):
     return value
 
 
-def _metrics(r, args, sensor):
+def _metrics(r, args, sensor, spec=None):
     import numpy as np
 
+    from ..assessment import assess
     from ..metrics import response_metrics
-    from ..robustness import classify_run
 
     u = np.asarray(r.u_events, dtype=float)
     u = u[np.isfinite(u)]
+    if spec is not None:
+        a = assess(r, spec)
+        verdict = {"outcome": a.outcome, "assessment": a.as_dict(), "spec": spec.as_dict()}
+    else:     # no spec: whether the run reached its horizon, nothing more
+        verdict = {"outcome": "ran" if r.success else "stopped", "assessment": None,
+                   "spec": None}
     return _clean({
-        **response_metrics(r), "outcome": classify_run(r), "status": int(r.status),
+        **response_metrics(r), **verdict, "status": int(r.status),
         "status_name": r.status_name, "message": r.message, "t_final": float(r.t_final),
         "max_abs_u": float(np.max(np.abs(u))) if u.size else None,
         "wall_time_s": float(r.wall_time),
@@ -114,20 +125,29 @@ def _write(out, r, metrics):
         plt.close(fig)
 
 
-def _summary(r, m, args, out):
+def _summary(r, m, args, out, spec=None):
     tmin, tmax = m["inter_event_min_s"], m["inter_event_max_s"]
     ti = (f", T_i {common.num(tmin * 1e3)}–{common.num(tmax * 1e3)} ms" if tmin is not None and
           tmax is not None else "")
     settling = "not reached" if m["settling_time_s"] is None else \
         f"{common.num(m['settling_time_s'])} s"
+    if spec is not None:
+        from ..assessment import assess
+
+        verdict = f"spec ({spec.describe()}): {assess(r, spec).describe()}"
+    else:
+        w = m["steady_state_window_s"]
+        where = (f"over the whole run (0–{common.num(r.t_final)} s)"
+                 if m["steady_state_is_whole_run"] else f"over the last {common.num(w)} s")
+        verdict = (f"no spec (give --spec for a verdict): settling {settling}, max |x̃1| "
+                   f"{common.num(m['steady_state_error'])} µm {where}")
     return "\n".join([
         f"{r.controller_name}, {r.trigger} trigger"
         + (f" (dt = {common.num(r.dt)} s)" if r.dt else "") + f": {r.reference!r}, "
         f"{common.num(args.horizon)} s",
         f"{'ok' if r.success else 'FAILED'} ({r.status_name}): {r.message}",
-        f"outcome {m['outcome']}: settling {settling}, steady-state error "
-        f"{common.num(m['steady_state_error'])} µm, {common.plural(m['events'], 'event')}{ti}, "
-        f"max |u| {common.num(m['max_abs_u'])} V",
+        verdict,
+        f"{common.plural(m['events'], 'event')}{ti}, max |u| {common.num(m['max_abs_u'])} V",
         f"wrote {out}/response.png, response.csv, metrics.json",
     ])
 
@@ -148,11 +168,14 @@ def run(args):
         n_samples(args.horizon, d.dt, rows=common.SIMULATED_ROWS)
     else:
         n_samples(args.horizon, 1e-3, rows=common.SIMULATED_ROWS)
+    if d.spec is not None and not d.spec.window_start < args.horizon:
+        raise ValueError(f"--horizon {args.horizon:g} s ends before the spec's settling "
+                         f"deadline {d.spec.window_start:g} s: nothing to judge the error on")
     reference = common.reference_from_args(args)
     dsg.announce(chosen)
     r = simulate(d, reference, args.horizon, stage=chosen.stage)
-    m = _metrics(r, args, d.sensor)
+    m = _metrics(r, args, d.sensor, d.spec)
     m["design"] = d.to_dict()
     _write(args.out, r, m)
-    print(_summary(r, m, args, args.out))
+    print(_summary(r, m, args, args.out, d.spec))
     return 0 if r.success else 1
