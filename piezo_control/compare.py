@@ -29,7 +29,7 @@ from .metrics import CHATTERING_KEYS, response_metrics, settling_time
 from .params import ETSMC, PZS001, Actuator, BoucWenParams
 from .simulate import simulate
 
-__all__ = ["Comparison", "compare", "CONTROLLERS"]
+__all__ = ["Comparison", "compare", "CONTROLLERS", "BASELINES"]
 
 #: Machine keys of the controllers :func:`compare` knows, with their display names.
 CONTROLLERS = {
@@ -39,6 +39,8 @@ CONTROLLERS = {
     "boundary_layer_smc": BoundaryLayerSMC.name,
     "pid_inverse": PIDInverse.name,
 }
+#: The baselines of :func:`compare`'s design form, by default.
+BASELINES = ("periodic_smc", "boundary_layer_smc", "pid_inverse")
 _NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,39}")
 
 #: Second table of ``str(Comparison)``: column, heading, format.
@@ -72,6 +74,12 @@ class Comparison:
     responses : dict
         Display name → its :class:`~piezo_control.EventResponse`.
     reference, T, dt, band, window : the common setting.
+    spec : Spec or None
+        With a spec every row also has ``outcome`` (``"meets"``, ``"misses"``, ``"failed
+        to run"``), ``missed`` (the constraints missed) and ``verdict`` (in words), from
+        :func:`piezo_control.assessment.assess`.
+    assessments : dict
+        Display name → its :class:`~piezo_control.assessment.Assessment` (with a spec).
 
     ``str()`` gives two tables, :meth:`as_dict` a JSON-ready dict keyed by machine keys,
     :meth:`to_pandas` a DataFrame, :meth:`plot` a figure.
@@ -80,10 +88,18 @@ class Comparison:
     COLUMNS = ("rmse", "max_error", "settling_time", "updates", "total_variation_u",
                "max_abs_u") + CHATTERING_KEYS
 
-    def __init__(self, rows, responses, *, reference, T, dt, band, window=1.0):
+    def __init__(self, rows, responses, *, reference, T, dt, band, window=1.0, spec=None):
         self.rows, self.responses = rows, responses
         self.reference, self.T, self.dt, self.band = reference, T, dt, band
-        self.window = window
+        self.window, self.spec = window, spec
+        self.assessments = {}
+        if spec is not None:
+            from .assessment import assess
+
+            for name, r in responses.items():
+                a = self.assessments[name] = assess(r, spec)
+                rows[name].update(outcome=a.outcome, missed=list(a.missed),
+                                  verdict=a.describe())
 
     def as_dict(self):
         """JSON-ready dict keyed by machine key (``None`` for a settling time not reached)."""
@@ -94,7 +110,9 @@ class Comparison:
             row["label"] = name
             rows[r["key"]] = row
         return {"reference": repr(self.reference), "T": self.T, "dt": self.dt,
-                "settling_band": self.band, "window": self.window, "controllers": rows}
+                "settling_band": self.band, "window": self.window,
+                "spec": None if self.spec is None else self.spec.as_dict(),
+                "controllers": rows}
 
     def to_pandas(self):
         """The rows as a ``pandas.DataFrame`` indexed by display name.
@@ -179,6 +197,11 @@ class Comparison:
         for name, r in self.rows.items():
             lines.append(f"{name:<{w}}" + "".join(f"{_cell(r[k], f):>15}" for k, _, f in
                                                    _CHATTER_TABLE))
+        if self.spec is not None:
+            lines.append("")
+            lines.append(f"Against the spec: {self.spec.describe()}")
+            for name, r in self.rows.items():
+                lines.append(f"{name:<{w}}{r['verdict']}")
         return "\n".join(lines)
 
 
@@ -225,17 +248,48 @@ def _designs(designs):
     return out
 
 
-def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParams | None = None,
+def compare(design, reference=None, T=None, *, stage=None, baselines=BASELINES, spec=None,
+            names=None, params: BoucWenParams = PZS001, model: BoucWenParams | None = None,
             controller: ETSMC = ETSMC(), dt=1e-4, actuator: Actuator | None = None, phi=None,
             gains=None, band_fraction=0.02, include=None, designs=None, sensor=None,
             disturbance=None, window=1.0) -> Comparison:
-    """Run the ETSMC and the baselines on one reference and tabulate their performance.
+    """Run designs (or the ETSMC) and the baselines on one reference and tabulate them.
+
+    ``compare([design, ...], reference, T=None, *, stage=None, baselines=BASELINES,
+    spec=None)`` runs each :class:`~piezo_control.Design` as it is (its model, ETSMC,
+    actuator, sensor, disturbance and sampling) and the ``baselines`` built on the first
+    design (its model, ``c1``, ``Ks``, actuator, sensor, disturbance, and its ``dt`` or
+    1e-4 s), all on ``stage`` (default: the first design's model). With a spec (``spec=``,
+    or the first design's that has one) every row is judged by
+    :func:`piezo_control.assessment.assess`: ``outcome`` (meets / misses / failed to
+    run), ``missed`` (the constraints missed) and ``verdict`` (in words); ``T`` defaults
+    to the spec's horizon.
+
+    The earlier form ``compare(reference, T, *, params=PZS001, model=None,
+    controller=ETSMC(), dt=1e-4, ...)`` (the ETSMC with both triggers, extra ``designs``
+    and the baselines) is kept for this release; it takes ``spec=`` too.
 
     Parameters
     ----------
+    design : Design or sequence of Design
+        The designs compared (in the earlier form: the reference).
     reference : Reference
-    T : float
-        Horizon, s.
+        (In the earlier form: the horizon ``T``.)
+    T : float, optional
+        Horizon, s (default: the spec's horizon; required without a spec).
+    stage : BoucWenParams, optional
+        Design form: the stage every row runs on.
+    baselines : sequence of str, optional
+        Design form: keys of :data:`CONTROLLERS` among ``"periodic_smc"``,
+        ``"boundary_layer_smc"``, ``"pid_inverse"`` (default all three; ``()``: none).
+    spec : Spec, optional
+        The specification every row is judged against.
+    names : sequence of str, optional
+        Design form: the rows' names (default: each design's ``name``, else
+        ``"design 1"``, ...).
+
+    Other Parameters
+    ----------------
     params : BoucWenParams, optional
         The stage.
     model : BoucWenParams, optional
@@ -287,12 +341,32 @@ def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParam
 
     Examples
     --------
-    >>> from piezo_control import ETSMC, Step, compare
+    >>> from piezo_control import ETSMC, Design, Spec, Step, compare
     >>> cmp = compare(Step(1.0), 0.05, include=["etsmc", "pid_inverse"],
     ...               designs={"fast": ETSMC(c1=2.0)})
     >>> sorted(cmp.rows)
     ['ETSMC (exact trigger)', 'ETSMC fast (exact trigger)', 'PID + inverse']
+    >>> fast = Design(controller=ETSMC(c1=30, Ks=1500, sigma=0.5, mu=300), name="fast")
+    >>> cmp = compare([fast, Design()], Step(1.0), baselines=(),
+    ...               spec=Spec(settling_time=0.3, error=0.01))
+    >>> [(r["outcome"], r["missed"]) for r in cmp.rows.values()]
+    [('meets', []), ('misses', ['settling_time', 'error'])]
     """
+    from .design import Design
+
+    if isinstance(design, Design) or (isinstance(design, (list, tuple)) and design
+                                      and all(isinstance(d, Design) for d in design)):
+        return _compare_designs([design] if isinstance(design, Design) else list(design),
+                                reference, T, stage=stage, baselines=baselines, spec=spec,
+                                names=names, phi=phi, gains=gains, window=window)
+    if T is not None:
+        raise TypeError("compare(reference, T, ...) (the earlier form) takes two positional "
+                        "arguments, or give a list of Designs first")
+    if stage is not None or baselines is not BASELINES or names is not None:
+        raise TypeError("`stage`, `baselines` and `names` belong to compare([designs], ...)")
+    reference, T = design, reference
+    if T is None:
+        raise TypeError("compare(reference, T, ...): the horizon `T` is missing")
     as_reference(reference)
     stage = as_params(params)
     m = stage if model is None else as_params(model, "model")
@@ -348,4 +422,77 @@ def compare(reference, T, *, params: BoucWenParams = PZS001, model: BoucWenParam
         rows[name] = _row(key, r, band, band_fraction, window)
         resps[name] = r
     return Comparison(rows, resps, reference=reference, T=float(grid[-1]), dt=dt, band=band,
-                      window=window)
+                      window=window, spec=_as_spec(spec))
+
+
+def _as_spec(spec):
+    from .spec import Spec
+
+    if spec is not None and not isinstance(spec, Spec):
+        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+    return spec
+
+
+def _key(name):
+    return re.sub(r"[^A-Za-z0-9_]+", "_", name).strip("_").lower() or "design"
+
+
+def _compare_designs(designs, reference, T, *, stage, baselines, spec, names, phi, gains,
+                     window):
+    """:func:`compare` of a list of Designs (its design form)."""
+    as_reference(reference)
+    first = designs[0]
+    spec = _as_spec(spec) if spec is not None else next(
+        (d.spec for d in designs if d.spec is not None), None)
+    if T is None:
+        if spec is None:
+            raise TypeError("compare([designs], reference): give `T=` (no spec gives it)")
+        T = spec.T
+    T = positive("T", T)
+    if spec is not None and not spec.window_start < T:
+        raise ValueError(f"the spec's settling deadline {spec.window_start:g} s is not "
+                         f"before the horizon T = {T:g} s")
+    window = positive("window", window)
+    baselines = tuple(baselines or ())
+    known = ("periodic_smc", "boundary_layer_smc", "pid_inverse")
+    unknown = [k for k in baselines if k not in known]
+    if unknown:
+        raise ValueError(f"unknown baseline(s) {unknown}; choose from {list(known)}")
+    if names is None:
+        names = [d.name or f"design {i + 1}" for i, d in enumerate(designs)]
+    names = [str(n) for n in names]
+    if len(names) != len(designs) or len(set(names)) != len(names):
+        raise ValueError(f"`names` must give {len(designs)} distinct names, got {names!r}")
+    dt = first.dt if first.trigger == "periodic" else next(
+        (d.dt for d in designs if d.trigger == "periodic"), 1e-4)
+    if dt > T:
+        raise ValueError(f"the sampling period {dt!r} s exceeds the horizon T = {T!r} s")
+    stage = first.model if stage is None else as_params(stage, "stage")
+    band_fraction = 0.02 if spec is None else spec.band_fraction
+    band = band_fraction * abs(reference.amplitude)
+    if not band > 0:
+        raise ValueError(f"the reference amplitude is {reference.amplitude!r}: no settling "
+                         "band")
+    n_runs = len(designs) + len(baselines)
+    grid = np.arange(n_samples(T, dt, rows=24 * n_runs)) * dt
+    rows, resps = {}, {}
+    for name, d in zip(names, designs, strict=True):
+        label = f"{name} (exact trigger)" if d.trigger == "continuous" else \
+            f"{name} (checked every {d.dt:g} s)"
+        r = simulate(d, reference, grid[-1], stage=stage, timepts=grid)
+        rows[label] = _row(_key(name), r, band, band_fraction, window)
+        resps[label] = r
+    m, c, act = first.model, first.controller, first.actuator
+    policies = {
+        "periodic_smc": lambda: PeriodicSMC(m, c, actuator=act),
+        "boundary_layer_smc": lambda: BoundaryLayerSMC(m, c, phi=phi, actuator=act),
+        "pid_inverse": lambda: PIDInverse(m, dt=dt, gains=gains, actuator=act),
+    }
+    for key in baselines:
+        r = simulate(reference, grid[-1], params=stage, controller=policies[key](),
+                     trigger="periodic", dt=dt, timepts=grid, sensor=first.sensor,
+                     disturbance=first.disturbance)
+        rows[CONTROLLERS[key]] = _row(key, r, band, band_fraction, window)
+        resps[CONTROLLERS[key]] = r
+    return Comparison(rows, resps, reference=reference, T=float(grid[-1]), dt=dt, band=band,
+                      window=window, spec=spec)

@@ -85,8 +85,12 @@ def test_default_horizons_cover_the_paper_settling():
     from piezo_control.cli import build_parser
 
     p = build_parser()
-    for cmd in ("check", "compare", "reproduce"):
+    for cmd in ("check", "reproduce"):
         assert p.parse_args([cmd]).horizon == 15.0  # the paper's 7.9 s settling fits
+    from piezo_control.cli.compare import DEFAULT_HORIZON
+
+    # compare: the spec's horizon, else the paper's 15 s (resolved when it runs)
+    assert p.parse_args(["compare"]).horizon is None and DEFAULT_HORIZON == 15.0
 
 
 def test_check_binary_params_json_names_the_path(tmp_path):
@@ -118,8 +122,8 @@ def test_compare_designs_plot_and_chattering_columns(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     path = tmp_path / "cmp.json"
     status, out, _ = _run(["compare", "--horizon", "0.1", "--window", "0.05",
-                           "--design", "robust:c1=40,Ks=120,sigma=0.5,mu=10,L=5",
-                           "--design", "slow:c1=0.2", "--json", str(path), "--plot"])
+                           "--variant", "robust:c1=40,Ks=120,sigma=0.5,mu=10,L=5",
+                           "--variant", "slow:c1=0.2", "--json", str(path), "--plot"])
     assert status == 0
     assert "ETSMC robust (exact trigger)" in out and "switches/s" in out and "bias" in out
     rows = json.loads(path.read_text())["controllers"]
@@ -142,7 +146,7 @@ def test_compare_design_is_the_library_design(tmp_path):
     from piezo_control import ETSMC, Step, compare
 
     path = tmp_path / "c.json"
-    assert _run(["compare", "--horizon", "0.05", "--Ks", "9", "--design", "a:c1=2",
+    assert _run(["compare", "--horizon", "0.05", "--Ks", "9", "--variant", "a:c1=2",
                  "--json", str(path)])[0] == 0
     row = json.loads(path.read_text())["controllers"]["etsmc_a"]
     lib = compare(Step(1.0), 0.05, include=["etsmc"], controller=ETSMC(Ks=9.0),
@@ -169,13 +173,13 @@ def test_compare_model_and_voltage_limits(tmp_path):
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["compare", "--design", "robust"], "expected NAME:K=V"),
-    (["compare", "--design", "r:c2=1"], "K one of"),
-    (["compare", "--design", "r:c1=x"], "r:c1=x"),
-    (["compare", "--design", "r:c1=1,c1=2"], "given twice"),
-    (["compare", "--design", "r:sigma=2"], "sigma"),
-    (["compare", "--design", "r:c1=1", "--design", "r:c1=2"], "'r' is given twice"),
-    (["compare", "--design", "9r:c1=1", "--horizon", "0.01"], "designs"),
+    (["compare", "--variant", "robust"], "expected NAME:K=V"),
+    (["compare", "--variant", "r:c2=1"], "K one of"),
+    (["compare", "--variant", "r:c1=x"], "r:c1=x"),
+    (["compare", "--variant", "r:c1=1,c1=2"], "given twice"),
+    (["compare", "--variant", "r:sigma=2"], "sigma"),
+    (["compare", "--variant", "r:c1=1", "--variant", "r:c1=2"], "'r' is given twice"),
+    (["compare", "--variant", "9r:c1=1", "--horizon", "0.01"], "designs"),
     (["compare", "--window", "0"], "argument --window"),
 ])
 def test_compare_design_errors_exit_2(argv, needle):
