@@ -102,7 +102,10 @@ class Comparison:
                                   verdict=a.describe())
 
     def as_dict(self):
-        """JSON-ready dict keyed by machine key (``None`` for a settling time not reached)."""
+        """JSON-ready dict keyed by machine key (``None`` for a settling time not reached;
+        the spec's open limits ``None``)."""
+        from .stagefile import json_ready
+
         rows = {}
         for name, r in self.rows.items():
             row = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
@@ -111,7 +114,7 @@ class Comparison:
             rows[r["key"]] = row
         return {"reference": repr(self.reference), "T": self.T, "dt": self.dt,
                 "settling_band": self.band, "window": self.window,
-                "spec": None if self.spec is None else self.spec.as_dict(),
+                "spec": None if self.spec is None else json_ready(self.spec.as_dict()),
                 "controllers": rows}
 
     def to_pandas(self):
