@@ -531,11 +531,7 @@ def robustness_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER
 # -- confirmation by simulation ------------------------------------------------------------
 def classify_run(resp, *, stall_fraction=0.1, band_factor=2.0, window=0.1) -> str:
     """What a run with a mismatched model did: ``"tracks"``, ``"stalled"``, ``"diverged"``…
-
-    A classification of the sliding mode (kept, lost), used to find breaking points
-    (:func:`simulated_margin`); it is not a verdict on a specification: a slow run that
-    settles late may be called ``"stalled"``. Studies judge their runs against a
-    :class:`~piezo_control.Spec` with :func:`piezo_control.assessment.assess`.
+    (the sliding mode kept or lost; not a spec verdict: :func:`~piezo_control.assessment.assess`)
 
     Parameters
     ----------

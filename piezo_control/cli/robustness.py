@@ -59,6 +59,7 @@ DEFAULT_HORIZON = 10.0
 #: batch engine are joined) and its metrics and assessment (a few kB), so 100,000 runs
 #: stay well inside the 4 GiB memory budget of the batch engine's buffers.
 MAX_RUNS = 100_000
+_PARAMS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
 _HEAD = {"settling_time": "settling", "error": "error", "updates_per_s": "updates",
          "u_min": "u_min", "u_max": "u_max", "bias": "bias", "chatter": "chatter"}
 #: Final window of ``max |x̃1|`` without a spec, s (at most half the horizon).
@@ -131,10 +132,8 @@ def register(subparsers):
 
 def _offset(stage, model):
     """``"P +3.1 %, alpha -2 %"``: the stage's relative offset from the model."""
-    from ..design import _MODEL
-
     parts = [f"{k} {100 * (getattr(stage, k) / getattr(model, k) - 1):+.3g} %"
-             for k in _MODEL if getattr(model, k) != 0 and getattr(stage, k) != getattr(model, k)]
+             for k in _PARAMS if getattr(model, k) != 0 and getattr(stage, k) != getattr(model, k)]
     return ", ".join(parts) if parts else "the model"
 
 
@@ -156,14 +155,17 @@ def _spec_table(rows, spec):
                          "bias", "chatter") if k in next(iter(rows.values()))["missed"]]
     head = ("| variant | runs | meets | pass rate | 95 % CI | "
             + " | ".join(f"miss {_HEAD[k]}" for k in names)
-            + " | stopped early | failed to run |")
-    lines = [head, "|" + "---|" * (7 + len(names))]
+            + " | stopped early | failed to run | worst run (value) |")
+    lines = [head, "|" + "---|" * (8 + len(names))]
     for name, p in rows.items():
         lo, hi = p["interval"]
+        worst = "; ".join(f"{_HEAD[k]}: {w['index']} ("
+                          + ("never" if w["value"] == math.inf else num(w["value"], 4)) + ")"
+                          for k, w in p["worst"].items())
         lines.append(f"| {name} | {p['n']} | {p['passed']} | {100 * p['rate']:.1f} % | "
                      f"{100 * lo:.1f}–{100 * hi:.1f} % | "
                      + " | ".join(str(p["missed"][k]) for k in names)
-                     + f" | {p['missed']['stopped']} | {p['failed_to_run']} |")
+                     + f" | {p['missed']['stopped']} | {p['failed_to_run']} | {worst} |")
     return "\n".join(lines)
 
 
@@ -262,8 +264,9 @@ def run(args):
             pr = results[name].pass_rate()
             body.append(f"{name}: {pr.describe()}")
             for k, w in p["worst"].items():
-                verdict = "meets" if w["meets"] else "misses"
-                body.append(f"  worst {k}: run {w['index']}, {w['text']} ({verdict}); "
+                verdict = "" if w["text"].startswith("misses") else \
+                    (" (meets)" if w["meets"] else " (misses)")
+                body.append(f"  worst {_HEAD[k]}: run {w['index']}, {w['text']}{verdict}; "
                             f"stage {w['offset']}")
     else:
         body = ["no spec (give --spec or a design with one for a pass rate); "
