@@ -158,7 +158,10 @@ class MonteCarloResult:
             ``divergence_rate`` (status 3 or 4: non-finite or ``|y| >= y_limit``);
             ``metrics``: for each numeric metric, ``min``, ``max`` and the ``quantiles``
             over the successful runs (an infinite settling time counts as the largest);
-            ``worst``: the run of :meth:`worst` with its index, stage and metrics.
+            ``worst``: the run of :meth:`worst` with its index, stage and metrics; with a
+            spec, ``pass_rate``: ``n``, ``passed``, ``rate``, ``interval`` (95 % Wilson),
+            ``missed`` and ``worst`` (``{constraint: [index, value]}``) of
+            :meth:`pass_rate`.
         """
         m = self.metrics
         ok = m["success"]
@@ -180,6 +183,11 @@ class MonteCarloResult:
         out["worst"] = None if w is None else {
             "index": w, "stage": self.plants[w].as_dict(),
             **{k: m[k][w].item() for k in METRICS}}
+        if self.spec is not None:
+            pr = self.pass_rate()
+            out["pass_rate"] = {"n": pr.n, "passed": pr.passed, "rate": pr.rate,
+                                "interval": list(pr.interval), "missed": dict(pr.missed),
+                                "worst": {k: list(v) for k, v in pr.worst.items()}}
         return out
 
     def to_pandas(self):
@@ -297,5 +305,7 @@ class MonteCarloResult:
         return fig
 
     def __repr__(self):
-        return (f"<MonteCarloResult: {len(self)} runs ({self.trigger}), "
-                f"{len(self.failures)} failed>")
+        text = f"{len(self)} runs ({self.trigger}), {len(self.failures)} failed"
+        if self.spec is not None:
+            text += f"; {self.pass_rate().describe()}"
+        return f"<MonteCarloResult: {text}>"

@@ -92,6 +92,9 @@ def test_pass_rate_matches_recomputed_metrics_and_scipy(stages, study):
     assert pr.worst["error"][0] == int(np.argmax([m[1] for m in refs]))
     assert pr.missed["error"] == sum(m[1] > SPEC.error for m in refs)
     assert study.worst_runs(1) == [pr.worst["settling_time"][0]]
+    s = study.summary()["pass_rate"]
+    assert (s["passed"], s["interval"]) == (passed, list(pr.interval))
+    assert f"meets the spec on {passed} of 10 runs" in repr(study)
 
 
 def test_wilson_interval_matches_scipy():
