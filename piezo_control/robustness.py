@@ -531,6 +531,7 @@ def robustness_margin(params: BoucWenParams = PZS001, controller: ETSMC = _PAPER
 # -- confirmation by simulation ------------------------------------------------------------
 def classify_run(resp, *, stall_fraction=0.1, band_factor=2.0, window=0.1) -> str:
     """What a run with a mismatched model did: ``"tracks"``, ``"stalled"``, ``"diverged"``…
+    (the sliding mode kept or lost; not a spec verdict: :func:`~piezo_control.assessment.assess`)
 
     Parameters
     ----------
