@@ -59,11 +59,12 @@ from .params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_para
 from .reference import Multisine, Reference, Sine, SmoothStep, Step, as_reference
 from .sensing import Sensor, as_sensor
 from .spec import Spec
+from .stagefile import DESIGN_FORMAT
 
 __all__ = ["Design", "FORMAT", "VERSION"]
 
 #: The ``format`` field of a design file.
-FORMAT = "piezo_control.design"
+FORMAT = DESIGN_FORMAT
 #: The version :meth:`Design.save` writes (and the highest :meth:`Design.load` reads).
 VERSION = 1
 

@@ -83,6 +83,9 @@ __all__ = ["FORMAT", "VERSION", "StageModel", "read_stage_model", "write_stage_m
 
 #: The ``format`` field of a stage-model file.
 FORMAT = "piezo_control.stage_model"
+#: The ``format`` field of a design file (:mod:`piezo_control.design`), which holds a
+#: stage-model object as its ``fit``.
+DESIGN_FORMAT = "piezo_control.design"
 #: The version this module writes (and the highest it reads).
 VERSION = 1
 _PARAMS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
@@ -433,17 +436,31 @@ def bare(params, *, offset=0.0, h0=0.0, data=None) -> dict:
 def stage_object(data, path="<stage model>") -> dict:
     """The stage-model object of a decoded stage-model *or design* file ``data``.
 
-    A design file (:mod:`piezo_control.design`) gives its ``fit`` (the identification its
-    model comes from), or, without one, the bare stage-model object of its ``model``. The
-    design file is checked as a whole (errors name ``path`` and the field).
+    A design file (format :data:`DESIGN_FORMAT`, :mod:`piezo_control.design`) gives its
+    ``fit`` (the identification its model comes from), or, without one, the bare
+    stage-model object of its ``model``; only those parts are read here (the whole design
+    file is checked by :meth:`piezo_control.Design.load`). Errors name ``path`` and the
+    field.
     """
-    from .design import FORMAT as DESIGN_FORMAT
-    from .design import Design
+    from . import userfile as uf
 
-    if isinstance(data, dict) and data.get("format") == DESIGN_FORMAT:
-        d = Design.from_dict(data, source=path)
-        return d.fit if d.fit is not None else bare(d.model)
-    return data
+    if not (isinstance(data, dict) and data.get("format") == DESIGN_FORMAT):
+        return data
+    version = data.get("version")
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= 1:
+        raise uf.FileError(f"{path}: design-file version {version!r} is not one this "
+                           "piezo_control reads (1 to 1)")
+    fit = data.get("fit")
+    if fit is not None:
+        if not isinstance(fit, dict):
+            raise uf.FileError(f"{path}: fit must be null or a stage-model object")
+        return fit
+    model = uf.section(data.get("model"), f"{path}: model", required=_PARAMS)
+    values = {k: uf.number(model[k], f"{path}: model.{k}", infinite=False) for k in _PARAMS}
+    try:
+        return bare(BoucWenParams(**values))
+    except (TypeError, ValueError) as exc:
+        raise uf.FileError(f"{path}: model: {exc}") from None
 
 
 def read_stage_model(path) -> StageModel:

@@ -144,6 +144,32 @@ def integer(minimum=0, maximum=None):
     return parse
 
 
+def load_model_file(path):
+    """``(params, fit)`` of a model file: a design file (its model and fit), a stage-model
+    file (its parameters; ``fit`` the file's object), or a JSON object of the seven
+    parameters (``fit`` None). Errors name the file and the field."""
+    from ..design import FORMAT as DESIGN_FORMAT
+    from ..design import Design
+    from ..params import BoucWenParams
+    from ..stagefile import FORMAT as STAGE_FORMAT
+    from ..userfile import FileError, read_json
+
+    data = read_json(path, "model file")
+    if isinstance(data, dict) and data.get("format") in (DESIGN_FORMAT, STAGE_FORMAT):
+        d = Design.from_dict(data, source=str(path))
+        return d.model, d.fit
+    if isinstance(data, dict) and isinstance(data.get("params"), dict):
+        data = data["params"]
+    if not isinstance(data, dict):
+        raise FileError(f"{path}: expected a design file, a stage-model file or a JSON "
+                        "object of the parameters M, B, K, P, alpha, beta, gamma")
+    try:
+        return BoucWenParams.from_dict(data), None
+    except (TypeError, ValueError) as exc:
+        raise FileError(f"{path}: {exc}") from None
+
+
+
 # -- plant -------------------------------------------------------------------------------
 
 def add_plant_options(p):
@@ -161,14 +187,12 @@ def load_params_json(path):
     its ``model``), a stage-model file (:mod:`piezo_control.stagefile`; its ``params``), an
     older ``identify --json`` output with a ``params`` object, or a flat JSON object of the
     parameters. The file is read by :func:`piezo_control.userfile.read_json` and checked as
-    a whole (:func:`piezo_control.cli._design.load_model_file`).
+    a whole (:func:`load_model_file`).
     """
     return _load_model(path).as_dict()
 
 
 def _load_model(path):
-    from ._design import load_model_file
-
     return load_model_file(path)[0]
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from . import _common as common
+from ._common import load_model_file
 
 __all__ = ["add_design_options", "design_from_args", "announce", "Chosen", "parse_spec",
            "load_model_file", "parse_disturbance", "CONTROLLER_FIELDS", "LAWS", "RULES",
@@ -169,31 +170,6 @@ def parse_disturbance(text):
         raise ValueError(f"--disturbance-sine: OMEGA must lie in [{lo:g}, {hi:g}] rad/s, got "
                          f"{parts[1]!r}")
     return Sine(amp, omega)
-
-
-def load_model_file(path):
-    """``(params, fit)`` of a model file: a design file (its model and fit), a stage-model
-    file (its parameters; ``fit`` the file's object), or a JSON object of the seven
-    parameters (``fit`` None). Errors name the file and the field."""
-    from ..design import FORMAT as DESIGN_FORMAT
-    from ..design import Design
-    from ..params import BoucWenParams
-    from ..stagefile import FORMAT as STAGE_FORMAT
-    from ..userfile import FileError, read_json
-
-    data = read_json(path, "model file")
-    if isinstance(data, dict) and data.get("format") in (DESIGN_FORMAT, STAGE_FORMAT):
-        d = Design.from_dict(data, source=str(path))
-        return d.model, d.fit
-    if isinstance(data, dict) and isinstance(data.get("params"), dict):
-        data = data["params"]
-    if not isinstance(data, dict):
-        raise FileError(f"{path}: expected a design file, a stage-model file or a JSON "
-                        "object of the parameters M, B, K, P, alpha, beta, gamma")
-    try:
-        return BoucWenParams.from_dict(data), None
-    except (TypeError, ValueError) as exc:
-        raise FileError(f"{path}: {exc}") from None
 
 
 @dataclass
