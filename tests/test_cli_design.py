@@ -24,7 +24,7 @@ def _csv(path):
 def test_simulate_runs_the_design_file_and_says_what_it_runs(tmp_path, capsys):
     path = DESIGN.save(tmp_path / "design.json")
     out = tmp_path / "sim"
-    assert main(["simulate", "--design", str(path), "--horizon", "0.3",
+    assert main(["simulate", "--design", str(path), "--horizon", "0.5",
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
     first = text.splitlines()[:8]
@@ -33,8 +33,9 @@ def test_simulate_runs_the_design_file_and_says_what_it_runs(tmp_path, capsys):
     assert "velocity: observer (disturbance)" in joined and "lag 0.0001 s" in joined
     assert "c1=30 Ks=1500" in joined and "settling ≤ 0.3 s" in joined
     # the very loop the API runs for the same design (the observer travelled with it)
-    r = simulate(DESIGN, Step(1.0), 0.3)
+    r = simulate(DESIGN, Step(1.0), 0.5)
     np.testing.assert_array_equal(_csv(out / "response.csv")["y"], r.output("y"))
+    assert "meets the spec" in text
     saved = json.loads((out / "metrics.json").read_text())["design"]
     assert Design.from_dict(saved) == DESIGN
 
@@ -43,7 +44,7 @@ def test_options_override_the_file_and_say_so(tmp_path, capsys):
     path = DESIGN.save(tmp_path / "design.json")
     stage = write_stage_model(tmp_path / "stage.json", PZS001.replace(P=1.02 * PZS001.P))
     out = tmp_path / "sim"
-    assert main(["simulate", "--design", str(path), "--horizon", "0.3", "--Ks", "2000",
+    assert main(["simulate", "--design", str(path), "--horizon", "0.5", "--Ks", "2000",
                  "--observer", "kalman", "--stage", str(stage), "--out", str(out)]) in (0, 1)
     text = capsys.readouterr().out
     assert f"--Ks overrides {path}: 1500 -> 2000" in text
@@ -51,7 +52,7 @@ def test_options_override_the_file_and_say_so(tmp_path, capsys):
     assert "stage.json: differs from the model: P +2.0%" in text
     want = DESIGN.replace(controller=DESIGN.controller.replace(Ks=2000.0),
                           sensor=DESIGN.sensor.replace(observer="kalman"))
-    r = simulate(want, Step(1.0), 0.3, stage=PZS001.replace(P=1.02 * PZS001.P))
+    r = simulate(want, Step(1.0), 0.5, stage=PZS001.replace(P=1.02 * PZS001.P))
     np.testing.assert_array_equal(_csv(out / "response.csv")["y"], r.output("y"))
 
 
