@@ -2,7 +2,10 @@
 
 Not part of the test run. Measures, side by side in one run on this machine:
 
-1. the exact engine on the 10 s sine, with the lag and without it (ratio: goal <= 3x);
+1. the exact engine on the 10 s sine, with the lag and without it (ratio: goal <= 3x), both
+   engines of :func:`~piezo_control.simulate`: the Python loop (``engine="python"``) and the
+   compiled numba kernel (``engine="compiled"``; its first call in the process, which loads
+   the kernel from numba's cache or compiles it, is timed apart);
 2. its accuracy: the engine's command sequence is replayed through the stage with lag,
    integrated independently sample interval by sample interval with ``solve_ivp``
    (DOP853, rtol 1e-12) from the paper's equations (1)-(2) and ``v' = (u - v)/τ``, on a
@@ -112,11 +115,28 @@ def main():
     amp = Actuator(tau=TAU)
 
     print(f"== exact engine, {REF!r}, T = {T:g} s, periodic dt = {DT:g} s")
-    t_lag, r = best_of(lambda: simulate(REF, T, trigger="periodic", dt=DT, actuator=amp),
-                       args.repeat)
-    t_nolag, r0 = best_of(lambda: simulate(REF, T, trigger="periodic", dt=DT), args.repeat)
-    print(f"  lag: {t_lag:.3f} s ({r.n_events} updates, {r.status_name}); no lag: "
-          f"{t_nolag:.3f} s -> lag/no-lag = {t_lag / t_nolag:.2f}x (goal <= 3x)")
+    t0 = time.perf_counter()
+    simulate(REF, 2 * DT, trigger="periodic", dt=DT, actuator=amp, engine="compiled")
+    t_first = time.perf_counter() - t0
+    print(f"  compiled kernel, first call in this process (numba cache load or compile): "
+          f"{t_first:.2f} s")
+    times = {}
+    for engine in ("python", "compiled"):
+        t_lag, r = best_of(lambda e=engine: simulate(REF, T, trigger="periodic", dt=DT,
+                                                     actuator=amp, engine=e), args.repeat)
+        t_nolag, _ = best_of(lambda e=engine: simulate(REF, T, trigger="periodic", dt=DT,
+                                                       engine=e), args.repeat)
+        times[engine] = t_lag
+        print(f"  engine={engine!r}: lag {t_lag:.3f} s ({r.n_events} updates, "
+              f"{r.status_name}); no lag {t_nolag:.3f} s -> lag/no-lag = "
+              f"{t_lag / t_nolag:.2f}x (goal <= 3x)")
+        if engine == "python":
+            r_py = r
+    same = np.max(np.abs(r.output("y") - r_py.output("y")))
+    print(f"  compiled vs python: max |dy| = {same:.1e} µm, events identical: "
+          f"{np.array_equal(r.t_events, r_py.t_events)}; compiled "
+          f"{times['python'] / times['compiled']:.0f}x faster")
+    t_lag = times["compiled"]
     u = r.output("u")
 
     n = int(round(args.ref_horizon / DT))
@@ -127,7 +147,8 @@ def main():
     print(f"== reference: solve_ivp DOP853 rtol 1e-12 per hold, {args.ref_horizon:g} s "
           f"({t_ref:.1f} s): engine max |dy| = {err_engine:.2e} µm (goal <= 1e-9)")
 
-    rows = [("exact engine (lag)", t_lag, err_engine)]
+    rows = [("exact engine (lag), compiled", t_lag, err_engine),
+            ("exact engine (lag), python", times["python"], err_engine)]
 
     npc = int(round(args.pc_horizon / DT))
     t_pc = np.arange(npc + 1) * DT
@@ -178,11 +199,13 @@ def main():
     print("== summary (10 s horizon; scaled where measured shorter)")
     for name, w, err in rows:
         print(f"  {name:<40} {w:10.3f} s   max |dy| {err:.1e} µm   "
-              f"{w / t_lag:10.0f}x the engine")
-    peers = [(w, name) for name, w, err in rows[1:] if err <= 1e-9]
+              f"{w / t_lag:10.1f}x the compiled engine   "
+              f"{w / times['python']:8.2f}x the python engine")
+    peers = [(w, name) for name, w, err in rows[2:] if err <= 1e-9]
     if peers:
         w, name = min(peers)
-        print(f"  fastest peer at <= 1e-9 µm: {name}, engine {w / t_lag:.0f}x faster "
+        print(f"  fastest peer at <= 1e-9 µm: {name}; compiled engine "
+              f"{w / t_lag:.0f}x faster, python engine {w / times['python']:.0f}x faster "
               "(goal >= 100x)")
     else:
         print("  no peer reached 1e-9 µm in this run")

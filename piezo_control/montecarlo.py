@@ -53,11 +53,9 @@ from ._validate import (
     study_seed,
 )
 from .engine.batch import (
-    BATCH_LAWS,
-    BATCH_VELOCITIES,
     Lane,
+    kernel_runs,
     lane_runs,
-    numba_available,
     run_batch,
     settling_times,
 )
@@ -341,8 +339,7 @@ def _batch_runs(controller, act, sensor) -> bool:
     """
     if act.tau is None and sensor is None and controller.law == "paper":
         return True
-    return (numba_available() and controller.law in BATCH_LAWS and controller.rule == "paper"
-            and (sensor is None or sensor.velocity in BATCH_VELOCITIES))
+    return kernel_runs(controller, sensor)
 
 
 class _Bar:

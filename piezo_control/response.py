@@ -185,11 +185,12 @@ def outputs_on_grid(grid, ev, stage, ref):
         w = stage.P * ev["u"][idx] - ev["hp"][idx]
         y, v = stage.mech.flow(y0, v0, w, tau)
         h = ev["hp"][idx]
-    else:
-        y, v, h = np.empty_like(grid), np.empty_like(grid), np.empty_like(grid)
-        for j, (i, dt) in enumerate(zip(idx.tolist(), tau.tolist(), strict=True)):
+    else:   # a segment's own start is its recorded state: hold() only inside segments
+        y, v, h = y0.copy(), v0.copy(), ev["hp"][idx]
+        for j in np.flatnonzero(tau != 0.0).tolist():
+            i = int(idx[j])
             y[j], v[j], h[j], _ = stage.hold(ev["y"][i], ev["v"][i], ev["h"][i], ev["vs"][i],
-                                             ev["u"][i], ev["t"][i], dt)
+                                             ev["u"][i], ev["t"][i], float(tau[j]))
     at_start = tau == 0.0      # a segment's own start: its recorded state, bit for bit
     y, v = np.where(at_start, y0, y), np.where(at_start, v0, v)
     xd, xd1, xd2, _ = ref.derivatives(grid)

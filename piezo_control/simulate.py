@@ -37,6 +37,7 @@ from ._validate import (
     positive,
     real,
 )
+from .engine.batch import Lane, kernel_runs, lane_runs, numba_available, run_batch
 from .engine.continuous import check_reference_bounds, run_continuous
 from .engine.policy import SensedPolicy
 from .engine.records import OK, STALLED, stall_message
@@ -114,7 +115,7 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
              dt=None, actuator: Actuator | None = None, disturbance: Reference | None = None,
              sensor=None, initial_state=None, timepts=None,
              y_limit=1e3, max_events=5_000_000, time_tol=1e-13, zeno_tol=1e-9,
-             zeno_count=1000, progress=False) -> EventResponse:
+             zeno_count=1000, progress=False, engine="auto") -> EventResponse:
     """Simulate a control loop on the Bouc-Wen stage (1)–(2) exactly, without an ODE solver.
 
     By default the ETSMC (14) with trigger (21); any baseline controller (e.g.
@@ -169,6 +170,17 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
         inter-event times shorter than ``zeno_tol``.
     progress : bool, optional
         Print progress to stderr.
+    engine : {"auto", "compiled", "python"}, optional
+        Which engine runs a periodic ETSMC loop. ``"compiled"``: the numba kernel of the
+        batch engine, as a batch of one lane (:mod:`piezo_control.engine.batch`; the law
+        (14) or ``"desired"``, trigger (21), any actuator, no sensor or one whose velocity
+        estimate the kernel runs, no disturbance, the stage starting at rest); the same
+        response as the Python engine, bit for bit, some hundred times faster (numba is
+        compiled once per machine, then loaded from its cache). ``"python"``: the Python
+        loop :func:`~piezo_control.engine.sampled.run_sampled` (every loop it runs).
+        ``"auto"`` (default): ``"compiled"`` where it runs the loop and numba can be
+        imported, else ``"python"``. The continuous trigger and the controller policies
+        always run in Python.
 
     Returns
     -------
@@ -181,7 +193,9 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     ------
     TypeError, ValueError
         For invalid arguments (the message names the argument), or a grid too large for
-        the memory budget.
+        the memory budget; ``engine="compiled"`` for a loop the kernel does not run.
+    ImportError
+        ``engine="compiled"`` without numba.
 
     Examples
     --------
@@ -192,6 +206,7 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     """
     as_reference(reference)
     T = positive("T", T)
+    choice("engine", engine, ("auto", "compiled", "python"))
     stage = as_params(params)
     if model is not None:
         model = as_params(model, "model")
@@ -230,6 +245,19 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     if trigger == "continuous" and disturbance is not None:
         check_reference_bounds(disturbance, "disturbance")
     if sensor is not None:
+        as_sensor(sensor, optional=False)
+    if engine == "compiled" and not numba_available():
+        raise ImportError("engine='compiled' needs numba: pip install 'piezo_control[fast]'")
+    if engine != "python" and numba_available():
+        why = _not_compiled(controller, trigger, sensor, disturbance, (y0, v0, h0, u0))
+        if why is not None and engine == "compiled":
+            raise ValueError(f"engine='compiled' does not run this loop ({why}): use "
+                             "engine='python' or 'auto'")
+        if why is None:
+            return _simulate_compiled(reference, T, dt, grid, plant, stage, model,
+                                      controller, actuator, sensor, policy, y_limit,
+                                      max_events, progress)
+    if sensor is not None:
         # the estimator uses the controller's model: the ETSMC's `model`, a baseline's own
         policy = _sensed(policy, sensor, getattr(policy, "model", stage), trigger, dt, T,
                          y0, v0)
@@ -250,6 +278,34 @@ def simulate(reference: Reference, T, *, params: BoucWenParams = PZS001,
     return build_response(run, grid, plant, reference, model=model, actuator=actuator,
                           policy=policy, controller=controller, trigger=trigger, dt=dt,
                           wall_time=wall, disturbance=disturbance)
+
+
+def _not_compiled(controller, trigger, sensor, disturbance, initial):
+    """Why the compiled kernel does not run this loop (None if it does; numba importable)."""
+    if trigger != "periodic":
+        return "trigger='continuous'"
+    if not isinstance(controller, ETSMC):
+        return "a controller policy"
+    if disturbance is not None:
+        return "a disturbance"
+    if not all(x == 0.0 and math.copysign(1.0, x) > 0.0 for x in initial):
+        return "a stage not starting at rest"
+    if not kernel_runs(controller, sensor):
+        return (f"law={controller.law!r}, rule={controller.rule!r}"
+                + ("" if sensor is None else f", Sensor.velocity={sensor.velocity!r}"))
+    return None
+
+
+def _simulate_compiled(reference, T, dt, grid, plant, stage, model, controller, actuator,
+                       sensor, policy, y_limit, max_events, progress):
+    """The loop as a batch of one lane of the numba kernel (``engine="compiled"``)."""
+    lane = Lane(stage, stage if model is None else model, controller,
+                as_actuator(actuator), y_limit, sensor)
+    batch = run_batch([lane], reference, T, dt, max_events=max_events, record="full",
+                      progress=progress, backend="numba")
+    return build_response(lane_runs(batch)[0], grid, plant, reference, model=model,
+                          actuator=actuator, policy=policy, controller=controller,
+                          trigger="periodic", dt=dt, wall_time=batch.wall_time)
 
 
 def _sensed(policy, sensor, model, trigger, dt, T, y0, v0):

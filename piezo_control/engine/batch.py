@@ -77,7 +77,7 @@ from .records import (
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
            "settling_times",
-           "numba_available", "BATCH_LAWS", "BATCH_VELOCITIES"]
+           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_VELOCITIES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
@@ -285,6 +285,18 @@ def numba_available() -> bool:
     return True
 
 
+def kernel_runs(controller, sensor=None) -> bool:
+    """Whether the numba kernel runs the periodic ETSMC loop of ``controller`` and ``sensor``.
+
+    numba importable, a law of :data:`BATCH_LAWS`, trigger (21) (``rule="paper"``) and no
+    sensor or a velocity estimate of :data:`BATCH_VELOCITIES` (what :class:`Lane` accepts);
+    any actuator (limits, lag). The one test behind :func:`~piezo_control.monte_carlo`'s
+    choice of the batch engine and :func:`~piezo_control.simulate`'s ``engine="auto"``.
+    """
+    return (controller.law in BATCH_LAWS and controller.rule == "paper"
+            and (sensor is None or sensor.velocity in BATCH_VELOCITIES) and numba_available())
+
+
 def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics", band=None,
               window=1.0, window_start=None, bias_fraction=0.2, grid_points=1000, block=512,
               progress=False, backend="auto") -> BatchRun:
@@ -358,8 +370,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     nl = len(lanes)
     t = np.arange(n_samples(T, dt, rows=12)) * dt
     n = t.size
-    xd, xd1, xd2, _ = (a.tolist() for a in reference.derivatives(t))
-    tl = t.tolist()
+    xd_arrays = [np.ascontiguousarray(a, dtype=float) for a in reference.derivatives(t)[:3]]
     tables = [lane.constants(dt) for lane in lanes]
     E = np.array([tb[0] for tb in tables], dtype=float).T.copy()
     F = np.array([tb[1] for tb in tables], dtype=float).T.copy()
@@ -420,13 +431,15 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
         from ._batch_kernel import run_lanes
 
         named = {**dict(zip(_EVERY, E, strict=True)), **dict(zip(_FIRED, F, strict=True))}
-        run_lanes(out, lanes, named, np.array(xd), np.array(xd1), np.array(xd2), t, dt=dt,
+        run_lanes(out, lanes, named, *xd_arrays, t, dt=dt,
                   max_events=max_events, band=band, i_sse=i_sse, i_bias=i_bias,
                   i_after=i_after, stride=stride, block=block, rows=rows if full else None,
                   progress=progress)
         out.wall_time = time.perf_counter() - start
         return out
 
+    xd, xd1, xd2 = (a.tolist() for a in xd_arrays)
+    tl = t.tolist()
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for i in range(n):
             j = i - r0
