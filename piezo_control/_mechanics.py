@@ -30,7 +30,7 @@ import numpy as np
 
 __all__ = ["Mechanics", "mechanics", "ecs_under", "ecs_over", "ecs_critical", "flow_ecs",
            "kernel_ecs", "flow_under", "flow_over", "flow_critical", "kernel_under",
-           "kernel_over", "kernel_critical", "KIND_CODES", "FLOWS", "KERNELS"]
+           "kernel_over", "kernel_critical", "KIND_CODES", "FLOWS", "KERNELS", "zoh_flow"]
 
 
 class Mechanics:
@@ -191,6 +191,33 @@ def flow_ecs(y0, v0, w, e, c, sn, s, a):
     ``z = z_inf + Phi(t) (z0 - z_inf)``."""
     d = y0 - w
     return w + e * ((c - s * sn) * d + sn * v0), e * (-a * sn * d + (c + s * sn) * v0)
+
+
+def zoh_flow(y, v, w, a0, a1, a2, a3, b0, b1):
+    """The exact zero-order-hold step of the mechanics: ``z' = Ad z + Bd w``.
+
+    ``(y, ẏ)`` one sample period after ``(y, v)`` under the force term ``w`` held over it,
+    with ``Ad = [[a0, a1], [a2, a3]] = Φ(dt)`` and ``Bd = [b0, b1] = (I - Ad)[1, 0]ᵀ``
+    (:meth:`Mechanics.discretize`). The one place this product is written: the sampled
+    plant (:func:`~piezo_control.plant.zoh_step`), the model observers, the numpy batch
+    engine (on arrays, the same operations) and the numba kernel (which compiles it) call
+    it.
+
+    Parameters
+    ----------
+    y, v : float or ndarray
+        Position and velocity at the sample.
+    w : float or ndarray
+        The held force term ``P u - h`` (plus a disturbance estimate for an observer), µm.
+    a0, a1, a2, a3, b0, b1 : float or ndarray
+        ``Ad`` row by row, then ``Bd``.
+
+    Returns
+    -------
+    y, v : float or ndarray
+        At the next sample.
+    """
+    return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w
 
 
 def kernel_ecs(e, c, sn, s, a):

@@ -37,7 +37,15 @@ from ._validate import as_controller, as_params, finite_result, integer, positiv
 from .engine.policy import policy_block
 from .hysteresis import jump_scalar, slope, slope_bound
 from .linear import pid_gains
-from .params import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, BoucWenParams, model_block_params
+from .params import (
+    ETSMC,
+    IDEAL_AMPLIFIER,
+    PZS001,
+    Actuator,
+    BoucWenParams,
+    clip_voltage,
+    model_block_params,
+)
 from .plant import PLANT_OUTPUTS, sampled_piezo_plant
 from .smc import LIMIT_KEYS, MODEL_KEYS, REFERENCE_INPUTS, LawConstants, law
 
@@ -81,7 +89,7 @@ class _ModelPolicy:
         self._element = self.model.element
 
     def _hold(self, u, u_held, h_model):
-        u = self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+        u = clip_voltage(u, self.u_min, self.u_max)
         return u, jump_scalar(h_model, u - u_held, *self._element)
 
     def _base_params(self) -> dict:

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from ._mechanics import mechanics
+from ._mechanics import mechanics, zoh_flow
 from ._validate import as_params, positive, real
 from .hysteresis import jump_scalar
 from .params import PZS001, PZS001_AMPLIFIER, BoucWenParams
@@ -443,9 +443,9 @@ def _predict_correct(a0, a1, a2, a3, b0, b1, k0, k1, *_):
     the held force term ``w`` and its correction by the residual ``r = y - y_pred``."""
 
     def update(yh, vh, w, y):
-        yp = a0 * yh + a1 * vh + b0 * w
+        yp, vp = zoh_flow(yh, vh, w, a0, a1, a2, a3, b0, b1)
         r = y - yp
-        vn = a2 * yh + a3 * vh + b1 * w + k1 * r
+        vn = vp + k1 * r
         return yp + k0 * r, vn, r
 
     return update

@@ -12,7 +12,36 @@ from dataclasses import asdict, dataclass, fields, replace
 from ._validate import extended_real, real
 
 __all__ = ["BoucWenParams", "PZS001", "ETSMC", "DesignWarning", "Actuator", "IDEAL_AMPLIFIER",
-           "PZS001_AMPLIFIER"]
+           "PZS001_AMPLIFIER", "clip_voltage"]
+
+
+def clip_voltage(u, u_min, u_max):
+    """The actuator's voltage clip: ``u`` limited to ``[u_min, u_max]``.
+
+    The one definition of the clip of the law's command (:meth:`Actuator.clip`, every
+    controller policy and the numba batch kernel, which compiles this function); the
+    clipped command is what the controller holds (the ETSMC (14) between events).
+
+    Parameters
+    ----------
+    u : float
+        The commanded voltage, V.
+    u_min, u_max : float
+        The limits (``±inf``: none).
+
+    Returns
+    -------
+    float
+        ``u_min`` below it, ``u_max`` above it, else ``u`` itself (its sign of zero kept;
+        NaN stays NaN, so failures stay visible).
+
+    Examples
+    --------
+    >>> from piezo_control.params import clip_voltage
+    >>> clip_voltage(-3.0, 0.0, 150.0), clip_voltage(200.0, 0.0, 150.0)
+    (0.0, 150.0)
+    """
+    return u_min if u < u_min else (u_max if u > u_max else u)
 
 
 class DesignWarning(UserWarning):
@@ -419,8 +448,9 @@ class Actuator:
         return math.isfinite(self.u_min) or math.isfinite(self.u_max)
 
     def clip(self, u: float) -> float:
-        """``u`` clipped to ``[u_min, u_max]`` (NaN stays NaN, so failures stay visible)."""
-        return self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+        """``u`` clipped to ``[u_min, u_max]`` (NaN stays NaN, so failures stay visible):
+        :func:`clip_voltage`."""
+        return clip_voltage(u, self.u_min, self.u_max)
 
     def replace(self, **changes) -> Actuator:
         """Return a copy with some fields changed (validated again)."""

@@ -23,7 +23,7 @@ import numbers
 import control as ct
 import numpy as np
 
-from ._mechanics import mechanics
+from ._mechanics import mechanics, zoh_flow
 from ._validate import as_actuator, as_params, block_name, finite_result, positive, real
 from .hysteresis import jump_scalar, rate, slope
 from .params import PZS001, BoucWenParams
@@ -79,8 +79,8 @@ def zoh_step(params: BoucWenParams, dt: float):
 
     def step(y, v, h, u_prev, u, t=0.0):
         hp = jump_scalar(h, u - u_prev, ap, beta, gamma)
-        w = P * u - hp
-        return a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w, hp, u, hp
+        y1, v1 = zoh_flow(y, v, P * u - hp, a0, a1, a2, a3, b0, b1)
+        return y1, v1, hp, u, hp
 
     return step
 

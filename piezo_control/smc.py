@@ -6,7 +6,10 @@ The equations are written **once**, as plain functions of floats (or numpy array
 * :func:`smc_law` — ``u = -(1/g1)(cᵀf(x̃) + Ks sign(s) - (K/M) h - ẍd - (K/M) xd - (B/M) ẋd)``
   (8); the ETSMC (14) is the same law evaluated at the event instants and held;
 * :func:`event_error` and :func:`trigger_fired` — rule (21): an event when
-  ``L ‖c‖ ‖x̃(t_i) - x̃(t)‖ >= σ μ``, i.e. when the event error reaches ``σ μ / (L ‖c‖)``.
+  ``L ‖c‖ ‖x̃(t_i) - x̃(t)‖ >= σ μ``, i.e. when the event error reaches ``σ μ / (L ‖c‖)``
+  (the decision itself is :func:`piezo_control.triggers.event_fired`, with the trigger
+  rules; ``event_error`` lives there too and is re-exported here);
+* the voltage clip is :func:`piezo_control.params.clip_voltage`.
 
 :class:`ETSMCPolicy` is the digital ETSMC built from them: one pure per-sample ``step`` used
 by the loop engine (:func:`piezo_control.simulate`), by the python-control block
@@ -21,7 +24,6 @@ stage starts at rest with ``y = ẏ = h = 0`` and ``u(0⁻) = 0`` unless told ot
 from __future__ import annotations
 
 import functools
-import math
 
 import control as ct
 import numpy as np
@@ -45,10 +47,11 @@ from .params import (
     PZS001,
     Actuator,
     BoucWenParams,
+    clip_voltage,
     model_block_params,
 )
 from .plant import PLANT_OUTPUTS, piezo_plant, sampled_piezo_plant
-from .triggers import RULE_FIELDS, make_trigger
+from .triggers import RULE_FIELDS, event_error, event_fired, make_trigger
 
 __all__ = [
     "LawConstants",
@@ -211,18 +214,28 @@ def law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
     return u, s
 
 
-def event_error(e1_event, e2_event, e1, e2) -> float:
-    """The event error ``‖x̃(t_i) - x̃(t)‖`` of rule (21) (Euclidean norm)."""
-    return math.hypot(e1_event - e1, e2_event - e2)
-
-
 def trigger_fired(e1_event, e2_event, e1, e2, k: LawConstants) -> bool:
     """Triggering rule (21): ``L ‖c‖ ‖x̃(t_i) - x̃(t)‖ >= σ μ``.
 
     Evaluated as ``event_error(...) >= σ μ / (L ‖c‖)`` (``k.threshold``), the form the exact
-    engine's root finding uses, so every code path takes the same decision.
+    engine's root finding uses, by :func:`~piezo_control.triggers.event_fired` (the one
+    definition of the decision; a NaN error fires), so every code path takes the same
+    decision.
+
+    Parameters
+    ----------
+    e1_event, e2_event : float
+        ``x̃(t_i)`` at the last event.
+    e1, e2 : float
+        ``x̃(t)`` now.
+    k : LawConstants
+        Its ``threshold`` ``σ μ / (L ‖c‖)``.
+
+    Returns
+    -------
+    bool
     """
-    return event_error(e1_event, e2_event, e1, e2) >= k.threshold
+    return event_fired(e1_event, e2_event, e1, e2, k.threshold)
 
 
 # ----------------------------------------------------------------------------
@@ -311,8 +324,9 @@ class ETSMCPolicy:
         return type(self)(self.model, self.controller, self.actuator, dt=dt)
 
     def clip(self, u):
-        """``u`` clipped to ``[u_min, u_max]`` (NaN stays NaN)."""
-        return self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+        """``u`` clipped to ``[u_min, u_max]`` (NaN stays NaN): :func:`~piezo_control.params.
+        clip_voltage`."""
+        return clip_voltage(u, self.u_min, self.u_max)
 
     def surface(self, state, e1, e2):
         """The law's sliding variable: (7), plus ``ki ∫x̃1`` for ``law="integral"``."""
@@ -334,7 +348,7 @@ class ETSMCPolicy:
             u, s, hp, extra = self.spec.step(self, state, e1, e2, xd, xd1, xd2)
             return u, s, (1.0, u, e1, e2, hp, *extra)
         u, s = law(e1, e2, state[4], xd, xd1, xd2, k)
-        u = self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+        u = clip_voltage(u, self.u_min, self.u_max)
         return u, s, (1.0, u, e1, e2, jump_scalar(state[4], u - state[1], k.ap, k.beta,
                                                    k.gamma))
 
@@ -343,7 +357,7 @@ class ETSMCPolicy:
         if self._plain:   # the paper's law and rule: this method with no variant hook taken
             if state[0] > 0.5:
                 e1, e2 = y - xd, ydot - xd1
-                if event_error(state[2], state[3], e1, e2) < self.threshold:
+                if not event_fired(state[2], state[3], e1, e2, self.threshold):
                     return state[1], surface(e1, e2, self.k.c1), False, state
             u, s, new = self.law_step(state, y, ydot, xd, xd1, xd2)
             return u, s, True, new
@@ -356,7 +370,7 @@ class ETSMCPolicy:
                                      "ETSMCPolicy(..., dt=...)")
                 state = self.spec.sample(state[:r0], self.dt, e1) + state[r0:]
             if trig is None:
-                if event_error(state[2], state[3], e1, e2) < self.threshold:
+                if not event_fired(state[2], state[3], e1, e2, self.threshold):
                     return state[1], self.surface(state, e1, e2), False, state
             else:
                 quiet = trig.check(state[r0:], state[2], state[3], e1, e2)

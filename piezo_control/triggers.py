@@ -64,7 +64,7 @@ import numpy as np
 from .params import RULE_SETTINGS
 
 __all__ = ["Trigger", "Paper", "Relative", "Dynamic", "SBased", "PETC", "Dwell", "make_trigger",
-           "safe_step", "RULE_FIELDS"]
+           "safe_step", "RULE_FIELDS", "event_error", "event_fired"]
 
 #: The settings of each rule (fields of :class:`~piezo_control.ETSMC`), in block order.
 RULE_FIELDS = RULE_SETTINGS
@@ -155,9 +155,41 @@ class Trigger:
         return self._hold(self, rev)
 
 
+def event_error(e1_event, e2_event, e1, e2) -> float:
+    """The event error ``‖x̃(t_i) - x̃(t)‖`` of rule (21) (Euclidean norm)."""
+    return math.hypot(e1_event - e1, e2_event - e2)
+
+
 def event_fired(e1i, e2i, e1, e2, theta) -> bool:
-    """``‖x̃(t_i) - x̃(t)‖ >= θ`` — the decision of (21) (as ``trigger_fired``)."""
-    return math.hypot(e1i - e1, e2i - e2) >= theta
+    """The decision of rule (21): ``L ‖c‖ ‖x̃(t_i) - x̃(t)‖ >= σ μ``, i.e. ``φ >= θ``.
+
+    The one definition of the decision: :class:`~piezo_control.ETSMCPolicy` (every
+    sampled engine and block), :func:`~piezo_control.smc.trigger_fired`, the sampled rules
+    built on (21) and the numba batch kernel (which compiles this function) call it.
+
+    Parameters
+    ----------
+    e1i, e2i : float
+        ``x̃(t_i)``, the tracking error at the last event.
+    e1, e2 : float
+        ``x̃(t)`` now.
+    theta : float
+        ``θ = σ μ / (L ‖c‖)`` (:attr:`~piezo_control.ETSMC.trigger_threshold`).
+
+    Returns
+    -------
+    bool
+        ``not φ < θ`` with ``φ`` the :func:`event_error`: the same as ``φ >= θ`` for every
+        number, and a NaN error (a non-finite state) fires, so the law is evaluated again
+        and the failure shows.
+
+    Examples
+    --------
+    >>> from piezo_control.triggers import event_fired
+    >>> event_fired(0.0, 0.0, 3e-3, 4e-3, 5e-3), event_fired(0.0, 0.0, 3e-3, 4e-3, 5.1e-3)
+    (True, False)
+    """
+    return not event_error(e1i, e2i, e1, e2) < theta
 
 
 class _PaperHold:

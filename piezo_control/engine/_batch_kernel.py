@@ -36,9 +36,9 @@ import sys
 import numba
 import numpy as np
 
-from .. import _mechanics, estimators, hysteresis, laws, sensing, smc
+from .. import _mechanics, estimators, hysteresis, laws, params, sensing, smc, triggers
 from . import _batch_numba, _batch_sensed, records, stage
-from ._batch_numba import LawTuple, certainly_below, decide, jump, law, sliding
+from ._batch_numba import LawTuple, certainly_below, clip, decide, jump, law, sliding, zoh
 from ._batch_sensed import (
     EXTRA,
     TABLE_COLUMNS,
@@ -61,8 +61,8 @@ _jit = numba.njit(error_model="numpy")
 def _fingerprint() -> str:
     """Hash of the sources the kernel is compiled from (part of numba's cache key)."""
     h = hashlib.sha256()
-    for mod in (hysteresis, smc, records, laws, sensing, estimators, _mechanics, stage,
-                _batch_numba, _batch_sensed, sys.modules[__name__]):
+    for mod in (hysteresis, smc, triggers, params, records, laws, sensing, estimators,
+                _mechanics, stage, _batch_numba, _batch_sensed, sys.modules[__name__]):
         with open(inspect.getsourcefile(mod), "rb") as f:
             h.update(f.read())
     h.update(repr(sys.version_info[:2]).encode())
@@ -180,7 +180,7 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
                 un = desired(s, m2, uff, k, law_sign)
             else:
                 un, s = law(m1, m2, h_model, xd[i], xd1[i], xd2[i], k)
-            un = u_min if un < u_min else (u_max if un > u_max else un)
+            un = clip(un, u_min, u_max)
             h_model = jump(h_model, un - u, ap_m, beta_m, gamma_m)
             hp = h if lag else jump(h, un - u, ap, beta, gamma)
             u, e1_ev, e2_ev, started = un, m1, m2, True
@@ -197,7 +197,7 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
             y, v, h, vs = lag_step(y, v, h, vs, u, dt, table, e_end, kb, tau, P, ap, beta,
                                    gamma, mc)
         else:
-            y, v = a0 * y + a1 * v + b0 * w, a2 * y + a3 * v + b1 * w
+            y, v = zoh(y, v, w, a0, a1, a2, a3, b0, b1)
             h, vs = hp, u
         if event:
             events += 1

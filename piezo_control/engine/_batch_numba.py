@@ -12,10 +12,12 @@ Why a compiled copy, and how it is bound to the single definitions
 numba compiles functions of numbers, not functions that dispatch on a namespace or catch
 CPython's exceptions, so the equations cannot be called as they are. They are not rewritten
 either: :func:`~piezo_control.smc.smc_law` (14), :func:`~piezo_control.smc.sliding_variable`
-(7), :func:`~piezo_control.smc.event_error` and :func:`~piezo_control.smc.trigger_fired`
-(21) and the jump map :func:`~piezo_control.hysteresis.jump_scalar` are compiled **from their
-own code objects** (:func:`compiled`), with only their leaf helpers swapped for numba-ready
-equivalents:
+(7), :func:`~piezo_control.triggers.event_error`, :func:`~piezo_control.triggers.event_fired`
+and :func:`~piezo_control.smc.trigger_fired` (21), the voltage clip
+:func:`~piezo_control.params.clip_voltage`, the mechanics' zero-order-hold step
+:func:`~piezo_control._mechanics.zoh_flow` and the jump map
+:func:`~piezo_control.hysteresis.jump_scalar` are compiled **from their own code objects**
+(:func:`compiled`), with only their leaf helpers swapped for numba-ready equivalents:
 
 * the jump map's two formulas (``g(r)`` on one side of zero and the crossing distance
   ``r*``), whose Python versions take an ``xp`` namespace and turn CPython's
@@ -28,12 +30,13 @@ equivalents:
   about 1 case in 1,000. :func:`cpython_hypot` is that algorithm, as the running CPython
   version computes it.
 
-The trigger is decided by :func:`decide`: the compiled ``event_error`` wherever the squared
+The trigger is decided by :func:`decide`: the compiled ``event_fired`` wherever the squared
 error is not certainly below the threshold (a cheap test that leaves every decision
-unchanged, see there). The sampled ETSMC step (:meth:`~piezo_control.smc.ETSMCPolicy.step`:
-trigger, law, clip, hold, the model's jump) and the plant's zero-order-hold step
-(:func:`~piezo_control.plant.zoh_step`) are re-stated in the kernel's lane loop operation for
-operation, as the numpy batch engine re-states them. The tests bind every piece to the
+unchanged, see there). The kernel's lane loop calls these pieces in the order of the sampled
+ETSMC step (:meth:`~piezo_control.smc.ETSMCPolicy.step`: trigger, law, clip, hold, the
+model's jump) and of the plant's step (:func:`~piezo_control.plant.zoh_step`: the stage's
+jump, then the compiled ``zoh_flow``); that sequence itself is still written in the lane
+loop, as in the numpy batch engine. The tests bind every piece to the
 Python definitions: the compiled law, trigger, ``hypot`` and jump map against the Python
 functions bit for bit on tens of thousands of random inputs (zero crossings, signed zeros,
 extremes, non-finite values), and whole lanes against the scalar engine.
@@ -52,10 +55,11 @@ from collections import namedtuple
 
 import numba
 
-from .. import hysteresis, smc
+from .. import _mechanics, hysteresis, params, smc, triggers
 
 __all__ = ["compiled", "region_flow", "crossing_distance", "cpython_hypot", "sign",
-           "jump", "law", "error", "fired", "sliding", "decide", "certainly_below", "LawTuple"]
+           "jump", "law", "error", "rule", "fired", "sliding", "decide", "certainly_below",
+           "clip", "zoh", "LawTuple"]
 
 _jit = numba.njit(error_model="numpy")
 
@@ -223,8 +227,11 @@ sliding = _jit(smc.surface)
 jump = compiled(hysteresis.jump_scalar, _region_flow=region_flow,
                 _crossing_distance=crossing_distance)
 law = compiled(smc.law, _sign=sign, surface=sliding)
-error = compiled(smc.event_error, math=_CPYTHON_MATH)
-fired = compiled(smc.trigger_fired, event_error=error)
+error = compiled(triggers.event_error, math=_CPYTHON_MATH)
+rule = compiled(triggers.event_fired, event_error=error)
+fired = compiled(smc.trigger_fired, event_fired=rule)
+clip = _jit(params.clip_voltage)
+zoh = _jit(_mechanics.zoh_flow)
 
 
 @_jit
@@ -239,15 +246,15 @@ def certainly_below(threshold):
 
 @_jit
 def decide(e1_event, e2_event, e1, e2, threshold, low):
-    """The scalar engine's decision ``not event_error(...) < threshold`` (rule (21)).
+    """The scalar engine's decision of rule (21), :func:`~piezo_control.triggers.event_fired`.
 
     Shortcut: where ``d1² + d2² < low`` (:func:`certainly_below`) the error is below the
     threshold by ~5e-10 relative, far more than the few ulp that rounding the squares and
     ``hypot`` (within one ulp) can move it, so the decision is the same without computing
     the norm (about half of the kernel's time otherwise); elsewhere, and for non-finite or
-    overflowing differences, :func:`~piezo_control.smc.event_error` decides.
+    overflowing differences, the compiled ``event_fired`` (:data:`rule`) decides.
     """
     d1, d2 = e1_event - e1, e2_event - e2
     if d1 * d1 + d2 * d2 < low:
         return False
-    return not error(e1_event, e2_event, e1, e2) < threshold
+    return rule(e1_event, e2_event, e1, e2, threshold)

@@ -51,7 +51,7 @@ from .. import _mechanics, hysteresis, laws, sensing
 from .._mechanics import mechanics
 from ..estimators import BackwardDifference, DisturbanceObserver, ModelObserver
 from . import stage as stage_mod
-from ._batch_numba import compiled, crossing_distance, jump
+from ._batch_numba import compiled, crossing_distance, jump, zoh
 from .stage import NODES, Stage
 
 __all__ = ["flow_under", "flow_over", "flow_critical", "kernel_under", "kernel_over",
@@ -154,9 +154,9 @@ def observer_step(yh, vh, dh, hm, um, y, u, o):
     w = o.P * u - hp
     if o.with_d:
         w = w + dh
-    yp = o.a0 * yh + o.a1 * vh + o.b0 * w
+    yp, vp = zoh(yh, vh, w, o.a0, o.a1, o.a2, o.a3, o.b0, o.b1)
     r = y - yp
-    vn = o.a2 * yh + o.a3 * vh + o.b1 * w + o.k1 * r
+    vn = vp + o.k1 * r
     if o.with_d:
         dh = dh + o.k2 * r
     return vn, yp + o.k0 * r, vn, dh, hp, u

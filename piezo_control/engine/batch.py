@@ -24,8 +24,8 @@ two exceptions, measured by the tests:
 
 * the trigger's norm uses ``np.hypot`` (``math.hypot`` in the scalar engine), which can
   differ by one ulp; wherever the two could fall on different sides of the threshold (within
-  4 ulp of it) the decision is re-taken with the scalar :func:`~piezo_control.smc.event_error`,
-  so the decisions are identical;
+  4 ulp of it) the decision is re-taken by the scalar rule
+  :func:`~piezo_control.triggers.event_fired`, so the decisions are identical;
 * numpy's ``expm1``/``log1p`` (in the jump map) may differ from ``math``'s by an ulp. The
   resulting difference in ``y`` is of the order of 1e-15 µm; the tests require 1e-12 µm and
   identical event instants on mixed batches.
@@ -58,10 +58,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .._mechanics import mechanics
+from .._mechanics import mechanics, zoh_flow
 from .._validate import check_memory, choice, n_samples, real
 from ..hysteresis import jump_array
-from ..smc import LawConstants, event_error, law, surface
+from ..smc import LawConstants, law, surface
+from ..triggers import event_fired
 from .records import (
     DIVERGED,
     FIELDS,
@@ -161,9 +162,9 @@ def trigger_fired_array(e1_event, e2_event, e1, e2, threshold, guard=None):
     """Rule (21) on arrays: ``event_error(...) >= threshold``, the scalar engine's decision.
 
     The norm is ``np.hypot``; where it lies within 4 ulp of ``threshold`` (where it and
-    ``math.hypot`` could disagree) the decision is taken by the scalar
-    :func:`~piezo_control.smc.event_error`, so that every lane decides exactly as the scalar
-    engine does. Like the scalar engine's ``not err < θ``, a NaN error fires.
+    ``math.hypot`` could disagree) the decision is taken by the scalar rule
+    :func:`~piezo_control.triggers.event_fired`, so that every lane decides exactly as the
+    scalar engine does. Like the scalar engine's ``not err < θ``, a NaN error fires.
 
     Parameters
     ----------
@@ -180,12 +181,14 @@ def trigger_fired_array(e1_event, e2_event, e1, e2, threshold, guard=None):
     err = np.hypot(d1, d2)
     if guard is None:
         guard = _ULP_GUARD * np.spacing(threshold)
+    fire = ~(err < threshold)
     close = np.abs(err - threshold) <= guard
     if close.any():
+        thr = np.broadcast_to(threshold, err.shape)
         for j in np.flatnonzero(close).tolist():
-            err[j] = event_error(float(e1_event[j]), float(e2_event[j]), float(e1[j]),
-                                 float(e2[j]))
-    return ~(err < threshold)
+            fire[j] = event_fired(float(e1_event[j]), float(e2_event[j]), float(e1[j]),
+                                  float(e2[j]), float(thr[j]))
+    return fire
 
 
 class BatchRun:
@@ -486,7 +489,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
             if full:
                 rows["hp"][i, cols] = s.h
                 rows["u"][i, cols] = s.u
-            y, v = (c.a0 * y + c.a1 * v + c.b0 * s.w, c.a2 * y + c.a3 * v + c.b1 * s.w)
+            y, v = zoh_flow(y, v, s.w, c.a0, c.a1, c.a2, c.a3, c.b0, c.b1)
             ok = np.abs(y) < c.y_limit
             stop = None
             if not ok.all():
