@@ -11,6 +11,8 @@ The equations are written **once**, as plain functions of floats (or numpy array
   rules; ``event_error`` lives there too and is re-exported here);
 * the voltage clip is :func:`piezo_control.params.clip_voltage`.
 
+:func:`etsmc_sample` is one sample of the digital ETSMC on floats (trigger, law, clip, the
+model's jump; :func:`etsmc_event` its event), which the numba batch kernel compiles.
 :class:`ETSMCPolicy` is the digital ETSMC built from them: one pure per-sample ``step`` used
 by the loop engine (:func:`piezo_control.simulate`), by the python-control block
 :func:`etsmc_controller` and mirrored by the generated C code.
@@ -59,6 +61,8 @@ __all__ = [
     "smc_law",
     "event_error",
     "trigger_fired",
+    "etsmc_event",
+    "etsmc_sample",
     "ETSMCPolicy",
     "smc_controller",
     "etsmc_controller",
@@ -238,6 +242,65 @@ def trigger_fired(e1_event, e2_event, e1, e2, k: LawConstants) -> bool:
     return event_fired(e1_event, e2_event, e1, e2, k.threshold)
 
 
+def etsmc_event(u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max):
+    """An event of the digital ETSMC: the law (14), clipped, and the model's jump.
+
+    Parameters
+    ----------
+    u : float
+        The command held until now (what moved the model last).
+    h_model : float
+        The controller model's ``h`` just before the event.
+    e1, e2, xd, xd1, xd2 : float
+        ``x̃`` as the controller sees it, and the reference with its derivatives.
+    k : LawConstants
+        The law's constants (``ap, beta, gamma``: the model's jump map).
+    u_min, u_max : float
+        The actuator's limits (:func:`~piezo_control.params.clip_voltage`).
+
+    Returns
+    -------
+    u, s, h_model : float
+        The clipped command (held from now on), the sliding variable (7) and the model's
+        ``h`` after the jump driven by the clipped command.
+    """
+    un, s = law(e1, e2, h_model, xd, xd1, xd2, k)
+    un = clip_voltage(un, u_min, u_max)
+    return un, s, jump_scalar(h_model, un - u, k.ap, k.beta, k.gamma)
+
+
+def etsmc_sample(started, u, e1_event, e2_event, h_model, e1, e2, xd, xd1, xd2, k, u_min,
+                 u_max):
+    """One sample of the digital ETSMC (14) with trigger (21), on floats.
+
+    The one definition of the sampled ETSMC's decision and update:
+    :meth:`ETSMCPolicy.step` (law ``"paper"``, rule ``"paper"``) calls it, and the numba
+    batch kernel compiles it. Before the first event (``started`` false) it always fires;
+    then it fires by :func:`~piezo_control.triggers.event_fired` (21) on ``x̃(t_i)`` of the
+    last event and ``x̃`` now; on an event :func:`etsmc_event`.
+
+    Parameters
+    ----------
+    started : bool
+        Whether an event has happened.
+    u, e1_event, e2_event, h_model : float
+        The controller's state: held command, ``x̃(t_i)``, the model's ``h``.
+    e1, e2, xd, xd1, xd2, k, u_min, u_max
+        As for :func:`etsmc_event`.
+
+    Returns
+    -------
+    event : bool
+    u, s, e1_event, e2_event, h_model : float
+        The command held from this sample on, the sliding variable (7) at it, and the new
+        state (unchanged without an event).
+    """
+    if started and not event_fired(e1_event, e2_event, e1, e2, k.threshold):
+        return False, u, surface(e1, e2, k.c1), e1_event, e2_event, h_model
+    un, s, hm = etsmc_event(u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max)
+    return True, un, s, e1, e2, hm
+
+
 # ----------------------------------------------------------------------------
 # The digital ETSMC as a policy
 # ----------------------------------------------------------------------------
@@ -347,20 +410,17 @@ class ETSMCPolicy:
         if self.spec is not None:   # a law variant (piezo_control.laws)
             u, s, hp, extra = self.spec.step(self, state, e1, e2, xd, xd1, xd2)
             return u, s, (1.0, u, e1, e2, hp, *extra)
-        u, s = law(e1, e2, state[4], xd, xd1, xd2, k)
-        u = clip_voltage(u, self.u_min, self.u_max)
-        return u, s, (1.0, u, e1, e2, jump_scalar(state[4], u - state[1], k.ap, k.beta,
-                                                   k.gamma))
+        u, s, hm = etsmc_event(state[1], state[4], e1, e2, xd, xd1, xd2, k, self.u_min,
+                               self.u_max)
+        return u, s, (1.0, u, e1, e2, hm)
 
     def step(self, state, y, ydot, xd, xd1, xd2):
         """One sample: ``(u, s, event, new_state)``."""
-        if self._plain:   # the paper's law and rule: this method with no variant hook taken
-            if state[0] > 0.5:
-                e1, e2 = y - xd, ydot - xd1
-                if not event_fired(state[2], state[3], e1, e2, self.threshold):
-                    return state[1], surface(e1, e2, self.k.c1), False, state
-            u, s, new = self.law_step(state, y, ydot, xd, xd1, xd2)
-            return u, s, True, new
+        if self._plain:   # the paper's law and rule: etsmc_sample, no variant hook taken
+            event, u, s, e1e, e2e, hm = etsmc_sample(
+                state[0] > 0.5, state[1], state[2], state[3], state[4], y - xd, ydot - xd1,
+                xd, xd1, xd2, self.k, self.u_min, self.u_max)
+            return (u, s, True, (1.0, u, e1e, e2e, hm)) if event else (u, s, False, state)
         trig, r0 = self._trig, self._r0
         if state[0] > 0.5:
             e1, e2 = y - xd, ydot - xd1

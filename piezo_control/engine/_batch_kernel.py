@@ -38,7 +38,7 @@ import numpy as np
 
 from .. import _mechanics, estimators, hysteresis, laws, params, sensing, smc, triggers
 from . import _batch_numba, _batch_sensed, records, stage
-from ._batch_numba import LawTuple, certainly_below, clip, decide, jump, law, sliding, zoh
+from ._batch_numba import LawTuple, certainly_below, clip, decide, jump, sample, sliding, zoh
 from ._batch_sensed import (
     EXTRA,
     TABLE_COLUMNS,
@@ -113,10 +113,10 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
     a0, a1, a2, a3, b0, b1 = E[0, j], E[1, j], E[2, j], E[3, j], E[4, j], E[5, j]
     threshold, y_limit = E[6, j], E[8, j]
     low = certainly_below(threshold)
-    k = LawTuple(F[0, j], F[1, j], F[2, j], F[3, j], F[4, j], threshold)
     u_min, u_max, P = F[5, j], F[6, j], F[7, j]
     ap_m, ap, beta_m, beta, gamma_m, gamma = F[8, j], F[9, j], F[10, j], F[11, j], F[12, j], \
         F[13, j]
+    k = LawTuple(F[0, j], F[1, j], F[2, j], F[3, j], F[4, j], threshold, ap_m, beta_m, gamma_m)
     # amplifier lag (tau > 0), sensor, law "desired" (_batch_sensed.EXTRA)
     tau, dt, e_end, kb = G[G_TAU, j], G[G_DT, j], G[G_EEND, j], G[G_KB, j]
     lag = tau > 0.0
@@ -170,23 +170,28 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
         else:
             m1, m2 = e1, e2
         # ETSMCPolicy.step: the trigger (21), else the law clipped and held, the model's jump
-        event = not started or decide(e1_ev, e2_ev, m1, m2, threshold, low)
-        if event:
-            if with_desired:                # laws.desired_step
+        if with_desired:                    # laws.desired_step
+            event = not started or decide(e1_ev, e2_ev, m1, m2, threshold, low)
+            if event:
                 uff = feedforward(xd[i], xd1[i], xd2[i], h_d, k)
                 h_d = jump(h_d, uff - u_ff, ap_m, beta_m, gamma_m)
                 u_ff = uff
                 s = sliding(m1, m2, k.c1)
-                un = desired(s, m2, uff, k, law_sign)
+                un = clip(desired(s, m2, uff, k, law_sign), u_min, u_max)
+                h_m = jump(h_model, un - u, ap_m, beta_m, gamma_m)
             else:
-                un, s = law(m1, m2, h_model, xd[i], xd1[i], xd2[i], k)
-            un = clip(un, u_min, u_max)
-            h_model = jump(h_model, un - u, ap_m, beta_m, gamma_m)
+                s = sliding(m1, m2, k.c1)
+                un, h_m = u, h_model
+            e1n, e2n = m1, m2
+        else:                               # smc.etsmc_sample
+            event, un, s, e1n, e2n, h_m = sample(started, u, e1_ev, e2_ev, h_model, m1, m2,
+                                                 xd[i], xd1[i], xd2[i], k, u_min, u_max)
+        if event:
+            h_model = h_m
             hp = h if lag else jump(h, un - u, ap, beta, gamma)
-            u, e1_ev, e2_ev, started = un, m1, m2, True
+            u, e1_ev, e2_ev, started = un, e1n, e2n, True
             w = P * u - hp
         else:
-            s = sliding(m1, m2, k.c1)
             hp = h
         if full:
             rows[0, i, j], rows[1, i, j], rows[2, i, j] = y, v, h

@@ -32,11 +32,12 @@ and :func:`~piezo_control.smc.trigger_fired` (21), the voltage clip
 
 The trigger is decided by :func:`decide`: the compiled ``event_fired`` wherever the squared
 error is not certainly below the threshold (a cheap test that leaves every decision
-unchanged, see there). The kernel's lane loop calls these pieces in the order of the sampled
-ETSMC step (:meth:`~piezo_control.smc.ETSMCPolicy.step`: trigger, law, clip, hold, the
-model's jump) and of the plant's step (:func:`~piezo_control.plant.zoh_step`: the stage's
-jump, then the compiled ``zoh_flow``); that sequence itself is still written in the lane
-loop, as in the numpy batch engine. The tests bind every piece to the
+unchanged, see there). The sampled ETSMC step of the law (14) — trigger, law, clip, hold,
+the model's jump — is :func:`~piezo_control.smc.etsmc_sample`, the function
+:meth:`~piezo_control.smc.ETSMCPolicy.step` runs, compiled (:data:`sample`, with ``decide``
+for the decision). The lane loop still writes out the order of the law ``"desired"``'s step
+and of the plant's step (:func:`~piezo_control.plant.zoh_step`: the stage's jump, then the
+compiled ``zoh_flow``), as the numpy batch engine does. The tests bind every piece to the
 Python definitions: the compiled law, trigger, ``hypot`` and jump map against the Python
 functions bit for bit on tens of thousands of random inputs (zero crossings, signed zeros,
 extremes, non-finite values), and whole lanes against the scalar engine.
@@ -59,13 +60,16 @@ from .. import _mechanics, hysteresis, params, smc, triggers
 
 __all__ = ["compiled", "region_flow", "crossing_distance", "cpython_hypot", "sign",
            "jump", "law", "error", "rule", "fired", "sliding", "decide", "certainly_below",
-           "clip", "zoh", "LawTuple"]
+           "clip", "zoh", "fast_rule", "event", "sample", "LawTuple"]
 
 _jit = numba.njit(error_model="numpy")
 
 #: The law's constants as numba sees them (the fields of :class:`~piezo_control.smc.LawConstants`
-#: that :func:`~piezo_control.smc.smc_law` and :func:`~piezo_control.smc.trigger_fired` read).
-LawTuple = namedtuple("LawTuple", ["a", "b", "g1", "c1", "Ks", "threshold"])
+#: that :func:`~piezo_control.smc.smc_law`, :func:`~piezo_control.smc.trigger_fired` and
+#: :func:`~piezo_control.smc.etsmc_sample` read; the model's jump constants default to NaN
+#: where unused).
+LawTuple = namedtuple("LawTuple", ["a", "b", "g1", "c1", "Ks", "threshold", "ap", "beta",
+                                   "gamma"], defaults=(math.nan, math.nan, math.nan))
 
 
 def compiled(func, **replace):
@@ -258,3 +262,14 @@ def decide(e1_event, e2_event, e1, e2, threshold, low):
     if d1 * d1 + d2 * d2 < low:
         return False
     return rule(e1_event, e2_event, e1, e2, threshold)
+
+
+@_jit
+def fast_rule(e1_event, e2_event, e1, e2, threshold):
+    """:func:`decide` with its shortcut's bound computed here: ``event_fired`` as the kernel
+    runs it inside the compiled :func:`~piezo_control.smc.etsmc_sample`."""
+    return decide(e1_event, e2_event, e1, e2, threshold, certainly_below(threshold))
+
+
+event = compiled(smc.etsmc_event, law=law, clip_voltage=clip, jump_scalar=jump)
+sample = compiled(smc.etsmc_sample, event_fired=fast_rule, surface=sliding, etsmc_event=event)
