@@ -45,6 +45,7 @@ from .params import (
     BoucWenParams,
     as_controller,
     as_params,
+    clip_voltage,
     model_block_params,
 )
 from .plant import PLANT_OUTPUTS, sampled_piezo_plant
@@ -90,7 +91,7 @@ class _ModelPolicy:
         self._element = self.model.element
 
     def _hold(self, u, u_held, h_model):
-        u = self.u_min if u < self.u_min else (self.u_max if u > self.u_max else u)
+        u = clip_voltage(u, self.u_min, self.u_max)
         return u, jump_scalar(h_model, u - u_held, *self._element)
 
     def _base_params(self) -> dict:

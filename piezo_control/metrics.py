@@ -490,7 +490,7 @@ def response_metrics(resp, *, band_fraction=0.02, window=1.0):
     >>> m["settling_time_s"] is None, m["updates_per_s"] > 100
     (True, True)
     """
-    from .simulate import EventResponse
+    from .response import EventResponse
 
     if not isinstance(resp, EventResponse):
         raise TypeError(f"`resp` must be an EventResponse from piezo_control.simulate, got "

@@ -42,11 +42,9 @@ from . import tune_metrics as tm
 from ._validate import as_executor, boolean, choice, integer, n_samples, positive, study_seed
 from .assessment import assess, assess_metrics, failed_to_run
 from .engine.batch import (
-    BATCH_LAWS,
-    BATCH_VELOCITIES,
     Lane,
+    kernel_runs,
     lane_runs,
-    numba_available,
     run_batch,
     settling_times,
 )
@@ -357,8 +355,7 @@ def _batch_runs(controller, act, sensor) -> bool:
     """
     if act.tau is None and sensor is None and controller.law == "paper":
         return True
-    return (numba_available() and controller.law in BATCH_LAWS and controller.rule == "paper"
-            and (sensor is None or sensor.velocity in BATCH_VELOCITIES))
+    return kernel_runs(controller, sensor)
 
 
 class _Bar:

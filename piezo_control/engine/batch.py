@@ -24,8 +24,8 @@ two exceptions, measured by the tests:
 
 * the trigger's norm uses ``np.hypot`` (``math.hypot`` in the scalar engine), which can
   differ by one ulp; wherever the two could fall on different sides of the threshold (within
-  4 ulp of it) the decision is re-taken with the scalar :func:`~piezo_control.smc.event_error`,
-  so the decisions are identical;
+  4 ulp of it) the decision is re-taken by the scalar rule
+  :func:`~piezo_control.triggers.event_fired`, so the decisions are identical;
 * numpy's ``expm1``/``log1p`` (in the jump map) may differ from ``math``'s by an ulp. The
   resulting difference in ``y`` is of the order of 1e-15 µm; the tests require 1e-12 µm and
   identical event instants on mixed batches.
@@ -58,10 +58,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .._mechanics import mechanics
+from .._mechanics import mechanics, zoh_flow
 from .._validate import check_memory, choice, n_samples, real
 from ..hysteresis import jump_array
-from ..smc import LawConstants, event_error, law, surface
+from ..smc import LawConstants, law, surface
+from ..triggers import event_fired
 from .records import (
     DIVERGED,
     FIELDS,
@@ -77,7 +78,7 @@ from .records import (
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
            "settling_times",
-           "numba_available", "BATCH_LAWS", "BATCH_VELOCITIES"]
+           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_VELOCITIES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
@@ -161,9 +162,9 @@ def trigger_fired_array(e1_event, e2_event, e1, e2, threshold, guard=None):
     """Rule (21) on arrays: ``event_error(...) >= threshold``, the scalar engine's decision.
 
     The norm is ``np.hypot``; where it lies within 4 ulp of ``threshold`` (where it and
-    ``math.hypot`` could disagree) the decision is taken by the scalar
-    :func:`~piezo_control.smc.event_error`, so that every lane decides exactly as the scalar
-    engine does. Like the scalar engine's ``not err < θ``, a NaN error fires.
+    ``math.hypot`` could disagree) the decision is taken by the scalar rule
+    :func:`~piezo_control.triggers.event_fired`, so that every lane decides exactly as the
+    scalar engine does. Like the scalar engine's ``not err < θ``, a NaN error fires.
 
     Parameters
     ----------
@@ -180,12 +181,14 @@ def trigger_fired_array(e1_event, e2_event, e1, e2, threshold, guard=None):
     err = np.hypot(d1, d2)
     if guard is None:
         guard = _ULP_GUARD * np.spacing(threshold)
+    fire = ~(err < threshold)
     close = np.abs(err - threshold) <= guard
     if close.any():
+        thr = np.broadcast_to(threshold, err.shape)
         for j in np.flatnonzero(close).tolist():
-            err[j] = event_error(float(e1_event[j]), float(e2_event[j]), float(e1[j]),
-                                 float(e2[j]))
-    return ~(err < threshold)
+            fire[j] = event_fired(float(e1_event[j]), float(e2_event[j]), float(e1[j]),
+                                  float(e2[j]), float(thr[j]))
+    return fire
 
 
 class BatchRun:
@@ -285,6 +288,18 @@ def numba_available() -> bool:
     return True
 
 
+def kernel_runs(controller, sensor=None) -> bool:
+    """Whether the numba kernel runs the periodic ETSMC loop of ``controller`` and ``sensor``.
+
+    numba importable, a law of :data:`BATCH_LAWS`, trigger (21) (``rule="paper"``) and no
+    sensor or a velocity estimate of :data:`BATCH_VELOCITIES` (what :class:`Lane` accepts);
+    any actuator (limits, lag). The one test behind :func:`~piezo_control.monte_carlo`'s
+    choice of the batch engine and :func:`~piezo_control.simulate`'s ``engine="auto"``.
+    """
+    return (controller.law in BATCH_LAWS and controller.rule == "paper"
+            and (sensor is None or sensor.velocity in BATCH_VELOCITIES) and numba_available())
+
+
 def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics", band=None,
               window=1.0, window_start=None, bias_fraction=0.2, grid_points=1000, block=512,
               progress=False, backend="auto") -> BatchRun:
@@ -358,8 +373,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     nl = len(lanes)
     t = np.arange(n_samples(T, dt, rows=12)) * dt
     n = t.size
-    xd, xd1, xd2, _ = (a.tolist() for a in reference.derivatives(t))
-    tl = t.tolist()
+    xd_arrays = [np.ascontiguousarray(a, dtype=float) for a in reference.derivatives(t)[:3]]
     tables = [lane.constants(dt) for lane in lanes]
     E = np.array([tb[0] for tb in tables], dtype=float).T.copy()
     F = np.array([tb[1] for tb in tables], dtype=float).T.copy()
@@ -420,13 +434,15 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
         from ._batch_kernel import run_lanes
 
         named = {**dict(zip(_EVERY, E, strict=True)), **dict(zip(_FIRED, F, strict=True))}
-        run_lanes(out, lanes, named, np.array(xd), np.array(xd1), np.array(xd2), t, dt=dt,
+        run_lanes(out, lanes, named, *xd_arrays, t, dt=dt,
                   max_events=max_events, band=band, i_sse=i_sse, i_bias=i_bias,
                   i_after=i_after, stride=stride, block=block, rows=rows if full else None,
                   progress=progress)
         out.wall_time = time.perf_counter() - start
         return out
 
+    xd, xd1, xd2 = (a.tolist() for a in xd_arrays)
+    tl = t.tolist()
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         for i in range(n):
             j = i - r0
@@ -473,7 +489,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
             if full:
                 rows["hp"][i, cols] = s.h
                 rows["u"][i, cols] = s.u
-            y, v = (c.a0 * y + c.a1 * v + c.b0 * s.w, c.a2 * y + c.a3 * v + c.b1 * s.w)
+            y, v = zoh_flow(y, v, s.w, c.a0, c.a1, c.a2, c.a3, c.b0, c.b1)
             ok = np.abs(y) < c.y_limit
             stop = None
             if not ok.all():
