@@ -1,27 +1,42 @@
-"""Robust tuning of an ETSMC design for a specification: :class:`Spec`, :func:`tune`.
+"""Robust tuning of an ETSMC design for a specification: :func:`tune`, :func:`evaluate`.
 
 A user states what the loop must do — settle within a time, stay within an error after it,
-use at most so many control updates per second, within a voltage range — and on which
-stages it must do it: the stages their identification cannot rule out
-(:meth:`~piezo_control.identify.IdentificationResult.sample`, or a box of relative errors
-around the model, :func:`box_stages`, corners included). :func:`tune` searches the settings
-of the ETSMC law (14) and trigger (21) (or a variant of either) for the design that uses
-the **fewest updates per second while meeting the specification on every one of those
-stages** (the worst case), with the toolbox's own optimiser (aDE-Jaya, the search of
-:func:`~piezo_control.identify.identify`) and its exact engine, on any executor.
+use at most so many control updates per second, within a voltage range
+(:class:`~piezo_control.Spec`) — in a :class:`~piezo_control.Design` (the model, the
+ETSMC, the amplifier, the sensor, the sampling), and on which stages it must do it: the
+stages their identification cannot rule out (the design's fit,
+:meth:`~piezo_control.Design.sample`), or a box of relative errors around the model
+(``box=0.1``: its corners and random draws, :func:`box_stages`). :func:`tune` searches the
+settings of the ETSMC law (14) and trigger (21) (or a variant of either) for the design
+that uses the **fewest updates per second while meeting the specification on every one of
+those stages** (the worst case), with the toolbox's own optimiser (aDE-Jaya, the search of
+:func:`~piezo_control.identify.identify`) and its exact engine, on any executor, and
+returns the tuned design (:attr:`TuneResult.design`, a :class:`~piezo_control.Design` that
+:meth:`~piezo_control.Design.save` writes).
 
-Every candidate is simulated on every stage and reference, with the actuator (voltage
-limits, amplifier lag) and the sensor (noise, estimated velocity) of the study. Its
-worst case over those runs is compared with the specification
-(:func:`~piezo_control.tune_metrics.violations`): a design that meets every constraint is
-*feasible*; among feasible designs the one with the lowest worst-case update rate wins;
-if none is feasible, the one with the smallest total violation, and
-:attr:`TuneResult.binding` says which constraint it cannot meet. The candidates' worst
-cases give the reachable trade-off, :attr:`TuneResult.pareto` (settling time, error and
-update rate, none of which can be improved without worsening another).
+Every candidate is simulated on every training stage and reference, with the actuator
+(voltage limits, amplifier lag) and the sensor (noise, estimated velocity) of the design.
+Its worst case over those runs is compared with the specification, tightened by a safety
+margin (:func:`~piezo_control.tune_metrics.violations`): among the designs that meet it
+the one with the lowest worst-case update rate wins; if none does, the one with the
+smallest total violation, and :attr:`TuneResult.binding` says which constraint it cannot
+meet. The candidates' worst cases give the reachable trade-off, :attr:`TuneResult.pareto`
+(settling time, error and update rate, none of which can be improved without worsening
+another).
 
-The search is deterministic for a given ``seed``: the optimiser's random numbers and every
-run's noise seed derive from it, and every design is evaluated on the same noise.
+**How the choice generalises.** The chosen design is then run on a *validation set* kept
+apart from the training stages — fresh random draws (for a box, also its corners) with
+noise of another study seed — and judged against the specification itself
+(:func:`~piezo_control.assessment.pass_rate`: the pass rate with its 95 % Wilson interval
+and the worst run of each constraint, :attr:`TuneResult.validation`). It is *feasible*
+only if it meets the specification on every training run **and** on every validation
+run. A validation that fails adds its worst stages to the training set and the search
+continues from the best design (a few bounded rounds), validated each time on a fresh set,
+so that the verdict is always on stages the search never saw.
+
+The search is deterministic for a given ``seed``: the optimiser's random numbers, the
+random stages and every run's noise seed derive from it, and every design is evaluated on
+the same noise.
 """
 
 from __future__ import annotations
@@ -47,6 +62,8 @@ from ._validate import (
     real,
     study_seed,
 )
+from .assessment import assess_metrics, pass_rate
+from .design import Design
 from .identify.optimisers import GLOBAL_METHODS
 from .params import ETSMC, Actuator, BoucWenParams, DesignWarning
 from .sensing import run_seed
@@ -54,7 +71,7 @@ from .spec import Spec
 from .tune_result import TuneResult, rank
 
 __all__ = ["Spec", "tune", "evaluate", "TuneResult", "box_stages", "DEFAULT_BOUNDS", "TUNABLE",
-           "default_parameters"]
+           "default_parameters", "DEFAULT_MARGIN", "DEFAULT_VALIDATION", "DEFAULT_ROUNDS"]
 
 #: Search range of each tunable ETSMC setting: ``(low, high, scale)``.
 DEFAULT_BOUNDS = {
@@ -355,9 +372,9 @@ def _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
     return study
 
 
-def evaluate(design, model, *, plants=None, references, spec, actuator=None, sensor=None,
-             trigger="periodic", dt=1e-4, seed=0, executor=None, chunksize=None,
-             y_limit=1e3, engine="auto") -> dict:
+def evaluate(design, model=None, *, stages=None, plants=None, references, spec=None,
+             actuator=None, sensor=None, trigger=None, dt=None, seed=0, executor=None,
+             chunksize=None, y_limit=1e3, engine="auto") -> dict:
     """One design's metrics on every run of a study, their worst case and the verdict.
 
     The evaluation :func:`tune` applies to each candidate, for any design: use it to check
@@ -366,93 +383,299 @@ def evaluate(design, model, *, plants=None, references, spec, actuator=None, sen
 
     Parameters
     ----------
-    design : ETSMC
-    model, plants, references, spec, actuator, sensor, trigger, dt, executor, chunksize, \
-y_limit, engine
-        As for :func:`tune`.
+    design : Design or ETSMC
+        The loop (:class:`~piezo_control.Design`: its model, controller, actuator, sensor,
+        sampling and spec). *Earlier form, kept for this release:* an
+        :class:`~piezo_control.ETSMC` with ``model`` and the loop's other parts as
+        keywords (``actuator, sensor, trigger`` (default ``"periodic"``), ``dt`` (default
+        1e-4), ``plants``).
+    stages : sequence of BoucWenParams, optional
+        The stages simulated (default: the design's model alone); ``plants`` is its
+        earlier name.
+    references : Reference or sequence of Reference
+    spec : Spec, optional
+        Default: the design's.
     seed : int, optional
         Study seed of the noise (run ``(i, j)``: ``run_seed(seed, i · len(references) +
         j)``); ``TuneResult.seed`` reproduces the tuner's runs.
+    model, plants, actuator, sensor, trigger, dt, executor, chunksize, y_limit, engine
+        As for :func:`tune`.
 
     Returns
     -------
     dict
         ``runs`` (one metrics dict per stage × reference, stage-major), ``worst`` (their
         worst case, :func:`~piezo_control.tune_metrics.worst_case`), ``violations`` (relative
-        excess per constraint), ``feasible`` and ``binding``.
+        excess per constraint), ``feasible`` and ``binding``; ``pass_rate`` (the
+        :class:`~piezo_control.assessment.PassRate` of the runs against the spec: how many
+        meet it, with the 95 % interval).
 
     Examples
     --------
-    >>> from piezo_control import ETSMC, PZS001, Spec, Step
+    >>> from piezo_control import ETSMC, Design, Spec, Step
     >>> from piezo_control.tune import evaluate
-    >>> out = evaluate(ETSMC(c1=30, Ks=1500, sigma=0.5, mu=300), PZS001,
-    ...                references=Step(1.0), spec=Spec(settling_time=0.3, error=0.01))
-    >>> out["feasible"], len(out["runs"])
-    (True, 1)
+    >>> d = Design(controller=ETSMC(c1=30, Ks=1500, sigma=0.5, mu=300),
+    ...            spec=Spec(settling_time=0.3, error=0.01))
+    >>> out = evaluate(d, references=Step(1.0))
+    >>> out["feasible"], len(out["runs"]), out["pass_rate"].passed
+    (True, 1, 1)
     """
-    if not isinstance(design, ETSMC):
-        raise TypeError(f"`design` must be an ETSMC design, got {type(design).__name__}")
-    study = _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
-                   executor, chunksize, y_limit, False, engine)
-    runs = study.evaluate([design])[0]
-    rec = _record(design, runs, study.spec, (), 0)
+    d, spec, stages = _loop(design, model, stages=stages, plants=plants, spec=spec,
+                            actuator=actuator, sensor=sensor, trigger=trigger, dt=dt,
+                            what="evaluate")
+    study = _study(d.model, stages, references, spec, d.actuator, d.sensor, d.trigger,
+                   d.dt or 1e-4, seed, executor, chunksize, y_limit, False, engine)
+    runs = study.evaluate([d.controller])[0]
+    rec = _record(d.controller, runs, study.spec, (), 0)
     return {"runs": runs, "worst": {k: rec[k] for k in ev.RUN_METRICS},
             "violations": rec["violations"], "feasible": rec["feasible"],
-            "binding": rec["binding"]}
+            "binding": rec["binding"], "pass_rate": pass_rate(_assessments(runs, spec))}
 
 
-def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, law="paper",
-         rule="paper", trigger="periodic", dt=1e-4, base=None, parameters=None, bounds=None,
+def _assessments(runs, spec):
+    """The :class:`~piezo_control.assessment.Assessment` of each run's metrics."""
+    return [assess_metrics(r, spec, stopped="stopped early", reason=_STOPPED)
+            if r["failed"] else assess_metrics(r, spec) for r in runs]
+
+
+_STOPPED = "the run did not reach its horizon (diverged, stalled or refused by the engine)"
+
+
+def _loop(design, model, *, stages, plants, spec, actuator, sensor, trigger, dt, what,
+          law=None, rule=None, base=None):
+    """``(Design, spec, stages or None)`` of either form of :func:`tune`/:func:`evaluate`."""
+    if plants is not None:
+        if stages is not None:
+            raise TypeError(f"{what}: give `stages` or its earlier name `plants`, not both")
+        stages = plants
+    if isinstance(design, Design):
+        given = [k for k, v in (("model", model), ("actuator", actuator), ("sensor", sensor),
+                                ("trigger", trigger), ("dt", dt), ("law", law),
+                                ("rule", rule), ("base", base)) if v is not None]
+        if given:
+            raise TypeError(f"{what}(design, ...): {', '.join(map(repr, given))} come(s) from "
+                            "the Design; change it with design.replace(...)")
+        if design.disturbance is not None:
+            raise ValueError(f"{what}: the tuner does not simulate an input disturbance; "
+                             "give a design without one")
+        spec = design.spec if spec is None else spec
+        if spec is None:
+            raise ValueError(f"{what}: the design has no spec; give spec=Spec(...) or "
+                             "design.replace(spec=...)")
+        if not isinstance(spec, Spec):
+            raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+        return design, spec, stages
+    # the earlier form: model and the loop's parts as keywords
+    if what == "evaluate" and not isinstance(design, ETSMC):
+        raise TypeError(f"`design` must be a Design or an ETSMC design, got "
+                        f"{type(design).__name__}")
+    if what == "evaluate":
+        controller, model = design, model
+    else:
+        controller, model = base, design
+    model = as_params(model, "model")
+    if not isinstance(spec, Spec):
+        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+    trigger = "periodic" if trigger is None else trigger
+    choice("trigger", trigger, ("periodic", "continuous"))
+    dt = positive("dt", 1e-4 if dt is None else dt)
+    if actuator is None and (math.isfinite(spec.u_min) or math.isfinite(spec.u_max)):
+        actuator = Actuator(u_min=spec.u_min, u_max=spec.u_max)
+    law = "paper" if law is None else law
+    rule = "paper" if rule is None else rule
+    if controller is None:
+        controller = ETSMC(sigma=0.5, law=law, rule=rule)
+    if not isinstance(controller, ETSMC):
+        raise TypeError(f"`base` must be an ETSMC design, got {type(controller).__name__}")
+    if what != "evaluate" and (controller.law != law or controller.rule != rule):
+        controller = controller.replace(law=law, rule=rule)
+    sensor = as_sensor(sensor)
+    if actuator is not None:
+        as_actuator(actuator)
+    d = Design(model=model, controller=controller, actuator=actuator, sensor=sensor,
+               trigger=trigger,
+               dt=dt if trigger == "periodic" else None, spec=spec)
+    return d, spec, stages
+
+
+#: Safety margin of :func:`tune` with a :class:`~piezo_control.Design` (the earlier form: 0).
+DEFAULT_MARGIN = 0.1
+#: Fresh random stages of each validation round (a box: in addition to its corners).
+DEFAULT_VALIDATION = 64
+#: Random draws of the training set by default: from an identification's uncertainty, and
+#: inside a box (in addition to its corners).
+DEFAULT_FIT_STAGES, DEFAULT_BOX_STAGES = 64, 16
+#: Further search rounds at most after a failed validation.
+DEFAULT_ROUNDS = 3
+#: Failing validation stages (the worst) added to the training set per round, at most.
+ADDED_PER_ROUND = 8
+
+
+class _Stages:
+    """Where the stages of a tuning study come from, and how fresh ones are drawn.
+
+    ``kind``: ``"box"`` (corners of a ±rel box plus uniform draws), ``"fit"`` (draws from
+    the identification's uncertainty) or ``"given"`` (a fixed list: validation on the same
+    stages with fresh noise, or on the list given as ``validation``).
+    """
+
+    def __init__(self, design, stages, box, n_stages, validation, seed):
+        from .uncertainty import perturbed
+
+        self.model, self.seed = design.model, seed
+        self.validation_given = None
+        if validation is not None and not isinstance(validation, (int, np.integer)):
+            if isinstance(validation, BoucWenParams):
+                validation = [validation]
+            self.validation_given = [as_params(p, f"validation[{i}]")
+                                     for i, p in enumerate(validation)]
+            if not self.validation_given:
+                raise ValueError("`validation` is empty")
+            self.n_validation = 0
+        else:
+            self.n_validation = DEFAULT_VALIDATION if validation is None else \
+                integer("validation", validation, 0)
+        if n_stages is not None:
+            n_stages = integer("n_stages", n_stages, 0)
+        if box is not None:
+            if stages is not None:
+                raise TypeError("give `stages` or `box`, not both")
+            self.kind, self.rel = "box", real("box", box, positive=True)
+            self.spread = dict.fromkeys(("P", "alpha", "beta", "gamma", "M", "B"), self.rel)
+            self._perturbed = perturbed
+            n = DEFAULT_BOX_STAGES if n_stages is None else n_stages
+            self.corners = box_stages(self.model, self.rel)
+            self.training = self.corners + self._draws(n, _derived(seed, 4))
+            self.text = (f"the {len(self.corners)} corners of a ±{100 * self.rel:g} % box of "
+                         f"P, alpha, beta, gamma, M, B and {n} uniform draws in it")
+        elif stages is None and design.has_uncertainty:
+            self.kind = "fit"
+            self.fit = design.identification()
+            n = DEFAULT_FIT_STAGES if n_stages is None else max(1, n_stages)
+            self.training = list(self.fit.sample(n, seed=_derived(seed, 4)))
+            if self.validation_given is None and self.n_validation < 1:
+                raise ValueError("`validation` must be >= 1: the fresh draws from the fit "
+                                 "are the whole validation set")
+            self.text = f"{n} draws from the identification's uncertainty"
+        else:
+            if n_stages is not None:
+                raise TypeError("`n_stages` is the number of draws of a box or of the "
+                                "design's fit; with `stages` given it has no use")
+            self.kind = "given"
+            if stages is None:
+                stages = [self.model]
+            if isinstance(stages, BoucWenParams):
+                stages = [stages]
+            self.training = [as_params(p, f"stages[{i}]") for i, p in enumerate(stages)]
+            if not self.training:
+                raise ValueError("`stages` (earlier name `plants`) is empty")
+            self.text = ("the design's model alone" if self.training == [self.model] else
+                         f"{len(self.training)} given stage(s)")
+
+    @property
+    def fresh(self) -> bool:
+        """Whether every validation round can draw stages never used for training."""
+        return self.kind != "given" and self.validation_given is None
+
+    def _draws(self, n, seed):
+        if not n:
+            return []
+        if self.kind == "fit":
+            return list(self.fit.sample(n, seed=seed))
+        return list(self._perturbed(self.model, self.spread, n, seed=seed, kind="uniform"))
+
+    def validation(self, round_):
+        """``(stages, description)`` of validation round ``round_``."""
+        if self.validation_given is not None:
+            return self.validation_given, f"{len(self.validation_given)} given stage(s)"
+        if self.kind == "given":
+            return self.training, "the training stages with fresh noise"
+        draws = self._draws(self.n_validation, _derived(self.seed, 3, round_))
+        if self.kind == "box":
+            return self.corners + draws, (f"the {len(self.corners)} corners (fresh noise) and "
+                                          f"{len(draws)} fresh uniform draws of the box")
+        return draws, f"{len(draws)} fresh draws from the identification's uncertainty"
+
+
+def _derived(seed, *key) -> int:
+    """A seed derived from the study seed (search 1, validation noise 2, draws 3 and 4)."""
+    return int(np.random.SeedSequence([seed, *key]).generate_state(1)[0])
+
+
+def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
+         validation=None, rounds=DEFAULT_ROUNDS, margin=None, parameters=None, bounds=None,
          budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
-         chunksize=None, y_limit=1e3, margin=0.0, engine="auto", method="ade-jaya",
-         progress=False) -> TuneResult:
-    """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates.
+         chunksize=None, y_limit=1e3, engine="auto", method="ade-jaya", progress=False,
+         plants=None, actuator=None, sensor=None, law=None, rule=None, trigger=None,
+         dt=None, base=None) -> TuneResult:
+    """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates,
+    and check the choice on stages and noise the search never saw.
 
     Parameters
     ----------
-    model : BoucWenParams
-        The stage model the controller uses (the identified one).
-    plants : sequence of BoucWenParams, optional
-        The stages the design must work on (worst case), e.g.
-        :meth:`~piezo_control.identify.IdentificationResult.sample` or
-        :func:`box_stages`; default ``[model]`` alone (a nominal design).
+    design : Design or BoucWenParams
+        The loop to tune (:class:`~piezo_control.Design`): its model is the controller's,
+        its actuator, sensor, trigger and ``dt`` are simulated, its spec is the target,
+        and its controller gives the law, the rule, the settings that are not searched
+        and the first design of the search. *Earlier form, kept for this release:* the
+        model (:class:`~piezo_control.BoucWenParams`), with the rest as the keywords
+        ``plants, spec, actuator, sensor, law, rule, trigger, dt, base`` (below); its
+        default margin is 0 and its search starts from ``start`` only.
+    stages : sequence of BoucWenParams, optional
+        The stages the design must work on (worst case). Default: with ``box``, the box's
+        corners and ``n_stages`` uniform draws in it (:func:`box_stages`); else draws from
+        the design's identified uncertainty (:meth:`~piezo_control.Design.sample`) when
+        it has one; else the model alone.
     references : Reference or sequence of Reference
         The commands of the study (e.g. ``Step(1.0)``); the worst case is over stages ×
         references.
-    spec : Spec
-    actuator : Actuator, optional
-        Voltage limits and amplifier lag of the stage; default: an ideal amplifier
-        clipping to ``[spec.u_min, spec.u_max]``.
-    sensor : Sensor, optional
-        Position noise, quantisation, velocity estimate (default: exact ``y`` and ``ẏ``).
-        Run ``(stage i, reference j)`` uses the noise seed
-        ``run_seed(study seed, i · len(references) + j)`` for every design.
-    law, rule : str, optional
-        The law variant and trigger rule of the designs (:class:`~piezo_control.ETSMC`).
-    trigger : {"periodic", "continuous"}, optional
-        The controller checked at ``t = k dt`` (an implementation on a board), or the
-        exact event instants (``dt`` unused).
-    dt : float, optional
-        Sampling period, s.
-    base : ETSMC, optional
-        The settings that are not searched (default: the paper's, with ``σ = 0.5``).
+    spec : Spec, optional
+        The target (default: the design's).
+    box : float, optional
+        Relative half-width of a box of ``P, alpha, beta, gamma, M, B`` around the model
+        (0.1: ±10 %): the stages are its 64 corners and ``n_stages`` uniform draws.
+    n_stages : int, optional
+        Random training draws: inside the box (default 16, added to the corners), or from
+        the identification's uncertainty (default 64).
+    validation : int or sequence of BoucWenParams, optional
+        The validation set, kept apart from the training stages and always run with fresh
+        noise (another study seed, :attr:`TuneResult.validation_seed`): an integer is the
+        number of fresh random draws per round (default 64; with a box, in addition to its
+        corners, which are run with fresh noise); a sequence of stages is used as given.
+        With given training ``stages`` and no validation set, the validation runs the same
+        stages with fresh noise.
+    rounds : int, optional
+        Further searches, at most, after a validation that fails: the worst failing
+        validation stages (up to 8) join the training set, the search continues from the
+        best design with ``budget // 2`` designs, and the result is validated on a
+        *fresh* set (the final verdict is always on stages never trained on). Only when
+        fresh stages can be drawn (a box or an identified uncertainty, no given
+        validation set); 0: a single search.
+    margin : float, optional
+        Safety margin in ``[0, 1)``: the search meets ``spec.tightened(margin)`` (every
+        limit but the voltage range ``margin`` tighter), so that the chosen design keeps
+        room on stages and noise it was not tuned on. Default 0.1 (the earlier form: 0).
+        :attr:`TuneResult.spec` is the tightened specification, :attr:`TuneResult.target`
+        the one given; the validation is judged against the target.
     parameters : sequence of str, optional
         The searched settings (:func:`default_parameters` of the law and rule).
     bounds : dict, optional
         ``{name: (low, high[, "log"|"linear"])}`` overriding :data:`DEFAULT_BOUNDS`.
     budget : int, optional
-        Designs evaluated by the search (each on every stage and reference).
+        Designs evaluated by the first search (each on every stage and reference).
     popsize : int, optional
         Population of aDE-Jaya (default ``max(8, 4 · len(parameters))``, at most
         ``budget // 2``).
     start : ETSMC, optional
-        A design placed in the first population (clipped to the bounds).
+        A design placed in the first population (clipped to the bounds); default: the
+        design's controller (the earlier form: none).
     baseline : ETSMC, optional
         A design evaluated on the same runs for comparison (default: the paper's,
         :class:`~piezo_control.ETSMC()` with the study's law and rule).
     seed : int, optional
-        Seed of the search and of the noise (default: fresh entropy, kept in
-        :attr:`TuneResult.seed`).
+        Seed of the search, of the random stages and of the noise (default: fresh entropy,
+        kept in :attr:`TuneResult.seed`). Training run ``(stage i, reference j)`` uses the
+        noise seed ``run_seed(seed, i · len(references) + j)`` for every design.
     executor : concurrent.futures.Executor, optional
         Where the runs go (a spawn process pool, Dask's ``client.get_executor()``);
         None: in this process. The result does not depend on it.
@@ -461,10 +684,6 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
         worker with the batch engine, four per worker with :func:`~piezo_control.simulate`).
     y_limit : float, optional
         A run with ``|y| >= y_limit`` µm is stopped as diverged (failed).
-    method : {"ade-jaya", "de"}, optional
-        The optimiser: aDE-Jaya (adaptive differential evolution hybridised with Jaya, the
-        default of :func:`~piezo_control.identify.identify`) or scipy's
-        :func:`~scipy.optimize.differential_evolution` (whole generations per call).
     engine : {"auto", "batch", "scalar"}, optional
         How the runs are simulated: the numba batch engine
         (:mod:`piezo_control.engine.batch`, periodic trigger) for every run it supports and
@@ -472,17 +691,27 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
         (an error if a run needs another); or :func:`~piezo_control.simulate` for every run.
         The metrics are the same (the bias to about 1e-15 relative); the batch engine is
         about 100 times faster with a lag and a sensor.
-    margin : float, optional
-        Safety margin in ``[0, 1)``: the search meets ``spec.tightened(margin)`` (every
-        limit but the voltage range ``margin`` tighter), so that the chosen design keeps
-        room on stages and noise it was not tuned on. :attr:`TuneResult.spec` is the
-        tightened specification, :attr:`TuneResult.target` the one given.
+    method : {"ade-jaya", "de"}, optional
+        The optimiser: aDE-Jaya (adaptive differential evolution hybridised with Jaya, the
+        default of :func:`~piezo_control.identify.identify`) or scipy's
+        :func:`~scipy.optimize.differential_evolution` (whole generations per call).
     progress : bool, optional
         One line per generation on stderr.
+    plants, actuator, sensor, law, rule, trigger, dt, base
+        The earlier form only (a :class:`~piezo_control.Design` carries them; giving one
+        with a Design is a ``TypeError``): the training stages (``stages``), voltage
+        limits and lag (default: an ideal amplifier clipping to ``[spec.u_min,
+        spec.u_max]``), sensor (default exact ``y`` and ``ẏ``), the law variant and
+        trigger rule (default ``"paper"``), ``"periodic"`` (default) or
+        ``"continuous"``, the sampling period (default 1e-4 s), and the settings that are
+        not searched (default: the paper's, with ``σ = 0.5``).
 
     Returns
     -------
     TuneResult
+        ``.design`` is the tuned :class:`~piezo_control.Design`; ``.feasible`` is True only
+        when the chosen design meets the (tightened) spec on every training run **and**
+        the target on every validation run (``.validation``).
 
     Raises
     ------
@@ -491,32 +720,47 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
 
     Notes
     -----
-    The objective, in the worst case over the runs: with ``V`` the sum of the relative
-    excesses over the constraints (:func:`~piezo_control.tune_metrics.violations`), a
-    design's fitness is its update rate if ``V = 0``, else ``1e8 + V``. aDE-Jaya keeps a
+    The objective, in the worst case over the training runs: with ``V`` the sum of the
+    relative excesses over the constraints (:func:`~piezo_control.tune_metrics.violations`),
+    a design's fitness is its update rate if ``V = 0``, else ``1e8 + V``. aDE-Jaya keeps a
     trial only if it is at least as fit as its parent, so the search first reaches
     feasibility, then lowers the update rate. A failed run (divergence, non-finite
     state, stalled trigger, engine refusal) counts as the worst value of every metric.
 
+    *Validation passes* when every validation run meets the target (a stage engineer's
+    "it works on every stage I checked"); :attr:`TuneResult.validation` also gives the
+    pass rate with its 95 % Wilson interval (e.g. 128 of 128 runs: at least 97.1 %) and
+    the worst run of each constraint.
+
     Examples
     --------
-    >>> from piezo_control import PZS001, Spec, Step, tune
-    >>> res = tune(PZS001, references=Step(1.0), spec=Spec(settling_time=0.2, horizon=0.4),
-    ...            budget=8, seed=0)
-    >>> res.n_designs, res.best.law
-    (8, 'paper')
+    >>> from piezo_control import Design, Spec, Step, tune
+    >>> d = Design(spec=Spec(settling_time=0.2, horizon=0.4))
+    >>> res = tune(d, references=Step(1.0), budget=8, seed=0)
+    >>> res.n_designs, res.best.law, res.design.controller == res.best
+    (8, 'paper', True)
     """
     t_start = time.perf_counter()
-    if not isinstance(spec, Spec):
-        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
-    target, spec = spec, spec.tightened(margin)
-    study = _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed,
-                   executor, chunksize, y_limit, progress, engine)
-    base = ETSMC(sigma=0.5, law=law, rule=rule) if base is None else base
-    if not isinstance(base, ETSMC):
-        raise TypeError(f"`base` must be an ETSMC design, got {type(base).__name__}")
-    if base.law != law or base.rule != rule:
-        base = base.replace(law=law, rule=rule)
+    form = "design" if isinstance(design, Design) else "earlier"
+    if form == "earlier" and not isinstance(design, BoucWenParams):
+        raise TypeError(f"`design` must be a Design (or, earlier form, a BoucWenParams), got "
+                        f"{type(design).__name__}")
+    d, target, stages = _loop(design, None, stages=stages, plants=plants, spec=spec,
+                              actuator=actuator, sensor=sensor, trigger=trigger, dt=dt,
+                              what="tune", law=law, rule=rule, base=base)
+    if margin is None:
+        margin = DEFAULT_MARGIN if form == "design" else 0.0
+    spec = target.tightened(margin)
+    base = d.controller
+    law, rule = base.law, base.rule
+    if start is None and form == "design":
+        start = base
+    seed = study_seed(seed)
+    source = _Stages(d, stages, box, n_stages, validation, seed)
+    rounds = integer("rounds", rounds, 0)
+    study = _study(d.model, source.training, references, spec, d.actuator, d.sensor,
+                   d.trigger, d.dt or 1e-4, seed, executor, chunksize, y_limit, progress,
+                   engine)
     parameters = tuple(default_parameters(law, rule) if parameters is None else parameters)
     table = _check_bounds(parameters, bounds)
     space = _Space(parameters, table)
@@ -525,22 +769,84 @@ def tune(model, *, plants=None, references, spec, actuator=None, sensor=None, la
     if popsize is None:
         popsize = max(8, 4 * space.dim)
     popsize = min(integer("popsize", popsize, 4), max(4, budget // 2))
-    for name, d in (("start", start), ("baseline", baseline)):
-        if d is not None and not isinstance(d, ETSMC):
-            raise TypeError(f"`{name}` must be an ETSMC design, got {type(d).__name__}")
+    for name, x in (("start", start), ("baseline", baseline)):
+        if x is not None and not isinstance(x, ETSMC):
+            raise TypeError(f"`{name}` must be an ETSMC design, got {type(x).__name__}")
     baseline = ETSMC(law=law, rule=rule) if baseline is None else baseline
-    search_seed = np.random.SeedSequence([study.seed, 1]).generate_state(1)[0]
-    problem = _Problem(study, space, base, budget, t_start)
     x0 = None if start is None else space.point(start.replace(law=law, rule=rule))
-    rng = np.random.default_rng(int(search_seed))
-    _, _, _, converged, message = GLOBAL_METHODS[method](
-        problem, rng, popsize=popsize, max_evals=budget, tol=0.0, x0=x0)
+    rng = np.random.default_rng(_derived(seed, 1))
+
+    history, summaries, n_runs, run_time, generations = [], [], 0, 0.0, 0
+    training, round_budget = list(source.training), budget
+    for r in range(rounds + 1):
+        if r:
+            study = _study(d.model, training, references, spec, d.actuator, d.sensor,
+                           d.trigger, d.dt or 1e-4, seed, executor, chunksize, y_limit,
+                           progress, engine)
+        problem = _Problem(study, space, base, round_budget, t_start)
+        _, _, _, converged, message = GLOBAL_METHODS[method](
+            problem, rng, popsize=min(popsize, max(4, round_budget // 2)),
+            max_evals=round_budget, tol=0.0, x0=x0)
+        for rec in problem.history:
+            rec["round"] = r
+        history += problem.history
+        generations += problem.generation
+        best = min(problem.history, key=rank)
+        n_runs, run_time = n_runs + study.n_runs, run_time + study.run_time
+        val_stages, val_text = source.validation(r)
+        val_seed = _derived(seed, 2, r)
+        val_study = _study(d.model, val_stages, references, target, d.actuator, d.sensor,
+                           d.trigger, d.dt or 1e-4, val_seed, executor, chunksize, y_limit,
+                           False, engine)
+        val_runs = val_study.evaluate([best["design"]])[0]
+        n_runs, run_time = n_runs + val_study.n_runs, run_time + val_study.run_time
+        checks = _assessments(val_runs, target)
+        rate = pass_rate(checks)
+        failing = _failing_stages(val_runs, spec, len(val_study.references))
+        summaries.append({"round": r, "training_stages": len(training),
+                          "designs": len(problem.history), "feasible": best["feasible"],
+                          "updates_per_s": best["updates_per_s"],
+                          "validation_stages": len(val_stages),
+                          "validation_seed": val_seed, "validation": rate.describe(),
+                          "passed": rate.passed, "runs": rate.n,
+                          "failing_stages": len(failing)})
+        if progress:
+            print(f"tune: round {r}: training {'feasible' if best['feasible'] else 'infeasible'}"
+                  f", validation {rate.describe()}", file=sys.stderr, flush=True)
+        if not best["feasible"] or rate.passed == rate.n or r == rounds or not source.fresh:
+            break
+        added = [val_stages[i] for i in failing[:ADDED_PER_ROUND]]
+        summaries[-1]["added_stages"] = len(added)
+        training = training + added
+        round_budget = max(4, budget // 2)
+        x0 = space.point(best["design"])
+    n0, t0 = study.n_runs, study.run_time
     base_rec = _record(baseline, study.evaluate([baseline])[0], study.spec, parameters, -1)
-    return TuneResult(problem.history, base_rec, spec=study.spec, model=study.model,
-                      plants=study.plants, references=study.references,
-                      actuator=study.actuator, sensor=study.sensor, trigger=study.trigger,
-                      dt=study.dt, parameters=parameters, bounds=space.bounds,
-                      seed=study.seed, n_runs=study.n_runs, run_time=study.run_time,
-                      wall_time=time.perf_counter() - t_start, generations=problem.generation,
-                      target=target,
-                      message=message if converged else f"budget of {budget} designs used")
+    n_runs, run_time = n_runs + study.n_runs - n0, run_time + study.run_time - t0
+    tuned = d.replace(controller=best["design"], spec=target)
+    if d.actuator is None and study.actuator != as_actuator(None):
+        tuned = tuned.replace(actuator=study.actuator)   # the clipping the tuner simulated
+    return TuneResult(history, base_rec, spec=spec, model=d.model, plants=training,
+                      references=study.references, actuator=study.actuator,
+                      sensor=study.sensor, trigger=study.trigger, dt=study.dt,
+                      parameters=parameters, bounds=space.bounds, seed=seed,
+                      n_runs=n_runs, run_time=run_time,
+                      wall_time=time.perf_counter() - t_start,
+                      generations=generations,
+                      target=target, design=tuned, validation=rate,
+                      validation_runs=checks, validation_stages=val_stages,
+                      validation_seed=val_seed, validation_text=val_text,
+                      stages_text=source.text, rounds=summaries,
+                      message=message if converged else f"budget of {round_budget} designs "
+                      "used")
+
+
+def _failing_stages(runs, spec, n_refs):
+    """Indices of the stages with a run that misses ``spec``, the worst first."""
+    worst = {}
+    for k, run in enumerate(runs):
+        total = float(sum(ev.violations(spec, run).values()))
+        if total > 0:
+            i = k // n_refs
+            worst[i] = max(worst.get(i, 0.0), total)
+    return sorted(worst, key=lambda i: (-worst[i], i))

@@ -21,6 +21,12 @@ FRONT_METRICS = ("settling_time_s", "error_um", "updates_per_s", "max_abs_u_V", 
 REPORT_CHECK_EVENTS = 100_000
 
 
+def _num(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return "∞" if x > 0 else "−∞"
+    return f"{x:.4g}"
+
+
 def rank(rec):
     """Sort key of history records: fitness, then violation, then first found."""
     return (rec["fitness"], rec["violation"], rec["generation"])
@@ -38,20 +44,40 @@ class TuneResult:
     Attributes
     ----------
     best : ETSMC
-        The feasible design with the lowest worst-case update rate, or, if no design is
-        feasible, the least violating one (:attr:`feasible` tells which).
+        The design with the lowest worst-case update rate among those that meet the
+        (tightened) spec on every training run of the last search round, or, if none
+        does, the least violating one.
+    design : Design
+        The tuned loop: the input design with :attr:`best` as its controller and
+        :attr:`target` as its spec (:meth:`~piezo_control.Design.save` writes it; with no
+        actuator given, the clipping to the spec's voltage range the tuner simulated).
     feasible : bool
+        True only when :attr:`best` meets the spec on every training run **and** the
+        target on every validation run (:attr:`training_feasible`, :attr:`validated`).
+    validation : PassRate or None
+        :func:`~piezo_control.assessment.pass_rate` of :attr:`best` over the validation
+        runs (stages kept apart from the training ones, fresh noise, against
+        :attr:`target`): the pass rate with its 95 % Wilson interval and the worst run of
+        each constraint. :attr:`validation_runs` holds each run's
+        :class:`~piezo_control.assessment.Assessment`, :attr:`validation_stages` the
+        stages, :attr:`validation_seed` the study seed of their noise.
+    rounds : list of dict
+        One summary per search round (training stages, designs, training verdict,
+        validation result, stages added to the training set).
     binding : str or None
-        The constraint that limits :attr:`best`: the worst violated one, or, for a feasible
-        design, the one closest to its limit.
+        The constraint that limits :attr:`best`: the worst violated one (on the training
+        runs, or, for a design that meets them, on the validation runs: see
+        :attr:`binding_on`), or, for a feasible design, the one closest to its limit.
     metrics : dict
-        The worst case of :attr:`best` over the runs (:data:`~piezo_control.tune_metrics.
-        RUN_METRICS`), with ``violations`` per constraint.
+        The worst case of :attr:`best` over the training runs
+        (:data:`~piezo_control.tune_metrics.RUN_METRICS`), with ``violations`` per
+        constraint.
     baseline : dict
         The same for the baseline design (default: the paper's).
     history : list of dict
         Every evaluated design: its searched settings, worst-case metrics, feasibility,
-        violation, fitness, generation and the ``design`` itself.
+        violation, fitness, generation, search ``round`` and the ``design`` itself. The
+        front and the choice use the last round (evaluated on the final training set).
     spec : Spec
         The specification the search met (``target.tightened(margin)``).
     target : Spec
@@ -68,7 +94,9 @@ class TuneResult:
 
     def __init__(self, history, baseline, *, spec, model, plants, references, actuator,
                  sensor, trigger, dt, parameters, bounds, seed, n_runs, run_time, wall_time,
-                 generations, message, target=None):
+                 generations, message, target=None, design=None, validation=None,
+                 validation_runs=(), validation_stages=(), validation_seed=None,
+                 validation_text="", stages_text="", rounds=()):
         self.history = history
         self.baseline = baseline
         self.spec, self.model, self.plants, self.references = spec, model, plants, references
@@ -77,7 +105,21 @@ class TuneResult:
         self.parameters, self.bounds, self.seed = parameters, bounds, seed
         self.n_runs, self.run_time, self.wall_time = n_runs, run_time, wall_time
         self.generations, self.message = generations, message
-        self._best = min(history, key=rank)
+        self.validation = validation
+        self.validation_runs = list(validation_runs)
+        self.validation_stages = list(validation_stages)
+        self.validation_seed, self.validation_text = validation_seed, validation_text
+        self.stages_text, self.rounds = stages_text, list(rounds)
+        last = max(r.get("round", 0) for r in history)
+        self._final = [r for r in history if r.get("round", 0) == last]
+        self._best = min(self._final, key=rank)
+        if design is None:
+            from .design import Design
+
+            design = Design(model=model, controller=self.best, actuator=actuator,
+                            sensor=sensor, trigger=trigger,
+                            dt=dt if trigger == "periodic" else None, spec=self.target)
+        self.design = design
 
     # -- the choice ---------------------------------------------------------------------
     @property
@@ -86,13 +128,44 @@ class TuneResult:
         return self._best["design"]
 
     @property
-    def feasible(self) -> bool:
-        """Whether :attr:`best` meets the specification on every run."""
+    def training_feasible(self) -> bool:
+        """Whether :attr:`best` meets the searched (tightened) spec on every training run."""
         return bool(self._best["feasible"])
 
     @property
+    def validated(self) -> bool:
+        """Whether every validation run meets the target (True without a validation)."""
+        v = self.validation
+        return v is None or (v.n > 0 and v.passed == v.n)
+
+    @property
+    def feasible(self) -> bool:
+        """Whether :attr:`best` meets the spec on every training run **and** the target on
+        every validation run."""
+        return self.training_feasible and self.validated
+
+    @property
+    def binding_on(self):
+        """Where :attr:`binding` was found: ``"training"`` or ``"validation"``."""
+        return "validation" if self.training_feasible and not self.validated else "training"
+
+    def validation_excess(self) -> dict:
+        """``{constraint: largest relative excess}`` over the validation runs (0: met)."""
+        out = {}
+        for a in self.validation_runs:
+            for k, v in a.violations.items():
+                out[k] = max(out.get(k, 0.0), v)
+        return out
+
+    @property
     def binding(self):
-        """The constraint that limits :attr:`best` (see the class notes)."""
+        """The constraint that limits :attr:`best`: the worst violated one on the training
+        runs; for a design feasible there that misses the validation, the worst violated
+        one on the validation runs; else the training constraint closest to its limit."""
+        if self.training_feasible and not self.validated:
+            bad = {k: v for k, v in self.validation_excess().items() if v > 0}
+            if bad:
+                return max(bad, key=lambda k: (bad[k], k))
         return self._best["binding"]
 
     @property
@@ -111,7 +184,7 @@ class TuneResult:
     # -- the front ----------------------------------------------------------------------
     def _plottable(self):
         """Evaluated designs with no failed run and a finite settling time and rate."""
-        return [r for r in self.history if r["failed"] == 0 and
+        return [r for r in self._final if r["failed"] == 0 and
                 math.isfinite(r["settling_time_s"]) and math.isfinite(r["updates_per_s"])]
 
     def pareto_records(self) -> list:
@@ -237,7 +310,9 @@ class TuneResult:
         if self.target != self.spec:
             lines += [f"Searched with a safety margin: {self.spec.describe()}.", ""]
         lines += [
-                 f"{len(self.plants)} stages × {len(self.references)} reference(s), "
+                 f"Training: {len(self.plants)} stages"
+                 + (f" ({self.stages_text})" if self.stages_text else "") +
+                 f" × {len(self.references)} reference(s), "
                  f"trigger {self.trigger}" + (f" (dt = {self.dt:g} s)" if self.trigger ==
                                                "periodic" else "") +
                  f", horizon {self.spec.T:g} s, law {self.best.law!r}, rule "
@@ -249,19 +324,21 @@ class TuneResult:
         lines += ["", "Chosen design: " + ", ".join(f"{k} = {getattr(self.best, k):.6g}"
                                                    for k in self.parameters) + ".",
                   ""]
-        if self.feasible:
-            lines.append(f"It meets the specification on every run; the constraint closest "
-                         f"to its limit is **{self.binding}**.")
+        if self.training_feasible:
+            lines.append(f"On the training runs it meets the searched specification; the "
+                         f"constraint closest to its limit is **{self._best['binding']}**.")
         else:
             viol = ", ".join(f"{k} (excess {v:.3g})" for k, v in
                              sorted(b["violations"].items(), key=lambda kv: -kv[1]) if v > 0)
             lines.append(f"**No evaluated design meets the specification.** The least "
                          f"violating one fails {viol}; the binding constraint is "
-                         f"**{self.binding}**. The front below shows what can be reached.")
+                         f"**{self.binding}** (on the training runs). The front below shows "
+                         f"what can be reached.")
         base_ok = "meets" if p["feasible"] else "does not meet"
-        lines += ["", f"The baseline {base_ok} the specification"
+        lines += ["", f"The baseline {base_ok} the specification on the training runs"
                   + ("" if p["feasible"] else f" (binding: {p['binding']})") + ".", ""]
         lines += self._check_lines()
+        lines += self._validation_lines()
         front = self.pareto_records()
         lines += [f"## Pareto front ({len(front)} designs)", "",
                   "| " + " | ".join([*self.parameters, "settling [s]", "error [µm]",
@@ -276,6 +353,46 @@ class TuneResult:
                   f"{self.n_runs} closed-loop runs in {self.wall_time:.1f} s "
                   f"({self.runs_per_s:.1f} runs/s); {self.message}; seed {self.seed}.", ""]
         return "\n".join(lines)
+
+    def _validation_lines(self):
+        """The validation paragraph of the report: pass rate, worst runs, verdict."""
+        v = self.validation
+        if v is None:
+            return []
+        lines = ["## Validation", "",
+                 f"On {self.validation_text or 'the validation stages'} × "
+                 f"{len(self.references)} reference(s), with fresh noise (study seed "
+                 f"{self.validation_seed}), against the target {self.target.describe()}: "
+                 f"the chosen design {v.describe()}.", ""]
+        if v.worst:
+            excess = self.validation_excess()
+            lines += ["| constraint | worst validation run | limit | runs missing it |",
+                      "|---|---|---|---|"]
+            for name, (_, value) in v.worst.items():
+                mark = " (misses)" if excess.get(name, 0) > 0 else ""
+                lines.append(f"| {name} | {_num(value)}{mark} | "
+                             f"{_num(getattr(self.target, name))} | {v.missed[name]} |")
+            lines.append("")
+        if self.feasible:
+            lines.append("**Feasible**: it meets the specification on every training run and "
+                         "on every validation run.")
+        elif self.training_feasible:
+            lines.append(f"**Not feasible**: it meets the training runs but misses the "
+                         f"validation (binding on validation: **{self.binding}**); tune on "
+                         f"more stages, with more budget or a larger margin.")
+        else:
+            lines.append(f"**Not feasible**: no design meets the training runs (binding: "
+                         f"**{self.binding}**).")
+        if len(self.rounds) > 1:
+            lines += ["", "Rounds (each failed validation added its worst stages to the "
+                      "training set; every round validated on fresh stages):", ""]
+            for r in self.rounds:
+                lines.append(f"- round {r['round']}: {r['designs']} designs on "
+                             f"{r['training_stages']} training stages, training "
+                             f"{'feasible' if r['feasible'] else 'infeasible'}; validation "
+                             f"{r['validation']}" + (f"; {r['added_stages']} stages added"
+                                                     if r.get("added_stages") else ""))
+        return lines + [""]
 
     def _check_lines(self):
         """The verdicts of :meth:`check` on the nominal model, for the report."""
@@ -305,9 +422,26 @@ class TuneResult:
                 "n_runs": self.n_runs, "wall_time_s": self.wall_time,
                 "runs_per_s": self.runs_per_s, "seed": self.seed, "message": self.message,
                 "parameters": list(self.parameters),
-                "stages": [p.as_dict() for p in self.plants]}
+                "stages": [p.as_dict() for p in self.plants],
+                "training_feasible": self.training_feasible, "binding_on": self.binding_on,
+                "design": self.design.to_dict(), "validation": self._validation_dict(),
+                "rounds": self.rounds}
+
+    def _validation_dict(self):
+        v = self.validation
+        if v is None:
+            return None
+        return {"passed": v.passed, "n": v.n, "rate": v.rate, "interval": list(v.interval),
+                "failed_to_run": v.failed_to_run, "missed": dict(v.missed),
+                "worst": {k: {"run": i, "value": x, "limit": getattr(self.target, k)}
+                          for k, (i, x) in v.worst.items()},
+                "validated": self.validated, "seed": self.validation_seed,
+                "stages_text": self.validation_text,
+                "stages": [p.as_dict() for p in self.validation_stages],
+                "runs": [a.as_dict() for a in self.validation_runs]}
 
     def __repr__(self):
-        state = "feasible" if self.feasible else f"infeasible, binding {self.binding}"
+        state = "feasible" if self.feasible else \
+            f"infeasible, binding {self.binding} on {self.binding_on}"
         return (f"<TuneResult: {self.n_designs} designs, best {state}, "
                 f"{self._best['updates_per_s']:.4g} updates/s worst case>")

@@ -194,7 +194,9 @@ def test_deterministic_per_seed_and_executor_independent():
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx) as pool:
         d = tune(PZS001, seed=5, executor=pool, chunksize=5, **kw)
     assert ha == [tuple(r[k] for k in keys) for r in d.history]
-    assert a.best == d.best and a.n_runs == d.n_runs == (12 + 1) * 2
+    # 12 designs and the baseline on 2 stages, and the validation: the 2 stages, fresh noise
+    assert a.best == d.best and a.n_runs == d.n_runs == (12 + 1) * 2 + 2
+    assert a.validation == d.validation and a.validation_seed != a.seed
 
 
 def test_infeasible_spec_is_reported():
@@ -231,7 +233,7 @@ def test_result_front_report_plot():
     assert fig.axes[0].get_xlabel() == "worst-case updates per second"
     d = json.loads(json.dumps(res.to_dict(), default=str))
     assert d["best"]["c1"] == res.best.c1 and d["n_designs"] == 16
-    assert res.n_runs == (16 + 1) * 2
+    assert res.n_runs == (16 + 1) * 2 + 2          # and the 2 validation runs
 
 
 def test_default_parameters_and_bad_arguments():
@@ -265,14 +267,16 @@ def test_cli_end_to_end(tmp_path, capsys):
                  "--u-min", "0", "--u-max", "150", "--noise-std", "1e-3",
                  "--velocity", "observer", "--observer", "disturbance", "--out", str(out)])
     text = capsys.readouterr().out
-    assert sorted(p.name for p in out.iterdir()) == ["front.png", "pareto.csv", "tune.json",
-                                                       "tune.md"]
+    assert sorted(p.name for p in out.iterdir()) == ["design.json", "front.png", "pareto.csv",
+                                                       "tune.json", "tune.md"]
     d = json.loads((out / "tune.json").read_text(encoding="utf-8"))
     assert code == (0 if d["feasible"] else 3)
-    assert "# Tuning for: settling ≤ 0.15 s" in text and len(d["stages"]) == 64
+    assert "# Tuning for: settling ≤ 0.15 s" in text and len(d["stages"]) == 64 + 16
     # the chosen design, run again through the library, has the reported worst case
     best = ETSMC(**d["best"])
-    again = evaluate(best, PZS001, plants=box_stages(PZS001, 0.05, seed=2),
+    stages = [PZS001.from_dict(p) for p in d["stages"]]
+    assert stages[:64] == box_stages(PZS001, 0.05)
+    again = evaluate(best, PZS001, plants=stages,
                      references=Step(1.0), spec=Spec.from_dict(d["spec"]),
                      actuator=Actuator(u_min=0.0, u_max=150.0),
                      sensor=Sensor(noise_std=1e-3, velocity="observer",

@@ -1,20 +1,30 @@
-"""``piezo-control tune``: a robust ETSMC design for a specification, on an identified stage.
+"""``piezo-control tune``: a robust ETSMC design for a specification, validated on fresh stages.
 
-Reads a stage-model file (``identify --json``): the controller's model is its fit. The
-stages the design must work on are ``--plants N`` draws from the fit's covariance
-(:meth:`~piezo_control.identify.IdentificationResult.sample`), or, with ``--box REL``, the
-64 corners of a ±REL box of ``P, alpha, beta, gamma, M, B`` around the fit plus ``--plants
-N`` uniform draws in it (:func:`~piezo_control.tune.box_stages`). :func:`~piezo_control.tune`
-then searches the design; the result goes into ``--out``, atomically:
+Takes a design (``--design FILE``, a design or stage-model file, or ``--model FIT.json``,
+earlier ``--model-json``) and every design option of the other commands (the ETSMC, the
+amplifier, the sensor with each observer, the sampling, ``--spec``), says first what it
+tunes, then searches the ETSMC settings with :func:`~piezo_control.tune`. The stages the
+design must work on are ``--plants N`` draws from the fit's uncertainty
+(:meth:`~piezo_control.Design.sample`), or, with ``--box REL``, the 64 corners of a ±REL
+box of ``P, alpha, beta, gamma, M, B`` around the model plus ``--plants N`` uniform draws
+in it (:func:`~piezo_control.tune.box_stages`). The chosen design is then validated on
+stages the search never saw (``--validation N`` fresh draws; for a box also its corners)
+with fresh noise; a failed validation adds the worst failing stages to the training set
+and searches again (``--rounds``), validating each time on a fresh set. The result goes
+into ``--out``, atomically:
 
-* ``tune.md``: :meth:`TuneResult.report` (also printed): the chosen design against the
-  paper's, the binding constraint, the Pareto front, the cost of the search;
-* ``tune.json``: :meth:`TuneResult.to_dict` (the chosen design is under ``best``);
+* ``design.json``: the tuned design with its spec (:meth:`~piezo_control.Design.save`;
+  run it with ``simulate --design DIR/design.json``);
+* ``tune.md``: :meth:`TuneResult.report` (also printed): training worst case against the
+  paper's design, the validation (pass rate with its 95 % interval, worst run of each
+  constraint), the binding constraint, the Pareto front, the cost of the search;
+* ``tune.json``: :meth:`TuneResult.to_dict` (the chosen controller under ``best``);
 * ``pareto.csv``: the front, one row per design;
 * ``front.png``: :meth:`TuneResult.plot`.
 
-The exit status is 0 when a design meets the specification on every stage, 3 when none
-does (the report says which constraint binds), 2 for a usage error.
+The exit status is 0 when the chosen design meets the specification on every training
+and every validation run, 3 when it does not (the output says which constraint binds, on
+the training or the validation runs), 2 for a usage error.
 """
 
 from __future__ import annotations
@@ -24,90 +34,60 @@ import io
 import json
 import math
 
+from . import _design as dsg
 from ._common import (
     HelpFormatter,
-    add_actuator_options,
-    add_dt_option,
     add_executor_options,
-    add_lag_option,
     add_out_option,
     add_reference_options,
     add_seed_option,
-    add_sensor_options,
     integer,
     positive,
+    real,
     reference_from_args,
 )
 
-__all__ = ["register", "run", "parse_spec", "INFEASIBLE_STATUS"]
+__all__ = ["register", "run", "INFEASIBLE_STATUS"]
 
-#: Exit status when no evaluated design meets the specification.
+#: Exit status when the chosen design does not meet the specification (training or
+#: validation).
 INFEASIBLE_STATUS = 3
-_SPEC_FIELDS = ("settling_time", "error", "updates_per_s", "u_min", "u_max", "bias",
-                "chatter", "band_fraction", "horizon")
-
-
-def parse_spec(text):
-    """``"settling_time=0.3,error=0.01,..."`` -> :class:`~piezo_control.Spec` (fields by name).
-
-    ``after_settling`` takes ``true``/``false``; the other fields numbers (``inf`` allowed
-    where the field allows it).
-    """
-    from ..tune import Spec
-
-    values = {}
-    for item in text.split(","):
-        name, sep, value = item.partition("=")
-        name, value = name.strip(), value.strip()
-        if not sep or name not in (*_SPEC_FIELDS, "after_settling"):
-            raise ValueError(f"--spec expects NAME=VALUE,... with NAME in "
-                             f"{', '.join((*_SPEC_FIELDS, 'after_settling'))}; got {text!r}")
-        if name == "after_settling":
-            if value.lower() not in ("true", "false"):
-                raise ValueError(f"--spec after_settling: expected true or false, got "
-                                 f"{value!r}")
-            values[name] = value.lower() == "true"
-            continue
-        try:
-            values[name] = float(value)
-        except ValueError:
-            raise ValueError(f"--spec {name}: expected a number, got {value!r}") from None
-    return Spec(**values)
 
 
 def register(subparsers):
     """Add the ``tune`` sub-command."""
     p = subparsers.add_parser(
         "tune", formatter_class=HelpFormatter,
-        help="search an ETSMC design that meets a specification on every identified stage",
+        help="search an ETSMC design that meets a specification on every identified stage, "
+        "validated on fresh stages; write design.json",
         description="Search the ETSMC settings (aDE-Jaya on the exact periodic loop) that "
-        "meet --spec in the worst case over the stages the identification cannot rule out, "
-        "with the fewest control updates per second; write the report, the Pareto front "
-        "and the chosen design.")
-    p.add_argument("--model-json", required=True, metavar="FIT.json",
-                   help="stage-model file ('identify --json'): the controller's model")
-    p.add_argument("--spec", required=True, type=str, metavar="NAME=VALUE,...",
-                   help="the specification, e.g. settling_time=0.3,error=0.01,"
-                   "updates_per_s=2000,u_min=0,u_max=150")
-    p.add_argument("--plants", type=integer(0, 100_000), default=None, metavar="N",
-                   help="stages drawn from the fit's covariance (default 64), or, with "
-                   "--box, uniform draws added to the corners (default 0)")
-    p.add_argument("--box", type=positive(hi=0.9), default=None, metavar="REL",
+        "meet --spec in the worst case over the stages the identification (or --box) cannot "
+        "rule out, with the fewest control updates per second; validate the choice on "
+        "fresh stages with fresh noise; write the tuned design (design.json), the report, "
+        "the Pareto front. Exit status 0 when the design meets the spec on every training "
+        "and validation run, 3 when not, 2 on a usage error.")
+    dsg.add_design_options(p, legacy_params="model", spec=True, sampling=True,
+                           disturbance=False, stage=False)
+    g = p.add_argument_group("stages and validation")
+    g.add_argument("--plants", type=integer(0, 100_000), default=None, metavar="N",
+                   help="training stages drawn from the fit's uncertainty (default 64), or, "
+                   "with --box, uniform draws added to the corners (default 16)")
+    g.add_argument("--box", type=positive(hi=0.9), default=None, metavar="REL",
                    help="use the corners of a ±REL box of P, alpha, beta, gamma, M, B "
-                   "around the fit (e.g. 0.1)")
-    p.add_argument("--law", choices=("paper", "post_jump", "desired", "integral", "adaptive",
-                                     "boundary"), default="paper", help="law variant")
-    p.add_argument("--rule", choices=("paper", "relative", "dynamic", "s_based", "petc",
-                                      "dwell"), default="paper", help="trigger rule")
-    p.add_argument("--budget", type=integer(4, 1_000_000), default=200, metavar="N",
-                   help="designs evaluated by the search")
-    p.add_argument("--popsize", type=integer(4, 10_000), default=None, metavar="N",
+                   "around the model (e.g. 0.1) and --plants draws in it")
+    g.add_argument("--validation", type=integer(0, 100_000), default=None, metavar="N",
+                   help="fresh random stages of each validation (default 64; with --box also "
+                   "the corners, with fresh noise)")
+    g.add_argument("--rounds", type=integer(0, 100), default=None, metavar="N",
+                   help="further searches at most after a failed validation (default 3)")
+    g.add_argument("--margin", type=real(0.0, 0.99), default=None, metavar="M",
+                   help="safety margin: search for the spec tightened by M (default 0.1)")
+    s = p.add_argument_group("search")
+    s.add_argument("--budget", type=integer(4, 1_000_000), default=200, metavar="N",
+                   help="designs evaluated by the first search")
+    s.add_argument("--popsize", type=integer(4, 10_000), default=None, metavar="N",
                    help="population of the search (default: 4 per searched setting, >= 8)")
     add_reference_options(p)
-    add_dt_option(p, 1e-4, "sampling period of the controller")
-    add_actuator_options(p)
-    add_lag_option(p)
-    add_sensor_options(p, observers=("kalman", "disturbance"))
     add_executor_options(p)
     add_seed_option(p)
     p.add_argument("--progress", action="store_true", help="one line per generation on stderr")
@@ -125,20 +105,31 @@ def _csv(rows, columns):
     return buf.getvalue()
 
 
-def _stages(args, fit_path):
-    from ..identify import IdentificationResult
-    from ..params import BoucWenParams
-    from ..tune import box_stages
-    from ._common import load_params_json
+def _design(args):
+    """The chosen design to tune (the tuner's defaults where the options say nothing)."""
+    from ..design import Design
+    from ..params import ETSMC, Actuator
 
-    model = BoucWenParams.from_dict(load_params_json(fit_path))
-    if args.box is not None:
-        return model, box_stages(model, args.box, args.plants or 0, seed=args.seed or 0)
-    fit = IdentificationResult.from_json(fit_path)
-    n = 64 if args.plants is None else args.plants
-    if n < 1:
+    chosen = dsg.design_from_args(args, base=Design(controller=ETSMC(sigma=0.5)))
+    d = chosen.design
+    if d.spec is None:
+        raise ValueError("tune needs a specification: --spec NAME=VALUE,... (or a design "
+                         "file with one)")
+    a, spec = d.actuator, d.spec
+    if a is not None and (math.isinf(a.u_min) or math.isinf(a.u_max)):
+        # the amplifier's open limits are the spec's range, as the tuner's default
+        d = d.replace(actuator=a.replace(
+            u_min=a.u_min if math.isfinite(a.u_min) else spec.u_min,
+            u_max=a.u_max if math.isfinite(a.u_max) else spec.u_max))
+    elif a is None and (math.isfinite(spec.u_min) or math.isfinite(spec.u_max)):
+        d = d.replace(actuator=Actuator(u_min=spec.u_min, u_max=spec.u_max))
+    if args.box is None and not d.has_uncertainty:
+        raise ValueError("the design's model has no identified uncertainty to draw stages "
+                         "from: give --model/--design FIT.json with a covariance, or --box REL")
+    if args.box is None and args.plants == 0:
         raise ValueError("--plants must be >= 1 without --box")
-    return fit.params, list(fit.sample(n, seed=args.seed))
+    chosen.design = d
+    return chosen
 
 
 def run(args):
@@ -146,29 +137,26 @@ def run(args):
     import contextlib
 
     from .._io import atomic_savefig, atomic_write_text, output_folder
-    from ..params import Actuator
     from ..stagefile import json_ready
     from ..tune import tune
-    from ._common import executor_from_args, sensor_from_args
+    from ._common import executor_from_args
 
-    spec = parse_spec(args.spec)
+    chosen = _design(args)
     reference = reference_from_args(args)
-    u_min = args.u_min if math.isfinite(args.u_min) else spec.u_min
-    u_max = args.u_max if math.isfinite(args.u_max) else spec.u_max
-    actuator = Actuator(tau=args.tau, u_min=u_min, u_max=u_max)
-    sensor = sensor_from_args(args)
-    model, stages = _stages(args, args.model_json)
+    dsg.announce(chosen, what="tunes")
+    d = chosen.design
+    kw = {k: getattr(args, k) for k in ("rounds", "margin") if getattr(args, k) is not None}
     with contextlib.ExitStack() as stack:
         executor = executor_from_args(args, stack)
-        res = tune(model, plants=stages, references=reference, spec=spec, actuator=actuator,
-                   sensor=sensor, law=args.law, rule=args.rule, dt=args.dt,
-                   budget=args.budget, popsize=args.popsize, seed=args.seed,
-                   executor=executor, progress=args.progress)
+        res = tune(d, box=args.box, n_stages=args.plants, validation=args.validation,
+                   references=reference, budget=args.budget, popsize=args.popsize,
+                   seed=args.seed, executor=executor, progress=args.progress, **kw)
     report = res.report()
     print(report, end="")
     front = res.pareto_records()
-    data = json_ready({"model_json": str(args.model_json), **res.to_dict()})
+    data = json_ready({"design_file": chosen.source or None, **res.to_dict()})
     with output_folder(args.out) as tmp:
+        res.design.save(tmp / "design.json")
         atomic_write_text(tmp / "tune.md", report)
         atomic_write_text(tmp / "tune.json", json.dumps(data, indent=2, allow_nan=False) +
                           "\n")
@@ -178,7 +166,15 @@ def run(args):
         fig = res.plot()
         atomic_savefig(fig, tmp / "front.png", dpi=100)
         plt.close(fig)
-    verdict = "meets the specification" if res.feasible else \
-        f"no design meets the specification (binding: {res.binding})"
-    print(f"wrote {args.out}/tune.md, tune.json, pareto.csv and front.png: {verdict}")
+    v = res.validation
+    print(f"validation ({res.validation_text}, fresh noise): {v.describe()}")
+    if res.feasible:
+        verdict = "meets the specification on every training and validation run"
+    elif res.training_feasible:
+        verdict = (f"meets the training runs but not the validation (binding on validation: "
+                   f"{res.binding})")
+    else:
+        verdict = f"no design meets the specification (binding on training: {res.binding})"
+    print(f"wrote {args.out}/design.json (the tuned design: simulate --design "
+          f"{args.out}/design.json), tune.md, tune.json, pareto.csv and front.png: {verdict}")
     return 0 if res.feasible else INFEASIBLE_STATUS
