@@ -7,9 +7,11 @@ and the velocity estimated by the disturbance observer; specification settling â
 
 * the cost of one design on the 64 stages with the scalar engine (``simulate``, serially,
   on ``--scalar-designs`` designs) and inside the tuner (batch engine), and their ratio;
-* the tuning run with :func:`piezo_control.tune`'s defaults (budget 200), serially and, with
+* the tuning run with :func:`piezo_control.tune`'s defaults (``tune(design, box=0.1)``:
+  the 64 corners and 16 random draws, a 10 % margin, validation on the corners and 64
+  fresh draws with fresh noise, up to 3 further rounds; budget 200), serially and, with
   ``--workers 2``, on a 2-process pool: wall time, designs evaluated, stage-runs per
-  second;
+  second, the tuner's validation verdict;
 * the chosen design, the paper's design and a 10 kHz periodic SMC (law (8) at every sample,
   the chosen ``c1, Ks``) on ``--check`` fresh stages (1,000 uniform draws in the box plus
   the corners) with noise seeds the tuner never used, against the specification.
@@ -30,6 +32,7 @@ from piezo_control import (
     ETSMC,
     PZS001,
     Actuator,
+    Design,
     DesignWarning,
     PeriodicSMC,
     Spec,
@@ -113,20 +116,25 @@ def main():
     report["design_cost_s"] = {"scalar": scalar, "tuner": batch}
 
     # -- the tuning run ---------------------------------------------------------------------
-    kw = dict(plants=corners, references=Step(1.0), spec=SPEC, actuator=ACT, sensor=SENSOR,
-              budget=args.budget, seed=args.seed)
-    t0 = time.perf_counter()
-    res = tune(PZS001, **kw)
-    wall = time.perf_counter() - t0
-    print(f"tune (serial, defaults, budget {args.budget}): {wall:.1f} s, {res.n_designs} "
-          f"designs, {res.n_runs} stage-runs, {res.n_runs / wall:.0f} stage-runs/s")
-    report["tune_serial"] = {"wall_s": wall, "designs": res.n_designs, "runs": res.n_runs}
+    design = Design(controller=ETSMC(sigma=0.5), actuator=ACT, sensor=SENSOR, spec=SPEC)
+    kw = dict(box=0.1, references=Step(1.0), budget=args.budget, seed=args.seed)
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = tune(design, **kw)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    print(f"tune (serial, defaults, budget {args.budget}): {wall:.1f} s ({cpu:.1f} s CPU), "
+          f"{res.n_designs} designs, {res.n_runs} stage-runs, {res.n_runs / wall:.0f} "
+          f"stage-runs/s, {len(res.rounds)} round(s); validation: "
+          f"{res.validation.describe()}; {'feasible' if res.feasible else 'not feasible'}")
+    report["tune_serial"] = {"wall_s": wall, "cpu_s": cpu, "designs": res.n_designs,
+                             "runs": res.n_runs, "rounds": len(res.rounds),
+                             "feasible": res.feasible,
+                             "validation": [res.validation.passed, res.validation.n]}
     if args.workers:
         ctx = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(args.workers, mp_context=ctx) as pool:
             list(pool.map(abs, range(args.workers)))             # start the workers
             t0 = time.perf_counter()
-            res_p = tune(PZS001, executor=pool, **kw)
+            res_p = tune(design, executor=pool, **kw)
             wall_p = time.perf_counter() - t0
         same = [r["fitness"] for r in res_p.history] == [r["fitness"] for r in res.history]
         print(f"tune ({args.workers}-process pool): {wall_p:.1f} s "

@@ -17,9 +17,11 @@ with :func:`~piezo_control.tune`:
 5. check the chosen designs and the paper's on 1,000 stages drawn afresh from the fit,
    with new noise.
 
-Each search is one command: ``piezo-control tune --model-json FIT.json --spec
+Each search is one command: ``piezo-control tune --design FIT.json --spec
 settling_time=0.3,error=0.02,updates_per_s=2000,u_min=0,u_max=150 --plants 32 --noise-std
-1e-3 --velocity observer --observer disturbance``.
+1e-3 --velocity observer --observer disturbance --out DIR``; it writes the tuned design to
+``DIR/design.json`` (``piezo-control simulate --design DIR/design.json`` runs it) and
+says how the design did on fresh stages it was not tuned on.
 """
 
 # %%
@@ -34,7 +36,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from piezo_control import ETSMC, Actuator, Spec, Step, tune
+from piezo_control import ETSMC, Actuator, Design, Spec, Step, tune
 from piezo_control.data import Record, read_smarthysteresis
 from piezo_control.identify import identify
 from piezo_control.sensing import Sensor
@@ -72,13 +74,18 @@ spec = Spec(settling_time=0.3, error=0.02, updates_per_s=2000, u_min=0, u_max=15
 actuator = Actuator(u_min=0, u_max=150)
 sensor = Sensor(noise_std=1e-3, velocity="observer", observer="disturbance")
 print(spec.describe(), f"(horizon {spec.T:g} s)")
+# the loop to tune: the identified model with its uncertainty, the amplifier, the sensor,
+# the spec; the controller is where the search starts (sigma = 0.5, L = 10 stay fixed)
+design = Design.from_identification(fit, controller=ETSMC(sigma=0.5), actuator=actuator,
+                                    sensor=sensor, spec=spec)
 check_stages = fit.sample(1000, seed=2)   # kept aside: stages no search will see
 
 
-def check(design, label):
-    """``design`` on the 1,000 fresh stages with new noise: how often it meets the spec."""
-    out = evaluate(design, model, plants=check_stages, references=Step(1.0), spec=spec,
-                   actuator=actuator, sensor=sensor, seed=99)
+def check(controller, label):
+    """``controller`` on the 1,000 fresh stages with new noise: how often it meets the spec."""
+    loop = Design(model=model, controller=controller, actuator=actuator, sensor=sensor,
+                  spec=spec)
+    out = evaluate(loop, stages=check_stages, references=Step(1.0), seed=99)
     runs = out["runs"]
     meets = np.mean([not r["failed"] and r["settling_time_s"] <= spec.settling_time and
                      r["error_um"] <= spec.error and r["updates_per_s"] <= spec.updates_per_s
@@ -102,10 +109,12 @@ def check(design, label):
 # trigger threshold is ``σμ/(L‖c‖)``). Every candidate is simulated with the exact engine
 # on every stage of the study; its *worst case* decides: a design that meets the
 # specification everywhere beats every design that does not, and among those the fewest
-# updates win. Here the study has one stage: the model itself.
+# updates win. The search meets the spec tightened by a 10 % safety margin (the default),
+# so that the design keeps some room on stages and noise it was not tuned on. Here the
+# study has one stage: the model itself (the validation can then only rerun it with
+# fresh noise).
 tic = time.perf_counter()
-nominal = tune(model, plants=[model], references=Step(1.0), spec=spec, actuator=actuator,
-               sensor=sensor, budget=120, seed=0, margin=0.1)
+nominal = tune(design, stages=[model], references=Step(1.0), budget=120, seed=0)
 print(nominal, f"({time.perf_counter() - tic:.1f} s)")
 print("nominal design:", {k: round(getattr(nominal.best, k), 4) for k in ("c1", "Ks", "mu")})
 
@@ -118,22 +127,20 @@ check(nominal.best, "tuned for the nominal")
 # %%
 # A design for the identified uncertainty
 # ---------------------------------------
-# Now the study holds 32 draws from the fit's covariance
-# (:meth:`~piezo_control.identify.IdentificationResult.sample`; the correlations between
-# ``P``, ``alpha`` and ``M`` are kept), and the search is tightened by a 10 % margin
-# (``margin=0.1``) so that the design keeps some room on stages and noise it was not tuned
-# on.
-tuning_stages = fit.sample(32, seed=1)
+# Now the study holds 32 draws from the fit's covariance (``n_stages=32``,
+# :meth:`~piezo_control.Design.sample`; the correlations between ``P``, ``alpha`` and ``M``
+# are kept). The tuner keeps 64 other draws apart, with other noise, and validates its
+# choice on them: a design is *feasible* only if it meets the specification there too.
 tic = time.perf_counter()
-robust = tune(model, plants=tuning_stages, references=Step(1.0), spec=spec,
-              actuator=actuator, sensor=sensor, budget=120, seed=0, margin=0.1)
-print(f"{robust.n_designs} designs × {len(tuning_stages)} stages = {robust.n_runs} runs in "
+robust = tune(design, n_stages=32, references=Step(1.0), budget=120, seed=0)
+print(f"{robust.n_designs} designs, {robust.n_runs} runs in "
       f"{time.perf_counter() - tic:.1f} s ({robust.runs_per_s:.0f} runs/s)")
 print(robust)
+print("validation:", robust.validation.describe())
 
 # %%
 # The report compares the least violating design with the paper's on the same runs, names
-# the constraint that binds, and lists the front:
+# the constraint that binds, gives the validation and lists the front:
 print(robust.report())
 
 # %%
@@ -149,10 +156,14 @@ plt.show()
 # The budget is the binding constraint, so drop it (``updates_per_s=inf``): the tuner now
 # finds the design with the fewest updates that meets the settling time and the error on
 # every tuning stage.
-reachable = tune(model, plants=tuning_stages, references=Step(1.0),
-                 spec=Spec(settling_time=0.3, error=0.02, u_min=0, u_max=150),
-                 actuator=actuator, sensor=sensor, budget=120, seed=0, margin=0.1)
+# If the validation fails, the tuner adds the worst failing stages to its training set and
+# searches again from its best design (at most three more rounds), validating each time on
+# fresh stages.
+reachable = tune(design.replace(spec=Spec(settling_time=0.3, error=0.02, u_min=0,
+                                          u_max=150)),
+                 n_stages=32, references=Step(1.0), budget=120, seed=0)
 print(reachable)
+print("validation:", reachable.validation.describe(), f"({len(reachable.rounds)} round(s))")
 print("robust design:", {k: round(getattr(reachable.best, k), 4) for k in ("c1", "Ks", "mu")})
 check(reachable.best, "tuned for the fit")
 
@@ -162,9 +173,8 @@ check(reachable.best, "tuned for the fit")
 # How much would a better identification buy? Suppose a richer record pinned ``P``,
 # ``alpha``, ``M`` and ``B`` down to ±5 %: the 16 corners of that box
 # (:func:`~piezo_control.tune.box_stages`) as the study, with the original specification.
-better = tune(model, plants=box_stages(model, 0.05, names=("P", "alpha", "M", "B")),
-              references=Step(1.0), spec=spec, actuator=actuator, sensor=sensor,
-              budget=120, seed=0, margin=0.1)
+better = tune(design, stages=box_stages(model, 0.05, names=("P", "alpha", "M", "B")),
+              references=Step(1.0), budget=120, seed=0)
 print(better)
 print({k: round(v, 4) for k, v in better.metrics.items()
        if k in ("settling_time_s", "error_um", "updates_per_s")})
@@ -178,8 +188,9 @@ print({k: round(v, 4) for k, v in better.metrics.items()
 # most frugal and the most fragile: it meets the specification on the model and fails on
 # most of the stages the fit allows. The design tuned for the fit's uncertainty settles and
 # tracks on most of the fresh stages (not all: 32 tuning stages do not cover the tails of
-# the fit's law; tune on more, or with a larger margin), at a price the tuner states
-# plainly: close to 10,000 updates per second, five times the budget.
+# the fit's law; the tuner's own validation on 64 fresh draws says so before any hidden
+# check does: tune on more, or with a larger margin), at a price the tuner states plainly:
+# close to 10,000 updates per second, five times the budget.
 #
 # The cure is not in the controller but in the model: this record determines ``P``,
 # ``alpha`` and ``h0`` poorly (they are nearly collinear). With the model known to ±5 %,

@@ -1,0 +1,98 @@
+"""How well a tuned design holds on stages it was not tuned on (not part of the test run).
+
+The problem of the issue: a 1 µm step on a ±10 % box around the PZS001 (``P, alpha, beta,
+gamma, M, B``), a 0–150 V amplifier with τ = 0.1 ms, 1 nm of position noise and the
+velocity from the Kalman observer; specification settling ≤ 0.3 s, ``|x̃1| ≤ 0.01 µm``
+after 0.3 s, ≤ 2,000 updates/s, 0–150 V.
+
+* **before**: the earlier defaults — ``tune(model, plants=...)`` on 32 random stages of the
+  box, no margin, no validation rounds (the search is the one of the previous release);
+* **after**: ``tune(design, box=0.1)`` with its defaults — the 64 corners and 16 random
+  draws, a 10 % margin, a validation on the corners and 64 fresh draws with fresh noise,
+  and up to 3 further rounds when it fails.
+
+Both chosen designs are then run on **hidden** stages no search saw: the 64 corners and
+``--hidden`` (300) fresh uniform draws of the box, with noise seeds of another study seed.
+Printed: the hidden pass rate with its 95 % Wilson interval, the worst case, the tuner's
+own validation verdict, wall and CPU time.
+
+Run: ``python benchmarks/bench_tune_generalisation.py [--hidden 300] [--budget 200]
+[--skip-before] [--json FILE]``.
+"""
+
+import argparse
+import json
+import time
+
+from piezo_control import ETSMC, PZS001, Actuator, Design, Spec, Step, tune
+from piezo_control.sensing import Sensor
+from piezo_control.tune import box_stages, evaluate
+from piezo_control.uncertainty import perturbed
+
+SPEC = Spec(settling_time=0.3, error=0.01, updates_per_s=2000, u_min=0, u_max=150)
+ACT = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)
+SENSOR = Sensor(noise_std=1e-3, velocity="observer", observer="kalman")
+NAMES = ("P", "alpha", "beta", "gamma", "M", "B")
+
+
+def hidden_check(design, stages, seed):
+    """The pass rate of ``design`` (an ETSMC) on ``stages`` with noise of study ``seed``."""
+    d = Design(controller=design, actuator=ACT, sensor=SENSOR, spec=SPEC)
+    out = evaluate(d, stages=stages, references=Step(1.0), seed=seed)
+    return out["pass_rate"], out["worst"]
+
+
+def timed(fn):
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = fn()
+    return res, time.perf_counter() - t0, time.process_time() - c0
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--hidden", type=int, default=300)
+    ap.add_argument("--budget", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--skip-before", action="store_true")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    spread = dict.fromkeys(NAMES, 0.1)
+    hidden = box_stages(PZS001, 0.1) + list(perturbed(PZS001, spread, args.hidden, seed=777,
+                                                      kind="uniform"))
+    report = {"hidden_stages": len(hidden)}
+    runs = {}
+    if not args.skip_before:
+        train = list(perturbed(PZS001, spread, 32, seed=1, kind="uniform"))
+        runs["before"] = lambda: tune(PZS001, plants=train, references=Step(1.0), spec=SPEC,
+                                      actuator=ACT, sensor=SENSOR, budget=args.budget,
+                                      seed=args.seed, rounds=0)
+    design = Design(controller=ETSMC(sigma=0.5), actuator=ACT, sensor=SENSOR, spec=SPEC)
+    runs["after"] = lambda: tune(design, box=0.1, references=Step(1.0), budget=args.budget,
+                                 seed=args.seed)
+    for name, fn in runs.items():
+        res, wall, cpu = timed(fn)
+        rate, worst = hidden_check(res.best, hidden, seed=4242)
+        lo, hi = rate.interval
+        print(f"{name}: tuned in {wall:.0f} s wall ({cpu:.0f} s CPU), {res.n_designs} designs, "
+              f"{res.n_runs} runs on {len(res.plants)} training stages, "
+              f"{len(res.rounds)} round(s); chosen c1 = {res.best.c1:.4g}, Ks = "
+              f"{res.best.Ks:.4g}, mu = {res.best.mu:.4g}")
+        print(f"  training worst case: settling {res.metrics['settling_time_s']:.4g} s, "
+              f"|x̃1| {res.metrics['error_um']:.4g} µm, {res.metrics['updates_per_s']:.0f} "
+              f"updates/s; tuner's verdict: {'feasible' if res.feasible else 'not feasible'} "
+              f"(validation {res.validation.describe()})")
+        print(f"  hidden ({len(hidden)} stages: 64 corners + {args.hidden} fresh draws, new "
+              f"noise): {rate.describe()}; worst settling {worst['settling_time_s']:.4g} s, "
+              f"|x̃1| {worst['error_um']:.4g} µm, {worst['updates_per_s']:.0f} updates/s")
+        report[name] = {"wall_s": wall, "cpu_s": cpu, "designs": res.n_designs,
+                        "runs": res.n_runs, "rounds": len(res.rounds),
+                        "best": res.best.as_dict(), "tuner_feasible": res.feasible,
+                        "hidden_passed": rate.passed, "hidden_n": rate.n,
+                        "hidden_interval": [lo, hi], "hidden_worst": worst}
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(report, fh, indent=2, default=str)
+
+
+if __name__ == "__main__":
+    main()
