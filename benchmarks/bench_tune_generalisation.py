@@ -17,7 +17,7 @@ Printed: the hidden pass rate with its 95 % Wilson interval, the worst case, the
 own validation verdict, wall and CPU time.
 
 Run: ``python benchmarks/bench_tune_generalisation.py [--hidden 300] [--budget 200]
-[--skip-before] [--json FILE]``.
+[--skip-before] [--skip-after] [--json FILE]``.
 """
 
 import argparse
@@ -54,6 +54,7 @@ def main():
     ap.add_argument("--budget", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-before", action="store_true")
+    ap.add_argument("--skip-after", action="store_true")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     spread = dict.fromkeys(NAMES, 0.1)
@@ -67,8 +68,9 @@ def main():
                                       actuator=ACT, sensor=SENSOR, budget=args.budget,
                                       seed=args.seed, rounds=0)
     design = Design(controller=ETSMC(sigma=0.5), actuator=ACT, sensor=SENSOR, spec=SPEC)
-    runs["after"] = lambda: tune(design, box=0.1, references=Step(1.0), budget=args.budget,
-                                 seed=args.seed)
+    if not args.skip_after:
+        runs["after"] = lambda: tune(design, box=0.1, references=Step(1.0),
+                                     budget=args.budget, seed=args.seed)
     for name, fn in runs.items():
         res, wall, cpu = timed(fn)
         rate, worst = hidden_check(res.best, hidden, seed=4242)
