@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validate import as_params, integer, real
-from .params import BoucWenParams
+from ._validate import integer, real
+from .params import BoucWenParams, as_params
 
 __all__ = ["box_stages", "StageSource", "derived_seed", "DEFAULT_VALIDATION",
            "DEFAULT_FIT_STAGES", "DEFAULT_BOX_STAGES"]
