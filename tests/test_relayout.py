@@ -119,3 +119,14 @@ def test_rewrap_moves_overflow_into_the_paragraph():
     assert all(len(x) <= rl.LINE_LENGTH for x in rl.rewrap(doc, {0}).split("\n"))
     test = '    """\n    >>> ' + "x" * 110 + '\n    """'
     assert rl.rewrap(test, {1}) == test              # doctest lines are left alone
+
+
+def test_a_lazy_table_of_bare_module_names_is_retargeted(ctx):
+    src = ('_BY_NAME = {"Spec": "tune", "ETSMC": "params"}\n'
+           '_BY_MODULE = {"tune": ("Spec", "tune"), "identify": ["identify"]}\n'
+           '__all__ = ["tune", "Spec"]\n')
+    out = rl.rewrite_source(src, ctx, "piezo_control/__init__.py")
+    assert out == ('_BY_NAME = {"Spec": "studies.tuning", "ETSMC": "model.params"}\n'
+                   '_BY_MODULE = {"studies.tuning": ("Spec", "tune"), '
+                   '"identification": ["identify"]}\n'
+                   '__all__ = ["tune", "Spec"]\n')

@@ -197,8 +197,9 @@ def bound_attributes(init_src):
         elif isinstance(node, (ast.Assign, ast.AnnAssign)):
             targets = node.targets if isinstance(node, ast.Assign) else [node.target]
             for t in targets:
-                if isinstance(t, ast.Name):
-                    names.add(t.id)
+                for e in ast.walk(t):
+                    if isinstance(e, ast.Name):
+                        names.add(e.id)
             value = node.value
             if isinstance(value, (ast.List, ast.Tuple)) and any(
                     isinstance(t, ast.Name) and t.id == "__all__" for t in targets):
@@ -407,8 +408,12 @@ def rewrite_source(src, ctx, relpath=None):
                         q = src[a]
                         if src[a:b] == q + v + q:
                             edits.append((a, b, q + new + q))
-            elif f"{pkg_old}.{v}" in ctx.moved and isinstance(node, ast.Constant):
-                pass                                # checked by _bare_strings below
+    if in_pkg and is_pkg:
+        more, warned = _bare_table_edits(tree, src, starts, pkg_old, pkg_new, ctx, relpath)
+        edits += more
+        if warned:
+            warn("bare module names in an __init__, NOT rewritten (check by hand):\n  "
+                 + "\n  ".join(warned))
     edits.sort()
     out, pos = [], 0
     for a, b, new in edits:
@@ -421,17 +426,50 @@ def rewrite_source(src, ctx, relpath=None):
     return "".join(out)
 
 
-def bare_module_strings(src, relpath, ctx):
-    """Dict values in an ``__init__`` that are a bare old module name (not rewritten)."""
-    old_mod, _ = module_name(relpath)
-    hits = []
-    for node in ast.walk(ast.parse(src)):
-        if isinstance(node, ast.Dict):
-            for v in node.values:
-                if (isinstance(v, ast.Constant) and isinstance(v.value, str)
-                        and f"{old_mod}.{v.value}" in ctx.moved):
-                    hits.append(f"{relpath}:{v.lineno}: {v.value!r}")
-    return hits
+def _bare_table_edits(tree, src, starts, pkg_old, pkg_new, ctx, relpath):
+    """A PEP 562 table of bare module names in an ``__init__``: its edits, and warnings.
+
+    ``{"Spec": "tune", ...}`` (every value a module of the package) or ``{"tune": ("Spec",
+    ...), ...}`` (every key one, every value a list of names): those module names are
+    re-targeted, still bare (``"studies.tuning"``). A bare module name anywhere else in an
+    ``__init__`` is only reported.
+    """
+    edits, warnings, done = [], [], set()
+
+    def module(node):
+        return (isinstance(node, ast.Constant) and isinstance(node.value, str)
+                and re.fullmatch(r"[A-Za-z_]\w*(?:\.\w+)*", node.value)
+                and f"{pkg_old}.{node.value}" in ctx.mapping)
+
+    def names(node):
+        return isinstance(node, (ast.Tuple, ast.List, ast.Set)) and all(
+            isinstance(e, ast.Constant) and isinstance(e.value, str) for e in node.elts)
+
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Dict) or len(node.keys) < 2 or None in node.keys:
+            continue
+        if all(module(v) for v in node.values):
+            targets = node.values
+        elif all(module(k) for k in node.keys) and all(names(v) for v in node.values):
+            targets = node.keys
+        else:
+            continue
+        for t in targets:
+            done.add(id(t))
+            new = relative(pkg_new, ctx.mapping[f"{pkg_old}.{t.value}"])
+            if new.startswith("..") or new == ".":
+                warnings.append(f"{relpath}:{t.lineno}: {t.value!r} leaves the package")
+                continue
+            a, b = _span(t, starts)
+            q = src[a]
+            if new[1:] != t.value and src[a:b] == q + t.value + q:
+                edits.append((a, b, q + new[1:] + q))
+    attrs = ctx.attrs.get(pkg_old, set())
+    for node in ast.walk(tree):
+        if (module(node) and id(node) not in done and node.value not in attrs
+                and f"{pkg_old}.{node.value}" in ctx.moved):
+            warnings.append(f"{relpath}:{node.lineno}: {node.value!r}")
+    return edits, warnings
 
 
 # --------------------------------------------------------------------------------------
@@ -585,11 +623,11 @@ def plan(root, rules):
     if conflict:
         raise RelayoutError("old and new both exist: " + ", ".join(conflict))
     unruled = sorted(n for n in top if n not in rules and n not in KEEP)
-    for n in top:
-        if n in rules and "." in rules[n] and rules[n].split(".")[0] in top and \
-                rules[n].split(".")[0] not in rules and rules[n].split(".")[0] not in KEEP:
-            raise RelayoutError(f"target package {rules[n].split('.')[0]} clashes with a "
-                                "top-level module without a rule")
+    # a new subpackage must not meet a top-level *module* of that name that stays
+    for sub in sorted({t.split(".")[0] for o, t in rules.items() if o in top and "." in t}):
+        if f"{PKG}/{sub}.py" in py and sub not in rules:
+            raise RelayoutError(f"the new subpackage {sub}/ would meet {PKG}/{sub}.py, which "
+                                "has no rule (--map)")
     return files, py, build_map(py, rules), unruled
 
 
@@ -634,13 +672,6 @@ def run(root, rules, *, dry_run=False, ruff=True, allow_dirty=False):
             new = rewrap(new, _changed_lines(old, new))
         if new != old:
             texts[f] = new
-    bare = []
-    for f in py:
-        if f.endswith("__init__.py"):
-            bare += bare_module_strings((root / f).read_text(encoding="utf-8"), f, ctx)
-    if bare:
-        warn("bare module names in an __init__ table, NOT rewritten (check by hand):\n  "
-             + "\n  ".join(bare))
     if dry_run:
         print(f"relayout: dry run: {len(moved_files)} files would move, "
               f"{len(texts)} files would be rewritten")
