@@ -635,6 +635,11 @@ def run(root, rules, *, dry_run=False, ruff=True, allow_dirty=False):
     root = Path(root).resolve()
     if not allow_dirty and git(root, "status", "--porcelain", "--untracked-files=no").strip():
         raise RelayoutError("the working tree has uncommitted changes (--allow-dirty)")
+    untracked = [f for f in git(root, "ls-files", "--others", "--exclude-standard", "-z",
+                                "--", PKG, "tests").split("\0") if f.endswith(".py")]
+    if untracked and not allow_dirty:
+        raise RelayoutError("untracked Python files would be left behind (git add them or "
+                            "--allow-dirty): " + ", ".join(untracked))
     files, py, mapping, unruled = plan(root, rules)
     packages = {module_name(f)[0] for f in py if f.endswith("__init__.py")}
     attrs = {module_name(f)[0]: bound_attributes((root / f).read_text(encoding="utf-8"))
