@@ -527,6 +527,15 @@ def _prose_lines(src):
     return prose
 
 
+def _continues(line, prefix, kind, line_kind):
+    """Whether ``line`` is a plain line of the prose paragraph (``prefix``, ``kind``)."""
+    body = line[len(prefix):]
+    return (line_kind == kind and line.startswith(prefix) and body.strip() != ""
+            and not body.startswith(" ") and '"""' not in line and "'''" not in line
+            and not re.match(r"(>>>|\.\.\.|\.\. |[=\-+|]{3,}|[-*] |\w+ :|#)", body)
+            and not (kind == "comment" and line.strip() == "#"))
+
+
 def rewrap(src, changed_lines, limit=LINE_LENGTH):
     """Re-wrap docstring/comment lines over ``limit`` that the rewrite touched.
 
@@ -577,6 +586,21 @@ def rewrap(src, changed_lines, limit=LINE_LENGTH):
                      and not nxt.strip().startswith(('"""', "'''"))
                      and '"""' not in nxt.rstrip()[:-3] and "'''" not in nxt.rstrip()[:-3]
                      and not (kind == "comment" and nxt.strip() == "#"))
+        if not same_para:
+            # the paragraph's last line: re-fill the paragraph in as many lines, if it fits
+            start = i
+            while start > 0 and _continues(lines[start - 1], prefix, kind,
+                                           prose.get(start - 1)):
+                start -= 1
+            if start < i:
+                text = " ".join(x[len(prefix):].strip() for x in lines[start:i + 1])
+                filled = textwrap.wrap(text, LINE_LENGTH, initial_indent=prefix,
+                                       subsequent_indent=prefix, break_long_words=False,
+                                       break_on_hyphens=False)
+                if len(filled) == i - start + 1 and all(len(x) <= limit for x in filled):
+                    lines[start:i + 1] = filled
+                    i += 1
+                    continue
         lines[i] = head
         if same_para:
             lines[i + 1] = prefix + tail + " " + nxt[len(prefix):]
