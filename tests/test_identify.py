@@ -154,7 +154,7 @@ def test_global_recovery_noise_free(clean, method):
 
 @pytest.fixture(scope="module")
 def noisy_fits(noisy):
-    return {m: identify(noisy.t, noisy.u, noisy.y, method=m, seed=5, restarts=1)
+    return {m: identify(noisy.t, noisy.u, noisy.y, method=m, seed=5, restarts=1, validate=None)
             for m in ("ade-jaya", "de")}
 
 
@@ -200,14 +200,17 @@ def test_determinism_for_a_seed(clean):
 
 
 def test_budget_exhaustion_is_not_success(clean):
-    res = identify(clean.t, clean.u, clean.y, seed=1, max_evals=100, polish=False)
+    res = identify(clean.t, clean.u, clean.y, method="ade-jaya", seed=1, max_evals=100,
+                   polish=False)
     assert not res.success
     assert "maximum number of evaluations" in res.message
 
 
 def test_restarts_keep_the_best_run(clean):
-    one = identify(clean.t, clean.u, clean.y, seed=3, max_evals=900, polish=False, restarts=0)
-    three = identify(clean.t, clean.u, clean.y, seed=3, max_evals=2700, polish=False,  # 3 x 900
+    one = identify(clean.t, clean.u, clean.y, method="ade-jaya", seed=3, max_evals=900,
+                   polish=False, restarts=0)
+    three = identify(clean.t, clean.u, clean.y, method="ade-jaya", seed=3, max_evals=2700,
+                     polish=False,  # 3 x 900
                      restarts=2)
     assert "best of 1 run(s)" in one.message and "best of 3 run(s)" in three.message
     runs = [float(v) for v in three.message.split("run(s): ")[1].rstrip(")").split(", ")]
@@ -216,7 +219,8 @@ def test_restarts_keep_the_best_run(clean):
 
 
 def test_progress_goes_to_stderr(clean, capsys):
-    identify(clean.t, clean.u, clean.y, seed=1, max_evals=200, polish=False, progress=True)
+    identify(clean.t, clean.u, clean.y, method="ade-jaya", seed=1, max_evals=200, polish=False,
+             progress=True)
     out, err = capsys.readouterr()
     assert out == ""
     assert "identify: nfev=" in err

@@ -78,7 +78,7 @@ def test_budget_exhausted_without_polish(rec, method):
 
 
 def test_budget_exhausted_then_polished_says_so(rec):
-    res = identify(rec.t, rec.u, rec.y, seed=1, max_evals=120, restarts=0)
+    res = identify(rec.t, rec.u, rec.y, method="ade-jaya", seed=1, max_evals=120, restarts=0)
     assert res.status == "budget exhausted" and res.converged is False
     assert math.isfinite(res.mse)
     report = res.fit_report()
@@ -106,7 +106,8 @@ def test_converged_fit_status(rec):
 
 
 def test_huge_restarts_stay_within_the_budget(rec):
-    res = identify(rec.t, rec.u, rec.y, seed=0, max_evals=200, restarts=10**12, polish=False)
+    res = identify(rec.t, rec.u, rec.y, method="ade-jaya", seed=0, max_evals=200,
+                   restarts=10**12, polish=False)
     assert res.nfev <= 200 + 2 * len(res.free) + 2 * 40
     assert res.status == "budget exhausted"
 
@@ -189,7 +190,7 @@ def test_dt_rtol_is_used_by_default_bounds(rec):
 ])
 def test_sizes_refused_up_front(rec, kwargs, match):
     with pytest.raises(ValueError, match=match):
-        identify(rec.t, rec.u, rec.y, **kwargs)
+        identify(rec.t, rec.u, rec.y, method="ade-jaya", **kwargs)
 
 
 @pytest.mark.parametrize("kwargs", [dict(polish="yes"), dict(progress=1)])
@@ -246,7 +247,7 @@ def test_to_json_of_a_failed_fit(rec, tmp_path):
 @pytest.mark.parametrize("method", ["ade-jaya", "de", "least_squares"])
 def test_only_the_offset_free(method):
     rec = synthetic_data(PZS001, duration=1.0, dt=1e-3, noise=0.001, offset=0.3, seed=1)
-    res = identify(rec.t, rec.u, rec.y, method=method, seed=0,
+    res = identify(rec.t, rec.u, rec.y, method=method, seed=0, validate=None,
                    fixed=dict(PZS001.as_dict(), h0=0.0))
     assert res.free == ("offset",) and res.success and res.status == "converged"
     # the least-squares offset is the mean residual of the true model

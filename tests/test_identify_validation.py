@@ -58,7 +58,8 @@ def test_window_is_not_fitted(rec):
 def test_window_at_the_end_is_a_shorter_record(rec):
     a = ls(rec, validate=(1.5, math.inf))
     n = int(np.sum(rec.t < 1.5))
-    b = identify(rec.t[:n], rec.u[:n], rec.y[:n], method="least_squares", initial=PZS001)
+    b = identify(rec.t[:n], rec.u[:n], rec.y[:n], method="least_squares", initial=PZS001,
+                 validate=None)
     assert a.params == b.params and a.mse == b.mse and a.ndata == n
     assert a.validation["t1"] == math.inf and a.validation["samples"] == rec.t.size - n
 
@@ -90,11 +91,14 @@ def test_voltage_jump_at_the_start_warns():
     assert len(notes) >= 1 and "voltage jumps by 60" in notes[0] and "t = 0.003" in notes[0]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = ls(rec)
+        res = ls(rec, crop=False)  # by default the jump is cropped away (said in the notes)
     assert [w.category for w in caught] == [NotAtRestWarning] * len(notes)
     assert [str(w.message) for w in caught] == notes
     assert res.warnings == notes and res.to_dict()["warnings"] == notes
     assert "voltage jumps" in res.fit_report()
+    cropped = ls(rec)
+    assert cropped.preprocess["t_start"] > 0.2 and "jumps by 60" in cropped.preprocess["notes"][0]
+    assert not any("does not start at rest" in w for w in cropped.warnings)
 
 
 def test_a_record_cut_in_a_transient_warns():
@@ -122,7 +126,7 @@ def test_the_bundled_record():
 # ----------------------------------------------------------------------------
 def test_restarts_identical_on_a_process_pool():
     rec = synthetic_data(PZS001, duration=1.0, dt=1e-3, noise=0.01, seed=8)
-    kw = {"seed": 4, "max_evals": 1500, "restarts": 2, "polish": False}
+    kw = {"method": "ade-jaya", "seed": 4, "max_evals": 1500, "restarts": 2, "polish": False}
     serial = identify(rec.t, rec.u, rec.y, **kw)
     ctx = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(2, mp_context=ctx) as pool, \
@@ -137,7 +141,7 @@ def test_restarts_identical_on_a_process_pool():
 
 def test_each_restart_has_its_own_seed():
     rec = synthetic_data(PZS001, duration=1.0, dt=1e-3, noise=0.01, seed=8)
-    kw = {"max_evals": 1500, "restarts": 2, "polish": False}
+    kw = {"method": "ade-jaya", "max_evals": 1500, "restarts": 2, "polish": False}
     a = identify(rec.t, rec.u, rec.y, seed=4, **kw)
     b = identify(rec.t, rec.u, rec.y, seed=np.random.default_rng(4), **kw)
     c = identify(rec.t, rec.u, rec.y, seed=4, **kw)

@@ -85,6 +85,13 @@ def _window(text):
     return t0, t1
 
 
+def _decimate(text):
+    """``--decimate N`` or ``auto``."""
+    if text.strip() == "auto":
+        return "auto"
+    return integer(1)(text)
+
+
 def _plot(t, u, y, ymodel, result):
     from matplotlib.figure import Figure
 
@@ -172,6 +179,13 @@ def _cmd_identify(args):
         kwargs["popsize"] = args.popsize
     if args.validate is not None:
         kwargs["validate"] = args.validate
+    if args.no_validate:
+        if args.validate is not None:
+            raise ValueError("give --validate T0:T1 or --no-validate, not both")
+        kwargs["validate"] = None
+    if args.no_crop:
+        kwargs["crop"] = False
+    kwargs["decimate"] = args.decimate
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NotAtRestWarning)  # printed below, as lines
         result = identify(rec.t, rec.u, rec.y, method=args.method, fixed=fixed or None,
@@ -180,6 +194,8 @@ def _cmd_identify(args):
                           polish=not args.no_polish, progress=progress, **kwargs)
     for note in result.warnings:
         print(f"warning: {note}")
+    for note in (result.preprocess or {}).get("notes", ()):
+        print(f"note: {note}")
     print(_report_text(result))
     if args.json:
         from pathlib import Path
@@ -187,14 +203,14 @@ def _cmd_identify(args):
         from ..stagefile import write_stage_model
 
         digest = hashlib.sha256(Path(args.data).read_bytes()).hexdigest()
-        result.data = provenance(rec.t, rec.u, rec.y, result.dt, file=Path(args.data).name,
-                                 sha256=digest)
+        result.data = provenance(rec.t, rec.u, rec.y, result.data["dt"],
+                                 file=Path(args.data).name, sha256=digest)
         Path(args.json).absolute().parent.mkdir(parents=True, exist_ok=True)
         write_stage_model(args.json, result)
     if args.plot:
         from .._io import atomic_savefig
 
-        fig = _plot(rec.t, rec.u, rec.y, result.simulate(rec.t, rec.u), result)
+        fig = _plot(rec.t, rec.u, rec.y, result.predict(rec.t, rec.u), result)
         atomic_savefig(fig, args.plot, dpi=110)
     return 0
 
@@ -253,9 +269,11 @@ def register(subparsers):
                    "format")
     p.add_argument("--format", choices=("auto", "csv", "smarthysteresis"), default="auto",
                    help="file format ('auto' tells them apart by the header)")
-    p.add_argument("--method", choices=("ade-jaya", "de", "least_squares"), default="ade-jaya",
-                   help="optimiser: aDE-Jaya, scipy's differential evolution, or a local "
-                   "least-squares fit")
+    p.add_argument("--method", choices=("auto", "ade-jaya", "de", "least_squares"),
+                   default="auto",
+                   help="optimiser: 'auto' (a local least-squares fit from a start read off "
+                   "the loop geometry), aDE-Jaya, scipy's differential evolution, or a local "
+                   "least-squares fit from --initial and the centre of the bounds")
     p.add_argument("--fix", action="append", metavar="NAME=VALUE",
                    help="hold a parameter fixed (repeatable), e.g. --fix K=58.88 (default: K "
                    "fixed at the PZS001 value unless bounded)")
@@ -281,6 +299,17 @@ def register(subparsers):
     p.add_argument("--validate", type=_window, default=None, metavar="T0:T1",
                    help="hold the samples with T0 <= t < T1 out of the fit (T1 may be empty: "
                    "to the end) and report the model's RMSE on them (default: fit all)")
+    p.add_argument("--no-validate", action="store_true",
+                   help="fit every sample (default without --validate: hold out the last 30 %% "
+                   "of the usable record and report the model's RMSE there)")
+    p.add_argument("--decimate", type=_decimate, default="auto", metavar="N",
+                   help="fit every N-th sample ('auto': the largest N leaving about 4000 "
+                   "samples to fit and 200 per period of the voltage's bandwidth; the "
+                   "validation runs at the full rate)")
+    p.add_argument("--no-crop", action="store_true",
+                   help="fit every sample (default: after a voltage jump from rest into a "
+                   "moving excitation, fit the longest piece after it, a quarter period "
+                   "after the jump)")
     p.add_argument("--json", metavar="OUT",
                    help="write the stage-model file (parameters, covariance, fixed/fitted, "
                    "bounds, RMSE, data provenance; see piezo_control.stagefile) "

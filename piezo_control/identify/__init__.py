@@ -39,6 +39,11 @@ The package's modules:
     :class:`IdentificationResult`: report, uncertainty, status, JSON;
 :mod:`~piezo_control.identify.synthetic`
     :func:`excitation`, :func:`synthetic_data`, :class:`SyntheticData`;
+:mod:`~piezo_control.identify.preprocess`
+    the automatic choices of :func:`identify` (crop, decimation, validation window) and the
+    start point read off the loop geometry;
+:mod:`~piezo_control.identify.diagnostics`
+    the named warnings of a fit and what makes it degenerate;
 :mod:`~piezo_control.identify.fit`
     :func:`identify`.
 """

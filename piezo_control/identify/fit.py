@@ -21,8 +21,10 @@ import numpy as np
 
 from .._validate import as_executor, boolean, check_memory, choice, integer, real
 from ..data import MIN_SAMPLES
+from .diagnostics import diagnose
 from .model import DT_RTOL, PARAM_NAMES, SampledModel, checked_record
 from .optimisers import Problem, global_search, least_squares_fit
+from .preprocess import loop_estimate, plan
 from .result import IdentificationResult, failed_uncertainty, uncertainty
 from .space import build_table
 
@@ -132,7 +134,9 @@ def provenance(t, u, y, dt, *, file=None, sha256=None):
 
 
 #: The methods of :func:`identify`.
-METHODS = ("ade-jaya", "de", "least_squares")
+METHODS = ("auto", "ade-jaya", "de", "least_squares")
+#: The methods that are a local least-squares fit (no global search).
+_LOCAL = ("auto", "least_squares")
 #: Bytes one entry of the convergence history may take while the fit runs.
 _HISTORY_BYTES = 128
 
@@ -157,9 +161,10 @@ class _Phase:
     problem: Problem | None = None  #: the local phase's problem (counts, penalty)
 
 
-def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=None, seed=None,
+def identify(t, u, y, *, method="auto", bounds=None, fixed=None, initial=None, seed=None,
              max_evals=30000, offset=True, h0=True, popsize=None, tol=1e-2, restarts=2,
-             polish=True, progress=False, dt_rtol=DT_RTOL, validate=None, executor=None):
+             polish=True, progress=False, dt_rtol=DT_RTOL, validate="auto", executor=None,
+             decimate="auto", crop="auto"):
     """Identify the Bouc-Wen parameters by minimising the mean squared error (3).
 
     ``f = (1/N) sum_i (yr_i - yBW_i)^2``, where ``yBW`` is the exact sampled response
@@ -171,8 +176,12 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
     ----------
     t, u, y : array_like, shape (n,)
         Uniformly sampled times (s), voltage (V) and measured displacement (µm).
-    method : {"ade-jaya", "de", "least_squares"}, optional
-        ``"ade-jaya"`` (default): the hybrid adaptive-DE/Jaya global search (see Notes);
+    method : {"auto", "ade-jaya", "de", "least_squares"}, optional
+        ``"auto"`` (default): the local least-squares fit (as ``"least_squares"``) started
+        from ``initial`` where given, elsewhere from the estimate read off the loop geometry
+        (:func:`~piezo_control.identify.preprocess.loop_estimate`: ``P, alpha, beta,
+        gamma, h0, offset``; ``M, B`` from PZS001), clipped into the bounds;
+        ``"ade-jaya"``: the hybrid adaptive-DE/Jaya global search (see Notes);
         ``"de"``: :func:`scipy.optimize.differential_evolution`, evaluating the whole
         population per call; ``"least_squares"``: local trust-region refinement
         (:func:`scipy.optimize.least_squares`) from ``initial``.
@@ -215,12 +224,26 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
         Allowed relative deviation of the sampling steps from their mean, in ``(0, 1)``
         (default ``1e-3``). Non-uniform sampling beyond it is rejected (resample onto a
         uniform grid first); :func:`default_bounds` uses the same tolerance.
-    validate : tuple (t0, t1), optional
+    validate : "auto", None or tuple (t0, t1), optional
         A validation window: the samples with ``t0 <= t < t1`` (``t1`` may be ``inf``) are
         held out of objective (3). The model is still simulated through them (from the
         first sample: its state is continuous), the fit uses the rest, and the model's RMSE
-        on the window goes into :attr:`IdentificationResult.validation`. At least 10
-        samples must remain for the fit and one in the window.
+        on the window (at the record's full rate) goes into
+        :attr:`IdentificationResult.validation`. At least 10 samples must remain for the
+        fit and one in the window. ``"auto"`` (default): the last 30 % of the usable record
+        (none when fewer than 100 samples would remain to fit); ``None``: fit every sample.
+    decimate : "auto" or int, optional
+        Fit every ``decimate``-th sample (the voltage held is the one at the centre of each
+        interval, so the input's delay is that of the full record). ``"auto"`` (default):
+        the largest factor leaving at least 4000 samples to fit and 200 per period of the
+        voltage's bandwidth (99 % of its energy); short or broadband records are not
+        decimated. The validation runs at the full rate.
+    crop : "auto" or False, optional
+        ``"auto"`` (default): after an isolated voltage jump (from rest into a moving
+        excitation; the held steps of a staircase are modelled and kept) the record is cut,
+        the longest piece kept and a quarter period of the excitation dropped after the
+        jump (the stage's transient there is not in the model). ``False``: every sample.
+        What was done is in :attr:`IdentificationResult.preprocess` (``notes``).
     executor : concurrent.futures.Executor, optional
         Where the runs of the global method go (a ``ProcessPoolExecutor`` with the
         ``"spawn"`` context, Dask's ``Client.get_executor()``, ...); None runs them here,
@@ -237,8 +260,14 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
         True) or ``"failed"`` (every candidate hit the penalty for a diverging or invalid
         response, or the final objective is not finite; ``success`` is False and
         ``message`` says why). ``converged`` is ``status == "converged"``. ``data`` holds
-        the record's provenance (SHA-256 of the arrays, samples, ``dt``, time range) and
-        ``warnings`` the messages of :class:`NotAtRestWarning`.
+        the record's provenance (SHA-256 of the arrays, samples, ``dt``, time range),
+        ``preprocess`` what was cropped, decimated and held out (``dt`` and ``ndata`` are
+        those of the fitted samples), and ``warnings`` the messages of
+        :class:`NotAtRestWarning` and the named problems of the fit
+        (:func:`~piezo_control.identify.diagnostics.diagnose`: a parameter at a bound, no
+        hysteresis, a weakly identified direction, no better than a straight line, a
+        validation error far above the training error), each with what to do;
+        ``degenerate`` is True when one of them makes the model unusable.
 
     Warns
     -----
@@ -281,9 +310,13 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
     the box is moved half-way from the parent to the bound; selection is greedy.
     All trials of a generation are simulated in one array pass.
 
-    *Uncertainty.* ``covar = s² (JᵀJ)⁻¹`` with the Jacobian ``J`` of the model output at the
-    optimum (central differences), ``s² = SSR/(N - p)``, multiplied by
-    ``(1 + rho1)/(1 - rho1)`` for the lag-1 autocorrelation ``rho1`` of the residuals.
+    *Uncertainty.* ``covar = (N/N_eff) s² (JᵀJ)⁻¹`` with the Jacobian ``J`` of the model
+    output at the optimum (central differences), ``s² = SSR/(N - p)``, and ``N_eff`` the
+    effective number of independent residuals (their autocorrelation summed with Bartlett
+    weights up to its first zero crossing, a time span:
+    :func:`~piezo_control.identify.result.effective_samples`), so that the interval does
+    not depend on the sampling rate. It is the spread of the estimate over repeated
+    records with residuals of this size and correlation time.
     Directions with singular value below ``1e-6`` of the largest (of the column-scaled
     finite-difference Jacobian, whose precision is about that) are reported as
     unidentifiable (infinite standard error).
@@ -305,32 +338,106 @@ def identify(t, u, y, *, method="ade-jaya", bounds=None, fixed=None, initial=Non
     if y is None:
         raise TypeError("`y` must be an array of real numbers, got None")
     t, u, y, dt = checked_record(t, u, y, dt_rtol=dt_rtol)
-    fit = _split(t, y, validate)
-    u_fit = u[:fit.n] if fit.where is None else u[:fit.n][fit.where]
-    table = build_table(u_fit, fit.y, dt, bounds=bounds, fixed=fixed,
+    pl = plan(t, u, y, dt, crop=_crop_option(crop), decimate=_decimate_option(decimate),
+              validate=_validate_option(validate))
+    tw, uw, yw = t[pl.start:pl.stop], u[pl.start:pl.stop], y[pl.start:pl.stop]
+    td, ud, yd = decimated(tw, uw, yw, pl.decimate)
+    dt_fit = dt * pl.decimate
+    fit = _split(td, yd, pl.validate)
+    u_fit = ud[:fit.n] if fit.where is None else ud[:fit.n][fit.where]
+    table = build_table(u_fit, fit.y, dt_fit, bounds=bounds, fixed=fixed,
                         initial=initial, offset=offset, h0=h0)
     opts = _check_sizes(opts, table, fit.n)
-    notes = rest_check(t, u, y)
+    notes = rest_check(tw, uw, yw)
     for note in notes:
         warnings.warn(note, NotAtRestWarning, stacklevel=2)
-    model = SampledModel(u[:fit.n], dt)
-    if opts.method == "least_squares":
+    model = SampledModel(ud[:fit.n], dt_fit)
+    if opts.method == "auto":
+        phase = _auto_start(table, loop_estimate(u_fit, fit.y))
+    elif opts.method == "least_squares":
         phase = _least_squares_start(table)
     else:
         phase = _global_phase(model, fit, table, opts, seed)
     phase = _local_phase(model, fit, table, phase, opts)
-    res = _result(model, fit, table, phase, opts, dt, started)
+    res = _result(model, fit, table, phase, opts, dt_fit, started)
     res.data = provenance(t, u, y, dt)
-    res.warnings = notes
+    res.preprocess = pl.as_dict(t)
     if fit.window is not None:
-        full = SampledModel(u, dt).outputs(phase.space.theta(phase.z))[0]
-        r = (y - full)[fit.window]
+        full = SampledModel(uw, dt).outputs(phase.space.theta(phase.z))[0]
+        window = (tw >= fit.t0) & (tw < fit.t1)
+        r = (yw - full)[window]
         with np.errstate(all="ignore"):
             rm = math.sqrt(float(np.mean(r * r)))
-        res.validation = {"t0": fit.t0, "t1": fit.t1, "samples": int(fit.window.sum()),
+        res.validation = {"t0": fit.t0, "t1": fit.t1, "samples": int(window.sum()),
                           "rmse": rm}
+    res.warnings = notes + diagnose(res, u_fit, fit.y, uw, yw, window=(
+        None if fit.window is None else (tw >= fit.t0) & (tw < fit.t1)), rest_notes=notes)
     res.elapsed = time.perf_counter() - started
     return res
+
+
+def _crop_option(crop):
+    if crop is False or crop is None:
+        return False
+    if crop == "auto" or crop is True:
+        return "auto"
+    raise ValueError(f"`crop` must be 'auto' or False, got {crop!r}")
+
+
+def _decimate_option(decimate):
+    if isinstance(decimate, str):
+        if decimate != "auto":
+            raise ValueError(f"`decimate` must be 'auto' or a positive integer, got "
+                             f"{decimate!r}")
+        return decimate
+    try:
+        return integer("decimate", decimate, 1)
+    except (TypeError, ValueError):
+        raise ValueError(f"`decimate` must be 'auto' or a positive integer, got "
+                         f"{decimate!r}") from None
+
+
+def _validate_option(validate):
+    if isinstance(validate, str):
+        if validate != "auto":
+            raise ValueError(f"`validate` must be 'auto', None or a pair (t0, t1), got "
+                             f"{validate!r}")
+    elif validate is not None:
+        try:
+            t0, t1 = validate
+        except (TypeError, ValueError):
+            raise TypeError(f"`validate` must be a pair (t0, t1), got {validate!r}") from None
+    return validate
+
+
+def decimated(t, u, y, n):
+    """Every ``n``-th sample of a record, the voltage taken at the centre of each hold.
+
+    The fitted model holds ``u_k`` over ``[t_k, t_k + n dt)``; holding the sample at the
+    centre of that interval (the mean of the two central samples for an even ``n``) keeps
+    the input's effective delay that of the full-rate record (half a sample), so the
+    parameters fitted at the lower rate predict the full-rate record.
+    """
+    if n == 1:
+        return t, u, y
+    m = (t.size - 1) // n + 1
+    i = np.arange(m) * n
+    a = np.minimum(i + (n - 1) // 2, t.size - 1)
+    b = np.minimum(i + n // 2, t.size - 1)
+    return t[i], 0.5 * (u[a] + u[b]), y[i]
+
+
+def _auto_start(table, est):
+    """Start of ``method="auto"``: ``initial`` where given, else the loop estimate (clipped
+    into the bounds), else the current value (PZS001's ``M``, ``B``) clipped."""
+    for n in table.free:
+        p = table[n]
+        if not p.given:
+            v = est.get(n, p.value)
+            p.value = float(min(max(v, p.min), p.max))
+    space = table.space()
+    z = space.to_unit(np.array([table[n].value for n in table.free]))
+    return _Phase(z=np.clip(z, 0.0, 1.0), space=space)
 
 
 #: What :func:`identify` fits: the samples ``[:n]`` simulated, ``where`` of them fitted
@@ -392,14 +499,14 @@ def _options(method, max_evals, restarts, tol, popsize, polish, progress, execut
 def _check_sizes(opts, table, n):
     """Default ``popsize``; refuse populations or budgets that cannot fit in memory."""
     d = len(table.free)
-    d_global = d - (1 if "offset" in table.free and opts.method != "least_squares" else 0)
+    d_global = d - (1 if "offset" in table.free and opts.method not in _LOCAL else 0)
     popsize = opts.popsize if opts.popsize is not None else max(20, 5 * max(d_global, 1))
-    rows = 2 * d if opts.method == "least_squares" else max(popsize, 2 * d)
+    rows = 2 * d if opts.method in _LOCAL else max(popsize, 2 * d)
     check_memory(8.0 * SampledModel.ARRAYS_PER_PASS * rows * n,
                  f"a population of {rows:,} candidates over {n:,} samples",
                  "use a smaller `popsize` (or a shorter record)")
     # one history entry per population pass of the global search, per least-squares call
-    batches = 0 if opts.method == "least_squares" else opts.max_evals / popsize
+    batches = 0 if opts.method in _LOCAL else opts.max_evals / popsize
     calls = (opts.max_evals + 200 * d) / (2 * d + 1) + 10
     check_memory(_HISTORY_BYTES * (batches + calls),
                  f"the convergence history of max_evals = {opts.max_evals:,}",
@@ -448,7 +555,7 @@ def _local_phase(model, fit, table, phase, opts):
     """``least_squares`` from the phase's point: the polish, or the whole fit."""
     lprob = Problem(model, fit.y, phase.space, progress=opts.progress, nfev=phase.nfev,
                     t0=phase.t0, mask=fit.where)
-    is_ls = opts.method == "least_squares"
+    is_ls = opts.method in _LOCAL
     if is_ls or (opts.polish and phase.valid):  # nothing to polish if every candidate failed
         before = float(lprob.mse(phase.z[None, :])[0])
         zl, fl, lnfev, ok, lmsg = least_squares_fit(
@@ -475,9 +582,9 @@ def _result(model, fit, table, phase, opts, dt, started):
         resid = y - phase.problem.outputs(z[None, :])[0]
         mse = float(np.mean(resid**2))
     lprob = phase.problem
-    valid = (phase.valid or opts.method == "least_squares") and mse < lprob.penalty
+    valid = (phase.valid or opts.method in _LOCAL) and mse < lprob.penalty
     if valid:
-        cov, se, corr, info = uncertainty(lprob, z, resid)
+        cov, se, corr, info = uncertainty(lprob, z, resid, dt)
         status = "converged" if phase.converged else "budget exhausted"
         success = phase.converged or phase.polished
         message = phase.message

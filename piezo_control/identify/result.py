@@ -30,11 +30,13 @@ from ..uncertainty import MAX_DRAWS_PER_STAGE, Stages
 from .model import MODEL_NAMES, PARAM_NAMES, simulate_output
 from .optimisers import fd_jacobian
 
-__all__ = ["IdentificationResult", "uncertainty", "failed_uncertainty", "STATUSES"]
+__all__ = ["IdentificationResult", "uncertainty", "failed_uncertainty", "STATUSES",
+           "effective_samples", "autocorrelation"]
 
 #: The values of :attr:`IdentificationResult.status`.
 STATUSES = ("converged", "budget exhausted", "failed")
 _RCOND = 1e-6  # relative singular value (of a finite-difference Jacobian) counted as zero
+_DEGENERATE = "degenerate fit: "  # = diagnostics.DEGENERATE (not imported: no cycle)
 
 
 # ----------------------------------------------------------------------------
@@ -49,28 +51,69 @@ def failed_uncertainty(free, info):
     return cov, np.full(p, np.inf), np.full((p, p), np.nan), info
 
 
-def _residual_stats(resid, p):
+def autocorrelation(r):
+    """Autocorrelation ``rho_l`` (``l = 0 .. n-1``) of ``r - mean(r)`` (biased estimate)."""
+    rc = r - r.mean()
+    n = rc.size
+    f = np.fft.rfft(rc, 2 * n)
+    acov = np.fft.irfft(f * np.conj(f), 2 * n)[:n]
+    return acov / acov[0] if acov[0] > 0 else np.zeros(n)
+
+
+def effective_samples(resid):
+    """``(n_eff, lag)``: the effective number of independent residuals and the lag used.
+
+    ``n / n_eff = 1 + 2 sum_{l=1}^{L} (1 - l/(L+1)) rho_l`` (Bartlett weights), with
+    ``rho_l`` the residual autocorrelation and ``L`` its first zero crossing (at most
+    ``n/4``): the lag beyond which the residuals no longer resemble each other. ``L`` is a
+    *time* span (the residuals' correlation time), so ``n_eff`` counts the same independent
+    stretches of record whatever the sampling rate.
+    """
+    n = resid.size
+    rho = autocorrelation(resid)
+    neg = np.flatnonzero(rho[1 : max(2, n // 4)] <= 0)
+    lag = int(neg[0]) if neg.size else max(1, n // 4 - 1)
+    if lag < 1:
+        return float(n), 0
+    w = 1.0 - np.arange(1, lag + 1) / (lag + 1)
+    factor = 1.0 + 2.0 * float(np.dot(w, rho[1 : lag + 1]))
+    return float(n / max(factor, 1.0)), lag
+
+
+def _residual_stats(resid, p, dt=None):
     n = resid.size
     dof = max(n - p, 1)
     s2 = float(np.dot(resid, resid)) / dof
-    # lag-1 autocorrelation of the residuals: correlated residuals carry less information
     rc = resid - resid.mean()
     denom = float(np.dot(rc, rc))
     rho = float(np.dot(rc[1:], rc[:-1]) / denom) if denom > 0 else 0.0
-    rho = min(max(rho, 0.0), 0.999)
-    return {"s2": s2, "rho1": rho, "inflation": (1 + rho) / (1 - rho), "condition": math.inf,
-            "singular": [], "dof": dof}
+    n_eff, lag = effective_samples(resid) if denom > 0 else (float(n), 0)
+    return {"s2": s2, "rho1": rho, "inflation": n / n_eff, "n_eff": n_eff,
+            "correlation_lag": lag,
+            "correlation_time": None if dt is None else lag * float(dt),
+            "condition": math.inf, "singular": [], "dof": dof}
 
 
-def uncertainty(problem, z, resid):
-    """Covariance ``s² (JᵀJ)⁻¹`` in physical units at ``z`` (free parameters of ``problem``).
+def uncertainty(problem, z, resid, dt=None):
+    """Covariance ``(n/n_eff) s² (JᵀJ)⁻¹`` in physical units at ``z`` (free parameters).
 
     Returns ``(covar, stderr, correl, info)``. Parameters along a (numerically) singular
     direction of ``J`` get infinite standard errors and ``nan`` correlations.
+
+    What the interval means: ``stderr`` is the standard deviation of the estimate if the
+    record were repeated with residuals of the same size *and correlation time*: the
+    residuals of a real stage are mostly model error, correlated over a good part of a
+    period, so ``N`` samples carry the information of about ``n_eff``
+    (:func:`effective_samples`) independent ones, and ``s² (JᵀJ)⁻¹`` is multiplied by
+    ``n/n_eff`` (``info["inflation"]``). The correlation time is measured in seconds, so
+    the interval does not depend on the sampling rate (it did with the former lag-1 factor
+    ``(1 + rho1)/(1 - rho1)``, which saturates, and misreads a smooth model error under
+    white noise). It is a local (linearised) interval of the parameters *of this model*: it
+    does not cover the model error itself.
     """
     space = problem.space
     p = space.dim
-    info = dict(_residual_stats(resid, p), yscale=float(np.ptp(problem.y)))
+    info = dict(_residual_stats(resid, p, dt), yscale=float(np.ptp(problem.y)))
     with np.errstate(all="ignore"):
         jz = fd_jacobian(problem.outputs, z)
         jac = jz / space.dphys_dunit(space.to_physical(z)[0])[None, :]
@@ -161,7 +204,9 @@ class IdentificationResult:
         Wall-clock time, s.
     uncertainty : dict
         ``s2`` (residual variance), ``rho1`` (lag-1 autocorrelation of the residuals),
-        ``inflation`` (the covariance factor ``(1 + rho1)/(1 - rho1)``), ``condition``
+        ``inflation`` (the covariance factor ``N/n_eff``), ``n_eff`` (effective independent
+        residuals, :func:`effective_samples`), ``correlation_lag`` and ``correlation_time``
+        (samples, s: the span the residuals are correlated over), ``condition``
         (of the column-scaled Jacobian), ``singular`` (unidentifiable names), ``dof``.
     status : str
         ``"converged"``, ``"budget exhausted"`` (the search used all of ``max_evals``
@@ -175,7 +220,16 @@ class IdentificationResult:
     data : dict or None
         Provenance of the record (see :mod:`piezo_control.stagefile`).
     warnings : list of str
-        Messages about the record (:class:`NotAtRestWarning`).
+        Messages about the record (:class:`NotAtRestWarning`) and the named problems of the
+        fit, each with what to do (:func:`~piezo_control.identify.diagnostics.diagnose`);
+        those starting with ``"degenerate fit: "`` make :attr:`degenerate` True.
+    preprocess : dict or None
+        What :func:`identify` did to the record before fitting (``t_start``, ``t_stop``,
+        ``decimate``, ``validate``, the voltage ``jumps`` and ``rest`` spans found, and
+        ``notes``, one sentence per automatic choice). Simulate from ``t_start`` to
+        reproduce the fit.
+    degenerate : bool
+        See :attr:`degenerate` (a property, computed from ``status`` and ``warnings``).
     """
 
     params: BoucWenParams
@@ -206,6 +260,25 @@ class IdentificationResult:
     validation: dict | None = None
     data: dict | None = None
     warnings: list = field(default_factory=list)
+    preprocess: dict | None = None
+
+    @property
+    def degenerate(self):
+        """True for a fit that is not a usable model: it failed, or one of its
+        :attr:`warnings` starts with ``"degenerate fit: "`` (a model parameter at a bound,
+        no hysteresis, no better than a straight line, a validation error far above the
+        training error, a model parameter not identifiable; see
+        :mod:`piezo_control.identify.diagnostics`)."""
+        return self.status == "failed" or any(
+            str(w).startswith(_DEGENERATE) for w in self.warnings)
+
+    def degenerate_reasons(self):
+        """The warnings that make the fit degenerate (without their prefix)."""
+        out = [str(w)[len(_DEGENERATE):] for w in self.warnings
+               if str(w).startswith(_DEGENERATE)]
+        if self.status == "failed":
+            out.insert(0, f"the fit failed ({self.message})")
+        return out
 
     def simulate(self, t, u):
         """The identified model's displacement for the record ``t, u``.
@@ -215,6 +288,22 @@ class IdentificationResult:
         simulate from the start of the training record through the validation window.
         """
         return simulate_output(t, u, self.params, h0=self.h0, offset=self.offset)
+
+    def predict(self, t, u):
+        """The model's displacement on a record, simulated as the fit was.
+
+        From the first sample at or after the fitted record's start
+        (``preprocess["t_start"]``; the whole record for a result without it) with
+        :meth:`simulate`; ``nan`` before it.
+        """
+        t = np.asarray(t, dtype=float)
+        u = np.asarray(u, dtype=float)
+        t0 = (self.preprocess or {}).get("t_start")
+        k = 0 if t0 is None else int(np.searchsorted(t, t0 - 1e-9 * max(abs(t0), 1.0)))
+        out = np.full(t.shape, np.nan)
+        if t.size - k >= 10:
+            out[k:] = self.simulate(t[k:], u[k:])
+        return out
 
     def _scale(self, name):
         """The size a standard error of ``name`` is compared with."""
@@ -278,6 +367,8 @@ class IdentificationResult:
             "elapsed": self.elapsed,
             "at_bounds": list(self.at_bounds),
             "uncertainty": dict(self.uncertainty),
+            "preprocess": self.preprocess,
+            "degenerate": self.degenerate,
         })
 
     def to_json(self, path):
@@ -408,6 +499,9 @@ class IdentificationResult:
         n = integer("n", n, 1)
         if seed is not None:
             seed = integer("seed", seed, 0)
+        if self.degenerate:
+            raise ValueError("cannot sample stages from a degenerate fit: "
+                             + "; ".join(self.degenerate_reasons()))
         names = [k for k in self.free if k in MODEL_NAMES]
         if not names:
             raise ValueError("cannot sample stages: no model parameter was fitted")
@@ -438,9 +532,16 @@ class IdentificationResult:
                 else:
                     stages.append(p)
             if rejected > MAX_DRAWS_PER_STAGE * n:
-                raise ValueError(f"more than {MAX_DRAWS_PER_STAGE * n} draws rejected for "
-                                 f"n = {n} stages: the fit's uncertainty reaches far outside "
-                                 "its bounds")
+                worst = max(names, key=lambda k: self.stderr[k] / max(abs(self.values[k]),
+                                                                       1e-300))
+                raise ValueError(
+                    f"more than {MAX_DRAWS_PER_STAGE * n} draws rejected for n = {n} stages: "
+                    "the fit's uncertainty reaches far outside its bounds or the model's "
+                    f"domain (largest: {worst} +/- "
+                    f"{100 * self.stderr[worst] / max(abs(self.values[worst]), 1e-300):.3g} "
+                    "%); sample a box around the nominal instead (--box REL, e.g. --box "
+                    "0.1), or narrow the uncertainty (record several amplitudes, fix the "
+                    "weakly identified parameters)")
         rel = {k: self.stderr[k] / abs(self.values[k]) if self.values[k] else math.inf
                for k in names}
         return Stages(stages, nominal=self.params, rel=rel, kind="covariance", seed=seed,
@@ -459,8 +560,9 @@ class IdentificationResult:
             lines += ["[[Warnings]]"] + [f"    {w}" for w in warnings]
         lines += [
             "[[Notes]]",
-            "    standard errors: s² (JᵀJ)⁻¹ at the optimum (J = Jacobian of the model output),",
-            "    inflated for residual autocorrelation. They describe the local curvature of",
+            "    standard errors: (N/N_eff) s² (JᵀJ)⁻¹ at the optimum (J = Jacobian of the model",
+            "    output, N_eff the independent samples given the residuals' correlation time:",
+            "    independent of the sampling rate). They describe the local curvature of",
             "    objective (3) only: optimistic where the model is wrong or the excitation poor.",
         ]
         return "\n".join(lines)
@@ -498,6 +600,10 @@ class IdentificationResult:
         if "rho1" in u:  # not for a failed fit
             lines.append(f"    residual lag-1 autocorrelation = {u.get('rho1', 0.0):.3f} "
                          f"(covariance inflated x{u.get('inflation', 1.0):.3g})")
+            if u.get("n_eff") is not None:
+                ct = u.get("correlation_time")
+                lines.append(f"    effective independent samples  = {u['n_eff']:.4g} "
+                             + ("" if ct is None else f"(residual correlation time {ct:.3g} s)"))
             lines.append(f"    Jacobian condition number      = {u.get('condition', math.nan):.3g}")
         return lines
 
@@ -529,7 +635,8 @@ class IdentificationResult:
         out = list(self.warnings)
         if self.status == "failed":
             out.append("the fit failed: the values are not a fit (see message)")
-        elif self.uncertainty.get("singular"):
+        elif self.uncertainty.get("singular") and not any(
+                "singular Jacobian" in str(w) for w in out):
             out.append("singular Jacobian: not identifiable from this record: "
                        + ", ".join(self.uncertainty["singular"]))
         return out
