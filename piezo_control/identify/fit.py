@@ -135,6 +135,9 @@ def provenance(t, u, y, dt, *, file=None, sha256=None):
 
 #: The methods of :func:`identify`.
 METHODS = ("auto", "ade-jaya", "de", "least_squares")
+#: Tolerances of the local fit of ``method="auto"``: a relative change of the objective
+#: below ``1e-9`` per step is far below what the data determine (the standard errors).
+AUTO_TOLERANCES = {"ftol": 1e-9, "xtol": 1e-8}
 #: The methods that are a local least-squares fit (no global search).
 _LOCAL = ("auto", "least_squares")
 #: Bytes one entry of the convergence history may take while the fit runs.
@@ -556,10 +559,18 @@ def _local_phase(model, fit, table, phase, opts):
     lprob = Problem(model, fit.y, phase.space, progress=opts.progress, nfev=phase.nfev,
                     t0=phase.t0, mask=fit.where)
     is_ls = opts.method in _LOCAL
-    if is_ls or (opts.polish and phase.valid):  # nothing to polish if every candidate failed
+    if opts.method == "auto":
         before = float(lprob.mse(phase.z[None, :])[0])
-        zl, fl, lnfev, ok, lmsg = least_squares_fit(
-            lprob, phase.z, max_evals=max(opts.max_evals, phase.nfev + 200 * len(table.free)))
+        if not before < lprob.penalty:  # the start gives no finite response: nowhere to go
+            phase.message = ("the start point gives no finite model response; check "
+                             "`bounds` and `fixed`")
+            phase.valid = False
+    if phase.valid and (is_ls or opts.polish):  # nothing to polish if every candidate failed
+        before = float(lprob.mse(phase.z[None, :])[0])
+        budget = opts.max_evals if opts.method == "auto" else \
+            max(opts.max_evals, phase.nfev + 200 * len(table.free))
+        tols = AUTO_TOLERANCES if opts.method == "auto" else {}
+        zl, fl, lnfev, ok, lmsg = least_squares_fit(lprob, phase.z, max_evals=budget, **tols)
         if is_ls:
             phase.nit, phase.converged, phase.message = lnfev, ok, lmsg
         elif fl <= before:

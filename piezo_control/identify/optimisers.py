@@ -335,7 +335,7 @@ def fd_jacobian(func, z, step=1e-5):
     return ((vals[:d] - vals[d:]) / h[:, None]).T
 
 
-def least_squares_fit(problem, z0, *, max_evals, xtol=1e-10):
+def least_squares_fit(problem, z0, *, max_evals, xtol=1e-10, ftol=1e-12):
     """Local least-squares refinement (trust-region reflective) on the unit box.
 
     Returns ``(z, f, nfev, converged, message)``; ``converged`` is False when scipy stopped
@@ -362,7 +362,7 @@ def least_squares_fit(problem, z0, *, max_evals, xtol=1e-10):
     z0 = np.clip(z0, 0.0, 1.0)
     budget = max(10, (max_evals - problem.nfev) // (2 * z0.size + 1))
     res = optimize.least_squares(fun, z0, jac=jac, bounds=(0.0, 1.0), method="trf",
-                                 x_scale="jac", xtol=xtol, ftol=1e-12, gtol=1e-12,
+                                 x_scale="jac", xtol=xtol, ftol=ftol, gtol=1e-12,
                                  max_nfev=budget)
     message = str(res.message)
     if res.status == 0:

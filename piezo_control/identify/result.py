@@ -421,7 +421,8 @@ class IdentificationResult:
             dt=math.nan if fit.get("dt") is None else float(fit["dt"]),
             elapsed=float(fit.get("elapsed") or 0.0), uncertainty=unc, status=status,
             converged=bool(fit.get("converged", status == "converged")),
-            validation=m.validation, data=m.data, warnings=list(fit.get("warnings") or ()))
+            validation=m.validation, data=m.data, warnings=list(fit.get("warnings") or ()),
+            preprocess=fit.get("preprocess"))
 
     @classmethod
     def from_json(cls, path):
