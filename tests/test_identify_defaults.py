@@ -215,3 +215,13 @@ def test_option_errors(kw, message):
     d = synthetic_data(PZS001, duration=1.0, dt=1e-3, seed=0)
     with pytest.raises(ValueError, match=message):
         identify(d.t, d.u, d.y, **kw)
+
+
+def test_rest_jump_and_no_hysteresis_together():
+    """Rest, a jump, then a single amplitude of a stage without hysteresis (alpha = 0):
+    the jump is cropped and said, and the warnings name the missing hysteresis."""
+    truth = BoucWenParams(**dict(PZS001.as_dict(), alpha=0.0))
+    res = identify(*_jump_record(truth, seed=4)[:3])
+    assert any("jumps" in s for s in res.preprocess["notes"])
+    assert res.degenerate and "no hysteresis identified" in res.warnings[0]
+    assert "alpha" in " ".join(res.warnings)

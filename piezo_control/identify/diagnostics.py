@@ -70,18 +70,27 @@ def _at_bounds(res):
 
 
 def _no_hysteresis(res, y_fit, u_fit):
+    """The loop of the fitted model: ``h`` on the fitted voltage beyond its best line in
+    ``u`` (a hysteresis that grows linearly with ``u``, e.g. ``beta + gamma <= 0``, is no
+    loop either: it only changes the slope)."""
+    from .model import SampledModel
+
     p = res.params
-    ap = p.alpha * p.P
-    travel = ap * float(np.ptp(u_fit)) / 2
-    bg = p.beta + p.gamma
-    half = min(travel, ap / bg) if bg > 0 else travel
+    with np.errstate(all="ignore"):
+        h = SampledModel(u_fit, 1.0).hysteresis(np.array([p.alpha * p.P]), np.array([p.beta]),
+                                                np.array([p.gamma]), np.array([res.h0]))[0]
+        a, b = np.polyfit(u_fit, h, 1) if np.all(np.isfinite(h)) else (0.0, 0.0)
+        half = float(np.max(np.abs(h - (a * u_fit + b))))
     Y = float(np.ptp(y_fit))
+    if not math.isfinite(half):
+        return []
     if p.alpha < ALPHA_MIN or half < LOOP_MIN * Y:
-        return [f"{DEGENERATE}no hysteresis identified (alpha = {p.alpha:.3g}, loop half-width "
-                f"about {half:.3g} µm, {100 * half / Y:.2g} % of the displacement range): the "
-                "model is a linear one; start from the loop estimate (method 'auto'), check "
-                "the record shows a loop (record several amplitudes), or widen the bounds "
-                "of alpha, beta and gamma"]
+        return [f"{DEGENERATE}no hysteresis identified (alpha = {p.alpha:.3g}, beta + gamma = "
+                f"{p.beta + p.gamma:.3g}: the model's h departs from a line in u by at most "
+                f"{half:.3g} µm, {100 * half / Y:.2g} % of the displacement range): the model "
+                "is a linear one; start from the loop estimate (method 'auto'), check the "
+                "record shows a loop (record several amplitudes), or widen the bounds of "
+                "alpha, beta and gamma"]
     return []
 
 
