@@ -173,6 +173,24 @@ ax.set_title("profile of objective (3) in P")
 ax.legend()
 
 # %%
+# The defaults, on the whole record
+# ---------------------------------
+# Everything above can be left to :func:`~piezo_control.identify.identify`: given the
+# whole record, it finds the rest before the jump at 3.2572 s and crops a quarter period
+# after it (the stage's transient is not in the model), holds the last 30 % out for
+# validation, decimates to what a 1 Hz excitation needs, and starts a local least-squares
+# fit from an estimate read off the loop. ``preprocess["notes"]`` says what it did; the
+# warnings name what the record cannot determine (here the single amplitude leaves a
+# combination of ``P``, ``alpha``, ``beta`` and ``h0`` weakly identified).
+auto = identify(record.t, record.u, record.y)
+for note in auto.preprocess["notes"]:
+    print("note:", note)
+for warning in auto.warnings:
+    print("warning:", warning)
+print(f"RMSE train {auto.rmse:.3f} µm, validation {auto.validation['rmse']:.3f} µm; "
+      f"degenerate: {auto.degenerate}")
+
+# %%
 # Summary
 # -------
 # * The Bouc-Wen model predicts the validation window far better than a straight line.
