@@ -225,3 +225,14 @@ def test_rest_jump_and_no_hysteresis_together():
     assert any("jumps" in s for s in res.preprocess["notes"])
     assert res.degenerate and "no hysteresis identified" in res.warnings[0]
     assert "alpha" in " ".join(res.warnings)
+
+
+def test_too_many_rejected_draws_suggest_a_box():
+    d = synthetic_data(PZS001, duration=1.0, dt=1e-3, noise=0.01, seed=0)
+    res = identify(d.t, d.u, d.y, method="least_squares", initial=PZS001)
+    assert not res.degenerate
+    res.covar = res.covar * 1e8  # an uncertainty reaching far outside the bounds
+    res.stderr = {k: v * 1e4 for k, v in res.stderr.items()}
+    with pytest.raises(ValueError, match=r"draws rejected .*--box REL") as err:
+        res.sample(5, seed=0)
+    assert "record several amplitudes" in str(err.value)

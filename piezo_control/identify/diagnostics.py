@@ -79,7 +79,7 @@ def _no_hysteresis(res, y_fit, u_fit):
     with np.errstate(all="ignore"):
         h = SampledModel(u_fit, 1.0).hysteresis(np.array([p.alpha * p.P]), np.array([p.beta]),
                                                 np.array([p.gamma]), np.array([res.h0]))[0]
-        a, b = np.polyfit(u_fit, h, 1) if np.all(np.isfinite(h)) else (0.0, 0.0)
+        a, b = _line(u_fit, h) if np.all(np.isfinite(h)) else (0.0, 0.0)
         half = float(np.max(np.abs(h - (a * u_fit + b))))
     Y = float(np.ptp(y_fit))
     if not math.isfinite(half):
@@ -95,8 +95,11 @@ def _no_hysteresis(res, y_fit, u_fit):
 
 
 def _line(u, y):
-    a, b = np.polyfit(u, y, 1)
-    return float(a), float(b)
+    """Least-squares line ``y ≈ a u + b`` (``a = 0`` for a constant ``u``)."""
+    uc = u - u.mean()
+    den = float(np.dot(uc, uc))
+    a = float(np.dot(uc, y - y.mean()) / den) if den > 0 else 0.0
+    return a, float(y.mean() - a * u.mean())
 
 
 def _versus_line(res, u_fit, y_fit, uw, yw, window):
@@ -175,6 +178,8 @@ def _directions(res):
     scale = np.array([_scale(res, n) for n in names])
     scale = np.where(scale > 0, scale, 1.0)
     rel = cov / np.outer(scale, scale)
+    if not np.all(np.isfinite(rel)):
+        return out
     lam, vec = np.linalg.eigh(0.5 * (rel + rel.T))
     sd = np.sqrt(np.clip(lam, 0.0, None))
     se = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
@@ -210,10 +215,15 @@ def diagnose(res, u_fit, y_fit, uw, yw, *, window=None, rest_notes=()):
     """
     if res.status == "failed":
         return []
-    out = (_no_hysteresis(res, y_fit, u_fit) + _versus_line(res, u_fit, y_fit, uw, yw, window)
-           + _at_bounds(res) + _validation(res) + _directions(res))
+    with np.errstate(all="ignore"):
+        out = _diagnose(res, u_fit, y_fit, uw, yw, window)
     if "h0" not in res.free and rest_notes:
         out.append(f"h0 is held at {res.values['h0']:.4g} but the record does not start at "
                    "rest: its hysteresis state is unknown; free h0 (drop h0=False / --no-h0)")
     # degenerate ones first
     return sorted(out, key=lambda w: not w.startswith(DEGENERATE))
+
+
+def _diagnose(res, u_fit, y_fit, uw, yw, window):
+    return (_no_hysteresis(res, y_fit, u_fit) + _versus_line(res, u_fit, y_fit, uw, yw, window)
+            + _at_bounds(res) + _validation(res) + _directions(res))

@@ -356,7 +356,7 @@ def identify(t, u, y, *, method="auto", bounds=None, fixed=None, initial=None, s
         warnings.warn(note, NotAtRestWarning, stacklevel=2)
     model = SampledModel(ud[:fit.n], dt_fit)
     if opts.method == "auto":
-        phase = _auto_start(table, loop_estimate(u_fit, fit.y))
+        phase = _auto_start(table, _loop_estimate(u_fit, fit.y))
     elif opts.method == "least_squares":
         phase = _least_squares_start(table)
     else:
@@ -428,6 +428,16 @@ def decimated(t, u, y, n):
     a = np.minimum(i + (n - 1) // 2, t.size - 1)
     b = np.minimum(i + n // 2, t.size - 1)
     return t[i], 0.5 * (u[a] + u[b]), y[i]
+
+
+def _loop_estimate(u, y):
+    """:func:`loop_estimate`, or no estimate (``{}``) where the record has no usable loop."""
+    try:
+        with np.errstate(all="ignore"):
+            est = loop_estimate(u, y)
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
+        return {}
+    return {k: v for k, v in est.items() if math.isfinite(v)}
 
 
 def _auto_start(table, est):

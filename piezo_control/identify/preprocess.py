@@ -230,7 +230,10 @@ def loop_estimate(u, y):
 
     U = float(np.ptp(u))
     uc = u - u.mean()
-    s = abs(float(np.dot(uc, y - y.mean()) / np.dot(uc, uc)))
+    den = float(np.dot(uc, uc))
+    s = abs(float(np.dot(uc, y - y.mean()) / den)) if den > 0 else 0.0
+    if not s > 0:
+        raise ValueError("the record shows no slope of y on u: no loop to read")
     cands = []
     for P in s * np.geomspace(1.05, 2.5, 10):
         h = P * u - y

@@ -469,9 +469,11 @@ class IdentificationResult:
         Raises
         ------
         ValueError
-            If no model parameter was fitted, a fitted one is not identifiable (infinite
+            If the fit is :attr:`degenerate` (the message gives its reasons and what to
+            do), no model parameter was fitted, a fitted one is not identifiable (infinite
             standard error: fix it or give a richer record), or more than ``20 n`` draws
-            were needed.
+            were needed (the message suggests sampling a box, ``--box REL``, or narrowing
+            the uncertainty).
 
         Notes
         -----
