@@ -49,7 +49,8 @@ A JSON object (strict JSON: no ``NaN``/``Infinity``) with these keys:
 ``warnings``
     Messages about the record (e.g. it does not start at rest).
 ``method``, ``success``, ``status``, ``converged``, ``message``, ``nfev``, ``nit``,
-``ndata``, ``dt``, ``elapsed``, ``at_bounds``, ``uncertainty``
+``ndata``, ``dt``, ``elapsed``, ``at_bounds``, ``uncertainty``, ``degenerate``,
+``preprocess``
     The fit's outcome, as the attributes of
     :class:`~piezo_control.identify.IdentificationResult` (``ndata``: training samples).
 
@@ -168,7 +169,7 @@ _NAMES = _PARAMS + ("offset", "h0")
 _KNOWN = ("format", "version", "params", "offset", "h0", "free", "fixed", "bounds", "stderr",
           "covariance", "correlation", "mse", "rmse", "rmse_train", "validation", "data",
           "warnings", "method", "success", "status", "converged", "message", "nfev", "nit",
-          "ndata", "dt", "elapsed", "at_bounds", "uncertainty")
+          "ndata", "dt", "elapsed", "at_bounds", "uncertainty", "degenerate", "preprocess")
 #: Relative tolerance of the symmetry and positive semi-definiteness of ``covariance``
 #: (on the matrix scaled to unit diagonal).
 COVARIANCE_RTOL = 1e-8
@@ -295,8 +296,12 @@ def _check_fit_fields(data, path):
 
     for k in ("method", "status", "message"):
         text(data.get(k), f"{path}: {k}", allow_null=True)
-    for k in ("success", "converged"):
+    for k in ("success", "converged", "degenerate"):
         _flag(data.get(k), f"{path}: {k}", True)
+    pre = data.get("preprocess")
+    if pre is not None and not isinstance(pre, dict):
+        raise FileError(f"{path}: preprocess must be null or an object (what identify "
+                        "cropped, decimated and held out)")
     for k in ("nfev", "nit", "ndata"):
         _count(data.get(k), f"{path}: {k}")
     for k in ("mse", "rmse", "rmse_train", "dt", "elapsed"):
@@ -312,7 +317,8 @@ def _check_fit_fields(data, path):
     unc = data.get("uncertainty")
     if unc is not None:
         section(unc, f"{path}: uncertainty",
-                optional=("s2", "rho1", "inflation", "condition", "singular", "dof", "yscale"))
+                optional=("s2", "rho1", "inflation", "n_eff", "correlation_lag",
+                          "correlation_time", "condition", "singular", "dof", "yscale"))
         for k, v in unc.items():
             if k == "singular":
                 _names(v, f"{path}: uncertainty.singular", unique=False)

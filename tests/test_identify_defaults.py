@@ -39,7 +39,7 @@ def test_bundled_record_with_defaults_is_a_good_model(cli_fit):
     assert '"preprocess"' in text and '"degenerate": false' in text
     import json
 
-    pre = json.loads(text)["preprocess"]
+    pre = json.loads(text)["fit"]["preprocess"]   # the design file holds the fit
     # it cropped after the jump at 3.2572 s, decimated, and validated on the last 30 %
     assert pre["jumps"] == [pytest.approx(3.2572)]
     assert 3.3 < pre["t_start"] < 3.6 and pre["decimate"] > 1
