@@ -1,7 +1,7 @@
 """A quiet Ctrl-C while the ``piezo-control`` command starts.
 
-``import piezo_control`` takes about a second (numpy, scipy, python-control), and it runs
-before :func:`piezo_control.cli.main` can catch anything. When, and only when, the
+``import piezo_control`` and the command line's own imports run before
+:func:`piezo_control.cli.main` can catch anything. When, and only when, the
 process is the command line (the ``piezo-control`` script or ``python -m
 piezo_control.cli``), :func:`install` (run first thing by the package) sets a SIGINT
 handler that prints ``piezo-control: interrupted`` and exits with status 130, without a

@@ -239,9 +239,15 @@ def test_lipschitz_passes_for_large_L():
     assert rep["lipschitz"].passed
 
 
-def test_band_fails_when_left_and_when_never_reached():
+@pytest.fixture(scope="module")
+def sine_on_reference():
+    """The paper's design started on the reference of a sine (one study, two tests)."""
+    return check_etsmc(PZS001, ETSMC(), Sine(1.0, 1.0), 0.3, initial_state={"ydot": 1.0})
+
+
+def test_band_fails_when_left_and_when_never_reached(sine_on_reference):
     # starting on the reference of a sine: the band is entered at t = 0 and then left
-    rep = check_etsmc(PZS001, ETSMC(), Sine(1.0, 1.0), 0.3, initial_state={"ydot": 1.0})
+    rep = sine_on_reference
     assert not rep["band"].passed
     assert rep["band"].values["observed_max"] > rep["band"].values["band"]
     # tiny Ks: the held voltage barely moves the stage, the trigger never fires
@@ -249,8 +255,8 @@ def test_band_fails_when_left_and_when_never_reached():
     assert not rep["band"].passed and "never entered" in rep["band"].detail
 
 
-def test_inter_event_bound_fails_on_reference_when_started_on_it():
-    rep = check_etsmc(PZS001, ETSMC(), Sine(1.0, 1.0), 0.3, initial_state={"ydot": 1.0})
+def test_inter_event_bound_fails_on_reference_when_started_on_it(sine_on_reference):
+    rep = sine_on_reference
     ch = rep["inter_event"]
     assert not ch.passed and ch.values["violations"] >= 1 and ch.values["worst_ratio"] < 1
     # independent recomputation of (22) at the events of that run
@@ -417,6 +423,7 @@ def test_inter_event_bound_at_the_simulated_trigger_level():
         pytest.approx(inter_event_lower_bound(PZS001, c, 0.3), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_check_of_a_run_stopped_early_by_max_events():
     # found by the tuner: a huge switching gain with a tiny trigger threshold makes the
     # continuous run stop at max_events long before T; the band check must still report

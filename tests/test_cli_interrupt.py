@@ -1,5 +1,8 @@
 """Ctrl-C at random moments of ``piezo-control reproduce``: status 130, one line, and the
-output folder holds the previous complete set, the new complete set, or nothing."""
+output folder holds the previous complete set, the new complete set, or nothing.
+
+One interrupt runs in the default test run; the random moments (seven runs of the
+command) are marked ``slow`` (``python -m pytest -m slow``, run by CI)."""
 
 import json
 import random
@@ -8,6 +11,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]  # run this worktree's code, not an installed copy
 FILES = {"fig1.png", "fig2.png", "fig3.png", "fig4.png", "fig5.png",
@@ -35,6 +40,26 @@ def _assert_complete(folder):
             assert path.read_text(encoding="utf-8").rstrip().endswith("s")  # run-time list
 
 
+def test_one_ctrl_c_is_quiet_and_leaves_nothing_half_written(tmp_path):
+    # the signal is sent once the run has begun (its first progress line on stderr), so
+    # the moment is certain on any machine; the random moments, imports included, are below
+    out = tmp_path / "res"
+    cmd = [a for a in CMD if a != "--quiet"]
+    proc = subprocess.Popen([*cmd, str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    first = proc.stderr.readline()
+    assert first.startswith("[step]"), first
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert stderr.splitlines()[-1:] == ["piezo-control: interrupted"]
+    assert "Traceback" not in stderr
+    assert stdout == ""
+    assert not out.exists()                     # nothing half written
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary
+
+
+@pytest.mark.slow
 def test_ctrl_c_at_random_moments(tmp_path):
     out = tmp_path / "res"
     t0 = time.monotonic()

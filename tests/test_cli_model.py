@@ -90,12 +90,12 @@ def test_json_branches_against_closed_forms(default_run):
 def test_custom_arguments(tmp_path, capsys):
     out = tmp_path / "a" / "b"
     status = main(["model", "--out", str(out), "--amplitudes", "20", "60",
-                   "--frequencies", "2", "15", "--h0", "-0.02"])
+                   "--frequencies", "5", "15", "--h0", "-0.02"])
     assert status == 0
     assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
     data = json.loads((out / "model.json").read_text(encoding="utf-8"))
     assert data["figures"]["hysteresis_loops.png"]["amplitudes_V"] == [20.0, 60.0]
-    assert data["figures"]["rate_independence.png"]["frequencies_Hz"] == [2.0, 15.0]
+    assert data["figures"]["rate_independence.png"]["frequencies_Hz"] == [5.0, 15.0]
     for name, branch in (("loading", 1), ("unloading", -1)):
         assert data["branches"][name]["h0"] == -0.02
         assert data["branches"][name]["dc_gain"] == pytest.approx(
@@ -145,7 +145,9 @@ def test_failed_run_leaves_the_old_set_or_nothing(tmp_path, capsys, monkeypatch,
         raise ValueError("bode failed")
 
     monkeypatch.setattr(plots, "plot_branch_bode", broken)
-    assert main(["model", "--out", str(out)]) == 2
+    # short loops (one amplitude, one fast frequency): the two figures before the failure
+    # are real, only cheaper than the defaults (which default_run covers)
+    assert main(["model", "--out", str(out), "--amplitudes", "10", "--frequencies", "10"]) == 2
     assert "bode failed" in capsys.readouterr().err
     if old:
         assert {p.name: p.read_text() for p in out.iterdir()} == {n: "old " + n for n in FILES}
