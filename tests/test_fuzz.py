@@ -24,6 +24,11 @@ from hypothesis import strategies as st
 import piezo_control as pc
 from piezo_control import ETSMC, PZS001
 
+# The package imports its modules on first use; import them all now, so that the deadlines
+# and alarms below time the calls, not the first import of python-control and the rest.
+for _name in pc.__all__:
+    getattr(pc, _name)
+
 FAST = settings(max_examples=50, deadline=2000, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
                                        HealthCheck.data_too_large])

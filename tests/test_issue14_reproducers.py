@@ -28,6 +28,11 @@ import piezo_control as pc
 from piezo_control import ETSMC, PZS001, Step
 from piezo_control.cli import main
 
+# The package imports its modules on first use; import them all now, so that the time
+# limits below time the calls, not the first import of python-control and the rest.
+for _name in pc.__all__:
+    getattr(pc, _name)
+
 LIMIT = 10  # seconds per risky call
 
 
