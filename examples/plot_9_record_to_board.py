@@ -73,18 +73,18 @@ print(f"training RMSE {fit.rmse:.4f} µm, validation RMSE {fit.validation['rmse'
 # %%
 # 2. The loop as it will be built, and what it must do
 # ----------------------------------------------------
-# A 1 µm step must settle (2 % band) within 0.3 s and then stay within 0.02 µm, with at
-# most 2,000 updates per second and the command within 0–150 V. The amplifier lags by
-# 0.1 ms, the position sensor has 1 nm of noise and the velocity comes from the
-# disturbance observer; the controller runs at 10 kHz. The controller settings are where
-# the tuner will start.
+# A 1 µm step must settle (2 % band) within 0.3 s and then stay within 0.02 µm, the
+# command within 0–150 V (no update budget here: with this fit's uncertainty none can be
+# met, as the tuning tutorial shows). The amplifier lags by 0.1 ms, the position sensor has
+# 1 nm of noise and the velocity comes from the disturbance observer; the controller is
+# checked at 10 kHz. The controller settings are where the tuner starts.
 design = Design.from_identification(
     fit,
     controller=ETSMC(c1=30.0, Ks=1500.0, sigma=0.5, mu=300.0),
     actuator=Actuator(tau=1e-4, u_min=0.0, u_max=150.0),
     sensor=Sensor(noise_std=1e-3, velocity="observer", observer="disturbance"),
     trigger="periodic", dt=1e-4,
-    spec=Spec(settling_time=0.3, error=0.02, updates_per_s=2000, u_min=0, u_max=150),
+    spec=Spec(settling_time=0.3, error=0.02, u_min=0, u_max=150),
     name="bundled stage, 1 µm steps",
 )
 print(design.describe())
@@ -101,9 +101,10 @@ print(f"{path.name}: {path.stat().st_size:,} bytes")
 # 3. Tuning for every stage the fit cannot rule out
 # -------------------------------------------------
 # The training stages are draws from the fit's covariance; the validation stages are other
-# draws, with other noise. The search budget is kept small to keep this page fast; the
-# tuning tutorial shows the search in full.
-result = tune(design, references=Step(1.0), budget=24, n_stages=16, validation=32,
+# draws, with other noise; the design is called feasible only if it meets the spec on every
+# validation run. The search budget is kept small to keep this page fast; the tuning
+# tutorial shows the search in full.
+result = tune(design, references=Step(1.0), budget=48, n_stages=16, validation=32,
               rounds=1, seed=1)
 print(result.message)
 print("training worst case:",
@@ -133,6 +134,12 @@ print(rate.describe())
 for name, (i, value) in rate.worst.items():
     print(f"  worst {name}: run {i}, {value:.4g}")
 
+# %%
+# The tuner did not claim more than it found: the design meets the spec on the model, but
+# not on every stage the fit allows, and ``result.feasible`` says so (its validation set
+# and this fresh study agree). The fit cannot tell ``P`` to better than about ±20 %; a
+# record at several amplitudes (a narrower uncertainty), a looser error limit or a larger
+# search budget are the ways forward, and each is one change to the design.
 fig, ax = plt.subplots(figsize=(6, 3.5), layout="constrained")
 ax.semilogy(run.time, np.abs(run.output("e")) + 1e-9, lw=0.8)
 ax.axhline(tuned.spec.error, color="k", ls="--", lw=0.8, label="error limit")
@@ -149,5 +156,7 @@ ax.legend(loc="upper right")
 # (its model, gains, voltage limits, the disturbance observer, the period), and a harness
 # that simulates the design's model; the generated code is proved identical to the
 # simulation in the C export tests.
-out = export_c(tuned, folder / "board", harness=True)
+board = folder / "board"
+board.mkdir()
+out = export_c(tuned, board, harness=True)
 print("\n".join(p.name for p in out.paths))
