@@ -75,6 +75,9 @@ class Comparison:
         :func:`piezo_control.assessment.assess`.
     assessments : dict
         Display name → its :class:`~piezo_control.assessment.Assessment` (with a spec).
+    failed : dict
+        Display name → why a controller failed to run (e.g. a baseline that cannot be
+        built for the model: the PID's inverse of a hysteresis that cannot be inverted).
 
     ``str()`` gives two tables, :meth:`as_dict` a JSON-ready dict keyed by machine keys,
     :meth:`to_pandas` a DataFrame, :meth:`plot` a figure.
@@ -83,8 +86,10 @@ class Comparison:
     COLUMNS = ("rmse", "max_error", "settling_time", "updates", "total_variation_u",
                "max_abs_u") + CHATTERING_KEYS
 
-    def __init__(self, rows, responses, *, reference, T, dt, band, window=1.0, spec=None):
+    def __init__(self, rows, responses, *, reference, T, dt, band, window=1.0, spec=None,
+                 failed=None):
         self.rows, self.responses = rows, responses
+        self.failed = dict(failed or {})
         self.reference, self.T, self.dt, self.band = reference, T, dt, band
         self.window, self.spec = window, spec
         self.assessments = {}
@@ -110,7 +115,8 @@ class Comparison:
         return {"reference": repr(self.reference), "T": self.T, "dt": self.dt,
                 "settling_band": self.band, "window": self.window,
                 "spec": None if self.spec is None else json_ready(self.spec.as_dict()),
-                "controllers": rows}
+                "controllers": rows,
+                "failed_to_run": {name: why for name, why in self.failed.items()}}
 
     def to_pandas(self):
         """The rows as a ``pandas.DataFrame`` indexed by display name.
@@ -200,6 +206,8 @@ class Comparison:
             lines.append(f"Against the spec: {self.spec.describe()}")
             for name, r in self.rows.items():
                 lines.append(f"{name:<{w}}{r['verdict']}")
+        for name, why in self.failed.items():
+            lines.append(f"{name}: failed to run: {why}")
         return "\n".join(lines)
 
 
@@ -410,17 +418,27 @@ def compare(design, reference=None, T=None, *, stage=None, baselines=BASELINES, 
         "boundary_layer_smc": lambda: BoundaryLayerSMC(m, c, phi=phi, actuator=actuator),
         "pid_inverse": lambda: PIDInverse(m, dt=dt, gains=gains, actuator=actuator),
     }
+    failed = {}
     for key, make in policies.items():
         if key in include:
-            runs[key] = (CONTROLLERS[key], dict(controller=make(), dt=dt))
+            try:
+                runs[key] = (CONTROLLERS[key], dict(controller=make(), dt=dt))
+            except ValueError as exc:   # a baseline that cannot be built for this model
+                failed[CONTROLLERS[key]] = str(exc)
     rows, resps = {}, {}
     for key, (name, kw) in runs.items():
         kw.setdefault("trigger", "periodic")
-        r = simulate(reference, grid[-1], **common, **kw)
+        try:
+            r = simulate(reference, grid[-1], **common, **kw)
+        except ValueError as exc:
+            if key not in policies:    # the ETSMC's own settings: the caller's error
+                raise
+            failed[name] = str(exc)    # a baseline that cannot run on this model
+            continue
         rows[name] = _row(key, r, band, band_fraction, window)
         resps[name] = r
     return Comparison(rows, resps, reference=reference, T=float(grid[-1]), dt=dt, band=band,
-                      window=window, spec=_as_spec(spec))
+                      window=window, spec=_as_spec(spec), failed=failed)
 
 
 def _as_spec(spec):
@@ -486,11 +504,21 @@ def _compare_designs(designs, reference, T, *, stage, baselines, spec, names, ph
         "boundary_layer_smc": lambda: BoundaryLayerSMC(m, c, phi=phi, actuator=act),
         "pid_inverse": lambda: PIDInverse(m, dt=dt, gains=gains, actuator=act),
     }
+    failed = {}
     for key in baselines:
-        r = simulate(reference, grid[-1], params=stage, controller=policies[key](),
-                     trigger="periodic", dt=dt, timepts=grid, sensor=first.sensor,
-                     disturbance=first.disturbance)
+        try:
+            policy = policies[key]()
+        except ValueError as exc:   # a baseline that cannot be built for this model
+            failed[CONTROLLERS[key]] = str(exc)
+            continue
+        try:
+            r = simulate(reference, grid[-1], params=stage, controller=policy,
+                         trigger="periodic", dt=dt, timepts=grid, sensor=first.sensor,
+                         disturbance=first.disturbance)
+        except ValueError as exc:     # a baseline that cannot run on this model
+            failed[CONTROLLERS[key]] = str(exc)
+            continue
         rows[CONTROLLERS[key]] = _row(key, r, band, band_fraction, window)
         resps[CONTROLLERS[key]] = r
     return Comparison(rows, resps, reference=reference, T=float(grid[-1]), dt=dt, band=band,
-                      window=window, spec=spec)
+                      window=window, spec=spec, failed=failed)

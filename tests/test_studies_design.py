@@ -220,3 +220,19 @@ def test_parallel_map_keyboard_interrupt_cancels_pending_chunks():
             parallel_map(fn, range(6), executor=ex, chunksize=1)
         gate.set()
     assert len(calls) < 6
+
+
+def test_compare_reports_a_baseline_that_cannot_run_on_the_model():
+    # the identified stage of the bundled record: the PID's inverse of its hysteresis does
+    # not exist (the loop's slope exceeds P), so that baseline fails to run; the others run
+    from piezo_control import BoucWenParams, Design, Spec, Step, compare
+    from piezo_control.params import ETSMC as _ETSMC
+
+    model = BoucWenParams(M=0.001931, B=0.5549, K=58.88, P=0.3186, alpha=0.5958,
+                          beta=0.0008164, gamma=3.28e-05)
+    d = Design(model=model, controller=_ETSMC(c1=30.0, Ks=1500.0, sigma=0.5, mu=300.0))
+    cmp = compare([d], Step(1.0), 0.5, spec=Spec(settling_time=0.3, error=0.05))
+    assert set(cmp.failed) == {"PID + inverse"}
+    assert "cannot be inverted" in cmp.failed["PID + inverse"]
+    assert "PID + inverse: failed to run" in str(cmp)
+    assert len(cmp.rows) == 3 and cmp.as_dict()["failed_to_run"] == cmp.failed
