@@ -94,3 +94,18 @@ def test_cli_compare_keys_are_the_library_s():
     from piezo_control.compare import CONTROLLERS
 
     assert KEYS == tuple(CONTROLLERS)
+
+
+def test_the_cli_copies_of_the_identification_names_are_the_library_s():
+    from piezo_control.cli import identify as cli_identify
+    from piezo_control.identify import EXCITATIONS, PARAM_NAMES
+
+    assert cli_identify.PARAM_NAMES == PARAM_NAMES
+    assert cli_identify.EXCITATIONS == EXCITATIONS
+
+
+def test_the_cli_copy_of_the_c_precisions_is_the_library_s():
+    from piezo_control.cli import export_c as cli_export
+    from piezo_control.export import PRECISIONS
+
+    assert cli_export.PRECISIONS == PRECISIONS

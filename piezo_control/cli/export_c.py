@@ -22,10 +22,13 @@ from ._common import HelpFormatter, positive
 __all__ = ["register", "run"]
 
 
+#: :data:`piezo_control.export.PRECISIONS`, written out so that ``--help`` does not import
+#: the code generator (a test holds them equal).
+PRECISIONS = ("double", "float")
+
+
 def register(subparsers):
     """Add the ``export-c`` sub-command."""
-    from ..export import PRECISIONS
-
     p = subparsers.add_parser(
         "export-c", formatter_class=HelpFormatter,
         help="write the ETSMC controller as C99 code (NAME.h, NAME.c, optional test harness)",

@@ -14,7 +14,6 @@ import math
 import sys
 import warnings
 
-from ..identify import EXCITATIONS, PARAM_NAMES
 from ._common import (
     HelpFormatter,
     add_plant_options,
@@ -26,6 +25,12 @@ from ._common import (
     positive,
     real,
 )
+
+#: :data:`piezo_control.identify.PARAM_NAMES` and :data:`~piezo_control.identify.EXCITATIONS`,
+#: written out so that ``--help`` does not import the identification (a test holds them
+#: equal).
+PARAM_NAMES = ("M", "B", "K", "P", "alpha", "beta", "gamma", "offset", "h0")
+EXCITATIONS = ("mixed", "staircase", "sine", "nested")
 
 __all__ = ["register", "status_line"]
 
