@@ -4,8 +4,8 @@
 function to each chunk in this process or on any :class:`concurrent.futures.Executor` (a
 spawn ``ProcessPoolExecutor``, Dask's ``distributed.Client(...).get_executor()``), and
 returns the chunks' results in the order of the items, whatever order they complete in.
-:func:`~piezo_control.simulate_many` and :func:`~piezo_control.monte_carlo` run their
-fan-outs through it.
+:func:`~piezo_control.simulate_many`, :func:`~piezo_control.monte_carlo` and
+:func:`~piezo_control.tune` run their fan-outs through it.
 
 Failures
 --------

@@ -61,6 +61,7 @@ from ._validate import (
 from .assessment import assess_metrics, pass_rate
 from .design import Design
 from .identify.optimisers import GLOBAL_METHODS
+from .parallel import parallel_map
 from .params import ETSMC, Actuator, BoucWenParams, DesignWarning, as_actuator, as_params
 from .reference import as_reference
 from .sensing import as_sensor, run_seed
@@ -195,14 +196,13 @@ class _Study:
         t0 = time.perf_counter()
         jobs = [job for d in designs for job in self.jobs(d)]
         n = len(jobs)
-        if self.executor is None:
-            rows = ev.evaluate_chunk(jobs, self.common)
-        else:
+        size = None                                        # in this process: one chunk
+        if self.executor is not None:
             per = 1 if ev.use_batch(self.common) else 4    # the batch engine: big chunks
             size = self.chunksize or max(1, math.ceil(n / (per * _workers(self.executor))))
-            parts = [self.executor.submit(ev.evaluate_chunk, jobs[i:i + size], self.common)
-                     for i in range(0, n, size)]
-            rows = [m for f in parts for m in f.result()]
+        parts = parallel_map(ev.evaluate_chunk, jobs, executor=self.executor, chunksize=size,
+                             args=(self.common,))
+        rows = [m for part in parts for m in part]
         self.n_runs += n
         self.run_time += time.perf_counter() - t0
         k = self.runs_per_design
