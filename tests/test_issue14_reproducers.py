@@ -33,6 +33,13 @@ from piezo_control.cli import main
 for _name in pc.__all__:
     getattr(pc, _name)
 
+
+@pytest.fixture(scope="module", autouse=True)
+def _compiled_kernel_loaded():
+    """Load the numba kernel (compiled once per machine) before the timed calls: a periodic
+    simulate() runs on it, and the time limits are for the calls, not for the compilation."""
+    pc.simulate(pc.Step(1.0), 0.001, trigger="periodic", dt=1e-4)
+
 LIMIT = 10  # seconds per risky call
 
 
