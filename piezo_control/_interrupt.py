@@ -16,7 +16,7 @@ import os
 import signal
 import sys
 
-__all__ = ["MESSAGE", "STATUS", "install", "release", "running_cli"]
+__all__ = ["MESSAGE", "STATUS", "install", "release", "finished", "running_cli"]
 
 MESSAGE = "piezo-control: interrupted"
 #: Exit status of an interrupted command (128 + SIGINT, the shell's convention).
@@ -57,6 +57,21 @@ def release() -> None:
     """Give SIGINT back to Python (``KeyboardInterrupt``) if :func:`install` set it."""
     if signal.getsignal(signal.SIGINT) is _quit:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def finished() -> None:
+    """The command is done: ignore SIGINT while the interpreter exits (command line only).
+
+    Its outputs are complete (written atomically) and its exit status is decided; Python
+    would otherwise reset a Python-level SIGINT handler to the system default during its
+    finalization (which, with numba loaded, takes a moment), and a Ctrl-C in that window
+    would kill the process without a word.
+    """
+    try:
+        if running_cli():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except (ValueError, OSError):  # not the main thread, or no signals here
+        pass
 
 
 install()

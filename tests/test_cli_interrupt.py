@@ -83,8 +83,11 @@ def test_ctrl_c_at_random_moments(tmp_path):
         if not finished:
             proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)
-        if finished:  # the run beat the signal (a slow machine's first run, say)
+        if finished or (proc.returncode == 0 and stderr == ""):
+            # the run beat the signal (a slow machine's first run, say), or the signal came
+            # once the command was done, while the interpreter exited (ignored then)
             assert proc.returncode == 0, stderr
+            _assert_complete(target)
         else:
             interrupted += 1
             assert proc.returncode == 130, (delay, stderr)

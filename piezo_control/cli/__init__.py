@@ -111,4 +111,4 @@ def main(argv=None) -> int:
         print(f"piezo-control {command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     finally:
-        _interrupt.install()  # a Ctrl-C while the interpreter exits stays quiet
+        _interrupt.finished()  # a Ctrl-C while the interpreter exits is ignored
