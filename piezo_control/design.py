@@ -59,14 +59,14 @@ from .params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_para
 from .reference import Multisine, Reference, Sine, SmoothStep, Step, as_reference
 from .sensing import Sensor, as_sensor
 from .spec import Spec
-from .stagefile import DESIGN_FORMAT
+from .stagefile import DESIGN_FORMAT, DESIGN_VERSION, check_design_version
 
 __all__ = ["Design", "FORMAT", "VERSION"]
 
 #: The ``format`` field of a design file.
 FORMAT = DESIGN_FORMAT
 #: The version :meth:`Design.save` writes (and the highest :meth:`Design.load` reads).
-VERSION = 1
+VERSION = DESIGN_VERSION
 
 _TOP = ("format", "version", "name", "model", "fit", "controller", "actuator", "sensor",
         "disturbance", "trigger", "dt", "spec")
@@ -291,11 +291,7 @@ class Design:
         if data["format"] != FORMAT:
             raise uf.FileError(f"{source}: not a design file (\"format\" is "
                                f"{data['format']!r}, expected {FORMAT!r})")
-        version = data["version"]
-        if isinstance(version, bool) or not isinstance(version, int) or \
-                not 1 <= version <= VERSION:
-            raise uf.FileError(f"{source}: design-file version {version!r} is not one this "
-                               f"piezo_control reads (1 to {VERSION})")
+        check_design_version(data["version"], source)
         kw = {}
         try:
             m = uf.section(data["model"], f"{source}: model", required=_MODEL)

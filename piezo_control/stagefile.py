@@ -87,6 +87,8 @@ FORMAT = "piezo_control.stage_model"
 #: The ``format`` field of a design file (:mod:`piezo_control.design`), which holds a
 #: stage-model object as its ``fit``.
 DESIGN_FORMAT = "piezo_control.design"
+#: The design-file version this toolbox writes (and the highest it reads).
+DESIGN_VERSION = 1
 #: The version this module writes (and the highest it reads).
 VERSION = 1
 _PARAMS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
@@ -439,6 +441,17 @@ def bare(params, *, offset=0.0, h0=0.0, data=None) -> dict:
         "validation": None, "data": data, "warnings": [], "method": None})
 
 
+def check_design_version(version, path):
+    """Refuse a design-file ``version`` this toolbox does not read (the message names
+    ``path``)."""
+    from .userfile import FileError
+
+    if isinstance(version, bool) or not isinstance(version, int) or \
+            not 1 <= version <= DESIGN_VERSION:
+        raise FileError(f"{path}: design-file version {version!r} is not one this "
+                        f"piezo_control reads (1 to {DESIGN_VERSION})")
+
+
 def stage_object(data, path="<stage model>") -> dict:
     """The stage-model object of a decoded stage-model *or design* file ``data``.
 
@@ -452,10 +465,7 @@ def stage_object(data, path="<stage model>") -> dict:
 
     if not (isinstance(data, dict) and data.get("format") == DESIGN_FORMAT):
         return data
-    version = data.get("version")
-    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= 1:
-        raise uf.FileError(f"{path}: design-file version {version!r} is not one this "
-                           "piezo_control reads (1 to 1)")
+    check_design_version(data.get("version"), path)
     fit = data.get("fit")
     if fit is not None:
         if not isinstance(fit, dict):
