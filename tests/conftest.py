@@ -86,3 +86,12 @@ def _reference_sampled(p, dt, u, x0=(0.0, 0.0, 0.0), u_prev=0.0):
 def bw_ref():
     """Independent references: ``bw_ref.jump``, ``bw_ref.zoh``, ``bw_ref.sampled``."""
     return SimpleNamespace(jump=_reference_jump, zoh=_reference_zoh, sampled=_reference_sampled)
+
+
+@pytest.fixture(scope="session")
+def compiled_kernel_loaded():
+    """Load the numba kernel (compiled once per machine) before timed calls: a periodic
+    simulate() runs on it, and a test's time limit is for its calls, not the compilation."""
+    from piezo_control import Step, simulate
+
+    simulate(Step(1.0), 0.001, trigger="periodic", dt=1e-4)

@@ -30,11 +30,7 @@ for _name in pc.__all__:
     getattr(pc, _name)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _compiled_kernel_loaded():
-    """Load the numba kernel (compiled once per machine) before the timed calls: a periodic
-    simulate() runs on it, and the time limits are for the calls, not for the compilation."""
-    pc.simulate(pc.Step(1.0), 0.001, trigger="periodic", dt=1e-4)
+pytestmark = pytest.mark.usefixtures("compiled_kernel_loaded")
 
 FAST = settings(max_examples=50, deadline=2000, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
