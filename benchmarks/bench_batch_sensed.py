@@ -27,10 +27,10 @@ import warnings
 from _timing import best_of
 
 from piezo_control import ETSMC, PZS001, Actuator, Sensor, Step, simulate
-from piezo_control._mechanics import mechanics
 from piezo_control.engine.batch import Lane, run_batch
-from piezo_control.sensing import run_seed
-from piezo_control.uncertainty import perturbed
+from piezo_control.model._mechanics import mechanics
+from piezo_control.model.uncertainty import perturbed
+from piezo_control.sensing.sensor import run_seed
 
 REL = {"P": 0.1, "alpha": 0.1, "beta": 0.1, "gamma": 0.1, "M": 0.1, "B": 0.1}
 DT = 1e-4

@@ -2,7 +2,7 @@
 
 Measures, in one run on this machine:
 
-1. ns per ``NAME_step`` call of the C code from :func:`piezo_control.export.export_c`
+1. ns per ``NAME_step`` call of the C code from :func:`piezo_control.export.ccode.export_c`
    (double and float), timed in C with ``clock_gettime`` over the measured signals of a
    1 s periodic simulation replayed many times: the mean over a bulk loop, and the 99.9th
    percentile and maximum of single calls (these include the ~20 ns of the clock reads);
@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from piezo_control import ETSMC, PZS001, Sensor, Sine, simulate
-from piezo_control.export import export_c
-from piezo_control.sensing import quantise
-from piezo_control.smc import ETSMCPolicy
+from piezo_control.controllers.smc import ETSMCPolicy
+from piezo_control.export.ccode import export_c
+from piezo_control.sensing.sensor import quantise
 
 BENCH_C = r"""
 #define _POSIX_C_SOURCE 199309L

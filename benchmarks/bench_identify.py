@@ -26,11 +26,11 @@ import time
 import numpy as np
 from _timing import best_of
 
-from piezo_control._mechanics import Mechanics
-from piezo_control.hysteresis import jump_scalar
-from piezo_control.identify import identify, synthetic_data
-from piezo_control.identify.model import SampledModel
-from piezo_control.params import PZS001
+from piezo_control.identification import identify, synthetic_data
+from piezo_control.identification.model import SampledModel
+from piezo_control.model._mechanics import Mechanics
+from piezo_control.model.hysteresis import jump_scalar
+from piezo_control.model.params import PZS001
 
 TRUE = PZS001.replace(M=0.0068, B=0.26, P=0.0201, alpha=0.52, beta=0.013, gamma=0.104)
 NAMES = ("M", "B", "P", "alpha", "beta", "gamma")

@@ -29,8 +29,8 @@ import numpy as np
 
 from piezo_control import ETSMC, IDEAL_AMPLIFIER, PZS001, Step, simulate
 from piezo_control.engine.batch import Lane, numba_available, run_batch
-from piezo_control.montecarlo import monte_carlo
-from piezo_control.uncertainty import perturbed
+from piezo_control.model.uncertainty import perturbed
+from piezo_control.studies.montecarlo import monte_carlo
 
 REL = {"P": 0.1, "alpha": 0.1, "beta": 0.1, "gamma": 0.1, "M": 0.1, "B": 0.1}
 _FIRST_CALL = (

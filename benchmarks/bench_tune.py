@@ -40,9 +40,9 @@ from piezo_control import (
     simulate,
     tune,
 )
-from piezo_control.sensing import Sensor, run_seed
-from piezo_control.tune import box_stages, evaluate
-from piezo_control.tune_metrics import run_metrics
+from piezo_control.sensing.sensor import Sensor, run_seed
+from piezo_control.studies.tune_metrics import run_metrics
+from piezo_control.studies.tuning import box_stages, evaluate
 
 SPEC = Spec(settling_time=0.3, error=0.01, updates_per_s=2000, u_min=0, u_max=150)
 ACT = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)

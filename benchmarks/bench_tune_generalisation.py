@@ -25,9 +25,9 @@ import json
 import time
 
 from piezo_control import ETSMC, PZS001, Actuator, Design, Spec, Step, tune
-from piezo_control.sensing import Sensor
-from piezo_control.tune import box_stages, evaluate
-from piezo_control.uncertainty import perturbed
+from piezo_control.model.uncertainty import perturbed
+from piezo_control.sensing.sensor import Sensor
+from piezo_control.studies.tuning import box_stages, evaluate
 
 SPEC = Spec(settling_time=0.3, error=0.01, updates_per_s=2000, u_min=0, u_max=150)
 ACT = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)

@@ -21,8 +21,8 @@ Units throughout: displacement and ``h`` in µm, voltage in V, time in s.
 # %%
 # Parameters
 # ----------
-# :data:`~piezo_control.params.PZS001` is a frozen, validated
-# :class:`~piezo_control.params.BoucWenParams` holding exactly the values of Table 1. The
+# :data:`~piezo_control.model.params.PZS001` is a frozen, validated
+# :class:`~piezo_control.model.params.BoucWenParams` holding exactly the values of Table 1. The
 # mechanics ``M y'' + B y' + K y = K (P u - h)`` are an under-damped second-order system;
 # ``g1 = K P / M`` is the input gain of the state-space form (4), and ``z0 = αP/(β+γ)``
 # bounds ``|h|``.
@@ -40,7 +40,11 @@ from piezo_control import (
     sampled_piezo_plant,
     small_signal_tf,
 )
-from piezo_control.plots import plot_branch_bode, plot_hysteresis_loops, plot_rate_independence
+from piezo_control.analysis.plots import (
+    plot_branch_bode,
+    plot_hysteresis_loops,
+    plot_rate_independence,
+)
 
 p = PZS001
 for name, value in p.as_dict().items():
@@ -112,7 +116,7 @@ for ax in (ax_h, ax_y):
 
 # %%
 # The same comparison, against the quasi-static loop, is packaged as
-# :func:`~piezo_control.plots.plot_rate_independence` (it is also what
+# :func:`~piezo_control.analysis.plots.plot_rate_independence` (it is also what
 # ``piezo-control model`` writes to ``rate_independence.png``).
 
 ax = plot_rate_independence([0.5, 5.0, 50.0], amplitude=50.0, points_per_cycle=200)

@@ -8,7 +8,7 @@ cases (case 1: step; case 2: sinusoid) with the paper's settings (Table 1 plant,
 :math:`L = 10`), each with exact continuous triggering and with periodic triggering at
 10 kHz, and writes replicas of Figs. 1–4, ``metrics.json`` and ``report.md``.
 
-This page runs exactly that (with :func:`piezo_control.reproduce.reproduce`) on every docs
+This page runs exactly that (with :func:`piezo_control.reproduce.paper.reproduce`) on every docs
 build, so the report below is always the current toolbox's. Where the paper's numbers are not
 reproduced, the report says so and why; nothing is tuned to match a figure.
 """
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from piezo_control.reproduce import reproduce
+from piezo_control.reproduce.paper import reproduce
 
 out = Path(tempfile.mkdtemp(prefix="piezo_reproduce_"))
 metrics = reproduce(out, progress=False)

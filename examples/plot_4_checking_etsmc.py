@@ -5,7 +5,7 @@ Checking an ETSMC design
 The paper's Theorems 2 and 3 rest on conditions that a user has to verify for *their*
 numbers: ``Ks > μ`` (16), a Lipschitz constant ``L`` of ``f`` in (6), the band
 ``|s| < μ/L`` (20), the inter-event bound (22) and the reaching condition (19).
-:func:`~piezo_control.analysis.check_etsmc` evaluates every one of them and compares the
+:func:`~piezo_control.analysis.theorems.check_etsmc` evaluates every one of them and compares the
 predictions with an exact event-driven simulation. This tutorial runs it on the paper's
 settings, explains what fails and why, and checks a design for which the conditions hold.
 """
@@ -19,7 +19,7 @@ settings, explains what fails and why, and checks a design for which the conditi
 import matplotlib.pyplot as plt
 import numpy as np
 
-from piezo_control.analysis import (
+from piezo_control.analysis.theorems import (
     check_etsmc,
     hold_drift,
     inter_event_lower_bound,
@@ -27,9 +27,9 @@ from piezo_control.analysis import (
     sliding_settling_time,
     ultimate_band,
 )
-from piezo_control.params import ETSMC, PZS001
-from piezo_control.reference import Sine, Step
-from piezo_control.simulate import simulate
+from piezo_control.engine.simulation import simulate
+from piezo_control.model.params import ETSMC, PZS001
+from piezo_control.model.reference import Sine, Step
 
 paper = ETSMC()
 report = check_etsmc(PZS001, paper, Step(1.0), T=1.0)

@@ -23,20 +23,20 @@ import control as ct
 import matplotlib.pyplot as plt
 import numpy as np
 
-from piezo_control.analysis import (
+from piezo_control.analysis.describing import (
+    BoucWenNonlinearity,
+    chattering_prediction,
+    simulate_chattering,
+    smc_switching_tf,
+)
+from piezo_control.analysis.theorems import (
     baseline_open_loops,
     bode,
     branch_margins,
     branch_plants,
     step,
 )
-from piezo_control.describing import (
-    BoucWenNonlinearity,
-    chattering_prediction,
-    simulate_chattering,
-    smc_switching_tf,
-)
-from piezo_control.params import ETSMC, PZS001
+from piezo_control.model.params import ETSMC, PZS001
 
 plants = branch_plants(PZS001, h0=0.05)
 bode(plants)
@@ -46,10 +46,10 @@ for name, m in branch_margins(PZS001, h0=0.05).items():
 # %%
 # A linear baseline loop
 # ----------------------
-# With an exact inverse of the hysteresis (:func:`~piezo_control.baselines.invert_hysteresis`)
-# the plant seen by a PID on the force term is ``K/(M s² + B s + K)``. Gains placing three
-# poles at -100 rad/s give these margins; the same PID without the inverse sees a branch
-# plant instead.
+# With an exact inverse of the hysteresis
+# (:func:`~piezo_control.controllers.baselines.invert_hysteresis`) the plant seen by a PID on the
+# force term is ``K/(M s² + B s + K)``. Gains placing three poles at -100 rad/s give these margins;
+# the same PID without the inverse sees a branch plant instead.
 
 loops = baseline_open_loops(PZS001, h0=0.05)
 for name, L in loops.items():
@@ -66,7 +66,7 @@ ax.legend()
 # %%
 # The describing function of the actuator
 # ---------------------------------------
-# :class:`~piezo_control.describing.BoucWenNonlinearity` computes the steady loop exactly
+# :class:`~piezo_control.analysis.describing.BoucWenNonlinearity` computes the steady loop exactly
 # and projects it onto ``sin`` and ``cos`` (python-control's convention
 # ``N(A) = (b1 + j a1)/A``). For small amplitudes ``N → P(1 - α)``, for large ones
 # ``N → P`` (``h`` saturates); the negative phase is the lag of the hysteresis loop. The
@@ -92,7 +92,7 @@ print(f"N(25 V): own {own:.6f}, python-control generic {generic:.6f}")
 # Chattering of the continuous SMC
 # --------------------------------
 # With ``w = Ks sign(s)`` the rest of the loop — law (8), amplifier lag ``τ``, stage — is
-# linear around the surface: :func:`~piezo_control.describing.smc_switching_tf`. With the
+# linear around the surface: :func:`~piezo_control.analysis.describing.smc_switching_tf`. With the
 # lag alone it behaves like ``1/(s(τ's + 1))``: relative degree 2, phase never reaching
 # -180°, so harmonic balance predicts **no** limit cycle (the ideal loop switches ever
 # faster). A delay ``τd`` of the switching term (a digital comparator, half a sampling

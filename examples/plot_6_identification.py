@@ -16,15 +16,15 @@ offset of about −1.6 µm.
 # %%
 # Load the record
 # ---------------
-# :func:`piezo_control.data.read_smarthysteresis` reads the third-party format (no header;
+# :func:`piezo_control.io.data.read_smarthysteresis` reads the third-party format (no header;
 # index, time, displacement, voltage) into a ``Record(t, u, y)``.
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-from piezo_control.data import Record, read_smarthysteresis
-from piezo_control.identify import identify
+from piezo_control.identification import identify
+from piezo_control.io.data import Record, read_smarthysteresis
 
 try:
     HERE = Path(__file__).resolve().parent
@@ -83,7 +83,7 @@ print(f"line: slope {line[0]:.4f} µm/V; RMSE train {line_train:.3f} µm, "
 # %%
 # Global identification
 # ---------------------
-# :func:`~piezo_control.identify.identify` minimises (3) with aDE-Jaya (the default), three
+# :func:`~piezo_control.identification.identify` minimises (3) with aDE-Jaya (the default), three
 # independent runs (``restarts=2``) and a local least-squares polish. ``K`` is held fixed
 # (only ``M/K`` and ``B/K`` are identifiable from voltage to displacement), the other six
 # parameters, ``offset`` and ``h0`` are fitted. The message lists the best value of each run:
@@ -147,7 +147,7 @@ ax.set_title("parameter correlations at the optimum")
 # way to compensate while the RMSE, on training *and* validation data, hardly changes: the
 # single-amplitude record does not separate these models. Identifying ``P`` and ``alpha``
 # reliably needs excitation at several amplitudes (minor loops), as in the default
-# ``"mixed"`` excitation of :func:`~piezo_control.identify.synthetic_data`.
+# ``"mixed"`` excitation of :func:`~piezo_control.identification.synthetic_data`.
 print(f"{'P':>8} {'alpha':>8} {'h0':>8} {'RMSE train':>11} {'RMSE val':>9}")
 profile = []
 for factor in (0.5, 0.7, 0.85, 1.0):
@@ -175,7 +175,7 @@ ax.legend()
 # %%
 # The defaults, on the whole record
 # ---------------------------------
-# Everything above can be left to :func:`~piezo_control.identify.identify`: given the
+# Everything above can be left to :func:`~piezo_control.identification.identify`: given the
 # whole record, it finds the rest before the jump at 3.2572 s and crops a quarter period
 # after it (the stage's transient is not in the model), holds the last 30 % out for
 # validation, decimates to what a 1 Hz excitation needs, and starts a local least-squares

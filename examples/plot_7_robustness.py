@@ -38,8 +38,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from piezo_control import ETSMC, Actuator, Step, monte_carlo
-from piezo_control.data import Record, read_smarthysteresis
-from piezo_control.identify import IdentificationResult, identify
+from piezo_control.identification import IdentificationResult, identify
+from piezo_control.io.data import Record, read_smarthysteresis
 
 try:
     HERE = Path(__file__).resolve().parent
@@ -62,8 +62,8 @@ for a, b, r in fit.strong_correlations(0.99):
 # %%
 # The stage-model file
 # --------------------
-# :meth:`~piezo_control.identify.IdentificationResult.to_json` writes the versioned
-# stage-model format of :mod:`piezo_control.stagefile`: parameters, which were fitted,
+# :meth:`~piezo_control.identification.IdentificationResult.to_json` writes the versioned
+# stage-model format of :mod:`piezo_control.io.stagefile`: parameters, which were fitted,
 # bounds, covariance (in the order of ``free``), the validation RMSE and the data's
 # provenance. Every ``--params-json`` / ``--model-json`` of the command line reads it, and
 # the numbers read back are the very same floats.

@@ -37,10 +37,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from piezo_control import ETSMC, Actuator, Design, Spec, Step, tune
-from piezo_control.data import Record, read_smarthysteresis
-from piezo_control.identify import identify
-from piezo_control.sensing import Sensor
-from piezo_control.tune import box_stages, evaluate
+from piezo_control.identification import identify
+from piezo_control.io.data import Record, read_smarthysteresis
+from piezo_control.sensing.sensor import Sensor
+from piezo_control.studies.tuning import box_stages, evaluate
 
 try:
     HERE = Path(__file__).resolve().parent
@@ -65,7 +65,7 @@ print("relative standard errors:", ", ".join(f"{k} {100 * v:.0f} %" for k, v in 
 # A 1 µm step must settle (2 % band) within 0.3 s and then stay within 0.02 µm, with at
 # most 2,000 control updates per second, the command within 0–150 V. The position sensor
 # has 1 nm of noise and the controller gets ``ẏ`` from a disturbance observer
-# (:class:`~piezo_control.sensing.Sensor`, ``observer="disturbance"``: a Kalman observer
+# (:class:`~piezo_control.sensing.sensor.Sensor`, ``observer="disturbance"``: a Kalman observer
 # that also estimates the force error a wrong model makes, so that its velocity estimate
 # is unbiased on a stage that differs from the model). The amplifier's 0.1 ms lag is left
 # out to keep this page fast (``tune(actuator=Actuator(tau=1e-4, ...))`` includes it; the
@@ -172,7 +172,7 @@ check(reachable.best, "tuned for the fit")
 # -------------------
 # How much would a better identification buy? Suppose a richer record pinned ``P``,
 # ``alpha``, ``M`` and ``B`` down to ±5 %: the 16 corners of that box
-# (:func:`~piezo_control.tune.box_stages`) as the study, with the original specification.
+# (:func:`~piezo_control.studies.tuning.box_stages`) as the study, with the original specification.
 better = tune(design, stages=box_stages(model, 0.05, names=("P", "alpha", "M", "B")),
               references=Step(1.0), budget=120, seed=0)
 print(better)

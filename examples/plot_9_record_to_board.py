@@ -52,9 +52,9 @@ from piezo_control import (
     simulate,
     tune,
 )
-from piezo_control.assessment import assess
-from piezo_control.data import Record, read_smarthysteresis
-from piezo_control.identify import identify
+from piezo_control.identification import identify
+from piezo_control.io.data import Record, read_smarthysteresis
+from piezo_control.studies.assessment import assess
 
 try:
     HERE = Path(__file__).resolve().parent

@@ -24,7 +24,7 @@ A strict-JSON object (infinities written as the strings ``"inf"``/``"-inf"``):
     gamma`` (units of :class:`~piezo_control.BoucWenParams`).
 ``fit``
     ``null``, or the identification this model comes from: a stage-model object (the
-    format written by :func:`~piezo_control.stagefile.write_stage_model`, with the
+    format written by :func:`~piezo_control.io.stagefile.write_stage_model`, with the
     covariance of the fitted parameters), whose ``params`` equal ``model``.
 ``controller``
     The :class:`~piezo_control.ETSMC` settings (``law``, ``rule``, gains; the settings of
@@ -53,13 +53,13 @@ import copy
 import os
 from dataclasses import dataclass, fields, replace
 
-from . import userfile as uf
 from ._validate import choice, positive
-from .params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_params
-from .reference import Multisine, Reference, Sine, SmoothStep, Step, as_reference
-from .sensing import Sensor, as_sensor
-from .spec import Spec
-from .stagefile import DESIGN_FORMAT, DESIGN_VERSION, check_design_version
+from .io import userfile as uf
+from .io.stagefile import DESIGN_FORMAT, DESIGN_VERSION, check_design_version
+from .model.params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_params
+from .model.reference import Multisine, Reference, Sine, SmoothStep, Step, as_reference
+from .sensing.sensor import Sensor, as_sensor
+from .studies.spec import Spec
 
 __all__ = ["Design", "FORMAT", "VERSION"]
 
@@ -129,7 +129,7 @@ class Design:
         What the loop must achieve; studies and commands assess their runs against it.
     fit : dict, optional
         The identification the model comes from, as a stage-model object
-        (:func:`~piezo_control.stagefile.encode`): it carries the uncertainty that
+        (:func:`~piezo_control.io.stagefile.encode`): it carries the uncertainty that
         :meth:`sample` draws from. Its ``params`` must equal ``model``.
     name : str, optional
         A label.
@@ -232,7 +232,7 @@ class Design:
         return self.fit is not None and len(self.fit.get("free") or ()) > 0
 
     def identification(self):
-        """The :class:`~piezo_control.identify.IdentificationResult` of :attr:`fit`.
+        """The :class:`~piezo_control.identification.IdentificationResult` of :attr:`fit`.
 
         Raises
         ------
@@ -241,13 +241,13 @@ class Design:
         """
         if self.fit is None:
             raise ValueError("this design has no identification (`Design.fit` is None)")
-        from .identify.result import IdentificationResult
+        from .identification.result import IdentificationResult
 
         return IdentificationResult.from_dict(copy.deepcopy(self.fit), source="Design.fit")
 
     def sample(self, n, *, seed):
         """Stages drawn from the identification's uncertainty (see
-        :meth:`~piezo_control.identify.IdentificationResult.sample`)."""
+        :meth:`~piezo_control.identification.IdentificationResult.sample`)."""
         return self.identification().sample(n, seed=seed)
 
     # -- the file ----------------------------------------------------------------------
@@ -325,7 +325,7 @@ class Design:
     def from_stage_model(cls, data, *, source="<stage model>", **fields_) -> Design:
         """A design whose model (and fit) is the stage-model object ``data``; other fields
         as given (defaults otherwise)."""
-        from .stagefile import decode
+        from .io.stagefile import decode
 
         model = decode(data, source).params
         return cls(model=model, fit=_checked_fit(data, model, source), **fields_)
@@ -333,7 +333,7 @@ class Design:
     @classmethod
     def from_identification(cls, result, **fields_) -> Design:
         """A design whose model is the fit ``result`` (an
-        :class:`~piezo_control.identify.IdentificationResult`), with its uncertainty."""
+        :class:`~piezo_control.identification.IdentificationResult`), with its uncertainty."""
         return cls(model=result.params, fit=result.to_dict(), **fields_)
 
     def save(self, path) -> os.PathLike:
@@ -353,7 +353,7 @@ class Design:
         """
         import json
 
-        from ._io import atomic_write_text
+        from .io._atomic import atomic_write_text
 
         text = json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
         return atomic_write_text(path, text)
@@ -442,7 +442,7 @@ class Design:
 
 
 def _checked_fit(fit, model, where):
-    from .stagefile import decode, json_ready
+    from .io.stagefile import decode, json_ready
 
     if not isinstance(fit, dict):
         raise TypeError(f"`{where}` must be a stage-model object (dict), got "

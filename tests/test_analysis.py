@@ -1,4 +1,4 @@
-"""Tests of piezo_control.analysis: bounds against closed forms, and every check of
+"""Tests of piezo_control.analysis.theorems: bounds against closed forms, and every check of
 check_etsmc shown to fail for a violating design and to pass for a satisfying one.
 
 Closed forms are written out here from the paper's equations, not taken from the module.
@@ -10,7 +10,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from piezo_control.analysis import (
+from piezo_control.analysis.theorems import (
     check_etsmc,
     hold_drift,
     inter_event_lower_bound,
@@ -20,10 +20,10 @@ from piezo_control.analysis import (
     sliding_settling_time,
     ultimate_band,
 )
-from piezo_control.hysteresis import slope_bound
-from piezo_control.params import ETSMC, PZS001, DesignWarning
-from piezo_control.reference import Sine, Step
-from piezo_control.simulate import simulate
+from piezo_control.engine.simulation import simulate
+from piezo_control.model.hysteresis import slope_bound
+from piezo_control.model.params import ETSMC, PZS001, DesignWarning
+from piezo_control.model.reference import Sine, Step
 
 TABLE1 = dict(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, beta=0.0087, gamma=0.1137)
 
@@ -411,7 +411,7 @@ def test_bad_input_is_refused_naming_the_argument(call, exc, match):
 def test_inter_event_bound_at_the_simulated_trigger_level():
     # (25) with the true Lipschitz constant at the θ of the trigger actually run
     from piezo_control import ETSMC, PZS001, lipschitz_constant
-    from piezo_control.analysis import inter_event_lower_bound
+    from piezo_control.analysis.theorems import inter_event_lower_bound
 
     c = ETSMC()
     lf, theta = lipschitz_constant(PZS001), c.trigger_threshold

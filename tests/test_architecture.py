@@ -27,8 +27,8 @@ from piezo_control import (
     Step,
     simulate,
 )
-from piezo_control.hysteresis import rate
-from piezo_control.smc import LawConstants, smc_law
+from piezo_control.controllers.smc import LawConstants, smc_law
+from piezo_control.model.hysteresis import rate
 
 PKG = pathlib.Path(pc.__file__).parent
 ROOT = PKG.parent
@@ -133,10 +133,11 @@ def test_no_import_cycle_inside_the_package():
 def test_the_import_graph_sees_every_kind_of_import():
     graph = _import_graph()
     # the package's lazy table (PEP 562 __getattr__) and identify's
-    assert {"piezo_control.simulate", "piezo_control.analysis"} <= graph["piezo_control"]
-    assert "piezo_control.identify.fit" in graph["piezo_control.identify"]
+    assert {"piezo_control.engine.simulation",
+            "piezo_control.analysis.theorems"} <= graph["piezo_control"]
+    assert "piezo_control.identification.fit" in graph["piezo_control.identification"]
     # a function-level import: cli.model imports the plots inside its run
-    assert "piezo_control.plots" in graph["piezo_control.cli.model"]
+    assert "piezo_control.analysis.plots" in graph["piezo_control.cli.model"]
 
 
 def test_no_private_names_imported_across_modules():

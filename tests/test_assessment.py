@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from piezo_control import ETSMC, PZS001, Design, Spec, Step, simulate
-from piezo_control.assessment import assess, failed_to_run, pass_rate, wilson_interval
+from piezo_control.studies.assessment import assess, failed_to_run, pass_rate, wilson_interval
 
 DESIGN = Design(controller=ETSMC(c1=30.0, Ks=1500.0, sigma=0.5, mu=300.0))
 

@@ -1,4 +1,4 @@
-"""Tests of piezo_control.baselines, the sampled engine for any policy, and compare."""
+"""Tests of piezo_control.controllers.baselines, the sampled engine for any policy, and compare."""
 
 import math
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from piezo_control import bouc_wen_jump, simulate
-from piezo_control.baselines import (
+from piezo_control.controllers.baselines import (
     BoundaryLayerSMC,
     PeriodicSMC,
     PIDInverse,
@@ -17,10 +17,10 @@ from piezo_control.baselines import (
     periodic_smc_controller,
     pid_inverse_controller,
 )
-from piezo_control.compare import compare
-from piezo_control.params import ETSMC, PZS001
-from piezo_control.reference import Sine, Step
-from piezo_control.smc import LawConstants, smc_law
+from piezo_control.controllers.smc import LawConstants, smc_law
+from piezo_control.model.params import ETSMC, PZS001
+from piezo_control.model.reference import Sine, Step
+from piezo_control.studies.comparison import compare
 
 DT = 1e-4
 

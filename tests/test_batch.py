@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from piezo_control import ETSMC, PZS001, Actuator, Sine, Step, simulate
+from piezo_control.controllers.smc import LawConstants, trigger_fired
 from piezo_control.engine.batch import trigger_fired_array
-from piezo_control.montecarlo import simulate_batch
-from piezo_control.smc import LawConstants, trigger_fired
+from piezo_control.studies.montecarlo import simulate_batch
 
 DT = 1e-4
 

@@ -16,6 +16,7 @@ import pytest
 
 from piezo_control import ETSMC, IDEAL_AMPLIFIER, PZS001, Actuator, Sine, Step, simulate
 from piezo_control._validate import n_samples
+from piezo_control.controllers.smc import ETSMCPolicy, LawConstants, event_error, law, trigger_fired
 from piezo_control.engine import _batch_kernel as nk  # numba: in the `test` extra
 from piezo_control.engine import _batch_numba as nb
 from piezo_control.engine import batch as batch_mod
@@ -23,8 +24,7 @@ from piezo_control.engine.batch import Lane, lane_runs, run_batch
 from piezo_control.engine.records import FIELDS
 from piezo_control.engine.sampled import run_sampled
 from piezo_control.engine.stage import Stage
-from piezo_control.hysteresis import jump_scalar
-from piezo_control.smc import ETSMCPolicy, LawConstants, event_error, law, trigger_fired
+from piezo_control.model.hysteresis import jump_scalar
 
 DT = 1e-4
 MARGIN_P = 7.859e-4     # the P error margin of the robustness notes (stall beyond ~3x)

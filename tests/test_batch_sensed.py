@@ -27,8 +27,9 @@ from piezo_control import (
     monte_carlo,
     simulate,
 )
-from piezo_control import montecarlo as mc_mod
 from piezo_control._validate import n_samples
+from piezo_control.controllers.laws import desired_law, feedforward_voltage
+from piezo_control.controllers.smc import ETSMCPolicy, LawConstants
 from piezo_control.engine import _batch_numba as nb  # numba: in the `test` extra
 from piezo_control.engine import _batch_sensed as bs
 from piezo_control.engine.batch import Lane, lane_runs, run_batch
@@ -36,11 +37,10 @@ from piezo_control.engine.policy import SensedPolicy
 from piezo_control.engine.records import FIELDS
 from piezo_control.engine.sampled import run_sampled
 from piezo_control.engine.stage import Stage
-from piezo_control.laws import desired_law, feedforward_voltage
-from piezo_control.montecarlo import batch_lanes, simulate_batch
-from piezo_control.sensing import quantise_scalar, run_seed
-from piezo_control.smc import ETSMCPolicy, LawConstants
-from piezo_control.uncertainty import perturbed
+from piezo_control.model.uncertainty import perturbed
+from piezo_control.sensing.sensor import quantise_scalar, run_seed
+from piezo_control.studies import montecarlo as mc_mod
+from piezo_control.studies.montecarlo import batch_lanes, simulate_batch
 
 DT = 1e-4
 LAG = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)

@@ -8,7 +8,7 @@ import pytest
 
 from piezo_control import ETSMC, PZS001, PZS001_AMPLIFIER, Design, Sensor, Spec, Step, simulate
 from piezo_control.cli import main
-from piezo_control.stagefile import write_stage_model
+from piezo_control.io.stagefile import write_stage_model
 
 DESIGN = Design(controller=ETSMC(c1=30.0, Ks=1500.0, sigma=0.5, mu=300.0),
                 actuator=PZS001_AMPLIFIER.replace(tau=1e-4),

@@ -23,11 +23,11 @@ from piezo_control import (
     Step,
     simulate,
 )
-from piezo_control.analysis import check_etsmc
+from piezo_control.analysis.theorems import check_etsmc
 from piezo_control.cli import main
-from piezo_control.export import export_c
-from piezo_control.identify import IdentificationResult
-from piezo_control.stagefile import read_stage_model, write_stage_model
+from piezo_control.export.ccode import export_c
+from piezo_control.identification import IdentificationResult
+from piezo_control.io.stagefile import read_stage_model, write_stage_model
 
 CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc or gcc) on PATH")

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from piezo_control.cli import main
-from piezo_control.data import read_csv
-from piezo_control.params import PZS001
+from piezo_control.io.data import read_csv
+from piezo_control.model.params import PZS001
 
 TRUE = dict(M=0.0065, B=0.25, P=0.0195, alpha=0.53, beta=0.012, gamma=0.105)
 

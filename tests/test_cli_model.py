@@ -8,7 +8,7 @@ import pytest
 
 from piezo_control.cli import main
 
-# Table 1 of the paper, written out independently of piezo_control.params
+# Table 1 of the paper, written out independently of piezo_control.model.params
 TABLE1 = {"M": 0.0059, "B": 0.2336, "K": 58.8796, "P": 0.0184, "alpha": 0.5724,
           "beta": 0.0087, "gamma": 0.1137}
 FILES = ("hysteresis_loops.png", "rate_independence.png", "bode_branches.png", "model.json")
@@ -134,7 +134,7 @@ def test_unparsable_argument_exits_2(tmp_path, capsys):
 
 @pytest.mark.parametrize("old", [False, True])
 def test_failed_run_leaves_the_old_set_or_nothing(tmp_path, capsys, monkeypatch, old):
-    import piezo_control.plots as plots
+    import piezo_control.analysis.plots as plots
 
     out = tmp_path / "res"
     if old:  # a previous complete set

@@ -98,7 +98,7 @@ def test_reproduce_refuses_huge_runs_at_once(tmp_path, capsys, args, match):
 
 
 def test_interrupted_reproduce_keeps_the_old_set(tmp_path, capsys, monkeypatch):
-    import piezo_control.reproduce as rep
+    import piezo_control.reproduce.paper as rep
 
     out = tmp_path / "res"
     out.mkdir()

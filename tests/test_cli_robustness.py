@@ -8,9 +8,9 @@ import pytest
 from piezo_control import PZS001, Actuator, Step
 from piezo_control.cli import main
 from piezo_control.cli.robustness import DESIGNS, parse_design
-from piezo_control.identify import IdentificationResult, identify, synthetic_data
-from piezo_control.montecarlo import monte_carlo
-from piezo_control.params import ETSMC
+from piezo_control.identification import IdentificationResult, identify, synthetic_data
+from piezo_control.model.params import ETSMC
+from piezo_control.studies.montecarlo import monte_carlo
 
 matplotlib.use("Agg")
 

@@ -8,11 +8,11 @@ import pytest
 from scipy.stats import binomtest
 
 from piezo_control import ETSMC, PZS001, Design, Spec, Step, simulate
-from piezo_control.assessment import assess
 from piezo_control.cli import main
 from piezo_control.cli.robustness import MAX_RUNS
-from piezo_control.montecarlo import monte_carlo
-from piezo_control.tune import box_stages
+from piezo_control.studies.assessment import assess
+from piezo_control.studies.montecarlo import monte_carlo
+from piezo_control.studies.tuning import box_stages
 
 matplotlib.use("Agg")
 FAST = ["--c1", "30", "--Ks", "1500", "--sigma", "0.5", "--mu", "300"]

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from piezo_control import ETSMC, Actuator, Sine, Step, simulate
-from piezo_control.compare import compare
-from piezo_control.params import PZS001
-from piezo_control.sensing import Sensor
+from piezo_control.model.params import PZS001
+from piezo_control.sensing.sensor import Sensor
+from piezo_control.studies.comparison import compare
 
 DT = 1e-4
 ROBUST = ETSMC(c1=40, Ks=120, sigma=0.5, mu=10, L=5)

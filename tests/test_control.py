@@ -22,7 +22,7 @@ from piezo_control import (
     smc_loop,
     trigger_fired,
 )
-from piezo_control.smc import LawConstants
+from piezo_control.controllers.smc import LawConstants
 
 finite = st.floats(-10, 10, allow_nan=False)
 
@@ -165,9 +165,9 @@ def test_smc_block_equals_law_in_closed_loop_algebra():
 
 def test_control_module_is_a_deprecated_alias_of_smc():
     import piezo_control.control as old
-    import piezo_control.smc as smc
+    import piezo_control.controllers.smc as smc
 
-    with pytest.warns(DeprecationWarning, match="piezo_control.smc"):
+    with pytest.warns(DeprecationWarning, match="piezo_control.controllers.smc"):
         assert old.smc_law is smc.smc_law
     with pytest.raises(AttributeError):
         old.no_such_name  # noqa: B018

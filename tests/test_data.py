@@ -1,4 +1,4 @@
-"""Tests of piezo_control.data: CSV round trip, every validation error, SmartHysteresis."""
+"""Tests of piezo_control.io.data: CSV round trip, every validation error, SmartHysteresis."""
 
 import hashlib
 import os
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezo_control.data import (
+from piezo_control.io.data import (
     MAX_FILE_BYTES,
     Record,
     check_readable,

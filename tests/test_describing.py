@@ -1,4 +1,4 @@
-"""Tests of piezo_control.describing.
+"""Tests of piezo_control.analysis.describing.
 
 The Bouc-Wen describing function is checked against an independent Fourier analysis of
 steady loops obtained by integrating the rate form (2) with solve_ivp (no jump map), against
@@ -15,14 +15,14 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from piezo_control.describing import (
+from piezo_control.analysis.describing import (
     BoucWenNonlinearity,
     RelayNonlinearity,
     chattering_prediction,
     simulate_chattering,
     smc_switching_tf,
 )
-from piezo_control.params import ETSMC, PZS001
+from piezo_control.model.params import ETSMC, PZS001
 
 T1 = dict(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, beta=0.0087, gamma=0.1137)
 
@@ -167,7 +167,7 @@ def test_chattering_simulation_agrees_with_the_plant_block_driven_by_smc_law():
     # lag, driven by smc_law (8) with the relay sign held between the switch instants the
     # simulation reports; s from sliding_variable (7)
     from piezo_control import piezo_plant, sliding_variable, smc_law
-    from piezo_control.smc import LawConstants
+    from piezo_control.controllers.smc import LawConstants
 
     tau, delay, T = 1e-4, 5e-5, 3e-3
     sim = simulate_chattering(PZS001, ETSMC(), actuator_tau=tau, delay=delay, T=T)

@@ -22,9 +22,9 @@ from piezo_control import (
     Step,
     simulate,
 )
-from piezo_control.identify import identify, synthetic_data
-from piezo_control.stagefile import write_stage_model
-from piezo_control.userfile import MAX_BYTES, FileError, read_json
+from piezo_control.identification import identify, synthetic_data
+from piezo_control.io.stagefile import write_stage_model
+from piezo_control.io.userfile import MAX_BYTES, FileError, read_json
 
 FULL = Design(
     model=PZS001.replace(P=0.0191),

@@ -27,16 +27,16 @@ from piezo_control import (
     bouc_wen_path,
     simulate,
 )
-from piezo_control.estimators import (
+from piezo_control.blocks.plant import zoh_step
+from piezo_control.export.ccode import export_c, exportable
+from piezo_control.model.params import DesignWarning
+from piezo_control.sensing.estimators import (
     DisturbanceObserver,
     ModelObserver,
     disturbance_kalman_gain,
     kalman_gain,
 )
-from piezo_control.export import export_c, exportable
-from piezo_control.params import DesignWarning
-from piezo_control.plant import zoh_step
-from piezo_control.sensing import (
+from piezo_control.sensing.sensor import (
     DEFAULT_DISTURBANCE_NOISE,
     DEFAULT_PROCESS_NOISE,
     Sensor,

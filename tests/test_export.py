@@ -1,6 +1,6 @@
 """The generated C controller is the toolbox's controller: compiled, loaded and replayed.
 
-Proof of identity: the C code from :func:`piezo_control.export.export_c` is compiled with
+Proof of identity: the C code from :func:`piezo_control.export.ccode.export_c` is compiled with
 the system C compiler (``-ffp-contract=off``: no fused multiply-adds), loaded through
 ``ctypes`` and fed the measured signals of ``simulate(..., trigger="periodic")``; it must
 fire at the same samples and return the same voltages (≤ 1e-12 relative; in fact to the
@@ -28,9 +28,9 @@ from piezo_control import (
     Step,
     simulate,
 )
-from piezo_control.export import C_KEYWORDS, CExport, c_literal, export_c, exportable
-from piezo_control.plant import zoh_step
-from piezo_control.smc import LawConstants
+from piezo_control.blocks.plant import zoh_step
+from piezo_control.controllers.smc import LawConstants
+from piezo_control.export.ccode import C_KEYWORDS, CExport, c_literal, export_c, exportable
 
 CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(

@@ -31,16 +31,16 @@ from test_export import (
 )
 
 from piezo_control import PZS001, Actuator, Sensor, Sine, Step, simulate
-from piezo_control.estimators import (
+from piezo_control.blocks.plant import zoh_step
+from piezo_control.export.ccode import export_c, exportable
+from piezo_control.sensing.estimators import (
     LEVANT_LAMBDA0,
     LEVANT_LAMBDA1,
     BackwardDifference,
     kalman_gain,
     luenberger_gain,
 )
-from piezo_control.export import export_c, exportable
-from piezo_control.plant import zoh_step
-from piezo_control.sensing import quantise
+from piezo_control.sensing.sensor import quantise
 
 
 class SensedCase:
@@ -110,7 +110,7 @@ def true_samples(r, stage, dt):
     The response reports ``y`` between events through the closed-form flow from the last
     event, which differs from the engine's sample-by-sample ZOH step by rounding; the
     estimators integrate every sample, so the exact per-sample values are rebuilt here by
-    driving the toolbox's ZOH step (:func:`piezo_control.plant.zoh_step`, the step the
+    driving the toolbox's ZOH step (:func:`piezo_control.blocks.plant.zoh_step`, the step the
     engine runs) with the run's commands, and checked against the recorded event values.
     """
     step = zoh_step(stage, dt)

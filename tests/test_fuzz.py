@@ -267,7 +267,7 @@ def test_hysteresis_loop(amplitude, offset, cycles, points):
 @given(st.lists(st.one_of(st.floats(-1e3, 1e3), BAD_SCALARS), min_size=6, max_size=6),
        st.sampled_from(["ok", "x", None]))
 def test_smc_law(args, k):
-    from piezo_control.smc import LawConstants
+    from piezo_control.controllers.smc import LawConstants
 
     k = LawConstants() if k == "ok" else k
     keeps_promise(lambda: pc.smc_law(*args, k),

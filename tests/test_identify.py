@@ -9,9 +9,8 @@ import control as ct
 import numpy as np
 import pytest
 
-from piezo_control.data import read_smarthysteresis
-from piezo_control.hysteresis import bouc_wen_path
-from piezo_control.identify import (
+from piezo_control.blocks.plant import sampled_piezo_plant
+from piezo_control.identification import (
     IdentificationResult,
     default_bounds,
     excitation,
@@ -20,9 +19,10 @@ from piezo_control.identify import (
     simulate_output,
     synthetic_data,
 )
-from piezo_control.identify.model import SampledModel
-from piezo_control.params import PZS001
-from piezo_control.plant import sampled_piezo_plant
+from piezo_control.identification.model import SampledModel
+from piezo_control.io.data import read_smarthysteresis
+from piezo_control.model.hysteresis import bouc_wen_path
+from piezo_control.model.params import PZS001
 
 #: A parameter set that is not PZS001 (all six fitted values differ).
 TRUE = PZS001.replace(M=0.0072, B=0.27, P=0.0205, alpha=0.5, beta=0.016, gamma=0.098)

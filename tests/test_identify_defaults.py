@@ -9,11 +9,16 @@ import pytest
 
 from piezo_control import PZS001, BoucWenParams
 from piezo_control.cli import main
-from piezo_control.data import read_smarthysteresis
-from piezo_control.identify import IdentificationResult, identify, simulate_output, synthetic_data
-from piezo_control.identify.diagnostics import DEGENERATE
-from piezo_control.identify.fit import decimated
-from piezo_control.identify.preprocess import loop_estimate, plan
+from piezo_control.identification import (
+    IdentificationResult,
+    identify,
+    simulate_output,
+    synthetic_data,
+)
+from piezo_control.identification.diagnostics import DEGENERATE
+from piezo_control.identification.fit import decimated
+from piezo_control.identification.preprocess import loop_estimate, plan
+from piezo_control.io.data import read_smarthysteresis
 
 DATA = Path(__file__).resolve().parents[1] / "docs" / "data" / "smarthysteresis" / \
     "hysteresis_v_150_1hz.csv"
@@ -96,7 +101,7 @@ def test_decimation_keeps_the_input_delay():
 def test_effective_samples_count_time_not_samples():
     """A smooth correlated residual plus white noise, sampled at 5 kHz and at 625 Hz: the
     same number of independent samples (the former lag-1 factor gave a rate-dependent one)."""
-    from piezo_control.identify.result import effective_samples
+    from piezo_control.identification.result import effective_samples
 
     rng = np.random.default_rng(0)
     t = np.arange(0, 4, 2e-4)

@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezo_control.data import read_smarthysteresis
-from piezo_control.identify import (
+from piezo_control.identification import (
     default_bounds,
     identify,
     mse_objective,
     simulate_output,
     synthetic_data,
 )
-from piezo_control.params import PZS001
+from piezo_control.io.data import read_smarthysteresis
+from piezo_control.model.params import PZS001
 
 REAL = Path(__file__).resolve().parents[1] / "docs" / "data" / "smarthysteresis" / \
     "hysteresis_v_150_1hz.csv"

@@ -7,9 +7,9 @@ import pytest
 from scipy import stats
 
 from piezo_control import PZS001
-from piezo_control.identify import IdentificationResult, identify, synthetic_data
-from piezo_control.stagefile import encode
-from piezo_control.uncertainty import Stages
+from piezo_control.identification import IdentificationResult, identify, synthetic_data
+from piezo_control.io.stagefile import encode
+from piezo_control.model.uncertainty import Stages
 
 N = 10_000
 Z = 5.0  # tolerance in standard errors of the estimate

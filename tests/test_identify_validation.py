@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 
 from piezo_control import PZS001
-from piezo_control.data import read_smarthysteresis
-from piezo_control.identify import (
+from piezo_control.identification import (
     NotAtRestWarning,
     identify,
     rest_check,
     simulate_output,
     synthetic_data,
 )
+from piezo_control.io.data import read_smarthysteresis
 
 DATA = Path(__file__).resolve().parents[1] / "docs" / "data" / "smarthysteresis" / \
     "hysteresis_v_150_1hz.csv"

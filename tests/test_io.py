@@ -1,10 +1,10 @@
-"""Atomic output (``piezo_control._io``): complete or absent, never a mix or a truncation."""
+"""Atomic output (``piezo_control.io._atomic``): complete or absent, never a mix or a truncation."""
 
 import os
 
 import pytest
 
-from piezo_control._io import (
+from piezo_control.io._atomic import (
     atomic_savefig,
     atomic_write_bytes,
     atomic_write_text,

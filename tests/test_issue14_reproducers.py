@@ -345,7 +345,7 @@ def test_bouc_wen_rate_nan():
 
 @pytest.mark.parametrize("index", range(6))
 def test_smc_law_nan(index):
-    from piezo_control.smc import LawConstants
+    from piezo_control.controllers.smc import LawConstants
 
     args = [0.1, 0.2, 0.3, 1.0, 0.0, 0.0]
     args[index] = math.nan

@@ -1,4 +1,4 @@
-"""The ETSMC law variants (piezo_control.laws): equations, blocks, engines."""
+"""The ETSMC law variants (piezo_control.controllers.laws): equations, blocks, engines."""
 
 import math
 
@@ -9,10 +9,10 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from piezo_control import ETSMC, PZS001, Actuator, Sine, Step, etsmc_controller, simulate
-from piezo_control.export import exportable
-from piezo_control.hysteresis import jump_scalar
-from piezo_control.laws import contraction_factor, hold_error_integral
-from piezo_control.smc import ETSMCPolicy, etsmc_loop
+from piezo_control.controllers.laws import contraction_factor, hold_error_integral
+from piezo_control.controllers.smc import ETSMCPolicy, etsmc_loop
+from piezo_control.export.ccode import exportable
+from piezo_control.model.hysteresis import jump_scalar
 
 P = PZS001
 A, B, G1 = P.K / P.M, P.B / P.M, P.K * P.P / P.M
@@ -178,7 +178,7 @@ def test_continuous_is_the_limit_of_periodic(law):
 def test_hold_error_integral_against_quad():
     p = PZS001
     a, b = p.K / p.M, p.B / p.M
-    from piezo_control._mechanics import mechanics
+    from piezo_control.model._mechanics import mechanics
 
     flow = mechanics(p).flow_scalar
     ref = Sine(0.7, 30.0, phase=0.4)

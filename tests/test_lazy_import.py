@@ -57,7 +57,7 @@ def test_every_public_name_resolves():
 def test_identify_package_names_resolve():
     import importlib
 
-    ident = importlib.import_module("piezo_control.identify")
+    ident = importlib.import_module("piezo_control.identification")
     for name in ident.__all__:
         assert getattr(ident, name) is not None, name
     assert set(ident.__all__) <= set(dir(ident))
@@ -65,16 +65,16 @@ def test_identify_package_names_resolve():
         ident.no_such_name  # noqa: B018
 
 
-@pytest.mark.parametrize("name", ["simulate", "identify", "compare", "tune"])
-def test_a_submodule_named_like_a_function_does_not_replace_it(name):
-    import importlib
+def test_no_public_function_shadows_a_module():
+    import importlib.util
 
-    module = importlib.import_module(f"piezo_control.{name}")  # the submodule itself
-    assert getattr(pc, name) is getattr(module, name)          # still the function
-    assert callable(getattr(pc, name)) and not isinstance(getattr(pc, name), type(pc))
-    namespace = {}
-    exec(f"from piezo_control import {name}", namespace)        # the from-import form too
-    assert namespace[name] is getattr(module, name)
+    # simulate, identify, compare and tune were once both a function and a module
+    for name in ("simulate", "identify", "compare", "tune"):
+        assert importlib.util.find_spec(f"piezo_control.{name}") is None
+        assert callable(getattr(pc, name)) and not isinstance(getattr(pc, name), type(pc))
+    shadowing = [n for n in pc.__all__ if callable(getattr(pc, n))
+                 and importlib.util.find_spec(f"piezo_control.{n}") is not None]
+    assert shadowing == []
 
 
 def test_no_public_name_is_a_module():
@@ -91,14 +91,14 @@ def test_no_public_name_is_a_module():
 
 def test_cli_compare_keys_are_the_library_s():
     from piezo_control.cli.compare import KEYS
-    from piezo_control.compare import CONTROLLERS
+    from piezo_control.studies.comparison import CONTROLLERS
 
     assert KEYS == tuple(CONTROLLERS)
 
 
 def test_the_cli_copies_of_the_identification_names_are_the_library_s():
     from piezo_control.cli import identify as cli_identify
-    from piezo_control.identify import EXCITATIONS, PARAM_NAMES
+    from piezo_control.identification import EXCITATIONS, PARAM_NAMES
 
     assert cli_identify.PARAM_NAMES == PARAM_NAMES
     assert cli_identify.EXCITATIONS == EXCITATIONS
@@ -106,6 +106,6 @@ def test_the_cli_copies_of_the_identification_names_are_the_library_s():
 
 def test_the_cli_copy_of_the_c_precisions_is_the_library_s():
     from piezo_control.cli import export_c as cli_export
-    from piezo_control.export import PRECISIONS
+    from piezo_control.export.ccode import PRECISIONS
 
     assert cli_export.PRECISIONS == PRECISIONS

@@ -1,4 +1,4 @@
-"""Tests of piezo_control.linear: branch plants, margins and PID gains against closed forms
+"""Tests of piezo_control.analysis.linear: branch plants, margins and PID gains against closed forms
 written out here from (1)–(2), and bad input refused with an error naming the argument."""
 
 import math
@@ -8,14 +8,14 @@ import control as ct
 import numpy as np
 import pytest
 
-from piezo_control.linear import (
+from piezo_control.analysis.linear import (
     baseline_open_loops,
     branch_margins,
     branch_plants,
     pid_gains,
     pid_tf,
 )
-from piezo_control.params import PZS001
+from piezo_control.model.params import PZS001
 
 TABLE1 = dict(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, beta=0.0087, gamma=0.1137)
 Z0 = TABLE1["alpha"] * TABLE1["P"] / (TABLE1["beta"] + TABLE1["gamma"])
@@ -58,7 +58,7 @@ def test_baseline_open_loop_margins_are_positive():
         assert pm > 0, name
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # matplotlib/python-control notices under Agg
-        from piezo_control.linear import bode, step
+        from piezo_control.analysis.linear import bode, step
 
         cplt = bode(loops)
         assert len(cplt.lines) > 0
@@ -68,8 +68,8 @@ def test_baseline_open_loop_margins_are_positive():
 
 def test_analysis_still_exports_the_linear_names():
     import piezo_control
-    import piezo_control.analysis as analysis
-    import piezo_control.linear as linear
+    import piezo_control.analysis.linear as linear
+    import piezo_control.analysis.theorems as analysis
 
     for name in linear.__all__:
         assert getattr(analysis, name) is getattr(linear, name)

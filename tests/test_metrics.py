@@ -104,7 +104,7 @@ def test_response_metrics_says_when_the_window_is_the_whole_run():
 # -- chattering and offset metrics --------------------------------------------------------
 
 from piezo_control import Sine  # noqa: E402
-from piezo_control.metrics import (  # noqa: E402
+from piezo_control.analysis.metrics import (  # noqa: E402
     limit_cycle_amplitude,
     long_run_bias,
     switching_frequency,

@@ -19,9 +19,9 @@ from piezo_control import (
     simulate,
     simulate_many,
 )
-from piezo_control.montecarlo import METRICS, monte_carlo
-from piezo_control.sensing import run_seed
-from piezo_control.uncertainty import perturbed
+from piezo_control.model.uncertainty import perturbed
+from piezo_control.sensing.sensor import run_seed
+from piezo_control.studies.montecarlo import METRICS, monte_carlo
 
 matplotlib.use("Agg")
 REL = {"P": 0.1, "alpha": 0.1, "beta": 0.1, "gamma": 0.1, "M": 0.1, "B": 0.1}

@@ -1,9 +1,9 @@
 """Each equation once: the trigger decision (21), the zero-order-hold step and the clip.
 
-* static: the voltage clip is written only in :func:`piezo_control.params.clip_voltage`, the
-  ZOH product ``Ad z + Bd w`` only in :func:`piezo_control._mechanics.zoh_flow` and the
-  comparison of rule (21) only in :func:`piezo_control.triggers.event_fired` (the exported C
-  templates aside);
+* static: the voltage clip is written only in :func:`piezo_control.model.params.clip_voltage`, the
+  ZOH product ``Ad z + Bd w`` only in :func:`piezo_control.model._mechanics.zoh_flow` and the
+  comparison of rule (21) only in :func:`piezo_control.controllers.triggers.event_fired` (the
+  exported C templates aside);
 * each against an independent reference: the ZOH step against ``scipy.linalg.expm`` of the
   augmented system, the clip against ``min``/``max``, the decision against ``sqrt`` of the
   squared error away from the threshold;
@@ -21,9 +21,9 @@ from scipy.linalg import expm
 
 import piezo_control as pc
 from piezo_control import PZS001
-from piezo_control._mechanics import mechanics, zoh_flow
-from piezo_control.params import clip_voltage
-from piezo_control.triggers import event_error, event_fired
+from piezo_control.controllers.triggers import event_error, event_fired
+from piezo_control.model._mechanics import mechanics, zoh_flow
+from piezo_control.model.params import clip_voltage
 
 PKG = pathlib.Path(pc.__file__).parent
 SKIP = {"_export_c_templates.py"}       # the generated C code states them in C

@@ -20,7 +20,7 @@ from piezo_control import (
     sampled_piezo_plant,
     small_signal_tf,
 )
-from piezo_control._mechanics import Mechanics
+from piezo_control.model._mechanics import Mechanics
 
 OVERDAMPED = PZS001.replace(B=100.0)  # b^2 > 4a, fast mode ~ -1.7e4 1/s
 OTHER = BoucWenParams(M=0.01, B=0.5, K=40.0, P=0.03, alpha=0.4, beta=0.2, gamma=0.05)

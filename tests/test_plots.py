@@ -1,4 +1,5 @@
-"""Tests of piezo_control.plots: the drawn data against closed forms and exact references."""
+"""Tests of piezo_control.analysis.plots: the drawn data against closed forms and exact
+references."""
 
 import matplotlib
 
@@ -9,7 +10,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from piezo_control import PZS001, bouc_wen_path, hysteresis_loop  # noqa: E402
-from piezo_control.plots import (  # noqa: E402
+from piezo_control.analysis.plots import (  # noqa: E402
     plot_branch_bode,
     plot_hysteresis_loops,
     plot_rate_independence,

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from piezo_control import PZS001, Actuator, Sine, Step
-from piezo_control.reproduce_stage import (
+from piezo_control.analysis.robustness import robustness_margin
+from piezo_control.reproduce.real_stage import (
     REAL_STAGE,
     MidStroke,
     mid_stroke,
@@ -14,7 +15,6 @@ from piezo_control.reproduce_stage import (
     real_stage_section,
     real_stage_study,
 )
-from piezo_control.robustness import robustness_margin
 
 
 def test_mid_stroke_is_the_static_balance_after_loading(bw_ref):
@@ -83,7 +83,7 @@ def test_row_figures_match_the_run(study):
 
 
 def test_lag_mismatch_is_the_model_path_against_the_stage(study):
-    from piezo_control.hysteresis import bouc_wen_path
+    from piezo_control.model.hysteresis import bouc_wen_path
 
     metrics, runs = study
     r = runs["step"]["lag"]

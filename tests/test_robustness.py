@@ -1,4 +1,4 @@
-"""Robustness to model error (piezo_control.robustness) and the liveness check.
+"""Robustness to model error (piezo_control.analysis.robustness) and the liveness check.
 
 References: the residual is checked against ṡ computed by hand from the stage's equations
 (1) and (7) with u from ``smc_law`` (and against a tight ``solve_ivp`` finite difference);
@@ -14,8 +14,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from piezo_control import ETSMC, PZS001, PeriodicSMC, Sine, Step, simulate
-from piezo_control.analysis import check_etsmc
-from piezo_control.robustness import (
+from piezo_control.analysis.robustness import (
     PARAMETERS,
     classify_run,
     confirm_margin,
@@ -25,7 +24,8 @@ from piezo_control.robustness import (
     simulated_margin,
     sliding_residual,
 )
-from piezo_control.smc import LawConstants, smc_law
+from piezo_control.analysis.theorems import check_etsmc
+from piezo_control.controllers.smc import LawConstants, smc_law
 
 PAPER = ETSMC()
 A = PZS001.K / PZS001.M

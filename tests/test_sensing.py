@@ -28,7 +28,9 @@ from piezo_control import (
     etsmc_controller,
     sampled_piezo_plant,
 )
-from piezo_control.estimators import (
+from piezo_control.blocks.plant import zoh_step
+from piezo_control.controllers.smc import ETSMCPolicy
+from piezo_control.sensing.estimators import (
     LEVANT_LAMBDA0,
     BackwardDifference,
     LevantDifferentiator,
@@ -37,8 +39,7 @@ from piezo_control.estimators import (
     kalman_gain,
     luenberger_gain,
 )
-from piezo_control.plant import zoh_step
-from piezo_control.sensing import (
+from piezo_control.sensing.sensor import (
     DEFAULT_PROCESS_NOISE,
     Sensor,
     differentiator_block,
@@ -49,7 +50,6 @@ from piezo_control.sensing import (
     run_seed,
     sensor_block,
 )
-from piezo_control.smc import ETSMCPolicy
 
 DT = 1e-4
 C = np.array([1.0, 0.0])

@@ -30,7 +30,8 @@ from piezo_control import (
 )
 from piezo_control.engine import batch as batch_mod
 
-simulate_mod = importlib.import_module("piezo_control.simulate")    # the module, not the function
+# the module, not the function
+simulate_mod = importlib.import_module("piezo_control.engine.simulation")
 
 pytest.importorskip("numba")
 

@@ -273,7 +273,7 @@ def test_a_trigger_that_stops_firing_far_from_the_surface_is_reported_stalled(tr
 @pytest.mark.parametrize("velocity", ["levant", "observer", "difference"])
 def test_engine_with_a_sensor_equals_the_python_control_loop(velocity):
     from piezo_control import etsmc_controller
-    from piezo_control.sensing import Sensor, noise_signal, sensor_block
+    from piezo_control.sensing.sensor import Sensor, noise_signal, sensor_block
 
     dt = 1e-4
     sen = Sensor(noise_std=2e-3, quantum=1e-3, velocity=velocity, seed=3)
@@ -298,7 +298,7 @@ def test_engine_with_a_sensor_equals_the_python_control_loop(velocity):
 
 
 def test_seeded_noise_is_reproducible_and_sensing_needs_samples():
-    from piezo_control.sensing import Sensor
+    from piezo_control.sensing.sensor import Sensor
 
     sen = Sensor(noise_std=1e-3, velocity="observer", seed=11)
     kw = dict(controller=ETSMC(c1=40.0, Ks=120.0, sigma=0.5, mu=10.0, L=5.0),

@@ -12,9 +12,9 @@ import pytest
 from piezo_control import PZS001, BoucWenParams
 from piezo_control.cli import main
 from piezo_control.cli._common import load_params_json, model_from_args, plant_from_args
-from piezo_control.data import write_csv
-from piezo_control.identify import IdentificationResult, identify, synthetic_data
-from piezo_control.stagefile import FORMAT, VERSION, read_stage_model, write_stage_model
+from piezo_control.identification import IdentificationResult, identify, synthetic_data
+from piezo_control.io.data import write_csv
+from piezo_control.io.stagefile import FORMAT, VERSION, read_stage_model, write_stage_model
 
 
 def bits(x):

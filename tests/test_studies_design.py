@@ -14,10 +14,10 @@ import pytest
 from scipy.stats import binomtest
 
 from piezo_control import ETSMC, PZS001, Actuator, Design, Spec, Step, simulate
-from piezo_control.assessment import wilson_interval
-from piezo_control.montecarlo import METRICS, monte_carlo
-from piezo_control.parallel import error_message, parallel_map
-from piezo_control.uncertainty import perturbed
+from piezo_control.model.uncertainty import perturbed
+from piezo_control.studies.assessment import wilson_interval
+from piezo_control.studies.montecarlo import METRICS, monte_carlo
+from piezo_control.studies.parallel import error_message, parallel_map
 
 matplotlib.use("Agg")
 FAST = ETSMC(c1=30, Ks=1500, sigma=0.5, mu=300)
@@ -226,7 +226,7 @@ def test_compare_reports_a_baseline_that_cannot_run_on_the_model():
     # the identified stage of the bundled record: the PID's inverse of its hysteresis does
     # not exist (the loop's slope exceeds P), so that baseline fails to run; the others run
     from piezo_control import BoucWenParams, Design, Spec, Step, compare
-    from piezo_control.params import ETSMC as _ETSMC
+    from piezo_control.model.params import ETSMC as _ETSMC
 
     model = BoucWenParams(M=0.001931, B=0.5549, K=58.88, P=0.3186, alpha=0.5958,
                           beta=0.0008164, gamma=3.28e-05)

@@ -8,8 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from piezo_control import ETSMC, PZS001, Actuator, ETSMCPolicy, Sine, Step, etsmc_loop, simulate
-from piezo_control.export import exportable
-from piezo_control.montecarlo import simulate_batch
+from piezo_control.export.ccode import exportable
+from piezo_control.studies.montecarlo import simulate_batch
 
 # a scenario not used elsewhere: a softer, more damped stage, a two-tone-free smooth sine
 STAGE = PZS001.replace(M=0.005, B=0.35, K=50.0, P=0.021, alpha=0.5, beta=0.015, gamma=0.09)

@@ -14,11 +14,11 @@ import pytest
 
 from piezo_control import ETSMC, PZS001, Actuator, DesignWarning, Spec, Step, simulate, tune
 from piezo_control.cli import main
-from piezo_control.sensing import Sensor, run_seed
-from piezo_control.stagefile import write_stage_model
-from piezo_control.tune import box_stages, default_parameters, evaluate
-from piezo_control.tune_metrics import violations, worst_case
-from piezo_control.tune_result import pareto_mask
+from piezo_control.io.stagefile import write_stage_model
+from piezo_control.sensing.sensor import Sensor, run_seed
+from piezo_control.studies.tune_metrics import violations, worst_case
+from piezo_control.studies.tune_result import pareto_mask
+from piezo_control.studies.tuning import box_stages, default_parameters, evaluate
 
 matplotlib.use("Agg")
 

@@ -19,10 +19,10 @@ from piezo_control import (
     tune,
 )
 from piezo_control.cli import main
-from piezo_control.identify import identify, synthetic_data
-from piezo_control.sensing import run_seed
-from piezo_control.stagefile import write_stage_model
-from piezo_control.tune import evaluate
+from piezo_control.identification import identify, synthetic_data
+from piezo_control.io.stagefile import write_stage_model
+from piezo_control.sensing.sensor import run_seed
+from piezo_control.studies.tuning import evaluate
 
 matplotlib.use("Agg")
 

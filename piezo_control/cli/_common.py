@@ -150,9 +150,9 @@ def load_model_file(path):
     parameters (``fit`` None). Errors name the file and the field."""
     from ..design import FORMAT as DESIGN_FORMAT
     from ..design import Design
-    from ..params import BoucWenParams
-    from ..stagefile import FORMAT as STAGE_FORMAT
-    from ..userfile import FileError, read_json
+    from ..io.stagefile import FORMAT as STAGE_FORMAT
+    from ..io.userfile import FileError, read_json
+    from ..model.params import BoucWenParams
 
     data = read_json(path, "model file")
     if isinstance(data, dict) and data.get("format") in (DESIGN_FORMAT, STAGE_FORMAT):
@@ -184,9 +184,9 @@ def load_params_json(path):
     """The seven Bouc-Wen parameters stored in ``path``, as a dict (errors name the file).
 
     Accepts a design file (:mod:`piezo_control.design`, as written by ``identify --json``;
-    its ``model``), a stage-model file (:mod:`piezo_control.stagefile`; its ``params``), an
+    its ``model``), a stage-model file (:mod:`piezo_control.io.stagefile`; its ``params``), an
     older ``identify --json`` output with a ``params`` object, or a flat JSON object of the
-    parameters. The file is read by :func:`piezo_control.userfile.read_json` and checked as
+    parameters. The file is read by :func:`piezo_control.io.userfile.read_json` and checked as
     a whole (:func:`load_model_file`).
     """
     return _load_model(path).as_dict()
@@ -198,7 +198,7 @@ def _load_model(path):
 
 def plant_from_args(args):
     """The :class:`~piezo_control.BoucWenParams` selected by ``--params-json``."""
-    from ..params import PZS001
+    from ..model.params import PZS001
 
     if getattr(args, "params_json", None) is None:
         return PZS001
@@ -231,7 +231,7 @@ def add_actuator_options(p):
 
 def actuator_from_args(args):
     """The :class:`~piezo_control.Actuator` of the parsed options, or None (ideal)."""
-    from ..params import Actuator
+    from ..model.params import Actuator
 
     tau = getattr(args, "tau", None)
     if math.isinf(args.u_min) and math.isinf(args.u_max) and tau is None:
@@ -261,7 +261,7 @@ def add_controller_options(p):
 
 def controller_from_args(args):
     """The :class:`~piezo_control.ETSMC` of the parsed controller options."""
-    from ..params import ETSMC
+    from ..model.params import ETSMC
 
     return ETSMC(**{name: getattr(args, name) for name, _, _ in CONTROLLER_OPTIONS})
 
@@ -282,7 +282,7 @@ def add_reference_options(p):
 
 def reference_from_args(args):
     """The :class:`~piezo_control.Reference` of the parsed reference options."""
-    from ..reference import Sine, Step
+    from ..model.reference import Sine, Step
 
     if args.reference == "step":
         return Step(args.amplitude)
@@ -343,7 +343,7 @@ def sensor_from_args(args):
     """The :class:`~piezo_control.Sensor` of the parsed options, or None (exact sensing)."""
     if args.noise_std == 0 and args.velocity == "exact":
         return None
-    from ..sensing import Sensor
+    from ..sensing.sensor import Sensor
 
     extra = {}
     if args.velocity == "observer" and getattr(args, "observer", None) is not None:
@@ -398,7 +398,7 @@ def write_json(path, data):
     """
     from pathlib import Path
 
-    from .._io import atomic_write_text
+    from ..io._atomic import atomic_write_text
 
     Path(path).absolute().parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")

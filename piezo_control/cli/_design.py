@@ -125,7 +125,7 @@ def parse_spec(text, base=None):
     """
     from dataclasses import replace
 
-    from ..spec import Spec
+    from ..studies.spec import Spec
 
     values = {}
     for item in text.split(","):
@@ -158,7 +158,7 @@ def parse_disturbance(text):
     """
     if text is None:
         return None
-    from ..reference import Sine
+    from ..model.reference import Sine
 
     parts = text.split(":")
     if len(parts) != 2:
@@ -210,8 +210,8 @@ def design_from_args(args, base=None) -> Chosen:
         For a bad file (named, with the field) or contradictory options.
     """
     from ..design import Design
-    from ..params import Actuator
-    from ..sensing import Sensor
+    from ..model.params import Actuator
+    from ..sensing.sensor import Sensor
 
     path = getattr(args, "design", None)
     if path is not None:

@@ -1,6 +1,6 @@
 """``piezo-control check``: an ETSMC design against Theorems 2–3 and a simulation.
 
-Evaluates the conditions with :func:`piezo_control.analysis.check_etsmc` and prints them as
+Evaluates the conditions with :func:`piezo_control.analysis.theorems.check_etsmc` and prints them as
 a table; ``--json FILE`` also writes them (atomically). ``--strict`` makes a failed check
 exit with status 1.
 """
@@ -60,7 +60,7 @@ def run(args):
     d = chosen.design
     reference = reference_from_args(args)
 
-    from ..analysis import check_etsmc
+    from ..analysis.theorems import check_etsmc
 
     dsg.announce(chosen)
     unused = [what for what, on in (("sampling", d.trigger != "continuous"),

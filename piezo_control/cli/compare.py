@@ -33,8 +33,8 @@ __all__ = ["register", "KEYS", "DEFAULT_HORIZON", "parse_design", "parse_variant
 #: Default horizon without a spec, s: the paper's 15 s, long enough for its 7.9 s settling.
 DEFAULT_HORIZON = 15.0
 #: The controllers compared, by machine key, in the order of the table: the keys of
-#: :data:`piezo_control.compare.CONTROLLERS` (a test holds them equal), written out so that
-#: ``--help`` does not import the simulations.
+#: :data:`piezo_control.studies.comparison.CONTROLLERS` (a test holds them equal), written out so
+#: that ``--help`` does not import the simulations.
 KEYS = ("etsmc", "etsmc_sampled", "periodic_smc", "boundary_layer_smc", "pid_inverse")
 #: Settings a ``--variant`` may give: the numeric ETSMC settings, and its law and rule.
 _SETTINGS = tuple(name for name, _, _ in CONTROLLER_OPTIONS)
@@ -135,7 +135,7 @@ def run(args):
     reference = reference_from_args(args)
     dsg.announce(chosen)
 
-    from ..compare import compare
+    from ..studies.comparison import compare
 
     sampled_only = d.sensor is not None and not d.sensor.is_ideal
     include = tuple(k for k in KEYS if not (sampled_only and k == "etsmc"))
@@ -161,7 +161,7 @@ def _save_plot(cmp, path):
     matplotlib.use("Agg")  # files only: never needs a display
     import matplotlib.pyplot as plt
 
-    from .._io import atomic_savefig
+    from ..io._atomic import atomic_savefig
 
     Path(path).absolute().parent.mkdir(parents=True, exist_ok=True)
     fig = cmp.plot()

@@ -1,7 +1,7 @@
 """``piezo-control export-c``: the sampled ETSMC as plain C99 code.
 
 Writes ``NAME.h`` and ``NAME.c`` (and, with ``--harness``, ``NAME_test.c``, a closed-loop
-test printing CSV) with :func:`piezo_control.export.export_c` of the design
+test printing CSV) with :func:`piezo_control.export.ccode.export_c` of the design
 (``--design FILE``, or the paper's ETSMC on the PZS001 at 10 kHz, with every design option
 overriding it); the generated controller is the one :func:`piezo_control.simulate` runs
 for that design. The sensor's velocity estimator (``--velocity``, ``--observer``,
@@ -22,7 +22,7 @@ from ._common import HelpFormatter, positive
 __all__ = ["register", "run"]
 
 
-#: :data:`piezo_control.export.PRECISIONS`, written out so that ``--help`` does not import
+#: :data:`piezo_control.export.ccode.PRECISIONS`, written out so that ``--help`` does not import
 #: the code generator (a test holds them equal).
 PRECISIONS = ("double", "float")
 
@@ -60,7 +60,7 @@ def register(subparsers):
 def run(args) -> int:
     """Run ``export-c`` with parsed arguments; returns the exit status (0)."""
     from ..design import Design
-    from ..export import export_c, exportable
+    from ..export.ccode import export_c, exportable
 
     chosen = dsg.design_from_args(args, base=Design())
     d = chosen.design

@@ -26,15 +26,15 @@ from ._common import (
     real,
 )
 
-#: :data:`piezo_control.identify.PARAM_NAMES` and :data:`~piezo_control.identify.EXCITATIONS`,
-#: written out so that ``--help`` does not import the identification (a test holds them
-#: equal).
+#: :data:`piezo_control.identification.PARAM_NAMES` and
+#: :data:`~piezo_control.identification.EXCITATIONS`, written out so that ``--help`` does not import
+#: the identification (a test holds them equal).
 PARAM_NAMES = ("M", "B", "K", "P", "alpha", "beta", "gamma", "offset", "h0")
 EXCITATIONS = ("mixed", "staircase", "sine", "nested")
 
 __all__ = ["register", "status_line"]
 
-#: Shortest hold of a staircase level in :func:`piezo_control.identify.excitation`, s, and
+#: Shortest hold of a staircase level in :func:`piezo_control.identification.excitation`, s, and
 #: the share of a ``mixed`` record that is a staircase (for the up-front size check).
 STAIRCASE_HOLD = 0.1
 MIXED_STAIRCASE_SHARE = 0.4
@@ -160,9 +160,9 @@ def _report_text(result):
 
 def _cmd_identify(args):
     from .._validate import check_memory
-    from ..data import read_record
-    from ..identify import NotAtRestWarning, identify
-    from ..identify.fit import provenance
+    from ..identification import NotAtRestWarning, identify
+    from ..identification.fit import provenance
+    from ..io.data import read_record
 
     rec = read_record(args.data, format=args.format)
     if args.t_start is not None or args.t_stop is not None:
@@ -217,7 +217,7 @@ def _cmd_identify(args):
               + (", with its uncertainty" if design.has_uncertainty else "")
               + ": give it to any command with --design)")
     if args.plot:
-        from .._io import atomic_savefig
+        from ..io._atomic import atomic_savefig
 
         fig = _plot(rec.t, rec.u, rec.y, result.predict(rec.t, rec.u), result)
         atomic_savefig(fig, args.plot, dpi=110)
@@ -237,10 +237,10 @@ def check_synth_size(args):
 
 
 def _cmd_synth(args):
-    from .._io import atomic_writer
-    from ..data import write_csv
-    from ..identify import synthetic_data
-    from ..params import PZS001, BoucWenParams
+    from ..identification import synthetic_data
+    from ..io._atomic import atomic_writer
+    from ..io.data import write_csv
+    from ..model.params import PZS001, BoucWenParams
 
     check_synth_size(args)
     base = PZS001.as_dict()
@@ -322,7 +322,7 @@ def register(subparsers):
     p.add_argument("--json", metavar="OUT",
                    help="write a design file of the identified model: 'model' the "
                    "parameters, 'fit' the stage-model object (covariance, fixed/fitted, "
-                   "bounds, RMSE, data provenance; see piezo_control.stagefile), for "
+                   "bounds, RMSE, data provenance; see piezo_control.io.stagefile), for "
                    "--design/--model of every command (default: do not)")
     p.add_argument("--plot", metavar="FIT.png",
                    help="plot measured vs model and the loop (default: do not)")

@@ -97,8 +97,8 @@ def model_summary(params=None, *, h0=DEFAULT_H0):
     """
     import control as ct
 
-    from ..params import PZS001
-    from ..plant import branch_slope, small_signal_tf
+    from ..blocks.plant import branch_slope, small_signal_tf
+    from ..model.params import PZS001
 
     params = PZS001 if params is None else params
     branches = {}
@@ -146,9 +146,9 @@ def run(args):
         matplotlib.use("Agg")  # files only: never needs a display
     import matplotlib.pyplot as plt
 
-    from .._io import atomic_savefig, atomic_write_text, output_folder
-    from ..params import PZS001
-    from ..plots import plot_branch_bode, plot_hysteresis_loops, plot_rate_independence
+    from ..analysis.plots import plot_branch_bode, plot_hysteresis_loops, plot_rate_independence
+    from ..io._atomic import atomic_savefig, atomic_write_text, output_folder
+    from ..model.params import PZS001
     from ._design import load_model_file
 
     source = args.design or args.params_json

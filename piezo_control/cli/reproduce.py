@@ -1,6 +1,6 @@
 """``piezo-control reproduce``: the paper's Section IV, side by side with what it printed.
 
-Runs :func:`piezo_control.reproduce.reproduce` and prints one summary line per case; the
+Runs :func:`piezo_control.reproduce.paper.reproduce` and prints one summary line per case; the
 figures, ``metrics.json`` and ``report.md`` are written into ``--out`` as one set.
 """
 
@@ -84,7 +84,7 @@ def run(args):
     params = plant_from_args(args)
     controller = controller_from_args(args)
 
-    from ..reproduce import reproduce
+    from ..reproduce.paper import reproduce
 
     metrics = reproduce(args.out, T=args.horizon, dt=args.dt, params=params,
                         controller=controller, progress=not args.quiet)

@@ -5,7 +5,7 @@ spelt ``--model-json``), the ETSMC, amplifier, sensor, sampling, disturbance and
 ``--spec``; :mod:`piezo_control.cli._design`), draws ``--n`` stages from the fit's
 covariance (:meth:`~piezo_control.Design.sample`) or takes the corners of a box of
 relative errors around the model and ``--n`` draws inside it (``--box REL``,
-:func:`piezo_control.tune.box_stages`), runs the design, and each ``--variant`` of its
+:func:`piezo_control.studies.tuning.box_stages`), runs the design, and each ``--variant`` of its
 ETSMC, on them with :func:`~piezo_control.monte_carlo`, and writes into ``--out``,
 atomically (the whole set or nothing):
 
@@ -72,7 +72,7 @@ def parse_variant(text, base=None):
     Settings not given in the ``NAME=VALUE`` form keep those of ``base`` (default: the
     paper's ETSMC).
     """
-    from ..params import ETSMC
+    from ..model.params import ETSMC
 
     if text in DESIGNS:
         return text, ETSMC(**DESIGNS[text])
@@ -189,7 +189,7 @@ def table(summaries, window):
 
 
 def _stages(args, design):
-    from ..tune import box_stages
+    from ..studies.tuning import box_stages
 
     if args.box is not None:
         stages = box_stages(design.model, args.box, n_random=args.n,
@@ -211,11 +211,11 @@ def run(args):
     """Run the study; return the exit status."""
     import contextlib
 
-    from .._io import atomic_savefig, atomic_write_text, output_folder
     from .._validate import n_samples
     from ..design import Design
-    from ..montecarlo import monte_carlo
-    from ..stagefile import json_ready
+    from ..io._atomic import atomic_savefig, atomic_write_text, output_folder
+    from ..io.stagefile import json_ready
+    from ..studies.montecarlo import monte_carlo
     from ._common import executor_from_args
 
     chosen = dsg.design_from_args(args, base=Design())

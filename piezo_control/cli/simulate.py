@@ -3,9 +3,9 @@
 Runs :func:`piezo_control.simulate` and writes, as one set into ``--out``:
 ``response.png`` (the :meth:`~piezo_control.EventResponse.plot` figure), ``response.csv``
 (time, the reference and every output, one row per grid time) and ``metrics.json``
-(:func:`~piezo_control.metrics.response_metrics`, the outcome, ``success``, ``status``,
+(:func:`~piezo_control.analysis.metrics.response_metrics`, the outcome, ``success``, ``status``,
 ``message``, ``max |u|`` and the settings). With a spec (the design's or ``--spec``) the
-run is judged by :func:`piezo_control.assessment.assess`: the outcome ``meets`` /
+run is judged by :func:`piezo_control.studies.assessment.assess`: the outcome ``meets`` /
 ``misses`` (each missed constraint named with its value and limit, or why the run stopped)
 is printed and written (``outcome``, ``assessment``); without one the outcome only says
 whether the run reached its horizon (``ran``/``stopped``) and the printed ``max |x̃1|``
@@ -72,8 +72,8 @@ def _clean(value):
 def _metrics(r, args, sensor, spec=None):
     import numpy as np
 
-    from ..assessment import assess
-    from ..metrics import response_metrics
+    from ..analysis.metrics import response_metrics
+    from ..studies.assessment import assess
 
     u = np.asarray(r.u_events, dtype=float)
     u = u[np.isfinite(u)]
@@ -109,7 +109,7 @@ def _write(out, r, metrics):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .._io import atomic_savefig, atomic_write_text, output_folder
+    from ..io._atomic import atomic_savefig, atomic_write_text, output_folder
 
     table = np.column_stack([r.time, r.inputs[0]] + [r.output(n) for n in CSV_COLUMNS[2:]])
     lines = [",".join(CSV_COLUMNS)]
@@ -132,7 +132,7 @@ def _summary(r, m, args, out, spec=None):
     settling = "not reached" if m["settling_time_s"] is None else \
         f"{common.num(m['settling_time_s'])} s"
     if spec is not None:
-        from ..assessment import assess
+        from ..studies.assessment import assess
 
         verdict = f"spec ({spec.describe()}): {assess(r, spec).describe()}"
     else:
@@ -156,7 +156,7 @@ def run(args):
     """Run one simulation, write the files, print the summary; return the exit status."""
     from .._validate import n_samples
     from ..design import Design
-    from ..simulate import simulate
+    from ..engine.simulation import simulate
 
     chosen = dsg.design_from_args(args, base=Design(trigger="continuous", dt=None))
     d = chosen.design

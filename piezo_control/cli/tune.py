@@ -7,7 +7,7 @@ tunes, then searches the ETSMC settings with :func:`~piezo_control.tune`. The st
 design must work on are ``--plants N`` draws from the fit's uncertainty
 (:meth:`~piezo_control.Design.sample`), or, with ``--box REL``, the 64 corners of a ±REL
 box of ``P, alpha, beta, gamma, M, B`` around the model plus ``--plants N`` uniform draws
-in it (:func:`~piezo_control.tune.box_stages`). The chosen design is then validated on
+in it (:func:`~piezo_control.studies.tuning.box_stages`). The chosen design is then validated on
 stages the search never saw (``--validation N`` fresh draws; for a box also its corners)
 with fresh noise; a failed validation adds the worst failing stages to the training set
 and searches again (``--rounds``), validating each time on a fresh set. The result goes
@@ -108,7 +108,7 @@ def _csv(rows, columns):
 def _design(args):
     """The chosen design to tune (the tuner's defaults where the options say nothing)."""
     from ..design import Design
-    from ..params import ETSMC, Actuator
+    from ..model.params import ETSMC, Actuator
 
     chosen = dsg.design_from_args(args, base=Design(controller=ETSMC(sigma=0.5)))
     d = chosen.design
@@ -136,9 +136,9 @@ def run(args):
     """Run the search; return the exit status."""
     import contextlib
 
-    from .._io import atomic_savefig, atomic_write_text, output_folder
-    from ..stagefile import json_ready
-    from ..tune import tune
+    from ..io._atomic import atomic_savefig, atomic_write_text, output_folder
+    from ..io.stagefile import json_ready
+    from ..studies.tuning import tune
     from ._common import executor_from_args
 
     chosen = _design(args)

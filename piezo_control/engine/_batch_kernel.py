@@ -8,7 +8,7 @@ order (:mod:`piezo_control.engine._batch_numba` for the law, the trigger and the
 
 Per sample ``k`` (the order of :func:`~piezo_control.engine.sampled.run_sampled`,
 :class:`~piezo_control.engine.policy.SensedPolicy` and
-:class:`~piezo_control.smc.ETSMCPolicy`):
+:class:`~piezo_control.controllers.smc.ETSMCPolicy`):
 
 1. with a sensor, ``y_meas = quantise(y + noise_k)`` and the velocity estimate, the
    estimator driven by the voltage held over the previous sample;
@@ -36,7 +36,10 @@ import sys
 import numba
 import numpy as np
 
-from .. import _mechanics, estimators, hysteresis, laws, params, sensing, smc, triggers
+from ..controllers import laws, smc, triggers
+from ..model import _mechanics, hysteresis, params
+from ..sensing import estimators
+from ..sensing import sensor as sensing
 from . import _batch_numba, _batch_sensed, records, stage
 from ._batch_numba import LawTuple, certainly_below, clip, decide, jump, sample, sliding, zoh
 from ._batch_sensed import (

@@ -11,12 +11,14 @@ Why a compiled copy, and how it is bound to the single definitions
 ------------------------------------------------------------------
 numba compiles functions of numbers, not functions that dispatch on a namespace or catch
 CPython's exceptions, so the equations cannot be called as they are. They are not rewritten
-either: :func:`~piezo_control.smc.smc_law` (14), :func:`~piezo_control.smc.sliding_variable`
-(7), :func:`~piezo_control.triggers.event_error`, :func:`~piezo_control.triggers.event_fired`
-and :func:`~piezo_control.smc.trigger_fired` (21), the voltage clip
-:func:`~piezo_control.params.clip_voltage`, the mechanics' zero-order-hold step
-:func:`~piezo_control._mechanics.zoh_flow` and the jump map
-:func:`~piezo_control.hysteresis.jump_scalar` are compiled **from their own code objects**
+either: :func:`~piezo_control.controllers.smc.smc_law` (14),
+:func:`~piezo_control.controllers.smc.sliding_variable` (7),
+:func:`~piezo_control.controllers.triggers.event_error`,
+:func:`~piezo_control.controllers.triggers.event_fired`
+and :func:`~piezo_control.controllers.smc.trigger_fired` (21), the voltage clip
+:func:`~piezo_control.model.params.clip_voltage`, the mechanics' zero-order-hold step
+:func:`~piezo_control.model._mechanics.zoh_flow` and the jump map
+:func:`~piezo_control.model.hysteresis.jump_scalar` are compiled **from their own code objects**
 (:func:`compiled`), with only their leaf helpers swapped for numba-ready equivalents:
 
 * the jump map's two formulas (``g(r)`` on one side of zero and the crossing distance
@@ -33,11 +35,11 @@ and :func:`~piezo_control.smc.trigger_fired` (21), the voltage clip
 The trigger is decided by :func:`decide`: the compiled ``event_fired`` wherever the squared
 error is not certainly below the threshold (a cheap test that leaves every decision
 unchanged, see there). The sampled ETSMC step of the law (14) — trigger, law, clip, hold,
-the model's jump — is :func:`~piezo_control.smc.etsmc_sample`, the function
-:meth:`~piezo_control.smc.ETSMCPolicy.step` runs, compiled (:data:`sample`, with ``decide``
-for the decision). The lane loop still writes out the order of the law ``"desired"``'s step
-and of the plant's step (:func:`~piezo_control.plant.zoh_step`: the stage's jump, then the
-compiled ``zoh_flow``), as the numpy batch engine does. The tests bind every piece to the
+the model's jump — is :func:`~piezo_control.controllers.smc.etsmc_sample`, the function
+:meth:`~piezo_control.controllers.smc.ETSMCPolicy.step` runs, compiled (:data:`sample`, with
+``decide`` for the decision). The lane loop still writes out the order of the law ``"desired"``'s
+step and of the plant's step (:func:`~piezo_control.blocks.plant.zoh_step`: the stage's jump, then
+the compiled ``zoh_flow``), as the numpy batch engine does. The tests bind every piece to the
 Python definitions: the compiled law, trigger, ``hypot`` and jump map against the Python
 functions bit for bit on tens of thousands of random inputs (zero crossings, signed zeros,
 extremes, non-finite values), and whole lanes against the scalar engine.
@@ -56,7 +58,8 @@ from collections import namedtuple
 
 import numba
 
-from .. import _mechanics, hysteresis, params, smc, triggers
+from ..controllers import smc, triggers
+from ..model import _mechanics, hysteresis, params
 
 __all__ = ["compiled", "region_flow", "crossing_distance", "cpython_hypot", "sign",
            "jump", "law", "error", "rule", "fired", "sliding", "decide", "certainly_below",
@@ -64,10 +67,12 @@ __all__ = ["compiled", "region_flow", "crossing_distance", "cpython_hypot", "sig
 
 _jit = numba.njit(error_model="numpy")
 
-#: The law's constants as numba sees them (the fields of :class:`~piezo_control.smc.LawConstants`
-#: that :func:`~piezo_control.smc.smc_law`, :func:`~piezo_control.smc.trigger_fired` and
-#: :func:`~piezo_control.smc.etsmc_sample` read; the model's jump constants default to NaN
-#: where unused).
+#: The law's constants as numba sees them (the fields of
+#: :class:`~piezo_control.controllers.smc.LawConstants`
+#: that :func:`~piezo_control.controllers.smc.smc_law`,
+#: :func:`~piezo_control.controllers.smc.trigger_fired` and
+#: :func:`~piezo_control.controllers.smc.etsmc_sample` read; the model's jump constants default to
+#: NaN where unused).
 LawTuple = namedtuple("LawTuple", ["a", "b", "g1", "c1", "Ks", "threshold", "ap", "beta",
                                    "gamma"], defaults=(math.nan, math.nan, math.nan))
 
@@ -222,7 +227,7 @@ def cpython_hypot(a, b):
     return _HYPOT(x, y, mx)
 
 
-#: ``math`` as the compiled :func:`~piezo_control.smc.event_error` sees it.
+#: ``math`` as the compiled :func:`~piezo_control.controllers.smc.event_error` sees it.
 _CPYTHON_MATH = types.ModuleType("cpython_math")
 _CPYTHON_MATH.hypot = cpython_hypot
 
@@ -250,7 +255,8 @@ def certainly_below(threshold):
 
 @_jit
 def decide(e1_event, e2_event, e1, e2, threshold, low):
-    """The scalar engine's decision of rule (21), :func:`~piezo_control.triggers.event_fired`.
+    """The scalar engine's decision of rule (21),
+    :func:`~piezo_control.controllers.triggers.event_fired`.
 
     Shortcut: where ``d1² + d2² < low`` (:func:`certainly_below`) the error is below the
     threshold by ~5e-10 relative, far more than the few ulp that rounding the squares and
@@ -267,7 +273,7 @@ def decide(e1_event, e2_event, e1, e2, threshold, low):
 @_jit
 def fast_rule(e1_event, e2_event, e1, e2, threshold):
     """:func:`decide` with its shortcut's bound computed here: ``event_fired`` as the kernel
-    runs it inside the compiled :func:`~piezo_control.smc.etsmc_sample`."""
+    runs it inside the compiled :func:`~piezo_control.controllers.smc.etsmc_sample`."""
     return decide(e1_event, e2_event, e1, e2, threshold, certainly_below(threshold))
 
 

@@ -2,36 +2,37 @@
 
 A lane of :func:`~piezo_control.engine.batch.run_batch` may have an amplifier lag
 (:class:`~piezo_control.Actuator` ``tau``), a :class:`~piezo_control.Sensor` (noise,
-quantum, a velocity estimate) and the law ``"desired"`` (:func:`~piezo_control.laws.
+quantum, a velocity estimate) and the law ``"desired"`` (:func:`~piezo_control.controllers.laws.
 desired_law`). Each piece is the scalar engine's own code, compiled by numba
 (:func:`~piezo_control.engine._batch_numba.compiled`) or, for the two estimator closures
-of :mod:`piezo_control.estimators`, ported operation for operation:
+of :mod:`piezo_control.sensing.estimators`, ported operation for operation:
 
 * the lagged stage: :func:`~piezo_control.engine.stage.lag_step` (the usual move from a
   precomputed quadrature table) and its fallback :func:`~piezo_control.engine.stage.
   lag_hold`, with all their helpers, compiled from their code; only four leaf helpers are
   swapped (the flow and impulse response of a tuple of the stage's constants
-  :attr:`~piezo_control._mechanics.Mechanics.constants` instead of a
-  :class:`~piezo_control._mechanics.Mechanics` object, the force of a tuple instead of a
+  :attr:`~piezo_control.model._mechanics.Mechanics.constants` instead of a
+  :class:`~piezo_control.model._mechanics.Mechanics` object, the force of a tuple instead of a
   closure, and ``sorted(set(...))`` as a sort and a scan). The flow and impulse response
-  are :mod:`piezo_control._mechanics`'s own float functions of each kind (under-damped
-  :func:`~piezo_control._mechanics.flow_under`/``kernel_under``, over-damped ``flow_over``/
+  are :mod:`piezo_control.model._mechanics`'s own float functions of each kind (under-damped
+  :func:`~piezo_control.model._mechanics.flow_under`/``kernel_under``, over-damped ``flow_over``/
   ``kernel_over``, critically damped ``flow_critical``/``kernel_critical``), compiled, and
   chosen by the kind's code, the last of the constants (``mc_kind``): a lag runs on a
-  stage of any damping, as :class:`~piezo_control._mechanics.Mechanics` does;
-* the sensor: :func:`~piezo_control.sensing.quantise_scalar` compiled, the noise drawn by
+  stage of any damping, as :class:`~piezo_control.model._mechanics.Mechanics` does;
+* the sensor: :func:`~piezo_control.sensing.sensor.quantise_scalar` compiled, the noise drawn by
   :meth:`~piezo_control.Sensor.noise` (the same seed gives the same samples), and the
-  estimators :class:`~piezo_control.estimators.BackwardDifference`,
-  :class:`~piezo_control.estimators.ModelObserver` and
-  :class:`~piezo_control.estimators.DisturbanceObserver` (:func:`observer_step`);
-* the law ``"desired"``: :func:`~piezo_control.laws.feedforward_voltage`,
-  :func:`~piezo_control.laws.desired_law` and :func:`~piezo_control.laws.sign` compiled.
+  estimators :class:`~piezo_control.sensing.estimators.BackwardDifference`,
+  :class:`~piezo_control.sensing.estimators.ModelObserver` and
+  :class:`~piezo_control.sensing.estimators.DisturbanceObserver` (:func:`observer_step`);
+* the law ``"desired"``: :func:`~piezo_control.controllers.laws.feedforward_voltage`,
+  :func:`~piezo_control.controllers.laws.desired_law` and
+  :func:`~piezo_control.controllers.laws.sign` compiled.
 
 :func:`observer_step` is written for a gain triple ``(k_y, k_v, k_d)`` and an optional
 input-disturbance state ``d̂`` (``with_d``); the plain observer has ``with_d = False``
-and then performs exactly :class:`~piezo_control.estimators.ModelObserver`'s operations,
+and then performs exactly :class:`~piezo_control.sensing.estimators.ModelObserver`'s operations,
 in its order; with ``with_d`` those of
-:class:`~piezo_control.estimators.DisturbanceObserver` (the tests compare both bit for
+:class:`~piezo_control.sensing.estimators.DisturbanceObserver` (the tests compare both bit for
 bit).
 
 :func:`lane_extras` builds, per lane, the column of the extra table read by the kernel
@@ -47,9 +48,11 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from .. import _mechanics, hysteresis, laws, sensing
-from .._mechanics import mechanics
-from ..estimators import BackwardDifference, DisturbanceObserver, ModelObserver
+from ..controllers import laws
+from ..model import _mechanics, hysteresis
+from ..model._mechanics import mechanics
+from ..sensing import sensor as sensing
+from ..sensing.estimators import BackwardDifference, DisturbanceObserver, ModelObserver
 from . import stage as stage_mod
 from ._batch_numba import compiled, crossing_distance, jump, zoh
 from .stage import NODES, Stage
@@ -61,7 +64,7 @@ __all__ = ["flow_under", "flow_over", "flow_critical", "kernel_under", "kernel_o
 
 _jit = numba.njit(error_model="numpy")
 
-# The mechanics' float formulas of every kind (:mod:`piezo_control._mechanics`), compiled.
+# The mechanics' float formulas of every kind (:mod:`piezo_control.model._mechanics`), compiled.
 ecs_under, ecs_over, ecs_critical, flow_ecs, kernel_ecs = (
     _jit(f) for f in (_mechanics.ecs_under, _mechanics.ecs_over, _mechanics.ecs_critical,
                       _mechanics.flow_ecs, _mechanics.kernel_ecs))
@@ -77,7 +80,7 @@ _UNDER, _OVER = _mechanics.KIND_CODES["under"], _mechanics.KIND_CODES["over"]
 @_jit
 def _flow(y, v, w, t, mc):
     """``Mechanics.flow_scalar`` of the stage whose constants are ``mc = (s, a, q, 1/q,
-    code)`` (:attr:`~piezo_control._mechanics.Mechanics.constants`)."""
+    code)`` (:attr:`~piezo_control.model._mechanics.Mechanics.constants`)."""
     if mc[4] == _UNDER:
         return flow_under(y, v, w, t, mc[0], mc[1], mc[2], mc[3])
     if mc[4] == _OVER:
@@ -145,7 +148,7 @@ ObserverTuple = namedtuple("ObserverTuple", ["a0", "a1", "a2", "a3", "b0", "b1",
 def observer_step(yh, vh, dh, hm, um, y, u, o):
     """One step of the model observer: ``(ẏ̂, y_hat, ydot_hat, d_hat, h_model, u_model)``.
 
-    :class:`~piezo_control.estimators.ModelObserver`'s step (``with_d`` false; ``dh``
+    :class:`~piezo_control.sensing.estimators.ModelObserver`'s step (``with_d`` false; ``dh``
     unused): the model's hysteresis jumps with the applied voltage ``u``, the mechanics
     predict, the measurement ``y`` corrects. With ``with_d`` the force term also holds the
     estimated input disturbance ``d̂``, corrected with ``k_d``.

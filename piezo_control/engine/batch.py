@@ -6,12 +6,13 @@ the reference, the horizon and the sampling period ``dt``; at every sample ``t_k
 one numpy step advances all of them:
 
 * the trigger (21) is checked on every lane (:func:`trigger_fired_array`);
-* on the lanes where it fires, the law (14) (:func:`~piezo_control.smc.smc_law`, called with
+* on the lanes where it fires, the law (14) (:func:`~piezo_control.controllers.smc.smc_law`, called
+with
   arrays) is evaluated, clipped to the lane's limits and held; the controller's model and the
   stage jump by the exact jump map (the broadcasting kernel of
-  :mod:`piezo_control.hysteresis`);
+  :mod:`piezo_control.model.hysteresis`);
 * every stage is advanced by its exact zero-order-hold step with its own ``Ad, Bd``
-  (:meth:`Mechanics.discretize`, as :func:`piezo_control.plant.zoh_step` does).
+  (:meth:`Mechanics.discretize`, as :func:`piezo_control.blocks.plant.zoh_step` does).
 
 A lane that diverges (``|y| >= y_limit``), turns non-finite or reaches ``max_events`` stops
 there with its status, message and time, exactly as :func:`piezo_control.simulate` would
@@ -25,7 +26,7 @@ two exceptions, measured by the tests:
 * the trigger's norm uses ``np.hypot`` (``math.hypot`` in the scalar engine), which can
   differ by one ulp; wherever the two could fall on different sides of the threshold (within
   4 ulp of it) the decision is re-taken by the scalar rule
-  :func:`~piezo_control.triggers.event_fired`, so the decisions are identical;
+  :func:`~piezo_control.controllers.triggers.event_fired`, so the decisions are identical;
 * numpy's ``expm1``/``log1p`` (in the jump map) may differ from ``math``'s by an ulp. The
   resulting difference in ``y`` is of the order of 1e-15 µm; the tests require 1e-12 µm and
   identical event instants on mixed batches.
@@ -58,11 +59,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .._mechanics import mechanics, zoh_flow
 from .._validate import check_memory, choice, n_samples, real
-from ..hysteresis import jump_array
-from ..smc import LawConstants, law, surface
-from ..triggers import event_fired
+from ..controllers.smc import LawConstants, law, surface
+from ..controllers.triggers import event_fired
+from ..model._mechanics import mechanics, zoh_flow
+from ..model.hysteresis import jump_array
 from .records import (
     DIVERGED,
     FIELDS,
@@ -163,8 +164,8 @@ def trigger_fired_array(e1_event, e2_event, e1, e2, threshold, guard=None):
 
     The norm is ``np.hypot``; where it lies within 4 ulp of ``threshold`` (where it and
     ``math.hypot`` could disagree) the decision is taken by the scalar rule
-    :func:`~piezo_control.triggers.event_fired`, so that every lane decides exactly as the
-    scalar engine does. Like the scalar engine's ``not err < θ``, a NaN error fires.
+    :func:`~piezo_control.controllers.triggers.event_fired`, so that every lane decides exactly as
+    the scalar engine does. Like the scalar engine's ``not err < θ``, a NaN error fires.
 
     Parameters
     ----------
@@ -319,7 +320,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     Parameters
     ----------
     lanes : sequence of Lane
-        Validated lanes (see :func:`piezo_control.montecarlo.batch_lanes`).
+        Validated lanes (see :func:`piezo_control.studies.montecarlo.batch_lanes`).
     reference : Reference
         Shared by all lanes.
     T, dt : float
@@ -567,7 +568,7 @@ def settling_times(batch: BatchRun) -> np.ndarray:
     sample ``inf``, otherwise the crossing between it and the next sample, interpolated as
     :func:`~piezo_control.settling_time` interpolates it.
     """
-    from ..metrics import settling_time
+    from ..analysis.metrics import settling_time
 
     t, st = batch.t, batch.settle
     out = np.full(batch.status.size, np.nan)

@@ -9,7 +9,7 @@ The first instant where the rule fires is found by *safe stepping* on the rule's
 ``g(τ)`` (an event when ``g <= 0``; for (21), ``g = θ - φ`` with the analytic event-error
 norm ``φ(τ) = ‖x̃(t_i) - x̃(τ)‖`` and ``θ = σμ/(L‖c‖)``): from a point ``τ_k`` with
 ``g(τ_k) > 0`` the next point is the largest ``Δ`` for which the rule's *lower bound* of
-``g`` over ``[τ_k, τ_k + Δ]`` stays ``>= 0`` (:mod:`piezo_control.triggers`; for (21)
+``g`` over ``[τ_k, τ_k + Δ]`` stays ``>= 0`` (:mod:`piezo_control.controllers.triggers`; for (21)
 ``φ(τ_k) + ‖x̃'(τ_k)‖ Δ + D₂ Δ²/2 <= θ``). The bounds are built from ``x̃(τ_k)``,
 ``x̃'(τ_k)`` and ``D₂``, a bound of ``‖x̃''‖`` for the rest of the hold: the stage part
 ``[ÿ, y⃛]`` solves the homogeneous mechanics, whose energy norm ``sqrt((K/M) p² + q²)``
@@ -27,9 +27,9 @@ from __future__ import annotations
 import functools
 import math
 
-from ..hysteresis import jump_scalar
-from ..laws import hold_error_integral
-from ..triggers import make_trigger, safe_step
+from ..controllers.laws import hold_error_integral
+from ..controllers.triggers import make_trigger, safe_step
+from ..model.hysteresis import jump_scalar
 from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, ZENO, Progress, Run, stop_message
 
 __all__ = ["run_continuous", "check_reference_bounds", "safe_step"]

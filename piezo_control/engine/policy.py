@@ -124,7 +124,7 @@ def policy_block(policy, *, dt, name="controller", outputs=None):
 class SensedPolicy:
     """A policy that sees the stage through a sensor: measured ``y``, estimated ``ẏ``.
 
-    At sample ``k`` the measurement chain (:class:`piezo_control.sensing.Measurement`)
+    At sample ``k`` the measurement chain (:class:`piezo_control.sensing.sensor.Measurement`)
     turns the true ``y, ẏ`` and the noise sample ``noise[k]`` into ``y_meas, ẏ_meas``
     (its estimator is driven by the voltage commanded at the previous sample), and the
     wrapped policy runs on those. Pure like every policy: state

@@ -27,9 +27,9 @@ import math
 
 import numpy as np
 
-from .._mechanics import mechanics, zoh_flow
-from ..hysteresis import jump_scalar, slope, zero_crossing
-from ..params import BoucWenParams
+from ..model._mechanics import mechanics, zoh_flow
+from ..model.hysteresis import jump_scalar, slope, zero_crossing
+from ..model.params import BoucWenParams
 
 __all__ = ["Stage", "zoh_step", "lag_voltage", "lag_force", "lag_cuts", "piece", "lag_hold",
            "lag_step"]
@@ -284,7 +284,7 @@ class Stage:
     def force_derivatives(self, h0, vs0, u, t0, s, hp, rest):
         """``(f, f', B)``: the force, its rate, and ``B >= ∫ |f''|`` over the next ``rest`` s.
 
-        With a lag, ``f' = (P − κ) v'`` with ``κ = dh/dv`` (:func:`~piezo_control.hysteresis.
+        With a lag, ``f' = (P − κ) v'`` with ``κ = dh/dv`` (:func:`~piezo_control.model.hysteresis.
         slope`) and ``|f''| <= |P − κ| |v''| + |κ'| v'²`` with ``|κ'| <= (|β| + |γ|) |κ|``;
         ``v' = −Δ e^{−s/τ}/τ`` (``Δ = v₀ − u``), so the integral has a closed-form bound.
         Along a monotone input move ``h`` is monotone, so ``|h|`` stays within its end
@@ -385,8 +385,8 @@ def zoh_step(params: BoucWenParams, dt: float):
     by the exact jump map to ``h_plus``; the mechanics then flow over ``dt`` with the
     constant force term ``w = P u - h_plus`` (``Ad = exp(A dt)``, ``Bd = (I - Ad)[1, 0]ᵀ``).
     This is the one place where the sampled plant is written:
-    :func:`~piezo_control.plant.sampled_piezo_plant` (which re-exports it as
-    ``piezo_control.plant.zoh_step``), the periodic event-driven engine and the baselines'
+    :func:`~piezo_control.blocks.plant.sampled_piezo_plant` (which re-exports it as
+    ``piezo_control.blocks.plant.zoh_step``), the periodic event-driven engine and the baselines'
     sampled loop all call it, so they agree to the last bit.
     """
     ad, bd = mechanics(params).discretize(dt)

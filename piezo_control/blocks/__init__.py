@@ -1,0 +1,3 @@
+"""The piezo stage as python-control blocks (continuous and sampled) and its small-signal (branch)
+linearisation.
+"""

@@ -1,0 +1,388 @@
+"""Robust variants of the ETSMC law (14), selected as ``ETSMC(..., law=...)``.
+
+Each variant is one change of the policy :class:`~piezo_control.controllers.smc.ETSMCPolicy`: the
+law is evaluated at the events (the same instants in both engines), clipped to the actuator's
+limits and held, and the controller's internal Bouc-Wen model jumps by the exact jump map
+of (2) driven by the clipped command — exactly as for the paper's law. A variant's own
+state (an integral, an adaptive gain, a feed-forward model) is extra controller state; the
+python-control block :func:`~piezo_control.etsmc_controller` carries it as extra block
+states and exposes the variant's settings in ``params=``. Notation: ``a = K/M``,
+``b = B/M``, ``g1 = KP/M`` of the *model*; ``x̃1 = y - xd``, ``x̃2 = ẏ - ẋd``;
+``s = c1 x̃1 + x̃2`` (7); ``J(h, Δu)`` the jump map; ``u_{i-1}`` the held voltage before
+event ``i``.
+
+``"paper"``
+    (14) as published: (8) with the model's ``h(t_i⁻)`` (the default; unchanged).
+
+``"post_jump"`` — :func:`post_jump_law`
+    (14) with the *post-jump* hysteresis: ``u_i = clip(U(J(h⁻, u_i - u_{i-1})))`` where
+    ``U(h)`` is (8) at the event state with hysteresis ``h``. The proof (17)–(18)
+    substitutes (14) into ``ṡ`` with the ``h`` the stage has *during* the hold, i.e. after
+    the jump; with ``h⁻`` the jump ``(K/M)(h⁺ - h⁻)`` is an uncancelled drift of ``ṡ``.
+    Why: it removes the drift the voltage jump adds to every hold. Solved to ``1e-13 V``.
+
+``"desired"`` — :func:`desired_law`
+    Desired compensation: ``u = u_ff - (c1 x̃2 + Ks sign(s))/g1`` with the feed-forward
+    ``u_ff = (ẍd + a xd + b ẋd + a h_d)/g1`` (:func:`feedforward_voltage`): the model's
+    inverse along the *reference*, ``h_d`` the hysteresis of a second internal Bouc-Wen
+    model driven by ``u_ff`` (sampled at the events: ``h_d ← J(h_d, u_ff,i - u_ff,i-1)``,
+    ``u_ff,i`` computed with ``h_d(t_i⁻)``). Compared with (8), the terms ``a x̃1 + b x̃2``
+    (the cancellation of the measured stiffness and damping) and the measured-state
+    hysteresis are gone: ``ṡ = -a x̃1 - b x̃2 + a (h_d - h) - Ks sign(s)`` for an exact
+    model, so the stage's own stiffness stays in the loop. Why: with a gain error the
+    paper's cancellation ``a y`` is mis-scaled into a destabilising ``ε a y``; here the
+    error is the bounded ``ε g1 u_ff`` against the stage's restoring stiffness.
+
+``"integral"`` — :func:`integral_law`
+    Integral sliding surface ``s_I = c1 x̃1 + x̃2 + ki ∫x̃1 dt`` with the law (8) for
+    ``s_I``: ``u = U_(8)(sign(s_I)) - ki x̃1/g1`` (so ``ṡ_I = -Ks sign(s_I)`` for an exact
+    model and a continuously evaluated law). Why: event-triggered chattering leaves a
+    non-zero mean of ``s``, i.e. a DC offset of ``x̃1``; the integral removes it (on
+    ``s_I = 0``: ``ẍ̃1 + c1 ẋ̃1 + ki x̃1 = 0``; the default ``ki = c1²/4`` is critically
+    damped). The integral is exact in the continuous engine (:func:`hold_error_integral`)
+    and the trapezoidal rule on the samples in the sampled one.
+
+``"adaptive"`` — :func:`adaptive_gain`
+    Adaptive switching gain with σ-modification, ``K̇s = ka |s| - σa (Ks - Ks0)``,
+    clipped to ``[Ks_min, Ks_max]`` (``Ks0`` the design's ``Ks``), updated at the events.
+    Why: a fixed ``Ks`` must dominate the worst drift; the adapted gain grows only while
+    ``|s|`` is large and leaks back to ``Ks0`` (bounded by design).
+
+``"boundary"`` — :func:`boundary_switch`
+    Boundary layer: ``sat(s/φ)`` instead of ``sign(s)`` in (14) (default ``φ = μ/L``, the
+    band (15) of the paper). Why: removes the chattering inside the layer, at the price of
+    an ``O(φ)`` band instead of finite-time reaching.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from ..model.hysteresis import jump_scalar
+from ..model.params import LAW_KEYS, LAWS, law_settings
+
+__all__ = ["sign", "sat", "post_jump_law", "contraction_factor", "feedforward_voltage",
+           "desired_law", "integral_law", "adaptive_gain", "boundary_switch",
+           "hold_error_integral", "trapezoid", "LawSpec", "LAW_SPECS", "LAWS", "LAW_KEYS",
+           "law_settings"]
+
+
+def sign(x):
+    """``sign(x)`` with ``sign(0) = 0`` (NaN stays NaN)."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0 * x)
+
+
+def sat(x):
+    """``sat(x) = min(1, max(-1, x))`` (NaN stays NaN)."""
+    return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+
+
+def boundary_switch(phi):
+    """The boundary-layer switching function ``s ↦ sat(s/φ)`` for ``smc_law(switch=...)``."""
+    return lambda s: sat(s / phi)
+
+
+# ----------------------------------------------------------------------------
+# post-jump hysteresis: u = clip(U(J(h⁻, u - u_prev)))
+# ----------------------------------------------------------------------------
+def contraction_factor(ap, beta, gamma, P, h_bound):
+    """Bound ``ρ`` of the slope of ``u ↦ U(J(h⁻, u - u_prev))`` when ``|h| <= h_bound``.
+
+    Along a monotone move ``dh/du = αP - β sign(Δu) h - γ |h|`` (2); with ``g = sign(Δu) h
+    ∈ [-H, H]`` it is ``αP - β g - γ |g|``, extreme at ``g ∈ {-H, 0, H}``. (8) is affine in
+    ``h`` with slope ``(K/M)/g1 = 1/P``, so ``ρ = max(|αP|, |αP + (β-γ)H|, |αP - (β+γ)H|)/P``.
+    For a bounded model (``|h| <= z0 = αP/(β+γ)``) this is ``α max(1, 2β/(β+γ))``: ``α``
+    when ``β <= γ`` (PZS001: ``ρ = 0.5724``).
+    """
+    H = h_bound
+    return max(abs(ap), abs(ap + (beta - gamma) * H), abs(ap - (beta + gamma) * H)) / P
+
+
+def post_jump_law(law, h_minus, u_prev, clip, ap, beta, gamma, P, rho, *, tol=1e-13,
+                  max_iter=200):
+    """Solve ``u = clip(law(J(h⁻, u - u_prev)))`` (the ``"post_jump"`` law).
+
+    Parameters
+    ----------
+    law : callable
+        ``h -> (u, s)``: (8) at the event state with hysteresis ``h`` (affine in ``h``,
+        slope ``1/P`` of the model).
+    h_minus, u_prev : float
+        The model's ``h(t_i⁻)`` and the held voltage before the event.
+    clip : callable
+        The actuator limits.
+    ap, beta, gamma, P : float
+        The model's Bouc-Wen constants and ``P``.
+    rho : float
+        Slope bound of the map (:func:`contraction_factor`), must be ``< 1``.
+    tol : float, optional
+        Certified error bound on ``u`` (V).
+
+    Returns
+    -------
+    u, s, h_plus : float
+        The solution, the sliding variable and ``J(h⁻, u - u_prev)``; NaN when
+        ``rho >= 1`` (no contraction: the engines report a non-finite run).
+
+    Notes
+    -----
+    ``G(u) = clip(law(J(h⁻, u - u_prev)))`` has slope in ``[-ρ, ρ]``, so
+    ``F(u) = u - G(u)`` has slope in ``[1-ρ, 1+ρ]``: one root ``u*``, and with
+    ``d = G(u_prev) - u_prev`` (the paper's law minus ``u_prev``) it lies between
+    ``u_prev + d/(1+ρ)`` and ``u_prev + d/(1-ρ)``. Newton's method (``F' = 1 - G'``,
+    ``G' = (αP - β sign(Δu) h⁺ - γ|h⁺|)/P`` off the limits, 0 on them) inside that bracket,
+    bisecting when a step leaves it, stops when ``|F(u)|/(1-ρ) <= tol`` (a certified bound
+    on ``|u - u*|``) or the bracket is one float wide.
+    """
+    nan = math.nan
+    if not rho < 1.0:
+        return nan, nan, nan
+    u0, s = law(h_minus)
+    g_prev = clip(u0)
+    d = g_prev - u_prev
+    if d == 0.0:
+        return g_prev, s, h_minus
+    lo, hi = u_prev + d / (1.0 + rho), u_prev + d / (1.0 - rho)
+    if lo > hi:
+        lo, hi = hi, lo
+    u = g_prev
+    slope = 1.0 / P
+    for _ in range(max_iter):
+        du = u - u_prev
+        hp = jump_scalar(h_minus, du, ap, beta, gamma)
+        raw, s = law(hp)
+        g = clip(raw)
+        F = u - g
+        if abs(F) <= tol * (1.0 - rho) or not F == F:
+            return u, s, hp
+        if F > 0.0:
+            hi = u
+        else:
+            lo = u
+        if not hi - lo > 2.0 * math.ulp(u):
+            return u, s, hp
+        dg = 0.0 if g != raw else slope * (ap - beta * sign(du) * hp - gamma * abs(hp))
+        new = u - F / (1.0 - dg)
+        u = new if lo < new < hi else 0.5 * (lo + hi)
+    return nan, nan, nan
+
+
+# ----------------------------------------------------------------------------
+# desired compensation
+# ----------------------------------------------------------------------------
+def feedforward_voltage(xd, xd_dot, xd_ddot, h_d, k):
+    """The model's inverse along the reference: ``u_ff = (ẍd + a xd + b ẋd + a h_d)/g1``."""
+    return (xd_ddot + k.a * xd + k.b * xd_dot + k.a * h_d) / k.g1
+
+
+def desired_law(s, e2, u_ff, k, switch=sign):
+    """Desired compensation: ``u = u_ff - (c1 x̃2 + Ks switch(s))/g1``."""
+    return u_ff - (k.c1 * e2 + k.Ks * switch(s)) / k.g1
+
+
+# ----------------------------------------------------------------------------
+# integral sliding surface
+# ----------------------------------------------------------------------------
+def integral_law(law, e1, e_int, ki, g1):
+    """(8) for ``s_I = s + ki ∫x̃1``: ``(U(sign(s_I)) - ki x̃1/g1, s_I)``.
+
+    ``law(switch)`` is (8) at the event state with the switching function ``switch(s)``
+    (of the plain ``s``); it returns ``(u, s)``.
+    """
+    bias = ki * e_int
+    u, s = law(lambda s: sign(s + bias))
+    return u - ki * e1 / g1, s + bias
+
+
+def trapezoid(dt, f0, f1):
+    """The trapezoidal rule ``dt (f0 + f1)/2`` (the sampled integral of ``x̃1``)."""
+    return 0.5 * dt * (f0 + f1)
+
+
+#: Gauss–Legendre nodes and weights on [0, 1], 8 points (exact for degree <= 15).
+_GL_X, _GL_W = zip(*[(0.5 * (1.0 + x), 0.5 * w) for x, w in (
+    (-0.9602898564975363, 0.1012285362903763), (-0.7966664774136267, 0.2223810344533745),
+    (-0.5255324099163290, 0.3137066458778873), (-0.1834346424956498, 0.3626837833783620),
+    (0.1834346424956498, 0.3626837833783620), (0.5255324099163290, 0.3137066458778873),
+    (0.7966664774136267, 0.2223810344533745), (0.9602898564975363, 0.1012285362903763))],
+    strict=True)
+#: Longest Gauss–Legendre panel, s.
+GL_PANEL = 2e-3
+
+
+def _gauss_legendre(f, t0, t1, kinks):
+    """``∫_{t0}^{t1} f`` by 8-point Gauss–Legendre on panels split at ``kinks``."""
+    cuts = [t0, *(b for b in kinks if t0 < b < t1), t1]
+    total = 0.0
+    for a, b in zip(cuts[:-1], cuts[1:], strict=False):
+        n = max(1, math.ceil((b - a) / GL_PANEL))
+        h = (b - a) / n
+        for j in range(n):
+            base = a + j * h
+            total += h * sum(w * f(base + x * h) for x, w in zip(_GL_X, _GL_W, strict=True))
+    return total
+
+
+def hold_error_integral(at, rev, t0, tau, y0, v0, y1, v1, force, a, b, kinks=()):
+    """``∫ x̃1 dt`` over a hold ``[t0, t0 + tau]`` of the continuous engine.
+
+    Parameters
+    ----------
+    at : callable
+        ``τ -> (y, ẏ)``, the stage's exact flow from the start of the hold.
+    rev : callable
+        ``t -> (xd, ẋd, ẍd, ...)``, the reference.
+    t0, tau : float
+        Start and length of the hold.
+    y0, v0, y1, v1 : float
+        The stage's ``y, ẏ`` at both ends.
+    force : float or None
+        The constant force term ``w = P u - h⁺`` of a closed-form hold, or ``None``
+        (amplifier lag or disturbance: the force varies).
+    a, b : float
+        The stage's ``K/M`` and ``B/M``.
+    kinks : iterable of float, optional
+        Breakpoints of the reference and the stage inside the hold.
+
+    Notes
+    -----
+    Stage part, closed form: integrating ``ÿ + b ẏ + a (y - w) = 0`` over the hold gives
+    ``∫y = w τ - (Δẏ + b Δy)/a`` exactly. Reference part (and the stage part when the force
+    varies): 8-point Gauss–Legendre on panels of at most :data:`GL_PANEL` = 2 ms split at
+    the breakpoints; the error on a panel of length ``ℓ`` is
+    ``ℓ¹⁷ (8!)⁴/(17 (16!)³) max|f⁽¹⁶⁾| ≈ 1.7e-23 ℓ¹⁷ max|f⁽¹⁶⁾|``, i.e. below
+    ``1.5e-16 A`` per panel for a sinusoid ``A sin ωt`` with ``ω <= 2000 rad/s`` (exact for
+    polynomial pieces of degree <= 15).
+    """
+    t1 = t0 + tau
+    iref = _gauss_legendre(lambda t: rev(t)[0], t0, t1, kinks)
+    if force is not None:
+        return force * tau - ((v1 - v0) + b * (y1 - y0)) / a - iref
+    return _gauss_legendre(lambda t: at(t - t0)[0], t0, t1, kinks) - iref
+
+
+# ----------------------------------------------------------------------------
+# adaptive switching gain
+# ----------------------------------------------------------------------------
+def adaptive_gain(Ks_prev, s, T, ka, sigma_a, Ks0, Ks_min, Ks_max):
+    """The adapted gain at an event: ``K̇s = ka|s| - σa (Ks - Ks0)`` over the hold, clipped.
+
+    Discretisation: over the hold of length ``T`` that ends at the event, ``|s|`` is taken
+    at its value at the event and the linear ODE is solved exactly,
+    ``Ks = Ks0 + (Ks_prev - Ks0) e^{-σa T} + ka |s| (1 - e^{-σa T})/σa`` (``Ks_prev +
+    ka |s| T`` when ``σa = 0``): stable for any ``T``. Then clipped to ``[Ks_min, Ks_max]``.
+    """
+    if sigma_a > 0.0:
+        decay = -math.expm1(-sigma_a * T)
+        K = Ks0 + (Ks_prev - Ks0) * (1.0 - decay) + ka * abs(s) * decay / sigma_a
+    else:
+        K = Ks_prev + ka * abs(s) * T
+    return Ks_min if K < Ks_min else (Ks_max if K > Ks_max else K)
+
+
+# ----------------------------------------------------------------------------
+# the laws as policy steps: (pol, state, e1, e2, xd, xd1, xd2) -> (u, s, h_model⁺, extra)
+# ----------------------------------------------------------------------------
+def _paper_law(pol, e1, e2, h, xd, xd1, xd2, switch=None):
+    return pol.paper_law(e1, e2, h, xd, xd1, xd2, pol.k, switch=switch)
+
+
+def _model_jump(pol, state, u):
+    k = pol.k
+    return jump_scalar(state[4], u - state[1], k.ap, k.beta, k.gamma)
+
+
+def post_jump_step(pol, state, e1, e2, xd, xd1, xd2):
+    """The ``"post_jump"`` law at an event (:func:`post_jump_law`)."""
+    k = pol.k
+    h_bound = max(abs(state[4]), pol.h_bound)
+    rho = contraction_factor(k.ap, k.beta, k.gamma, k.P, h_bound)
+    u, s, hp = post_jump_law(lambda h: _paper_law(pol, e1, e2, h, xd, xd1, xd2),
+                             state[4], state[1], pol.clip, k.ap, k.beta, k.gamma, k.P, rho)
+    return u, s, hp, ()
+
+
+def desired_step(pol, state, e1, e2, xd, xd1, xd2):
+    """The ``"desired"`` law at an event (:func:`desired_law`); extra state ``u_ff, h_d``."""
+    k = pol.k
+    u_ff = feedforward_voltage(xd, xd1, xd2, state[6], k)
+    h_d = jump_scalar(state[6], u_ff - state[5], k.ap, k.beta, k.gamma)
+    s = pol.surface(state, e1, e2)
+    u = pol.clip(desired_law(s, e2, u_ff, k))
+    return u, s, _model_jump(pol, state, u), (u_ff, h_d)
+
+
+def integral_step(pol, state, e1, e2, xd, xd1, xd2):
+    """The ``"integral"`` law at an event (:func:`integral_law`); state ``∫x̃1, x̃1``."""
+    u, s = integral_law(lambda sw: _paper_law(pol, e1, e2, state[4], xd, xd1, xd2, sw),
+                        e1, state[5], pol.settings["ki"], pol.k.g1)
+    u = pol.clip(u)
+    return u, s, _model_jump(pol, state, u), (state[5], e1)
+
+
+def adaptive_step(pol, state, e1, e2, xd, xd1, xd2):
+    """The ``"adaptive"`` law at an event (:func:`adaptive_gain`); state ``Ks, hold time``."""
+    st = pol.settings
+    Ks0 = pol.k.Ks
+    s = pol.surface(state, e1, e2)
+    gain = adaptive_gain(state[5], s, state[6], st["ka"], st["sigma_a"], Ks0, st["Ks_min"],
+                         st["Ks_max"])
+    ratio = gain / Ks0
+    u, s = _paper_law(pol, e1, e2, state[4], xd, xd1, xd2, lambda z: ratio * sign(z))
+    u = pol.clip(u)
+    return u, s, _model_jump(pol, state, u), (gain, 0.0)
+
+
+def boundary_step(pol, state, e1, e2, xd, xd1, xd2):
+    """The ``"boundary"`` law at an event: (14) with ``sat(s/φ)`` (:func:`boundary_switch`)."""
+    u, s = _paper_law(pol, e1, e2, state[4], xd, xd1, xd2,
+                      boundary_switch(pol.settings["phi"]))
+    u = pol.clip(u)
+    return u, s, _model_jump(pol, state, u), ()
+
+
+def _integral_hold(state, tau, integral, e1_end):
+    return state[:5] + (state[5] + integral(), e1_end)
+
+
+def _integral_sample(state, dt, e1):
+    return state[:5] + (state[5] + trapezoid(dt, state[6], e1), e1)
+
+
+def _adaptive_hold(state, tau, integral, e1_end):
+    return state[:6] + (state[6] + tau,)
+
+
+def _adaptive_sample(state, dt, e1):
+    return state[:6] + (state[6] + dt,)
+
+
+class LawSpec(NamedTuple):
+    """A law variant for :class:`~piezo_control.controllers.smc.ETSMCPolicy`.
+
+    ``step(pol, state, e1, e2, xd, xd1, xd2) -> (u, s, h_model⁺, extra_state)``;
+    ``states`` the names of the extra state; ``initial(controller, u0, h0)`` its value at
+    ``t = 0``; ``hold(state, τ, ∫x̃1 thunk, x̃1 at the end)`` advances it over a hold of
+    the continuous engine and ``sample(state, dt, x̃1)`` over a sample of the sampled one
+    (``None``: nothing flows between events); ``surface_gain`` whether ``s`` includes
+    ``ki ∫x̃1``.
+    """
+
+    step: object
+    states: tuple = ()
+    initial: object = None
+    hold: object = None
+    sample: object = None
+
+
+#: The law variants other than ``"paper"``.
+LAW_SPECS = {
+    "post_jump": LawSpec(post_jump_step),
+    "desired": LawSpec(desired_step, ("u_ff", "h_d"), lambda c, u0, h0: (u0, h0)),
+    "integral": LawSpec(integral_step, ("e_int", "e1_last"), lambda c, u0, h0: (0.0, 0.0),
+                        _integral_hold, _integral_sample),
+    "adaptive": LawSpec(adaptive_step, ("Ks_adapt", "hold_time"),
+                        lambda c, u0, h0: (c.Ks, 0.0), _adaptive_hold, _adaptive_sample),
+    "boundary": LawSpec(boundary_step),
+}

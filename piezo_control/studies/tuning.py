@@ -1,0 +1,720 @@
+"""Robust tuning of an ETSMC design for a specification: :func:`tune`, :func:`evaluate`.
+
+A user states what the loop must do — settle within a time, stay within an error after it,
+use at most so many control updates per second, within a voltage range
+(:class:`~piezo_control.Spec`) — in a :class:`~piezo_control.Design` (the model, the
+ETSMC, the amplifier, the sensor, the sampling), and on which stages it must do it: the
+stages their identification cannot rule out (the design's fit,
+:meth:`~piezo_control.Design.sample`), or a box of relative errors around the model
+(``box=0.1``: its corners and random draws, :func:`box_stages`). :func:`tune` searches the
+settings of the ETSMC law (14) and trigger (21) (or a variant of either) for the design
+that uses the **fewest updates per second while meeting the specification on every one of
+those stages** (the worst case), with the toolbox's own optimiser (aDE-Jaya, the search of
+:func:`~piezo_control.identification.identify`) and its exact engine, on any executor, and
+returns the tuned design (:attr:`TuneResult.design`, a :class:`~piezo_control.Design` that
+:meth:`~piezo_control.Design.save` writes).
+
+Every candidate is simulated on every training stage and reference, with the actuator
+(voltage limits, amplifier lag) and the sensor (noise, estimated velocity) of the design.
+Its worst case over those runs is compared with the specification, tightened by a safety
+margin (:func:`~piezo_control.studies.tune_metrics.violations`): among the designs that meet it
+the one with the lowest worst-case update rate wins; if none does, the one with the
+smallest total violation, and :attr:`TuneResult.binding` says which constraint it cannot
+meet. The candidates' worst cases give the reachable trade-off, :attr:`TuneResult.pareto`
+(settling time, error and update rate, none of which can be improved without worsening
+another).
+
+**How the choice generalises.** The chosen design is then run on a *validation set* kept
+apart from the training stages — fresh random draws (for a box, also its corners) with
+noise of another study seed — and judged against the specification itself
+(:func:`~piezo_control.studies.assessment.pass_rate`: the pass rate with its 95 % Wilson interval
+and the worst run of each constraint, :attr:`TuneResult.validation`). It is *feasible*
+only if it meets the specification on every training run **and** on every validation
+run. A validation that fails adds its worst stages to the training set and the search
+continues from the best design (a few bounded rounds), validated each time on a fresh set,
+so that the verdict is always on stages the search never saw.
+
+The search is deterministic for a given ``seed``: the optimiser's random numbers, the
+random stages and every run's noise seed derive from it, and every design is evaluated on
+the same noise.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from .._validate import (
+    as_executor,
+    boolean,
+    choice,
+    integer,
+    positive,
+    real,
+    study_seed,
+)
+from ..design import Design
+from ..identification.optimisers import GLOBAL_METHODS
+from ..model.params import ETSMC, Actuator, BoucWenParams, DesignWarning, as_actuator, as_params
+from ..model.reference import as_reference
+from ..sensing.sensor import as_sensor, run_seed
+from . import tune_metrics as ev
+from .assessment import assess_metrics, pass_rate
+from .parallel import parallel_map
+from .spec import Spec
+from .tune_result import TuneResult, rank
+from .tune_stages import DEFAULT_VALIDATION, StageSource, box_stages, derived_seed
+
+__all__ = ["Spec", "tune", "evaluate", "TuneResult", "box_stages", "DEFAULT_BOUNDS", "TUNABLE",
+           "default_parameters", "DEFAULT_MARGIN", "DEFAULT_VALIDATION", "DEFAULT_ROUNDS"]
+
+#: Search range of each tunable ETSMC setting: ``(low, high, scale)``.
+DEFAULT_BOUNDS = {
+    "c1": (1.0, 500.0, "log"), "Ks": (1.0, 1e5, "log"), "mu": (1e-3, 1e5, "log"),
+    "sigma": (0.05, 0.95, "linear"), "L": (0.1, 1e3, "log"), "ki": (0.0, 1e4, "linear"),
+    "ka": (0.0, 1e4, "linear"), "sigma_a": (0.0, 100.0, "linear"),
+    "phi": (1e-4, 1e3, "log"), "sigma_r": (0.0, 0.5, "linear"),
+    "lam": (1.0, 1e4, "log"), "theta_eta": (1e-4, 1.0, "log"),
+    "theta_s": (1e-4, 1e3, "log"), "h_check": (1e-5, 1e-2, "log"),
+    "t_min": (0.0, 1e-2, "linear"),
+}
+#: The ETSMC settings :func:`tune` can search.
+TUNABLE = tuple(DEFAULT_BOUNDS)
+#: Settings searched by default, per law and rule (in addition to ``c1, Ks, mu``).
+_LAW_PARAMETERS = {"integral": ("ki",), "adaptive": ("ka",), "boundary": ("phi",)}
+_RULE_PARAMETERS = {"relative": ("sigma_r",), "dynamic": ("lam",), "s_based": ("theta_s",),
+                    "dwell": ("t_min",)}
+#: Fitness offset of an infeasible design: above any update rate, so that every feasible
+#: design is better than every infeasible one (the violation is added to it).
+INFEASIBLE = 1e8
+
+
+def default_parameters(law="paper", rule="paper") -> tuple:
+    """The settings :func:`tune` searches by default for a law and a trigger rule.
+
+    ``c1`` (surface (7)), ``Ks`` (switching gain) and ``mu`` (which sets the trigger
+    threshold ``σμ/(L‖c‖)`` of (21) with ``σ`` and ``L`` fixed: only their product with
+    ``μ`` matters to the law and the trigger), plus the variant's own setting.
+    """
+    return ("c1", "Ks", "mu") + _LAW_PARAMETERS.get(law, ()) + _RULE_PARAMETERS.get(rule, ())
+
+
+class _Space:
+    """The unit box ``[0, 1]^d`` mapped to ETSMC settings (log or linear per setting)."""
+
+    def __init__(self, names, bounds):
+        self.names = tuple(names)
+        self.dim = len(self.names)
+        self.bounds = {k: bounds[k] for k in self.names}
+
+    def values(self, z):
+        out = {}
+        for x, name in zip(np.asarray(z, dtype=float).tolist(), self.names, strict=True):
+            lo, hi, scale = self.bounds[name]
+            x = min(1.0, max(0.0, x))
+            out[name] = lo * (hi / lo) ** x if scale == "log" else lo + (hi - lo) * x
+        return out
+
+    def point(self, design):
+        """The unit-box point of a design's settings (clipped to the box)."""
+        z = []
+        for name in self.names:
+            lo, hi, scale = self.bounds[name]
+            v = getattr(design, name)
+            v = lo if v is None else v
+            x = math.log(v / lo) / math.log(hi / lo) if scale == "log" and v > 0 else \
+                ((v - lo) / (hi - lo) if scale != "log" else 0.0)
+            z.append(min(1.0, max(0.0, x)))
+        return np.array(z)
+
+
+def _check_bounds(parameters, bounds):
+    table = dict(DEFAULT_BOUNDS)
+    if bounds is not None:
+        if not isinstance(bounds, dict):
+            raise TypeError(f"`bounds` must be a dict {{name: (low, high)}}, got "
+                            f"{type(bounds).__name__}")
+        for name, b in bounds.items():
+            if name not in TUNABLE:
+                raise ValueError(f"`bounds` has {name!r}, which is not a tunable setting; "
+                                 f"tunable: {', '.join(TUNABLE)}")
+            if not isinstance(b, (tuple, list)) or len(b) not in (2, 3):
+                raise ValueError(f"`bounds[{name!r}]` must be (low, high) or (low, high, "
+                                 f"'log'|'linear'), got {b!r}")
+            lo = real(f"bounds[{name!r}][0]", b[0])
+            hi = real(f"bounds[{name!r}][1]", b[1])
+            scale = b[2] if len(b) == 3 else table[name][2]
+            choice(f"bounds[{name!r}][2]", scale, ("log", "linear"))
+            if not lo < hi:
+                raise ValueError(f"`bounds[{name!r}]` must have low < high, got {b!r}")
+            if scale == "log" and not lo > 0:
+                raise ValueError(f"`bounds[{name!r}]`: a log scale needs low > 0, got {b!r}")
+            table[name] = (lo, hi, scale)
+    for name in parameters:
+        if name not in TUNABLE:
+            raise ValueError(f"`parameters` has {name!r}, which is not a tunable setting; "
+                             f"tunable: {', '.join(TUNABLE)}")
+    if len(set(parameters)) != len(parameters) or not parameters:
+        raise ValueError(f"`parameters` must name distinct settings, got {parameters!r}")
+    return table
+
+
+class _Study:
+    """The fixed part of a tuning study: stages, references, engine settings, executor."""
+
+    def __init__(self, *, model, plants, references, spec, actuator, sensor, trigger, dt,
+                 y_limit, executor, chunksize, seed, progress, engine):
+        self.model, self.plants, self.references, self.spec = model, plants, references, spec
+        self.sensor, self.executor, self.progress = sensor, executor, progress
+        self.actuator, self.trigger, self.dt = actuator, trigger, dt
+        self.seed = seed
+        n_refs = len(references)
+        self.sensors = [None if sensor is None else sensor.replace(
+            seed=run_seed(seed, i * n_refs + j))
+            for i in range(len(plants)) for j in range(n_refs)]
+        self.common = {"T": spec.T, "dt": dt, "trigger": trigger, "model": model,
+                       "actuator": actuator, "y_limit": y_limit, "max_events": 5_000_000,
+                       "engine": engine, "opts": {"band_fraction": spec.band_fraction,
+                                "window_start": spec.window_start,
+                                "after_settling": spec.after_settling}}
+        self.runs_per_design = len(plants) * n_refs
+        self.chunksize = chunksize
+        self.n_runs = 0
+        self.run_time = 0.0
+
+    def jobs(self, design):
+        refs = self.references
+        return [(design, st, ref, self.sensors[i * len(refs) + j])
+                for i, st in enumerate(self.plants) for j, ref in enumerate(refs)]
+
+    def evaluate(self, designs):
+        """Per design: the list of its run metrics (stages × references, in order)."""
+        t0 = time.perf_counter()
+        jobs = [job for d in designs for job in self.jobs(d)]
+        n = len(jobs)
+        size = None                                        # in this process: one chunk
+        if self.executor is not None:
+            per = 1 if ev.use_batch(self.common) else 4    # the batch engine: big chunks
+            size = self.chunksize or max(1, math.ceil(n / (per * _workers(self.executor))))
+        parts = parallel_map(ev.evaluate_chunk, jobs, executor=self.executor, chunksize=size,
+                             args=(self.common,))
+        rows = [m for part in parts for m in part]
+        self.n_runs += n
+        self.run_time += time.perf_counter() - t0
+        k = self.runs_per_design
+        return [rows[i * k:(i + 1) * k] for i in range(len(designs))]
+
+
+def _workers(executor):
+    """Workers of a process or thread pool (its ``_max_workers``); 2 for other executors."""
+    n = getattr(executor, "_max_workers", None)
+    return n if isinstance(n, int) and n > 0 else 2
+
+
+class _Problem:
+    """The optimiser's view of a study: a batch objective on the unit box.
+
+    Duck-types :class:`~piezo_control.identification.optimisers.Problem` for
+    :func:`~piezo_control.identification.optimisers.ade_jaya` (``space.dim``, ``mse``,
+    ``nfev``, ``atol``); every evaluation is recorded in :attr:`history`.
+    """
+
+    atol = 0.0
+
+    def __init__(self, study, space, base, budget, t0):
+        self.study, self.space, self.base = study, space, base
+        self.budget, self.t0 = budget, t0
+        self.nfev = 0
+        self.generation = 0
+        self.history = []
+
+    def design(self, z):
+        with warnings.catch_warnings():   # (16) is checked by TuneResult.check, not here
+            warnings.simplefilter("ignore", DesignWarning)
+            return self.base.replace(**self.space.values(z))
+
+    def mse(self, z):
+        z = np.atleast_2d(z)
+        designs = [self.design(row) for row in z]
+        results = self.study.evaluate(designs)
+        f = np.empty(len(designs))
+        for i, (d, rows) in enumerate(zip(designs, results, strict=True)):
+            rec = _record(d, rows, self.study.spec, self.space.names, self.generation)
+            self.history.append(rec)
+            f[i] = rec["fitness"]
+        self.nfev += len(designs)
+        self.generation += 1
+        if self.study.progress:
+            feas = sum(r["feasible"] for r in self.history)
+            best = min(self.history, key=rank)
+            print(f"tune: {self.nfev}/{self.budget} designs, {feas} feasible, best "
+                  f"{_fitness_text(best)} ({time.perf_counter() - self.t0:.1f} s)",
+                  file=sys.stderr, flush=True)
+        return f
+
+
+def _fitness_text(rec):
+    if rec["feasible"]:
+        return f"{rec['updates_per_s']:.0f} updates/s (feasible)"
+    return f"violation {rec['violation']:.3g} ({rec['binding']})"
+
+
+def _record(design, rows, spec, names, generation):
+    worst = ev.worst_case(rows)
+    viol = ev.violations(spec, worst)
+    total = float(sum(viol.values()))
+    feasible = total == 0.0
+    rate = worst["updates_per_s"]
+    fitness = (rate if math.isfinite(rate) else INFEASIBLE) if feasible else INFEASIBLE + total
+    binding = _binding(spec, worst, viol)
+    rec = {name: getattr(design, name) for name in names}
+    rec.update(worst)
+    rec.update(feasible=feasible, violation=total, fitness=fitness, binding=binding,
+               violations=viol, generation=generation, design=design)
+    return rec
+
+
+def _binding(spec, worst, viol):
+    """The constraint that limits the design: the worst violated one, else the tightest."""
+    bad = {k: v for k, v in viol.items() if v > 0}
+    if bad:
+        return max(bad, key=lambda k: (bad[k], k))
+    ratios = {}
+    for field, metric, sense in ev.CONSTRAINTS:
+        if field not in viol or field in ("u_min", "u_max"):
+            continue
+        limit, value = getattr(spec, field), worst[metric]
+        ratios[field] = (abs(value) if sense == "abs" else value) / limit
+    return max(ratios, key=lambda k: (ratios[k], k)) if ratios else None
+
+
+def _study(model, plants, references, spec, actuator, sensor, trigger, dt, seed, executor,
+           chunksize, y_limit, progress, engine):
+    """The validated :class:`_Study` of :func:`tune` and :func:`evaluate`."""
+    model = as_params(model, "model")
+    if plants is None:
+        plants = [model]
+    if isinstance(plants, BoucWenParams):
+        plants = [plants]
+    plants = [as_params(p, f"plants[{i}]") for i, p in enumerate(plants)]
+    if not plants:
+        raise ValueError("`plants` is empty")
+    refs = list(references) if isinstance(references, (list, tuple)) else [references]
+    if not refs:
+        raise ValueError("`references` is empty")
+    for i, r in enumerate(refs):
+        as_reference(r, f"references[{i}]")
+        if not abs(r.amplitude) > 0:
+            raise ValueError(f"`references[{i}]` has amplitude {r.amplitude!r}: no settling "
+                             "band")
+    if not isinstance(spec, Spec):
+        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+    if actuator is None and (math.isfinite(spec.u_min) or math.isfinite(spec.u_max)):
+        actuator = Actuator(u_min=spec.u_min, u_max=spec.u_max)
+    actuator = as_actuator(actuator)
+    sensor = as_sensor(sensor)
+    choice("trigger", trigger, ("periodic", "continuous"))
+    dt = positive("dt", dt)
+    if trigger == "periodic" and dt >= spec.T:
+        raise ValueError(f"`dt` must be below the horizon {spec.T!r} s, got {dt!r}")
+    seed = study_seed(seed)
+    executor = as_executor(executor)
+    if chunksize is not None:
+        chunksize = integer("chunksize", chunksize, 1)
+    y_limit = positive("y_limit", y_limit)
+    progress = boolean("progress", progress)
+
+    choice("engine", engine, ev.ENGINES)
+    study = _Study(model=model, plants=plants, references=refs, spec=spec, actuator=actuator,
+                   sensor=sensor, trigger=trigger, dt=dt, y_limit=y_limit, executor=executor,
+                   chunksize=chunksize, seed=seed, progress=progress, engine=engine)
+    ev.use_batch(study.common)          # engine="batch" that cannot run: the error now
+    return study
+
+
+def evaluate(design, model=None, *, stages=None, plants=None, references, spec=None,
+             actuator=None, sensor=None, trigger=None, dt=None, seed=0, executor=None,
+             chunksize=None, y_limit=1e3, engine="auto") -> dict:
+    """One design's metrics on every run of a study, their worst case and the verdict.
+
+    The evaluation :func:`tune` applies to each candidate, for any design: use it to check
+    a chosen design on other stages (a hidden set), another sensor seed or a longer
+    horizon (``Spec(horizon=...)``).
+
+    Parameters
+    ----------
+    design : Design or ETSMC
+        The loop (:class:`~piezo_control.Design`: its model, controller, actuator, sensor,
+        sampling and spec). *Earlier form, kept for this release:* an
+        :class:`~piezo_control.ETSMC` with ``model`` and the loop's other parts as
+        keywords (``actuator, sensor, trigger`` (default ``"periodic"``), ``dt`` (default
+        1e-4), ``plants``).
+    stages : sequence of BoucWenParams, optional
+        The stages simulated (default: the design's model alone); ``plants`` is its
+        earlier name.
+    references : Reference or sequence of Reference
+    spec : Spec, optional
+        Default: the design's.
+    seed : int, optional
+        Study seed of the noise (run ``(i, j)``: ``run_seed(seed, i · len(references) +
+        j)``); ``TuneResult.seed`` reproduces the tuner's runs.
+    model, plants, actuator, sensor, trigger, dt, executor, chunksize, y_limit, engine
+        As for :func:`tune`.
+
+    Returns
+    -------
+    dict
+        ``runs`` (one metrics dict per stage × reference, stage-major), ``worst`` (their
+        worst case, :func:`~piezo_control.studies.tune_metrics.worst_case`), ``violations``
+        (relative excess per constraint), ``feasible`` and ``binding``; ``pass_rate`` (the
+        :class:`~piezo_control.studies.assessment.PassRate` of the runs against the spec: how many
+        meet it, with the 95 % interval).
+
+    Examples
+    --------
+    >>> from piezo_control import ETSMC, Design, Spec, Step
+    >>> from piezo_control.studies.tuning import evaluate
+    >>> d = Design(controller=ETSMC(c1=30, Ks=1500, sigma=0.5, mu=300),
+    ...            spec=Spec(settling_time=0.3, error=0.01))
+    >>> out = evaluate(d, references=Step(1.0))
+    >>> out["feasible"], len(out["runs"]), out["pass_rate"].passed
+    (True, 1, 1)
+    """
+    d, spec, stages = _loop(design, model, stages=stages, plants=plants, spec=spec,
+                            actuator=actuator, sensor=sensor, trigger=trigger, dt=dt,
+                            what="evaluate")
+    study = _study(d.model, stages, references, spec, d.actuator, d.sensor, d.trigger,
+                   d.dt or 1e-4, seed, executor, chunksize, y_limit, False, engine)
+    runs = study.evaluate([d.controller])[0]
+    rec = _record(d.controller, runs, study.spec, (), 0)
+    return {"runs": runs, "worst": {k: rec[k] for k in ev.RUN_METRICS},
+            "violations": rec["violations"], "feasible": rec["feasible"],
+            "binding": rec["binding"], "pass_rate": pass_rate(_assessments(runs, spec))}
+
+
+def _assessments(runs, spec):
+    """The :class:`~piezo_control.studies.assessment.Assessment` of each run's metrics."""
+    return [assess_metrics(r, spec, stopped="stopped early", reason=_STOPPED)
+            if r["failed"] else assess_metrics(r, spec) for r in runs]
+
+
+_STOPPED = "the run did not reach its horizon (diverged, stalled or refused by the engine)"
+
+
+def _loop(design, model, *, stages, plants, spec, actuator, sensor, trigger, dt, what,
+          law=None, rule=None, base=None):
+    """``(Design, spec, stages or None)`` of either form of :func:`tune`/:func:`evaluate`."""
+    if plants is not None:
+        if stages is not None:
+            raise TypeError(f"{what}: give `stages` or its earlier name `plants`, not both")
+        stages = plants
+    if isinstance(design, Design):
+        given = [k for k, v in (("model", model), ("actuator", actuator), ("sensor", sensor),
+                                ("trigger", trigger), ("dt", dt), ("law", law),
+                                ("rule", rule), ("base", base)) if v is not None]
+        if given:
+            raise TypeError(f"{what}(design, ...): {', '.join(map(repr, given))} come(s) from "
+                            "the Design; change it with design.replace(...)")
+        if design.disturbance is not None:
+            raise ValueError(f"{what}: the tuner does not simulate an input disturbance; "
+                             "give a design without one")
+        spec = design.spec if spec is None else spec
+        if spec is None:
+            raise ValueError(f"{what}: the design has no spec; give spec=Spec(...) or "
+                             "design.replace(spec=...)")
+        if not isinstance(spec, Spec):
+            raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+        return design, spec, stages
+    # the earlier form: model and the loop's parts as keywords
+    if what == "evaluate" and not isinstance(design, ETSMC):
+        raise TypeError(f"`design` must be a Design or an ETSMC design, got "
+                        f"{type(design).__name__}")
+    if what == "evaluate":
+        controller, model = design, model
+    else:
+        controller, model = base, design
+    model = as_params(model, "model")
+    if not isinstance(spec, Spec):
+        raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
+    trigger = "periodic" if trigger is None else trigger
+    choice("trigger", trigger, ("periodic", "continuous"))
+    dt = positive("dt", 1e-4 if dt is None else dt)
+    if actuator is None and (math.isfinite(spec.u_min) or math.isfinite(spec.u_max)):
+        actuator = Actuator(u_min=spec.u_min, u_max=spec.u_max)
+    law = "paper" if law is None else law
+    rule = "paper" if rule is None else rule
+    if controller is None:
+        controller = ETSMC(sigma=0.5, law=law, rule=rule)
+    if not isinstance(controller, ETSMC):
+        raise TypeError(f"`base` must be an ETSMC design, got {type(controller).__name__}")
+    if what != "evaluate" and (controller.law != law or controller.rule != rule):
+        controller = controller.replace(law=law, rule=rule)
+    sensor = as_sensor(sensor)
+    if actuator is not None:
+        as_actuator(actuator)
+    d = Design(model=model, controller=controller, actuator=actuator, sensor=sensor,
+               trigger=trigger,
+               dt=dt if trigger == "periodic" else None, spec=spec)
+    return d, spec, stages
+
+
+#: Safety margin of :func:`tune` with a :class:`~piezo_control.Design` (the earlier form: 0).
+DEFAULT_MARGIN = 0.1
+#: Further search rounds at most after a failed validation.
+DEFAULT_ROUNDS = 3
+#: Failing validation stages (the worst) added to the training set per round, at most.
+ADDED_PER_ROUND = 8
+
+
+def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
+         validation=None, rounds=DEFAULT_ROUNDS, margin=None, parameters=None, bounds=None,
+         budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
+         chunksize=None, y_limit=1e3, engine="auto", method="ade-jaya", progress=False,
+         plants=None, actuator=None, sensor=None, law=None, rule=None, trigger=None,
+         dt=None, base=None) -> TuneResult:
+    """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates,
+    and check the choice on stages and noise the search never saw.
+
+    Parameters
+    ----------
+    design : Design or BoucWenParams
+        The loop to tune (:class:`~piezo_control.Design`): its model is the controller's,
+        its actuator, sensor, trigger and ``dt`` are simulated, its spec is the target,
+        and its controller gives the law, the rule, the settings that are not searched
+        and the first design of the search. *Earlier form, kept for this release:* the
+        model (:class:`~piezo_control.BoucWenParams`), with the rest as the keywords
+        ``plants, spec, actuator, sensor, law, rule, trigger, dt, base`` (below); its
+        default margin is 0 and its search starts from ``start`` only.
+    stages : sequence of BoucWenParams, optional
+        The stages the design must work on (worst case). Default: with ``box``, the box's
+        corners and ``n_stages`` uniform draws in it (:func:`box_stages`); else draws from
+        the design's identified uncertainty (:meth:`~piezo_control.Design.sample`) when
+        it has one; else the model alone.
+    references : Reference or sequence of Reference
+        The commands of the study (e.g. ``Step(1.0)``); the worst case is over stages ×
+        references.
+    spec : Spec, optional
+        The target (default: the design's).
+    box : float, optional
+        Relative half-width of a box of ``P, alpha, beta, gamma, M, B`` around the model
+        (0.1: ±10 %): the stages are its 64 corners and ``n_stages`` uniform draws.
+    n_stages : int, optional
+        Random training draws: inside the box (default 16, added to the corners), or from
+        the identification's uncertainty (default 64).
+    validation : int or sequence of BoucWenParams, optional
+        The validation set, kept apart from the training stages and always run with fresh
+        noise (another study seed, :attr:`TuneResult.validation_seed`): an integer is the
+        number of fresh random draws per round (default 64; with a box, in addition to its
+        corners, which are run with fresh noise); a sequence of stages is used as given.
+        With given training ``stages`` and no validation set, the validation runs the same
+        stages with fresh noise.
+    rounds : int, optional
+        Further searches, at most, after a validation that fails: the worst failing
+        validation stages (up to 8) join the training set, the search continues from the
+        best design with ``budget // 2`` designs, and the result is validated on a
+        *fresh* set (the final verdict is always on stages never trained on). Only when
+        fresh stages can be drawn (a box or an identified uncertainty, no given
+        validation set); 0: a single search.
+    margin : float, optional
+        Safety margin in ``[0, 1)``: the search meets ``spec.tightened(margin)`` (every
+        limit but the voltage range ``margin`` tighter), so that the chosen design keeps
+        room on stages and noise it was not tuned on. Default 0.1 (the earlier form: 0).
+        :attr:`TuneResult.spec` is the tightened specification, :attr:`TuneResult.target`
+        the one given; the validation is judged against the target.
+    parameters : sequence of str, optional
+        The searched settings (:func:`default_parameters` of the law and rule).
+    bounds : dict, optional
+        ``{name: (low, high[, "log"|"linear"])}`` overriding :data:`DEFAULT_BOUNDS`.
+    budget : int, optional
+        Designs evaluated by the first search (each on every stage and reference).
+    popsize : int, optional
+        Population of aDE-Jaya (default ``max(8, 4 · len(parameters))``, at most
+        ``budget // 2``).
+    start : ETSMC, optional
+        A design placed in the first population (clipped to the bounds); default: the
+        design's controller (the earlier form: none).
+    baseline : ETSMC, optional
+        A design evaluated on the same runs for comparison (default: the paper's,
+        :class:`~piezo_control.ETSMC()` with the study's law and rule).
+    seed : int, optional
+        Seed of the search, of the random stages and of the noise (default: fresh entropy,
+        kept in :attr:`TuneResult.seed`). Training run ``(stage i, reference j)`` uses the
+        noise seed ``run_seed(seed, i · len(references) + j)`` for every design.
+    executor : concurrent.futures.Executor, optional
+        Where the runs go (a spawn process pool, Dask's ``client.get_executor()``);
+        None: in this process. The result does not depend on it.
+    chunksize : int, optional
+        Runs per task on the executor (default: a generation shared out in one task per
+        worker with the batch engine, four per worker with :func:`~piezo_control.simulate`).
+    y_limit : float, optional
+        A run with ``|y| >= y_limit`` µm is stopped as diverged (failed).
+    engine : {"auto", "batch", "scalar"}, optional
+        How the runs are simulated: the numba batch engine
+        (:mod:`piezo_control.engine.batch`, periodic trigger) for every run it supports and
+        :func:`~piezo_control.simulate` for the others (``"auto"``); the batch engine only
+        (an error if a run needs another); or :func:`~piezo_control.simulate` for every run.
+        The metrics are the same (the bias to about 1e-15 relative); the batch engine is
+        about 100 times faster with a lag and a sensor.
+    method : {"ade-jaya", "de"}, optional
+        The optimiser: aDE-Jaya (adaptive differential evolution hybridised with Jaya, the
+        default of :func:`~piezo_control.identification.identify`) or scipy's
+        :func:`~scipy.optimize.differential_evolution` (whole generations per call).
+    progress : bool, optional
+        One line per generation on stderr.
+    plants, actuator, sensor, law, rule, trigger, dt, base
+        The earlier form only (a :class:`~piezo_control.Design` carries them; giving one
+        with a Design is a ``TypeError``): the training stages (``stages``), voltage
+        limits and lag (default: an ideal amplifier clipping to ``[spec.u_min,
+        spec.u_max]``), sensor (default exact ``y`` and ``ẏ``), the law variant and
+        trigger rule (default ``"paper"``), ``"periodic"`` (default) or
+        ``"continuous"``, the sampling period (default 1e-4 s), and the settings that are
+        not searched (default: the paper's, with ``σ = 0.5``).
+
+    Returns
+    -------
+    TuneResult
+        ``.design`` is the tuned :class:`~piezo_control.Design`; ``.feasible`` is True only
+        when the chosen design meets the (tightened) spec on every training run **and**
+        the target on every validation run (``.validation``).
+
+    Raises
+    ------
+    TypeError, ValueError
+        For invalid arguments, before anything runs.
+
+    Notes
+    -----
+    The objective, in the worst case over the training runs: with ``V`` the sum of the
+    relative excesses over the constraints (:func:`~piezo_control.studies.tune_metrics.violations`),
+    a design's fitness is its update rate if ``V = 0``, else ``1e8 + V``. aDE-Jaya keeps a
+    trial only if it is at least as fit as its parent, so the search first reaches
+    feasibility, then lowers the update rate. A failed run (divergence, non-finite
+    state, stalled trigger, engine refusal) counts as the worst value of every metric.
+
+    *Validation passes* when every validation run meets the target (a stage engineer's
+    "it works on every stage I checked"); :attr:`TuneResult.validation` also gives the
+    pass rate with its 95 % Wilson interval (e.g. 128 of 128 runs: at least 97.1 %) and
+    the worst run of each constraint.
+
+    Examples
+    --------
+    >>> from piezo_control import Design, Spec, Step, tune
+    >>> d = Design(spec=Spec(settling_time=0.2, horizon=0.4))
+    >>> res = tune(d, references=Step(1.0), budget=8, seed=0)
+    >>> res.n_designs, res.best.law, res.design.controller == res.best
+    (8, 'paper', True)
+    """
+    t_start = time.perf_counter()
+    form = "design" if isinstance(design, Design) else "earlier"
+    if form == "earlier" and not isinstance(design, BoucWenParams):
+        raise TypeError(f"`design` must be a Design (or, earlier form, a BoucWenParams), got "
+                        f"{type(design).__name__}")
+    d, target, stages = _loop(design, None, stages=stages, plants=plants, spec=spec,
+                              actuator=actuator, sensor=sensor, trigger=trigger, dt=dt,
+                              what="tune", law=law, rule=rule, base=base)
+    if margin is None:
+        margin = DEFAULT_MARGIN if form == "design" else 0.0
+    spec = target.tightened(margin)
+    base = d.controller
+    law, rule = base.law, base.rule
+    if start is None and form == "design":
+        start = base
+    seed = study_seed(seed)
+    source = StageSource(d, stages, box, n_stages, validation, seed)
+    rounds = integer("rounds", rounds, 0)
+    study = _study(d.model, source.training, references, spec, d.actuator, d.sensor,
+                   d.trigger, d.dt or 1e-4, seed, executor, chunksize, y_limit, progress,
+                   engine)
+    parameters = tuple(default_parameters(law, rule) if parameters is None else parameters)
+    table = _check_bounds(parameters, bounds)
+    space = _Space(parameters, table)
+    choice("method", method, tuple(GLOBAL_METHODS))
+    budget = integer("budget", budget, 4)
+    if popsize is None:
+        popsize = max(8, 4 * space.dim)
+    popsize = min(integer("popsize", popsize, 4), max(4, budget // 2))
+    for name, x in (("start", start), ("baseline", baseline)):
+        if x is not None and not isinstance(x, ETSMC):
+            raise TypeError(f"`{name}` must be an ETSMC design, got {type(x).__name__}")
+    baseline = ETSMC(law=law, rule=rule) if baseline is None else baseline
+    x0 = None if start is None else space.point(start.replace(law=law, rule=rule))
+    rng = np.random.default_rng(derived_seed(seed, 1))
+
+    history, summaries, n_runs, run_time, generations = [], [], 0, 0.0, 0
+    training, round_budget = list(source.training), budget
+    for r in range(rounds + 1):
+        if r:
+            study = _study(d.model, training, references, spec, d.actuator, d.sensor,
+                           d.trigger, d.dt or 1e-4, seed, executor, chunksize, y_limit,
+                           progress, engine)
+        problem = _Problem(study, space, base, round_budget, t_start)
+        _, _, _, converged, message = GLOBAL_METHODS[method](
+            problem, rng, popsize=min(popsize, max(4, round_budget // 2)),
+            max_evals=round_budget, tol=0.0, x0=x0)
+        for rec in problem.history:
+            rec["round"] = r
+        history += problem.history
+        generations += problem.generation
+        best = min(problem.history, key=rank)
+        n_runs, run_time = n_runs + study.n_runs, run_time + study.run_time
+        val_stages, val_text = source.validation(r)
+        val_seed = derived_seed(seed, 2, r)
+        val_study = _study(d.model, val_stages, references, target, d.actuator, d.sensor,
+                           d.trigger, d.dt or 1e-4, val_seed, executor, chunksize, y_limit,
+                           False, engine)
+        val_runs = val_study.evaluate([best["design"]])[0]
+        n_runs, run_time = n_runs + val_study.n_runs, run_time + val_study.run_time
+        checks = _assessments(val_runs, target)
+        rate = pass_rate(checks)
+        failing = _failing_stages(val_runs, spec, len(val_study.references))
+        summaries.append({"round": r, "training_stages": len(training),
+                          "designs": len(problem.history), "feasible": best["feasible"],
+                          "updates_per_s": best["updates_per_s"],
+                          "validation_stages": len(val_stages),
+                          "validation_seed": val_seed, "validation": rate.describe(),
+                          "passed": rate.passed, "runs": rate.n,
+                          "failing_stages": len(failing)})
+        if progress:
+            print(f"tune: round {r}: training {'feasible' if best['feasible'] else 'infeasible'}"
+                  f", validation {rate.describe()}", file=sys.stderr, flush=True)
+        if not best["feasible"] or rate.passed == rate.n or r == rounds or not source.fresh:
+            break
+        added = [val_stages[i] for i in failing[:ADDED_PER_ROUND]]
+        summaries[-1]["added_stages"] = len(added)
+        training = training + added
+        round_budget = max(4, budget // 2)
+        x0 = space.point(best["design"])
+    n0, t0 = study.n_runs, study.run_time
+    base_rec = _record(baseline, study.evaluate([baseline])[0], study.spec, parameters, -1)
+    n_runs, run_time = n_runs + study.n_runs - n0, run_time + study.run_time - t0
+    tuned = d.replace(controller=best["design"], spec=target)
+    if d.actuator is None and study.actuator != as_actuator(None):
+        tuned = tuned.replace(actuator=study.actuator)   # the clipping the tuner simulated
+    return TuneResult(history, base_rec, spec=spec, model=d.model, plants=training,
+                      references=study.references, actuator=study.actuator,
+                      sensor=study.sensor, trigger=study.trigger, dt=study.dt,
+                      parameters=parameters, bounds=space.bounds, seed=seed,
+                      n_runs=n_runs, run_time=run_time,
+                      wall_time=time.perf_counter() - t_start,
+                      generations=generations,
+                      target=target, design=tuned, validation=rate,
+                      validation_runs=checks, validation_stages=val_stages,
+                      validation_seed=val_seed, validation_text=val_text,
+                      stages_text=source.text, rounds=summaries,
+                      message=message if converged else f"budget of {round_budget} designs "
+                      "used")
+
+
+def _failing_stages(runs, spec, n_refs):
+    """Indices of the stages with a run that misses ``spec``, the worst first."""
+    worst = {}
+    for k, run in enumerate(runs):
+        total = float(sum(ev.violations(spec, run).values()))
+        if total > 0:
+            i = k // n_refs
+            worst[i] = max(worst.get(i, 0.0), total)
+    return sorted(worst, key=lambda i: (-worst[i], i))
