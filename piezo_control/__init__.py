@@ -9,12 +9,8 @@ loads neither python-control nor matplotlib, so the command line starts at once.
 ``from piezo_control import simulate`` and ``piezo_control.simulate`` work as usual.
 """
 
-import importlib
-import sys
-import types
-
 # first: a quiet Ctrl-C while the command line imports the rest (see _interrupt)
-from . import _interrupt  # noqa: F401
+from . import _interrupt, _lazy  # noqa: F401  (_interrupt first)
 from ._version import __version__ as __version__
 
 #: The submodule that defines each public name (imported when the name is first used).
@@ -174,31 +170,4 @@ __all__ = [
 ]
 
 
-#: Submodules named like a function they define (``piezo_control.simulate`` is the function).
-_SHADOWED = frozenset(_LAZY).intersection(_SUBMODULES)
-
-
-def __getattr__(name):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
-
-
-class _Package(types.ModuleType):
-    """The package module: importing a submodule named like a public function (e.g.
-    ``piezo_control.simulate``) does not replace the function by the submodule."""
-
-    def __setattr__(self, name, value):
-        if name in _SHADOWED and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
+__getattr__, __dir__ = _lazy.attach(__name__, _LAZY, __all__)

@@ -48,7 +48,7 @@ The package's modules:
     :func:`identify`.
 """
 
-import importlib
+from .. import _lazy
 
 #: The submodule that defines each public name (imported when the name is first used, so
 #: that ``piezo_control.identification.model`` and the command line's ``--help`` stay light).
@@ -80,14 +80,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = _lazy.attach(__name__, _LAZY, __all__)
