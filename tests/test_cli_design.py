@@ -79,7 +79,7 @@ def _bad(tmp_path, text):
     (lambda d: _bad(d, json.dumps({**DESIGN.to_dict(), "version": 9})), "version 9"),
     (lambda d: _bad(d, json.dumps({**DESIGN.to_dict(), "extra": 1})), "unknown field"),
     (lambda d: _bad(d, json.dumps({**DESIGN.to_dict(), "dt": "x"})), "dt must be a number"),
-    (lambda d: d, "is a directory"),
+    (lambda d: d, "not a regular file (a directory)"),
     (lambda d: (os.symlink("/dev/zero", d / "z.json"), d / "z.json")[1], "not a regular file"),
 ])
 def test_a_bad_design_file_is_one_line_exit_2_nothing_written(tmp_path, capsys, make, match):

@@ -197,7 +197,7 @@ def test_file_larger_than_the_limit_is_refused(tmp_path):
     with open(big, "wb") as fh:  # sparse: no disk space used
         fh.truncate(MAX_FILE_BYTES + 1)
     for reader in (read_csv, read_record):
-        with pytest.raises(ValueError, match=r"big.csv: file of 1 GiB is larger than the 1 GiB"):
+        with pytest.raises(ValueError, match=r"big.csv: 1 GiB is larger than the 1 GiB"):
             reader(big)
     assert check_readable(REAL) == str(REAL)
 

@@ -194,7 +194,7 @@ def test_bad_design_files_name_the_file_and_the_field(tmp_path, content, match):
 
 
 def test_files_that_are_not_regular_or_too_big_are_refused(tmp_path):
-    with pytest.raises(FileError, match="is a directory"):
+    with pytest.raises(FileError, match="not a regular file \\(a directory\\)"):
         read_json(tmp_path, "design file")
     link = tmp_path / "zero.json"
     os.symlink("/dev/zero", link)

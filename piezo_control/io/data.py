@@ -12,10 +12,11 @@ from __future__ import annotations
 import csv
 import math
 import os
-import stat
 from collections import namedtuple
 
 import numpy as np
+
+from .userfile import regular_file
 
 __all__ = [
     "Record",
@@ -221,34 +222,19 @@ def check_readable(path):
     OSError
         If the path does not exist or cannot be examined.
     ValueError
-        One line naming the path, if it is not a regular file or is too large.
+        (:class:`~piezo_control.io.userfile.FileError`) One line naming the path, if it
+        is not a regular file or is too large: :func:`~piezo_control.io.userfile.regular_file`.
 
     Examples
     --------
     >>> from piezo_control.io.data import check_readable
-    >>> check_readable("/dev/zero")
-    Traceback (most recent call last):
-    ...
-    ValueError: /dev/zero: not a regular file (a character device); expected a CSV file
+    >>> try:
+    ...     check_readable("/dev/zero")
+    ... except ValueError as exc:
+    ...     print(exc)
+    /dev/zero: not a regular file (a character device); expected a CSV file
     """
-    path = os.fspath(path)
-    info = os.stat(path)  # does not open the file: a FIFO without a writer cannot block it
-    if not stat.S_ISREG(info.st_mode):
-        raise ValueError(f"{path}: not a regular file ({_file_kind(info.st_mode)}); "
-                         f"expected a CSV file")
-    if info.st_size > MAX_FILE_BYTES:
-        raise ValueError(f"{path}: file of {info.st_size / 2**30:.3g} GiB is larger than the "
-                         f"{MAX_FILE_BYTES / 2**30:g} GiB a record may have")
-    return path
-
-
-def _file_kind(mode):
-    for test, kind in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe (FIFO)"),
-                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-                       (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return kind
-    return "not a regular file"
+    return regular_file(path, "CSV file", MAX_FILE_BYTES)
 
 
 def _rows(path):

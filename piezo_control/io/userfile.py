@@ -16,7 +16,8 @@ import math
 import os
 import stat
 
-__all__ = ["MAX_BYTES", "MAX_DEPTH", "read_json", "section", "number", "text", "FileError"]
+__all__ = ["MAX_BYTES", "MAX_DEPTH", "regular_file", "read_json", "section", "number", "text",
+           "FileError"]
 
 #: Largest user JSON file read, bytes (a design or stage-model file is a few kB).
 MAX_BYTES = 16 * 2**20
@@ -52,6 +53,67 @@ def _depth(text: str) -> int:
 
 def _refuse_constant(name):
     raise ValueError(f"{name} is not strict JSON")
+
+
+def _file_kind(mode):
+    for test, kind in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a named pipe (FIFO)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return kind
+    return "not a regular file"
+
+
+def regular_file(path, what, max_bytes):
+    """Refuse, before opening it, a path that is not a regular file of at most ``max_bytes``.
+
+    The one check of every file a user hands in (design and stage-model files, records): a
+    directory, a named pipe (FIFO), a device such as ``/dev/zero`` or a socket, also behind
+    a symlink, would make a reader fail obscurely, block for ever or never end.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file should be, for the messages (``"CSV file"``, ``"design file"``).
+    max_bytes : int
+        The largest size accepted.
+
+    Returns
+    -------
+    str
+        ``os.fspath(path)``.
+
+    Raises
+    ------
+    OSError
+        If the path does not exist or cannot be examined (``os.stat`` does not open the
+        file, so a FIFO without a writer cannot block it).
+    FileError
+        (a ``ValueError``) One line naming the path, if it is not a regular file or is
+        larger than ``max_bytes``.
+
+    Examples
+    --------
+    >>> try:
+    ...     regular_file("/dev/zero", "CSV file", 2**30)
+    ... except FileError as exc:
+    ...     print(exc)
+    /dev/zero: not a regular file (a character device); expected a CSV file
+    """
+    name = os.fspath(path)
+    info = os.stat(name)
+    if not stat.S_ISREG(info.st_mode):
+        raise FileError(f"{name}: not a regular file ({_file_kind(info.st_mode)}); "
+                        f"expected a {what}")
+    if info.st_size > max_bytes:
+        raise FileError(f"{name}: {_size(info.st_size)} is larger than the "
+                        f"{_size(max_bytes)} a {what} may have")
+    return name
+
+
+def _size(n):
+    return f"{n / 2**30:.3g} GiB" if n >= 2**30 else f"{n:,} bytes"
 
 
 def read_json(path, what="JSON file"):
@@ -90,19 +152,11 @@ def read_json(path, what="JSON file"):
     """
     name = os.fspath(path)
     try:
-        st = os.stat(name)
+        regular_file(name, what, MAX_BYTES)
     except FileNotFoundError:
         raise FileError(f"{name}: no such {what}") from None
     except OSError as exc:
         raise FileError(f"{name}: cannot read the {what} ({exc.strerror})") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise FileError(f"{name}: is a directory, not a {what}")
-    if not stat.S_ISREG(st.st_mode):
-        raise FileError(f"{name}: not a regular file (a device, FIFO or socket); "
-                        f"expected a {what}")
-    if st.st_size > MAX_BYTES:
-        raise FileError(f"{name}: {st.st_size:,} bytes, larger than the {MAX_BYTES:,} bytes "
-                        f"a {what} may have")
     try:
         with open(name, "rb") as fh:
             raw = fh.read(MAX_BYTES + 1)
