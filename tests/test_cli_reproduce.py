@@ -18,7 +18,10 @@ def test_reproduce_writes_everything(tmp_path, capsys):
                  "report.md"):
         assert (out / name).stat().st_size > 1000 or name == "metrics.json"
     m = json.loads((out / "metrics.json").read_text())
-    assert set(m) == {"step", "sine", "real_stage"}
+    assert set(m) == {"step", "sine", "real_stage", "against_paper"}
+    # a 1 s horizon ends before the paper's 9 s / 7 s settling claims: said, not judged
+    assert m["against_paper"]["step"]["continuous"] == (
+        "not assessed: the horizon 1 s ends before the paper's 9 s settling time")
     stage = m["real_stage"]
     assert set(stage) == {"settings", "margins", "cases"}
     assert set(stage["cases"]) == {"step", "sine"}
@@ -129,3 +132,18 @@ def test_summary_line_formats_numbers_and_plurals():
     line = summary_line("step", m)
     assert "settling not reached" in line and "12,345 events" in line
     assert "min T_i 0.123 ms" in line
+
+
+def test_the_paper_s_claims_are_judged_by_the_one_assessment():
+    from piezo_control.reproduce.paper import assess_against_paper
+
+    r = simulate(Step(1.0), 12.0, trigger="periodic", dt=1e-4)
+    verdict = assess_against_paper("step", {"periodic": r}, 12.0)["periodic"]
+    # independently: the last exit from the 2 % band, and max |x̃1| from 9 s on
+    t, e = np.asarray(r.time), np.abs(np.asarray(r.output("e")))
+    outside = np.nonzero(e > 0.02)[0]
+    settled = t[outside[-1] + 1] if outside.size else 0.0
+    worst = e[t >= 9.0].max()
+    assert (settled <= 9.0 and worst <= 3e-3) == (verdict == "meets the spec"), verdict
+    if worst > 3e-3:
+        assert f"{worst:.4g}" in verdict or "error" in verdict, verdict

@@ -89,9 +89,9 @@ def run(args):
     metrics = reproduce(args.out, T=args.horizon, dt=args.dt, params=params,
                         controller=controller, progress=not args.quiet)
     if not args.quiet:
-        for case, m in metrics.items():
-            if case != "real_stage":
-                print(summary_line(case, m))
+        for case, verdicts in metrics["against_paper"].items():
+            print(summary_line(case, metrics[case]))
+            print(f"  against the paper's claims: exact trigger {verdicts['continuous']}")
         for case, rows in metrics["real_stage"]["cases"].items():
             print(stage_line(case, rows))
     return 0

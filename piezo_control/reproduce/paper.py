@@ -26,10 +26,12 @@ from ..engine.simulation import simulate
 from ..io._atomic import atomic_savefig, atomic_write_text, output_folder
 from ..model.params import ETSMC, PZS001
 from ..model.reference import Sine, Step
+from ..studies.assessment import assess
+from ..studies.spec import Spec
 from .real_stage import plot_real_stage, real_stage_section, real_stage_study
 
 __all__ = ["PAPER_RESULTS", "reproduce", "plot_tracking", "plot_sliding_and_events",
-           "CASES"]
+           "CASES", "paper_spec", "assess_against_paper"]
 
 #: Section IV values as printed in the paper (``events`` was not reported).
 PAPER_RESULTS = {
@@ -45,6 +47,29 @@ CASES = {
     "sine": (Sine(1.0, 1.0), "case 2: x_d = sin(t) µm (amplitude and frequency not given in "
              "the paper)"),
 }
+
+def paper_spec(case) -> Spec:
+    """The paper's claims for ``case`` (``"step"``/``"sine"``) as a :class:`Spec`.
+
+    Settled (2 % band) by the paper's settling time and ``|x̃1|`` within its steady-state
+    error after it (Section IV: 9 s and 3e-3 µm for the step, 7 s and 5e-3 µm for the
+    sine). The spec's error window runs from the settling deadline to the end of the run,
+    which is stricter than the paper's unstated window.
+    """
+    paper = PAPER_RESULTS[case]
+    return Spec(settling_time=paper["settling_time_s"], error=paper["steady_state_error"])
+
+
+def assess_against_paper(case, runs, T) -> dict:
+    """``{run label: outcome in words}``: each run of ``case`` judged by the one assessment
+    (:func:`~piezo_control.studies.assessment.assess`) against :func:`paper_spec`; a horizon
+    ``T`` that ends before the paper's settling time is said, not judged."""
+    spec = paper_spec(case)
+    if not T > spec.settling_time:
+        return {label: f"not assessed: the horizon {T:g} s ends before the paper's "
+                       f"{spec.settling_time:g} s settling time" for label in runs}
+    return {label: assess(r, spec).describe() for label, r in runs.items()}
+
 
 _METRIC_KEYS = ("settling_time_s", "steady_state_error", "inter_event_min_s",
                 "inter_event_max_s", "events")
@@ -149,7 +174,7 @@ def plot_sliding_and_events(runs, *, controller=ETSMC(), title=None):
     return fig
 
 
-def _report(metrics, settings, walls, extra_notes, checks=None, stage_lines=()):
+def _report(metrics, settings, walls, extra_notes, checks=None, stage_lines=(), verdicts=None):
     c = settings["controller"]
     lines = [
         "# Reproduction of Section IV (ETSMC of the PZS001)",
@@ -192,6 +217,17 @@ def _report(metrics, settings, walls, extra_notes, checks=None, stage_lines=()):
         lr = m["long_run"]
         lines.append(f"| long-run bias, mean x̃1 over {lr['window']:g} s of a {lr['T']:g} s "
                      f"run [µm] | — | {_fmt(lr['bias'])} ± {_fmt(lr['bias_stderr'])} | — |")
+        lines.append("")
+    if verdicts:
+        lines += ["## Against the paper's claims", "",
+                  "Each run judged by the toolbox's one assessment of a spec: the paper's "
+                  "settling time and steady-state error as a `Spec` (the error taken from "
+                  "the settling deadline to the end of the run).", ""]
+        for name, by_run in verdicts.items():
+            spec = paper_spec(name)
+            lines.append(f"- {name} (settled by {spec.settling_time:g} s, |x̃1| ≤ "
+                         f"{_fmt(spec.error)} µm after it): " + "; ".join(
+                             f"{label}: {text}" for label, text in by_run.items()))
         lines.append("")
     lines += ["## Notes on the differences", ""]
     lines += [f"- {n}" for n in extra_notes]
@@ -380,6 +416,7 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
                   f"(cf. paper Fig. {2 * k + 2})")
     settings = {"T": T, "dt": dt, "controller": controller.as_dict(),
                 "params": params.as_dict()}
+    verdicts = {name: assess_against_paper(name, runs, T) for name, runs in runs_by_case.items()}
     checks = {}
     for name, runs in runs_by_case.items():
         runs.pop("periodic 5 ms")
@@ -391,8 +428,9 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
     walls["real stage (all cases)"] = time.perf_counter() - t0
     figs["fig5.png"] = plot_real_stage(stage_runs)
     report = _report(metrics, settings, walls, _notes(metrics, controller, params, hyp),
-                     checks, real_stage_section(study, stage_runs))
+                     checks, real_stage_section(study, stage_runs), verdicts)
     metrics["real_stage"] = study
+    metrics["against_paper"] = verdicts
     # the whole set is written into a temporary sibling folder and moved into place only
     # when complete: an interrupted or failed run leaves the previous set (or nothing)
     try:
