@@ -22,14 +22,11 @@ The same study is one command: ``piezo-control robustness --model-json FIT.json 
 # Identify the measured stage, with a validation window
 # -----------------------------------------------------
 # The record (Chandra et al. 2023, see the identification tutorial) starts at rest at 0 V
-# and has a voltage jump at 3.26 s; we fit from 3.5 s and hold out ``t >= 8.5 s``
-# (``validate=``) to check the model on data it has not seen. The 1 Hz excitation is heavily
-# oversampled at 5 kHz, so every 8th sample (625 Hz) is used.
-#
-# A global search (``identify(..., seed=1)``, about a minute here) finds the optimum; to keep
-# this page fast we start the local least-squares fit from its result rounded to two
-# digits, which converges back to the same optimum in a few seconds.
-import math
+# and has a voltage jump at 3.26 s. :func:`~piezo_control.identification.identify` with its
+# defaults finds where the stage is at rest, crops the jump it cannot model, decimates the
+# 5 kHz record to what the 1 Hz excitation needs, starts its local search from the loop's
+# geometry and holds out the last part of the record to check the model on data it has
+# not seen; what it did is in ``fit.notes``, what to distrust in ``fit.warnings``.
 import tempfile
 import time
 from pathlib import Path
@@ -39,7 +36,7 @@ import numpy as np
 
 from piezo_control import ETSMC, Actuator, Step, monte_carlo
 from piezo_control.identification import IdentificationResult, identify
-from piezo_control.io.data import Record, read_smarthysteresis
+from piezo_control.io.data import read_smarthysteresis
 
 try:
     HERE = Path(__file__).resolve().parent
@@ -47,12 +44,8 @@ except NameError:  # run interactively from the examples directory
     HERE = Path.cwd()
 DATA = HERE.parent / "docs" / "data" / "smarthysteresis" / "hysteresis_v_150_1hz.csv"
 
-record = read_smarthysteresis(DATA).window(3.5, None)
-data = Record(record.t[::8], record.u[::8], record.y[::8])
-start = {"M": 0.0016, "B": 0.52, "P": 0.30, "alpha": 0.57, "beta": 0.00091,
-         "gamma": 3.3e-5, "offset": -0.091, "h0": 20.0}  # rounded global result
-fit = identify(data.t, data.u, data.y, method="least_squares", initial=start,
-               validate=(8.5, math.inf))
+record = read_smarthysteresis(DATA)
+fit = identify(record.t, record.u, record.y)  # the defaults: rest, crop, decimation, validation
 print(f"status: {fit.status}; RMSE train {fit.rmse:.4f} µm, "
       f"validation {fit.validation['rmse']:.4f} µm ({fit.validation['samples']} samples)")
 print("poorly determined:", ", ".join(fit.poorly_determined()) or "none")

@@ -27,9 +27,8 @@ says how the design did on fresh stages it was not tuned on.
 # %%
 # The identified stage and its uncertainty
 # ----------------------------------------
-# As in the robustness tutorial: the measured record from 3.5 s, a validation window held
-# out, every 8th sample, the local fit started from the rounded global optimum.
-import math
+# As in the robustness tutorial: the measured record identified with the defaults of
+# :func:`~piezo_control.identification.identify` (rest, crop, decimation, validation).
 import time
 from pathlib import Path
 
@@ -38,7 +37,7 @@ import numpy as np
 
 from piezo_control import ETSMC, Actuator, Design, Spec, Step, tune
 from piezo_control.identification import identify
-from piezo_control.io.data import Record, read_smarthysteresis
+from piezo_control.io.data import read_smarthysteresis
 from piezo_control.sensing.sensor import Sensor
 from piezo_control.studies.tuning import box_stages, evaluate
 
@@ -48,12 +47,8 @@ except NameError:  # run interactively from the examples directory
     HERE = Path.cwd()
 DATA = HERE.parent / "docs" / "data" / "smarthysteresis" / "hysteresis_v_150_1hz.csv"
 
-record = read_smarthysteresis(DATA).window(3.5, None)
-data = Record(record.t[::8], record.u[::8], record.y[::8])
-start = {"M": 0.0016, "B": 0.52, "P": 0.30, "alpha": 0.57, "beta": 0.00091,
-         "gamma": 3.3e-5, "offset": -0.091, "h0": 20.0}
-fit = identify(data.t, data.u, data.y, method="least_squares", initial=start,
-               validate=(8.5, math.inf))
+record = read_smarthysteresis(DATA)
+fit = identify(record.t, record.u, record.y)  # the defaults: rest, crop, decimation, validation
 model = fit.params
 rel = {k: fit.stderr[k] / abs(getattr(model, k)) for k in ("M", "B", "P", "alpha")}
 print("model:", ", ".join(f"{k}={v:.4g}" for k, v in model.as_dict().items()))

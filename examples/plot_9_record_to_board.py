@@ -31,9 +31,9 @@ sampling, spec), and any option overrides the file's value and says so.
 # %%
 # 1. The model and its uncertainty
 # --------------------------------
-# The bundled record (±150 V at 1 Hz) from 3.5 s, every 8th sample, the local fit started
-# near the optimum of the identification tutorial, the last 1.5 s held out for validation.
-import math
+# The bundled record (±150 V at 1 Hz), identified with the defaults of
+# :func:`~piezo_control.identification.identify`: it finds the rest, crops the voltage
+# jump, decimates and holds out the end of the record for validation.
 import tempfile
 from pathlib import Path
 
@@ -53,7 +53,7 @@ from piezo_control import (
     tune,
 )
 from piezo_control.identification import identify
-from piezo_control.io.data import Record, read_smarthysteresis
+from piezo_control.io.data import read_smarthysteresis
 from piezo_control.studies.assessment import assess
 
 try:
@@ -62,12 +62,8 @@ except NameError:  # run interactively from the examples directory
     HERE = Path.cwd()
 DATA = HERE.parent / "docs" / "data" / "smarthysteresis" / "hysteresis_v_150_1hz.csv"
 
-record = read_smarthysteresis(DATA).window(3.5, None)
-data = Record(record.t[::8], record.u[::8], record.y[::8])
-start = {"M": 0.0016, "B": 0.52, "P": 0.30, "alpha": 0.57, "beta": 0.00091,
-         "gamma": 3.3e-5, "offset": -0.091, "h0": 20.0}
-fit = identify(data.t, data.u, data.y, method="least_squares", initial=start,
-               validate=(8.5, math.inf))
+record = read_smarthysteresis(DATA)
+fit = identify(record.t, record.u, record.y)  # the defaults: rest, crop, decimation, validation
 print(f"training RMSE {fit.rmse:.4f} µm, validation RMSE {fit.validation['rmse']:.4f} µm")
 
 # %%
