@@ -45,11 +45,11 @@ def _sources():
 
 @pytest.mark.parametrize("pattern,home", [
     # u_min if u < u_min else (u_max if u > u_max else u), whatever the names around
-    (r"u_min if \w+ < [\w.]*u_min else", ["params.py"]),
+    (r"u_min if \w+ < [\w.]*u_min else", ["model/params.py"]),
     # a0 * y + a1 * v + b0 * w (the ZOH product), whatever the names
-    (r"\ba0 \* \w+ \+ (\w+\.)?a1 \* \w+ \+ (\w+\.)?b0 \*", ["_mechanics.py"]),
+    (r"\ba0 \* \w+ \+ (\w+\.)?a1 \* \w+ \+ (\w+\.)?b0 \*", ["model/_mechanics.py"]),
     # the comparison of (21) on the event error
-    (r"(event_error|error)\([^)]*\) (<|>=) ", ["triggers.py"]),
+    (r"(event_error|error)\([^)]*\) (<|>=) ", ["controllers/triggers.py"]),
 ])
 def test_the_equation_is_written_in_one_place(pattern, home):
     where = [name for name, text in _sources() if re.search(pattern, text)]
