@@ -36,7 +36,7 @@ FAST = settings(max_examples=50, deadline=2000, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
                                        HealthCheck.data_too_large])
 SLOW = settings(FAST, max_examples=20, deadline=None)
-ALARM = 8  # seconds per example
+ALARM = 8  # seconds of this process's CPU time per example (not wall time: the machine is shared)
 
 
 class Hang(Exception):
@@ -44,7 +44,20 @@ class Hang(Exception):
 
 
 def _alarm(signum, frame):
-    raise Hang(f"no answer within {ALARM} s")
+    raise Hang(f"no answer within {ALARM} s of CPU time ({WALL_FACTOR * ALARM} s wall)")
+
+
+WALL_FACTOR = 15  # a call blocked without using CPU (a read that never ends) is a hang too
+
+
+def _arm(seconds):
+    """Raise :class:`Hang` after ``seconds`` of this process's CPU time, or ``WALL_FACTOR``
+    times as much wall time (0: disarm both)."""
+    for sig, timer, limit in ((signal.SIGPROF, signal.ITIMER_PROF, seconds),
+                              (signal.SIGALRM, signal.ITIMER_REAL, WALL_FACTOR * seconds)):
+        if seconds:
+            signal.signal(sig, _alarm)
+        signal.setitimer(timer, limit)
 
 
 # -- hostile values -----------------------------------------------------------------------
@@ -93,8 +106,7 @@ def valid(result):
 
 def keeps_promise(call, names):
     """Run ``call()``; an error must be Value/TypeError naming one of ``names``."""
-    old = signal.signal(signal.SIGALRM, _alarm)
-    signal.alarm(ALARM)
+    _arm(ALARM)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
@@ -110,8 +122,7 @@ def keeps_promise(call, names):
         valid(result)
         return result
     finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
+        _arm(0)
 
 
 # -- parameter classes ------------------------------------------------------------------------
@@ -452,15 +463,13 @@ def test_cli_argv(command, data):
         if command in ("check", "compare", "model"):
             argv += ["--out", folder] if command != "compare" else []
         argv += [option, value]
-        old = signal.signal(signal.SIGALRM, _alarm)
-        signal.alarm(ALARM)
+        _arm(ALARM)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", pc.DesignWarning)
                 code, err = _run_cli(argv)
         finally:
-            signal.alarm(0)
-            signal.signal(signal.SIGALRM, old)
+            _arm(0)
     assert code in (0, 1, 2), (argv, code, err)
     assert "Traceback" not in err, (argv, err)
     if code == 2:
