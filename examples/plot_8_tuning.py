@@ -140,7 +140,8 @@ print(robust.report())
 
 # %%
 # The front: worst-case settling time against the update rate, coloured by the error.
-# Nothing meets the update budget: with this fit's uncertainty (``P`` known to ±24 %), every
+# Nothing meets the update budget: with this fit's uncertainty (``P`` known only to tens of
+# percent: the relative standard errors printed above), every
 # design that settles on all the stages updates almost at every sample.
 fig = robust.plot()
 plt.show()
@@ -190,6 +191,7 @@ print({k: round(v, 4) for k, v in better.metrics.items()
 # The cure is not in the controller but in the model: this record determines ``P``,
 # ``alpha`` and ``h0`` poorly (they are nearly collinear). With the model known to ±5 %,
 # the same specification comes within a few percent of the budget (the last search above
-# says whether it meets the tightened one). On the PZS001 with a ±10 % box, the tuner's
-# benchmark (``benchmarks/bench_tune.py``) meets settling ≤ 0.3 s, 0.01 µm and ≤ 2,000
-# updates/s on every stage, with the amplifier's lag.
+# says whether it meets the tightened one). A box is not always enough either: on the
+# PZS001 with a ±10 % box, the amplifier's lag, 1 nm of noise and a Kalman observer, the
+# benchmark ``benchmarks/bench_tune_generalisation.py`` finds no design that meets settling
+# ≤ 0.3 s, 0.01 µm and ≤ 2,000 updates/s on the box's corners, and the tuner says so.

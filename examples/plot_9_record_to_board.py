@@ -132,10 +132,12 @@ for name, (i, value) in rate.worst.items():
 
 # %%
 # The tuner did not claim more than it found: the design meets the spec on the model, but
-# not on every stage the fit allows, and ``result.feasible`` says so (its validation set
-# and this fresh study agree). The fit cannot tell ``P`` to better than about ±20 %; a
-# record at several amplitudes (a narrower uncertainty), a looser error limit or a larger
-# search budget are the ways forward, and each is one change to the design.
+# not on every stage the fit allows. ``result.feasible`` is True only if the spec is met on
+# every training run *and* every validation run; the printed worst training case and this
+# fresh study (its pass rate and worst runs above) show where it is not. The fit knows
+# ``P`` only to tens of percent; a record at several amplitudes (a narrower uncertainty), a
+# looser error limit or a larger search budget are the ways forward, and each is one change
+# to the design.
 fig, ax = plt.subplots(figsize=(6, 3.5), layout="constrained")
 ax.semilogy(run.time, np.abs(run.output("e")) + 1e-9, lw=0.8)
 ax.axhline(tuned.spec.error, color="k", ls="--", lw=0.8, label="error limit")
