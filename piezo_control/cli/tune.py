@@ -82,6 +82,9 @@ def register(subparsers):
                    help="further searches at most after a failed validation (default 3)")
     g.add_argument("--margin", type=real(0.0, 0.99), default=None, metavar="M",
                    help="safety margin: search for the spec tightened by M (default 0.1)")
+    g.add_argument("--certify", action="store_true",
+                   help="search only designs with Ks > mu (16) and L >= the model's Lipschitz "
+                   "constant (Assumption 2); the report says what holds and what is assumed")
     s = p.add_argument_group("search")
     s.add_argument("--budget", type=integer(4, 1_000_000), default=200, metavar="N",
                    help="designs evaluated by the first search")
@@ -146,6 +149,8 @@ def run(args):
     dsg.announce(chosen, what="tunes")
     d = chosen.design
     kw = {k: getattr(args, k) for k in ("rounds", "margin") if getattr(args, k) is not None}
+    if args.certify:
+        kw["certify"] = True
     with contextlib.ExitStack() as stack:
         executor = executor_from_args(args, stack)
         res = tune(d, box=args.box, n_stages=args.plants, validation=args.validation,

@@ -96,7 +96,7 @@ class TuneResult:
                  sensor, trigger, dt, parameters, bounds, seed, n_runs, run_time, wall_time,
                  generations, message, target=None, design=None, validation=None,
                  validation_runs=(), validation_stages=(), validation_seed=None,
-                 validation_text="", stages_text="", rounds=()):
+                 validation_text="", stages_text="", rounds=(), certified=False):
         self.history = history
         self.baseline = baseline
         self.spec, self.model, self.plants, self.references = spec, model, plants, references
@@ -110,6 +110,7 @@ class TuneResult:
         self.validation_stages = list(validation_stages)
         self.validation_seed, self.validation_text = validation_seed, validation_text
         self.stages_text, self.rounds = stages_text, list(rounds)
+        self.certified = bool(certified)
         last = max(r.get("round", 0) for r in history)
         self._final = [r for r in history if r.get("round", 0) == last]
         self._best = min(self._final, key=rank)
@@ -394,6 +395,49 @@ class TuneResult:
                                                      if r.get("added_stages") else ""))
         return lines + [""]
 
+    def conditions(self, report=None) -> dict:
+        """Which conditions of the paper's theorems hold for :attr:`best`, and on what.
+
+        Parameters
+        ----------
+        report : CheckReport, optional
+            :meth:`check` of the chosen design, if already computed.
+
+        Returns
+        -------
+        dict
+            ``"by_construction"``: the conditions a certified search (``certify=True``)
+            guarantees, (16) ``Ks > μ`` and Assumption 2 ``L >= ‖A‖₂`` (empty without
+            it); ``"hold"`` and ``"do_not_hold"``: the names of the :func:`check_etsmc`
+            checks on the model with the exact trigger (21); ``"assumed"``: what the
+            theorems assume and the loop as tuned does not have (sampling, amplifier,
+            sensing, stages other than the model), for which no condition is a proof.
+        """
+        rep = self.check(max_events=REPORT_CHECK_EVENTS) if report is None else report
+        out = {"by_construction": [], "hold": [], "do_not_hold": [], "assumed": []}
+        if self.certified:
+            out["by_construction"] = [rep["Ks_gt_mu"].name, rep["lipschitz"].name]
+        for c in rep.checks:
+            out["hold" if c.passed else "do_not_hold"].append(c.name)
+        if self.trigger == "periodic":
+            out["assumed"].append(f"the exact trigger (21) (the loop is checked every "
+                                  f"{self.dt:g} s)")
+        act = self.actuator
+        if act is not None and (act.tau is not None or act.limited):
+            out["assumed"].append("an ideal amplifier (the loop's has "
+                                  + ", ".join(x for x in (
+                                      f"a lag τ = {act.tau:g} s" if act.tau else "",
+                                      f"limits [{act.u_min:g}, {act.u_max:g}] V"
+                                      if act.limited else "") if x) + ")")
+        sen = self.sensor
+        if sen is not None and (sen.noise_std > 0 or sen.quantum > 0 or
+                                sen.velocity != "exact"):
+            out["assumed"].append(f"exact y and ẏ (the loop's velocity: {sen.velocity})")
+        if any(p != self.model for p in self.plants):
+            out["assumed"].append("a stage equal to the model (the training stages differ: "
+                                  "the model_error check gives the margins)")
+        return out
+
     def _check_lines(self):
         """The verdicts of :meth:`check` on the nominal model, for the report."""
         try:   # bounded: a stiff design's exact-trigger run can have millions of events
@@ -406,7 +450,21 @@ class TuneResult:
         text += "." if not failed else "; not met: " + "; ".join(failed) + \
             ". These are sufficient conditions of the paper's theorems; the simulations " \
             "above are what the design does."
-        return [text, ""]
+        cond = self.conditions(rep)
+        lines = [text, ""]
+        if cond["by_construction"]:
+            lines += ["Certified search (certify=True): by construction, "
+                      + " and ".join(cond["by_construction"]) + " hold "
+                      f"(Ks = {self.best.Ks:.6g}, μ = {self.best.mu:.6g}, L = "
+                      f"{self.best.L:.6g}).", ""]
+        else:
+            lines += ["Not a certified search: L is a trigger knob here (certify=True "
+                      "holds (16) and Assumption 2 by construction).", ""]
+        if cond["assumed"]:
+            lines += ["Assumed by the theorems, not true of the loop as tuned: "
+                      + "; ".join(cond["assumed"]) + ". No condition above is a proof "
+                      "for it; the validation runs are the evidence.", ""]
+        return lines
 
     def to_dict(self) -> dict:
         """A JSON-ready summary: spec, chosen design and its metrics, baseline, front."""

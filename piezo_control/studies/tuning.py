@@ -57,6 +57,7 @@ from .._validate import (
     real,
     study_seed,
 )
+from ..analysis.theorems import lipschitz_constant
 from ..design import Design
 from ..identification.optimisers import GLOBAL_METHODS
 from ..model.params import ETSMC, Actuator, BoucWenParams, DesignWarning, as_actuator, as_params
@@ -91,6 +92,8 @@ _RULE_PARAMETERS = {"relative": ("sigma_r",), "dynamic": ("lam",), "s_based": ("
 #: Fitness offset of an infeasible design: above any update rate, so that every feasible
 #: design is better than every infeasible one (the violation is added to it).
 INFEASIBLE = 1e8
+#: With ``certify=True``, a trial with ``μ >= Ks`` is given ``μ = Ks (1 - CERTIFY_GAP)``.
+CERTIFY_GAP = 1e-6
 
 
 def default_parameters(law="paper", rule="paper") -> tuple:
@@ -225,8 +228,9 @@ class _Problem:
 
     atol = 0.0
 
-    def __init__(self, study, space, base, budget, t0):
+    def __init__(self, study, space, base, budget, t0, certify=False):
         self.study, self.space, self.base = study, space, base
+        self.certify = certify
         self.budget, self.t0 = budget, t0
         self.nfev = 0
         self.generation = 0
@@ -235,7 +239,10 @@ class _Problem:
     def design(self, z):
         with warnings.catch_warnings():   # (16) is checked by TuneResult.check, not here
             warnings.simplefilter("ignore", DesignWarning)
-            return self.base.replace(**self.space.values(z))
+            design = self.base.replace(**self.space.values(z))
+            if self.certify and not design.Ks > design.mu:   # (16), by construction
+                design = design.replace(mu=design.Ks * (1.0 - CERTIFY_GAP))
+            return design
 
     def mse(self, z):
         z = np.atleast_2d(z)
@@ -255,6 +262,29 @@ class _Problem:
                   f"{_fitness_text(best)} ({time.perf_counter() - self.t0:.1f} s)",
                   file=sys.stderr, flush=True)
         return f
+
+
+def _certified(base, start, table, parameters, bounds, lip):
+    """``(base, start, table)`` for a certified search: ``L >= lip`` (Assumption 2), the
+    range of ``μ`` scaled with ``L`` (the same trigger thresholds), (16) for the start."""
+    table = dict(table)
+    if "L" in parameters:
+        lo, hi, scale = table["L"]
+        table["L"] = (max(lo, lip), max(hi, lip), scale)
+        factor = 1.0
+    else:
+        factor = max(1.0, lip / base.L)
+    if factor > 1.0 and "mu" in parameters and (bounds is None or "mu" not in bounds):
+        lo, hi, scale = table["mu"]
+        table["mu"] = (lo * factor, hi * factor, scale)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DesignWarning)
+        base = base.replace(L=max(base.L, lip))
+        if start is not None:
+            start = start.replace(L=max(start.L, lip), mu=start.mu * factor)
+            if not start.Ks > start.mu:
+                start = start.replace(mu=start.Ks * (1.0 - CERTIFY_GAP))
+    return base, start, table
 
 
 def _fitness_text(rec):
@@ -475,7 +505,7 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
          budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
          chunksize=None, y_limit=1e3, engine="auto", method="ade-jaya", progress=False,
          plants=None, actuator=None, sensor=None, law=None, rule=None, trigger=None,
-         dt=None, base=None) -> TuneResult:
+         dt=None, base=None, certify=False) -> TuneResult:
     """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates,
     and check the choice on stages and noise the search never saw.
 
@@ -540,6 +570,16 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
     baseline : ETSMC, optional
         A design evaluated on the same runs for comparison (default: the paper's,
         :class:`~piezo_control.ETSMC()` with the study's law and rule).
+    certify : bool, optional
+        Search only designs for which the conditions of the paper's theorems that a
+        design can guarantee hold: (16) ``Ks > μ`` (a trial with ``μ >= Ks`` is moved to
+        ``μ`` just below ``Ks``) and Assumption 2, ``L`` at least the Lipschitz constant
+        ``‖[[0, 1], [-K/M, -B/M]]‖₂`` of the model (``L`` is raised to it, and the search
+        range of ``μ`` scaled by the same factor so that the trigger thresholds
+        ``σμ/(L‖c‖)`` searched stay the same). The report lists which conditions hold by
+        construction, which the model's exact-trigger run satisfies, and what the
+        theorems assume that the simulated loop does not have
+        (:meth:`TuneResult.conditions`). Default False: ``L`` is then a trigger knob.
     seed : int, optional
         Seed of the search, of the random stages and of the noise (default: fresh entropy,
         kept in :attr:`TuneResult.seed`). Training run ``(stage i, reference j)`` uses the
@@ -631,6 +671,10 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
                    engine)
     parameters = tuple(default_parameters(law, rule) if parameters is None else parameters)
     table = _check_bounds(parameters, bounds)
+    certify = boolean("certify", certify)
+    if certify:
+        base, start, table = _certified(base, start, table, parameters, bounds,
+                                        lipschitz_constant(d.model))
     space = _Space(parameters, table)
     choice("method", method, tuple(GLOBAL_METHODS))
     budget = integer("budget", budget, 4)
@@ -651,7 +695,7 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
             study = _study(d.model, training, references, spec, d.actuator, d.sensor,
                            d.trigger, d.dt or 1e-4, seed, executor, chunksize, y_limit,
                            progress, engine)
-        problem = _Problem(study, space, base, round_budget, t_start)
+        problem = _Problem(study, space, base, round_budget, t_start, certify)
         _, _, _, converged, message = GLOBAL_METHODS[method](
             problem, rng, popsize=min(popsize, max(4, round_budget // 2)),
             max_evals=round_budget, tol=0.0, x0=x0)
@@ -706,7 +750,7 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
                       validation_seed=val_seed, validation_text=val_text,
                       stages_text=source.text, rounds=summaries,
                       message=message if converged else f"budget of {round_budget} designs "
-                      "used")
+                      "used", certified=certify)
 
 
 def _failing_stages(runs, spec, n_refs):
