@@ -1,0 +1,408 @@
+"""Identification of a Prandtl–Ishlinskii model (:func:`identify_pi`): one linear solve.
+
+The model :class:`~piezo_control.model.prandtl_ishlinskii.PrandtlIshlinskii` is linear in its
+weights, creep gains and offset once the thresholds and the creep time constants are fixed:
+the thresholds are evenly spaced on ``[0, max|u|)``, the time constants are a fixed log grid,
+and the regressor matrix (:meth:`~piezo_control.model.prandtl_ishlinskii.PrandtlIshlinskii.
+regressors`, the model simulated from the record's first sample, at rest) is solved once by
+bounded least squares (:func:`scipy.optimize.lsq_linear`, ``method="bvls"``: an exact active
+set) with the weights ``>= 0`` and the gains and offset free.
+
+The mechanics of the stage are not in this model: on the bundled 1 Hz record, filtering every
+regressor through the exact ZOH mechanics of the Bouc-Wen fit changed the validation RMSE of
+20 operators with creep from 0.0560 to 0.0557 µm (measured while this was written), not worth
+a second model of the same dynamics.
+
+The result file (``--json`` of ``piezo-control identify --model pi``) is a small versioned
+JSON object, read back strictly by :meth:`PIFitResult.from_json`::
+
+    {"format": "piezo_control.pi_fit", "version": 1,
+     "model": {PrandtlIshlinskii.as_dict()},
+     "fit": {"rmse", "train": [t0, t1], "validation": {"t0", "t1", "samples", "rmse"} | null,
+             "samples", "dt", "condition", "success", "message", "warnings": [...],
+             "elapsed"},
+     "data": {provenance of the record} | null}
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._validate import extended_real, integer, real
+from ..io.userfile import FileError, encode_number, number, read_json, section, text
+from ..model.prandtl_ishlinskii import MAX_CREEP, MAX_OPERATORS, PrandtlIshlinskii
+from .fit import provenance
+from .model import DT_RTOL, checked_record
+from .preprocess import VALIDATION_SHARE
+
+__all__ = ["identify_pi", "PIFitResult", "DEFAULT_CREEP", "CONDITION_WARN", "PI_FIT_FORMAT",
+           "PI_FIT_VERSION", "creep_grid", "pi_thresholds"]
+
+#: The fixed log grid of creep time constants of ``creep="auto"``, s. A 0.01 s lag is left
+#: out: on the bundled record it takes the place of the linear term (w_0 -> 0, no inverse)
+#: at the same RMSE (0.0560 µm with 20 operators, with or without it).
+DEFAULT_CREEP = (0.03, 0.1, 0.3, 1.0)
+#: A column-scaled regressor matrix with a condition number above this gets a warning.
+CONDITION_WARN = 1e8
+#: A validation RMSE above this multiple of the training RMSE gets a warning.
+VALIDATION_RATIO = 2.0
+PI_FIT_FORMAT = "piezo_control.pi_fit"
+PI_FIT_VERSION = 1
+
+
+def creep_grid(creep):
+    """The creep time constants of ``creep``: ``"auto"``/True :data:`DEFAULT_CREEP`,
+    ``None``/False/``"none"`` none, or a sequence of time constants (s, > 0, distinct)."""
+    if creep is None or creep is False or (isinstance(creep, str) and creep == "none"):
+        return ()
+    if creep is True or (isinstance(creep, str) and creep == "auto"):
+        return DEFAULT_CREEP
+    if isinstance(creep, str):
+        raise ValueError(f"`creep` must be 'auto', 'none' or time constants in s, got "
+                         f"{creep!r}")
+    try:
+        tau = np.asarray(creep, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise TypeError(f"`creep` must be 'auto', 'none' or time constants in s, got "
+                        f"{creep!r}"[:200]) from None
+    if tau.size > MAX_CREEP:
+        raise ValueError(f"`creep`: {tau.size} time constants, more than the {MAX_CREEP} a "
+                         "model may have")
+    if not np.all(np.isfinite(tau)) or np.any(tau <= 0):
+        raise ValueError(f"`creep` time constants must be finite and > 0 s, got "
+                         f"{creep!r}"[:200])
+    if np.unique(tau).size != tau.size:
+        raise ValueError(f"`creep` time constants must be distinct, got {creep!r}"[:200])
+    return tuple(np.sort(tau).tolist())
+
+
+def pi_thresholds(u, operators):
+    """``operators`` thresholds evenly spaced on ``[0, max|u|)``: ``r_i = i max|u| / n``."""
+    umax = float(np.max(np.abs(u)))
+    return umax * np.arange(operators) / operators
+
+
+def _operators(operators):
+    if isinstance(operators, (int, np.integer)) and not isinstance(operators, bool) and (
+            operators > MAX_OPERATORS):
+        raise ValueError(f"`operators` = {operators}: more than the {MAX_OPERATORS} play "
+                         "operators a PI model may have (tens suffice for a smooth loop)")
+    return integer("operators", operators, 1, MAX_OPERATORS)
+
+
+def _window(value, name):
+    """``(t0, t1)`` as floats (``t1`` may be inf), or raise naming ``name``."""
+    try:
+        t0, t1 = value
+    except (TypeError, ValueError):
+        raise TypeError(f"`{name}` must be a pair (t0, t1), got {value!r}") from None
+    t0 = real(f"`{name}[0]`", t0)
+    t1 = extended_real(f"`{name}[1]`", t1)
+    if not t0 < t1:
+        raise ValueError(f"`{name}` must have t0 < t1, got ({t0!r}, {t1!r})")
+    return t0, t1
+
+
+def _masks(t, train, validate):
+    """Boolean masks of the fitted and the validation samples, and the windows."""
+    if isinstance(validate, str):
+        if validate != "auto":
+            raise ValueError(f"`validate` must be 'auto', None or a pair (t0, t1), got "
+                             f"{validate!r}")
+        t_lo = t[0] if train is None else max(t[0], _window(train, "train")[0])
+        span = t[t >= t_lo]
+        k = span.size - int(round(VALIDATION_SHARE * span.size))
+        validate = (float(span[k]), math.inf) if 10 <= k < span.size else None
+    vwin = None if validate is None else _window(validate, "validate")
+    val = np.zeros(t.size, bool) if vwin is None else (t >= vwin[0]) & (t < vwin[1])
+    twin = (float(t[0]), math.inf) if train is None else _window(train, "train")
+    fit = (t >= twin[0]) & (t < twin[1]) & ~val
+    if vwin is not None and not val.any():
+        raise ValueError(f"`validate` = {validate!r} holds no sample of the record "
+                         f"[{t[0]!r}, {t[-1]!r}]")
+    return fit, val, twin, vwin
+
+
+@dataclass
+class PIFitResult:
+    """The outcome of :func:`identify_pi`.
+
+    Attributes
+    ----------
+    model : PrandtlIshlinskii
+        The identified model (thresholds, weights, creep, offset).
+    rmse : float
+        Training RMSE, µm.
+    train : (float, float)
+        The training window ``[t0, t1)``, s (validation samples excluded).
+    validation : dict or None
+        ``{"t0", "t1", "samples", "rmse"}`` of the held-out window, or None.
+    samples : int
+        Number of training samples.
+    dt : float
+        Sampling period, s.
+    condition : float
+        Condition number of the column-scaled training regressor matrix.
+    success : bool
+        The solver converged and the fit is finite.
+    message : str
+        The solver's message.
+    warnings : list of str
+        Named problems, each with what to do (leading weight at 0, ill-conditioning, a
+        validation error far above the training error).
+    elapsed : float
+        Wall-clock time of the fit, s.
+    data : dict or None
+        Provenance of the record (SHA-256 of the arrays, samples, dt, time range).
+    """
+
+    model: PrandtlIshlinskii
+    rmse: float
+    train: tuple
+    validation: dict | None
+    samples: int
+    dt: float
+    condition: float
+    success: bool
+    message: str
+    warnings: list = field(default_factory=list)
+    elapsed: float = 0.0
+    data: dict | None = None
+
+    def predict(self, t, u):
+        """The model's output on a record ``t, u``, simulated as the fit was: from the first
+        sample, at rest (:meth:`PrandtlIshlinskii.state0` at ``u[0]``), held between
+        samples."""
+        t, u, _, dt = checked_record(t, u)
+        return self.model.path(u, dt=dt, state=self.model.state0(u[0]))
+
+    def fit_report(self):
+        """A short text report: model size, RMSEs, condition, warnings."""
+        m = self.model
+        lines = [f"[[PI fit]] {m.n_operators} play operators on [0, {m.thresholds[-1]:.4g}] "
+                 f"V, {m.n_creep} creep lags"
+                 + (f" (tau {', '.join(f'{x:g}' for x in m.creep_tau)} s)" if m.n_creep
+                    else ""),
+                 f"    parameters         = {m.n_params}",
+                 f"    status             = {'converged' if self.success else 'failed'} "
+                 f"({self.message})",
+                 f"    training           = [{self.train[0]:.6g}, {self.train[1]:.6g}) s, "
+                 f"{self.samples} samples",
+                 f"    rmse               = {self.rmse:.5g} µm"]
+        if self.validation:
+            v = self.validation
+            lines.append(f"    validation rmse    = {v['rmse']:.5g} µm on [{v['t0']:.6g}, "
+                         f"{v['t1']:.6g}) s, {v['samples']} samples")
+        lo, hi = m.slope_bound()
+        lines += [f"    slope on a branch  = {lo:.5g} .. {hi:.5g} µm/V",
+                  f"    offset             = {m.offset:.5g} µm",
+                  f"    condition          = {self.condition:.3g}",
+                  f"    elapsed            = {self.elapsed:.3g} s"]
+        lines += [f"    warning: {w}" for w in self.warnings]
+        return "\n".join(lines)
+
+    def to_dict(self):
+        """The JSON object of the module docstring (strict JSON: infinities as strings)."""
+        val = None if self.validation is None else {
+            k: encode_number(float(v)) if k != "samples" else int(v)
+            for k, v in self.validation.items()}
+        return {"format": PI_FIT_FORMAT, "version": PI_FIT_VERSION,
+                "model": self.model.as_dict(),
+                "fit": {"rmse": self.rmse, "train": [encode_number(float(x))
+                                                     for x in self.train],
+                        "validation": val, "samples": self.samples, "dt": self.dt,
+                        "condition": encode_number(float(self.condition)),
+                        "success": bool(self.success), "message": self.message,
+                        "warnings": list(self.warnings), "elapsed": self.elapsed},
+                "data": self.data}
+
+    def to_json(self, path):
+        """Write :meth:`to_dict` to ``path`` atomically (its folder must exist)."""
+        import json
+
+        from ..io._atomic import atomic_write_text
+
+        return atomic_write_text(path, json.dumps(self.to_dict(), indent=2,
+                                                  allow_nan=False) + "\n")
+
+    @classmethod
+    def from_json(cls, path):
+        """The result written by :meth:`to_json`, read strictly.
+
+        Raises
+        ------
+        FileError
+            (a ``ValueError``) naming the file and the field for anything that is not such a
+            file: not JSON, another format or version, a missing or unknown field, a value
+            of the wrong type, a model the constructor refuses.
+        """
+        name = str(path)
+        d = section(read_json(path, "PI model file"), name,
+                    required=("format", "version", "model", "fit"), optional=("data",))
+        if d["format"] != PI_FIT_FORMAT:
+            raise FileError(f"{name}: format must be {PI_FIT_FORMAT!r}, got "
+                            f"{d['format']!r}"[:200])
+        if isinstance(d["version"], bool) or d["version"] != PI_FIT_VERSION:
+            raise FileError(f"{name}: version {d['version']!r} is not supported (this "
+                            f"piezo_control reads version {PI_FIT_VERSION})"[:200])
+        model = PrandtlIshlinskii.from_dict(d["model"], where=f"{name}: model")
+        f = section(d["fit"], f"{name}: fit", required=(
+            "rmse", "train", "validation", "samples", "dt", "condition", "success", "message",
+            "warnings", "elapsed"))
+        w = f"{name}: fit"
+        if not isinstance(f["train"], list) or len(f["train"]) != 2:
+            raise FileError(f"{w}: train must be an array [t0, t1]")
+        train = tuple(number(x, f"{w}: train") for x in f["train"])
+        val = f["validation"]
+        if val is not None:
+            val = section(val, f"{w}: validation", required=("t0", "t1", "samples", "rmse"))
+            val = {k: number(v, f"{w}: validation.{k}") for k, v in val.items()}
+            val["samples"] = int(val["samples"])
+        if not isinstance(f["success"], bool):
+            raise FileError(f"{w}: success must be true or false")
+        if not isinstance(f["warnings"], list):
+            raise FileError(f"{w}: warnings must be an array of strings")
+        data = d.get("data")
+        if data is not None and not isinstance(data, dict):
+            raise FileError(f"{name}: data must be an object or null")
+        return cls(model=model, rmse=number(f["rmse"], f"{w}: rmse", infinite=False),
+                   train=train, validation=val,
+                   samples=int(number(f["samples"], f"{w}: samples", infinite=False)),
+                   dt=number(f["dt"], f"{w}: dt", infinite=False),
+                   condition=number(f["condition"], f"{w}: condition"),
+                   success=f["success"], message=text(f["message"], f"{w}: message"),
+                   warnings=[text(x, f"{w}: warnings") for x in f["warnings"]],
+                   elapsed=number(f["elapsed"], f"{w}: elapsed", infinite=False), data=data)
+
+
+def _diagnose(model, rmse, validation, condition, zero_weights):
+    out = []
+    if model.weights[0] <= 0:
+        out.append("the leading weight w_0 (the linear term) is 0: the model has no slope "
+                   "just after a reversal and no inverse; record a loop with reversals or "
+                   "use fewer operators")
+    if condition > CONDITION_WARN:
+        out.append(f"ill-conditioned regressor matrix (condition number {condition:.3g}): "
+                   "the weights are not individually determined (only the loop they make "
+                   "is); use fewer operators or fewer creep lags")
+    if zero_weights:
+        out.append(f"{zero_weights} of {model.n_operators} play weights are at 0 (their "
+                   "thresholds add nothing on this record)")
+    if validation and rmse > 0 and validation["rmse"] > VALIDATION_RATIO * rmse:
+        out.append(f"the validation RMSE {validation['rmse']:.3g} µm is more than "
+                   f"{VALIDATION_RATIO:g} times the training RMSE {rmse:.3g} µm: the model "
+                   "does not generalise; use fewer operators, or train on a record that "
+                   "covers the validation's amplitudes")
+    return out
+
+
+def identify_pi(t, u, y, *, operators=20, creep="auto", train=None, validate="auto",
+                dt_rtol=DT_RTOL):
+    """Identify a Prandtl–Ishlinskii model with creep by one bounded linear least squares.
+
+    The model (:class:`~piezo_control.model.prandtl_ishlinskii.PrandtlIshlinskii`) is
+    simulated from the record's first sample, at rest under ``u[0]`` (the plays moved from
+    the virgin state, the creep settled), with the voltage held between samples. Samples
+    before the training window are its history: simulated, not fitted.
+
+    Parameters
+    ----------
+    t, u, y : array_like, shape (n,)
+        Uniformly sampled times (s), voltage (V) and measured displacement (µm).
+    operators : int, optional
+        Number of play operators (1 to :data:`MAX_OPERATORS`), thresholds evenly spaced on
+        ``[0, max|u|)`` (:func:`pi_thresholds`). Default 20.
+    creep : "auto", "none", None or sequence of float, optional
+        Creep lags: ``"auto"`` (default) the fixed log grid :data:`DEFAULT_CREEP`
+        (0.03–1 s), ``"none"``/None no creep, or the time constants in s. Their gains are
+        fitted in the same linear solve.
+    train : (t0, t1), optional
+        The samples with ``t0 <= t < t1`` are fitted (``t1`` may be inf); default all,
+        except the validation window.
+    validate : "auto", None or (t0, t1), optional
+        Held-out window (``t1`` may be inf): ``"auto"`` (default) the last 30 % of the record
+        from the start of ``train``; None none.
+    dt_rtol : float, optional
+        Allowed relative deviation of the sampling steps from their mean.
+
+    Returns
+    -------
+    PIFitResult
+
+    Raises
+    ------
+    TypeError
+        For arrays that do not hold real numbers, a window that is not a pair, an
+        ``operators`` that is not an integer.
+    ValueError
+        For an invalid record (see :func:`~piezo_control.identification.identify`), a voltage
+        that is 0 throughout, 0 or more than :data:`MAX_OPERATORS` operators, bad creep time
+        constants, an empty window, or fewer training samples than twice the parameters.
+
+    Notes
+    -----
+    The weights are bounded below by 0 (a play operator with a negative weight would make
+    the loop cross itself) and the leading weight is not forced positive: a fit with
+    ``w_0 = 0`` is reported in ``warnings`` (no inverse). Columns are scaled to unit norm
+    before the solve; the condition number in the result is that of the scaled matrix.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from piezo_control.model.prandtl_ishlinskii import PrandtlIshlinskii
+    >>> t = np.arange(0, 2, 1e-3)
+    >>> u = 100 * np.sin(2 * np.pi * t) * np.minimum(t, 1)
+    >>> true = PrandtlIshlinskii([0, 25, 50, 75], [0.1, 0.05, 0.02, 0.01])
+    >>> res = identify_pi(t, u, true.path(u), operators=4, creep="none", validate=None)
+    >>> np.allclose(res.model.weights, true.weights, atol=1e-9)
+    True
+    """
+    from scipy.optimize import lsq_linear
+
+    started = time.perf_counter()
+    operators = _operators(operators)
+    taus = creep_grid(creep)
+    if y is None:
+        raise TypeError("`y` must be an array of real numbers, got None")
+    t, u, y, dt = checked_record(t, u, y, dt_rtol=dt_rtol)
+    if not np.any(u != 0):
+        raise ValueError("`u` is 0 throughout: no play operator can be placed")
+    fit, val, twin, vwin = _masks(t, train, validate)
+    thresholds = pi_thresholds(u, operators)
+    template = PrandtlIshlinskii(thresholds, np.zeros(operators), taus, np.zeros(len(taus)))
+    p = template.n_params
+    if fit.sum() < 2 * p:
+        raise ValueError(f"the training window holds {int(fit.sum())} samples, fewer than "
+                         f"twice the {p} parameters of {operators} operators and "
+                         f"{len(taus)} creep lags; use a longer record or fewer `operators`")
+    x = template.regressors(u, dt=dt, state=template.state0(u[0]))
+    xf = x[fit]
+    scale = np.linalg.norm(xf, axis=0)
+    scale[scale == 0] = 1.0
+    lb = np.r_[np.zeros(operators), np.full(p - operators, -np.inf)]
+    sol = lsq_linear(xf / scale, y[fit], bounds=(lb, np.inf), method="bvls", tol=1e-12)
+    theta = sol.x / scale
+    theta[:operators] = np.maximum(theta[:operators], 0.0)
+    model = PrandtlIshlinskii(thresholds, theta[:operators], taus,
+                              theta[operators:-1], theta[-1])
+    yhat = x @ theta
+    rmse = float(np.sqrt(np.mean((y[fit] - yhat[fit]) ** 2)))
+    validation = None
+    if vwin is not None:
+        validation = {"t0": vwin[0], "t1": vwin[1], "samples": int(val.sum()),
+                      "rmse": float(np.sqrt(np.mean((y[val] - yhat[val]) ** 2)))}
+    sv = np.linalg.svd(xf / scale, compute_uv=False)
+    condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    zero = int(np.sum(theta[1:operators] == 0))
+    res = PIFitResult(model=model, rmse=rmse, train=twin, validation=validation,
+                      samples=int(fit.sum()), dt=dt, condition=condition,
+                      success=bool(sol.success) and math.isfinite(rmse),
+                      message=str(sol.message),
+                      warnings=_diagnose(model, rmse, validation, condition, zero),
+                      data=provenance(t, u, y, dt))
+    res.elapsed = time.perf_counter() - started
+    return res

@@ -1,0 +1,564 @@
+"""The Prandtl–Ishlinskii (PI) hysteresis model, its analytic inverse, and creep.
+
+The play operator (backlash) of threshold ``r >= 0`` maps a voltage path ``v`` to the path
+``z = F_r[v]``: its output follows ``v`` within a band of half-width ``r``. For a sampled
+voltage (any path between samples that is monotone, a zero-order-hold step included) it is
+exact and closed form::
+
+    z_k = clip(z_{k-1}, v_k - r, v_k + r).
+
+The PI operator is a weighted sum of play operators with thresholds
+``0 = r_0 < r_1 < ... < r_n`` (V) and weights ``w_i`` (µm/V)::
+
+    y = sum_i w_i F_{r_i}[v] + sum_j g_j x_j + offset,
+
+where the optional **creep** ``x_j`` are first-order lags of the voltage,
+``tau_j x_j' = v - x_j`` (time constants ``tau_j`` in s, gains ``g_j`` in µm/V). The lags are
+linear, so under a voltage held over ``dt`` they are exact too:
+``x_j <- v + (x_j - v) exp(-dt / tau_j)``. In a sampled path the voltage ``v_k`` is applied at
+``t_k`` (the plays move at once, the operator is rate independent) and held until ``t_{k+1}``;
+the creep state at ``t_k`` depends on ``v_0 .. v_{k-1}`` only.
+
+Inverse
+-------
+With ``r_0 = 0`` and every partial sum ``w_0 + ... + w_j > 0`` (positive weights suffice) the
+rate-independent part ``Γ[v] = sum_i w_i F_{r_i}[v]`` is invertible, and its inverse is again a
+PI operator (Kuhnen 2003) with thresholds and weights::
+
+    r'_j = sum_{i <= j} w_i (r_j - r_i),
+    w'_0 = 1 / w_0,   w'_j = -w_j / ((w_0 + ... + w_j)(w_0 + ... + w_{j-1})),
+
+whose play states follow from the forward ones, ``z'_j = (sum_{i<=j} w_i) z_j +
+sum_{i>j} w_i z_i`` (:meth:`PrandtlIshlinskii.inverse_state`). With creep, the creep's
+contribution at ``t_k`` is known before ``v_k`` is chosen (it depends on the past voltage
+only), so :meth:`PrandtlIshlinskii.compensate` applies ``Γ⁻¹`` to the target minus the
+creep's current contribution and the offset: on the model the compensated output equals the
+target exactly (to rounding).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import real
+from .hysteresis import monotone_runs
+
+__all__ = ["PrandtlIshlinskii", "PIState", "play", "play_step", "MAX_OPERATORS", "MAX_CREEP",
+           "PI_FORMAT", "PI_VERSION"]
+
+#: Most play operators a model may have (a fit on a few thousand samples needs tens).
+MAX_OPERATORS = 1000
+#: Most creep lags a model may have.
+MAX_CREEP = 50
+#: ``"format"`` and ``"version"`` of :meth:`PrandtlIshlinskii.as_dict`.
+PI_FORMAT = "piezo_control.prandtl_ishlinskii"
+PI_VERSION = 1
+
+#: The state of a PI model: ``play`` the outputs of the play operators (V), ``creep`` the
+#: lagged voltages (V).
+PIState = namedtuple("PIState", "play creep")
+
+
+def play_step(z, v, r):
+    """The play operators' outputs after a monotone move of the voltage to ``v``.
+
+    ``clip(z, v - r, v + r)``, elementwise: exact for any monotone path from the previous
+    voltage (a step included), whatever its speed.
+
+    Parameters
+    ----------
+    z : float or ndarray
+        Outputs before the move, V.
+    v : float
+        Voltage after the move, V.
+    r : float or ndarray
+        Thresholds, V (``>= 0``).
+
+    Returns
+    -------
+    float or ndarray
+        The outputs after the move, V.
+    """
+    return np.minimum(np.maximum(z, v - r), v + r)
+
+
+def play(v, r, z0=0.0):
+    """Output path of the play operator ``F_r`` along a sampled voltage.
+
+    Parameters
+    ----------
+    v : array_like, shape (n,)
+        Voltage samples, V (each move between samples monotone, e.g. a held step).
+    r : float or array_like, shape (m,)
+        Threshold(s) ``>= 0``, V.
+    z0 : float or array_like, shape (m,), optional
+        Output(s) before the first sample (default 0: the virgin state at 0 V).
+
+    Returns
+    -------
+    ndarray, shape (n,) or (n, m)
+        ``z_k = clip(z_{k-1}, v_k - r, v_k + r)``, V.
+
+    Raises
+    ------
+    ValueError
+        For a negative or non-finite threshold, or a non-finite voltage.
+
+    Examples
+    --------
+    >>> play([0.0, 2.0, 1.0, -1.0], 0.5)
+    array([ 0. ,  1.5,  1.5, -0.5])
+    """
+    v = _finite_array("`v`", v)
+    r_arr = _finite_array("`r`", r, ndim=None)
+    if np.any(r_arr < 0):
+        raise ValueError(f"`r` must be >= 0, got {r!r}")
+    z = np.broadcast_to(_finite_array("`z0`", z0, ndim=None), r_arr.shape).astype(float)
+    return _play_path(v, r_arr, z)
+
+
+def _play_path(v, r, z):
+    """:func:`play` on checked arrays: closed form on each monotone run of ``v``."""
+    out = np.empty((v.size,) + r.shape)
+    if v.size == 0:
+        return out
+    out[0] = play_step(z, v[0], r)
+    z = out[0]
+    if v.size > 1:
+        starts = monotone_runs(v)
+        for a, b in zip(starts[:-1], starts[1:], strict=True):
+            if b > a:  # on a monotone run every sample is a monotone move from the start
+                seg = v[a + 1 : b + 1].reshape((-1,) + (1,) * r.ndim)
+                out[a + 1 : b + 1] = play_step(z, seg, r)
+                z = out[b]
+    return out
+
+
+def _finite_array(label, value, ndim=1):
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{label} must be real numbers, got {value!r}"[:200]) from None
+    if np.iscomplexobj(value) or (ndim is not None and a.ndim != ndim):
+        raise TypeError(f"{label} must be a {ndim}-d array of real numbers, got "
+                        f"{value!r}"[:200])
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{label} must be finite, got {value!r}"[:200])
+    return a
+
+
+@dataclass(frozen=True)
+class PrandtlIshlinskii:
+    """A Prandtl–Ishlinskii hysteresis model with optional creep (frozen, validated).
+
+    ``y = sum_i w_i F_{r_i}[v] + sum_j g_j x_j + offset`` (see
+    :mod:`piezo_control.model.prandtl_ishlinskii`).
+
+    Parameters
+    ----------
+    thresholds : array_like, shape (n,)
+        Play thresholds ``r_i >= 0``, V, strictly increasing, ``1 <= n <=``
+        :data:`MAX_OPERATORS`. ``r_0 = 0`` (a linear term) is needed for the inverse.
+    weights : array_like, shape (n,)
+        Weights ``w_i``, µm/V (finite; the inverse needs positive partial sums).
+    creep_tau : array_like, shape (m,), optional
+        Time constants of the creep lags, s (``> 0``, at most :data:`MAX_CREEP`).
+    creep_gain : array_like, shape (m,), optional
+        Gains of the creep lags, µm/V.
+    offset : float, optional
+        Constant added to the output, µm.
+
+    Raises
+    ------
+    TypeError
+        For values that are not real numbers.
+    ValueError
+        For no operator or more than :data:`MAX_OPERATORS`, a negative, repeated, unsorted or
+        non-finite threshold, weights of another length or not finite, a non-positive or
+        non-finite time constant, creep gains of another length.
+
+    Examples
+    --------
+    >>> pi = PrandtlIshlinskii([0.0, 1.0], [1.0, 0.5])
+    >>> pi.path([0.0, 2.0, 0.0])
+    array([0. , 2.5, 0.5])
+    >>> pi.inverse().path(pi.path([0.0, 2.0, 0.0]))
+    array([0., 2., 0.])
+    """
+
+    thresholds: tuple
+    weights: tuple
+    creep_tau: tuple = ()
+    creep_gain: tuple = ()
+    offset: float = 0.0
+
+    def __post_init__(self):
+        r = _finite_array("`thresholds`", self.thresholds, ndim=None).ravel()
+        if r.size == 0:
+            raise ValueError("`thresholds` must hold at least one play operator, got none")
+        if r.size > MAX_OPERATORS:
+            raise ValueError(f"`thresholds`: {r.size:,} play operators, more than the "
+                             f"{MAX_OPERATORS:,} a model may have")
+        if np.any(r < 0):
+            raise ValueError(f"`thresholds` must be >= 0, got {float(r.min())!r}")
+        if np.any(np.diff(r) <= 0):
+            raise ValueError("`thresholds` must be strictly increasing (sorted, no repeats)")
+        w = _finite_array("`weights`", self.weights, ndim=None).ravel()
+        if w.size != r.size:
+            raise ValueError(f"`weights` must have one value per threshold ({r.size}), got "
+                             f"{w.size}")
+        tau = _finite_array("`creep_tau`", self.creep_tau, ndim=None).ravel()
+        g = _finite_array("`creep_gain`", self.creep_gain, ndim=None).ravel()
+        if tau.size > MAX_CREEP:
+            raise ValueError(f"`creep_tau`: {tau.size} lags, more than the {MAX_CREEP} a "
+                             "model may have")
+        if np.any(tau <= 0):
+            raise ValueError(f"`creep_tau` must be > 0 s, got {float(tau.min())!r}")
+        if g.size != tau.size:
+            raise ValueError(f"`creep_gain` must have one value per time constant "
+                             f"({tau.size}), got {g.size}")
+        object.__setattr__(self, "thresholds", tuple(r.tolist()))
+        object.__setattr__(self, "weights", tuple(w.tolist()))
+        object.__setattr__(self, "creep_tau", tuple(tau.tolist()))
+        object.__setattr__(self, "creep_gain", tuple(g.tolist()))
+        object.__setattr__(self, "offset", real("`offset`", self.offset))
+
+    # ------------------------------------------------------------------
+    @property
+    def n_operators(self):
+        """Number of play operators."""
+        return len(self.thresholds)
+
+    @property
+    def n_creep(self):
+        """Number of creep lags."""
+        return len(self.creep_tau)
+
+    @property
+    def n_params(self):
+        """Number of parameters: weights, creep gains and the offset (thresholds and time
+        constants are fixed grids)."""
+        return self.n_operators + self.n_creep + 1
+
+    def _arrays(self):
+        return (np.asarray(self.thresholds), np.asarray(self.weights),
+                np.asarray(self.creep_tau), np.asarray(self.creep_gain))
+
+    def state0(self, v0=0.0):
+        """The state at rest under the voltage ``v0`` (V), reached from the virgin state.
+
+        The plays start at 0 (the virgin state) and move monotonically to ``v0``; the creep
+        lags have settled at ``v0``.
+
+        Returns
+        -------
+        PIState
+        """
+        v0 = real("`v0`", v0)
+        r, _, tau, _ = self._arrays()
+        return PIState(play_step(np.zeros(r.size), v0, r), np.full(tau.size, v0))
+
+    def _state(self, state, v0=0.0):
+        if state is None:
+            return self.state0(v0)
+        try:
+            z, x = state
+        except (TypeError, ValueError):
+            raise TypeError(f"`state` must be a PIState (play, creep), got {state!r}"[:200]
+                            ) from None
+        z = _finite_array("`state.play`", z, ndim=None).ravel()
+        x = _finite_array("`state.creep`", x, ndim=None).ravel()
+        if z.size != self.n_operators or x.size != self.n_creep:
+            raise ValueError(f"`state` must hold {self.n_operators} play and {self.n_creep} "
+                             f"creep values, got {z.size} and {x.size}")
+        return PIState(z, x)
+
+    def output(self, v, state=None):
+        """The output after a monotone move of the voltage to ``v`` (no time passes).
+
+        Parameters
+        ----------
+        v : float
+            Voltage after the move, V.
+        state : PIState, optional
+            State before the move (default :meth:`state0` at 0 V).
+
+        Returns
+        -------
+        y : float
+            Output, µm.
+        state : PIState
+            State after the move (the creep lags unchanged).
+        """
+        v = real("`v`", v)
+        st = self._state(state)
+        r, w, _, g = self._arrays()
+        z = play_step(st.play, v, r)
+        return float(w @ z + g @ st.creep + self.offset), PIState(z, st.creep)
+
+    def hold(self, state, v, duration):
+        """The state after the voltage ``v`` is held for ``duration`` s (exact).
+
+        The plays do not move; each creep lag relaxes as ``x <- v + (x - v) e^{-T/tau}``.
+        """
+        st = self._state(state)
+        v = real("`v`", v)
+        duration = real("`duration`", duration, nonneg=True)
+        _, _, tau, _ = self._arrays()
+        return PIState(st.play, v + (st.creep - v) * np.exp(-duration / tau))
+
+    def _decay(self, dt):
+        if self.n_creep == 0:
+            return np.empty(0)
+        if dt is None:
+            raise ValueError("`dt` (the sampling period, s) is needed for a model with creep")
+        return np.exp(-real("`dt`", dt, positive=True) / np.asarray(self.creep_tau))
+
+    def regressors(self, v, *, dt=None, state=None, return_state=False):
+        """The columns the output is linear in: ``path(v) = X @ [w, g, 1]``.
+
+        Parameters
+        ----------
+        v, dt, state, return_state
+            As :meth:`path`.
+
+        Returns
+        -------
+        X : ndarray, shape (n, n_operators + n_creep + 1)
+            The play outputs ``F_{r_i}[v]`` (V), the creep lags ``x_j`` at the samples (V),
+            and a column of ones (for the offset). Identification solves for the weights,
+            gains and offset linearly on it.
+        state : PIState
+            Only with ``return_state``: after the last sample has been held for ``dt``.
+        """
+        v = _finite_array("`v`", v)
+        st = self._state(state)
+        a = self._decay(dt)
+        r = np.asarray(self.thresholds)
+        x = np.empty((v.size, self.n_params))
+        z = _play_path(v, r, st.play)
+        x[:, : r.size] = z
+        xc = st.creep
+        if self.n_creep:
+            xs = _lag_path(v, xc, a)
+            x[:, r.size : -1] = xs[:-1]
+            xc = xs[-1]
+        x[:, -1] = 1.0
+        if not return_state:
+            return x
+        return x, PIState(z[-1] if v.size else st.play, xc)
+
+    def path(self, v, *, dt=None, state=None, return_state=False):
+        """Output along a sampled voltage held between samples (zero-order hold).
+
+        Parameters
+        ----------
+        v : array_like, shape (n,)
+            Voltage samples, V.
+        dt : float, optional
+            Sampling period, s (needed with creep).
+        state : PIState, optional
+            State before the first sample (default: :meth:`state0` at 0 V, the virgin
+            state with the creep settled at 0 V).
+        return_state : bool, optional
+            Also return the state after the last sample has been held for ``dt``.
+
+        Returns
+        -------
+        y : ndarray, shape (n,)
+            Output at the samples, µm.
+        state : PIState
+            Only with ``return_state``.
+        """
+        x, st = self.regressors(v, dt=dt, state=state, return_state=True)
+        y = x @ self.theta
+        return (y, st) if return_state else y
+
+    @property
+    def theta(self):
+        """The linear parameters ``[w, g, offset]`` (the order of :meth:`regressors`)."""
+        return np.array(self.weights + self.creep_gain + (self.offset,))
+
+    # ------------------------------------------------------------------
+    def slope_bound(self):
+        """``(lowest, highest)`` slope ``dy/dv`` of the rate-independent part on a branch.
+
+        Along a branch from a reversal the slope is the partial sum ``w_0 + ... + w_j`` of
+        the operators that have left their band, so the bounds are the smallest and the
+        largest partial sum (for positive weights ``w_0`` and ``sum_i w_i``). The creep adds
+        nothing to an instant move; held long, it adds ``sum_j g_j`` to the static slope.
+        With ``r_0 > 0`` the slope just after a reversal is 0.
+
+        Returns
+        -------
+        (float, float)
+            µm/V.
+        """
+        s = np.cumsum(self.weights)
+        lo = float(s.min()) if self.thresholds[0] == 0 else min(0.0, float(s.min()))
+        return lo, float(s.max())
+
+    def _check_invertible(self):
+        if self.thresholds[0] != 0:
+            raise ValueError(f"the PI operator is invertible only with a first threshold "
+                             f"of 0 (a linear term), got r_0 = {self.thresholds[0]!r}")
+        if not self.weights[0] > 0:
+            raise ValueError(f"the PI operator is invertible only with a positive leading "
+                             f"weight, got w_0 = {self.weights[0]!r}")
+        s = np.cumsum(self.weights)
+        if np.any(s <= 0):
+            j = int(np.flatnonzero(s <= 0)[0])
+            raise ValueError(f"the PI operator is invertible only with positive partial "
+                             f"sums of the weights, got w_0 + ... + w_{j} = {s[j]!r}")
+
+    def inverse(self):
+        """The inverse of the rate-independent part ``Γ[v] = sum_i w_i F_{r_i}[v]``.
+
+        A PI operator (no creep, no offset) with thresholds
+        ``r'_j = sum_{i<=j} w_i (r_j - r_i)`` and weights ``w'_0 = 1/w_0``,
+        ``w'_j = -w_j / (S_j S_{j-1})``, ``S_j = w_0 + ... + w_j``: for a path started in
+        consistent states (:meth:`inverse_state`; both virgin at 0 V by default),
+        ``Γ⁻¹[Γ[v]] = v``. For the whole model with creep and offset use
+        :meth:`compensate`.
+
+        Returns
+        -------
+        PrandtlIshlinskii
+
+        Raises
+        ------
+        ValueError
+            If ``r_0 != 0``, ``w_0 <= 0`` or a partial sum of the weights is ``<= 0``.
+        """
+        self._check_invertible()
+        r, w, _, _ = self._arrays()
+        s = np.cumsum(w)
+        r_inv = s * r - np.cumsum(w * r)
+        w_inv = np.empty_like(w)
+        w_inv[0] = 1.0 / w[0]
+        w_inv[1:] = -w[1:] / (s[1:] * s[:-1])
+        return PrandtlIshlinskii(r_inv, w_inv)
+
+    def inverse_state(self, state=None):
+        """The play states of :meth:`inverse` consistent with this model's ``state``.
+
+        ``z'_j = S_j z_j + sum_{i>j} w_i z_i`` (``S_j = w_0 + ... + w_j``).
+        """
+        self._check_invertible()
+        st = self._state(state)
+        w = np.asarray(self.weights)
+        z = st.play
+        tail = np.cumsum((w * z)[::-1])[::-1]  # sum_{i >= j} w_i z_i
+        tail = np.append(tail[1:], 0.0)
+        return PIState(np.cumsum(w) * z + tail, np.empty(0))
+
+    def compensate(self, y_desired, *, dt=None, state=None):
+        """The feed-forward voltage that makes the model's output follow ``y_desired``.
+
+        At each sample the creep's contribution and the offset are known before the
+        voltage is chosen (the lags depend on the past voltage), and
+        ``v_k = Γ⁻¹[y_desired_k - sum_j g_j x_j(t_k) - offset]`` with the analytic inverse
+        (:meth:`inverse`), its plays in the state consistent with ``state``. Applied to
+        this model (:meth:`path` with the same ``dt`` and ``state``) the voltage gives
+        ``y_desired`` exactly, up to rounding.
+
+        Parameters
+        ----------
+        y_desired : array_like, shape (n,)
+            Target output, µm.
+        dt : float, optional
+            Sampling period, s (needed with creep).
+        state : PIState, optional
+            The model's state before the first sample (default :meth:`state0` at 0 V).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Voltage samples, V.
+        """
+        yd = _finite_array("`y_desired`", y_desired)
+        st = self._state(state)
+        inv = self.inverse()
+        zi = self.inverse_state(st).play
+        if self.n_creep == 0:
+            return inv.path(yd - self.offset, state=PIState(zi, np.empty(0)))
+        a = self._decay(dt)
+        ri, wi = np.asarray(inv.thresholds), np.asarray(inv.weights)
+        g = np.asarray(self.creep_gain)
+        x = st.creep.copy()
+        v = np.empty(yd.size)
+        for k in range(yd.size):
+            zi = play_step(zi, yd[k] - self.offset - float(g @ x), ri)
+            v[k] = float(wi @ zi)
+            x = v[k] + (x - v[k]) * a
+        return v
+
+    # ------------------------------------------------------------------
+    def as_dict(self):
+        """A JSON-ready dict (``format``, ``version``, the parameters); see
+        :meth:`from_dict`."""
+        return {"format": PI_FORMAT, "version": PI_VERSION,
+                "thresholds": list(self.thresholds), "weights": list(self.weights),
+                "creep": {"tau": list(self.creep_tau), "gain": list(self.creep_gain)},
+                "offset": self.offset}
+
+    @classmethod
+    def from_dict(cls, data, *, where="PI model"):
+        """The model of :meth:`as_dict`, read strictly.
+
+        Raises
+        ------
+        ValueError
+            (:class:`piezo_control.io.userfile.FileError`) naming ``where`` and the field
+            for a wrong format or version, a missing or unknown field, a value that is not a
+            number; and the constructor's errors, prefixed with ``where``.
+        """
+        from ..io.userfile import FileError, number, section
+
+        d = section(data, where, required=("format", "version", "thresholds", "weights",
+                                           "creep", "offset"))
+        if d["format"] != PI_FORMAT:
+            raise FileError(f"{where}: format must be {PI_FORMAT!r}, got {d['format']!r}"[:200])
+        if isinstance(d["version"], bool) or d["version"] != PI_VERSION:
+            raise FileError(f"{where}: version {d['version']!r} is not supported (this "
+                            f"piezo_control reads version {PI_VERSION})"[:200])
+        creep = section(d["creep"], f"{where}: creep", required=("tau", "gain"))
+
+        def numbers(v, field):
+            if not isinstance(v, list):
+                raise FileError(f"{where}: {field} must be an array of numbers")
+            return [number(x, f"{where}: {field}[{i}]", infinite=False)
+                    for i, x in enumerate(v)]
+
+        try:
+            return cls(numbers(d["thresholds"], "thresholds"), numbers(d["weights"], "weights"),
+                       numbers(creep["tau"], "creep.tau"), numbers(creep["gain"], "creep.gain"),
+                       number(d["offset"], f"{where}: offset", infinite=False))
+        except FileError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise FileError(f"{where}: {exc}") from None
+
+    def __repr__(self):
+        lo, hi = self.slope_bound()
+        return (f"PrandtlIshlinskii({self.n_operators} play operators on "
+                f"[{self.thresholds[0]:g}, {self.thresholds[-1]:g}] V, {self.n_creep} creep "
+                f"lags, slope {lo:.4g}..{hi:.4g} µm/V, offset {self.offset:.4g} µm)")
+
+
+def _lag_path(v, x0, a):
+    """Creep states at the samples: ``x[0] = x0``, ``x[k+1] = v_k + (x[k] - v_k) a``.
+
+    Returns shape ``(n + 1, m)``. The recursion is a first-order linear filter per lag,
+    run with :func:`scipy.signal.lfilter` (``x[k+1] - a x[k] = (1 - a) v_k``).
+    """
+    from scipy import signal
+
+    out = np.empty((v.size + 1, a.size))
+    out[0] = x0
+    for j in range(a.size):
+        out[1:, j], _ = signal.lfilter([1.0 - a[j]], [1.0, -a[j]], v, zi=[a[j] * x0[j]])
+    return out
