@@ -1,7 +1,9 @@
 """The ``identify`` and ``synth`` sub-commands of ``piezo-control``.
 
 ``piezo-control identify DATA.csv`` fits the Bouc-Wen model (objective (3)) to a record and
-prints the fit report; ``piezo-control synth OUT.csv`` writes a synthetic record from any
+prints the fit report (``--model pi``: a Prandtl–Ishlinskii model with creep, one linear
+least-squares solve, :func:`~piezo_control.identification.pi_fit.identify_pi`);
+``piezo-control synth OUT.csv`` writes a synthetic record from any
 parameter set, with noise. Every file is written atomically (a temporary file moved into
 place): an interrupted run never leaves a half-written CSV, JSON or PNG.
 """
@@ -158,6 +160,69 @@ def _report_text(result):
     return "\n".join(out)
 
 
+#: Options of the Bouc-Wen fit and their defaults: refused with ``--model pi``.
+BOUC_WEN_ONLY = {"method": "auto", "fix": None, "bound": None, "initial": None,
+                 "no_offset": False, "no_h0": False, "no_polish": False, "max_evals": None,
+                 "popsize": None, "decimate": "auto", "no_crop": False, "seed": None}
+
+
+def _option(name):
+    return "--" + name.replace("_", "-")
+
+
+def _creep(text):
+    """``--creep auto|none|TAU,TAU,...`` -> what :func:`identify_pi` takes."""
+    import argparse
+
+    text = text.strip()
+    if text in ("auto", "none"):
+        return text
+    try:
+        taus = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto, none or time constants in s "
+                                         f"separated by commas, got {text!r}") from None
+    if not all(math.isfinite(x) and x > 0 for x in taus):
+        raise argparse.ArgumentTypeError(f"creep time constants must be finite and > 0 s, "
+                                         f"got {text!r}")
+    return taus
+
+
+def _cmd_identify_pi(args, rec):
+    from ..identification.pi_fit import identify_pi
+
+    for name, default in BOUC_WEN_ONLY.items():
+        if getattr(args, name) != default:
+            raise ValueError(f"{_option(name)} is an option of the Bouc-Wen fit, not of "
+                             "--model pi")
+    if args.no_validate and args.validate is not None:
+        raise ValueError("give --validate T0:T1 or --no-validate, not both")
+    validate = None if args.no_validate else (args.validate or "auto")
+    result = identify_pi(rec.t, rec.u, rec.y, operators=args.operators or 20,
+                         creep=args.creep or "auto", train=args.train, validate=validate)
+    for note in result.warnings:
+        print(f"warning: {note}")
+    print(result.fit_report())
+    if args.json:
+        from pathlib import Path
+
+        from ..identification.fit import provenance
+
+        digest = hashlib.sha256(Path(args.data).read_bytes()).hexdigest()
+        result.data = provenance(rec.t, rec.u, rec.y, result.dt, file=Path(args.data).name,
+                                 sha256=digest)
+        Path(args.json).absolute().parent.mkdir(parents=True, exist_ok=True)
+        result.to_json(args.json)
+        print(f"wrote {args.json} (a PI model file: the model, its fit and the record's "
+              "provenance)")
+    if args.plot:
+        from ..io._atomic import atomic_savefig
+
+        fig = _plot(rec.t, rec.u, rec.y, result.predict(rec.t, rec.u), result)
+        atomic_savefig(fig, args.plot, dpi=110)
+    return 0
+
+
 def _cmd_identify(args):
     from .._validate import check_memory
     from ..identification import NotAtRestWarning, identify
@@ -169,6 +234,11 @@ def _cmd_identify(args):
         rec = rec.window(args.t_start, args.t_stop)
         if len(rec) < 10:
             raise ValueError(f"--t-start/--t-stop leave {len(rec)} samples; need at least 10")
+    if args.model == "pi":
+        return _cmd_identify_pi(args, rec)
+    for name in ("operators", "creep", "train"):
+        if getattr(args, name) is not None:
+            raise ValueError(f"{_option(name)} is an option of --model pi")
     fixed = _parse_assignments(args.fix, "--fix")
     initial = _parse_assignments(args.initial, "--initial")
     bounds = _parse_bounds(args.bound)
@@ -278,6 +348,19 @@ def register(subparsers):
                    "format")
     p.add_argument("--format", choices=("auto", "csv", "smarthysteresis"), default="auto",
                    help="file format ('auto' tells them apart by the header)")
+    p.add_argument("--model", choices=("bouc-wen", "pi"), default="bouc-wen",
+                   help="the model: Bouc-Wen (1)-(2), or Prandtl-Ishlinskii play operators "
+                   "with creep lags (one linear least-squares solve)")
+    p.add_argument("--operators", type=integer(1), default=None, metavar="N",
+                   help="--model pi: number of play operators, thresholds evenly spaced on "
+                   "[0, max|u|) (default 20, at most 1000)")
+    p.add_argument("--creep", type=_creep, default=None, metavar="auto|none|TAU,...",
+                   help="--model pi: creep lags, 'auto' (0.03, 0.1, 0.3, 1 s), 'none', or "
+                   "time constants in s (default auto)")
+    p.add_argument("--train", type=_window, default=None, metavar="T0:T1",
+                   help="--model pi: fit the samples with T0 <= t < T1 (T1 may be empty); the "
+                   "samples before are simulated as the stage's history (default: all but "
+                   "the validation window)")
     p.add_argument("--method", choices=("auto", "ade-jaya", "de", "least_squares"),
                    default="auto",
                    help="optimiser: 'auto' (a local least-squares fit from a start read off "
@@ -320,7 +403,8 @@ def register(subparsers):
                    "moving excitation, fit the longest piece after it, a quarter period "
                    "after the jump)")
     p.add_argument("--json", metavar="OUT",
-                   help="write a design file of the identified model: 'model' the "
+                   help="write a design file of the identified model (--model pi: a PI model "
+                   "file, format piezo_control.pi_fit version 1): 'model' the "
                    "parameters, 'fit' the stage-model object (covariance, fixed/fitted, "
                    "bounds, RMSE, data provenance; see piezo_control.io.stagefile), for "
                    "--design/--model of every command (default: do not)")

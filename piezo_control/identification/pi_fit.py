@@ -181,7 +181,8 @@ class PIFitResult:
         return self.model.path(u, dt=dt, state=self.model.state0(u[0]))
 
     def fit_report(self):
-        """A short text report: model size, RMSEs, condition, warnings."""
+        """A short text report: model size, RMSEs, slopes, condition (the warnings are in
+        :attr:`warnings`)."""
         m = self.model
         lines = [f"[[PI fit]] {m.n_operators} play operators on [0, {m.thresholds[-1]:.4g}] "
                  f"V, {m.n_creep} creep lags"
@@ -202,7 +203,6 @@ class PIFitResult:
                   f"    offset             = {m.offset:.5g} µm",
                   f"    condition          = {self.condition:.3g}",
                   f"    elapsed            = {self.elapsed:.3g} s"]
-        lines += [f"    warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 
     def to_dict(self):
@@ -279,7 +279,7 @@ class PIFitResult:
                    elapsed=number(f["elapsed"], f"{w}: elapsed", infinite=False), data=data)
 
 
-def _diagnose(model, rmse, validation, condition, zero_weights):
+def _diagnose(model, rmse, validation, condition):
     out = []
     if model.weights[0] <= 0:
         out.append("the leading weight w_0 (the linear term) is 0: the model has no slope "
@@ -289,9 +289,6 @@ def _diagnose(model, rmse, validation, condition, zero_weights):
         out.append(f"ill-conditioned regressor matrix (condition number {condition:.3g}): "
                    "the weights are not individually determined (only the loop they make "
                    "is); use fewer operators or fewer creep lags")
-    if zero_weights:
-        out.append(f"{zero_weights} of {model.n_operators} play weights are at 0 (their "
-                   "thresholds add nothing on this record)")
     if validation and rmse > 0 and validation["rmse"] > VALIDATION_RATIO * rmse:
         out.append(f"the validation RMSE {validation['rmse']:.3g} µm is more than "
                    f"{VALIDATION_RATIO:g} times the training RMSE {rmse:.3g} µm: the model "
@@ -397,12 +394,11 @@ def identify_pi(t, u, y, *, operators=20, creep="auto", train=None, validate="au
                       "rmse": float(np.sqrt(np.mean((y[val] - yhat[val]) ** 2)))}
     sv = np.linalg.svd(xf / scale, compute_uv=False)
     condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
-    zero = int(np.sum(theta[1:operators] == 0))
     res = PIFitResult(model=model, rmse=rmse, train=twin, validation=validation,
                       samples=int(fit.sum()), dt=dt, condition=condition,
                       success=bool(sol.success) and math.isfinite(rmse),
                       message=str(sol.message),
-                      warnings=_diagnose(model, rmse, validation, condition, zero),
+                      warnings=_diagnose(model, rmse, validation, condition),
                       data=provenance(t, u, y, dt))
     res.elapsed = time.perf_counter() - started
     return res
