@@ -45,7 +45,10 @@ The package's modules:
 :mod:`~piezo_control.identification.diagnostics`
     the named warnings of a fit and what makes it degenerate;
 :mod:`~piezo_control.identification.fit`
-    :func:`identify`.
+    :func:`identify`;
+:mod:`~piezo_control.identification.pi_fit`
+    :func:`identify_pi`: a Prandtl–Ishlinskii model with creep, by one bounded linear
+    least-squares solve, and :class:`PIFitResult`.
 """
 
 import importlib
@@ -56,6 +59,7 @@ _SUBMODULES = {
     "fit": ("METHODS", "NotAtRestWarning", "identify", "rest_check"),
     "model": ("DT_RTOL", "MODEL_NAMES", "PARAM_NAMES", "mse_objective", "simulate_output"),
     "result": ("IdentificationResult",),
+    "pi_fit": ("identify_pi", "PIFitResult"),
     "space": ("default_bounds",),
     "synthetic": ("EXCITATIONS", "SyntheticData", "excitation", "synthetic_data"),
 }
@@ -63,6 +67,8 @@ _LAZY = {name: module for module, names in _SUBMODULES.items() for name in names
 
 __all__ = [
     "identify",
+    "identify_pi",
+    "PIFitResult",
     "IdentificationResult",
     "NotAtRestWarning",
     "rest_check",
