@@ -304,6 +304,7 @@ def test_bundled_record_fit_recomputed_from_the_json(tmp_path):
     saved = json.loads(out.read_text())
     m = saved["model"]
     rec = read_smarthysteresis(RECORD)
+    assert saved["fit"]["start"] == rec.t[0] and rec.u[0] == 0.0  # from rest at 0 V
     dt = float((rec.t[-1] - rec.t[0]) / (rec.t.size - 1))
     y = ref_model(rec.u, dt, m["thresholds"], m["weights"], m["creep"]["tau"],
                   m["creep"]["gain"], m["offset"])
@@ -357,3 +358,13 @@ def test_pi_file_read_strictly(tmp_path, content, match):
     p.write_text(content)
     with pytest.raises(FileError, match=match):
         PIFitResult.from_json(p)
+
+
+def test_pi_file_round_trip(tmp_path):
+    t, u, _, y, _ = _synthetic(0.01)
+    res = identify_pi(t, u, y, operators=8, creep=[0.1], validate="auto")
+    assert res.validation["t1"] == math.inf and res.validation["samples"] > 0
+    res.to_json(tmp_path / "fit.json")
+    back = PIFitResult.from_json(tmp_path / "fit.json")
+    assert back.to_dict() == res.to_dict()
+    assert np.array_equal(back.predict(t, u), res.predict(t, u))

@@ -18,10 +18,17 @@ JSON object, read back strictly by :meth:`PIFitResult.from_json`::
 
     {"format": "piezo_control.pi_fit", "version": 1,
      "model": {PrandtlIshlinskii.as_dict()},
-     "fit": {"rmse", "train": [t0, t1], "validation": {"t0", "t1", "samples", "rmse"} | null,
+     "fit": {"rmse", "start", "train": [t0, t1],
+             "validation": {"t0", "t1", "samples", "rmse"} | null,
              "samples", "dt", "condition", "success", "message", "warnings": [...],
              "elapsed"},
      "data": {provenance of the record} | null}
+
+To recompute the fit from the file: the model is simulated from the record's sample at
+``t = start`` (s), at rest under its voltage (the plays moved from the virgin state 0, the
+creep lags settled at that voltage), the voltage held between samples; at ``t_k`` the plays
+take ``u_k`` and the lags hold their value from the previous samples
+(``x_{k+1} = u_k + (x_k - u_k) exp(-dt/tau)``). The infinities of a window are ``"inf"``.
 """
 
 from __future__ import annotations
@@ -135,6 +142,8 @@ class PIFitResult:
     ----------
     model : PrandtlIshlinskii
         The identified model (thresholds, weights, creep, offset).
+    start : float
+        Time of the record's first sample, s: the model is simulated from it, at rest.
     rmse : float
         Training RMSE, µm.
     train : (float, float)
@@ -161,6 +170,7 @@ class PIFitResult:
     """
 
     model: PrandtlIshlinskii
+    start: float
     rmse: float
     train: tuple
     validation: dict | None
@@ -212,8 +222,8 @@ class PIFitResult:
             for k, v in self.validation.items()}
         return {"format": PI_FIT_FORMAT, "version": PI_FIT_VERSION,
                 "model": self.model.as_dict(),
-                "fit": {"rmse": self.rmse, "train": [encode_number(float(x))
-                                                     for x in self.train],
+                "fit": {"rmse": self.rmse, "start": self.start,
+                        "train": [encode_number(float(x)) for x in self.train],
                         "validation": val, "samples": self.samples, "dt": self.dt,
                         "condition": encode_number(float(self.condition)),
                         "success": bool(self.success), "message": self.message,
@@ -251,8 +261,8 @@ class PIFitResult:
                             f"piezo_control reads version {PI_FIT_VERSION})"[:200])
         model = PrandtlIshlinskii.from_dict(d["model"], where=f"{name}: model")
         f = section(d["fit"], f"{name}: fit", required=(
-            "rmse", "train", "validation", "samples", "dt", "condition", "success", "message",
-            "warnings", "elapsed"))
+            "rmse", "start", "train", "validation", "samples", "dt", "condition", "success",
+            "message", "warnings", "elapsed"))
         w = f"{name}: fit"
         if not isinstance(f["train"], list) or len(f["train"]) != 2:
             raise FileError(f"{w}: train must be an array [t0, t1]")
@@ -269,7 +279,8 @@ class PIFitResult:
         data = d.get("data")
         if data is not None and not isinstance(data, dict):
             raise FileError(f"{name}: data must be an object or null")
-        return cls(model=model, rmse=number(f["rmse"], f"{w}: rmse", infinite=False),
+        return cls(model=model, start=number(f["start"], f"{w}: start", infinite=False),
+                   rmse=number(f["rmse"], f"{w}: rmse", infinite=False),
                    train=train, validation=val,
                    samples=int(number(f["samples"], f"{w}: samples", infinite=False)),
                    dt=number(f["dt"], f"{w}: dt", infinite=False),
@@ -394,7 +405,8 @@ def identify_pi(t, u, y, *, operators=20, creep="auto", train=None, validate="au
                       "rmse": float(np.sqrt(np.mean((y[val] - yhat[val]) ** 2)))}
     sv = np.linalg.svd(xf / scale, compute_uv=False)
     condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
-    res = PIFitResult(model=model, rmse=rmse, train=twin, validation=validation,
+    res = PIFitResult(model=model, start=float(t[0]), rmse=rmse, train=twin,
+                      validation=validation,
                       samples=int(fit.sum()), dt=dt, condition=condition,
                       success=bool(sol.success) and math.isfinite(rmse),
                       message=str(sol.message),
