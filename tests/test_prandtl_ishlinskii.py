@@ -368,3 +368,20 @@ def test_pi_file_round_trip(tmp_path):
     back = PIFitResult.from_json(tmp_path / "fit.json")
     assert back.to_dict() == res.to_dict()
     assert np.array_equal(back.predict(t, u), res.predict(t, u))
+
+
+def test_bundled_record_defaults_skip_the_jump_and_validate():
+    """With no windows the fit starts where identify() does (after the jump at 3.2572 s) and
+    holds out the last 30 %; the history before is simulated, not fitted."""
+    rec = read_smarthysteresis(RECORD)
+    res = identify_pi(rec.t, rec.u, rec.y)
+    assert 3.2572 < res.train[0] < 3.6
+    assert res.validation["t0"] == pytest.approx(8.0496, abs=1e-3)
+    assert any("voltage jump" in n for n in res.notes)
+    # recomputed independently; measured 0.0569 µm (the Bouc-Wen defaults: 0.0654 µm)
+    m = res.model
+    y = ref_model(rec.u, res.dt, m.thresholds, m.weights, m.creep_tau, m.creep_gain, m.offset)
+    w = rec.t >= res.validation["t0"]
+    rm = float(np.sqrt(np.mean((y[w] - rec.y[w]) ** 2)))
+    assert rm == pytest.approx(res.validation["rmse"], rel=1e-9)
+    assert rm < 0.058

@@ -202,6 +202,8 @@ def _cmd_identify_pi(args, rec):
                          creep=args.creep or "auto", train=args.train, validate=validate)
     for note in result.warnings:
         print(f"warning: {note}")
+    for note in result.notes:
+        print(f"note: {note}")
     print(result.fit_report())
     if args.json:
         from pathlib import Path

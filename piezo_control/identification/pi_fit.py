@@ -21,7 +21,7 @@ JSON object, read back strictly by :meth:`PIFitResult.from_json`::
      "fit": {"rmse", "start", "train": [t0, t1],
              "validation": {"t0", "t1", "samples", "rmse"} | null,
              "samples", "dt", "condition", "success", "message", "warnings": [...],
-             "elapsed"},
+             "notes": [...], "elapsed"},
      "data": {provenance of the record} | null}
 
 To recompute the fit from the file: the model is simulated from the record's sample at
@@ -44,7 +44,7 @@ from ..io.userfile import FileError, encode_number, number, read_json, section, 
 from ..model.prandtl_ishlinskii import MAX_CREEP, MAX_OPERATORS, PrandtlIshlinskii
 from .fit import provenance
 from .model import DT_RTOL, checked_record
-from .preprocess import VALIDATION_SHARE
+from .preprocess import VALIDATION_SHARE, plan
 
 __all__ = ["identify_pi", "PIFitResult", "DEFAULT_CREEP", "CONDITION_WARN", "PI_FIT_FORMAT",
            "PI_FIT_VERSION", "creep_grid", "pi_thresholds"]
@@ -114,24 +114,46 @@ def _window(value, name):
     return t0, t1
 
 
-def _masks(t, train, validate):
-    """Boolean masks of the fitted and the validation samples, and the windows."""
+def _masks(t, u, y, dt, train, validate):
+    """Boolean masks of the fitted and the validation samples, the windows, and notes.
+
+    Without ``train`` the training starts where :func:`~piezo_control.identification.
+    preprocess.plan` (the automatic choices of :func:`identify`) starts the usable record: a
+    quarter period after an isolated voltage jump from rest, whose transient is not in the
+    model; the samples before are simulated as the stage's history.
+    """
+    if isinstance(validate, str) and validate != "auto":
+        raise ValueError(f"`validate` must be 'auto', None or a pair (t0, t1), got "
+                         f"{validate!r}")
+    notes = []
+    if train is None:
+        pl = plan(t, u, y, dt, crop="auto", decimate=1, validate=None)
+        t_lo = float(t[pl.start])
+        t_hi = math.inf if pl.stop == t.size else float(t[pl.stop - 1]) + 0.5 * dt
+        if pl.start > 0:
+            notes.append(f"fitting from t = {t_lo:.6g} s, a quarter period after the voltage "
+                         f"jump at t = {pl.jumps[0] if pl.jumps else t_lo:.6g} s (the stage's "
+                         "transient there is not in the model); the samples before are "
+                         "simulated as the stage's history (give train=(t0, t1) / --train "
+                         "T0:T1 to choose the window)")
+        twin = (t_lo, t_hi)
+    else:
+        twin = _window(train, "train")
     if isinstance(validate, str):
-        if validate != "auto":
-            raise ValueError(f"`validate` must be 'auto', None or a pair (t0, t1), got "
-                             f"{validate!r}")
-        t_lo = t[0] if train is None else max(t[0], _window(train, "train")[0])
-        span = t[t >= t_lo]
+        span = t[(t >= twin[0]) & (t < twin[1])]
         k = span.size - int(round(VALIDATION_SHARE * span.size))
         validate = (float(span[k]), math.inf) if 10 <= k < span.size else None
+        if validate is not None:
+            notes.append(f"validating on the last {100 * VALIDATION_SHARE:.0f} % of the "
+                         f"window, t >= {validate[0]:.6g} s (give validate=None / "
+                         "--no-validate to fit every sample)")
     vwin = None if validate is None else _window(validate, "validate")
     val = np.zeros(t.size, bool) if vwin is None else (t >= vwin[0]) & (t < vwin[1])
-    twin = (float(t[0]), math.inf) if train is None else _window(train, "train")
     fit = (t >= twin[0]) & (t < twin[1]) & ~val
     if vwin is not None and not val.any():
         raise ValueError(f"`validate` = {validate!r} holds no sample of the record "
                          f"[{t[0]!r}, {t[-1]!r}]")
-    return fit, val, twin, vwin
+    return fit, val, twin, vwin, notes
 
 
 @dataclass
@@ -163,6 +185,8 @@ class PIFitResult:
     warnings : list of str
         Named problems, each with what to do (leading weight at 0, ill-conditioning, a
         validation error far above the training error).
+    notes : list of str
+        The automatic choices of the windows, one sentence each.
     elapsed : float
         Wall-clock time of the fit, s.
     data : dict or None
@@ -180,6 +204,7 @@ class PIFitResult:
     success: bool
     message: str
     warnings: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
     elapsed: float = 0.0
     data: dict | None = None
 
@@ -227,7 +252,8 @@ class PIFitResult:
                         "validation": val, "samples": self.samples, "dt": self.dt,
                         "condition": encode_number(float(self.condition)),
                         "success": bool(self.success), "message": self.message,
-                        "warnings": list(self.warnings), "elapsed": self.elapsed},
+                        "warnings": list(self.warnings), "notes": list(self.notes),
+                        "elapsed": self.elapsed},
                 "data": self.data}
 
     def to_json(self, path):
@@ -262,7 +288,7 @@ class PIFitResult:
         model = PrandtlIshlinskii.from_dict(d["model"], where=f"{name}: model")
         f = section(d["fit"], f"{name}: fit", required=(
             "rmse", "start", "train", "validation", "samples", "dt", "condition", "success",
-            "message", "warnings", "elapsed"))
+            "message", "warnings", "notes", "elapsed"))
         w = f"{name}: fit"
         if not isinstance(f["train"], list) or len(f["train"]) != 2:
             raise FileError(f"{w}: train must be an array [t0, t1]")
@@ -274,8 +300,9 @@ class PIFitResult:
             val["samples"] = int(val["samples"])
         if not isinstance(f["success"], bool):
             raise FileError(f"{w}: success must be true or false")
-        if not isinstance(f["warnings"], list):
-            raise FileError(f"{w}: warnings must be an array of strings")
+        for key in ("warnings", "notes"):
+            if not isinstance(f[key], list):
+                raise FileError(f"{w}: {key} must be an array of strings")
         data = d.get("data")
         if data is not None and not isinstance(data, dict):
             raise FileError(f"{name}: data must be an object or null")
@@ -287,6 +314,7 @@ class PIFitResult:
                    condition=number(f["condition"], f"{w}: condition"),
                    success=f["success"], message=text(f["message"], f"{w}: message"),
                    warnings=[text(x, f"{w}: warnings") for x in f["warnings"]],
+                   notes=[text(x, f"{w}: notes") for x in f["notes"]],
                    elapsed=number(f["elapsed"], f"{w}: elapsed", infinite=False), data=data)
 
 
@@ -329,11 +357,13 @@ def identify_pi(t, u, y, *, operators=20, creep="auto", train=None, validate="au
         (0.03–1 s), ``"none"``/None no creep, or the time constants in s. Their gains are
         fitted in the same linear solve.
     train : (t0, t1), optional
-        The samples with ``t0 <= t < t1`` are fitted (``t1`` may be inf); default all,
-        except the validation window.
+        The samples with ``t0 <= t < t1`` are fitted (``t1`` may be inf), except the
+        validation window. Default: the usable record as :func:`identify` finds it (from a
+        quarter period after an isolated voltage jump from rest; the samples before it are
+        simulated as the stage's history, not fitted); ``notes`` says so.
     validate : "auto", None or (t0, t1), optional
-        Held-out window (``t1`` may be inf): ``"auto"`` (default) the last 30 % of the record
-        from the start of ``train``; None none.
+        Held-out window (``t1`` may be inf): ``"auto"`` (default) the last 30 % of the
+        training window; None none.
     dt_rtol : float, optional
         Allowed relative deviation of the sampling steps from their mean.
 
@@ -379,7 +409,7 @@ def identify_pi(t, u, y, *, operators=20, creep="auto", train=None, validate="au
     t, u, y, dt = checked_record(t, u, y, dt_rtol=dt_rtol)
     if not np.any(u != 0):
         raise ValueError("`u` is 0 throughout: no play operator can be placed")
-    fit, val, twin, vwin = _masks(t, train, validate)
+    fit, val, twin, vwin, notes = _masks(t, u, y, dt, train, validate)
     thresholds = pi_thresholds(u, operators)
     template = PrandtlIshlinskii(thresholds, np.zeros(operators), taus, np.zeros(len(taus)))
     p = template.n_params
@@ -410,7 +440,7 @@ def identify_pi(t, u, y, *, operators=20, creep="auto", train=None, validate="au
                       samples=int(fit.sum()), dt=dt, condition=condition,
                       success=bool(sol.success) and math.isfinite(rmse),
                       message=str(sol.message),
-                      warnings=_diagnose(model, rmse, validation, condition),
+                      warnings=_diagnose(model, rmse, validation, condition), notes=notes,
                       data=provenance(t, u, y, dt))
     res.elapsed = time.perf_counter() - started
     return res
