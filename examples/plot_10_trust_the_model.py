@@ -128,19 +128,28 @@ for n in (10, 20, 40):
         for warning in res.warnings:
             print(f"{label}: warning: {warning}")
 
-print(f"{'RMSE [µm] on':<16} {'3.5-7 s':>8} {'7-10 s':>8} {'8.05-10 s':>10} {'params':>7} "
+# The PI fit with *its* defaults uses the same windows as the Bouc-Wen defaults (it starts
+# where ``identify`` does, after the jump, and holds out the last 30 %): like for like.
+pi_auto = identify_pi(record.t, record.u, record.y)
+for note in pi_auto.notes:
+    print("PI note:", note)
+y_pa = pi_auto.predict(record.t, record.u)
+rows.append(("PI 20 + creep, defaults", rmse(y_pa, trn), rmse(y_pa, val), rmse(y_pa, unseen),
+             pi_auto.model.n_params, pi_auto.elapsed))
+print(f"{'RMSE [µm] on':<24} {'3.5-7 s':>8} {'7-10 s':>8} {'8.05-10 s':>10} {'params':>7} "
       f"{'fit time':>9}")
 for name, a, b, c, p, secs in rows:
-    print(f"{name:<16} {a:8.4f} {b:8.4f} {c:10.4f} {p:7d} {secs:7.2f} s")
+    print(f"{name:<24} {a:8.4f} {b:8.4f} {c:10.4f} {p:7d} {secs:7.2f} s")
 
 # %%
 # Reading the table: without creep the PI model needs 40 operators to match the Bouc-Wen
-# model (which has seen more of the record); the creep lags are what make it better, at
-# every size: with them even 10 operators beat the Bouc-Wen fit, and 20 or 40 gain little
-# more. None reaches 0.05 µm: the residual's part faster than a 20 ms smoothing window
-# (sensor noise and quantisation, 7.6 nm steps) is about 0.046 µm RMS on its own, so the
-# model error left is about 0.03 µm — a loop shape the symmetric play operators cannot draw
-# (their loops are point-symmetric; this stack's are not quite).
+# model (which has seen more of the record; the last row, like for like, has seen the same);
+# the creep lags are what make it better, at every size: with them even 10 operators beat the
+# Bouc-Wen fit, and 20 or 40 gain little more. None reaches 0.05 µm: the residual's part
+# faster than a 20 ms smoothing window (sensor noise and quantisation, 7.6 nm steps) is
+# about 0.046 µm RMS on its own, so the model error left is about 0.03 µm — a loop shape the
+# symmetric play operators cannot draw (their loops are point-symmetric; this stack's are not
+# quite).
 labels = [r[0] for r in rows]
 fig, (ax_b, ax_l) = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
 x = np.arange(len(rows))
