@@ -163,11 +163,13 @@ ax_b.set_title("prediction error per window")
 ax_b.legend()
 best = pi_fits["PI 20 + creep"]
 y_best = best.predict(record.t, record.u)
-ax_l.plot(record.t[val], (record.y - y_bw)[val], lw=0.6, label="Bouc-Wen")
-ax_l.plot(record.t[val], (record.y - y_best)[val], lw=0.6, label="PI 20 + creep")
+box = np.ones(101) / 101  # a 20 ms moving average: the model error, without the noise
+for name, y_m in (("Bouc-Wen", y_bw), ("PI 20 + creep", y_best)):
+    smooth = np.convolve(np.nan_to_num(record.y - y_m), box, mode="same")
+    ax_l.plot(record.t[val], smooth[val], lw=0.8, label=name)
 ax_l.set_xlabel("t [s]")
-ax_l.set_ylabel("measured − model [µm]")
-ax_l.set_title("validation residuals")
+ax_l.set_ylabel("measured − model, 20 ms average [µm]")
+ax_l.set_title("residuals on 7–10 s (the noise averaged out)")
 ax_l.legend(loc="upper right")
 
 # %%
