@@ -3,8 +3,9 @@
 The model :class:`~piezo_control.model.prandtl_ishlinskii.PrandtlIshlinskii` is linear in its
 weights, creep gains and offset once the thresholds and the creep time constants are fixed:
 the thresholds are evenly spaced on ``[0, max|u|)``, the time constants are a fixed log grid,
-and the regressor matrix (:meth:`~piezo_control.model.prandtl_ishlinskii.PrandtlIshlinskii.
-regressors`, the model simulated from the record's first sample, at rest) is solved once by
+and the regressor matrix
+(:meth:`~piezo_control.model.prandtl_ishlinskii.PrandtlIshlinskii.regressors`, the model
+simulated from the record's first sample, at rest) is solved once by
 bounded least squares (:func:`scipy.optimize.lsq_linear`, ``method="bvls"``: an exact active
 set) with the weights ``>= 0`` and the gains and offset free.
 
@@ -117,8 +118,8 @@ def _window(value, name):
 def _masks(t, u, y, dt, train, validate):
     """Boolean masks of the fitted and the validation samples, the windows, and notes.
 
-    Without ``train`` the training starts where :func:`~piezo_control.identification.
-    preprocess.plan` (the automatic choices of :func:`identify`) starts the usable record: a
+    Without ``train`` the training starts where ``preprocess.plan`` (the automatic choices
+    of :func:`identify`) starts the usable record: a
     quarter period after an isolated voltage jump from rest, whose transient is not in the
     model; the samples before are simulated as the stage's history.
     """
