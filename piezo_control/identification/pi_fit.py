@@ -151,6 +151,8 @@ def _masks(t, u, y, dt, train, validate):
     vwin = None if validate is None else _window(validate, "validate")
     val = np.zeros(t.size, bool) if vwin is None else (t >= vwin[0]) & (t < vwin[1])
     fit = (t >= twin[0]) & (t < twin[1]) & ~val
+    if vwin is not None and twin[0] < vwin[0] < twin[1] <= vwin[1]:
+        twin = (twin[0], vwin[0])  # the validation window cuts the end of the training one
     if vwin is not None and not val.any():
         raise ValueError(f"`validate` = {validate!r} holds no sample of the record "
                          f"[{t[0]!r}, {t[-1]!r}]")
