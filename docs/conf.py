@@ -8,6 +8,7 @@ The build works offline: no intersphinx inventories are fetched.
 """
 
 import os
+import sys
 from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -15,6 +16,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 import piezo_control  # noqa: E402
 
 DOCS = Path(__file__).resolve().parent
+sys.path.insert(0, str(DOCS))  # gallery_order, the tutorials' sort key
 
 # -- Project ---------------------------------------------------------------
 project = "piezo_control"
@@ -51,7 +53,7 @@ sphinx_gallery_conf = {
     "gallery_dirs": str(DOCS / "auto_examples"),
     "filename_pattern": r"/plot_.*\.py$",  # execute every plot_*.py
     "ignore_pattern": r"__init__\.py",
-    "within_subsection_order": "FileNameSortKey",
+    "within_subsection_order": "gallery_order.TutorialNumber",  # plot_10 after plot_9
     "image_scrapers": ("matplotlib",),
     "remove_config_comments": True,
     "only_warn_on_example_error": False,  # a failing tutorial fails the build
