@@ -340,7 +340,9 @@ def test_batch_engine_metrics_equal_the_scalar_engine(after):
             for ra, rb in zip(a["runs"], b["runs"], strict=True):
                 assert ra.keys() == rb.keys()
                 for k in ra:
-                    if k == "bias_um":       # summed in another order
+                    # the bias summed in another order; the lag's stack voltage
+                    # advanced sample by sample (kernel) or hold by hold (record)
+                    if k in ("bias_um", "ripple_V", "dv_dt_V_s"):
                         assert ra[k] == pytest.approx(rb[k], rel=1e-12, abs=1e-18)
                     else:
                         assert ra[k] == rb[k], k

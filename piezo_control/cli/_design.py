@@ -42,7 +42,8 @@ VELOCITIES = ("exact", "difference", "levant", "observer")
 OBSERVERS = ("kalman", "luenberger", "disturbance")
 #: Fields of ``--spec`` (numbers; ``after_settling`` true/false).
 SPEC_FIELDS = ("settling_time", "error", "updates_per_s", "u_min", "u_max", "bias",
-               "chatter", "band_fraction", "horizon", "after_settling")
+               "chatter", "ripple", "dv_dt", "hf_power", "hf_freq", "band_fraction", "horizon",
+               "after_settling")
 
 
 def add_design_options(p, *, legacy_params=None, spec=True, sampling=True,

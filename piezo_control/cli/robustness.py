@@ -61,7 +61,8 @@ DEFAULT_HORIZON = 10.0
 MAX_RUNS = 100_000
 _PARAMS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
 _HEAD = {"settling_time": "settling", "error": "error", "updates_per_s": "updates",
-         "u_min": "u_min", "u_max": "u_max", "bias": "bias", "chatter": "chatter"}
+         "u_min": "u_min", "u_max": "u_max", "bias": "bias", "chatter": "chatter",
+         "ripple": "ripple", "dv_dt": "dv/dt", "hf_power": "HF power", "quiet": "quiet"}
 #: Final window of ``max |x̃1|`` without a spec, s (at most half the horizon).
 WINDOW = 1.0
 
@@ -142,7 +143,7 @@ def _pass_dict(pr, judged, stages, model, spec):
     for name, (i, value) in pr.worst.items():
         a = judged[i]
         text = a.miss_text(name) if a.ran and a.stopped is None else a.describe()
-        worst[name] = {"index": i, "value": value, "limit": getattr(spec, name),
+        worst[name] = {"index": i, "value": value, "limit": spec.limit(name),
                        "meets": a.violations.get(name, 0) == 0, "text": text,
                        "outcome": a.describe(), "stage": stages[i].as_dict(),
                        "offset": _offset(stages[i], model)}
@@ -151,8 +152,7 @@ def _pass_dict(pr, judged, stages, model, spec):
 
 
 def _spec_table(rows, spec):
-    names = [k for k in ("settling_time", "error", "updates_per_s", "u_min", "u_max",
-                         "bias", "chatter") if k in next(iter(rows.values()))["missed"]]
+    names = [k for k in _HEAD if k in next(iter(rows.values()))["missed"]]
     head = ("| variant | runs | meets | pass rate | 95 % CI | "
             + " | ".join(f"miss {_HEAD[k]}" for k in names)
             + " | stopped early | failed to run | worst run (value) |")

@@ -134,7 +134,9 @@ def _summary(r, m, args, out, spec=None):
     if spec is not None:
         from ..studies.assessment import assess
 
-        verdict = f"spec ({spec.describe()}): {assess(r, spec).describe()}"
+        a = assess(r, spec)
+        volt = a.voltage_text()
+        verdict = f"spec ({spec.describe()}): {a.describe()}" + (f"; {volt}" if volt else "")
     else:
         w = m["steady_state_window_s"]
         where = (f"over the whole run (0–{common.num(r.t_final)} s)"

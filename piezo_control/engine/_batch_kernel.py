@@ -18,7 +18,10 @@ Per sample ``k`` (the order of :func:`~piezo_control.engine.sampled.run_sampled`
    :func:`~piezo_control.engine.stage.lag_step`;
 4. the metric accumulators on the *true* ``x̃1 = y - xd`` (what the responses and
    :func:`~piezo_control.monte_carlo` measure), then the divergence and ``max_events``
-   stops.
+   stops. Before the stage step, over ``t >= t_w``: the stack voltage's extremes and
+   largest rate (:mod:`piezo_control.analysis.chatter`: ``v(t_i)``, the lag's right-hand
+   rate, or the ideal amplifier's ``|Δu|/Δt`` at an update) and the largest ``|x̃1|`` of
+   the holds longer than :data:`~piezo_control.engine.records.QUIET_GAP_S`.
 
 Caching: the kernel is compiled once per machine (``cache=True``, some ten seconds) and
 loaded from numba's cache afterwards. numba's cache does not notice edits to the functions
@@ -54,7 +57,16 @@ from ._batch_sensed import (
     observer_step,
     quantise,
 )
-from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, STALLED, stall_message, stop_message
+from .records import (
+    DIVERGED,
+    MAX_EVENTS,
+    NONFINITE,
+    OK,
+    QUIET_GAP_S,
+    STALLED,
+    stall_message,
+    stop_message,
+)
 
 __all__ = ["kernel", "run_lanes", "EVERY", "FIRED", "ROW_FIELDS"]
 
@@ -89,10 +101,10 @@ def _make_kernel(fingerprint):
 _I = ("status", "n_rows", "events", "last", "events_after")
 _O = ("t_end", "y_stop", "max_abs_u", "t_last_event", "s_end", "a_last", "a_next", "sse",
       "bias_sum", "e_max_after", "u_min_cmd", "u_max_cmd", "e_hi_after", "e_lo_after",
-      "e_sum_after")
+      "e_sum_after", "v_hi_after", "v_lo_after", "dv_dt_after", "quiet_after")
 I_STATUS, I_ROWS, I_EVENTS, I_LAST, I_AFTER = range(5)
 (O_TEND, O_YSTOP, O_MAXU, O_TFIRE, O_SEND, O_ALAST, O_ANEXT, O_SSE, O_BIAS, O_EAFTER, O_UMIN,
- O_UMAX, O_EHI, O_ELO, O_ESUM) = range(15)
+ O_UMAX, O_EHI, O_ELO, O_ESUM, O_VHI, O_VLO, O_DVDT, O_QUIET) = range(19)
 #: Rows of the extra table (:data:`~piezo_control.engine._batch_sensed.EXTRA`), by name.
 _G = {name: i for i, name in enumerate(EXTRA)}
 G_TAU, G_DT, G_EEND, G_KB, G_NP, G_MC = (_G[k] for k in ("tau", "dt", "e_end", "kb",
@@ -157,7 +169,10 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
     bias = 0.0
     part = 0.0
     e1 = e2 = 0.0
+    # stack-voltage chatter and quiet holds over t >= t_w (analysis.chatter, tune_metrics)
+    v_hi, v_lo, dvdt, quiet, q_gap = -math.inf, math.inf, 0.0, 0.0, -math.inf
     for i in range(n):
+        was = started
         e1, e2 = y - xd[i], v - xd1[i]
         # SensedPolicy.step / Measurement: what the controller sees
         if sensed:
@@ -190,12 +205,33 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
             event, un, s, e1n, e2n, h_m = sample(started, u, e1_ev, e2_ev, h_model, m1, m2,
                                                  xd[i], xd1[i], xd2[i], k, u_min, u_max)
         if event:
+            if i >= i_after and started and not lag:    # the ideal amplifier's |Δu|/Δt
+                r_ev = abs(un - u) / (t[i] - t_fire)
+                if r_ev > dvdt:
+                    dvdt = r_ev
             h_model = h_m
             hp = h if lag else jump(h, un - u, ap, beta, gamma)
             u, e1_ev, e2_ev, started = un, e1n, e2n, True
             w = P * u - hp
         else:
             hp = h
+        if i >= i_after:
+            v_now = vs if lag else u            # v(t_i), continuous with a lag
+            if v_now > v_hi or v_now != v_now:
+                v_hi = v_now
+            if v_now < v_lo or v_now != v_now:
+                v_lo = v_now
+            if lag:
+                r_ev = abs(u - vs) / tau        # the right-hand rate at t_i
+                if r_ev > dvdt or r_ev != r_ev:
+                    dvdt = r_ev
+            a_q = abs(e1)
+            if a_q > q_gap:
+                q_gap = a_q
+        if event:                               # a hold ends: was it quiet?
+            if was and t[i] - t_fire > QUIET_GAP_S and q_gap > quiet:
+                quiet = q_gap
+            q_gap = abs(e1) if i >= i_after else -math.inf
         if full:
             rows[0, i, j], rows[1, i, j], rows[2, i, j] = y, v, h
             rows[3, i, j], rows[4, i, j], rows[5, i, j] = hp, u, s
@@ -250,6 +286,10 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
         if event and events >= max_events:
             status, t_end, n_rows = MAX_EVENTS, t[i], i + 1
             break
+    if status == OK and t[n - 1] - t_fire > QUIET_GAP_S and q_gap > quiet:
+        quiet = q_gap                           # the last hold, to the horizon
+    out_f[O_VHI, j], out_f[O_VLO, j], out_f[O_DVDT, j], out_f[O_QUIET, j] = \
+        v_hi, v_lo, dvdt, quiet
     out_i[I_STATUS, j], out_i[I_ROWS, j], out_i[I_EVENTS, j], out_i[I_LAST, j] = \
         status, n_rows, events, last
     out_i[I_AFTER, j] = events_after
@@ -346,6 +386,10 @@ def run_lanes(out, lanes, tables, xd, xd1, xd2, t, *, dt, max_events, band, i_ss
     out.e_hi_after = out_f[O_EHI].copy()
     out.e_lo_after = out_f[O_ELO].copy()
     out.e_sum_after = out_f[O_ESUM].copy()
+    out.v_hi_after = out_f[O_VHI].copy()
+    out.v_lo_after = out_f[O_VLO].copy()
+    out.dv_dt_after = out_f[O_DVDT].copy()
+    out.quiet_after = out_f[O_QUIET].copy()
     out.settle["last"][:] = out_i[I_LAST]
     out.settle["a_last"][:] = out_f[O_ALAST]
     out.settle["a_next"][:] = out_f[O_ANEXT]

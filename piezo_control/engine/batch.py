@@ -70,6 +70,7 @@ from .records import (
     MAX_EVENTS,
     NONFINITE,
     OK,
+    QUIET_GAP_S,
     STALLED,
     Progress,
     Run,
@@ -224,6 +225,13 @@ class BatchRun:
         their sum, sample after sample (the chattering and the bias of a window).
     u_min_cmd, u_max_cmd : ndarray
         Smallest and largest voltage commanded per lane (over every update).
+    v_hi_after, v_lo_after, dv_dt_after : ndarray
+        Largest and smallest stack voltage over the samples with ``t >= window_start``
+        and its largest rate there (:func:`~piezo_control.analysis.chatter.
+        stack_voltage_chatter`).
+    quiet_after : ndarray
+        Largest ``|x̃1|`` over those samples in holds longer than
+        :data:`~piezo_control.engine.records.QUIET_GAP_S` (0 if none).
     bias_sum, bias_count : ndarray, int
         Sum of ``x̃1`` over the samples with ``t >= 0.8 t[-1]``, and their number.
     e_grid, grid : ndarray
@@ -408,6 +416,11 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     out.e_hi_after = np.full(nl, -np.inf)
     out.e_lo_after = np.full(nl, np.inf)
     out.e_sum_after = np.zeros(nl)
+    out.v_hi_after = np.full(nl, -np.inf)
+    out.v_lo_after = np.full(nl, np.inf)
+    out.dv_dt_after = np.zeros(nl)
+    out.quiet_after = np.zeros(nl)
+    q_gap = np.full(nl, -np.inf)
     out.bias_sum = np.zeros(nl)
     out.bias_count = 0
     stride = max(1, n // grid_points)
@@ -463,7 +476,18 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 rows["event"][i, cols] = fire
                 rows["vs"][i, cols] = s.u
             idx = np.flatnonzero(fire)
+            if i >= i_after:
+                q_gap[cols] = np.fmax(q_gap[cols], np.abs(e1))
             if idx.size:
+                lanes_f = cols[idx]
+                if i > 0:                   # holds that end here: quiet ones
+                    quiet = tl[i] - last_fire[lanes_f] > QUIET_GAP_S
+                    out.quiet_after[lanes_f] = np.where(
+                        quiet, np.fmax(out.quiet_after[lanes_f], q_gap[lanes_f]),
+                        out.quiet_after[lanes_f])
+                q_gap[lanes_f] = np.abs(e1[idx]) if i >= i_after else -np.inf
+                t_prev = last_fire[lanes_f].copy()
+                u_prev = s.u[idx].copy()
                 last_fire[cols[idx]] = tl[i]
                 Ff, Sf = F[:, idx], S[:, idx]
                 k = SimpleNamespace(**{n: Ff[_F[n]] for n in ("a", "b", "g1", "c1", "Ks")})
@@ -482,11 +506,16 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 Sf[EV] += 1.0
                 Sf[MU] = np.fmax(Sf[MU], np.abs(u))
                 S[:, idx] = Sf
-                lanes_f = cols[idx]
                 out.u_min_cmd[lanes_f] = np.minimum(out.u_min_cmd[lanes_f], u)
+                if i >= i_after and i > 0:  # the ideal amplifier's |Δu|/Δt
+                    out.dv_dt_after[lanes_f] = np.fmax(out.dv_dt_after[lanes_f],
+                                                       np.abs(u - u_prev) / (tl[i] - t_prev))
                 out.u_max_cmd[lanes_f] = np.maximum(out.u_max_cmd[lanes_f], u)
                 if i >= i_after:
                     out.events_after[lanes_f] += 1
+            if i >= i_after:                # v = u (no lag on this backend)
+                out.v_hi_after[cols] = np.fmax(out.v_hi_after[cols], s.u)
+                out.v_lo_after[cols] = np.fmin(out.v_lo_after[cols], s.u)
             if full:
                 rows["hp"][i, cols] = s.h
                 rows["u"][i, cols] = s.u
@@ -535,6 +564,8 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                 break
     out.events[cols] = s.events.astype(np.int64)
     out.max_abs_u[cols] = s.max_abs_u
+    closing = cols[tl[-1] - last_fire[cols] > QUIET_GAP_S]     # the last holds
+    out.quiet_after[closing] = np.fmax(out.quiet_after[closing], q_gap[closing])
     if cols.size:       # liveness of the lanes that reached the horizon, as simulate()
         s_end = surface(e1, e2, c.c1)
         for jj, lane in enumerate(cols.tolist()):

@@ -19,6 +19,11 @@ STATUS = {
 }
 OK, MAX_EVENTS, ZENO, NONFINITE, DIVERGED, STALLED = range(6)
 
+#: A hold longer than this (s) is a *quiet trigger* for the assessment of a run
+#: (:func:`piezo_control.studies.tune_metrics.quiet_error`): the largest ``|x̃1|`` over
+#: the error window's part of such holds misses a spec whose ``error`` it exceeds.
+QUIET_GAP_S = 0.01
+
 #: Fields of one segment row: start time, stage position and velocity at the start,
 #: stage ``h`` before and after the voltage jump (equal with an amplifier lag), the
 #: commanded voltage, the policy's auxiliary output (``s`` for the SMC laws), event flag

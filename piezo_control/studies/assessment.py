@@ -9,7 +9,14 @@ trigger fell silent or that stopped early for another reason *misses* the specif
 The metrics are those of the tuner (:func:`piezo_control.studies.tune_metrics.run_metrics`):
 settling time (last exit from the band ``band_fraction · |amplitude|``), the largest
 ``|x̃1|`` after the settling deadline, the update rate, the range of the commanded
-voltage, the bias and the chattering after the deadline. :func:`pass_rate` gives the
+voltage, the bias and the chattering after the deadline, and the chatter of the stack
+voltage after it (ripple, dv/dt, AC power share above a frequency: exact, from the update
+record, :mod:`piezo_control.analysis.chatter`). A **quiet trigger** is a miss of its own
+(``"quiet"``): a hold longer than :data:`~piezo_control.engine.records.QUIET_GAP_S`
+during which ``|x̃1|`` exceeds the spec's ``error`` in the window (the trigger (21) on the
+mixed (µm, µm/s) error cannot see a position offset once the velocity has settled), named
+``"quiet trigger with |x̃1| = 0.013 µm > 0.01 µm"``; a run that meets ``error`` cannot
+have it. :func:`pass_rate` gives the
 share of runs that meet the specification with its 95 % Wilson interval and the worst run
 of each constraint.
 """
@@ -39,6 +46,10 @@ _WORDS = {
     "u_max": ("u_max_V", "V", "highest command"),
     "bias": ("bias_um", "µm", "|bias|"),
     "chatter": ("chatter_um", "µm", "chattering"),
+    "ripple": ("ripple_V", "V", "voltage ripple"),
+    "dv_dt": ("dv_dt_V_s", "V/s", "dv/dt"),
+    "hf_power": ("hf_power", "", "AC power share above hf_freq"),
+    "quiet": ("quiet_error_um", "µm", "quiet trigger with |x̃1| ="),
 }
 
 
@@ -95,11 +106,15 @@ class Assessment:
         """``"settling 0.99 s > 0.3 s"``: the value and the limit of one constraint
         (``"settling never > 0.3 s"``; ``≤``, or ``≥`` for ``u_min``, where it is met)."""
         metric, unit, words = _WORDS[name]
-        value, limit = self.metrics[metric], getattr(self.spec, name)
+        value = self.metrics.get(metric, math.nan)
+        limit = self.spec.limit(name)
         if name == "bias":
             value = abs(value)
         missed = self.violations.get(name, 0) > 0
         op = ("<" if missed else "≥") if name == "u_min" else (">" if missed else "≤")
+        if name == "hf_power":
+            words = f"AC power share above {self.spec.hf_freq:g} Hz"
+            return f"{words} {100 * value:.4g} % {op} {100 * limit:.4g} %"
         shown = _g(value)
         shown = shown if shown == "never" else f"{shown} {unit}"
         return f"{words} {shown} {op} {_g(limit)} {unit}"
@@ -117,6 +132,20 @@ class Assessment:
                 reason = reason[len(self.stopped) + 1:].lstrip()
             return f"misses ({self.stopped}: {reason})"
         return "misses: " + "; ".join(self.miss_text(k) for k in self.missed)
+
+    def voltage_text(self) -> str:
+        """The stack voltage's chatter over the error window in words: ``"stack voltage
+        after 0.3 s: ripple 42.02 V, dv/dt 3.479e+05 V/s, 99.99 % of its AC power above
+        100 Hz"`` (the share where it was measured); "" for a run that did not run."""
+        m = self.metrics
+        if not self.ran or "ripple_V" not in m or self.stopped is not None:
+            return ""
+        text = (f"stack voltage after {self.spec.window_start:g} s: ripple "
+                f"{_g(m['ripple_V'])} V, dv/dt {_g(m['dv_dt_V_s'])} V/s")
+        if "hf_power" in m:
+            text += (f", {100 * m['hf_power']:.4g} % of its AC power above "
+                     f"{self.spec.hf_freq:g} Hz")
+        return text
 
     def as_dict(self) -> dict:
         """JSON-ready: outcome, missed constraints, reason and metrics (inf -> None)."""
@@ -197,7 +226,9 @@ def assess(response, spec) -> Assessment:
     metrics = tm.run_metrics(np.asarray(response.time), np.asarray(response.output("e")),
                              np.asarray(response.t_events), u, success=True, band=band,
                              window_start=spec.window_start,
-                             after_settling=spec.after_settling)
+                             after_settling=spec.after_settling,
+                             actuator=getattr(response, "actuator", None),
+                             hf_freq=spec.hf_freq)
     return assess_metrics(metrics, spec)
 
 

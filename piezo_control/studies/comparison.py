@@ -206,6 +206,10 @@ class Comparison:
             lines.append(f"Against the spec: {self.spec.describe()}")
             for name, r in self.rows.items():
                 lines.append(f"{name:<{w}}{r['verdict']}")
+                volt = self.assessments[name].voltage_text() if name in self.assessments \
+                    else ""
+                if volt:
+                    lines.append(f"{'':<{w}}{volt}")
         for name, why in self.failed.items():
             lines.append(f"{name}: failed to run: {why}")
         return "\n".join(lines)

@@ -283,8 +283,9 @@ def _response_metrics(r, grid, band, window):
 def _periodic_task(lanes, models, acts, reference, T, dt, opts):
     keep = opts["keep_responses"]
     spec = opts.get("spec")
+    hf = spec is not None and spec.hf_power is not None     # needs the update record
     b = run_batch(lanes, reference, T, dt, max_events=opts["max_events"],
-                  record="full" if keep else "metrics", band=opts["band"],
+                  record="full" if keep or hf else "metrics", band=opts["band"],
                   window=opts["window"], bias_fraction=BIAS_FRACTION,
                   grid_points=opts["grid_points"],
                   window_start=None if spec is None else spec.window_start)
@@ -292,7 +293,8 @@ def _periodic_task(lanes, models, acts, reference, T, dt, opts):
            "message": list(b.message)}
     if spec is not None:
         rows = tm.batch_metrics(b, window_start=spec.window_start,
-                                after_settling=spec.after_settling)
+                                after_settling=spec.after_settling, actuators=acts,
+                                hf_freq=spec.hf_freq)
         out["assessments"] = [
             assess_metrics(m, spec, reason="" if st == 0 else msg,
                            stopped=None if st == 0 else STATUS.get(int(st), "error"))

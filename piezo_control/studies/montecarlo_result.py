@@ -89,7 +89,8 @@ class MonteCarloResult:
             raise TypeError(f"`spec` must be a Spec, got {type(spec).__name__}")
         same = self.spec is not None and all(
             getattr(spec, k) == getattr(self.spec, k) for k in
-            ("window_start", "band_fraction", "after_settling"))
+            ("window_start", "band_fraction", "after_settling", "hf_freq")) and (
+            spec.hf_power is None or self.spec.hf_power is not None)   # hf_power measured
         if same:
             return [failed_to_run(spec, a.reason) if not a.ran else
                     assess_metrics(a.metrics, spec, stopped=a.stopped, reason=a.reason)

@@ -1,7 +1,8 @@
 """What a closed loop must achieve: :class:`Spec`, the one specification of every study.
 
 A :class:`Spec` states the settling deadline, the error allowed after it, the budget of
-control updates, the voltage range and optional limits on the bias and the chattering.
+control updates, the voltage range and optional limits on the bias and the chattering,
+and on the chatter of the stack voltage (ripple, dv/dt, power share above a frequency).
 The tuner searches a design that meets it, the studies (:func:`~piezo_control.simulate`,
 :func:`~piezo_control.monte_carlo`, :func:`~piezo_control.compare`) assess their runs
 against it, and a :class:`~piezo_control.Design` carries it in its design file.
@@ -40,6 +41,19 @@ class Spec:
     chatter : float, optional
         Largest chattering amplitude (half the peak-to-peak ``x̃1``) over the error
         window, µm (None: no requirement).
+    ripple : float, optional
+        Largest peak-to-peak of the stack voltage (the amplifier's output) over the error
+        window, V (None: no requirement).
+    dv_dt : float, optional
+        Largest rate of the stack voltage over the error window, V/s (None: no
+        requirement); for an ideal amplifier the largest ``|Δu|/Δt`` between consecutive
+        updates (:mod:`piezo_control.analysis.chatter`).
+    hf_power : float, optional
+        Largest share, in ``(0, 1]``, of the stack voltage's AC power (mean removed) above
+        ``hf_freq`` over the error window (None: no requirement). Measured from the update
+        record: the tuner evaluates a spec that sets it with the scalar engine.
+    hf_freq : float, optional
+        The frequency of ``hf_power``, Hz (> 0; default 100 Hz).
     band_fraction : float, optional
         Settling band as a fraction of the reference amplitude.
     after_settling : bool, optional
@@ -70,6 +84,10 @@ class Spec:
     u_max: float = math.inf
     bias: float | None = None
     chatter: float | None = None
+    ripple: float | None = None
+    dv_dt: float | None = None
+    hf_power: float | None = None
+    hf_freq: float = 100.0
     band_fraction: float = 0.02
     after_settling: bool = False
     horizon: float | None = None
@@ -89,9 +107,13 @@ class Spec:
         if not self.u_min < self.u_max:
             raise ValueError(f"Spec.u_min must be < Spec.u_max, got u_min={self.u_min!r}, "
                              f"u_max={self.u_max!r}")
-        for name in ("bias", "chatter"):
+        for name in ("bias", "chatter", "ripple", "dv_dt", "hf_power"):
             if getattr(self, name) is not None:
                 put(name, real(f"Spec.{name}", getattr(self, name), positive=True))
+        if self.hf_power is not None and not self.hf_power <= 1:
+            raise ValueError(f"Spec.hf_power must lie in (0, 1] (a share of the power), got "
+                             f"{self.hf_power!r}")
+        put("hf_freq", real("Spec.hf_freq", self.hf_freq, positive=True))
         put("band_fraction", real("Spec.band_fraction", self.band_fraction, positive=True))
         if not self.band_fraction < 1:
             raise ValueError(f"Spec.band_fraction must lie in (0, 1), got "
@@ -117,6 +139,11 @@ class Spec:
         """Start of the error window, s (the settling deadline, or half the horizon)."""
         return self.settling_time if math.isfinite(self.settling_time) else 0.5 * self.T
 
+    def limit(self, name) -> float | None:
+        """The limit of the constraint ``name`` of an assessment: the field of that name,
+        or for ``"quiet"`` (a quiet trigger holding an offset) the ``error``."""
+        return self.error if name == "quiet" else getattr(self, name)
+
     def as_dict(self) -> dict:
         """The fields as a dict."""
         return asdict(self)
@@ -136,8 +163,9 @@ class Spec:
     def tightened(self, margin) -> Spec:
         """This specification with every limit but the voltage range ``margin`` tighter.
 
-        ``settling_time``, ``error``, ``updates_per_s``, ``bias`` and ``chatter`` are
-        multiplied by ``1 - margin`` (``margin`` in ``[0, 1)``); the horizon stays.
+        ``settling_time``, ``error``, ``updates_per_s``, ``bias``, ``chatter``, ``ripple``,
+        ``dv_dt`` and ``hf_power`` are multiplied by ``1 - margin`` (``margin`` in
+        ``[0, 1)``); the horizon and ``hf_freq`` stay.
         """
         margin = real("margin", margin, nonneg=True)
         if not margin < 1:
@@ -146,7 +174,8 @@ class Spec:
             return self
         k = 1.0 - margin
         changes = {name: getattr(self, name) * k for name in
-                   ("settling_time", "error", "updates_per_s", "bias", "chatter")
+                   ("settling_time", "error", "updates_per_s", "bias", "chatter", "ripple",
+                    "dv_dt", "hf_power")
                    if getattr(self, name) is not None}
         return replace(self, horizon=self.T, **changes)
 
@@ -167,4 +196,11 @@ class Spec:
             parts.append(f"|bias| ≤ {self.bias:g} µm")
         if self.chatter is not None:
             parts.append(f"chattering ≤ {self.chatter:g} µm")
+        if self.ripple is not None:
+            parts.append(f"voltage ripple ≤ {self.ripple:g} V")
+        if self.dv_dt is not None:
+            parts.append(f"dv/dt ≤ {self.dv_dt:g} V/s")
+        if self.hf_power is not None:
+            parts.append(f"≤ {100 * self.hf_power:g} % of the voltage's AC power above "
+                         f"{self.hf_freq:g} Hz")
         return ", ".join(parts) if parts else "no requirement"

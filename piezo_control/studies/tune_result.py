@@ -171,7 +171,8 @@ class TuneResult:
     @property
     def metrics(self) -> dict:
         """Worst-case metrics of :attr:`best` and its violations per constraint."""
-        return {k: self._best[k] for k in (*ev.RUN_METRICS, "violations", "violation")}
+        return {k: self._best[k] for k in (*ev.RUN_METRICS, "violations", "violation")
+                if k in self._best}
 
     @property
     def n_designs(self) -> int:
@@ -319,8 +320,10 @@ class TuneResult:
                  f"{self.best.rule!r}; actuator {self.actuator!r}; sensor {self.sensor!r}.",
                  "", "| worst case | chosen | baseline |", "|---|---|---|"]
         for key, unit in ev.RUN_METRICS.items():
+            if key not in b:                # hf_power where it was not measured
+                continue
             label = f"{key} [{unit}]" if unit else key
-            lines.append(f"| {label} | {f(b[key])} | {f(p[key])} |")
+            lines.append(f"| {label} | {f(b[key])} | {f(p.get(key, math.nan))} |")
         lines += ["", "Chosen design: " + ", ".join(f"{k} = {getattr(self.best, k):.6g}"
                                                    for k in self.parameters) + ".",
                   ""]
@@ -371,7 +374,7 @@ class TuneResult:
             for name, (_, value) in v.worst.items():
                 mark = " (misses)" if excess.get(name, 0) > 0 else ""
                 lines.append(f"| {name} | {_num(value)}{mark} | "
-                             f"{_num(getattr(self.target, name))} | {v.missed[name]} |")
+                             f"{_num(self.target.limit(name))} | {v.missed[name]} |")
             lines.append("")
         if self.feasible:
             lines.append("**Feasible**: it meets the specification on every training run and "
@@ -433,7 +436,7 @@ class TuneResult:
             return None
         return {"passed": v.passed, "n": v.n, "rate": v.rate, "interval": list(v.interval),
                 "failed_to_run": v.failed_to_run, "missed": dict(v.missed),
-                "worst": {k: {"run": i, "value": x, "limit": getattr(self.target, k)}
+                "worst": {k: {"run": i, "value": x, "limit": self.target.limit(k)}
                           for k, (i, x) in v.worst.items()},
                 "validated": self.validated, "seed": self.validation_seed,
                 "stages_text": self.validation_text,

@@ -180,7 +180,8 @@ class _Study:
                        "actuator": actuator, "y_limit": y_limit, "max_events": 5_000_000,
                        "engine": engine, "opts": {"band_fraction": spec.band_fraction,
                                 "window_start": spec.window_start,
-                                "after_settling": spec.after_settling}}
+                                "after_settling": spec.after_settling,
+                                "hf_freq": None if spec.hf_power is None else spec.hf_freq}}
         self.runs_per_design = len(plants) * n_refs
         self.chunksize = chunksize
         self.n_runs = 0
@@ -391,7 +392,7 @@ def evaluate(design, model=None, *, stages=None, plants=None, references, spec=N
                    d.dt or 1e-4, seed, executor, chunksize, y_limit, False, engine)
     runs = study.evaluate([d.controller])[0]
     rec = _record(d.controller, runs, study.spec, (), 0)
-    return {"runs": runs, "worst": {k: rec[k] for k in ev.RUN_METRICS},
+    return {"runs": runs, "worst": {k: rec[k] for k in ev.RUN_METRICS if k in rec},
             "violations": rec["violations"], "feasible": rec["feasible"],
             "binding": rec["binding"], "pass_rate": pass_rate(_assessments(runs, spec))}
 
