@@ -252,3 +252,22 @@ def test_cli_spec_parser_takes_the_chatter_limits():
     assert (s.ripple, s.dv_dt, s.hf_power, s.hf_freq) == (2.0, 3e4, 0.5, 50.0)
     with pytest.raises(ValueError, match="Spec.ripple"):
         parse_spec("ripple=0")
+
+
+def test_the_tuner_sees_the_chatter_limits(compiled_kernel_loaded):
+    from piezo_control.studies.tuning import evaluate
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        relay = ETSMC(**RELAY)
+    spec = Spec(settling_time=0.3, error=0.01, ripple=2.0, dv_dt=3e4, horizon=0.6)
+    kw = dict(plants=[PZS001], references=Step(1.0), spec=spec, actuator=LAG)
+    out = evaluate(relay, PZS001, engine="batch", **kw)
+    assert out["violations"]["ripple"] > 0 and out["violations"]["dv_dt"] > 0
+    assert not out["feasible"] and out["worst"]["ripple_V"] > 30
+    with pytest.raises(ValueError, match="hf_power"):
+        evaluate(relay, PZS001, engine="batch",
+                 **{**kw, "spec": Spec(settling_time=0.3, hf_power=0.5, horizon=0.6)})
+    hf = evaluate(relay, PZS001, **{**kw, "spec": Spec(settling_time=0.3, hf_power=0.5,
+                                                       horizon=0.6)})
+    assert hf["worst"]["hf_power"] > 0.99 and hf["violations"]["hf_power"] > 0
