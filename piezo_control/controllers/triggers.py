@@ -43,6 +43,14 @@ Rules (``ETSMC.rule``):
 ``"dwell"``
     (21) with a minimum dwell time: no event before ``t_i + t_min``; from there on, (21).
     The search jumps to ``t_i + t_min`` and then runs the bound of (21).
+``"weighted"``
+    A trigger in consistent units: ``φ_w = ‖(e₁, e₂/ω_w)‖ >= θ_w`` (µm), ``ω_w`` in rad/s
+    (``ETSMC.omega_w``, default ``c1``: then ``‖·‖`` weighs the two errors as the sliding
+    surface ``s/c1 = x̃1 + x̃2/c1`` does). Unlike (21), whose level on the mixed (µm, µm/s)
+    vector is reached by the velocity long before the position, it fires on a position
+    offset ``|Δx̃1| >= θ_w`` whatever the velocity. Gap ``θ_w - φ_w``; as ``φ_w`` is
+    1-Lipschitz in ``(x̃1, x̃2/ω_w)``, lower bound ``gap - G_w Δ - w D₂ Δ²/2`` with
+    ``G_w = ‖(x̃1', x̃2'/ω_w)‖`` and ``w = max(1, 1/ω_w)``.
 
 Sampled forms (period ``dt``): the rules above with the decision taken at the samples;
 ``"dynamic"`` advances ``η`` by the exact solution of its ODE with ``φ`` held at its sample
@@ -63,8 +71,9 @@ import numpy as np
 
 from ..model.params import RULE_SETTINGS
 
-__all__ = ["Trigger", "Paper", "Relative", "Dynamic", "SBased", "PETC", "Dwell", "make_trigger",
-           "safe_step", "RULE_FIELDS", "event_error", "event_fired"]
+__all__ = ["Trigger", "Paper", "Relative", "Dynamic", "SBased", "PETC", "Dwell", "Weighted",
+           "make_trigger", "safe_step", "RULE_FIELDS", "event_error", "event_fired",
+           "weighted_event_error", "weighted_event_fired"]
 
 #: The settings of each rule (fields of :class:`~piezo_control.ETSMC`), in block order.
 RULE_FIELDS = RULE_SETTINGS
@@ -190,6 +199,41 @@ def event_fired(e1i, e2i, e1, e2, theta) -> bool:
     (True, False)
     """
     return not event_error(e1i, e2i, e1, e2) < theta
+
+
+def weighted_event_error(e1_event, e2_event, e1, e2, omega) -> float:
+    """The event error ``‖(x̃1(t_i) - x̃1(t), (x̃2(t_i) - x̃2(t))/ω_w)‖`` of the rule
+    ``"weighted"``, µm (``omega``: ``ω_w``, rad/s)."""
+    return math.hypot(e1_event - e1, (e2_event - e2) / omega)
+
+
+def weighted_event_fired(e1i, e2i, e1, e2, omega, theta) -> bool:
+    """The decision of the rule ``"weighted"``: ``φ_w >= θ_w`` (a NaN error fires).
+
+    Parameters
+    ----------
+    e1i, e2i : float
+        ``x̃(t_i)`` at the last event (µm, µm/s).
+    e1, e2 : float
+        ``x̃(t)`` now.
+    omega : float
+        ``ω_w``, rad/s.
+    theta : float
+        ``θ_w``, µm.
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> from piezo_control.controllers.triggers import weighted_event_fired
+    >>> weighted_event_fired(0.0, 0.0, 0.002, 0.0, 100.0, 1e-3)   # a position offset
+    True
+    >>> weighted_event_fired(0.0, 0.0, 0.0, 0.05, 100.0, 1e-3)    # 0.05 µm/s: 5e-4 µm
+    False
+    """
+    return not weighted_event_error(e1i, e2i, e1, e2, omega) < theta
 
 
 class _PaperHold:
@@ -558,12 +602,63 @@ class _DwellHold(_PaperHold):
         return math.inf if self._blocked(tau) else _PaperHold.gap_at(self, tau, x1, x2)
 
 
+class Weighted(Trigger):
+    """A trigger in consistent units: ``‖(e₁, e₂/ω_w)‖ >= θ_w`` (module notes).
+
+    Settings ``ω_w = ETSMC.omega_w`` (rad/s, None: ``c1``) and ``θ_w = ETSMC.theta_w``
+    (µm). No miss: the bound of the module notes. Liveness: the inter-event time is at
+    least ``θ_w / sup G_w`` on a bounded trajectory (no Zeno); it fires whenever the
+    position moves by ``θ_w`` from its value at the last event, so a quiet trigger cannot
+    hold a position offset larger than ``θ_w`` plus the offset the law leaves at an event.
+    """
+
+    def __init__(self, controller, dt=None):
+        super().__init__(controller, dt)
+        self.omega_w = controller.c1 if controller.omega_w is None else controller.omega_w
+        self.theta_w = controller.theta_w
+
+    def check(self, rstate, e1i, e2i, e1, e2):
+        fired = weighted_event_fired(e1i, e2i, e1, e2, self.omega_w, self.theta_w)
+        return None if fired else rstate
+
+
+class _WeightedHold:
+    __slots__ = ("w", "th", "cap", "e1", "e2")
+
+    def __init__(self, rule, rev):
+        self.w, self.th = rule.omega_w, rule.theta_w
+        self.cap = max(1.0, 1.0 / rule.omega_w)
+        self.e1 = self.e2 = 0.0
+
+    def start(self, t, e1, e2, rstate, at):
+        self.e1, self.e2 = e1, e2
+
+    def eval(self, tau, x1, x2, d1, d2, d2b):
+        gap = self.gap_at(tau, x1, x2)
+        if gap <= 0.0:
+            return gap, 0.0
+        return gap, safe_step(gap, math.hypot(d1, d2 / self.w), self.cap * d2b)
+
+    def rate(self, tau, x1, x2, d1, d2):
+        """``φ_w' = -(g₁ x̃1' + g₂ x̃2'/ω_w²)/φ_w``."""
+        g1e, g2e = self.e1 - x1, self.e2 - x2
+        phi = math.hypot(g1e, g2e / self.w)
+        return -(g1e * d1 + g2e * d2 / (self.w * self.w)) / phi if phi > 0.0 else 0.0
+
+    def gap_at(self, tau, x1, x2):
+        return self.th - weighted_event_error(self.e1, self.e2, x1, x2, self.w)
+
+    def end(self, tau):
+        return ()
+
+
 # each rule's hold class (defined after the rules, which they read)
 Paper._hold, Relative._hold, SBased._hold = _PaperHold, _RelativeHold, _SHold
 Dynamic._hold, PETC._hold, Dwell._hold = _DynamicHold, _GridHold, _DwellHold
+Weighted._hold = _WeightedHold
 
 _RULES = {"paper": Paper, "relative": Relative, "dynamic": Dynamic, "s_based": SBased,
-          "petc": PETC, "dwell": Dwell}
+          "petc": PETC, "dwell": Dwell, "weighted": Weighted}
 
 
 def make_trigger(controller, dt=None, mech=None) -> Trigger:

@@ -252,19 +252,25 @@ def law_settings(c) -> dict:
 
 #: Trigger rules of :class:`ETSMC` (``"paper"``: (21) as published; the others: see
 #: :mod:`piezo_control.controllers.triggers`).
-RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell")
+RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell", "weighted")
 
 
 #: The settings of each rule (fields of :class:`ETSMC`); only the active rule's are reported
 #: by :meth:`ETSMC.as_dict`.
 RULE_SETTINGS = {"paper": (), "relative": ("sigma_r",), "dynamic": ("lam", "theta_eta"),
-                 "s_based": ("theta_s",), "petc": ("h_check",), "dwell": ("t_min",)}
+                 "s_based": ("theta_s",), "petc": ("h_check",), "dwell": ("t_min",),
+                 "weighted": ("omega_w", "theta_w")}
 
 
 def _check_rule_settings(c) -> None:
-    """Range checks of the trigger rules' settings (``sigma_r, t_min >= 0``, others > 0)."""
+    """Range checks of the trigger rules' settings (``sigma_r, t_min >= 0``, others > 0;
+    ``omega_w`` may be None: ``c1``)."""
+    if c.omega_w is not None:
+        object.__setattr__(c, "omega_w", _check_real("ETSMC", "omega_w", c.omega_w))
     for name in sum(RULE_SETTINGS.values(), ()):
         value, zero_ok = getattr(c, name), name in ("sigma_r", "t_min")
+        if value is None:           # omega_w: the default, c1
+            continue
         if not (value >= 0 if zero_ok else value > 0):
             raise ValueError(f"ETSMC.{name} must be {'>=' if zero_ok else '>'} 0, got {value!r}")
 
@@ -328,6 +334,11 @@ class ETSMC:
     h_check: float = 1e-4
     #: ``"dwell"``: the minimum time t_min (s) between two events (>= 0).
     t_min: float = 1e-4
+    #: ``"weighted"``: the weight ω_w (rad/s, > 0; None: c1) of the event error
+    #: ``‖(Δx̃1, Δx̃2/ω_w)‖`` (µm) ...
+    omega_w: float | None = None
+    #: ... and its level θ_w (µm, > 0).
+    theta_w: float = 1e-3
 
     def __post_init__(self):
         for f in fields(self):
