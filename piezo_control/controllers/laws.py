@@ -52,6 +52,19 @@ event ``i``.
     Boundary layer: ``sat(s/φ)`` instead of ``sign(s)`` in (14) (default ``φ = μ/L``, the
     band (15) of the paper). Why: removes the chattering inside the layer, at the price of
     an ``O(φ)`` band instead of finite-time reaching.
+
+``"implicit"`` — :func:`implicit_switch`
+    Implicit (Acary–Brogliato) discrete-time switching: the multivalued ``sign`` is solved
+    at the *next* update. With the law (8), an exact model and ``σ`` the switching value,
+    ``ṡ = -Ks σ - a (h⁺ - h⁻)`` over the hold (``h⁺ = J(h⁻, u - u_{i-1})``: the voltage
+    jump the law's ``h⁻`` does not cancel). The predicted sliding variable after the step
+    ``h = h_pred`` (default: the sampling period) without switching is ``s̃ = s + h ṡ₀``,
+    ``ṡ₀ = -a (J(h⁻, u₀ - u_{i-1}) - h⁻)`` with ``u₀`` the clipped law at ``σ = 0`` (the
+    hysteresis model in the prediction); the implicit step ``s⁺ = s̃ - h Ks σ``,
+    ``σ ∈ Sgn(s⁺)`` has the unique solution ``σ = sat(s̃/(h Ks))``. So the surface is
+    reached in finite time (``|s̃| <= h Ks``: ``s⁺ = 0`` in one step) and the command is
+    continuous near it: no numerical chattering at any update rate. Why: the explicit
+    relay switches ``±Ks/g1`` at every update once on the surface.
 """
 
 from __future__ import annotations
@@ -65,7 +78,7 @@ from ..model.params import LAW_KEYS, LAWS, law_settings
 __all__ = ["sign", "sat", "post_jump_law", "contraction_factor", "feedforward_voltage",
            "desired_law", "integral_law", "adaptive_gain", "boundary_switch",
            "hold_error_integral", "trapezoid", "LawSpec", "LAW_SPECS", "LAWS", "LAW_KEYS",
-           "law_settings"]
+           "law_settings", "implicit_switch"]
 
 
 def sign(x):
@@ -342,6 +355,36 @@ def boundary_step(pol, state, e1, e2, xd, xd1, xd2):
     return u, s, _model_jump(pol, state, u), ()
 
 
+def implicit_switch(s, s_dot0, h, Ks):
+    """The implicit switching value ``σ = sat((s + h ṡ₀)/(h Ks))`` (module notes): the
+    solution of ``s⁺ = s + h ṡ₀ - h Ks σ``, ``σ ∈ Sgn(s⁺)``.
+
+    Examples
+    --------
+    >>> from piezo_control.controllers.laws import implicit_switch
+    >>> implicit_switch(0.05, 0.0, 1e-4, 1000.0), implicit_switch(1.0, 0.0, 1e-4, 1000.0)
+    (0.5, 1.0)
+    """
+    return sat((s + h * s_dot0) / (h * Ks))
+
+
+def implicit_step(pol, state, e1, e2, xd, xd1, xd2):
+    """The ``"implicit"`` law at an event (:func:`implicit_switch`)."""
+    k = pol.k
+    h = pol.settings["h_pred"]
+    if h is None:
+        h = pol.dt
+    if h is None:
+        raise ValueError("law='implicit' needs its prediction step: set ETSMC.h_pred (s) or "
+                         "run it sampled (trigger='periodic', dt=...)")
+    u0, s = _paper_law(pol, e1, e2, state[4], xd, xd1, xd2, lambda z: 0.0)
+    s_dot0 = -k.a * (_model_jump(pol, state, pol.clip(u0)) - state[4])
+    sigma = implicit_switch(s, s_dot0, h, k.Ks)
+    u, s = _paper_law(pol, e1, e2, state[4], xd, xd1, xd2, lambda z: sigma)
+    u = pol.clip(u)
+    return u, s, _model_jump(pol, state, u), ()
+
+
 def _integral_hold(state, tau, integral, e1_end):
     return state[:5] + (state[5] + integral(), e1_end)
 
@@ -385,4 +428,5 @@ LAW_SPECS = {
     "adaptive": LawSpec(adaptive_step, ("Ks_adapt", "hold_time"),
                         lambda c, u0, h0: (c.Ks, 0.0), _adaptive_hold, _adaptive_sample),
     "boundary": LawSpec(boundary_step),
+    "implicit": LawSpec(implicit_step),
 }
