@@ -129,3 +129,18 @@ def test_settings_and_the_paths_that_refuse_it(tmp_path):
     c = _etsmc(**RELAY, law="implicit", h_pred=1e-4)
     r = simulate(Step(1.0), 0.05, params=PZS001, controller=c, trigger="continuous")
     assert r.success
+
+
+def test_with_an_ideal_amplifier_h_pred_the_hold_removes_the_limit_cycle():
+    """The prediction step must match the holds: with an ideal amplifier and (21), h_pred =
+    dt leaves a limit cycle of 6-sample holds; h_pred = 0.6 ms (that hold) removes it."""
+    act = Actuator(u_min=0, u_max=150)
+    spec = Spec(settling_time=0.3, error=0.01)
+    rip = {}
+    for h in (1e-4, 6e-4):
+        r = simulate(Step(1.0), 1.0, params=PZS001,
+                     controller=_etsmc(**RELAY, law="implicit", h_pred=h), trigger="periodic",
+                     dt=1e-4, actuator=act)
+        rip[h] = assess(r, spec).metrics
+    assert rip[1e-4]["ripple_V"] > 10
+    assert rip[6e-4]["ripple_V"] < 0.5 and rip[6e-4]["error_um"] < 0.01

@@ -63,8 +63,16 @@ event ``i``.
     hysteresis model in the prediction); the implicit step ``s⁺ = s̃ - h Ks σ``,
     ``σ ∈ Sgn(s⁺)`` has the unique solution ``σ = sat(s̃/(h Ks))``. So the surface is
     reached in finite time (``|s̃| <= h Ks``: ``s⁺ = 0`` in one step) and the command is
-    continuous near it: no numerical chattering at any update rate. Why: the explicit
-    relay switches ``±Ks/g1`` at every update once on the surface.
+    continuous near it: no numerical chattering at any update rate, *provided* the holds
+    last about ``h_pred`` (the prediction assumes the next update after ``h_pred``; a
+    trigger that holds longer lets ``s`` overshoot). Measured on the PZS001 with the tuned
+    relay's gains and (21), 0–150 V, dt = 0.1 ms: with a 0.1 ms amplifier lag
+    ``h_pred = dt`` leaves no ripple; with an ideal amplifier it leaves a 27 V limit cycle
+    of 6-sample holds, and ``h_pred`` = 0.6 ms (that hold), 1 ms or 2 ms none (35–45
+    updates/s); choose it with the spec's ``ripple``. Solving the jump term implicitly as
+    well (``σ ∈ Sgn(s⁺(σ))`` with ``J(h⁻, u(σ) - u_{i-1})``) was measured worse with the
+    lag (12 V at μ = 500) and is not used. Why: the explicit relay switches ``±Ks/g1`` at
+    every update once on the surface.
 """
 
 from __future__ import annotations
