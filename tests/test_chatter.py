@@ -271,3 +271,28 @@ def test_the_tuner_sees_the_chatter_limits(compiled_kernel_loaded):
     hf = evaluate(relay, PZS001, **{**kw, "spec": Spec(settling_time=0.3, hf_power=0.5,
                                                        horizon=0.6)})
     assert hf["worst"]["hf_power"] > 0.99 and hf["violations"]["hf_power"] > 0
+
+
+def test_monte_carlo_judges_the_chatter_limits_as_assess(compiled_kernel_loaded):
+    from piezo_control import monte_carlo
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        relay = ETSMC(**RELAY)
+    stages = [PZS001, PZS001.replace(P=PZS001.P * 1.2, alpha=PZS001.alpha * 1.2,
+                                     M=PZS001.M * 0.8)]
+    spec = Spec(settling_time=0.3, error=0.01, ripple=2.0, dv_dt=3e4, hf_power=0.5,
+                horizon=0.6)
+    d = Design(controller=relay, actuator=LAG, trigger="periodic", dt=1e-4, spec=spec)
+    mc = monte_carlo(d, stages, Step(1.0))                 # the batch engine
+    got = mc.assessments()
+    for st, a in zip(stages, got, strict=True):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = simulate(Step(1.0), 0.6, params=st, model=PZS001, controller=relay,
+                         trigger="periodic", dt=1e-4, actuator=LAG)
+        want = assess(r, spec)
+        assert a.missed == want.missed
+        for key in ("ripple_V", "dv_dt_V_s", "hf_power", "quiet_error_um"):
+            assert a.metrics[key] == pytest.approx(want.metrics[key], rel=1e-9), key
+    assert "ripple" in got[0].missed and "quiet" in got[1].missed
