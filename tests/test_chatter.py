@@ -296,3 +296,20 @@ def test_monte_carlo_judges_the_chatter_limits_as_assess(compiled_kernel_loaded)
         for key in ("ripple_V", "dv_dt_V_s", "hf_power", "quiet_error_um"):
             assert a.metrics[key] == pytest.approx(want.metrics[key], rel=1e-9), key
     assert "ripple" in got[0].missed and "quiet" in got[1].missed
+
+
+def test_cli_simulate_reports_the_stack_voltage_and_takes_the_new_variants(tmp_path, capsys):
+    from piezo_control.cli import main
+
+    args = ["simulate", "--out", str(tmp_path / "o"), "--horizon", "0.6", "--trigger",
+            "periodic", "--dt", "1e-4", "--c1", "253", "--Ks", "3118", "--sigma", "0.5",
+            "--mu", "500", "--L", "10", "--u-min", "0", "--u-max", "150", "--tau", "1e-4",
+            "--spec", "settling_time=0.3,error=0.01,ripple=2"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(args + ["--law", "implicit", "--rule", "weighted"]) == 0
+    out = capsys.readouterr().out
+    assert "stack voltage after 0.3 s: ripple" in out and "voltage ripple ≤ 2 V" in out
+    assert main(args[:-2] + ["--spec", "ripple=0"]) == 2
+    err = capsys.readouterr().err
+    assert "error: Spec.ripple must be > 0" in err and err.count("\n") == 1

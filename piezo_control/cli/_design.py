@@ -35,8 +35,9 @@ CONTROLLER_FIELDS = (
     ("L", "Lipschitz constant L used by the trigger (21)"),
 )
 #: ``--law`` and ``--rule`` choices (see :class:`~piezo_control.ETSMC`).
-LAWS = ("paper", "post_jump", "desired", "integral", "adaptive", "boundary", "levant")
-RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell")
+LAWS = ("paper", "post_jump", "desired", "integral", "adaptive", "boundary", "levant",
+        "implicit")
+RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell", "weighted")
 #: ``--velocity`` and ``--observer`` choices (see :class:`~piezo_control.Sensor`).
 VELOCITIES = ("exact", "difference", "levant", "observer")
 OBSERVERS = ("kalman", "luenberger", "disturbance")
