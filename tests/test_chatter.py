@@ -313,3 +313,20 @@ def test_cli_simulate_reports_the_stack_voltage_and_takes_the_new_variants(tmp_p
     assert main(args[:-2] + ["--spec", "ripple=0"]) == 2
     err = capsys.readouterr().err
     assert "error: Spec.ripple must be > 0" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("args,err", [
+    (([0.0, 1.0], [1.0], None, (0, 1)), ValueError),
+    (([0.0, 2.0, 1.0], [1.0, 2.0, 3.0], None, (0, 1)), ValueError),
+    (([0.0, 1.0], [1.0, math.nan], None, (0, 1)), ValueError),
+    (([0.5, 1.0], [1.0, 2.0], None, (0.0, 1.0)), ValueError),      # before the first update
+    (([0.0, 1.0], [1.0, 2.0], None, (1.0, 0.5)), ValueError),
+    (([0.0, 1.0], [1.0, 2.0], 1e-4, (0.0, 1.0)), TypeError),        # not an Actuator
+])
+def test_chatter_functions_refuse_bad_input(args, err):
+    with pytest.raises(err):
+        stack_voltage_chatter(*args)
+    with pytest.raises(err):
+        stack_voltage_hf_power(*args, 10.0)
+    with pytest.raises(ValueError, match="freq"):
+        stack_voltage_hf_power([0.0, 1.0], [1.0, 2.0], None, (0.0, 1.0), 0.0)

@@ -29,6 +29,8 @@ import math
 
 import numpy as np
 
+from .._validate import real
+
 __all__ = ["stack_voltage_chatter", "stack_voltage_hf_power", "voltage_at_updates"]
 
 #: Harmonics evaluated per block of :func:`stack_voltage_hf_power` (bounds its memory).
@@ -70,13 +72,25 @@ def voltage_at_updates(t_events, u_events, actuator):
     return out
 
 
-def _inputs(t_events, u_events, window):
+def _inputs(t_events, u_events, window, actuator=None):
+    from ..model.params import Actuator
+
+    if actuator is not None and not isinstance(actuator, Actuator):
+        raise TypeError(f"`actuator` must be an Actuator or None, got "
+                        f"{type(actuator).__name__}")
     t = np.asarray(t_events, dtype=float)
     u = np.asarray(u_events, dtype=float)
     if t.ndim != 1 or t.shape != u.shape:
         raise ValueError(f"t_events and u_events must be 1-D of one length, got shapes "
                          f"{t.shape} and {u.shape}")
-    t0, t1 = (float(w) for w in window)
+    if not (np.all(np.isfinite(t)) and np.all(np.diff(t) >= 0)):
+        raise ValueError("t_events must be finite and non-decreasing")
+    if not np.all(np.isfinite(u)):
+        raise ValueError("u_events must be finite (a run that stopped has no chatter "
+                         "metrics)")
+    if len(window) != 2:
+        raise ValueError(f"the window must be (t0, t1), got {window!r}")
+    t0, t1 = (real("window", w) for w in window)
     if not t0 <= t1:
         raise ValueError(f"the window must have t0 <= t1, got {window!r}")
     if t.size == 0 or not t[0] <= t0:
@@ -118,6 +132,13 @@ def stack_voltage_chatter(t_events, u_events, actuator, window) -> dict:
     window : tuple of float
         ``(t0, t1)``, s.
 
+    Raises
+    ------
+    TypeError, ValueError
+        For an actuator that is not an :class:`~piezo_control.Actuator`, update arrays of
+        different lengths, non-finite or decreasing instants, non-finite commands, or a
+        window that starts before the first update or ends before it starts.
+
     Returns
     -------
     dict
@@ -133,7 +154,7 @@ def stack_voltage_chatter(t_events, u_events, actuator, window) -> dict:
     >>> stack_voltage_chatter([0.0, 1.0, 2.0], [1.0, 3.0, 2.0], None, (0.5, 3.0))
     {'ripple_V': 2.0, 'dv_dt_V_s': 2.0}
     """
-    t, u, t0, t1 = _inputs(t_events, u_events, window)
+    t, u, t0, t1 = _inputs(t_events, u_events, window, actuator)
     tau = _tau(actuator)
     a, b, uu, va, vb, k0, k1 = _pieces(t, u, actuator, t0, t1)
     if tau is None:
@@ -178,10 +199,8 @@ def stack_voltage_hf_power(t_events, u_events, actuator, window, freq) -> float:
     >>> round(stack_voltage_hf_power(t, u, None, (0.5, 1.5), 100.0), 6)
     1.0
     """
-    t, u, t0, t1 = _inputs(t_events, u_events, window)
-    freq = float(freq)
-    if not freq > 0:
-        raise ValueError(f"freq must be > 0 Hz, got {freq!r}")
+    t, u, t0, t1 = _inputs(t_events, u_events, window, actuator)
+    freq = real("freq", freq, positive=True)
     W = t1 - t0
     if not W > 0:
         return 0.0
