@@ -35,14 +35,16 @@ CONTROLLER_FIELDS = (
     ("L", "Lipschitz constant L used by the trigger (21)"),
 )
 #: ``--law`` and ``--rule`` choices (see :class:`~piezo_control.ETSMC`).
-LAWS = ("paper", "post_jump", "desired", "integral", "adaptive", "boundary", "levant")
-RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell")
+LAWS = ("paper", "post_jump", "desired", "integral", "adaptive", "boundary", "levant",
+        "implicit")
+RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell", "weighted")
 #: ``--velocity`` and ``--observer`` choices (see :class:`~piezo_control.Sensor`).
 VELOCITIES = ("exact", "difference", "levant", "observer")
 OBSERVERS = ("kalman", "luenberger", "disturbance")
 #: Fields of ``--spec`` (numbers; ``after_settling`` true/false).
 SPEC_FIELDS = ("settling_time", "error", "updates_per_s", "u_min", "u_max", "bias",
-               "chatter", "band_fraction", "horizon", "after_settling")
+               "chatter", "ripple", "dv_dt", "hf_power", "hf_freq", "band_fraction", "horizon",
+               "after_settling")
 
 
 def add_design_options(p, *, legacy_params=None, spec=True, sampling=True,
