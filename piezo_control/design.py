@@ -55,7 +55,7 @@ from dataclasses import dataclass, fields, replace
 
 from ._validate import choice, positive
 from .io import userfile as uf
-from .io.stagefile import DESIGN_FORMAT, DESIGN_VERSION, check_design_version
+from .io.stagefile import DESIGN_FORMAT, DESIGN_VERSION, check_design_version, model_modes
 from .model.params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_params
 from .model.reference import Multisine, Reference, Sine, SmoothStep, Step, as_reference
 from .sensing.sensor import Sensor, as_sensor
@@ -294,11 +294,13 @@ class Design:
         check_design_version(data["version"], source)
         kw = {}
         try:
-            m = uf.section(data["model"], f"{source}: model", required=_MODEL)
+            m = uf.section(data["model"], f"{source}: model", required=_MODEL,
+                           optional=("modes",))
             values = {k: uf.number(m[k], f"{source}: model.{k}", infinite=False)
                       for k in _MODEL}
             try:
-                kw["model"] = BoucWenParams(**values)
+                kw["model"] = BoucWenParams(**values,
+                                            modes=model_modes(m, f"{source}: model"))
             except (TypeError, ValueError) as exc:
                 raise uf.FileError(f"{source}: model: {exc}") from None
             kw["controller"] = _object(ETSMC, data.get("controller"), f"{source}: controller",

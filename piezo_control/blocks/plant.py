@@ -53,6 +53,20 @@ def _from_call(params: dict) -> BoucWenParams:
 
 
 @functools.lru_cache(maxsize=64)
+def _no_built(value):
+    """``value`` (params or actuator), refused with modes, a slew limit, a delay or a
+    converter resolution: the blocks do not model them yet (:mod:`piezo_control.engine.
+    built` does, in :func:`~piezo_control.simulate`)."""
+    if getattr(value, "modes", ()):
+        raise ValueError("the python-control blocks do not model BoucWenParams.modes yet; "
+                         "use simulate(..., trigger='periodic')")
+    if getattr(value, "built", False):
+        raise ValueError("the python-control blocks do not model Actuator.slew_rate, delay "
+                         f"or dac_step yet (got {value!r}); use simulate(..., "
+                         "trigger='periodic')")
+    return value
+
+
 def _tau_from_call(value):
     """``actuator_tau`` as given to the block or to ``input_output_response(params=...)``."""
     return positive("actuator_tau", value)
@@ -101,7 +115,7 @@ def piezo_plant(params: BoucWenParams = PZS001, *, actuator_tau=None, name="piez
     >>> sys.input_labels, sys.output_labels
     (['u'], ['y', 'ydot', 'h'])
     """
-    p = as_params(params)
+    p = _no_built(as_params(params))
     block_name(name)
     states = ["position", "velocity", "hysteresis"]
     if actuator_tau is None:
@@ -184,10 +198,10 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
     """
     from ..engine.policy import finite_inputs
 
-    p = as_params(params)
+    p = _no_built(as_params(params))
     dt = positive("dt", dt)
     block_name(name)
-    actuator = as_actuator(actuator)
+    actuator = _no_built(as_actuator(actuator))
     clip = actuator.clip
     prm = p.as_dict()
     if actuator.tau is not None:

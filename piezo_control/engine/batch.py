@@ -135,6 +135,12 @@ class Lane:
         if controller.rule != "paper":
             raise ValueError(f"the batch engine runs trigger (21) only (rule='paper'), got "
                              f"rule={controller.rule!r}; use simulate()")
+        built = [f"Actuator.{k}" for k in ("slew_rate", "dac_step") if getattr(actuator, k)
+                 is not None] + (["Actuator.delay"] if actuator.delay != 0.0 else []) + \
+            (["BoucWenParams.modes"] if stage.modes else [])
+        if built:
+            raise ValueError(f"the batch engine does not simulate {', '.join(built)} yet; use "
+                             "simulate(engine='python')")
         if sensor is not None and sensor.velocity not in BATCH_VELOCITIES:
             raise ValueError(f"the batch engine runs Sensor.velocity in {BATCH_VELOCITIES} "
                              f"only, got {sensor.velocity!r}; use simulate()")

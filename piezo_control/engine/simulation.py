@@ -32,6 +32,7 @@ from ..model.params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, 
 from ..model.reference import Reference, as_reference
 from ..sensing.sensor import as_sensor
 from .batch import Lane, kernel_runs, lane_runs, numba_available, run_batch
+from .built import BuiltStage, check_aliasing
 from .continuous import check_reference_bounds, run_continuous
 from .policy import SensedPolicy
 from .records import OK, STALLED, stall_message
@@ -277,8 +278,17 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
 
     if disturbance is not None:
         as_reference(disturbance, "disturbance")
-    plant = Stage(stage, tau=None if actuator is None else actuator.tau,
-                  disturbance=disturbance)
+    built = _built_features(stage, actuator)
+    if built:
+        if trigger != "periodic" or disturbance is not None:
+            raise ValueError(f"{', '.join(built)}: simulated with trigger='periodic' and no "
+                             "disturbance only (the sampled engine of piezo_control.engine."
+                             "built)")
+        check_aliasing(stage, dt)
+        plant = BuiltStage(stage, as_actuator(actuator))
+    else:
+        plant = Stage(stage, tau=None if actuator is None else actuator.tau,
+                      disturbance=disturbance)
     if trigger == "continuous" and disturbance is not None:
         check_reference_bounds(disturbance, "disturbance")
     if sensor is not None:
@@ -287,6 +297,8 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
         raise ImportError("engine='compiled' needs numba: pip install 'piezo_control[fast]'")
     if engine != "python" and numba_available():
         why = _not_compiled(controller, trigger, sensor, disturbance, (y0, v0, h0, u0))
+        if why is None and built:
+            why = f"{', '.join(built)}: the compiled kernel does not simulate them yet"
         if why is not None and engine == "compiled":
             raise ValueError(f"engine='compiled' does not run this loop ({why}): use "
                              "engine='python' or 'auto'")
@@ -315,6 +327,16 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
     return build_response(run, grid, plant, reference, model=model, actuator=actuator,
                           policy=policy, controller=controller, trigger=trigger, dt=dt,
                           wall_time=wall, disturbance=disturbance)
+
+
+def _built_features(stage, actuator):
+    """The features of ``stage`` and ``actuator`` only the built stage simulates, named."""
+    out = [f"BoucWenParams.modes ({len(stage.modes)})"] if stage.modes else []
+    if actuator is not None:
+        out += [f"Actuator.{k}={getattr(actuator, k)!r}" for k, off in
+                (("slew_rate", None), ("delay", 0.0), ("dac_step", None))
+                if getattr(actuator, k) != off]
+    return out
 
 
 def _not_compiled(controller, trigger, sensor, disturbance, initial):

@@ -375,7 +375,9 @@ def decode(data, path="<stage model>") -> StageModel:
         raise FileError(f"{path}: `params` must be a JSON object of M, B, K, P, alpha, beta, "
                         "gamma")
     values = {k: number(v, f"{path}: params.{k}", infinite=False) if k in _PARAMS else v
-              for k, v in raw.items()}
+              for k, v in raw.items() if k != "modes"}
+    if "modes" in raw:
+        values["modes"] = model_modes(raw, f"{path}: params")
     try:
         params = BoucWenParams.from_dict(values)
     except (TypeError, ValueError) as exc:
@@ -436,9 +438,30 @@ def bare(params, *, offset=0.0, h0=0.0, data=None) -> dict:
 
     return encode({
         "params": params, "offset": real("`offset`", offset), "h0": real("`h0`", h0),
-        "free": [], "fixed": params.as_dict(), "bounds": {}, "stderr": {}, "covariance": [],
+        "free": [], "fixed": {k: getattr(params, k) for k in _PARAMS}, "bounds": {},
+        "stderr": {}, "covariance": [],
         "correlation": [], "mse": None, "rmse": None, "rmse_train": None,
         "validation": None, "data": data, "warnings": [], "method": None})
+
+
+def model_modes(model, where) -> tuple:
+    """The ``modes`` of a decoded ``params``/``model`` object (a list of ``{freq, zeta,
+    gain}``; absent: none), as :class:`~piezo_control.Mode`; errors name ``where``."""
+    from ..model.params import Mode
+    from . import userfile as uf
+
+    raw = model.get("modes", [])
+    if not isinstance(raw, list):
+        raise uf.FileError(f"{where}.modes must be an array of {{freq, zeta, gain}}")
+    out = []
+    for i, m in enumerate(raw):
+        m = uf.section(m, f"{where}.modes[{i}]", required=("freq", "zeta", "gain"))
+        try:
+            out.append(Mode(**{k: uf.number(m[k], f"{where}.modes[{i}].{k}", infinite=False)
+                               for k in ("freq", "zeta", "gain")}))
+        except (TypeError, ValueError) as exc:
+            raise uf.FileError(f"{where}.modes[{i}]: {exc}") from None
+    return tuple(out)
 
 
 def check_design_version(version, path):
@@ -471,10 +494,11 @@ def stage_object(data, path="<stage model>") -> dict:
         if not isinstance(fit, dict):
             raise uf.FileError(f"{path}: fit must be null or a stage-model object")
         return fit
-    model = uf.section(data.get("model"), f"{path}: model", required=_PARAMS)
+    model = uf.section(data.get("model"), f"{path}: model", required=_PARAMS,
+                       optional=("modes",))
     values = {k: uf.number(model[k], f"{path}: model.{k}", infinite=False) for k in _PARAMS}
     try:
-        return bare(BoucWenParams(**values))
+        return bare(BoucWenParams(**values, modes=model_modes(model, f"{path}: model")))
     except (TypeError, ValueError) as exc:
         raise uf.FileError(f"{path}: model: {exc}") from None
 

@@ -7,12 +7,16 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import InitVar, asdict, dataclass, fields, replace
 
 from .._validate import extended_real, instance, real
 
 __all__ = ["BoucWenParams", "PZS001", "ETSMC", "DesignWarning", "Actuator", "IDEAL_AMPLIFIER",
-           "PZS001_AMPLIFIER", "clip_voltage"]
+           "PZS001_AMPLIFIER", "clip_voltage", "Mode", "PARAM_NAMES",
+           "AliasingWarning"]
+
+#: The seven Bouc-Wen parameters of :class:`BoucWenParams` (its other field is ``modes``).
+PARAM_NAMES = ("M", "B", "K", "P", "alpha", "beta", "gamma")
 
 
 def clip_voltage(u, u_min, u_max):
@@ -48,12 +52,113 @@ class DesignWarning(UserWarning):
     """A controller design violates a condition of the paper's stability theorems."""
 
 
+class AliasingWarning(UserWarning):
+    """A structural mode lies above the Nyquist rate of a sampled loop (the controller sees it
+    aliased)."""
+
+
 def _check_real(owner: str, name: str, value) -> float:
     """Return ``value`` as a float, or raise naming ``owner.name``."""
     return real(f"{owner}.{name}", value)
 
 
 @dataclass(frozen=True)
+class Mode:
+    """A structural mode of the stage, in parallel with the base mechanics of (1).
+
+    ``q'' + 2 ζ ω q' + ω² q = gain ω² F`` with ``ω = 2π freq`` and the force term
+    ``F = P v − h + d`` of ``M y'' + B y' + K y = K F``; the position that is measured and
+    tracked is ``y + Σ q`` (velocity ``y' + Σ q'``). Each mode has the static gain ``gain``
+    per unit force (the base mechanics have 1).
+
+    Parameters
+    ----------
+    freq : float
+        Natural frequency, Hz (> 0).
+    zeta : float
+        Damping ratio (>= 0).
+    gain : float
+        Static gain per unit force (>= 0; e.g. 0.01 for a mode that carries 1 % of the
+        static displacement).
+
+    Raises
+    ------
+    TypeError
+        If a field is not a real number.
+    ValueError
+        If a field is not finite or out of its range; the message names the field.
+
+    Examples
+    --------
+    >>> from piezo_control import Mode
+    >>> round(Mode(700.0, 0.05, 0.01).omega, 1)
+    4398.2
+    >>> Mode(0.0, 0.05, 0.01)
+    Traceback (most recent call last):
+        ...
+    ValueError: Mode.freq must be > 0, got 0.0
+    """
+
+    freq: float
+    zeta: float
+    gain: float
+
+    def __post_init__(self):
+        object.__setattr__(self, "freq", real("Mode.freq", self.freq, positive=True))
+        object.__setattr__(self, "zeta", real("Mode.zeta", self.zeta, nonneg=True))
+        object.__setattr__(self, "gain", real("Mode.gain", self.gain, nonneg=True))
+        for what, value in (("omega**2", self.omega ** 2), ("2*zeta*omega",
+                                                            2.0 * self.zeta * self.omega)):
+            if not math.isfinite(value) or value <= 0.0 and what == "omega**2":
+                raise ValueError(f"Mode: the derived quantity {what} = {value!r} is not a "
+                                 f"finite positive float (freq={self.freq!r}, "
+                                 f"zeta={self.zeta!r})")
+
+    @property
+    def omega(self) -> float:
+        """``ω = 2π freq``, rad/s."""
+        return 2.0 * math.pi * self.freq
+
+    @property
+    def M(self) -> float:
+        """1: a mode as mechanics ``M q'' + B q' + K q = K (gain F)`` (for :func:`~piezo_control.
+        model._mechanics.mechanics`)."""
+        return 1.0
+
+    @property
+    def B(self) -> float:
+        """``2 ζ ω``: the mode's damping as mechanics (``M = 1``)."""
+        return 2.0 * self.zeta * self.omega
+
+    @property
+    def K(self) -> float:
+        """``ω²``: the mode's stiffness as mechanics (``M = 1``)."""
+        return self.omega ** 2
+
+    def as_dict(self) -> dict:
+        """``freq``, ``zeta``, ``gain`` as a plain ``dict``."""
+        return asdict(self)
+
+
+def _as_modes(value) -> tuple:
+    """``BoucWenParams.modes`` as a tuple of :class:`Mode` (mappings are converted)."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise TypeError(f"BoucWenParams.modes must be a sequence of Mode, got {value!r}")
+    out = []
+    for i, m in enumerate(value):
+        if isinstance(m, dict):
+            unknown = sorted(set(m) - {"freq", "zeta", "gain"})
+            if unknown:
+                raise ValueError(f"BoucWenParams.modes[{i}] has unknown field(s) "
+                                 f"{', '.join(unknown)}")
+            m = Mode(**m)
+        if not isinstance(m, Mode):
+            raise TypeError(f"BoucWenParams.modes[{i}] must be a Mode, got {m!r}")
+        out.append(m)
+    return tuple(out)
+
+
+@dataclass(frozen=True, repr=False, eq=False)
 class BoucWenParams:
     """Parameters of the Bouc-Wen piezo-actuator model, equations (1)–(2).
 
@@ -72,6 +177,10 @@ class BoucWenParams:
         Piezoelectric coefficient, µm/V (> 0).
     alpha, beta, gamma : float
         Shape coefficients of the hysteresis loop (finite).
+    modes : sequence of Mode, optional
+        Structural modes in parallel with the mechanics (default none): the measured
+        position is ``y + Σ q`` (:class:`Mode`). The engines simulate a stage's modes; a
+        controller's model may carry them, but the law (14) uses the seven parameters only.
 
     Raises
     ------
@@ -98,11 +207,16 @@ class BoucWenParams:
     alpha: float
     beta: float
     gamma: float
+    #: The structural modes (an init-only argument, so that the dataclass fields stay the
+    #: seven parameters; kept as the attribute ``modes``, compared and hashed with them).
+    modes: InitVar[tuple] = ()
 
-    def __post_init__(self):
-        for f in fields(self):
-            value = _check_real("BoucWenParams", f.name, getattr(self, f.name))
-            object.__setattr__(self, f.name, value)
+    def __post_init__(self, modes):
+        for name in PARAM_NAMES:
+            value = _check_real("BoucWenParams", name, getattr(self, name))
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "modes", _as_modes(modes))
+
         for name in ("M", "K", "P"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"BoucWenParams.{name} must be > 0, got {getattr(self, name)!r}")
@@ -129,6 +243,21 @@ class BoucWenParams:
             raise ValueError(f"BoucWenParams: the hysteresis bound alpha*P/(beta+gamma) "
                              f"overflows (alpha={self.alpha!r}, P={P!r}, beta={self.beta!r}, "
                              f"gamma={self.gamma!r})")
+
+    def _key(self):
+        return tuple(getattr(self, n) for n in PARAM_NAMES) + (self.modes,)
+
+    def __eq__(self, other):
+        if other.__class__ is not self.__class__:
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self):
+        return hash(self._key())
+
+    def __repr__(self):
+        values = ", ".join(f"{n}={getattr(self, n)!r}" for n in PARAM_NAMES)
+        return f"BoucWenParams({values}{f', modes={self.modes!r}' if self.modes else ''})"
 
     # -- derived quantities ------------------------------------------------
     @property
@@ -182,40 +311,45 @@ class BoucWenParams:
         return ((0.0, 1.0), (-self.K / self.M, -self.B / self.M))
 
     def replace(self, **changes) -> BoucWenParams:
-        """Return a copy with some fields changed (validated again)."""
+        """Return a copy with some fields (or ``modes``) changed (validated again)."""
+        changes.setdefault("modes", self.modes)
         return replace(self, **changes)
 
     def as_dict(self) -> dict:
-        """The seven parameters as a plain ``dict``."""
-        return asdict(self)
+        """The seven parameters as a plain ``dict``, plus ``modes`` (a list of
+        :meth:`Mode.as_dict`) when the stage has modes."""
+        out = {n: getattr(self, n) for n in PARAM_NAMES}
+        if self.modes:
+            out["modes"] = [m.as_dict() for m in self.modes]
+        return out
 
     @classmethod
     def from_dict(cls, data) -> BoucWenParams:
-        """Build from a mapping with exactly the seven field names.
+        """Build from a mapping with exactly the seven field names (and optionally
+        ``modes``, a list of ``{freq, zeta, gain}``).
 
         Raises
         ------
         ValueError
             If a field is missing or an unknown key is present.
         """
-        names = [f.name for f in fields(cls)]
-        unknown = sorted(set(data) - set(names))
+        unknown = sorted(set(data) - set(PARAM_NAMES) - {"modes"})
         if unknown:
             raise ValueError(f"unknown BoucWenParams field(s): {', '.join(unknown)}")
-        missing = [n for n in names if n not in data]
+        missing = [n for n in PARAM_NAMES if n not in data]
         if missing:
             raise ValueError(f"missing BoucWenParams field(s): {', '.join(missing)}")
-        return cls(**{n: data[n] for n in names})
+        return cls(**{n: data[n] for n in PARAM_NAMES}, modes=data.get("modes", ()))
 
 
 #: The model's parameters in a controller or estimator block's python-control ``params``:
 #: prefixed, so that an interconnect with the stage's own ``M, B, K, ...`` keeps them apart.
-MODEL_KEYS = tuple(f"model_{f.name}" for f in fields(BoucWenParams))
+MODEL_KEYS = tuple(f"model_{name}" for name in PARAM_NAMES)
 
 
 def model_block_params(model: BoucWenParams) -> dict:
     """``model`` as block ``params``: ``{"model_M": M, ..., "model_gamma": gamma}``."""
-    return dict(zip(MODEL_KEYS, (getattr(model, f.name) for f in fields(model)), strict=True))
+    return dict(zip(MODEL_KEYS, (getattr(model, name) for name in PARAM_NAMES), strict=True))
 
 
 #: Thorlabs PZS001 piezo stack, identified parameters of Table 1 of the paper.
@@ -406,6 +540,21 @@ class Actuator:
         ideal amplifier, ``v = u``.
     u_min, u_max : float, optional
         Voltage limits, V (``u_min < u_max``; ``±inf`` for none).
+    slew_rate : float or None, optional
+        Largest rate of the stack voltage ``S``, V/s (> 0; ``None``, default: none), on top
+        of the lag: ``v' = clip((u_in − v)/tau, −S, S)``; with ``tau=None`` a ramp at ``S``
+        to the command. An amplifier whose output current is limited to ``I_max`` driving a
+        stack of capacitance ``C`` is slew-limited at ``S = I_max / C`` (e.g. 30 mA into
+        1 µF: 3e4 V/s).
+    delay : float, optional
+        Transport delay ``D`` between the controller and the amplifier, s (>= 0, finite,
+        any value, not only a multiple of the sampling period; default 0): the command
+        computed at ``t_k`` reaches the amplifier at ``t_k + D``.
+    dac_step : float or None, optional
+        Resolution ``q`` of the converter that outputs the command, V (> 0; ``None``,
+        default: exact): the amplifier receives ``q · round(u/q)`` of the clipped command
+        (:func:`~piezo_control.sensing.sensor.quantise_scalar`, the rounding of the
+        sensor's position quantum, ties upwards).
 
     Notes
     -----
@@ -413,6 +562,12 @@ class Actuator:
     clipped to ``[u_min, u_max]``; the *clipped* command is what the controller holds, what
     drives the amplifier and what drives the controller's internal hysteresis model (which
     does not know the lag). With ``tau``, the true ``h`` of the stage is driven by ``v``.
+    The converter's rounding, the delay and the slew limit belong to the stage side: the
+    controller's internal model is driven by the clipped command when it is computed.
+    The slew limit, the delay, the converter's resolution and a stage's structural
+    modes (:class:`Mode`) are simulated exactly by the Python sampled engine
+    (:mod:`piezo_control.engine.built`); the compiled kernel and the continuous trigger
+    refuse them (``engine="auto"`` falls back to the Python engine).
 
     Examples
     --------
@@ -428,10 +583,16 @@ class Actuator:
     tau: float | None = None
     u_min: float = -math.inf
     u_max: float = math.inf
+    slew_rate: float | None = None
+    delay: float = 0.0
+    dac_step: float | None = None
 
     def __post_init__(self):
-        if self.tau is not None:
-            object.__setattr__(self, "tau", real("Actuator.tau", self.tau, positive=True))
+        for name in ("tau", "slew_rate", "dac_step"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, real(f"Actuator.{name}", getattr(self, name),
+                                                    positive=True))
+        object.__setattr__(self, "delay", real("Actuator.delay", self.delay, nonneg=True))
         for name in ("u_min", "u_max"):
             object.__setattr__(self, name, extended_real(f"Actuator.{name}", getattr(self, name)))
         if not self.u_min < self.u_max:
@@ -441,6 +602,12 @@ class Actuator:
                 self.u_max < 0:
             raise ValueError(f"Actuator limits must allow a finite voltage, got "
                              f"[{self.u_min!r}, {self.u_max!r}]")
+
+    @property
+    def built(self) -> bool:
+        """True with a slew limit, a transport delay or a converter resolution (the
+        features only the Python sampled engine simulates)."""
+        return self.slew_rate is not None or self.delay != 0.0 or self.dac_step is not None
 
     @property
     def limited(self) -> bool:
@@ -457,8 +624,13 @@ class Actuator:
         return replace(self, **changes)
 
     def as_dict(self) -> dict:
-        """``tau``, ``u_min``, ``u_max`` as a plain ``dict``."""
-        return asdict(self)
+        """``tau``, ``u_min``, ``u_max`` as a plain ``dict``, plus ``slew_rate``, ``delay`` and
+        ``dac_step`` where they are set (so that files without them read as before)."""
+        out = asdict(self)
+        for name, off in (("slew_rate", None), ("delay", 0.0), ("dac_step", None)):
+            if out[name] == off:
+                del out[name]
+        return out
 
 
 #: An ideal amplifier: no lag, no limits.

@@ -8,16 +8,15 @@ laws (``"normal"``) or at the corners of the box (``"corners"``); the result fee
 from __future__ import annotations
 
 import itertools
-from dataclasses import fields
 
 import numpy as np
 
 from .._validate import choice, integer, real
-from .params import BoucWenParams, as_params
+from .params import PARAM_NAMES, BoucWenParams, as_params
 
 __all__ = ["Stages", "perturbed"]
 
-_NAMES = tuple(f.name for f in fields(BoucWenParams))
+_NAMES = PARAM_NAMES
 #: Draws allowed per requested stage before giving up (uniform and normal draws).
 MAX_DRAWS_PER_STAGE = 20
 

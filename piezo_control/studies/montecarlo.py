@@ -595,7 +595,8 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
     if disturbance is not None:
         as_reference(disturbance, "disturbance")
     per_run = (trigger == "continuous" or disturbance is not None
-               or not _batch_runs(controller, act, sensor))
+               or not _batch_runs(controller, act, sensor)
+               or act.built or any(st.modes for st in stages))
     if not per_run:
         T, dt = _check_horizon(reference, T, dt)
         sensors = None if sensor is None else [sensor.replace(seed=run_seed(seed, i))

@@ -1,0 +1,303 @@
+"""The stage as it is built: slew limit, transport delay, converter resolution, modes, exact.
+
+On top of :mod:`piezo_control.engine.stage` (voltage limits, amplifier lag ``τ``):
+
+* a **slew limit** ``S``: ``v' = clip((u_in − v)/τ, −S, S)``. For a constant amplifier input
+  ``u_in`` from ``v₀`` (``Δ = u_in − v₀``) the stack voltage ramps at ``±S`` while
+  ``|u_in − v| > S τ`` (for ``s < s₁ = (|Δ| − S τ)/S``), then follows the exponential
+  ``u_in ∓ S τ e^{−(s − s₁)/τ}``; with ``τ = None`` it ramps until ``s₁ = |Δ|/S`` and then
+  stays at ``u_in`` (:func:`slew_ramp_end`, :func:`slew_voltage`). ``v`` is monotone between
+  changes of ``u_in``, so ``h(s) = J(h₀, v(s) − v₀)`` is the closed-form jump map along it;
+* a **transport delay** ``D = m dt + r`` (``0 <= r < dt``): the command computed at ``t_k``
+  reaches the amplifier at ``t_k + D``; in the hold ``[t_k, t_{k+1})`` the amplifier input is
+  the command of ``t_{k−m−1}`` until ``t_k + r`` and that of ``t_{k−m}`` after it (a queue
+  of the pending commands, filled with ``u(0⁻)``);
+* a **converter resolution** ``q``: the amplifier receives ``q · round(u/q)`` of the clipped
+  command (:func:`~piezo_control.sensing.sensor.quantise_scalar`);
+* **structural modes** (:class:`~piezo_control.Mode`): each ``q'' + 2ζω q' + ω² q =
+  gain ω² F`` is a 2-state linear system driven by the same force ``F = P v − h`` as the
+  mechanics, with the closed-form transition of :mod:`~piezo_control.model._mechanics`
+  (``M = 1, B = 2ζω, K = ω²``, force term ``gain F``) and the same Gauss–Legendre forced
+  response (:func:`~piezo_control.engine.stage.piece`). The position that is measured and
+  tracked is ``y + Σ q``.
+
+Each hold is cut where the force stops being analytic or smooth on the scale of the
+quadrature: at the change of the amplifier input, at the ramp → exponential switch (and at
+the ramp's end without a lag), where ``h`` changes sign, into pieces of at most
+``RAMP_PIECE`` over the fastest rate of the ramp (``(|β| + |γ|) S`` and the oscillators'
+``ω``), of ``LAG_PIECE τ`` along the exponential (as the lagged stage), up to ``LAG_SETTLED
+τ`` after the switch; after it the force is constant and every oscillator flows in closed
+form. See :ref:`exact-stage-built`.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import warnings
+
+from ..model._mechanics import mechanics
+from ..model.hysteresis import jump_scalar, zero_crossing
+from ..model.params import AliasingWarning
+from ..sensing.sensor import quantise_scalar
+from .stage import LAG_PIECE, LAG_SETTLED, lag_voltage, piece
+
+__all__ = ["BuiltStage", "slew_ramp_end", "slew_voltage", "slew_time_at", "slew_cuts",
+           "built_hold", "dac_voltage", "check_aliasing"]
+
+#: Longest forced piece, in units of ``1 / (fastest rate)`` (ramp of ``h``, oscillators).
+RAMP_PIECE = 1.0
+
+
+def check_aliasing(stage, dt):
+    """Warn (:class:`~piezo_control.AliasingWarning`) for each mode of ``stage`` above the
+    Nyquist rate ``1/(2 dt)`` of a loop sampled at ``dt`` (``dt=None``: not sampled)."""
+    if dt is None:
+        return
+    for i, m in enumerate(stage.modes):
+        if m.freq > 0.5 / dt:
+            warnings.warn(f"BoucWenParams.modes[{i}].freq = {m.freq!r} Hz is above the "
+                          f"Nyquist rate 1/(2 dt) = {0.5 / dt!r} Hz of the loop sampled at "
+                          f"dt = {dt!r} s: the controller sees it aliased", AliasingWarning,
+                          stacklevel=3)
+
+
+def dac_voltage(u, q):
+    """The converter's output ``q · round(u/q)`` (``q = 0``: ``u`` itself), V."""
+    return u if q == 0.0 else quantise_scalar(u, q)
+
+
+def slew_ramp_end(du, tau, S):
+    """Duration ``s₁`` of the ramp at ``±S`` of a move ``du = u_in − v₀``, s.
+
+    ``(|du| − S τ)/S`` while ``|du| > S τ`` (0 otherwise); with ``τ = 0`` (no lag)
+    ``|du|/S``; without a slew limit (``S = inf``) 0.
+    """
+    a = abs(du)
+    if S == math.inf:
+        return 0.0
+    if tau == 0.0:
+        return a / S
+    return (a - S * tau) / S if a > S * tau else 0.0
+
+
+def slew_voltage(v0, u, s, tau, S):
+    """Stack voltage a time ``s >= 0`` after the amplifier input became ``u`` (from ``v₀``).
+
+    ``v' = clip((u − v)/τ, −S, S)`` in closed form: the ramp ``v₀ ± S s`` for ``s < s₁``
+    (:func:`slew_ramp_end`), then the lag's exponential (:func:`~piezo_control.engine.stage.
+    lag_voltage`) from ``u ∓ S τ``; with ``τ = 0`` the ramp then ``u``.
+    """
+    du = u - v0
+    s1 = slew_ramp_end(du, tau, S)
+    if s < s1:
+        return v0 + S * s if du > 0.0 else v0 - S * s
+    if tau == 0.0:
+        return u
+    vb = v0 if s1 == 0.0 else (u - S * tau if du > 0.0 else u + S * tau)
+    return lag_voltage(vb, u, s - s1, tau)
+
+
+def slew_time_at(v0, u, r, tau, S):
+    """The time at which the stack voltage has moved by ``r > 0`` towards ``u`` (inf: never).
+
+    The inverse of :func:`slew_voltage` on its monotone path: ``r/S`` on the ramp, then
+    ``s₁ − τ log(1 − (r − r₁)/(|Δ| − r₁))`` with the ramp's distance ``r₁``.
+    """
+    a = abs(u - v0)
+    s1 = slew_ramp_end(u - v0, tau, S)
+    ramp = a if tau == 0.0 else (a - S * tau if s1 > 0.0 else 0.0)
+    if r <= ramp:
+        return r / S
+    if tau == 0.0 or r >= a:
+        return math.inf
+    return s1 - tau * math.log1p(-(r - ramp) / (a - ramp))
+
+
+def slew_cuts(h0, v0, u, T, tau, S, ap, beta, gamma, w_max):
+    """Piece boundaries in ``[0, T]`` of a hold at the amplifier input ``u`` (sorted, unique),
+    and the time after which the force is constant (module notes)."""
+    cuts = {0.0, T}
+    du = u - v0
+    if du == 0.0:
+        return sorted(cuts), 0.0
+    kb = abs(beta) + abs(gamma)
+    s1 = slew_ramp_end(du, tau, S)
+    settle = s1 + LAG_SETTLED * tau
+    if s1 > 0.0:                                       # the ramp
+        end = min(s1, T)
+        n = math.ceil(end * max(kb * S, w_max) / RAMP_PIECE)
+        cuts.update(end * i / n for i in range(1, n + 1))
+    if tau > 0.0 and s1 < T:                           # the exponential after it
+        lag_end = min(T, settle)
+        kd = kb * (S * tau if s1 > 0.0 else abs(du))
+        longest = RAMP_PIECE / w_max
+        s = s1
+        while s < lag_end:
+            step = LAG_PIECE * tau / max(1.0, kd * math.exp(-(s - s1) / tau))
+            s = min(lag_end, s + min(step, longest))
+            cuts.add(s)
+    r = zero_crossing(h0, 1.0 if du > 0.0 else -1.0, ap, beta, gamma)
+    tc = slew_time_at(v0, u, r, tau, S)
+    if 0.0 < tc < T:
+        cuts.add(tc)
+    return sorted(cuts), settle
+
+
+def built_hold(y, qs, h, vs, u, T, tau, S, P, ap, beta, gamma, oscillators, w_max):
+    """The built stage's state a time ``T`` after its amplifier input became ``u``.
+
+    Parameters
+    ----------
+    y : list of float
+        ``[y, ẏ]`` of the mechanics.
+    qs : list of list of float
+        ``[q, q']`` of each mode.
+    h, vs : float
+        Hysteresis and stack voltage at the start.
+    u : float
+        The amplifier input, held over ``[0, T]``, V.
+    T, tau, S : float
+        Duration, lag (0: none) and slew limit (inf: none).
+    P, ap, beta, gamma : float
+        The stage's ``P`` and its Bouc-Wen element (``αP, β, γ``).
+    oscillators : sequence of (Mechanics, float)
+        The mechanics with gain 1, then each mode with its gain.
+    w_max : float
+        The fastest natural frequency of the oscillators, rad/s.
+
+    Returns
+    -------
+    states : list of list of float
+        ``[y, ẏ]`` then ``[q, q']`` of each mode, at ``T``.
+    h, vs : float
+        At ``T``.
+    """
+    edges, settle = slew_cuts(h, vs, u, T, tau, S, ap, beta, gamma, w_max)
+    moving = u != vs
+
+    def force(s):
+        v = slew_voltage(vs, u, s, tau, S)
+        return P * v - jump_scalar(h, v - vs, ap, beta, gamma)
+
+    states = [list(y)] + [list(q) for q in qs]
+    for i in range(len(edges) - 1):
+        a, b = edges[i], edges[i + 1]
+        forced = moving and a < settle
+        for j, (mc, gain) in enumerate(oscillators):
+            z = states[j]
+            fa = force if j == 0 else (lambda s, g=gain: g * force(s))
+            z[0], z[1] = piece(a, b, z[0], z[1], forced, fa, mc)
+    v_end = slew_voltage(vs, u, T, tau, S)
+    return states, jump_scalar(h, v_end - vs, ap, beta, gamma), v_end
+
+
+class BuiltStage:
+    """The stage with a slew limit, a transport delay, a converter and structural modes.
+
+    Parameters
+    ----------
+    params : BoucWenParams
+        The stage (with its :attr:`~piezo_control.BoucWenParams.modes`).
+    actuator : Actuator
+        Lag ``tau``, ``slew_rate``, ``delay`` and ``dac_step`` (the limits are the
+        controller's).
+
+    Notes
+    -----
+    :meth:`zoh` gives the sampled engine's step; the step carries the state the engine does
+    not see (the mechanics' own ``y, ẏ``, the modes, the queue of pending commands) and must
+    be called once per sample, in order, from ``t = 0``. The engine sees (and records) the
+    measured ``y + Σ q``, ``ẏ + Σ q'``; :meth:`hold` continues a recorded sample.
+    """
+
+    closed_form = False
+
+    def __init__(self, params, actuator):
+        self.params = params
+        self.P = params.P
+        self.element = params.element
+        self.mech = mechanics(params)
+        self.tau = 0.0 if actuator.tau is None else actuator.tau
+        self.S = math.inf if actuator.slew_rate is None else actuator.slew_rate
+        self.delay = actuator.delay
+        self.q = 0.0 if actuator.dac_step is None else actuator.dac_step
+        self.oscillators = ((self.mech, 1.0),) + tuple((mechanics(m), m.gain)
+                                                      for m in params.modes)
+        self.w_max = max(math.sqrt(mc.a) for mc, _ in self.oscillators)
+        self.dt = None
+        self._r = 0.0
+        self._records = []
+
+    def _hold(self, z, h, vs, u, T):
+        ap, beta, gamma = self.element
+        states, h1, vs1 = built_hold(z[0], z[1:], h, vs, u, T, self.tau, self.S, self.P, ap,
+                                     beta, gamma, self.oscillators, self.w_max)
+        return states, h1, vs1
+
+    @staticmethod
+    def measured(states):
+        """``(y + Σ q, ẏ + Σ q')`` of the oscillator states."""
+        return (states[0][0] + sum(z[0] for z in states[1:]),
+                states[0][1] + sum(z[1] for z in states[1:]))
+
+    def _split(self, dt):
+        """``(m, r)`` with ``delay = m dt + r``, ``0 <= r < dt`` (``r`` within ``1e-12 dt``
+        of 0 or ``dt`` is snapped, so a delay of whole samples has no sliver of a piece)."""
+        m = math.floor(self.delay / dt)
+        r = self.delay - m * dt
+        if r <= 1e-12 * dt:
+            r = 0.0
+        elif r >= dt * (1.0 - 1e-12):
+            m, r = m + 1, 0.0
+        return m, r
+
+    def _sample(self, z, h, vs, first, second, T):
+        """The state ``T`` (``0 <= T <= dt``) into a sample whose amplifier input is
+        ``first`` until the delay's fraction ``r``, then ``second``."""
+        r = self._r
+        if r > 0.0:
+            z, h, vs = self._hold(z, h, vs, first, min(r, T))
+            if T <= r:
+                return z, h, vs
+        return self._hold(z, h, vs, second, T - r)
+
+    def zoh(self, dt):
+        """The sampled engine's step over one period ``dt`` (the protocol of
+        :meth:`~piezo_control.engine.stage.Stage.zoh`).
+
+        Returns ``step(y, ydot, h, vs, u, t) -> (y', ydot', h', vs', h⁺)``; ``y, ydot`` are
+        the measured position and velocity (the step keeps the oscillators' own states; at
+        the first call it starts the mechanics from ``y, ydot`` and the modes at rest, and
+        fills the queue of pending commands with ``vs = u(0⁻)``).
+        """
+        self.dt = dt
+        m, self._r = self._split(dt)
+        instant = self._r == 0.0 and self.tau == 0.0 and self.S == math.inf
+        self._records = records = []
+        pending = collections.deque(maxlen=m + 2)
+        box = {}
+
+        def step(y, v, h, vs, u, t):
+            if not records:
+                pending.extend([vs] * (m + 1))
+                box["z"] = [[y, v]] + [[0.0, 0.0] for _ in self.params.modes]
+            pending.append(dac_voltage(u, self.q))
+            first, second = pending[0], pending[1]
+            z = box["z"]
+            records.append((z, h, vs, first, second))
+            hp = jump_scalar(h, second - vs, *self.element) if instant else h
+            z, h, vs = self._sample(z, h, vs, first, second, dt)
+            box["z"] = z
+            y1, v1 = self.measured(z)
+            return y1, v1, h, vs, hp
+
+        return step
+
+    def hold(self, y, v, h, vs, u, t0, T):
+        """``(y, ẏ, h, vs)`` (measured position and velocity) a time ``0 <= T <= dt`` after
+        the recorded sample at ``t0`` of the last run of the :meth:`zoh` step (``y, v, h, vs,
+        u`` are that sample's record, kept by the step)."""
+        z, h, vs, first, second = self._records[round(t0 / self.dt)]
+        z, h, vs = self._sample(z, h, vs, first, second, T)
+        return (*self.measured(z), h, vs)
