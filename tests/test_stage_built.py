@@ -257,3 +257,38 @@ def test_modes_and_actuator_round_trip_through_dicts_and_old_dicts_still_load():
     a = Actuator(tau=1e-4, slew_rate=3e4, delay=1e-4, dac_step=0.01)
     assert Actuator(**a.as_dict()) == a
     assert set(Actuator(tau=1e-4).as_dict()) == {"tau", "u_min", "u_max"}
+
+
+def test_stage_model_and_design_files_round_trip_modes(tmp_path):
+    from piezo_control.io.stagefile import read_stage_model, write_stage_model
+    from piezo_control.io.userfile import FileError
+
+    path = write_stage_model(tmp_path / "stage.json", STAGE)
+    assert read_stage_model(path).params == STAGE
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0, slew_rate=3e4, delay=2.37e-4,
+                   dac_step=150.0 / 4096)
+    d = Design(model=STAGE, controller=DESIGN, actuator=act, trigger="periodic", dt=1e-4)
+    d.save(tmp_path / "d.json")
+    back = Design.load(tmp_path / "d.json")
+    assert back == d and back.model.modes == STAGE.modes and back.actuator == act
+    old = Design(model=PZS001, actuator=Actuator(tau=1e-4)).to_dict()   # a file without them
+    assert "modes" not in old["model"] and "slew_rate" not in old["actuator"]
+    assert Design.from_dict(old).model.modes == ()
+    bad = d.to_dict()
+    bad["model"]["modes"][0]["zeta"] = -1.0
+    with pytest.raises(FileError, match=r"model.modes\[0\].*Mode.zeta"):
+        Design.from_dict(bad)
+
+
+def test_monte_carlo_runs_built_stages_in_python_and_blocks_refuse(bw_ref):
+    from piezo_control import monte_carlo, sampled_piezo_plant
+
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0, slew_rate=3e4, delay=1.37e-4)
+    d = Design(model=MODEL, controller=DESIGN, actuator=act, trigger="periodic", dt=1e-4)
+    mc = monte_carlo(d, [STAGE, STAGE.replace(P=0.018)], Step(1.0), 0.004, keep_responses=True)
+    ys, _ = _reference_built(Step(1.0), 0.004, 1e-4, STAGE, MODEL, DESIGN, act, bw_ref)
+    assert np.max(np.abs(mc.responses[0].output("y") - ys)) <= 1e-8
+    with pytest.raises(ValueError, match="modes"):
+        sampled_piezo_plant(STAGE, dt=1e-4)
+    with pytest.raises(ValueError, match="slew_rate"):
+        sampled_piezo_plant(PZS001, dt=1e-4, actuator=act)
