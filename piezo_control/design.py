@@ -421,7 +421,13 @@ class Design:
         a = self.actuator
         act = "ideal amplifier (no limits, no lag)" if a is None else \
             f"[{a.u_min:g}, {a.u_max:g}] V, lag " + \
-            ("none" if a.tau is None else f"{a.tau:g} s")
+            ("none" if a.tau is None else f"{a.tau:g} s") + \
+            ("" if a.slew_rate is None else f", slew {a.slew_rate:g} V/s") + \
+            ("" if a.delay == 0.0 else f", delay {a.delay:g} s") + \
+            ("" if a.dac_step is None else f", DAC step {a.dac_step:g} V")
+        modes = "" if stage is None or not stage.modes else "; modes " + ", ".join(
+            f"{md.freq:g} Hz (zeta {md.zeta:g}, gain {md.gain:g})" for md in stage.modes)
+        stage_text += modes
         samp = "exact events of (21)" if self.trigger == "continuous" else \
             f"periodic, dt = {self.dt:g} s"
         out = [("stage", stage_text), ("model", model_text), ("controller", ctrl),
