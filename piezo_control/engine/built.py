@@ -33,6 +33,7 @@ form. See :ref:`exact-stage-built`.
 from __future__ import annotations
 
 import collections
+import functools
 import math
 import warnings
 
@@ -40,7 +41,7 @@ from ..model._mechanics import mechanics
 from ..model.hysteresis import jump_scalar, zero_crossing
 from ..model.params import AliasingWarning
 from ..sensing.sensor import quantise_scalar
-from .stage import LAG_PIECE, LAG_SETTLED, lag_voltage, piece
+from .stage import LAG_PIECE, LAG_SETTLED, NODES, lag_voltage, piece
 
 __all__ = ["BuiltStage", "slew_ramp_end", "slew_voltage", "slew_time_at", "slew_cuts",
            "built_hold", "dac_voltage", "check_aliasing"]
@@ -176,6 +177,7 @@ def built_hold(y, qs, h, vs, u, T, tau, S, P, ap, beta, gamma, oscillators, w_ma
     edges, settle = slew_cuts(h, vs, u, T, tau, S, ap, beta, gamma, w_max)
     moving = u != vs
 
+    @functools.lru_cache(maxsize=4 * NODES)      # each oscillator asks at the same nodes
     def force(s):
         v = slew_voltage(vs, u, s, tau, S)
         return P * v - jump_scalar(h, v - vs, ap, beta, gamma)
