@@ -116,8 +116,28 @@ def slew_time_at(v0, u, r, tau, S):
 
 
 def slew_cuts(h0, v0, u, T, tau, S, ap, beta, gamma, w_max):
-    """Piece boundaries in ``[0, T]`` of a hold at the amplifier input ``u`` (sorted, unique),
-    and the time after which the force is constant (module notes)."""
+    """Piece boundaries of a hold at the amplifier input ``u`` (module notes).
+
+    Parameters
+    ----------
+    h0, v0 : float
+        Hysteresis and stack voltage at the start of the hold.
+    u, T : float
+        The amplifier input (V) and the hold's length (s).
+    tau, S : float
+        Lag (0: none) and slew limit (inf: none).
+    ap, beta, gamma : float
+        The Bouc-Wen element.
+    w_max : float
+        The fastest oscillator's natural frequency, rad/s.
+
+    Returns
+    -------
+    edges : list of float
+        Sorted, unique, from 0 to ``T``.
+    settle : float
+        The time after which the force is constant (the ramp's end plus ``LAG_SETTLED τ``).
+    """
     cuts = {0.0, T}
     du = u - v0
     if du == 0.0:
