@@ -55,7 +55,7 @@ from dataclasses import dataclass, fields, replace
 
 from ._validate import choice, positive
 from .io import userfile as uf
-from .io.stagefile import DESIGN_FORMAT, DESIGN_VERSION, check_design_version
+from .io.stagefile import DESIGN_FORMAT, DESIGN_VERSION, check_design_version, model_modes
 from .model.params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_params
 from .model.reference import Multisine, Reference, Sine, SmoothStep, Step, as_reference
 from .sensing.sensor import Sensor, as_sensor
@@ -294,11 +294,13 @@ class Design:
         check_design_version(data["version"], source)
         kw = {}
         try:
-            m = uf.section(data["model"], f"{source}: model", required=_MODEL)
+            m = uf.section(data["model"], f"{source}: model", required=_MODEL,
+                           optional=("modes",))
             values = {k: uf.number(m[k], f"{source}: model.{k}", infinite=False)
                       for k in _MODEL}
             try:
-                kw["model"] = BoucWenParams(**values)
+                kw["model"] = BoucWenParams(**values,
+                                            modes=model_modes(m, f"{source}: model"))
             except (TypeError, ValueError) as exc:
                 raise uf.FileError(f"{source}: model: {exc}") from None
             kw["controller"] = _object(ETSMC, data.get("controller"), f"{source}: controller",
@@ -419,7 +421,13 @@ class Design:
         a = self.actuator
         act = "ideal amplifier (no limits, no lag)" if a is None else \
             f"[{a.u_min:g}, {a.u_max:g}] V, lag " + \
-            ("none" if a.tau is None else f"{a.tau:g} s")
+            ("none" if a.tau is None else f"{a.tau:g} s") + \
+            ("" if a.slew_rate is None else f", slew {a.slew_rate:g} V/s") + \
+            ("" if a.delay == 0.0 else f", delay {a.delay:g} s") + \
+            ("" if a.dac_step is None else f", DAC step {a.dac_step:g} V")
+        modes = "" if stage is None or not stage.modes else "; modes " + ", ".join(
+            f"{md.freq:g} Hz (zeta {md.zeta:g}, gain {md.gain:g})" for md in stage.modes)
+        stage_text += modes
         samp = "exact events of (21)" if self.trigger == "continuous" else \
             f"periodic, dt = {self.dt:g} s"
         out = [("stage", stage_text), ("model", model_text), ("controller", ctrl),
