@@ -34,10 +34,6 @@ EXCITATIONS = ("mixed", "staircase", "sine", "nested")
 
 __all__ = ["register", "status_line"]
 
-#: Shortest hold of a staircase level in :func:`piezo_control.identification.excitation`, s, and
-#: the share of a ``mixed`` record that is a staircase (for the up-front size check).
-STAIRCASE_HOLD = 0.1
-MIXED_STAIRCASE_SHARE = 0.4
 #: Float64 series per sample while the identification evaluates one population member.
 IDENTIFY_ROWS = 3
 
@@ -226,14 +222,12 @@ def _cmd_identify(args):
 
 def check_synth_size(args):
     """Refuse up front a record (or its staircase) larger than the memory budget."""
-    from .._validate import check_memory, n_samples
+    from .._validate import n_samples
+    from ..identification.synthetic import check_staircase_size
 
     n_samples(args.duration, args.dt, rows=6)
-    share = {"staircase": 1.0, "mixed": MIXED_STAIRCASE_SHARE}.get(args.excitation, 0.0)
-    levels = math.ceil(share * args.duration / STAIRCASE_HOLD) + 2 if share else 0
-    check_memory(8.0 * 3 * levels, f"{levels:,} staircase levels (--duration "
-                 f"{args.duration:g} s, one level per {STAIRCASE_HOLD:g}-0.3 s)",
-                 "use a shorter --duration or --excitation sine/nested")
+    check_staircase_size(args.excitation, args.duration, f"--duration {args.duration:g} s",
+                         "use a shorter --duration or --excitation sine/nested")
 
 
 def _cmd_synth(args):

@@ -59,6 +59,8 @@ DEFAULT_HORIZON = 10.0
 #: batch engine are joined) and its metrics and assessment (a few kB), so 100,000 runs
 #: stay well inside the 4 GiB memory budget of the batch engine's buffers.
 MAX_RUNS = 100_000
+#: Corners of a ``--box`` (two values of each of its six parameters).
+BOX_CORNERS = 64
 _PARAMS = ("M", "B", "K", "P", "alpha", "beta", "gamma")
 _HEAD = {"settling_time": "settling", "error": "error", "updates_per_s": "updates",
          "u_min": "u_min", "u_max": "u_max", "bias": "bias", "chatter": "chatter"}
@@ -215,7 +217,7 @@ def run(args):
     from ..design import Design
     from ..io._atomic import atomic_savefig, atomic_write_text, output_folder
     from ..io.stagefile import json_ready
-    from ..studies.montecarlo import monte_carlo
+    from ..studies.montecarlo import check_study_memory, monte_carlo
     from ._common import executor_from_args
 
     chosen = dsg.design_from_args(args, base=Design())
@@ -233,6 +235,9 @@ def run(args):
     if not variants:
         variants = {d.name or "design": d.controller}
     reference = reference_from_args(args)
+    # every variant's result is kept: the whole study, before a stage is drawn
+    check_study_memory((args.n + (BOX_CORNERS if args.box is not None else 0)) * len(variants),
+                       T, d.dt, trigger=d.trigger)
     stages, rejected, drawn = _stages(args, d)
     window = min(WINDOW, 0.5 * T)
     dsg.announce(chosen)

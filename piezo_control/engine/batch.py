@@ -372,8 +372,17 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
         raise ValueError(f"backend='numpy' runs law='paper' without amplifier lag and sensor "
                          f"only, lane {real_stage[0]} has more: use backend='numba'")
     nl = len(lanes)
-    t = np.arange(n_samples(T, dt, rows=12)) * dt
-    n = t.size
+    n = n_samples(T, dt, rows=12)
+    stride = max(1, n // grid_points)
+    # the buffers that scale with the lanes, before any is allocated: x̃1 on the figure
+    # grid, the block buffer, the per-lane tables and accumulators (and the full records)
+    n_grid = len(range(0, n, stride))
+    per_lane = n_grid + min(block, n) + len(_EVERY) + len(_FIRED) + len(_STATE) + 40
+    if record == "full":
+        per_lane += n * len(FIELDS)
+    check_memory(8.0 * nl * per_lane, f"a batch of {nl:,} lanes x {n:,} samples",
+                 "use fewer lanes (smaller chunks), a shorter horizon or a larger dt")
+    t = np.arange(n) * dt
     xd_arrays = [np.ascontiguousarray(a, dtype=float) for a in reference.derivatives(t)[:3]]
     tables = [lane.constants(dt) for lane in lanes]
     E = np.array([tb[0] for tb in tables], dtype=float).T.copy()
@@ -410,7 +419,6 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     out.e_sum_after = np.zeros(nl)
     out.bias_sum = np.zeros(nl)
     out.bias_count = 0
-    stride = max(1, n // grid_points)
     out.grid = t[::stride]
     out.e_grid = np.full((out.grid.size, nl), np.nan)
     i_sse = int(np.argmax(t >= t[-1] - window))
@@ -421,8 +429,6 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     buf = np.full((block, nl), np.nan)
     full = record == "full"
     if full:
-        check_memory(8.0 * n * nl * len(FIELDS), f"full records of {nl} lanes x {n:,} samples",
-                     "use record='metrics' or fewer lanes")
         rows = {k: np.full((n, nl), np.nan) for k in FIELDS}
         rows["t"][:] = t[:, None]
     out.rows = rows if full else None

@@ -11,10 +11,43 @@ from ..io.data import MIN_SAMPLES
 from ..model.params import PZS001, BoucWenParams, as_params
 from .model import simulate_output
 
-__all__ = ["EXCITATIONS", "SyntheticData", "excitation", "synthetic_data"]
+__all__ = ["EXCITATIONS", "SyntheticData", "excitation", "synthetic_data",
+           "check_staircase_size", "STAIRCASE_HOLD", "MIXED_STAIRCASE_SHARE"]
 
 #: The excitation kinds of :func:`excitation`.
 EXCITATIONS = ("mixed", "staircase", "sine", "nested")
+#: Shortest hold of a staircase level, s, and the share of a ``mixed`` record that is a
+#: staircase.
+STAIRCASE_HOLD = 0.1
+MIXED_STAIRCASE_SHARE = 0.4
+#: Float64 arrays of one entry per staircase level (holds, edges, levels) and temporaries.
+_STAIRCASE_ROWS = 4
+
+
+def check_staircase_size(kind, span, what, how):
+    """Refuse, before drawing it, a staircase larger than the memory budget.
+
+    Parameters
+    ----------
+    kind : str
+        The excitation kind (only ``"staircase"`` and ``"mixed"`` have levels).
+    span : float
+        Length of the record, s.
+    what, how : str
+        How the message names the record (e.g. ``"--duration 1e9 s"``) and the remedy.
+
+    Raises
+    ------
+    ValueError
+        With the size the levels would need.
+    """
+    share = {"staircase": 1.0, "mixed": MIXED_STAIRCASE_SHARE}.get(kind, 0.0)
+    if not share:
+        return
+    levels = share * span / STAIRCASE_HOLD + 3.0      # a float: no overflow for any span
+    check_memory(8.0 * _STAIRCASE_ROWS * levels,
+                 f"{levels:.3g} staircase levels ({what}, one level per "
+                 f"{STAIRCASE_HOLD:g}-0.3 s)", how)
 
 
 class SyntheticData(namedtuple("SyntheticData", "t u y y_true")):
@@ -66,11 +99,14 @@ def excitation(kind, t, *, amplitude=100.0, frequency=1.0, seed=None):
     rng = np.random.default_rng(seed)
     tau = t - t[0]
     span = tau[-1] if tau[-1] > 0 else 1.0
+    check_staircase_size(kind, float(tau[-1]), f"`t` spans {float(tau[-1]):g} s",
+                         "use a shorter record or kind='sine'/'nested'")
     if not np.isfinite(2.0 * np.pi * frequency * span):
         raise ValueError(f"`frequency` x duration overflows, got frequency={frequency!r}")
 
     def staircase(tt):
-        holds = rng.uniform(0.1, 0.3, int(np.ceil((tt[-1] - tt[0]) / 0.1)) + 2)
+        holds = rng.uniform(STAIRCASE_HOLD, 0.3,
+                            int(np.ceil((tt[-1] - tt[0]) / STAIRCASE_HOLD)) + 2)
         edges = tt[0] + np.concatenate([[0.0], np.cumsum(holds)])
         levels = rng.uniform(0.0, amplitude, holds.size)
         levels[0] = 0.0
@@ -86,7 +122,7 @@ def excitation(kind, t, *, amplitude=100.0, frequency=1.0, seed=None):
         return sweep(tau, False)
     if kind == "nested":
         return sweep(tau, True)
-    split = tau <= 0.4 * span
+    split = tau <= MIXED_STAIRCASE_SHARE * span
     out = np.empty_like(tau)
     out[split] = staircase(tau[split])
     if np.any(~split):

@@ -38,7 +38,16 @@ import sys
 
 import numpy as np
 
-from .._validate import as_executor, boolean, choice, integer, n_samples, positive, study_seed
+from .._validate import (
+    as_executor,
+    boolean,
+    check_memory,
+    choice,
+    integer,
+    n_samples,
+    positive,
+    study_seed,
+)
 from ..analysis.metrics import settling_time, steady_state_error
 from ..controllers.smc import ETSMCPolicy
 from ..engine.batch import (
@@ -48,7 +57,7 @@ from ..engine.batch import (
     run_batch,
     settling_times,
 )
-from ..engine.records import STATUS
+from ..engine.records import FIELDS, STATUS
 from ..engine.response import build_response
 from ..engine.simulation import simulate
 from ..engine.stage import Stage
@@ -60,7 +69,8 @@ from .assessment import assess, assess_metrics, failed_to_run
 from .montecarlo_result import METRICS, MonteCarloResult
 from .parallel import error_message, parallel_map
 
-__all__ = ["simulate_batch", "batch_lanes", "monte_carlo", "MonteCarloResult", "METRICS"]
+__all__ = ["simulate_batch", "batch_lanes", "monte_carlo", "MonteCarloResult", "METRICS",
+           "check_study_memory", "RUN_OBJECT_BYTES"]
 
 #: Status of a run whose task raised an exception (recorded, never fatal to the study).
 ERROR = -1
@@ -68,6 +78,59 @@ ERROR = -1
 BIAS_FRACTION = 0.2
 #: An argument not given (the earlier form's defaults, or the design's settings).
 _UNSET = object()
+#: Bytes of Python objects per run (its lane, sensor, metrics row, message, assessment),
+#: measured: about 6 kB on CPython 3.12; rounded up.
+RUN_OBJECT_BYTES = 8192
+#: Float64 series per sample of a kept response (the full record, then the response).
+_KEPT_ROWS = len(FIELDS) + 24
+#: Float64 entries per lane of the batch engine's state and accumulators.
+_LANE_ROWS = 64
+
+
+def check_study_memory(n, T, dt, *, trigger="periodic", grid_points=1000, chunksize=None,
+                       keep_responses=False, block=512) -> float:
+    """Refuse, before anything is built, a Monte Carlo study larger than the memory budget.
+
+    Counts what scales with the study: per run, ``x̃1`` on the figure grid twice (in its
+    chunk and in the joined result), its metrics and Python objects
+    (:data:`RUN_OBJECT_BYTES`); per lane of a chunk of the batch engine, its block buffer
+    (``block`` samples) and state; with ``keep_responses``, every sample of every
+    periodic run.
+
+    Parameters
+    ----------
+    n : int
+        Number of runs.
+    T, dt : float
+        Horizon and sampling period, s (validated).
+    trigger : {"periodic", "continuous"}, optional
+    grid_points, chunksize, keep_responses, block : optional
+        As for :func:`monte_carlo` (``chunksize`` None: all runs in one chunk) and
+        :func:`~piezo_control.engine.batch.run_batch`.
+
+    Returns
+    -------
+    float
+        The bytes counted.
+
+    Raises
+    ------
+    ValueError
+        With the size the study would need (:func:`piezo_control._validate.check_memory`).
+    """
+    if trigger == "periodic":
+        steps = n_samples(T, dt)
+        n_grid = len(range(0, steps, max(1, steps // grid_points)))
+    else:
+        steps, n_grid = 0, grid_points + 1
+    chunk = n if chunksize is None else min(n, chunksize)
+    total = n * (8.0 * (2 * n_grid + len(METRICS)) + RUN_OBJECT_BYTES)
+    total += 8.0 * chunk * (min(block, steps) + _LANE_ROWS)
+    if keep_responses:
+        total += 8.0 * n * steps * _KEPT_ROWS
+    check_memory(total, f"a study of {n:,} runs" + (f" x {steps:,} samples" if steps else ""),
+                 "use fewer stages, a shorter horizon, a larger dt or fewer grid_points")
+    return total
 
 
 def _broadcast(name, value, n, check):
@@ -555,15 +618,23 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
     plants = list(plants) if not isinstance(plants, BoucWenParams) else [plants]
     if not plants:
         raise ValueError("`plants` is empty")
-    stages = [as_params(p, f"plants[{i}]") for i, p in enumerate(plants)]
     as_reference(reference)
     T = positive("T", T)
+    choice("trigger", trigger, ("periodic", "continuous"))
+    keep = boolean("keep_responses", keep_responses)
+    grid_points = integer("grid_points", grid_points, 2)
+    if chunksize is not None:
+        chunksize = integer("chunksize", chunksize, 1)
+    if trigger == "periodic":
+        T, dt = _check_horizon(reference, T, dt)
+    # before any per-run work (validating, building lanes): a study too large is refused
+    check_study_memory(len(plants), T, dt, trigger=trigger, grid_points=grid_points,
+                       chunksize=chunksize, keep_responses=keep)
+    stages = [as_params(p, f"plants[{i}]") for i, p in enumerate(plants)]
     model = _as_model(model, "model")
     _as_design(controller, "controller")
-    choice("trigger", trigger, ("periodic", "continuous"))
     act = as_actuator(actuator, "actuator")
     progress = boolean("progress", progress)
-    keep = boolean("keep_responses", keep_responses)
     max_events = integer("max_events", max_events, 1)
     if spec is not None:
         if not isinstance(spec, Spec):
@@ -581,7 +652,6 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
     if not band > 0:
         raise ValueError(f"the reference amplitude is {reference.amplitude!r}: no settling band")
     window = positive("window", window)
-    grid_points = integer("grid_points", grid_points, 2)
     seed = study_seed(seed)
     executor = as_executor(executor)
     n = len(stages)
@@ -597,7 +667,6 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
     per_run = (trigger == "continuous" or disturbance is not None
                or not _batch_runs(controller, act, sensor))
     if not per_run:
-        T, dt = _check_horizon(reference, T, dt)
         sensors = None if sensor is None else [sensor.replace(seed=run_seed(seed, i))
                                                for i in range(n)]
         lanes, models, acts = _lanes(stages, model, controller, act, y_limit, sensors)
@@ -612,7 +681,6 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
         if disturbance is not None:
             common["disturbance"] = disturbance
         if trigger == "periodic":
-            T, dt = _check_horizon(reference, T, dt)
             common["dt"] = dt
             grid = np.arange(n_samples(T, dt))[::max(1, n_samples(T, dt) // grid_points)] * dt
         else:
