@@ -7,6 +7,7 @@ valid result). Command-line cases run the real command in a fresh interpreter
 naming the option or field, no traceback, nothing written.
 """
 
+import math
 import os
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_issue14_reproducers import assert_user_error, refused
+from test_issue14_reproducers import assert_user_error, promise, refused
 
 import piezo_control as pc
 from piezo_control import PZS001, Step
@@ -96,4 +97,68 @@ def test_cli_robustness_study_over_budget_refused(tmp_path):
     assert_user_error(proc, "GiB")
     assert "200,128 runs" in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+# -- 6. no overflow in the observer's variances -----------------------------------------------
+
+HUGE = pc.Sensor(noise_std=1e300, velocity="observer")
+
+
+def test_simulate_huge_noise_is_an_answer_not_an_overflow():
+    # 1e300 µm of noise on the position drives the loop off: a failed run, said so
+    r = promise(lambda: pc.simulate(Step(1.0), .05, trigger="periodic", dt=1e-4, sensor=HUGE))
+    assert isinstance(r, pc.EventResponse)
+    assert r.success is False and "diverged" in r.message
+
+
+def test_monte_carlo_huge_noise_runs_are_judged_not_errors():
+    mc = pc.monte_carlo([PZS001] * 2, Step(1.0), .05, model=PZS001, sensor=HUGE, seed=0)
+    assert not mc.metrics["success"].any()
+    assert (mc.metrics["status"] != -1).all()           # -1: the run raised
+
+
+def test_export_c_huge_noise_gives_a_finite_gain(tmp_path):
+    ex = pc.export_c(pc.ETSMC(), PZS001, dt=1e-4, sensor=HUGE, directory=tmp_path)
+    # a worthless measurement: the stationary Kalman gain is 0 (to far below one ulp of 1)
+    assert ex.constants["gain"] == (0.0, 0.0)
+    assert "gain" in ex.source.read_text() + ex.header.read_text()
+
+
+def test_measurement_std_is_finite_for_huge_settings():
+    s = pc.Sensor(noise_std=1e300, quantum=1e300)
+    assert s.measurement_std == pytest.approx(1e300 * math.sqrt(1 + 1 / 12), rel=1e-15)
+
+
+def _dare_gain(noise_std, process_noise, dt=1e-4):
+    """The stationary gain from the unscaled Riccati equation (valid for moderate values)."""
+    from scipy.linalg import solve_discrete_are
+
+    from piezo_control.model._mechanics import mechanics
+
+    ad, bd = mechanics(PZS001).discretize(dt)
+    r = noise_std ** 2
+    p = solve_discrete_are(ad.T, np.array([[1.0], [0.0]]), process_noise ** 2 *
+                           np.outer(bd, bd), np.array([[r]]))
+    return p[:, 0] / (p[0, 0] + r)
+
+
+@pytest.mark.parametrize("noise, proc", [(1e-3, 1e-2), (0.05, 1e-3), (1e-6, 1.0)])
+def test_kalman_gain_matches_the_unscaled_riccati_equation(noise, proc):
+    from piezo_control.sensing.estimators import kalman_gain
+
+    np.testing.assert_allclose(kalman_gain(PZS001, 1e-4, noise, proc)[0],
+                               _dare_gain(noise, proc), rtol=0, atol=0)   # the same numbers
+
+
+@pytest.mark.parametrize("scale", [1e150, 1e200, 1e295])
+def test_kalman_gain_is_scale_invariant_beyond_the_float_range_of_variances(scale):
+    # scaling every standard deviation by `scale` leaves the gain unchanged (the
+    # Riccati equation is homogeneous); unscaled, the variances would over/underflow
+    from piezo_control.sensing.estimators import disturbance_kalman_gain, kalman_gain
+
+    np.testing.assert_allclose(kalman_gain(PZS001, 1e-4, 1e-3 * scale, 1e-2 * scale)[0],
+                               _dare_gain(1e-3, 1e-2), rtol=1e-7)
+    np.testing.assert_allclose(
+        disturbance_kalman_gain(PZS001, 1e-4, 1e-3 * scale, 1e-2 * scale, 1e-3 * scale)[0],
+        disturbance_kalman_gain(PZS001, 1e-4, 1e-3, 1e-2, 1e-3)[0], rtol=1e-7)
 

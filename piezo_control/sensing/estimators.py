@@ -229,26 +229,46 @@ def kalman_gain(model: BoucWenParams, dt, noise_std, process_noise):
     ``P_prior Cᵀ / (C P_prior Cᵀ + R)`` and ``P_post = (I - gain C) P_prior``.
     """
     ad, bd = mechanics(model).discretize(dt)
-    q = process_noise ** 2 * np.outer(bd, bd)
-    gain, p_prior, p_post = _stationary_kalman(ad, q, noise_std)
+    gain, p_prior, p_post = _stationary_kalman(ad, [(process_noise, bd)], noise_std)
     return (float(gain[0]), float(gain[1])), p_prior, p_post
 
 
-def _stationary_kalman(a, q, noise_std):
+#: Standard deviations beyond which the Riccati equation is solved in units of the
+#: measurement's (their squares would leave the float range); below, in µm as given.
+_SCALE_AT = 1e100
+
+
+def _stationary_kalman(a, noises, noise_std):
     """Stationary measurement-update Kalman gain of ``z⁺ = a z + η``, ``y = z[0] + n``.
 
-    ``cov η = q``, ``var n = max(noise_std, MEASUREMENT_FLOOR)²``; returns the gain (an
-    ndarray), the prior and the posterior error covariances.
+    ``cov η = Σ std² v vᵀ`` over the ``(std, v)`` pairs of ``noises``, ``var n = R =
+    max(noise_std, MEASUREMENT_FLOOR)²``; returns the gain (an ndarray), the prior and the
+    posterior error covariances.
+
+    The gain depends on the ratios ``std / √R`` only (the Riccati equation is
+    homogeneous): when a standard deviation exceeds :data:`_SCALE_AT` the equation is
+    solved in units of ``√R``, with the ratios capped at :data:`_SCALE_AT`, so no variance
+    is squared out of range (a ``noise_std`` of 1e300 µm gives the gain of a worthless
+    measurement, 0); the covariances are scaled back by ``R`` (``inf`` where the variance
+    itself exceeds the float range).
     """
     from scipy.linalg import solve_discrete_are
 
     n = a.shape[0]
-    r = max(noise_std, MEASUREMENT_FLOOR) ** 2
+    std = max(noise_std, MEASUREMENT_FLOOR)
+    unit = std if max(std, *(s for s, _ in noises)) > _SCALE_AT else 1.0
+    q = np.zeros((n, n))
+    for s, v in noises:
+        q += min(s / unit, _SCALE_AT) ** 2 * np.outer(v, v)
+    r = (std / unit) ** 2
     c = np.zeros((1, n))
     c[0, 0] = 1.0
     p_prior = solve_discrete_are(a.T, c.T, q, np.array([[r]]))
     gain = p_prior[:, 0] / (p_prior[0, 0] + r)
     p_post = (np.eye(n) - np.outer(gain, c[0])) @ p_prior
+    if unit != 1.0:
+        with np.errstate(over="ignore"):
+            p_prior, p_post = p_prior * unit * unit, p_post * unit * unit
     return gain, p_prior, p_post
 
 
@@ -298,9 +318,8 @@ def disturbance_kalman_gain(model: BoucWenParams, dt, noise_std, process_noise,
     stabilising solution for ``disturbance_noise > 0``.
     """
     a, b = _augmented(model, dt)
-    q = process_noise ** 2 * np.outer(b, b)
-    q[2, 2] += disturbance_noise ** 2
-    gain, p_prior, p_post = _stationary_kalman(a, q, noise_std)
+    gain, p_prior, p_post = _stationary_kalman(
+        a, [(process_noise, b), (disturbance_noise, np.array([0.0, 0.0, 1.0]))], noise_std)
     return tuple(float(g) for g in gain), p_prior, p_post
 
 

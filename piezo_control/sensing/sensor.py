@@ -369,8 +369,9 @@ class Sensor:
 
     @property
     def measurement_std(self) -> float:
-        """``√(noise_std² + quantum²/12)``: the position error the Kalman design assumes."""
-        return math.sqrt(self.noise_std ** 2 + self.quantum ** 2 / 12.0)
+        """``√(noise_std² + quantum²/12)``: the position error the Kalman design assumes
+        (``math.hypot``: finite for every finite setting)."""
+        return math.hypot(self.noise_std, self.quantum / math.sqrt(12.0))
 
     @property
     def process_noise_std(self) -> float:
