@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_export import CC, CFLAGS, STIFF, needs_cc, run_harness
 from test_issue14_reproducers import assert_user_error, promise, refused
 
 import piezo_control as pc
@@ -162,3 +163,51 @@ def test_kalman_gain_is_scale_invariant_beyond_the_float_range_of_variances(scal
         disturbance_kalman_gain(PZS001, 1e-4, 1e-3 * scale, 1e-2 * scale, 1e-3 * scale)[0],
         disturbance_kalman_gain(PZS001, 1e-4, 1e-3, 1e-2, 1e-3)[0], rtol=1e-7)
 
+
+# -- 7. generated C that hides a system header ------------------------------------------------
+
+#: The standard headers of C99 and C11 (7.1.2 of each standard), written out here.
+STANDARD_HEADERS = """assert complex ctype errno fenv float inttypes iso646 limits locale math
+    setjmp signal stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn
+    string tgmath threads time uchar wchar wctype""".split()
+
+
+@pytest.mark.parametrize("name", [*STANDARD_HEADERS, "Math", "ERRNO", "StdDef"])
+def test_export_c_refuses_a_standard_header_name(name, tmp_path):
+    exc = refused(lambda: pc.export_c(pc.ETSMC(), PZS001, dt=1e-4, directory=tmp_path,
+                                      name=name), "`name`")
+    assert f"<{name.lower()}.h>" in str(exc)
+    assert_nothing_written(tmp_path)
+
+
+@pytest.mark.parametrize("name", ["int", "return", "_Bool", "restrict", "inline"])
+def test_export_c_refuses_a_keyword(name, tmp_path):
+    refused(lambda: pc.export_c(pc.ETSMC(), PZS001, dt=1e-4, directory=tmp_path, name=name),
+            "`name`", "keyword")
+    assert_nothing_written(tmp_path)
+
+
+@pytest.mark.parametrize("name", ["math", "errno", "stddef", "while"])
+def test_cli_export_c_refuses_header_and_keyword_names(name, tmp_path):
+    proc = run_cli("export-c", "--dir", tmp_path / "c", "--name", name, "--dt", "1e-4",
+                   cwd=tmp_path)
+    assert_user_error(proc, "`name`")
+    assert not (tmp_path / "c").exists()
+
+
+@needs_cc
+def test_export_c_name_near_a_header_compiles_with_the_folder_on_the_include_path(tmp_path):
+    # "math_ctl" writes math_ctl.h: <math.h> stays the system's even with -I<folder>, and
+    # the compiled harness reproduces the simulation
+    dt, T = 1e-4, 0.05
+    out = pc.export_c(STIFF, PZS001, dt=dt, directory=tmp_path, name="math_ctl", harness=True,
+                      stage=PZS001)
+    exe = tmp_path / "math_ctl_test"
+    subprocess.run([CC, *CFLAGS, f"-I{tmp_path}", str(out.harness), str(out.source), "-o",
+                    str(exe), "-lm"], check=True, capture_output=True, text=True)
+    n = int(round(T / dt)) + 1
+    data = run_harness(exe, n, "step", 1.5, 0.01)
+    r = pc.simulate(Step(1.5, time=0.01), T, controller=STIFF, trigger="periodic", dt=dt)
+    assert r.success
+    np.testing.assert_array_equal(data[:, 0], r.time)
+    assert np.max(np.abs(data[:, 1] - r.output("y"))) <= 1e-9

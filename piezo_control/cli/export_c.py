@@ -60,8 +60,9 @@ def register(subparsers):
 def run(args) -> int:
     """Run ``export-c`` with parsed arguments; returns the exit status (0)."""
     from ..design import Design
-    from ..export.ccode import export_c, exportable
+    from ..export.ccode import check_name, export_c, exportable
 
+    check_name(args.name)          # before the directory is made: nothing written if refused
     chosen = dsg.design_from_args(args, base=Design())
     d = chosen.design
     if args.levant_L is not None:

@@ -47,7 +47,8 @@ from ._c_templates import (
     SOURCE,
 )
 
-__all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KEYWORDS"]
+__all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KEYWORDS",
+           "C_HEADERS", "check_name"]
 
 #: Arithmetic types the generated controller can use.
 PRECISIONS = ("double", "float")
@@ -59,6 +60,15 @@ C_KEYWORDS = frozenset(
     typedef union unsigned void volatile while _Alignas _Alignof _Atomic _Bool _Complex
     _Generic _Imaginary _Noreturn _Static_assert _Thread_local alignas alignof bool constexpr
     false nullptr static_assert thread_local true typeof typeof_unqual""".split()
+)
+
+#: Standard headers of C99 and C11 (``<NAME.h>``), refused as ``name`` in any letter case:
+#: the generated ``NAME.h`` would hide the system header (``-I.``, or a case-insensitive
+#: file system) and the C would compile against the wrong declarations.
+C_HEADERS = frozenset(
+    """assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal
+    stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn string tgmath
+    threads time uchar wchar wctype""".split()
 )
 
 #: Longest ``name``: ``NAME_state_size`` must fit the 31 significant characters that C99
@@ -457,12 +467,33 @@ def _harness_source(name, stage: BoucWenParams, dt, sensor):
 # ----------------------------------------------------------------------------
 # Argument checks and file writing
 # ----------------------------------------------------------------------------
-def _check_name(name) -> str:
+def check_name(name) -> str:
+    """``name`` if it can prefix the generated files and C names, else an error naming it.
+
+    Parameters
+    ----------
+    name : str
+        A C identifier of at most :data:`MAX_NAME_LENGTH` characters, not a C keyword
+        (:data:`C_KEYWORDS`) nor, in any letter case, a C standard header
+        (:data:`C_HEADERS`).
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming ``name`` and the value.
+    """
     if not isinstance(name, str):
         raise TypeError(f"`name` must be a string, got {type(name).__name__}")
     if not _IDENTIFIER.match(name):
         raise ValueError(f"`name` must be a C identifier (a letter, then letters, digits or "
                          f"'_'), got {name!r}")
+    if name.lower() in C_HEADERS:
+        raise ValueError(f"`name` must not be the name of a C standard header: {name}.h would "
+                         f"hide <{name.lower()}.h>, got {name!r}")
     if name in C_KEYWORDS:
         raise ValueError(f"`name` must not be a C keyword, got {name!r}")
     if len(name) > MAX_NAME_LENGTH:
@@ -542,7 +573,9 @@ def export_c(design, model=None, *, dt=None, directory=None, name="etsmc",
         Existing, writable directory to write into.
     name : str, optional
         Prefix of the files and C names (a C identifier of at most 20 characters, not a C
-        keyword).
+        keyword (:data:`C_KEYWORDS`) nor, in any letter case, the name of a C standard
+        header (:data:`C_HEADERS`: ``math`` would write a ``math.h`` that hides
+        ``<math.h>``).
     precision : {"double", "float"}, optional
         Type of the state and of the arithmetic. With ``"float"`` the interface stays
         ``double``: arguments are rounded to ``float`` on entry, the result widened on
@@ -644,7 +677,7 @@ def export_c(design, model=None, *, dt=None, directory=None, name="etsmc",
     stage = model if stage is None else as_params(stage, "stage")
     dt = positive("dt", dt)
     precision = choice("precision", precision, PRECISIONS)
-    name = _check_name(name)
+    name = check_name(name)
     if actuator is not None and not isinstance(actuator, Actuator):
         raise TypeError(f"`actuator` must be an Actuator or None, got "
                         f"{type(actuator).__name__}")
