@@ -211,3 +211,46 @@ def test_export_c_name_near_a_header_compiles_with_the_folder_on_the_include_pat
     assert r.success
     np.testing.assert_array_equal(data[:, 0], r.time)
     assert np.max(np.abs(data[:, 1] - r.output("y"))) <= 1e-9
+
+
+# -- 8. internal errors never reach the user ---------------------------------------------------
+
+def _tiny_record(t_scale, u_scale, y_scale, n=37):
+    r = np.random.default_rng(0)
+    return np.arange(n) * t_scale, u_scale * r.random(n), y_scale * r.random(n)
+
+
+@pytest.mark.parametrize("scales, name, span", [
+    ((1e-300, 1e-300, 1e-300), "`t`", 36e-300),          # the reproducer: t is named first
+    ((1e-3, 1e-300, 1.0), "`u`", None),
+    ((1e-3, 1.0, 1e-300), "`y`", None),
+])
+def test_identify_degenerate_record_refused_at_entry(scales, name, span):
+    t, u, y = _tiny_record(*scales)
+    exc = refused(lambda: pc.identify(t, u, y, max_evals=60, polish=False, restarts=0, seed=0),
+                  name)
+    assert "BoucWenParams" not in str(exc)
+    if span is not None:
+        assert f"{span:.3g} s" in str(exc)
+    refused(lambda: pc.default_bounds(t, u, y), name)
+
+
+def test_identify_small_but_resolvable_record_is_a_fit():
+    # 1e-60 in every column: squares of 1e-120 are well inside the float range
+    t, u, y = _tiny_record(1e-60, 1e-60, 1e-60)
+    res = promise(lambda: pc.identify(t, u, y, max_evals=60, polish=False, restarts=0, seed=0))
+    assert isinstance(res, pc.IdentificationResult)
+    assert np.isfinite(res.mse)
+
+
+@pytest.mark.parametrize("kw, names", [
+    ({"mu": 5e-324}, ("ETSMC.mu=5e-324", "ETSMC.L=10.0")),
+    ({"mu": 1e300, "L": 1e-10, "law": "boundary"}, ("ETSMC.mu=1e+300", "ETSMC.L=1e-10")),
+])
+def test_etsmc_default_phi_blames_the_fields_it_comes_from(kw, names):
+    exc = refused(lambda: pc.ETSMC(**kw), *names)
+    assert all(n in str(exc) for n in names) and "give phi" in str(exc)
+
+
+def test_etsmc_given_phi_is_named_itself():
+    refused(lambda: pc.ETSMC(law="boundary", phi=0.0), "ETSMC.phi must be > 0")

@@ -20,6 +20,7 @@ __all__ = [
     "PARAM_NAMES",
     "DT_RTOL",
     "MAX_ABS",
+    "MIN_SPAN",
     "SampledModel",
     "checked_record",
     "check_dt_rtol",
@@ -36,6 +37,9 @@ PARAM_NAMES = MODEL_NAMES + ("offset", "h0")
 DT_RTOL = 1e-3
 #: Largest magnitude of a record value: objective (3) squares and sums them.
 MAX_ABS = 1e100
+#: Smallest time span, and variation of ``u`` and ``y``, of a record to fit (the squares
+#: of smaller values leave the float range).
+MIN_SPAN = 1e-100
 
 _MBK = namedtuple("_MBK", "M B K")
 
@@ -53,7 +57,9 @@ def checked_record(t, u, y=None, *, dt_rtol=DT_RTOL):
 
     The checks are those of :func:`piezo_control.io.data.validate_record` (with uniform
     sampling to ``dt_rtol``), plus the magnitude limit :data:`MAX_ABS`: objective (3)
-    squares the values, and a record in µm, V and s never comes near it.
+    squares the values, and a record in µm, V and s never comes near it. With ``y`` (a
+    record to fit) the time span and the variations of ``u`` and ``y`` must be at least
+    :data:`MIN_SPAN` (or zero, refused where it matters).
     """
     dt_rtol = check_dt_rtol(dt_rtol)
     rec = validate_record(t, u, y, min_samples=MIN_SAMPLES, source=None, dt_rtol=dt_rtol)
@@ -63,8 +69,21 @@ def checked_record(t, u, y=None, *, dt_rtol=DT_RTOL):
                 f"`{name}` holds values up to {float(np.max(np.abs(a))):.3g} in magnitude, "
                 f"beyond the {MAX_ABS:g} that objective (3) can square and sum; check the "
                 f"units (s, V, µm)")
+    if rec.y is not None:
+        _check_spans(rec.t, rec.u, rec.y)
     dt = float((rec.t[-1] - rec.t[0]) / (rec.t.size - 1))
     return rec.t, rec.u, rec.y, dt
+
+
+def _check_spans(t, u, y):
+    """Refuse a record to fit whose time span, or variation of ``u`` or ``y``, is below
+    :data:`MIN_SPAN`: objective (3) squares the values and could resolve nothing."""
+    for name, a, unit in (("t", t, "s"), ("u", u, "V"), ("y", y, "µm")):
+        span = float(np.max(a) - np.min(a))
+        if 0 < span < MIN_SPAN:
+            what = "spans only" if name == "t" else "varies by only"
+            raise ValueError(f"`{name}` {what} {span:.3g} {unit}, below the {MIN_SPAN:g} that "
+                             f"a fit by objective (3) can resolve; check the units (s, V, µm)")
 
 
 class SampledModel:

@@ -236,12 +236,24 @@ def law_settings(c) -> dict:
     ``Ks_max = 10 Ks``, ``phi = μ/L``), validated; raises ``ValueError`` naming the field."""
     default = {"ki": c.c1 * c.c1 / 4.0, "Ks_min": c.Ks, "Ks_max": 10.0 * c.Ks,
                "phi": c.mu / c.L}
+    # a default that comes out invalid is reported on the fields it is computed from
+    source = {"ki": ("c1²/4", ("c1",)), "Ks_min": ("Ks", ("Ks",)),
+              "Ks_max": ("10 Ks", ("Ks",)), "phi": ("μ/L", ("mu", "L"))}
     out = {}
     for name in ("ki", "ka", "sigma_a", "Ks_min", "Ks_max", "phi"):
         v = getattr(c, name)
-        v = default[name] if v is None else _check_real("ETSMC", name, v)
+        given = v is not None
+        v = _check_real("ETSMC", name, v) if given else default[name]
         strict = name in ("Ks_min", "Ks_max", "phi")
-        if v < 0 or (strict and v == 0):
+        # (a boundary layer of infinite width is no law; Ks_max = inf is no bound)
+        if v < 0 or (strict and v == 0) or (name == "phi" and not math.isfinite(v)):
+            if not given:
+                formula, fields = source[name]
+                values = ", ".join(f"ETSMC.{f}={getattr(c, f)!r}" for f in fields)
+                raise ValueError(f"{values}: the default {name} = {formula} = {v!r} must be "
+                                 f"{'finite and ' if name == 'phi' else ''}"
+                                 f"{'>' if strict else '>='} 0; change "
+                                 f"{' or '.join(fields)}, or give {name}")
             raise ValueError(f"ETSMC.{name} must be {'>' if strict else '>='} 0, got {v!r}")
         out[name] = v
     if not out["Ks_min"] <= c.Ks <= out["Ks_max"]:
