@@ -7,6 +7,7 @@ valid result). Command-line cases run the real command in a fresh interpreter
 naming the option or field, no traceback, nothing written.
 """
 
+import json
 import math
 import os
 import subprocess
@@ -254,3 +255,85 @@ def test_etsmc_default_phi_blames_the_fields_it_comes_from(kw, names):
 
 def test_etsmc_given_phi_is_named_itself():
     refused(lambda: pc.ETSMC(law="boundary", phi=0.0), "ETSMC.phi must be > 0")
+
+
+# -- 9. long runs: a time limit, event storms reported ----------------------------------------
+
+def test_max_wall_stops_a_continuous_run_with_its_partial_response():
+    # the paper's loop over 100 s fires ~450,000 exact events: far beyond 0.2 s of work
+    r = pc.simulate(Step(1.0), 100.0, max_wall=0.2)
+    assert r.success is False and r.status_name == "time_limit"
+    assert r.message.startswith("stopped at the time limit (max_wall = 0.2 s")
+    assert 0 < r.t_final < 100.0
+    y, t = r.output("y"), r.time
+    assert np.all(np.isfinite(y[t < r.t_final])) and np.all(np.isnan(y[t > r.t_final + 1e-3]))
+    # the partial run is the start of the unlimited one: the same event instants
+    short = pc.simulate(Step(1.0), 0.05)
+    k = short.t_events.size
+    np.testing.assert_array_equal(r.t_events[:k], short.t_events)
+
+
+def test_max_wall_stops_the_python_sampled_engine():
+    r = pc.simulate(Step(1.0), 20.0, trigger="periodic", dt=1e-4, engine="python",
+                    max_wall=0.2)           # 200,001 samples at a few µs each
+    assert r.success is False and r.status_name == "time_limit"
+    assert "stopped at the time limit" in r.message and r.t_final < 20.0
+
+
+def test_max_wall_unused_when_the_run_is_quick():
+    r = pc.simulate(Step(1.0), 0.05, max_wall=600.0)
+    ref = pc.simulate(Step(1.0), 0.05)
+    assert r.success and r.message == ref.message
+    np.testing.assert_array_equal(r.t_events, ref.t_events)
+
+
+def test_event_storm_is_reported_with_its_rate_and_the_knob():
+    storm = pc.ETSMC(c1=300.0, Ks=400.0, sigma=0.04, mu=2.0, L=20.0)  # ~3e7 events per s
+    r = pc.simulate(Step(1.0), 0.005, controller=storm)
+    assert r.success is False and r.status_name == "max_events"
+    assert r.message.startswith("event storm") and "max_event_rate" in r.message
+    assert r.n_events == 10_000
+    rate = float(r.message.split("(")[1].split(" events per s")[0])
+    assert rate == pytest.approx(r.n_events / r.t_final, rel=5e-3) and rate > 1e6
+
+
+def test_event_rate_cap_is_a_knob():
+    storm = pc.ETSMC(c1=300.0, Ks=400.0, sigma=0.04, mu=2.0, L=20.0)
+    r = pc.simulate(Step(1.0), 0.0005, controller=storm, max_event_rate=1e9)
+    assert r.success, r.message
+    assert r.n_events > 10_000 and r.n_events / 0.0005 > 2e7     # a storm by the default
+    slow = pc.simulate(Step(1.0), 0.0005, controller=storm, max_event_rate=1e6)
+    assert slow.message.startswith("event storm") and "1e+06 per s" in slow.message
+
+
+def test_max_events_message_names_the_rate_and_the_knob():
+    r = pc.simulate(Step(1.0), 1.0, max_events=50)
+    assert r.status_name == "max_events"
+    assert "events per s of simulated time" in r.message and "raise max_events" in r.message
+
+
+@pytest.mark.parametrize("kw, name", [
+    ({"max_wall": -1.0}, "`max_wall`"), ({"max_wall": math.nan}, "`max_wall`"),
+    ({"max_wall": "1"}, "`max_wall`"), ({"max_event_rate": 0.0}, "`max_event_rate`"),
+    ({"max_event_rate": np.array([1.0, 2.0])}, "`max_event_rate`"),
+])
+def test_limits_validated(kw, name):
+    refused(lambda: pc.simulate(Step(1.0), 0.01, **kw), name)
+
+
+def test_cli_simulate_max_wall(tmp_path):
+    out = tmp_path / "sim"
+    proc = run_cli("simulate", "--horizon", "100", "--max-wall", "0.2", "--no-progress",
+                   "--out", out, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert "stopped at the time limit" in proc.stdout
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status_name"] == "time_limit" and metrics["t_final"] < 100.0
+
+
+@pytest.mark.parametrize("value", ["-1", "0", "nan", "x"])
+def test_cli_simulate_max_wall_refused(tmp_path, value):
+    proc = run_cli("simulate", "--max-wall", value, "--out", tmp_path / "sim", cwd=tmp_path)
+    assert_user_error(proc, "--max-wall")
+    assert_nothing_written(tmp_path)

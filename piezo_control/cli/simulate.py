@@ -53,6 +53,14 @@ def register(subparsers):
     common.add_horizon_option(p, DEFAULT_HORIZON, hi=1e4)
     dsg.add_design_options(p, legacy_params="stage", spec=True)
     common.add_seed_option(p)
+    lim = p.add_argument_group("limits and progress")
+    lim.add_argument("--max-wall", type=common.positive(), default=None, metavar="S",
+                     help="stop the run after S seconds of computation (status time_limit, "
+                     "exit 1; the files hold the trajectory up to there; default: no limit)")
+    lim.add_argument("--progress", dest="progress", action="store_true", default=None,
+                     help="print progress to stderr (default: when stderr is a terminal)")
+    lim.add_argument("--no-progress", dest="progress", action="store_false",
+                     help="do not print progress")
     common.add_out_option(p, "simulation")
     p.set_defaults(func=run)
     return p
@@ -154,6 +162,8 @@ def _summary(r, m, args, out, spec=None):
 
 def run(args):
     """Run one simulation, write the files, print the summary; return the exit status."""
+    import sys
+
     from .._validate import n_samples
     from ..design import Design
     from ..engine.simulation import simulate
@@ -173,7 +183,9 @@ def run(args):
                          f"deadline {d.spec.window_start:g} s: nothing to judge the error on")
     reference = common.reference_from_args(args)
     dsg.announce(chosen)
-    r = simulate(d, reference, args.horizon, stage=chosen.stage)
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    r = simulate(d, reference, args.horizon, stage=chosen.stage, max_wall=args.max_wall,
+                 progress=progress)
     m = _metrics(r, args, d.sensor, d.spec)
     m["design"] = d.to_dict()
     _write(args.out, r, m)

@@ -54,7 +54,16 @@ from ._batch_sensed import (
     observer_step,
     quantise,
 )
-from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, STALLED, stall_message, stop_message
+from .records import (
+    DIVERGED,
+    MAX_EVENTS,
+    NONFINITE,
+    OK,
+    STALLED,
+    max_events_message,
+    stall_message,
+    stop_message,
+)
 
 __all__ = ["kernel", "run_lanes", "EVERY", "FIRED", "ROW_FIELDS"]
 
@@ -360,7 +369,7 @@ def run_lanes(out, lanes, tables, xd, xd1, xd2, t, *, dt, max_events, band, i_ss
             out.message[j] = stop_message(st, float(out.t_end[j]), float(out_f[O_YSTOP, j]),
                                           float(E[8, j]))
         elif st == MAX_EVENTS:
-            out.message[j] = f"max_events = {max_events} reached at t = {out.t_end[j]:.9g} s"
+            out.message[j] = max_events_message(max_events, out.t_end[j])
         else:       # liveness of a lane that reached the horizon, as simulate()
             ctrl = lanes[j].controller
             msg = stall_message(float(out_f[O_TFIRE, j]), T, float(out_f[O_SEND, j]),

@@ -73,6 +73,7 @@ from .records import (
     STALLED,
     Progress,
     Run,
+    max_events_message,
     stall_message,
     stop_message,
 )
@@ -515,8 +516,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                     for jj in np.flatnonzero(capped).tolist():
                         lane = int(cols[jj])
                         out.status[lane] = MAX_EVENTS
-                        out.message[lane] = (f"max_events = {max_events} reached at "
-                                             f"t = {tl[i]:.9g} s")
+                        out.message[lane] = max_events_message(max_events, tl[i])
                         out.t_end[lane], out.n_rows[lane] = tl[i], i + 1
                     stop = capped if stop is None else stop | capped
             if stop is not None:

@@ -26,11 +26,28 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 
 from ..controllers.laws import hold_error_integral
 from ..controllers.triggers import make_trigger, safe_step
 from ..model.hysteresis import jump_scalar
-from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, ZENO, Progress, Run, stop_message
+from .records import (
+    DIVERGED,
+    MAX_EVENT_RATE,
+    MAX_EVENTS,
+    NONFINITE,
+    OK,
+    STORM_MIN_EVENTS,
+    TIME_LIMIT,
+    WALL_CHECK_EVERY,
+    ZENO,
+    Progress,
+    Run,
+    max_events_message,
+    stop_message,
+    storm_message,
+    time_limit_message,
+)
 
 __all__ = ["run_continuous", "check_reference_bounds", "safe_step"]
 
@@ -50,7 +67,7 @@ def check_reference_bounds(ref, name="reference"):
 
 def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
                    y_limit=math.inf, max_events, time_tol, zeno_tol, zeno_count,
-                   progress) -> Run:
+                   progress, max_event_rate=MAX_EVENT_RATE, max_wall=None) -> Run:
     """The ETSMC loop with the exact event instants of its trigger rule (module notes).
 
     Parameters
@@ -65,6 +82,13 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
     T : float
     y, v, h, u_prev : float
         Initial stage state.
+    max_event_rate : float, optional
+        Events per second of simulated time beyond which the run stops as an event storm
+        (status ``max_events``, once :data:`~piezo_control.engine.records.STORM_MIN_EVENTS`
+        events have fired).
+    max_wall : float, optional
+        Seconds of computation after which the run stops (status ``time_limit``; the clock
+        is read every :data:`~piezo_control.engine.records.WALL_CHECK_EVERY` events).
     """
     rows = []
     mech = plant.mech
@@ -95,6 +119,7 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
     status, message = OK, f"reached the horizon T = {T:g} s"
     small = 0
     prog = Progress(progress, T, "continuous trigger")
+    deadline = math.inf if max_wall is None else time.perf_counter() + max_wall
     while True:
         xd, xd1, xd2, _ = rev(t)
         u, s, state = law_step(state, y, v, xd, xd1, xd2)
@@ -108,9 +133,15 @@ def run_continuous(policy, plant, ref, T, y, v, h, u_prev, *, h_model=None,
             message = (stop_message(status, t, y, y_limit) if status == DIVERGED else
                        f"non-finite state at t = {t:.9g} s (u = {u!r}, h = {hp!r}, y = {y!r})")
             break
-        if len(rows) >= max_events:
-            status = MAX_EVENTS
-            message = f"max_events = {max_events} reached at t = {t:.9g} s"
+        n_ev = len(rows)
+        if n_ev >= max_events:
+            status, message = MAX_EVENTS, max_events_message(max_events, t)
+            break
+        if n_ev >= STORM_MIN_EVENTS and n_ev > max_event_rate * t:
+            status, message = MAX_EVENTS, storm_message(n_ev, t, max_event_rate)
+            break
+        if n_ev % WALL_CHECK_EVERY == 0 and time.perf_counter() > deadline:
+            status, message = TIME_LIMIT, time_limit_message(max_wall, t)
             break
         prog.update(t)
         w = P * u - hp

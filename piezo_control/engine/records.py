@@ -6,7 +6,9 @@ import sys
 
 import numpy as np
 
-__all__ = ["Run", "Progress", "STATUS", "FIELDS", "stall_message"]
+__all__ = ["Run", "Progress", "STATUS", "FIELDS", "stall_message", "max_events_message",
+           "storm_message", "time_limit_message", "MAX_EVENT_RATE", "STORM_MIN_EVENTS",
+           "WALL_CHECK_EVERY"]
 
 #: Status codes of every run, with their names (``status`` of a response).
 STATUS = {
@@ -16,8 +18,22 @@ STATUS = {
     3: "nonfinite",
     4: "diverged",
     5: "stalled",
+    6: "time_limit",
 }
-OK, MAX_EVENTS, ZENO, NONFINITE, DIVERGED, STALLED = range(6)
+OK, MAX_EVENTS, ZENO, NONFINITE, DIVERGED, STALLED, TIME_LIMIT = range(7)
+
+#: Events per second of simulated time beyond which the continuous trigger's run stops as
+#: an event storm (status ``max_events``), once :data:`STORM_MIN_EVENTS` events have
+#: fired: inter-event times of 50 ns on average, far below any sampling period of a
+#: digital controller, and a run that would go on for minutes (about 70 µs per event).
+#: The law ``"desired"`` on the paper's settings, the fastest loop of the test suite,
+#: fires 1.1e7 per s in its first millisecond. ``simulate(max_event_rate=...)`` changes it.
+MAX_EVENT_RATE = 2e7
+#: Events before the rate of :data:`MAX_EVENT_RATE` is judged (a start-up burst is no
+#: storm).
+STORM_MIN_EVENTS = 10_000
+#: Loop iterations (samples or events) between two looks at the clock for ``max_wall``.
+WALL_CHECK_EVERY = 1024
 
 #: Fields of one segment row: start time, stage position and velocity at the start,
 #: stage ``h`` before and after the voltage jump (equal with an amplifier lag), the
@@ -47,6 +63,25 @@ def stop_message(status, t, y=None, y_limit=None):
     if status == DIVERGED:
         return f"diverged: |y| = {abs(y):.3g} µm > y_limit = {y_limit:g} µm at t = {t:.9g} s"
     raise ValueError(status)
+
+
+def max_events_message(max_events, t):
+    """The message of a run stopped by ``max_events`` at time ``t``, with its event rate."""
+    rate = f", {max_events / t:.3g} events per s of simulated time" if t > 0 else ""
+    return f"max_events = {max_events} reached at t = {t:.9g} s{rate}; raise max_events"
+
+
+def storm_message(events, t, max_event_rate):
+    """The message of a continuous-trigger run stopped as an event storm at time ``t``."""
+    return (f"event storm: {events} events in the first {t:.3g} s ({events / t:.3g} events "
+            f"per s of simulated time, above max_event_rate = {max_event_rate:g} per s); "
+            "raise max_event_rate, or use trigger='periodic' with a dt")
+
+
+def time_limit_message(max_wall, t):
+    """The message of a run stopped by ``max_wall`` at simulated time ``t``."""
+    return (f"stopped at the time limit (max_wall = {max_wall:g} s of computation) at "
+            f"t = {t:.9g} s; raise max_wall or shorten the horizon")
 
 
 def stall_message(t_last, T, s_end, band):

@@ -56,9 +56,11 @@ class EventResponse(ct.TimeResponseData):
     success : bool
         False if the run stopped early (see ``status`` and ``message``).
     status : int
-        0 reached the horizon; 1 ``max_events`` reached; 2 Zeno behaviour or a stalled
-        event search; 3 non-finite state; 4 diverged (``|y| >= y_limit``); 5 stalled (the
-        ETSMC's trigger stopped firing while ``|s|`` stays above the band of (20)).
+        0 reached the horizon; 1 ``max_events`` reached or an event storm (faster than
+        ``max_event_rate``); 2 Zeno behaviour or a stalled event search; 3 non-finite
+        state; 4 diverged (``|y| >= y_limit``); 5 stalled (the ETSMC's trigger stopped
+        firing while ``|s|`` stays above the band of (20)); 6 stopped at the time limit
+        ``max_wall``.
         :attr:`status_name` gives the name.
     message : str
         What happened, and when.

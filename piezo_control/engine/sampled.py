@@ -10,14 +10,27 @@ moves ``h`` by the exact jump map and the mechanics flow in closed form, see
 from __future__ import annotations
 
 import math
+import time
 
-from .records import DIVERGED, MAX_EVENTS, NONFINITE, OK, Progress, Run, stop_message
+from .records import (
+    DIVERGED,
+    MAX_EVENTS,
+    NONFINITE,
+    OK,
+    TIME_LIMIT,
+    WALL_CHECK_EVERY,
+    Progress,
+    Run,
+    max_events_message,
+    stop_message,
+    time_limit_message,
+)
 
 __all__ = ["run_sampled"]
 
 
 def run_sampled(policy, stage_step, t, xd, xd1, xd2, y, v, h, u_prev, *, h_model=None,
-                y_limit=math.inf, max_events=None, progress=False) -> Run:
+                y_limit=math.inf, max_events=None, progress=False, max_wall=None) -> Run:
     """Run ``policy`` against ``stage_step`` on the sample instants ``t``.
 
     Parameters
@@ -38,6 +51,10 @@ def run_sampled(policy, stage_step, t, xd, xd1, xd2, y, v, h, u_prev, *, h_model
     max_events : int, optional
         Stop after this many law evaluations.
     progress : bool, optional
+    max_wall : float, optional
+        Stop (status ``time_limit``) once this many seconds of computation have passed
+        (the clock is read every :data:`~piezo_control.engine.records.WALL_CHECK_EVERY`
+        samples); None: no limit.
 
     Returns
     -------
@@ -54,6 +71,7 @@ def run_sampled(policy, stage_step, t, xd, xd1, xd2, y, v, h, u_prev, *, h_model
     prog = Progress(progress, t[-1] if t[-1] > 0 else 1.0, policy.name)
     every = max(1, n // 10)
     vs = u_prev
+    deadline = math.inf if max_wall is None else time.perf_counter() + max_wall
     for i in range(n):
         u, aux, event, state = step(state, y, v, xd[i], xd1[i], xd2[i])
         y1, v1, h1, vs1, hp = stage_step(y, v, h, vs, u, t[i])
@@ -65,9 +83,10 @@ def run_sampled(policy, stage_step, t, xd, xd1, xd2, y, v, h, u_prev, *, h_model
         if event:
             n_events += 1
             if n_events >= max_events:
-                return Run(rows, MAX_EVENTS, f"max_events = {max_events} reached at "
-                           f"t = {t[i]:.9g} s", t[i])
+                return Run(rows, MAX_EVENTS, max_events_message(max_events, t[i]), t[i])
         y, v, h, vs = y1, v1, h1, vs1
         if progress and i % every == 0:
             prog.update(t[i])
+        if i % WALL_CHECK_EVERY == WALL_CHECK_EVERY - 1 and time.perf_counter() > deadline:
+            return Run(rows, TIME_LIMIT, time_limit_message(max_wall, t[i]), t[i])
     return Run(rows, OK, f"reached the horizon T = {t[-1]:g} s ({n} samples)", t[-1])

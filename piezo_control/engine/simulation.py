@@ -34,7 +34,7 @@ from ..sensing.sensor import as_sensor
 from .batch import Lane, kernel_runs, lane_runs, numba_available, run_batch
 from .continuous import check_reference_bounds, run_continuous
 from .policy import SensedPolicy
-from .records import OK, STALLED, stall_message
+from .records import MAX_EVENT_RATE, OK, STALLED, stall_message
 from .response import OUTPUT_LABELS, EventResponse, build_response
 from .sampled import run_sampled
 from .stage import Stage
@@ -106,7 +106,8 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
              controller=None, trigger=None, dt=None, actuator: Actuator | None = None,
              disturbance: Reference | None = None, sensor=None, initial_state=None,
              timepts=None, y_limit=1e3, max_events=5_000_000, time_tol=1e-13, zeno_tol=1e-9,
-             zeno_count=1000, progress=False, engine="auto") -> EventResponse:
+             zeno_count=1000, progress=False, engine="auto", max_wall=None,
+             max_event_rate=MAX_EVENT_RATE) -> EventResponse:
     """Simulate a control loop on the Bouc-Wen stage (1)–(2) exactly, without an ODE solver.
 
     ``simulate(design, reference, T, *, stage=None)`` runs a :class:`~piezo_control.Design`
@@ -174,6 +175,20 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
         inter-event times shorter than ``zeno_tol``.
     progress : bool, optional
         Print progress to stderr.
+    max_wall : float, optional
+        Seconds of computation after which a run of the Python engines stops with
+        ``success=False``, status ``"time_limit"`` and the message ``"stopped at the time
+        limit (max_wall = … s of computation) at t = …"``, the response holding the
+        trajectory up to there (NaN after). The clock is read every 1024 samples or events
+        (:data:`~piezo_control.engine.records.WALL_CHECK_EVERY`). The compiled kernel is not
+        interrupted: it runs any grid the memory budget admits in about a second. Default
+        None: no limit.
+    max_event_rate : float, optional
+        Continuous trigger: events per second of simulated time beyond which the run stops
+        as an event storm (``success=False``, status ``"max_events"``, a message with the
+        rate; judged once 10,000 events have fired), default
+        :data:`~piezo_control.engine.records.MAX_EVENT_RATE` (2e7 per s: inter-event
+        times of 50 ns on average). ``math.inf``: no limit.
     engine : {"auto", "compiled", "python"}, optional
         Which engine runs a periodic ETSMC loop. ``"compiled"``: the numba kernel of the
         batch engine, as a batch of one lane (:mod:`piezo_control.engine.batch`; the law
@@ -268,6 +283,10 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
     if trigger == "periodic" and isinstance(policy, ETSMCPolicy):
         policy = policy.sampled(dt)   # a law variant's integral/adaptation needs the period
     max_events = integer("max_events", max_events, 1)
+    if max_wall is not None:
+        max_wall = positive("max_wall", max_wall)
+    if not (isinstance(max_event_rate, float) and max_event_rate == math.inf):
+        max_event_rate = positive("max_event_rate", max_event_rate)
     zeno_count = integer("zeno_count", zeno_count, 1)
     time_tol = positive("time_tol", time_tol)
     zeno_tol = positive("zeno_tol", zeno_tol)
@@ -302,13 +321,14 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
     if trigger == "continuous":
         run = run_continuous(policy, plant, reference, T, y0, v0, h0, u0,
                              y_limit=y_limit, max_events=max_events, time_tol=time_tol,
-                             zeno_tol=zeno_tol, zeno_count=zeno_count, progress=progress)
+                             zeno_tol=zeno_tol, zeno_count=zeno_count, progress=progress,
+                             max_event_rate=max_event_rate, max_wall=max_wall)
     else:
         t = np.arange(n_samples(T, dt, rows=12)) * dt
         xd, xd1, xd2, _ = (a.tolist() for a in reference.derivatives(t))
         run = run_sampled(policy, plant.zoh(dt), t.tolist(), xd, xd1, xd2,
                           y0, v0, h0, u0, y_limit=y_limit, max_events=max_events,
-                          progress=progress)
+                          progress=progress, max_wall=max_wall)
     wall = _time.perf_counter() - start
     if run.status == OK and isinstance(getattr(policy, "inner", policy), ETSMCPolicy):
         _check_liveness(run, policy, reference, T)

@@ -539,7 +539,7 @@ def monte_carlo(design, stages, reference=None, T=None, *, spec=None, model=_UNS
     never settles; ``steady_state_error`` is ``max |x̃1|`` over the last ``window`` s of
     the run (the whole run when ``window >= T``); ``bias``, the mean of ``x̃1`` over the
     last 20 % of the horizon; ``events`` (updates, ``t = 0`` included) and
-    ``updates_per_s``; ``max_abs_u`` (V); ``success`` and ``status`` (0–4 as for
+    ``updates_per_s``; ``max_abs_u`` (V); ``success`` and ``status`` (0–6 as for
     :class:`~piezo_control.EventResponse`, -1 if the run raised). A failed run has NaN
     tracking metrics.
 
