@@ -16,7 +16,8 @@ import os
 import signal
 import sys
 
-__all__ = ["MESSAGE", "STATUS", "install", "release", "finished", "running_cli"]
+__all__ = ["MESSAGE", "STATUS", "install", "release", "finished", "running_cli",
+           "exit_interrupted"]
 
 MESSAGE = "piezo-control: interrupted"
 #: Exit status of an interrupted command (128 + SIGINT, the shell's convention).
@@ -57,6 +58,26 @@ def release() -> None:
     """Give SIGINT back to Python (``KeyboardInterrupt``) if :func:`install` set it."""
     if signal.getsignal(signal.SIGINT) is _quit:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def exit_interrupted() -> None:
+    """After the command caught a ``KeyboardInterrupt`` and printed :data:`MESSAGE`: end
+    the process now with :data:`STATUS` (command line only; a no-op in other programs).
+
+    CPython remembers a ``KeyboardInterrupt`` that passed through ``exec`` of a source
+    string (dataclasses, namedtuples, numba build their code so) and, even when the
+    exception was caught later, kills itself with SIGINT at exit (status -2 instead of
+    130); the outputs are complete or absent by then, so the interpreter's finalization
+    has nothing left to do.
+    """
+    try:
+        if not running_cli():
+            return
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+    except (OSError, ValueError):
+        pass
+    os._exit(STATUS)
 
 
 def finished() -> None:

@@ -10,8 +10,10 @@ naming the option or field, no traceback, nothing written.
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -337,3 +339,56 @@ def test_cli_simulate_max_wall_refused(tmp_path, value):
     proc = run_cli("simulate", "--max-wall", value, "--out", tmp_path / "sim", cwd=tmp_path)
     assert_user_error(proc, "--max-wall")
     assert_nothing_written(tmp_path)
+
+
+# -- 10. Ctrl-C from the first moment; the folder the user gave -------------------------------
+
+def _interrupted(delay, out):
+    """``simulate`` in a fresh interpreter, SIGINT ``delay`` s after the package's handler is
+    in place (``-X importtime`` reports the import of ``piezo_control._interrupt``, whose
+    last statement installs it); returns the exit status and stderr without the import
+    times. Before that moment only the interpreter runs (``site``, the ``.pth`` files of
+    the environment), which no code of the package can reach."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    lines = []
+    with subprocess.Popen([sys.executable, "-X", "importtime", "-m", "piezo_control.cli",
+                           "simulate", "--horizon", "2", "--no-progress", "--out", str(out)],
+                          cwd=out.parent, env=env, stdout=subprocess.DEVNULL,
+                          stderr=subprocess.PIPE, text=True) as proc:
+        for line in proc.stderr:
+            lines.append(line)
+            if line.rstrip().endswith("piezo_control._interrupt"):
+                break
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stderr.read()
+        proc.wait(timeout=REFUSAL)
+    err = [ln for ln in ("".join(lines) + rest).splitlines() if not ln.startswith("import time:")]
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.001, 0.005, 0.02, 0.05, 0.1, 0.2, 0.4, 0.8])
+def test_ctrl_c_from_the_first_moment_is_quiet(delay, tmp_path):
+    out = tmp_path / "sim"
+    status, err = _interrupted(delay, out)
+    assert not any("Traceback" in ln for ln in err), "\n".join(err)
+    if status == 0:                                   # it had finished: the complete set
+        assert {p.name for p in out.iterdir()} == {"response.png", "response.csv",
+                                                    "metrics.json"}
+    else:
+        assert status == 130 and err == ["piezo-control: interrupted"], (status, err)
+        assert sorted(p.name for p in tmp_path.iterdir()) == []      # nothing half-written
+
+
+@pytest.mark.parametrize("folder", ["/proc/x", "/proc/self/none/out"])
+def test_cli_unwritable_out_names_the_folder_given(tmp_path, folder):
+    proc = run_cli("reproduce", "--horizon", "0.1", "--quiet", "--out", folder, cwd=tmp_path)
+    assert_user_error(proc, folder)
+    assert ".new-" not in proc.stderr            # not the internal temporary name
+
+
+def test_cli_out_below_a_file_names_the_folder_given(tmp_path):
+    (tmp_path / "f").write_text("x")
+    proc = run_cli("simulate", "--horizon", "0.1", "--out", tmp_path / "f" / "o", cwd=tmp_path)
+    assert_user_error(proc, str(tmp_path / "f" / "o"))
+    assert (tmp_path / "f").read_text() == "x"

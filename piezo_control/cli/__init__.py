@@ -102,10 +102,13 @@ def main(argv=None) -> int:
             return 2
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
+        _interrupt.install()  # a second Ctrl-C while this is printed: as quiet
         print(_interrupt.MESSAGE, file=sys.stderr)
+        _interrupt.exit_interrupted()   # the command line ends here, with 130
         return _interrupt.STATUS
     except (ValueError, TypeError, OSError, OverflowError, FloatingPointError,
             MemoryError) as exc:
+        _interrupt.install()  # a Ctrl-C while the error is printed: quiet, 130
         if isinstance(exc, MemoryError):
             exc = "out of memory; use a shorter horizon, a larger --dt or fewer samples"
         print(f"piezo-control {command}: error: {_one_line(exc)}", file=sys.stderr)

@@ -40,6 +40,7 @@ __all__ = [
     "add_dt_option",
     "add_seed_option",
     "add_out_option",
+    "out_folder",
     "check_dt_horizon",
     "add_json_option",
     "add_lag_option",
@@ -310,9 +311,21 @@ def add_seed_option(p):
                    "a different result each run)")
 
 
+def out_folder(text):
+    """An ``argparse`` type: an output folder that can be written (checked at once, so a
+    command refuses it before any work, naming the folder given)."""
+    from ..io._atomic import check_output_folder
+
+    try:
+        check_output_folder(text)
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def add_out_option(p, default="results"):
     """``--out DIR``: the output folder, replaced as a whole only on success."""
-    p.add_argument("--out", default=default, metavar="DIR",
+    p.add_argument("--out", type=out_folder, default=default, metavar="DIR",
                    help="output folder, created if needed; written only when the whole set "
                    "is ready (an interrupted or failed run leaves the previous set)")
 

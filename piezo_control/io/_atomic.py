@@ -18,7 +18,7 @@ import threading
 from pathlib import Path
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_savefig", "atomic_writer",
-           "output_folder"]
+           "output_folder", "check_output_folder"]
 
 
 @contextlib.contextmanager
@@ -40,6 +40,44 @@ def _signals_deferred():
 
 
 @contextlib.contextmanager
+def _named(path, what):
+    """Re-raise an ``OSError`` of the temporary files and renames as one naming ``path``,
+    the name the user gave (the temporary names are ours)."""
+    try:
+        yield
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot write {what} {path}: "
+                                 f"{exc.strerror or exc}") from None
+
+
+def check_output_folder(path) -> Path:
+    """Refuse, before any work, an output folder that :func:`output_folder` could not write.
+
+    ``path`` must not be an existing file, and a folder must be creatable beside it: a
+    temporary folder is made (and removed at once) in its nearest existing ancestor, as
+    :func:`output_folder` will do. Nothing is left behind.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    OSError
+        Naming ``path`` as given.
+    """
+    path = Path(os.fspath(path))
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"output folder {path} exists and is not a folder")
+    anc = path.absolute().parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    with _named(path, "the output folder"):
+        os.rmdir(tempfile.mkdtemp(prefix=f".{path.name}.probe-", dir=anc))
+    return path
+
+
+@contextlib.contextmanager
 def atomic_writer(path):
     """Yield a temporary path beside ``path``; on success move it onto ``path``.
 
@@ -56,12 +94,14 @@ def atomic_writer(path):
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise FileNotFoundError(f"output folder does not exist: {folder}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
-                               dir=folder)
+    with _named(path, "the file"):
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
+                                   dir=folder)
     os.close(fd)
     try:
         yield Path(tmp)
-        os.replace(tmp, path)
+        with _named(path, "the file"):
+            os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -149,8 +189,9 @@ def output_folder(path):
     if path.exists() and not path.is_dir():
         raise NotADirectoryError(f"output folder {path} exists and is not a folder")
     parent = path.absolute().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=parent))
+    with _named(path, "the output folder"):
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.new-", dir=parent))
     try:
         yield tmp
     except BaseException:
@@ -158,7 +199,7 @@ def output_folder(path):
         raise
     names = {entry.name for entry in tmp.iterdir()}
     try:
-        with _signals_deferred():
+        with _named(path, "the output folder"), _signals_deferred():
             if not path.exists():
                 os.replace(tmp, path)
             elif _is_own_set(path, names):
