@@ -77,6 +77,30 @@ def test_run_batch_checks_its_buffers():
     refused(lambda: run_batch([lane] * 10**6, Step(1.0), 1.0, 1e-4), "GiB", "lanes")
 
 
+def test_simulate_batch_refused_before_building_lanes():
+    # 10**5 full records of 10,001 samples (9 fields, then the responses): hundreds of GiB
+    exc = refused(lambda: pc.simulate_batch(Step(1.0), 1.0, dt=1e-4, params=[PZS001] * 10**5),
+                  "GiB")
+    assert "100,000 runs" in str(exc)
+
+
+def test_tune_generation_refused_before_drawing_stages():
+    from piezo_control.studies.tuning import tune
+
+    d = pc.Design(spec=pc.Spec(settling_time=0.3, error=0.01, horizon=1.0))
+    exc = refused(lambda: tune(d, references=Step(1.0), box=0.05, n_stages=100_000,
+                               validation=100_000, popsize=10_000, budget=20_000), "GiB")
+    assert "a generation of" in str(exc)
+
+
+def test_cli_tune_counts_bounded(tmp_path):
+    proc = run_cli("tune", "--spec", "settling_time=0.3,error=0.01", "--box", "0.05",
+                   "--plants", "100000", "--validation", "100000", "--popsize", "10000",
+                   "--out", tmp_path / "o", cwd=tmp_path)
+    assert_user_error(proc, "GiB")
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("kind", ["staircase", "mixed"])
 def test_excitation_staircase_refused_with_size(kind):
     exc = refused(lambda: pc.identification.excitation(kind, [0.0, 1e9]), "GiB")

@@ -80,7 +80,8 @@ from .records import (
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
            "settling_times",
-           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_VELOCITIES"]
+           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_VELOCITIES", "batch_bytes",
+           "RUN_OBJECT_BYTES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
@@ -99,6 +100,33 @@ BATCH_VELOCITIES = ("exact", "difference", "observer")
 
 #: The laws the batch engine runs (the numpy backend: ``"paper"`` only).
 BATCH_LAWS = ("paper", "desired")
+#: Bytes of Python objects per lane or run of a study (its lane, sensor, metrics row,
+#: message, assessment), measured: about 6 kB on CPython 3.11; rounded up.
+RUN_OBJECT_BYTES = 8192
+
+
+def batch_bytes(n_lanes, steps, *, grid_points=1000, block=512, full=False) -> float:
+    """Bytes of the arrays :func:`run_batch` allocates for ``n_lanes`` lanes of ``steps``
+    samples: ``x̃1`` on the figure grid, the block buffer, the per-lane tables and
+    accumulators, and with ``full`` every field of every sample.
+
+    Parameters
+    ----------
+    n_lanes, steps : int
+    grid_points, block : int, optional
+        As for :func:`run_batch`.
+    full : bool, optional
+        ``record="full"``.
+
+    Returns
+    -------
+    float
+    """
+    n_grid = len(range(0, steps, max(1, steps // grid_points)))
+    per_lane = n_grid + min(block, steps) + len(_EVERY) + len(_FIRED) + len(_STATE) + 40
+    if full:
+        per_lane += steps * len(FIELDS)
+    return 8.0 * n_lanes * per_lane
 
 
 class Lane:
@@ -375,13 +403,10 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     nl = len(lanes)
     n = n_samples(T, dt, rows=12)
     stride = max(1, n // grid_points)
-    # the buffers that scale with the lanes, before any is allocated: x̃1 on the figure
-    # grid, the block buffer, the per-lane tables and accumulators (and the full records)
-    n_grid = len(range(0, n, stride))
-    per_lane = n_grid + min(block, n) + len(_EVERY) + len(_FIRED) + len(_STATE) + 40
-    if record == "full":
-        per_lane += n * len(FIELDS)
-    check_memory(8.0 * nl * per_lane, f"a batch of {nl:,} lanes x {n:,} samples",
+    # the buffers that scale with the lanes, before any is allocated
+    check_memory(batch_bytes(nl, n, grid_points=grid_points, block=block,
+                             full=record == "full"),
+                 f"a batch of {nl:,} lanes x {n:,} samples",
                  "use fewer lanes (smaller chunks), a shorter horizon or a larger dt")
     t = np.arange(n) * dt
     xd_arrays = [np.ascontiguousarray(a, dtype=float) for a in reference.derivatives(t)[:3]]

@@ -51,7 +51,9 @@ from .._validate import (
 from ..analysis.metrics import settling_time, steady_state_error
 from ..controllers.smc import ETSMCPolicy
 from ..engine.batch import (
+    RUN_OBJECT_BYTES,
     Lane,
+    batch_bytes,
     kernel_runs,
     lane_runs,
     run_batch,
@@ -70,7 +72,7 @@ from .montecarlo_result import METRICS, MonteCarloResult
 from .parallel import error_message, parallel_map
 
 __all__ = ["simulate_batch", "batch_lanes", "monte_carlo", "MonteCarloResult", "METRICS",
-           "check_study_memory", "RUN_OBJECT_BYTES"]
+           "check_study_memory"]
 
 #: Status of a run whose task raised an exception (recorded, never fatal to the study).
 ERROR = -1
@@ -78,24 +80,19 @@ ERROR = -1
 BIAS_FRACTION = 0.2
 #: An argument not given (the earlier form's defaults, or the design's settings).
 _UNSET = object()
-#: Bytes of Python objects per run (its lane, sensor, metrics row, message, assessment),
-#: measured: about 6 kB on CPython 3.12; rounded up.
-RUN_OBJECT_BYTES = 8192
 #: Float64 series per sample of a kept response (the full record, then the response).
 _KEPT_ROWS = len(FIELDS) + 24
-#: Float64 entries per lane of the batch engine's state and accumulators.
-_LANE_ROWS = 64
 
 
 def check_study_memory(n, T, dt, *, trigger="periodic", grid_points=1000, chunksize=None,
                        keep_responses=False, block=512) -> float:
     """Refuse, before anything is built, a Monte Carlo study larger than the memory budget.
 
-    Counts what scales with the study: per run, ``x̃1`` on the figure grid twice (in its
-    chunk and in the joined result), its metrics and Python objects
-    (:data:`RUN_OBJECT_BYTES`); per lane of a chunk of the batch engine, its block buffer
-    (``block`` samples) and state; with ``keep_responses``, every sample of every
-    periodic run.
+    Counts what scales with the study: per run, ``x̃1`` on the figure grid of the joined
+    result, its metrics and Python objects (:data:`~piezo_control.engine.batch.
+    RUN_OBJECT_BYTES`); per run of a chunk, the batch engine's arrays
+    (:func:`~piezo_control.engine.batch.batch_bytes`: grid, block buffer, state) or the
+    grid of a per-run chunk; with ``keep_responses``, every sample of every periodic run.
 
     Parameters
     ----------
@@ -118,14 +115,15 @@ def check_study_memory(n, T, dt, *, trigger="periodic", grid_points=1000, chunks
     ValueError
         With the size the study would need (:func:`piezo_control._validate.check_memory`).
     """
+    chunk = n if chunksize is None else min(n, chunksize)
     if trigger == "periodic":
         steps = n_samples(T, dt)
         n_grid = len(range(0, steps, max(1, steps // grid_points)))
+        total = batch_bytes(chunk, steps, grid_points=grid_points, block=block)
     else:
         steps, n_grid = 0, grid_points + 1
-    chunk = n if chunksize is None else min(n, chunksize)
-    total = n * (8.0 * (2 * n_grid + len(METRICS)) + RUN_OBJECT_BYTES)
-    total += 8.0 * chunk * (min(block, steps) + _LANE_ROWS)
+        total = 8.0 * chunk * n_grid
+    total += n * (8.0 * (n_grid + len(METRICS)) + RUN_OBJECT_BYTES)
     if keep_responses:
         total += 8.0 * n * steps * _KEPT_ROWS
     check_memory(total, f"a study of {n:,} runs" + (f" x {steps:,} samples" if steps else ""),
@@ -287,6 +285,9 @@ def simulate_batch(reference, T, *, params: BoucWenParams | list = PZS001, model
     ([True, True], True)
     """
     T, dt = _check_horizon(reference, T, dt)
+    sizes = [len(v) for v in (params, model, controller, actuator, sensor)
+             if isinstance(v, (list, tuple))]
+    check_study_memory(max(sizes, default=1), T, dt, keep_responses=True)   # before the lanes
     lanes, models, acts = _lanes(params, model, controller, actuator, y_limit, sensor)
     max_events = integer("max_events", max_events, 1)
     boolean("progress", progress)

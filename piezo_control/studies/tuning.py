@@ -51,8 +51,10 @@ import numpy as np
 from .._validate import (
     as_executor,
     boolean,
+    check_memory,
     choice,
     integer,
+    n_samples,
     positive,
     real,
     study_seed,
@@ -67,7 +69,14 @@ from .assessment import assess_metrics, pass_rate
 from .parallel import parallel_map
 from .spec import Spec
 from .tune_result import TuneResult, rank
-from .tune_stages import DEFAULT_VALIDATION, StageSource, box_stages, derived_seed
+from .tune_stages import (
+    DEFAULT_BOX_STAGES,
+    DEFAULT_FIT_STAGES,
+    DEFAULT_VALIDATION,
+    StageSource,
+    box_stages,
+    derived_seed,
+)
 
 __all__ = ["Spec", "tune", "evaluate", "TuneResult", "box_stages", "DEFAULT_BOUNDS", "TUNABLE",
            "default_parameters", "DEFAULT_MARGIN", "DEFAULT_VALIDATION", "DEFAULT_ROUNDS"]
@@ -207,6 +216,33 @@ class _Study:
         self.run_time += time.perf_counter() - t0
         k = self.runs_per_design
         return [rows[i * k:(i + 1) * k] for i in range(len(designs))]
+
+
+def _count(given, n, default):
+    """An upper bound of the stages :class:`StageSource` will hold (``given`` stages, or
+    ``n`` draws, default ``default``, plus a box's 64 corners); invalid values are left to
+    it to refuse."""
+    if isinstance(given, (list, tuple)):
+        return len(given)
+    if isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 0:
+        return max(int(n), DEFAULT_FIT_STAGES) + 64
+    return max(default, DEFAULT_FIT_STAGES) + 64
+
+
+def _check_generation(popsize, n_training, n_validation, references, T, dt):
+    """Refuse, before the search starts, a generation (``popsize`` designs on every
+    training run, one batch) or a validation study too large for the memory budget."""
+    from ..engine.batch import RUN_OBJECT_BYTES, batch_bytes
+
+    steps = n_samples(T, dt)
+    n_refs = len(references) if isinstance(references, (list, tuple)) else 1
+    n_validation = max(n_validation, n_training)      # or the training stages, fresh noise
+    for what, lanes in (("a generation", popsize * n_training * n_refs),
+                        ("the validation", n_validation * n_refs)):
+        check_memory(batch_bytes(lanes, steps) + lanes * RUN_OBJECT_BYTES,
+                     f"{what} of {lanes:,} runs x {steps:,} samples",
+                     "use fewer stages (plants, validation), a smaller popsize or a shorter "
+                     "horizon")
 
 
 def _workers(executor):
@@ -624,11 +660,6 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
     if start is None and form == "design":
         start = base
     seed = study_seed(seed)
-    source = StageSource(d, stages, box, n_stages, validation, seed)
-    rounds = integer("rounds", rounds, 0)
-    study = _study(d.model, source.training, references, spec, d.actuator, d.sensor,
-                   d.trigger, d.dt or 1e-4, seed, executor, chunksize, y_limit, progress,
-                   engine)
     parameters = tuple(default_parameters(law, rule) if parameters is None else parameters)
     table = _check_bounds(parameters, bounds)
     space = _Space(parameters, table)
@@ -637,6 +668,15 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
     if popsize is None:
         popsize = max(8, 4 * space.dim)
     popsize = min(integer("popsize", popsize, 4), max(4, budget // 2))
+    # before any stage is drawn: the largest generation and validation, from the counts
+    _check_generation(popsize, _count(stages, n_stages, DEFAULT_BOX_STAGES),
+                      _count(validation, validation, DEFAULT_VALIDATION), references,
+                      spec.T, d.dt or 1e-4)
+    source = StageSource(d, stages, box, n_stages, validation, seed)
+    rounds = integer("rounds", rounds, 0)
+    study = _study(d.model, source.training, references, spec, d.actuator, d.sensor,
+                   d.trigger, d.dt or 1e-4, seed, executor, chunksize, y_limit, progress,
+                   engine)
     for name, x in (("start", start), ("baseline", baseline)):
         if x is not None and not isinstance(x, ETSMC):
             raise TypeError(f"`{name}` must be an ETSMC design, got {type(x).__name__}")
