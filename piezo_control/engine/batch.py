@@ -74,13 +74,15 @@ from .records import (
     STALLED,
     Progress,
     Run,
+    max_events_message,
     stall_message,
     stop_message,
 )
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
            "settling_times",
-           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_VELOCITIES"]
+           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_VELOCITIES", "batch_bytes",
+           "RUN_OBJECT_BYTES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
@@ -99,6 +101,33 @@ BATCH_VELOCITIES = ("exact", "difference", "observer")
 
 #: The laws the batch engine runs (the numpy backend: ``"paper"`` only).
 BATCH_LAWS = ("paper", "desired")
+#: Bytes of Python objects per lane or run of a study (its lane, sensor, metrics row,
+#: message, assessment), measured: about 6 kB on CPython 3.11; rounded up.
+RUN_OBJECT_BYTES = 8192
+
+
+def batch_bytes(n_lanes, steps, *, grid_points=1000, block=512, full=False) -> float:
+    """Bytes of the arrays :func:`run_batch` allocates for ``n_lanes`` lanes of ``steps``
+    samples: ``x̃1`` on the figure grid, the block buffer, the per-lane tables and
+    accumulators, and with ``full`` every field of every sample.
+
+    Parameters
+    ----------
+    n_lanes, steps : int
+    grid_points, block : int, optional
+        As for :func:`run_batch`.
+    full : bool, optional
+        ``record="full"``.
+
+    Returns
+    -------
+    float
+    """
+    n_grid = len(range(0, steps, max(1, steps // grid_points)))
+    per_lane = n_grid + min(block, steps) + len(_EVERY) + len(_FIRED) + len(_STATE) + 40
+    if full:
+        per_lane += steps * len(FIELDS)
+    return 8.0 * n_lanes * per_lane
 
 
 class Lane:
@@ -386,8 +415,14 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
         raise ValueError(f"backend='numpy' runs law='paper' without amplifier lag and sensor "
                          f"only, lane {real_stage[0]} has more: use backend='numba'")
     nl = len(lanes)
-    t = np.arange(n_samples(T, dt, rows=12)) * dt
-    n = t.size
+    n = n_samples(T, dt, rows=12)
+    stride = max(1, n // grid_points)
+    # the buffers that scale with the lanes, before any is allocated
+    check_memory(batch_bytes(nl, n, grid_points=grid_points, block=block,
+                             full=record == "full"),
+                 f"a batch of {nl:,} lanes x {n:,} samples",
+                 "use fewer lanes (smaller chunks), a shorter horizon or a larger dt")
+    t = np.arange(n) * dt
     xd_arrays = [np.ascontiguousarray(a, dtype=float) for a in reference.derivatives(t)[:3]]
     tables = [lane.constants(dt) for lane in lanes]
     E = np.array([tb[0] for tb in tables], dtype=float).T.copy()
@@ -429,7 +464,6 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     q_gap = np.full(nl, -np.inf)
     out.bias_sum = np.zeros(nl)
     out.bias_count = 0
-    stride = max(1, n // grid_points)
     out.grid = t[::stride]
     out.e_grid = np.full((out.grid.size, nl), np.nan)
     i_sse = int(np.argmax(t >= t[-1] - window))
@@ -440,8 +474,6 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     buf = np.full((block, nl), np.nan)
     full = record == "full"
     if full:
-        check_memory(8.0 * n * nl * len(FIELDS), f"full records of {nl} lanes x {n:,} samples",
-                     "use record='metrics' or fewer lanes")
         rows = {k: np.full((n, nl), np.nan) for k in FIELDS}
         rows["t"][:] = t[:, None]
     out.rows = rows if full else None
@@ -544,8 +576,7 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
                     for jj in np.flatnonzero(capped).tolist():
                         lane = int(cols[jj])
                         out.status[lane] = MAX_EVENTS
-                        out.message[lane] = (f"max_events = {max_events} reached at "
-                                             f"t = {tl[i]:.9g} s")
+                        out.message[lane] = max_events_message(max_events, tl[i])
                         out.t_end[lane], out.n_rows[lane] = tl[i], i + 1
                     stop = capped if stop is None else stop | capped
             if stop is not None:

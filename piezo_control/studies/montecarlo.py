@@ -38,17 +38,28 @@ import sys
 
 import numpy as np
 
-from .._validate import as_executor, boolean, choice, integer, n_samples, positive, study_seed
+from .._validate import (
+    as_executor,
+    boolean,
+    check_memory,
+    choice,
+    integer,
+    n_samples,
+    positive,
+    study_seed,
+)
 from ..analysis.metrics import settling_time, steady_state_error
 from ..controllers.smc import ETSMCPolicy
 from ..engine.batch import (
+    RUN_OBJECT_BYTES,
     Lane,
+    batch_bytes,
     kernel_runs,
     lane_runs,
     run_batch,
     settling_times,
 )
-from ..engine.records import STATUS
+from ..engine.records import FIELDS, STATUS
 from ..engine.response import build_response
 from ..engine.simulation import simulate
 from ..engine.stage import Stage
@@ -60,7 +71,8 @@ from .assessment import assess, assess_metrics, failed_to_run
 from .montecarlo_result import METRICS, MonteCarloResult
 from .parallel import error_message, parallel_map
 
-__all__ = ["simulate_batch", "batch_lanes", "monte_carlo", "MonteCarloResult", "METRICS"]
+__all__ = ["simulate_batch", "batch_lanes", "monte_carlo", "MonteCarloResult", "METRICS",
+           "check_study_memory"]
 
 #: Status of a run whose task raised an exception (recorded, never fatal to the study).
 ERROR = -1
@@ -68,6 +80,55 @@ ERROR = -1
 BIAS_FRACTION = 0.2
 #: An argument not given (the earlier form's defaults, or the design's settings).
 _UNSET = object()
+#: Float64 series per sample of a kept response (the full record, then the response).
+_KEPT_ROWS = len(FIELDS) + 24
+
+
+def check_study_memory(n, T, dt, *, trigger="periodic", grid_points=1000, chunksize=None,
+                       keep_responses=False, block=512) -> float:
+    """Refuse, before anything is built, a Monte Carlo study larger than the memory budget.
+
+    Counts what scales with the study: per run, ``x̃1`` on the figure grid of the joined
+    result, its metrics and Python objects (:data:`~piezo_control.engine.batch.
+    RUN_OBJECT_BYTES`); per run of a chunk, the batch engine's arrays
+    (:func:`~piezo_control.engine.batch.batch_bytes`: grid, block buffer, state) or the
+    grid of a per-run chunk; with ``keep_responses``, every sample of every periodic run.
+
+    Parameters
+    ----------
+    n : int
+        Number of runs.
+    T, dt : float
+        Horizon and sampling period, s (validated).
+    trigger : {"periodic", "continuous"}, optional
+    grid_points, chunksize, keep_responses, block : optional
+        As for :func:`monte_carlo` (``chunksize`` None: all runs in one chunk) and
+        :func:`~piezo_control.engine.batch.run_batch`.
+
+    Returns
+    -------
+    float
+        The bytes counted.
+
+    Raises
+    ------
+    ValueError
+        With the size the study would need (:func:`piezo_control._validate.check_memory`).
+    """
+    chunk = n if chunksize is None else min(n, chunksize)
+    if trigger == "periodic":
+        steps = n_samples(T, dt)
+        n_grid = len(range(0, steps, max(1, steps // grid_points)))
+        total = batch_bytes(chunk, steps, grid_points=grid_points, block=block)
+    else:
+        steps, n_grid = 0, grid_points + 1
+        total = 8.0 * chunk * n_grid
+    total += n * (8.0 * (n_grid + len(METRICS)) + RUN_OBJECT_BYTES)
+    if keep_responses:
+        total += 8.0 * n * steps * _KEPT_ROWS
+    check_memory(total, f"a study of {n:,} runs" + (f" x {steps:,} samples" if steps else ""),
+                 "use fewer stages, a shorter horizon, a larger dt or fewer grid_points")
+    return total
 
 
 def _broadcast(name, value, n, check):
@@ -224,6 +285,9 @@ def simulate_batch(reference, T, *, params: BoucWenParams | list = PZS001, model
     ([True, True], True)
     """
     T, dt = _check_horizon(reference, T, dt)
+    sizes = [len(v) for v in (params, model, controller, actuator, sensor)
+             if isinstance(v, (list, tuple))]
+    check_study_memory(max(sizes, default=1), T, dt, keep_responses=True)   # before the lanes
     lanes, models, acts = _lanes(params, model, controller, actuator, y_limit, sensor)
     max_events = integer("max_events", max_events, 1)
     boolean("progress", progress)
@@ -478,7 +542,7 @@ def monte_carlo(design, stages, reference=None, T=None, *, spec=None, model=_UNS
     never settles; ``steady_state_error`` is ``max |x̃1|`` over the last ``window`` s of
     the run (the whole run when ``window >= T``); ``bias``, the mean of ``x̃1`` over the
     last 20 % of the horizon; ``events`` (updates, ``t = 0`` included) and
-    ``updates_per_s``; ``max_abs_u`` (V); ``success`` and ``status`` (0–4 as for
+    ``updates_per_s``; ``max_abs_u`` (V); ``success`` and ``status`` (0–6 as for
     :class:`~piezo_control.EventResponse`, -1 if the run raised). A failed run has NaN
     tracking metrics.
 
@@ -557,15 +621,23 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
     plants = list(plants) if not isinstance(plants, BoucWenParams) else [plants]
     if not plants:
         raise ValueError("`plants` is empty")
-    stages = [as_params(p, f"plants[{i}]") for i, p in enumerate(plants)]
     as_reference(reference)
     T = positive("T", T)
+    choice("trigger", trigger, ("periodic", "continuous"))
+    keep = boolean("keep_responses", keep_responses)
+    grid_points = integer("grid_points", grid_points, 2)
+    if chunksize is not None:
+        chunksize = integer("chunksize", chunksize, 1)
+    if trigger == "periodic":
+        T, dt = _check_horizon(reference, T, dt)
+    # before any per-run work (validating, building lanes): a study too large is refused
+    check_study_memory(len(plants), T, dt, trigger=trigger, grid_points=grid_points,
+                       chunksize=chunksize, keep_responses=keep)
+    stages = [as_params(p, f"plants[{i}]") for i, p in enumerate(plants)]
     model = _as_model(model, "model")
     _as_design(controller, "controller")
-    choice("trigger", trigger, ("periodic", "continuous"))
     act = as_actuator(actuator, "actuator")
     progress = boolean("progress", progress)
-    keep = boolean("keep_responses", keep_responses)
     max_events = integer("max_events", max_events, 1)
     if spec is not None:
         if not isinstance(spec, Spec):
@@ -583,7 +655,6 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
     if not band > 0:
         raise ValueError(f"the reference amplitude is {reference.amplitude!r}: no settling band")
     window = positive("window", window)
-    grid_points = integer("grid_points", grid_points, 2)
     seed = study_seed(seed)
     executor = as_executor(executor)
     n = len(stages)
@@ -600,7 +671,6 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
                or not _batch_runs(controller, act, sensor)
                or act.built or any(st.modes for st in stages))
     if not per_run:
-        T, dt = _check_horizon(reference, T, dt)
         sensors = None if sensor is None else [sensor.replace(seed=run_seed(seed, i))
                                                for i in range(n)]
         lanes, models, acts = _lanes(stages, model, controller, act, y_limit, sensors)
@@ -615,7 +685,6 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
         if disturbance is not None:
             common["disturbance"] = disturbance
         if trigger == "periodic":
-            T, dt = _check_horizon(reference, T, dt)
             common["dt"] = dt
             grid = np.arange(n_samples(T, dt))[::max(1, n_samples(T, dt) // grid_points)] * dt
         else:
