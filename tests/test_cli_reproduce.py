@@ -11,6 +11,7 @@ from piezo_control import Sine, Step, simulate
 from piezo_control.cli import main
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_reproduce_writes_everything(tmp_path, capsys):
     out = tmp_path / "res"
     assert main(["reproduce", "--out", str(out), "--horizon", "1.0", "--dt", "1e-4"]) == 0
@@ -68,6 +69,7 @@ def test_reproduce_bad_arguments(tmp_path, capsys, args, match):
     assert len(err.splitlines()) == 1 and match in err and "Traceback" not in err
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_console_script_runs(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "piezo_control.cli", "reproduce", "--out",
                            str(tmp_path), "--horizon", "0.2", "--quiet"],
@@ -100,6 +102,7 @@ def test_reproduce_refuses_huge_runs_at_once(tmp_path, capsys, args, match):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_interrupted_reproduce_keeps_the_old_set(tmp_path, capsys, monkeypatch):
     import piezo_control.reproduce.paper as rep
 

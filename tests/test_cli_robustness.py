@@ -62,12 +62,14 @@ def test_serial_outputs_and_numbers(fit_json, tmp_path, capsys):
         assert d["designs"][name]["controller"] == design.as_dict()
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_process_pool_gives_the_same_study(fit_json, tmp_path, capsys):
     serial = run(fit_json, tmp_path / "a")
     pooled = run(fit_json, tmp_path / "b", ["--workers", "2"])
     assert pooled == serial
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_dask_scheduler_gives_the_same_study(fit_json, tmp_path, capsys):
     distributed = pytest.importorskip("distributed")
     serial = run(fit_json, tmp_path / "a")

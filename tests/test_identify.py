@@ -158,6 +158,7 @@ def noisy_fits(noisy):
             for m in ("ade-jaya", "de")}
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_noisy_mse_near_noise_variance(noisy, noisy_fits):
     for res in noisy_fits.values():
         assert 0.95 * 1e-4 < res.mse < 1.03e-4
@@ -168,6 +169,7 @@ def test_noisy_mse_near_noise_variance(noisy, noisy_fits):
         assert res.offset == pytest.approx(0.2, abs=0.01)
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_ade_jaya_and_de_reach_the_same_optimum(noisy_fits):
     a, d = noisy_fits["ade-jaya"], noisy_fits["de"]
     assert a.mse == pytest.approx(d.mse, rel=1e-6)
@@ -175,6 +177,7 @@ def test_ade_jaya_and_de_reach_the_same_optimum(noisy_fits):
         assert a.values[n] == pytest.approx(d.values[n], rel=1e-3)
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_standard_errors_cover_the_truth(noisy_fits):
     res = noisy_fits["ade-jaya"]
     for n in FITTED:
@@ -322,6 +325,7 @@ def test_excitations_and_synthetic_data():
 # ----------------------------------------------------------------------------
 # Real measured data (single amplitude): a good fit, honestly uncertain
 # ----------------------------------------------------------------------------
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_real_data_fit_and_uncertainty():
     rec = read_smarthysteresis(REAL).window(3.5, None)
     train = rec.window(None, 7.0)

@@ -180,6 +180,7 @@ def _same(a, b):
     assert a.messages == b.messages
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_results_identical_serial_process_pool_and_dask(dask_executor):
     st = perturbed(PZS001, REL, 7, seed=21)
     args = (st, Step(1.0), 0.6)
@@ -196,6 +197,7 @@ def test_results_identical_serial_process_pool_and_dask(dask_executor):
                             seed=9, executor=dask_executor))
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_simulate_many_on_dask(dask_executor):
     runs = [{"reference": Step(1.0), "T": 0.05, "params": p}
             for p in perturbed(PZS001, {"P": 0.1}, 3, seed=0)]

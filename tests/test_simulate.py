@@ -283,6 +283,7 @@ def test_bad_reference():
     assert simulate(unbounded, 0.01, trigger="periodic", dt=1e-3).success
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_simulate_many_serial_and_parallel_agree():
     from piezo_control import simulate_many
 

@@ -358,6 +358,7 @@ def test_batch_engine_metrics_equal_the_scalar_engine(after):
         evaluate(DESIGN, PZS001, engine="gpu", **kw)
 
 
+@pytest.mark.slow  # long end to end: CI's second step (pytest -m slow)
 def test_scipy_de_method_and_a_dask_cluster():
     distributed = pytest.importorskip("distributed")
     kw = dict(plants=STAGES[:2], references=Step(1.0), spec=SPEC, budget=12, popsize=6,
