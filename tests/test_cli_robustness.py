@@ -99,3 +99,12 @@ def test_errors_are_one_line(fit_json, tmp_path, capsys):
     code = main(["robustness", "--model-json", str(fit_json), "--workers", "2",
                  "--scheduler", "tcp://x:1"])
     assert code == 2 and "not allowed with argument" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag, shown", [("--progress", True), ("--no-progress", False)])
+def test_progress_is_shown_on_request(fit_json, tmp_path, capsys, flag, shown):
+    out = tmp_path / "rob"
+    assert main(["robustness", "--design", str(fit_json), "--n", "3", "--horizon", "0.05",
+                 "--seed", "1", flag, "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert ("runs" in err) == shown, err

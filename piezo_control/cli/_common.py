@@ -311,6 +311,22 @@ def add_seed_option(p):
                    "a different result each run)")
 
 
+def add_progress_options(p):
+    """``--progress`` / ``--no-progress`` (default: progress when stderr is a terminal)."""
+    prog = p.add_mutually_exclusive_group()
+    prog.add_argument("--progress", dest="progress", action="store_true", default=None,
+                      help="print progress to stderr (default: when stderr is a terminal)")
+    prog.add_argument("--no-progress", dest="progress", action="store_false",
+                      help="do not print progress")
+
+
+def progress_from_args(args) -> bool:
+    """Whether to print progress: the option given, else whether stderr is a terminal."""
+    import sys
+
+    return sys.stderr.isatty() if args.progress is None else bool(args.progress)
+
+
 def out_folder(text):
     """An ``argparse`` type: an output folder that can be written (checked at once, so a
     command refuses it before any work, naming the folder given)."""

@@ -13,18 +13,19 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import sys
 import warnings
 
 from ._common import (
     HelpFormatter,
     add_plant_options,
+    add_progress_options,
     add_seed_option,
     integer,
     load_params_json,
     num,
     number,
     positive,
+    progress_from_args,
     real,
 )
 
@@ -244,7 +245,7 @@ def _cmd_identify(args):
         check_memory(8.0 * IDENTIFY_ROWS * args.popsize * len(rec),
                      f"--popsize {args.popsize:,} on {len(rec):,} samples",
                      "use a smaller --popsize (default max(20, 5 x free parameters))")
-    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    progress = progress_from_args(args)
     kwargs = {}
     if args.max_evals is not None:
         kwargs["max_evals"] = args.max_evals
@@ -406,11 +407,7 @@ def register(subparsers):
                    "--design/--model of every command (default: do not)")
     p.add_argument("--plot", metavar="FIT.png",
                    help="plot measured vs model and the loop (default: do not)")
-    prog = p.add_mutually_exclusive_group()
-    prog.add_argument("--progress", dest="progress", action="store_true", default=None,
-                      help="print progress to stderr (default: when stderr is a terminal)")
-    prog.add_argument("--no-progress", dest="progress", action="store_false",
-                      help="do not print progress")
+    add_progress_options(p)
     p.set_defaults(func=_cmd_identify)
 
     s = subparsers.add_parser(

@@ -35,12 +35,14 @@ from ._common import (
     add_executor_options,
     add_horizon_option,
     add_out_option,
+    add_progress_options,
     add_reference_options,
     add_seed_option,
     check_dt_horizon,
     integer,
     num,
     positive,
+    progress_from_args,
     reference_from_args,
 )
 
@@ -128,6 +130,7 @@ def register(subparsers):
                        f"{DEFAULT_HORIZON:g} s)")
     add_executor_options(p)
     add_seed_option(p)
+    add_progress_options(p)
     add_out_option(p, default="robustness")
     p.set_defaults(func=run)
     return p
@@ -248,7 +251,8 @@ def run(args):
         executor = executor_from_args(args, stack)
         for name, controller in variants.items():
             mc = monte_carlo(d.replace(controller=controller), stages, reference, T,
-                             executor=executor, seed=args.seed, window=window)
+                             executor=executor, seed=args.seed, window=window,
+                             progress=progress_from_args(args))
             s = mc.summary()
             s["stopped"] = int((~mc.metrics["success"]).sum())
             s["settled"] = int((mc.metrics["success"]

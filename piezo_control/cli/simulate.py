@@ -57,10 +57,7 @@ def register(subparsers):
     lim.add_argument("--max-wall", type=common.positive(), default=None, metavar="S",
                      help="stop the run after S seconds of computation (status time_limit, "
                      "exit 1; the files hold the trajectory up to there; default: no limit)")
-    lim.add_argument("--progress", dest="progress", action="store_true", default=None,
-                     help="print progress to stderr (default: when stderr is a terminal)")
-    lim.add_argument("--no-progress", dest="progress", action="store_false",
-                     help="do not print progress")
+    common.add_progress_options(lim)
     common.add_out_option(p, "simulation")
     p.set_defaults(func=run)
     return p
@@ -164,7 +161,6 @@ def _summary(r, m, args, out, spec=None):
 
 def run(args):
     """Run one simulation, write the files, print the summary; return the exit status."""
-    import sys
 
     from .._validate import n_samples
     from ..design import Design
@@ -185,7 +181,7 @@ def run(args):
                          f"deadline {d.spec.window_start:g} s: nothing to judge the error on")
     reference = common.reference_from_args(args)
     dsg.announce(chosen)
-    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    progress = common.progress_from_args(args)
     r = simulate(d, reference, args.horizon, stage=chosen.stage, max_wall=args.max_wall,
                  progress=progress)
     m = _metrics(r, args, d.sensor, d.spec)
