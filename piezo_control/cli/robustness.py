@@ -121,6 +121,10 @@ def register(subparsers):
     p.add_argument("--n", type=integer(1, MAX_RUNS), default=1000, metavar="N",
                    help=f"number of stages drawn, at most {MAX_RUNS:,} (each run keeps ~1000 "
                    "samples of x̃1 and its metrics: the memory budget of the batch engine)")
+    p.add_argument("--max-wall", type=positive(), default=None, metavar="S",
+                   help="start no run after S seconds of computation per variant; the runs "
+                   "not started are reported as failed, stopped at the time limit "
+                   "(default: no limit)")
     p.add_argument("--variant", action="append", default=None, metavar="VARIANT",
                    help="an ETSMC variant of the design: 'paper', 'robust' (c1=40, Ks=120, "
                    "sigma=0.5, mu=10, L=5) or c1=..,Ks=..,sigma=..,mu=..,L=.. (others: the "
@@ -182,6 +186,18 @@ def _plain_row(name, s, window):
             f"{num(st.get('q50'))} | {num(st.get('q95'))} | {num(st.get('max'))} | "
             f"{num(sse.get('q50'))} | {num(sse.get('q95'))} | {num(sse.get('max'))} | "
             f"{'-' if worst is None else worst['index']} |")
+
+
+def _stop_reasons(mc, most=3):
+    """``[(reason, count)]`` of the runs that stopped early, the commonest first: each
+    message up to its first parenthesis or number-bearing detail."""
+    import collections
+    import re
+
+    failed = [m for m, ok in zip(mc.messages, mc.metrics["success"], strict=True) if not ok]
+    keys = [re.split(r" \(| at t = |: \|", m, maxsplit=1)[0].strip() or "stopped"
+            for m in failed]
+    return collections.Counter(keys).most_common(most)
 
 
 def table(summaries, window):
@@ -252,7 +268,7 @@ def run(args):
         for name, controller in variants.items():
             mc = monte_carlo(d.replace(controller=controller), stages, reference, T,
                              executor=executor, seed=args.seed, window=window,
-                             progress=progress_from_args(args))
+                             progress=progress_from_args(args), max_wall=args.max_wall)
             s = mc.summary()
             s["stopped"] = int((~mc.metrics["success"]).sum())
             s["settled"] = int((mc.metrics["success"]
@@ -285,6 +301,11 @@ def run(args):
             if s["worst"] is not None:
                 body.append(f"worst stage of {name}: run {s['worst']['index']}, "
                             + _offset(stages[s['worst']['index']], d.model))
+    for name, mc in results.items():
+        reasons = _stop_reasons(mc)
+        if reasons:
+            body.append(f"{name}: {summaries[name]['stopped']:,} run(s) stopped early: "
+                        + "; ".join(f"{text} ({k:,})" for text, k in reasons))
     report = "\n".join(header + body) + "\n"
     print(report, end="")
     data = json_ready({

@@ -442,7 +442,7 @@ def monte_carlo(design, stages, reference=None, T=None, *, spec=None, model=_UNS
                 controller=_UNSET, trigger=_UNSET, dt=_UNSET, actuator=_UNSET, sensor=_UNSET,
                 executor=None, chunksize=None, seed=None, progress=False, keep_responses=False,
                 y_limit=1e3, max_events=5_000_000, band_fraction=_UNSET, window=1.0,
-                grid_points=1000) -> MonteCarloResult:
+                grid_points=1000, max_wall=None) -> MonteCarloResult:
     """Run a loop on every stage of a population; metrics per run, their spread, pass rate.
 
     ``monte_carlo(design, stages, reference, T=None, *, spec=None, ...)`` runs a
@@ -500,6 +500,10 @@ def monte_carlo(design, stages, reference=None, T=None, *, spec=None, model=_UNS
     executor : concurrent.futures.Executor, optional
         Where the chunks run (module notes); None runs them in this process
         (:func:`piezo_control.studies.parallel.parallel_map`).
+    max_wall : float, optional
+        Seconds after which no further chunk of runs starts (None: no limit); the runs
+        not started are reported as failed, "stopped at the time limit", and a spec's
+        assessment counts them as runs that failed to run.
     chunksize : int, optional
         Runs per task. Default: all runs in one task serially; with an executor, half of
         the runs per task (periodic: the batch engine's cost per sample is mostly fixed,
@@ -590,7 +594,8 @@ def monte_carlo(design, stages, reference=None, T=None, *, spec=None, model=_UNS
                       disturbance=design.disturbance, executor=executor,
                       chunksize=chunksize, seed=seed, progress=progress,
                       keep_responses=keep_responses, y_limit=y_limit, max_events=max_events,
-                      band_fraction=band_fraction, window=window, grid_points=grid_points)
+                      band_fraction=band_fraction, window=window, grid_points=grid_points,
+                      max_wall=max_wall)
     if T is not None:
         raise TypeError("monte_carlo(plants, reference, T, *, model, ...): too many "
                         "positional arguments (the earlier form), or `design` is not a Design")
@@ -609,12 +614,12 @@ def monte_carlo(design, stages, reference=None, T=None, *, spec=None, model=_UNS
                   disturbance=None, executor=executor, chunksize=chunksize, seed=seed,
                   progress=progress, keep_responses=keep_responses, y_limit=y_limit,
                   max_events=max_events, band_fraction=band_fraction, window=window,
-                  grid_points=grid_points)
+                  grid_points=grid_points, max_wall=max_wall)
 
 
 def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuator, sensor,
            disturbance, executor, chunksize, seed, progress, keep_responses, y_limit,
-           max_events, band_fraction, window, grid_points) -> MonteCarloResult:
+           max_events, band_fraction, window, grid_points, max_wall=None) -> MonteCarloResult:
     """:func:`monte_carlo` with every setting explicit."""
     from .spec import Spec
 
@@ -697,7 +702,7 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
     bar = _Bar(progress, n)
     parts = parallel_map(fn, items, executor=executor, chunksize=chunksize, progress=bar.add,
                          args=args, on_error=lambda exc, chunk: _failed_chunk(
-                             len(chunk), grid, exc, keep, spec))
+                             len(chunk), grid, exc, keep, spec), max_wall=max_wall)
     return MonteCarloResult(parts, stages, grid, seed=seed, trigger=trigger, dt=dt if
                             trigger == "periodic" else None, reference=reference, T=T,
                             spec=spec)

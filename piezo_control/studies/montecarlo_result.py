@@ -294,7 +294,8 @@ class MonteCarloResult:
                      ("error_um", f"max |x̃1|, t ≥ {spec.window_start:g} s [µm]", spec.error),
                      ("updates_per_s", "updates per s", spec.updates_per_s))
         ax.set_xlabel("t [s]")
-        ax.legend(loc="best", fontsize="small")
+        if ax.get_legend_handles_labels()[0]:      # nothing to label when no run ran
+            ax.legend(loc="best", fontsize="small")
         for j, (k, label, limit) in enumerate(hists):
             a = fig.add_subplot(gs[1, j])
             v = np.asarray(values[k], dtype=float)[ok]

@@ -15,16 +15,28 @@ a callable ``on_error(exc, chunk)`` returns what stands for that chunk's result,
 runs reported as failed runs with :func:`error_message` ``(exc)``. ``KeyboardInterrupt``
 (and any exception that is re-raised) cancels the chunks not started yet before it
 propagates.
+
+A time limit
+------------
+With ``max_wall`` (seconds), no chunk starts after the limit: the chunks not run by then
+(in this process: the ones after it; on an executor: the ones not finished, which are
+cancelled) are handed to ``on_error`` with a :class:`TimeLimit` exception ("stopped at the
+time limit"), so a study reports them as runs that did not run, with why.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
 import math
+import time
 
 from .._validate import as_executor, integer
 
-__all__ = ["parallel_map", "chunk_starts", "error_message"]
+__all__ = ["parallel_map", "chunk_starts", "error_message", "TimeLimit"]
+
+
+class TimeLimit(Exception):
+    """What the chunks not run before a ``max_wall`` limit are failed with."""
 
 
 def error_message(exc) -> str:
@@ -44,7 +56,7 @@ def _raise_with_range(exc, s0, s1):
 
 
 def parallel_map(fn, items, *, executor=None, chunksize=None, progress=None,
-                 on_error="raise", args=()) -> list:
+                 on_error="raise", args=(), max_wall=None) -> list:
     """``[fn(chunk, *args) for chunk in chunks(items)]``, here or on an executor.
 
     Parameters
@@ -64,6 +76,10 @@ def parallel_map(fn, items, *, executor=None, chunksize=None, progress=None,
         What a chunk that raises an ``Exception`` gives (module notes).
     args : tuple, optional
         Further arguments of every call.
+    max_wall : float, optional
+        Seconds after which no chunk starts (module notes); None: no limit. Without an
+        executor and without ``chunksize``, the items are then cut in 20 chunks so that the
+        limit can act.
 
     Returns
     -------
@@ -89,9 +105,14 @@ def parallel_map(fn, items, *, executor=None, chunksize=None, progress=None,
     if not (on_error == "raise" or callable(on_error)):
         raise TypeError(f"`on_error` must be 'raise' or a callable, got {on_error!r}")
     n = len(items)
+    deadline = None
+    if max_wall is not None:
+        from .._validate import positive
+
+        deadline = time.perf_counter() + positive("max_wall", max_wall)
     if chunksize is None:
         if executor is None:
-            chunksize = max(1, n)
+            chunksize = max(1, n if deadline is None else math.ceil(n / 20))
         else:
             workers = getattr(executor, "_max_workers", None) or 2
             chunksize = max(1, math.ceil(n / (4 * workers)))
@@ -105,8 +126,18 @@ def parallel_map(fn, items, *, executor=None, chunksize=None, progress=None,
             _raise_with_range(exc, starts[i], starts[i] + len(chunks[i]))
         return on_error(exc, chunks[i])
 
+    def late():
+        return deadline is not None and time.perf_counter() > deadline
+
+    def too_late(i):
+        return failed(i, TimeLimit(f"stopped at the time limit ({max_wall:g} s) before "
+                                   f"runs [{starts[i]}, {starts[i] + len(chunks[i])}) started"))
+
     if executor is None:
         for i, chunk in enumerate(chunks):
+            if late():
+                out[i] = too_late(i)
+                continue
             try:
                 out[i] = fn(chunk, *args)
             except Exception as exc:   # the policy decides: recorded or re-raised
@@ -118,14 +149,30 @@ def parallel_map(fn, items, *, executor=None, chunksize=None, progress=None,
     try:
         for i, chunk in enumerate(chunks):
             futures[executor.submit(fn, chunk, *args)] = i
-        for f in concurrent.futures.as_completed(futures):
-            i = futures[f]
-            try:
-                out[i] = f.result()
-            except Exception as exc:   # a lost worker, an unpicklable result: the policy
-                out[i] = failed(i, exc)
-            if progress is not None:
-                progress(len(chunks[i]))
+        timeout = None if deadline is None else max(0.0, deadline - time.perf_counter())
+        done = set()
+        try:
+            for f in concurrent.futures.as_completed(futures, timeout=timeout):
+                i = futures[f]
+                try:
+                    out[i] = f.result()
+                except Exception as exc:   # a lost worker, an unpicklable result: the policy
+                    out[i] = failed(i, exc)
+                done.add(i)
+                if progress is not None:
+                    progress(len(chunks[i]))
+        except concurrent.futures.TimeoutError:   # the limit: what is not done is not run
+            for f, i in futures.items():
+                if i in done:
+                    continue
+                if f.done() and not f.cancelled():
+                    try:
+                        out[i] = f.result()
+                    except Exception as exc:
+                        out[i] = failed(i, exc)
+                else:
+                    f.cancel()
+                    out[i] = too_late(i)
     except BaseException:              # KeyboardInterrupt, or a re-raised failure
         for f in futures:
             f.cancel()
