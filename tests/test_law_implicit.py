@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from piezo_control import ETSMC, PZS001, Actuator, Design, Spec, Step, simulate
+from piezo_control import ETSMC, PZS001, Actuator, Spec, Step, simulate
 from piezo_control.controllers.smc import ETSMCPolicy
 from piezo_control.studies.assessment import assess
 
@@ -112,18 +112,11 @@ def test_against_the_relay_on_the_same_stage():
     assert same["ripple_V"] < 0.5 and same["updates_per_s"] < 0.2 * relay["updates_per_s"]
 
 
-def test_settings_and_the_paths_that_refuse_it(tmp_path):
-    from piezo_control import export_c
-    from piezo_control.engine.batch import Lane
-
+def test_settings_and_the_paths_that_refuse_it():
     with pytest.raises(ValueError, match="ETSMC.h_pred"):
         ETSMC(law="implicit", h_pred=0.0)
     c = _etsmc(**RELAY, law="implicit")
     assert c.as_dict()["h_pred"] is None and "h_pred" not in _etsmc(**RELAY).as_dict()
-    with pytest.raises(ValueError, match="law='implicit'"):
-        Lane(PZS001, PZS001, c, Actuator(), 1e3, None)
-    with pytest.raises(ValueError, match="'implicit'"):
-        export_c(Design(controller=c, dt=1e-4), tmp_path)
     with pytest.raises(ValueError, match="h_pred"):     # the continuous engine has no dt
         simulate(Step(1.0), 0.01, params=PZS001, controller=c, trigger="continuous")
     c = _etsmc(**RELAY, law="implicit", h_pred=1e-4)

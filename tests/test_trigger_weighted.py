@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from piezo_control import ETSMC, PZS001, Actuator, Design, Sine, Spec, Step, simulate
+from piezo_control import ETSMC, PZS001, Actuator, Sine, Spec, Step, simulate
 from piezo_control.controllers.triggers import event_fired, weighted_event_fired
 from piezo_control.studies.assessment import assess
 
@@ -134,14 +134,3 @@ def test_the_quiet_offset_of_rule_21_is_gone_with_the_weighted_rule():
         out[rule] = assess(r, spec)
     assert "quiet" in out["paper"].missed and out["paper"].metrics["updates_per_s"] < 100
     assert out["weighted"].meets and out["weighted"].metrics["error_um"] < 0.0015
-
-
-def test_the_compiled_paths_refuse_it_clearly(tmp_path):
-    from piezo_control import export_c
-    from piezo_control.engine.batch import Lane
-
-    c = _etsmc(**RELAY, rule="weighted")
-    with pytest.raises(ValueError, match="rule='weighted'"):
-        Lane(PZS001, PZS001, c, Actuator(), 1e3, None)
-    with pytest.raises(ValueError, match="rule='weighted'"):
-        export_c(Design(controller=c, dt=1e-4), tmp_path)

@@ -377,7 +377,8 @@ def implicit_switch(s, s_dot0, h, Ks):
 
 
 def implicit_step(pol, state, e1, e2, xd, xd1, xd2):
-    """The ``"implicit"`` law at an event (:func:`implicit_switch`)."""
+    """The ``"implicit"`` law at an event: :func:`~piezo_control.controllers.smc.
+    implicit_event` (the float function the numba kernel compiles) with ``h = h_pred``."""
     k = pol.k
     h = pol.settings["h_pred"]
     if h is None:
@@ -385,12 +386,9 @@ def implicit_step(pol, state, e1, e2, xd, xd1, xd2):
     if h is None:
         raise ValueError("law='implicit' needs its prediction step: set ETSMC.h_pred (s) or "
                          "run it sampled (trigger='periodic', dt=...)")
-    u0, s = _paper_law(pol, e1, e2, state[4], xd, xd1, xd2, lambda z: 0.0)
-    s_dot0 = -k.a * (_model_jump(pol, state, pol.clip(u0)) - state[4])
-    sigma = implicit_switch(s, s_dot0, h, k.Ks)
-    u, s = _paper_law(pol, e1, e2, state[4], xd, xd1, xd2, lambda z: sigma)
-    u = pol.clip(u)
-    return u, s, _model_jump(pol, state, u), ()
+    u, s, hm = pol.implicit_event(state[1], state[4], e1, e2, xd, xd1, xd2, k, pol.u_min,
+                                  pol.u_max, h)
+    return u, s, hm, ()
 
 
 def _integral_hold(state, tau, integral, e1_end):

@@ -46,7 +46,7 @@ from ..model.params import (
     clip_voltage,
     model_block_params,
 )
-from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, law_settings
+from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, implicit_switch, law_settings
 from .triggers import RULE_FIELDS, event_error, event_fired, make_trigger
 
 __all__ = [
@@ -56,6 +56,8 @@ __all__ = [
     "event_error",
     "trigger_fired",
     "etsmc_event",
+    "implicit_event",
+    "switched_law",
     "etsmc_sample",
     "ETSMCPolicy",
     "smc_controller",
@@ -206,10 +208,18 @@ def smc_law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
 def law(e1, e2, h, xd, xd_dot, xd_ddot, k: LawConstants, *, switch=None):
     """The law (8) on trusted signals: :func:`smc_law` without the checks (inner loops)."""
     s = surface(e1, e2, k.c1)
-    cf = k.c1 * e2 - k.a * e1 - k.b * e2
     sw = _sign(s) if switch is None else switch(s)
-    u = -(cf + k.Ks * sw - k.a * h - xd_ddot - k.a * xd - k.b * xd_dot) / k.g1
-    return u, s
+    return switched_law(e1, e2, h, xd, xd_dot, xd_ddot, k, sw), s
+
+
+def switched_law(e1, e2, h, xd, xd_dot, xd_ddot, k, sw):
+    """The command of (8) with the switching value ``sw`` in place of ``sign(s)``.
+
+    The one formula of (8): :func:`law` calls it with ``sw = sign(s)`` (or ``switch(s)``),
+    :func:`implicit_event` with the implicit ``σ``; the numba kernel compiles it.
+    """
+    cf = k.c1 * e2 - k.a * e1 - k.b * e2
+    return -(cf + k.Ks * sw - k.a * h - xd_ddot - k.a * xd - k.b * xd_dot) / k.g1
 
 
 def trigger_fired(e1_event, e2_event, e1, e2, k: LawConstants) -> bool:
@@ -260,6 +270,35 @@ def etsmc_event(u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max):
     """
     un, s = law(e1, e2, h_model, xd, xd1, xd2, k)
     un = clip_voltage(un, u_min, u_max)
+    return un, s, jump_scalar(h_model, un - u, k.ap, k.beta, k.gamma)
+
+
+def implicit_event(u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max, h):
+    """An event of the implicit law ``"implicit"`` (:func:`~piezo_control.controllers.laws.
+    implicit_switch`, module notes of :mod:`piezo_control.controllers.laws`), on floats.
+
+    ``u₀`` the clipped law (8) at ``σ = 0``, ``ṡ₀ = -a (J(h⁻, u₀ - u) - h⁻)``,
+    ``σ = sat((s + h ṡ₀)/(h Ks))``, the command the clipped (8) at ``σ``. The one
+    definition: :func:`~piezo_control.controllers.laws.implicit_step` calls it and the numba
+    kernel compiles it.
+
+    Parameters
+    ----------
+    u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max
+        As for :func:`etsmc_event`.
+    h : float
+        The prediction step ``h_pred``, s.
+
+    Returns
+    -------
+    u, s, h_model : float
+        As for :func:`etsmc_event`.
+    """
+    s = surface(e1, e2, k.c1)
+    u0 = clip_voltage(switched_law(e1, e2, h_model, xd, xd1, xd2, k, 0.0), u_min, u_max)
+    s_dot0 = -k.a * (jump_scalar(h_model, u0 - u, k.ap, k.beta, k.gamma) - h_model)
+    sigma = implicit_switch(s, s_dot0, h, k.Ks)
+    un = clip_voltage(switched_law(e1, e2, h_model, xd, xd1, xd2, k, sigma), u_min, u_max)
     return un, s, jump_scalar(h_model, un - u, k.ap, k.beta, k.gamma)
 
 
@@ -336,6 +375,8 @@ class ETSMCPolicy:
 
     #: The law (8), for the law variants of :mod:`piezo_control.controllers.laws`.
     paper_law = staticmethod(law)
+    #: The event of the implicit law, for :func:`~piezo_control.controllers.laws.implicit_step`.
+    implicit_event = staticmethod(implicit_event)
 
     def __init__(self, model: BoucWenParams = PZS001, controller: ETSMC = ETSMC(),
                  actuator: Actuator | None = None, *, dt=None):

@@ -12,7 +12,8 @@ Per sample ``k`` (the order of :func:`~piezo_control.engine.sampled.run_sampled`
 
 1. with a sensor, ``y_meas = quantise(y + noise_k)`` and the velocity estimate, the
    estimator driven by the voltage held over the previous sample;
-2. the trigger (21) on the measured error; on an event the law ((14) or ``"desired"``)
+2. the trigger ((21) or ``"weighted"``) on the measured error; on an event the law ((14),
+   ``"desired"`` or ``"implicit"``)
    clipped and held, the controller's model jumps;
 3. the stage: the exact ZOH step (the voltage jump moves ``h``), or with a lag
    :func:`~piezo_control.engine.stage.lag_step`;
@@ -44,7 +45,19 @@ from ..model import _mechanics, hysteresis, params
 from ..sensing import estimators
 from ..sensing import sensor as sensing
 from . import _batch_numba, _batch_sensed, records, stage
-from ._batch_numba import LawTuple, certainly_below, clip, decide, jump, sample, sliding, zoh
+from ._batch_numba import (
+    LawTuple,
+    certainly_below,
+    clip,
+    decide,
+    decide_weighted,
+    implicit,
+    jump,
+    sample,
+    sliding,
+    zoh,
+)
+from ._batch_numba import event as paper_event
 from ._batch_sensed import (
     EXTRA,
     TABLE_COLUMNS,
@@ -132,6 +145,10 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
     ap_m, ap, beta_m, beta, gamma_m, gamma = F[8, j], F[9, j], F[10, j], F[11, j], F[12, j], \
         F[13, j]
     k = LawTuple(F[0, j], F[1, j], F[2, j], F[3, j], F[4, j], threshold, ap_m, beta_m, gamma_m)
+    # the law "implicit" (its h_pred) and the rule "weighted" (ω_w, θ_w)
+    with_implicit, h_pred = F[14, j] > 0.0, F[15, j]
+    weighted, omega_w, theta_w = F[16, j] > 0.0, F[17, j], F[18, j]
+    low_w = certainly_below(theta_w) if weighted else 0.0
     # amplifier lag (tau > 0), sensor, law "desired" (_batch_sensed.EXTRA)
     tau, dt, e_end, kb = G[G_TAU, j], G[G_DT, j], G[G_EEND, j], G[G_KB, j]
     lag = tau > 0.0
@@ -187,23 +204,34 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
             m1, m2 = ym - xd[i], vm - xd1[i]
         else:
             m1, m2 = e1, e2
-        # ETSMCPolicy.step: the trigger (21), else the law clipped and held, the model's jump
-        if with_desired:                    # laws.desired_step
-            event = not started or decide(e1_ev, e2_ev, m1, m2, threshold, low)
-            if event:
+        # ETSMCPolicy.step: the trigger, else the law clipped and held, the model's jump
+        if with_desired or with_implicit or weighted:
+            if not started:
+                event = True
+            elif weighted:                  # triggers.Weighted.check
+                event = decide_weighted(e1_ev, e2_ev, m1, m2, omega_w, theta_w, low_w)
+            else:                           # (21)
+                event = decide(e1_ev, e2_ev, m1, m2, threshold, low)
+            if not event:
+                s = sliding(m1, m2, k.c1)
+                un, h_m = u, h_model
+            elif with_desired:              # laws.desired_step
                 uff = feedforward(xd[i], xd1[i], xd2[i], h_d, k)
                 h_d = jump(h_d, uff - u_ff, ap_m, beta_m, gamma_m)
                 u_ff = uff
                 s = sliding(m1, m2, k.c1)
                 un = clip(desired(s, m2, uff, k, law_sign), u_min, u_max)
                 h_m = jump(h_model, un - u, ap_m, beta_m, gamma_m)
-            else:
-                s = sliding(m1, m2, k.c1)
-                un, h_m = u, h_model
+            elif with_implicit:             # laws.implicit_step
+                un, s, h_m = implicit(u, h_model, m1, m2, xd[i], xd1[i], xd2[i], k, u_min,
+                                      u_max, h_pred)
+            else:                           # smc.etsmc_event
+                un, s, h_m = paper_event(u, h_model, m1, m2, xd[i], xd1[i], xd2[i], k,
+                                         u_min, u_max)
             e1n, e2n = m1, m2
         else:                               # smc.etsmc_sample
             event, un, s, e1n, e2n, h_m = sample(started, u, e1_ev, e2_ev, h_model, m1, m2,
-                                                 xd[i], xd1[i], xd2[i], k, u_min, u_max)
+                                                xd[i], xd1[i], xd2[i], k, u_min, u_max)
         if event:
             if i >= i_after and started and not lag:    # the ideal amplifier's |Δu|/Δt
                 r_ev = abs(un - u) / (t[i] - t_fire)
@@ -318,7 +346,7 @@ def kernel():
 #: The rows of the lane tables in the order :func:`_lane` reads them.
 EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit")
 FIRED = ("a", "b", "g1", "c1", "Ks", "u_min", "u_max", "P", "ap_m", "ap", "beta_m", "beta",
-         "gamma_m", "gamma")
+         "gamma_m", "gamma", "implicit", "h_pred", "weighted", "omega_w", "theta_w")
 #: Lanes per call of the kernel when some lane has a sensor (bounds the noise table).
 SENSED_CHUNK = 256
 

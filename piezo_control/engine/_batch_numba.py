@@ -58,12 +58,14 @@ from collections import namedtuple
 
 import numba
 
-from ..controllers import smc, triggers
+from ..controllers import laws, smc, triggers
 from ..model import _mechanics, hysteresis, params
 
 __all__ = ["compiled", "region_flow", "crossing_distance", "cpython_hypot", "sign",
            "jump", "law", "error", "rule", "fired", "sliding", "decide", "certainly_below",
-           "clip", "zoh", "fast_rule", "event", "sample", "LawTuple"]
+           "clip", "zoh", "fast_rule", "event", "sample", "LawTuple", "switched",
+           "implicit_switch", "implicit", "weighted_error", "weighted_rule",
+           "decide_weighted"]
 
 _jit = numba.njit(error_model="numpy")
 
@@ -235,7 +237,8 @@ _CPYTHON_MATH.hypot = cpython_hypot
 sliding = _jit(smc.surface)
 jump = compiled(hysteresis.jump_scalar, _region_flow=region_flow,
                 _crossing_distance=crossing_distance)
-law = compiled(smc.law, _sign=sign, surface=sliding)
+switched = _jit(smc.switched_law)
+law = compiled(smc.law, _sign=sign, surface=sliding, switched_law=switched)
 error = compiled(triggers.event_error, math=_CPYTHON_MATH)
 rule = compiled(triggers.event_fired, event_error=error)
 fired = compiled(smc.trigger_fired, event_fired=rule)
@@ -279,3 +282,23 @@ def fast_rule(e1_event, e2_event, e1, e2, threshold):
 
 event = compiled(smc.etsmc_event, law=law, clip_voltage=clip, jump_scalar=jump)
 sample = compiled(smc.etsmc_sample, event_fired=fast_rule, surface=sliding, etsmc_event=event)
+
+
+# The law "implicit" and the rule "weighted" (kernel: the lanes that are not the paper's),
+# compiled from their own code.
+implicit_switch = compiled(laws.implicit_switch, sat=_jit(laws.sat))
+implicit = compiled(smc.implicit_event, surface=sliding, switched_law=switched,
+                    clip_voltage=clip, jump_scalar=jump, implicit_switch=implicit_switch)
+weighted_error = compiled(triggers.weighted_event_error, math=_CPYTHON_MATH)
+weighted_rule = compiled(triggers.weighted_event_fired, weighted_event_error=weighted_error)
+
+
+@_jit
+def decide_weighted(e1_event, e2_event, e1, e2, omega, theta, low):
+    """The scalar engine's decision of the rule ``"weighted"``,
+    :func:`~piezo_control.controllers.triggers.weighted_event_fired`, with :func:`decide`'s
+    shortcut on ``d1² + (d2/ω)²`` (``low = certainly_below(θ_w)``)."""
+    d1, d2 = e1_event - e1, (e2_event - e2) / omega
+    if d1 * d1 + d2 * d2 < low:
+        return False
+    return weighted_rule(e1_event, e2_event, e1, e2, omega, theta)

@@ -60,6 +60,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .._validate import check_memory, choice, n_samples, real
+from ..controllers.laws import law_settings
 from ..controllers.smc import LawConstants, law, surface
 from ..controllers.triggers import event_fired
 from ..model._mechanics import mechanics, zoh_flow
@@ -80,13 +81,15 @@ from .records import (
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
            "settling_times",
-           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_VELOCITIES"]
+           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_RULES", "BATCH_VELOCITIES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
 #: ... constants used where the trigger fires (the jump constants as (model, stage) pairs) ...
 _FIRED = ("a", "b", "g1", "c1", "Ks", "u_min", "u_max", "P",
-          "ap_m", "ap", "beta_m", "beta", "gamma_m", "gamma")
+          "ap_m", "ap", "beta_m", "beta", "gamma_m", "gamma",
+          # the law "implicit" and the rule "weighted" (numba only): flags and settings
+          "implicit", "h_pred", "weighted", "omega_w", "theta_w")
 #: ... and the state: the controller model's h and the stage's h (a pair), the force term
 #: ``w = P u - h``, the held voltage, x̃ at the last event, the event count, max |u|.
 _STATE = ("h_model", "h", "w", "u", "e1_event", "e2_event", "events", "max_abs_u")
@@ -98,7 +101,9 @@ BATCH_VELOCITIES = ("exact", "difference", "observer")
 
 
 #: The laws the batch engine runs (the numpy backend: ``"paper"`` only).
-BATCH_LAWS = ("paper", "desired")
+BATCH_LAWS = ("paper", "desired", "implicit")
+#: The trigger rules the batch engine runs (the numpy backend: ``"paper"`` only).
+BATCH_RULES = ("paper", "weighted")
 
 
 class Lane:
@@ -133,8 +138,8 @@ class Lane:
         if controller.law not in BATCH_LAWS:
             raise ValueError(f"the batch engine runs law in {BATCH_LAWS} only, got "
                              f"law={controller.law!r}; use simulate()")
-        if controller.rule != "paper":
-            raise ValueError(f"the batch engine runs trigger (21) only (rule='paper'), got "
+        if controller.rule not in BATCH_RULES:
+            raise ValueError(f"the batch engine runs rule in {BATCH_RULES} only, got "
                              f"rule={controller.rule!r}; use simulate()")
         if sensor is not None and sensor.velocity not in BATCH_VELOCITIES:
             raise ValueError(f"the batch engine runs Sensor.velocity in {BATCH_VELOCITIES} "
@@ -145,8 +150,10 @@ class Lane:
 
     @property
     def plain(self) -> bool:
-        """True for a lane the numpy backend runs: law (14), no lag, exact sensing."""
-        return self.controller.law == "paper" and self.tau is None and self.sensor is None
+        """True for a lane the numpy backend runs: law (14), rule (21), no lag, exact
+        sensing."""
+        return (self.controller.law == "paper" and self.controller.rule == "paper"
+                and self.tau is None and self.sensor is None)
 
     def constants(self, dt) -> tuple:
         """The lane's columns of the two constant tables (``_EVERY`` and ``_FIRED``)."""
@@ -155,8 +162,13 @@ class Lane:
         ap, beta, gamma = self.stage.element
         every = [*ad.ravel().tolist(), *bd.tolist(), k.threshold,
                  _ULP_GUARD * math.ulp(k.threshold), self.y_limit, k.c1]
+        c = self.controller
+        h_pred = law_settings(c).get("h_pred") if c.law == "implicit" else None
         fired = [k.a, k.b, k.g1, k.c1, k.Ks, self.actuator.u_min, self.actuator.u_max,
-                 self.stage.P, k.ap, ap, k.beta, beta, k.gamma, gamma]
+                 self.stage.P, k.ap, ap, k.beta, beta, k.gamma, gamma,
+                 1.0 if c.law == "implicit" else 0.0, dt if h_pred is None else h_pred,
+                 1.0 if c.rule == "weighted" else 0.0,
+                 c.c1 if c.omega_w is None else c.omega_w, c.theta_w]
         return every, fired
 
 
@@ -300,12 +312,12 @@ def numba_available() -> bool:
 def kernel_runs(controller, sensor=None) -> bool:
     """Whether the numba kernel runs the periodic ETSMC loop of ``controller`` and ``sensor``.
 
-    numba importable, a law of :data:`BATCH_LAWS`, trigger (21) (``rule="paper"``) and no
+    numba importable, a law of :data:`BATCH_LAWS`, a rule of :data:`BATCH_RULES` and no
     sensor or a velocity estimate of :data:`BATCH_VELOCITIES` (what :class:`Lane` accepts);
     any actuator (limits, lag). The one test behind :func:`~piezo_control.monte_carlo`'s
     choice of the batch engine and :func:`~piezo_control.simulate`'s ``engine="auto"``.
     """
-    return (controller.law in BATCH_LAWS and controller.rule == "paper"
+    return (controller.law in BATCH_LAWS and controller.rule in BATCH_RULES
             and (sensor is None or sensor.velocity in BATCH_VELOCITIES) and numba_available())
 
 
@@ -374,11 +386,13 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     if backend == "auto":
         backend = "numba" if numba_available() or real_stage else "numpy"
     if backend == "numba" and not numba_available():
-        raise ImportError("backend='numba' (and lanes with an amplifier lag, a sensor or "
-                          "law='desired') need numba: pip install 'piezo_control[fast]'")
+        raise ImportError("backend='numba' (and lanes with an amplifier lag, a sensor, a law "
+                          "other than 'paper' or rule='weighted') need numba: pip install "
+                          "'piezo_control[fast]'")
     if backend == "numpy" and real_stage:
-        raise ValueError(f"backend='numpy' runs law='paper' without amplifier lag and sensor "
-                         f"only, lane {real_stage[0]} has more: use backend='numba'")
+        raise ValueError(f"backend='numpy' runs law='paper', rule='paper' without amplifier "
+                         f"lag and sensor only, lane {real_stage[0]} has more: use "
+                         f"backend='numba'")
     nl = len(lanes)
     t = np.arange(n_samples(T, dt, rows=12)) * dt
     n = t.size
