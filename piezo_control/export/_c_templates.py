@@ -10,7 +10,7 @@ from __future__ import annotations
 from string import Template
 
 __all__ = ["MATH", "JUMP_MAP", "HEADER", "SOURCE", "HARNESS", "ESTIMATOR_FIELDS",
-           "ESTIMATORS", "ADC"]
+           "ESTIMATORS", "ADC", "PAPER_LAW", "IMPLICIT_LAW", "TRIGGERS"]
 
 #: Math functions per precision (C99 7.12 gives the ``f``-suffixed float versions).
 MATH = {
@@ -150,6 +150,7 @@ SOURCE = Template("""\
  * the result equals the toolbox's simulation to the last bit.
  *
  * Design (ETSMC): c1 = $c1, Ks = $Ks, sigma = $sigma, mu = $mu, L = $L
+ *   $variant
  * Model of the law and of the internal hysteresis model (BoucWenParams):
  *   $model
  * Voltage limits: $limits
@@ -172,14 +173,14 @@ $jump_map
  *   u = -(c^T f(x~) + Ks sign(s) - (K/M) h - xd_ddot - (K/M) xd - (B/M) xd_dot) / g1
  * with sign(0) = 0 and h = h(t_i-), the hysteresis state just before the event.
  * ------------------------------------------------------------------------- */
-static $real smc_law($real e1, $real e2, $real h, $real xd, $real xd_dot, $real xd_ddot)
+static $real smc_law_sw($real e1, $real e2, $real h, $real xd, $real xd_dot, $real xd_ddot,
+                        $real sw)
 {
-    const $real s = C1 * e1 + e2;
+    /* (8) with the switching value sw in place of sign(s): smc.switched_law */
     const $real cf = C1 * e2 - A_KM * e1 - B_BM * e2;
-    const $real sw = s > 0.0$f ? 1.0$f : (s < 0.0$f ? -1.0$f : 0.0$f);
     return -(cf + KS * sw - A_KM * h - xd_ddot - A_KM * xd - B_BM * xd_dot) / G1;
 }
-$estimator
+$law_functions$estimator
 void ${N}_init(${N}_state *st)
 {
     st->started = 0;
@@ -201,14 +202,10 @@ $inputs$velocity_code
     /* tracking errors x~1 = y - xd, x~2 = ydot - xd_dot (5) */
     const $real e1 = y - xd;
     const $real e2 = ydot - xd_dot;
-    /* triggering rule (21): L ||c|| ||x~(t_i) - x~(t_k)|| >= sigma mu, i.e.
-     * ||x~(t_i) - x~(t_k)|| >= THETA (written "not below", so that a NaN measurement
-     * fires, as in the toolbox); the first sample is always an event */
-    const int fire = !st->started
-                     || !($hypot(st->e1_event - e1, st->e2_event - e2) < THETA);
+$trigger
     $real u;
     if (fire) {
-        u = smc_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot);   /* (14) */
+$law_call
 $clip        st->e1_event = e1;
         st->e2_event = e2;
     } else {
@@ -224,6 +221,60 @@ $clip        st->e1_event = e1;
     return (double)u;
 }
 """)
+
+#: The paper's law (14): sign(s) with sign(0) = 0.
+PAPER_LAW = Template("""
+static $real smc_law($real e1, $real e2, $real h, $real xd, $real xd_dot, $real xd_ddot)
+{
+    const $real s = C1 * e1 + e2;
+    const $real sw = s > 0.0$f ? 1.0$f : (s < 0.0$f ? -1.0$f : 0.0$f);
+    return smc_law_sw(e1, e2, h, xd, xd_dot, xd_ddot, sw);
+}
+""")
+
+#: The law "implicit": the C mirror of piezo_control.controllers.smc.implicit_event.
+IMPLICIT_LAW = Template("""
+/* ---------------------------------------------------------------------------
+ * Law "implicit" (Acary-Brogliato): the multivalued sign of (8) solved at the next update,
+ * H_PRED later. u0 = clip((8) with sw = 0); the rate of s without switching,
+ * sdot0 = -(K/M) (J(h, u0 - u_held) - h) (the hysteresis model in the prediction);
+ * sigma = sat((s + H_PRED sdot0) / (H_PRED Ks)); the command is (8) with sw = sigma.
+ * Mirrors piezo_control.controllers.smc.implicit_event operation for operation.
+ * ------------------------------------------------------------------------- */
+static $real clip_voltage($real u)
+{
+$clip_body
+}
+
+static $real implicit_law($real e1, $real e2, $real h, $real xd, $real xd_dot,
+                          $real xd_ddot, $real u_held)
+{
+    const $real s = C1 * e1 + e2;
+    const $real u0 = clip_voltage(smc_law_sw(e1, e2, h, xd, xd_dot, xd_ddot, 0.0$f));
+    const $real s_dot0 = -A_KM * (bw_jump(h, u0 - u_held, AP, BETA, GAMMA) - h);
+    const $real q = (s + H_PRED * s_dot0) / (H_PRED * KS);
+    const $real sigma = q < -1.0$f ? -1.0$f : (q > 1.0$f ? 1.0$f : q);
+    return smc_law_sw(e1, e2, h, xd, xd_dot, xd_ddot, sigma);
+}
+""")
+
+#: The decision of the trigger, per rule (``fire``: the first sample is always an event).
+TRIGGERS = {
+    "paper": Template("""\
+    /* triggering rule (21): L ||c|| ||x~(t_i) - x~(t_k)|| >= sigma mu, i.e.
+     * ||x~(t_i) - x~(t_k)|| >= THETA (written "not below", so that a NaN measurement
+     * fires, as in the toolbox); the first sample is always an event */
+    const int fire = !st->started
+                     || !($hypot(st->e1_event - e1, st->e2_event - e2) < THETA);"""),
+    "weighted": Template("""\
+    /* trigger rule "weighted" (consistent units, um):
+     * ||(x~1(t_i) - x~1(t_k), (x~2(t_i) - x~2(t_k)) / OMEGA_W)|| >= THETA_W (written "not
+     * below", so that a NaN measurement fires, as in the toolbox: triggers.
+     * weighted_event_fired); the first sample is always an event */
+    const int fire = !st->started
+                     || !($hypot(st->e1_event - e1, (st->e2_event - e2) / OMEGA_W)
+                          < THETA_W);"""),
+}
 
 HARNESS = Template("""\
 /* $file -- closed-loop test of ${N}.c against an exact model of the stage.

@@ -29,7 +29,7 @@ from string import Template
 
 from .._validate import boolean, choice, positive
 from ..model._mechanics import mechanics
-from ..model.params import ETSMC, Actuator, BoucWenParams, as_params
+from ..model.params import ETSMC, Actuator, BoucWenParams, as_params, law_settings
 from ..sensing.estimators import (
     LEVANT_LAMBDA0,
     LEVANT_LAMBDA1,
@@ -42,15 +42,22 @@ from ._c_templates import (
     ESTIMATORS,
     HARNESS,
     HEADER,
+    IMPLICIT_LAW,
     JUMP_MAP,
     MATH,
+    PAPER_LAW,
     SOURCE,
+    TRIGGERS,
 )
 
-__all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KEYWORDS"]
+__all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KEYWORDS",
+           "C_LAWS", "C_RULES"]
 
 #: Arithmetic types the generated controller can use.
 PRECISIONS = ("double", "float")
+#: The ETSMC laws and trigger rules the generated controller can run.
+C_LAWS = ("paper", "implicit")
+C_RULES = ("paper", "weighted")
 
 #: Keywords of C99 and C11 (and of C23), refused as ``name``.
 C_KEYWORDS = frozenset(
@@ -112,10 +119,12 @@ def exportable(controller, sensor=None) -> str:
             "sliding-mode controller (14) with trigger (21) only; got "
             f"{type(controller).__name__} ({controller!r})"
         )
-    if controller.law != "paper":
-        raise ValueError(f"export_c generates law='paper' (14) only, got {controller.law!r}")
-    if controller.rule != "paper":
-        raise ValueError(f"export_c generates rule (21) only, got rule={controller.rule!r}")
+    if controller.law not in C_LAWS:
+        raise ValueError(f"export_c generates ETSMC.law in {C_LAWS} only, got "
+                         f"law={controller.law!r}")
+    if controller.rule not in C_RULES:
+        raise ValueError(f"export_c generates ETSMC.rule in {C_RULES} only, got "
+                         f"rule={controller.rule!r}")
     if sensor is None:
         return "etsmc"
     if not isinstance(sensor, Sensor):
@@ -223,16 +232,26 @@ def _model_text(p: BoucWenParams) -> str:
     return ", ".join(f"{k} = {v!r}" for k, v in p.as_dict().items())
 
 
-def _law_constants(controller: ETSMC, model: BoucWenParams, actuator: Actuator | None):
+def _law_constants(controller: ETSMC, model: BoucWenParams, actuator: Actuator | None,
+                   dt=None):
     """The constants of the generated controller, from the parameter fields directly.
 
-    The same expressions as :class:`piezo_control.controllers.smc.LawConstants`, so that the C
-    constants are the toolbox's to the last bit.
+    The same expressions as :class:`piezo_control.controllers.smc.LawConstants` (and, for
+    the law ``"implicit"`` and the rule ``"weighted"``, the values the policy resolves:
+    ``h_pred`` or ``dt``, ``omega_w`` or ``c1``), so that the C constants are the toolbox's
+    to the last bit.
     """
     lo = -math.inf if actuator is None else actuator.u_min
     hi = math.inf if actuator is None else actuator.u_max
     ap, beta, gamma = model.element
-    return {
+    extra = {}
+    if controller.law == "implicit":
+        h_pred = law_settings(controller)["h_pred"]
+        extra["h_pred"] = dt if h_pred is None else h_pred
+    if controller.rule == "weighted":
+        c = controller
+        extra.update(omega_w=c.c1 if c.omega_w is None else c.omega_w, theta_w=c.theta_w)
+    return {**extra, 
         "a": model.K / model.M,
         "b": model.B / model.M,
         "g1": model.g1,
@@ -378,6 +397,15 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision,
         ("GAMMA", k["gamma"], "gamma of (2), 1/V"),
         *est.entries,
     ]
+    if controller.rule == "weighted":       # THETA unused: the rule's own level
+        entries = [e for e in entries if e[0] != "THETA"]
+        entries += [("OMEGA_W", k["omega_w"], "omega_w, weight of x~2 in the rule "
+                                              "'weighted', rad/s"),
+                    ("THETA_W", k["theta_w"], "theta_w, event-error level of the rule "
+                                              "'weighted', um")]
+    if controller.law == "implicit":
+        entries.append(("H_PRED", k["h_pred"], "h_pred, prediction step of the law "
+                                               "'implicit', s"))
     clip = ""
     limits = []
     if math.isfinite(k["u_min"]):
@@ -392,6 +420,7 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision,
     if clip:
         clip = ("        /* clip to the amplifier's limits; the clipped command is held and "
                 "drives the\n         * internal hysteresis model */\n" + clip + "\n")
+    variant = _variant_c(controller, k, m)
     names = ("y", "ydot", "xd", "xd_dot", "xd_ddot")
     if est.kind != "exact":
         names = ("y", "xd", "xd_dot", "xd_ddot")
@@ -423,8 +452,35 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision,
         jump_map=_jump_map_c("bw_", precision), inputs=inputs, clip=clip,
         velocity=_comment(est.text, " *   ", " * Velocity: "), estimator=parts["estimator"],
         init_fields=parts["init_fields"], velocity_code=parts["velocity_code"],
+        **variant,
     )
     return header, source
+
+
+def _variant_c(controller, k, m):
+    """The law's functions and call and the rule's decision, as C text (:data:`C_LAWS`,
+    :data:`C_RULES`)."""
+    lo, hi = math.isfinite(k["u_min"]), math.isfinite(k["u_max"])
+    # clip_voltage(u, u_min, u_max) of piezo_control.model.params, with the limits there are
+    body = "u > U_MAX ? U_MAX : u" if hi else "u"
+    body = f"u < U_MIN ? U_MIN : ({body})" if lo and hi else (
+        f"u < U_MIN ? U_MIN : {body}" if lo else body)
+    if controller.law == "implicit":
+        functions = IMPLICIT_LAW.substitute(clip_body=f"    return {body};", **m)
+        call = ("        u = implicit_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot, "
+                "st->u_held);   /* \"implicit\" */")
+        law = f"law 'implicit' (h_pred = {k['h_pred']!r} s)"
+    else:
+        functions = PAPER_LAW.substitute(**m)
+        call = "        u = smc_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot);   /* (14) */"
+        law = "law (14)"
+    rule = "rule (21)"
+    if controller.rule == "weighted":
+        rule = (f"rule 'weighted' (omega_w = {k['omega_w']!r} rad/s, theta_w = "
+                f"{k['theta_w']!r} um)")
+    return {"law_functions": functions, "law_call": call,
+            "trigger": TRIGGERS[controller.rule].substitute(**m),
+            "variant": _ascii(f"{law}, {rule}")}
 
 
 def _harness_source(name, stage: BoucWenParams, dt, sensor):
@@ -652,7 +708,7 @@ def export_c(design, model=None, *, dt=None, directory=None, name="etsmc",
     path = _check_directory(directory)
 
     est = _estimator(sensor, model, dt)
-    k = {**_law_constants(controller, model, actuator), **est.constants}
+    k = {**_law_constants(controller, model, actuator, dt), **est.constants}
     header, source = _controller_sources(name, k, controller, model, actuator, dt, precision,
                                          est)
     files = {path / f"{name}.h": header, path / f"{name}.c": source}
