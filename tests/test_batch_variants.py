@@ -220,3 +220,19 @@ def test_the_numpy_backend_refuses_them_by_name():
                       backend="numpy")
     with pytest.raises(ValueError, match="rule='dynamic'"):
         Lane(PZS001, PZS001, _etsmc(law="implicit", rule="dynamic"), LAG, 1e3)
+
+
+def test_monte_carlo_routes_other_rules_to_simulate_and_weighted_to_the_kernel(monkeypatch):
+    """A rule the kernel does not run, on a plain loop (no lag, no sensor), goes through
+    simulate() (it used to reach the batch engine, which refused it); without numba, the
+    rule "weighted" does too."""
+    dyn = _etsmc(rule="dynamic")
+    mc = monte_carlo([PZS001], Step(1.0), 0.02, model=PZS001, controller=dyn, dt=DT,
+                     trigger="periodic")
+    r = simulate(Step(1.0), 0.02, params=PZS001, model=PZS001, controller=dyn,
+                 trigger="periodic", dt=DT)
+    assert mc.metrics["events"][0] == r.n_events and mc.messages[0] == r.message
+    assert mc_mod._batch_runs(WEIGHTED, LIMITS.replace(u_min=-math.inf), None)
+    monkeypatch.setattr(mc_mod, "kernel_runs", lambda *args: False)     # no numba
+    assert not mc_mod._batch_runs(WEIGHTED, LIMITS, None)
+    assert mc_mod._batch_runs(_etsmc(), LIMITS, None)                   # the numpy path

@@ -45,11 +45,14 @@ Real-stage lanes (numba only)
 -----------------------------
 A lane may also have an amplifier lag (the :class:`~piezo_control.Actuator`'s ``tau``), a
 :class:`~piezo_control.Sensor` (seeded noise, quantum, velocity ``"exact"``,
-``"difference"`` or ``"observer"``) and the law ``"desired"``: the numba kernel runs them
-with the scalar engine's code (:mod:`piezo_control.engine._batch_sensed`), bit for bit;
-the numpy backend refuses them. The Levant differentiator, the other law variants and the
-other trigger rules are refused by :class:`Lane`: run those with
-:func:`~piezo_control.simulate`.
+``"difference"`` or ``"observer"``), the laws ``"desired"`` and ``"implicit"``
+(:data:`BATCH_LAWS`) and the trigger rule ``"weighted"`` (:data:`BATCH_RULES`): the numba
+kernel runs them with the scalar engine's code (:mod:`piezo_control.engine._batch_sensed`;
+the implicit event :func:`~piezo_control.controllers.smc.implicit_event` and the weighted
+decision :func:`~piezo_control.controllers.triggers.weighted_event_fired` compiled in
+:mod:`piezo_control.engine._batch_numba`), bit for bit; the numpy backend refuses them.
+The Levant differentiator, the other law variants and the other trigger rules are refused
+by :class:`Lane`: run those with :func:`~piezo_control.simulate`.
 """
 
 from __future__ import annotations
@@ -117,7 +120,7 @@ class Lane:
     stage, model : BoucWenParams
         The stage and the model its controller uses (validated by the caller).
     controller : ETSMC
-        Law ``"paper"`` or ``"desired"``, rule ``"paper"`` (21).
+        A law of :data:`BATCH_LAWS`, a rule of :data:`BATCH_RULES`.
     actuator : Actuator
         Voltage limits and the amplifier lag ``tau`` (None: none).
     y_limit : float
@@ -373,8 +376,8 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     Raises
     ------
     ValueError
-        For an unknown ``backend``, or lanes with an amplifier lag, a sensor or the law
-        ``"desired"`` on the numpy backend (they need numba).
+        For an unknown ``backend``, or lanes with an amplifier lag, a sensor, a law other
+        than ``"paper"`` or the rule ``"weighted"`` on the numpy backend (they need numba).
     ImportError
         For ``backend="numba"`` (or such lanes) without numba.
     """

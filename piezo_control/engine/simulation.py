@@ -177,10 +177,11 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
     engine : {"auto", "compiled", "python"}, optional
         Which engine runs a periodic ETSMC loop. ``"compiled"``: the numba kernel of the
         batch engine, as a batch of one lane (:mod:`piezo_control.engine.batch`; the law
-        (14) or ``"desired"``, trigger (21), any actuator, no sensor or one whose velocity
-        estimate the kernel runs, no disturbance, the stage starting at rest); the same
-        response as the Python engine, bit for bit, some hundred times faster (numba is
-        compiled once per machine, then loaded from its cache). ``"python"``: the Python
+        (14), ``"desired"`` or ``"implicit"``, trigger (21) or ``"weighted"``, any actuator,
+        no sensor or one whose velocity estimate the kernel runs, no disturbance, the stage
+        starting at rest); the same response as the Python engine, bit for bit, some
+        hundred times faster (numba is compiled once per machine, then loaded from its
+        cache). ``"python"``: the Python
         loop :func:`~piezo_control.engine.sampled.run_sampled` (every loop it runs).
         ``"auto"`` (default): ``"compiled"`` where it runs the loop and numba can be
         imported, else ``"python"``. The continuous trigger and the controller policies

@@ -352,10 +352,12 @@ def _periodic_chunk(chunk, reference, T, dt, opts):
 def _batch_runs(controller, act, sensor) -> bool:
     """Whether the periodic runs go through the batch engine (else per-run simulate()).
 
-    The plain loop always does (numpy or numba); a lag, a sensor or the law ``"desired"``
-    need numba and an estimator the kernel runs.
+    The plain loop always does (numpy or numba); a lag, a sensor, the laws ``"desired"``
+    and ``"implicit"`` or the rule ``"weighted"`` need numba and an estimator the kernel
+    runs.
     """
-    if act.tau is None and sensor is None and controller.law == "paper":
+    if (act.tau is None and sensor is None and controller.law == "paper"
+            and controller.rule == "paper"):
         return True
     return kernel_runs(controller, sensor)
 
