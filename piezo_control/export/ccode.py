@@ -13,7 +13,10 @@ loop as CSV, to compare on the target with the toolbox's simulation (see the doc
 "Running the ETSMC on your controller board"). ``sensor=`` adds the velocity estimator of
 a :class:`~piezo_control.Sensor` (backward difference, Levant differentiator, Kalman,
 Luenberger or disturbance observer) to the generated controller, which then needs the
-measured position only.
+measured position only. The law ``"implicit"`` and the trigger rule ``"weighted"``
+(:data:`C_LAWS`, :data:`C_RULES`) are generated the same way: C mirrors of
+:func:`~piezo_control.controllers.smc.implicit_event` and
+:func:`~piezo_control.controllers.triggers.weighted_event_fired`.
 """
 
 from __future__ import annotations
@@ -55,8 +58,9 @@ __all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KE
 
 #: Arithmetic types the generated controller can use.
 PRECISIONS = ("double", "float")
-#: The ETSMC laws and trigger rules the generated controller can run.
+#: The ETSMC laws the generated controller can run.
 C_LAWS = ("paper", "implicit")
+#: The ETSMC trigger rules the generated controller can run.
 C_RULES = ("paper", "weighted")
 
 #: Keywords of C99 and C11 (and of C23), refused as ``name``.
@@ -91,7 +95,8 @@ def exportable(controller, sensor=None) -> str:
     Returns
     -------
     str
-        ``"etsmc"``: the event-triggered SMC (14) with trigger (21) checked at every sample,
+        ``"etsmc"``: the event-triggered SMC (14) (or the law ``"implicit"``) with trigger
+        (21) (or the rule ``"weighted"``) checked at every sample,
         fed the measured ``y`` and ``ydot`` (no sensor, or ``velocity="exact"``);
         ``"etsmc+difference"``, ``"etsmc+levant"``, ``"etsmc+kalman"``,
         ``"etsmc+luenberger"`` or ``"etsmc+disturbance"``: the same controller with that
@@ -103,6 +108,9 @@ def exportable(controller, sensor=None) -> str:
         For a controller other than an :class:`~piezo_control.ETSMC` (continuous SMC,
         boundary-layer SMC, PID, …), which has no C generator, or a ``sensor`` that is not
         a :class:`~piezo_control.Sensor` (an estimator object, a string, …).
+    ValueError
+        For an ETSMC whose law is not in :data:`C_LAWS` or whose rule is not in
+        :data:`C_RULES` (the message names the field).
 
     Examples
     --------
@@ -642,7 +650,8 @@ def export_c(design, model=None, *, dt=None, directory=None, name="etsmc",
         If ``dt`` is not positive and finite, ``precision`` is unknown, ``name`` is not an
         acceptable C identifier, or ``directory`` does not exist, is not a directory or is
         not writable; if the design has ``trigger="continuous"`` (the code needs a sampling
-        period ``dt``), or a law or trigger rule other than the paper's.
+        period ``dt``), or a law outside :data:`C_LAWS` or a trigger rule outside
+        :data:`C_RULES`.
 
     Notes
     -----
