@@ -119,3 +119,22 @@ def test_constants_and_text(tmp_path):
     for law, rule in (("integral", "paper"), ("paper", "dynamic")):
         with pytest.raises(ValueError, match=f"'{law if law != 'paper' else rule}'"):
             export_c(Design(controller=_etsmc(law=law, rule=rule), dt=1e-4), tmp_path)
+
+
+@pytest.mark.parametrize("law,rule", [("implicit", "paper"), ("paper", "weighted"),
+                                      ("implicit", "weighted")])
+def test_replay_of_a_lagged_mismatched_run(law, rule, tmp_path):
+    """With an amplifier lag (the stage's business, not the controller's) on a stage off the
+    model: the C controller fed the Python engine's measurements makes its updates."""
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)
+    c = _etsmc(**{**RELAY, "mu": 500.0}, law=law, rule=rule, theta_w=1e-3)
+    stage = PZS001.replace(P=PZS001.P * 1.1, alpha=PZS001.alpha * 0.9, M=PZS001.M * 1.1)
+    r = simulate(Step(1.0), 0.3, params=stage, model=PZS001, controller=c, actuator=act,
+                 trigger="periodic", dt=1e-4, engine="python")
+    assert r.success, r.message
+    ctrl = compile_shared(export_c(c, PZS001, dt=1e-4, directory=tmp_path, actuator=act),
+                          tmp_path)
+    u, ev = replay_response(ctrl, r)
+    np.testing.assert_array_equal(event_times(r, ev), r.t_events)
+    assert 5 < r.n_events < r.time.size
+    np.testing.assert_array_equal(u, r.output("u"))
