@@ -45,11 +45,14 @@ Real-stage lanes (numba only)
 -----------------------------
 A lane may also have an amplifier lag (the :class:`~piezo_control.Actuator`'s ``tau``), a
 :class:`~piezo_control.Sensor` (seeded noise, quantum, velocity ``"exact"``,
-``"difference"`` or ``"observer"``) and the law ``"desired"``: the numba kernel runs them
-with the scalar engine's code (:mod:`piezo_control.engine._batch_sensed`), bit for bit;
-the numpy backend refuses them. The Levant differentiator, the other law variants and the
-other trigger rules are refused by :class:`Lane`: run those with
-:func:`~piezo_control.simulate`.
+``"difference"`` or ``"observer"``), the laws ``"desired"`` and ``"implicit"``
+(:data:`BATCH_LAWS`) and the trigger rule ``"weighted"`` (:data:`BATCH_RULES`): the numba
+kernel runs them with the scalar engine's code (:mod:`piezo_control.engine._batch_sensed`;
+the implicit event :func:`~piezo_control.controllers.smc.implicit_event` and the weighted
+decision :func:`~piezo_control.controllers.triggers.weighted_event_fired` compiled in
+:mod:`piezo_control.engine._batch_numba`), bit for bit; the numpy backend refuses them.
+The Levant differentiator, the other law variants and the other trigger rules are refused
+by :class:`Lane`: run those with :func:`~piezo_control.simulate`.
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .._validate import check_memory, choice, n_samples, real
+from ..controllers.laws import law_settings
 from ..controllers.smc import LawConstants, law, surface
 from ..controllers.triggers import event_fired
 from ..model._mechanics import mechanics, zoh_flow
@@ -81,14 +85,16 @@ from .records import (
 
 __all__ = ["Lane", "BatchRun", "run_batch", "trigger_fired_array", "lane_runs",
            "settling_times",
-           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_VELOCITIES", "batch_bytes",
-           "RUN_OBJECT_BYTES"]
+           "numba_available", "kernel_runs", "BATCH_LAWS", "BATCH_RULES", "BATCH_VELOCITIES",
+           "batch_bytes", "RUN_OBJECT_BYTES"]
 
 #: Rows of the per-lane tables (one column per lane): constants used at every sample ...
 _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "c1")
 #: ... constants used where the trigger fires (the jump constants as (model, stage) pairs) ...
 _FIRED = ("a", "b", "g1", "c1", "Ks", "u_min", "u_max", "P",
-          "ap_m", "ap", "beta_m", "beta", "gamma_m", "gamma")
+          "ap_m", "ap", "beta_m", "beta", "gamma_m", "gamma",
+          # the law "implicit" and the rule "weighted" (numba only): flags and settings
+          "implicit", "h_pred", "weighted", "omega_w", "theta_w")
 #: ... and the state: the controller model's h and the stage's h (a pair), the force term
 #: ``w = P u - h``, the held voltage, x̃ at the last event, the event count, max |u|.
 _STATE = ("h_model", "h", "w", "u", "e1_event", "e2_event", "events", "max_abs_u")
@@ -100,7 +106,9 @@ BATCH_VELOCITIES = ("exact", "difference", "observer")
 
 
 #: The laws the batch engine runs (the numpy backend: ``"paper"`` only).
-BATCH_LAWS = ("paper", "desired")
+BATCH_LAWS = ("paper", "desired", "implicit")
+#: The trigger rules the batch engine runs (the numpy backend: ``"paper"`` only).
+BATCH_RULES = ("paper", "weighted")
 #: Bytes of Python objects per lane or run of a study (its lane, sensor, metrics row,
 #: message, assessment), measured: about 6 kB on CPython 3.11; rounded up.
 RUN_OBJECT_BYTES = 8192
@@ -141,7 +149,7 @@ class Lane:
     stage, model : BoucWenParams
         The stage and the model its controller uses (validated by the caller).
     controller : ETSMC
-        Law ``"paper"`` or ``"desired"``, rule ``"paper"`` (21).
+        A law of :data:`BATCH_LAWS`, a rule of :data:`BATCH_RULES`.
     actuator : Actuator
         Voltage limits and the amplifier lag ``tau`` (None: none).
     y_limit : float
@@ -162,8 +170,8 @@ class Lane:
         if controller.law not in BATCH_LAWS:
             raise ValueError(f"the batch engine runs law in {BATCH_LAWS} only, got "
                              f"law={controller.law!r}; use simulate()")
-        if controller.rule != "paper":
-            raise ValueError(f"the batch engine runs trigger (21) only (rule='paper'), got "
+        if controller.rule not in BATCH_RULES:
+            raise ValueError(f"the batch engine runs rule in {BATCH_RULES} only, got "
                              f"rule={controller.rule!r}; use simulate()")
         built = [f"Actuator.{k}" for k in ("slew_rate", "dac_step") if getattr(actuator, k)
                  is not None] + (["Actuator.delay"] if actuator.delay != 0.0 else []) + \
@@ -180,8 +188,10 @@ class Lane:
 
     @property
     def plain(self) -> bool:
-        """True for a lane the numpy backend runs: law (14), no lag, exact sensing."""
-        return self.controller.law == "paper" and self.tau is None and self.sensor is None
+        """True for a lane the numpy backend runs: law (14), rule (21), no lag, exact
+        sensing."""
+        return (self.controller.law == "paper" and self.controller.rule == "paper"
+                and self.tau is None and self.sensor is None)
 
     def constants(self, dt) -> tuple:
         """The lane's columns of the two constant tables (``_EVERY`` and ``_FIRED``)."""
@@ -190,8 +200,13 @@ class Lane:
         ap, beta, gamma = self.stage.element
         every = [*ad.ravel().tolist(), *bd.tolist(), k.threshold,
                  _ULP_GUARD * math.ulp(k.threshold), self.y_limit, k.c1]
+        c = self.controller
+        h_pred = law_settings(c).get("h_pred") if c.law == "implicit" else None
         fired = [k.a, k.b, k.g1, k.c1, k.Ks, self.actuator.u_min, self.actuator.u_max,
-                 self.stage.P, k.ap, ap, k.beta, beta, k.gamma, gamma]
+                 self.stage.P, k.ap, ap, k.beta, beta, k.gamma, gamma,
+                 1.0 if c.law == "implicit" else 0.0, dt if h_pred is None else h_pred,
+                 1.0 if c.rule == "weighted" else 0.0,
+                 c.c1 if c.omega_w is None else c.omega_w, c.theta_w]
         return every, fired
 
 
@@ -335,12 +350,12 @@ def numba_available() -> bool:
 def kernel_runs(controller, sensor=None) -> bool:
     """Whether the numba kernel runs the periodic ETSMC loop of ``controller`` and ``sensor``.
 
-    numba importable, a law of :data:`BATCH_LAWS`, trigger (21) (``rule="paper"``) and no
+    numba importable, a law of :data:`BATCH_LAWS`, a rule of :data:`BATCH_RULES` and no
     sensor or a velocity estimate of :data:`BATCH_VELOCITIES` (what :class:`Lane` accepts);
     any actuator (limits, lag). The one test behind :func:`~piezo_control.monte_carlo`'s
     choice of the batch engine and :func:`~piezo_control.simulate`'s ``engine="auto"``.
     """
-    return (controller.law in BATCH_LAWS and controller.rule == "paper"
+    return (controller.law in BATCH_LAWS and controller.rule in BATCH_RULES
             and (sensor is None or sensor.velocity in BATCH_VELOCITIES) and numba_available())
 
 
@@ -396,8 +411,8 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     Raises
     ------
     ValueError
-        For an unknown ``backend``, or lanes with an amplifier lag, a sensor or the law
-        ``"desired"`` on the numpy backend (they need numba).
+        For an unknown ``backend``, or lanes with an amplifier lag, a sensor, a law other
+        than ``"paper"`` or the rule ``"weighted"`` on the numpy backend (they need numba).
     ImportError
         For ``backend="numba"`` (or such lanes) without numba.
     """
@@ -409,11 +424,13 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     if backend == "auto":
         backend = "numba" if numba_available() or real_stage else "numpy"
     if backend == "numba" and not numba_available():
-        raise ImportError("backend='numba' (and lanes with an amplifier lag, a sensor or "
-                          "law='desired') need numba: pip install 'piezo_control[fast]'")
+        raise ImportError("backend='numba' (and lanes with an amplifier lag, a sensor, a law "
+                          "other than 'paper' or rule='weighted') need numba: pip install "
+                          "'piezo_control[fast]'")
     if backend == "numpy" and real_stage:
-        raise ValueError(f"backend='numpy' runs law='paper' without amplifier lag and sensor "
-                         f"only, lane {real_stage[0]} has more: use backend='numba'")
+        raise ValueError(f"backend='numpy' runs law='paper', rule='paper' without amplifier "
+                         f"lag and sensor only, lane {real_stage[0]} has more: use "
+                         f"backend='numba'")
     nl = len(lanes)
     n = n_samples(T, dt, rows=12)
     stride = max(1, n // grid_points)
