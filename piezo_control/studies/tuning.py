@@ -608,15 +608,10 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
         A design evaluated on the same runs for comparison (default: the paper's,
         :class:`~piezo_control.ETSMC()` with the study's law and rule).
     certify : bool, optional
-        Search only designs for which the conditions of the paper's theorems that a
-        design can guarantee hold: (16) ``Ks > μ`` (a trial with ``μ >= Ks`` is moved to
-        ``μ`` just below ``Ks``) and Assumption 2, ``L`` at least the Lipschitz constant
-        ``‖[[0, 1], [-K/M, -B/M]]‖₂`` of the model (``L`` is raised to it, and the search
-        range of ``μ`` scaled by the same factor so that the trigger thresholds
-        ``σμ/(L‖c‖)`` searched stay the same). The report lists which conditions hold by
-        construction, which the model's exact-trigger run satisfies, and what the
-        theorems assume that the simulated loop does not have
-        (:meth:`TuneResult.conditions`). Default False: ``L`` is then a trigger knob.
+        Search only designs with (16) ``Ks > μ`` (a trial with ``μ >= Ks`` gets ``μ`` just
+        below ``Ks``) and Assumption 2 (``L`` raised to the model's Lipschitz constant, the
+        range of ``μ`` scaled alike: the same thresholds ``σμ/(L‖c‖)``); the report says
+        what holds and what is assumed (:meth:`TuneResult.conditions`). Default False.
     seed : int, optional
         Seed of the search, of the random stages and of the noise (default: fresh entropy,
         kept in :attr:`TuneResult.seed`). Training run ``(stage i, reference j)`` uses the
