@@ -242,7 +242,8 @@ def _scalar_run(case, ref, T, y_limit, **kw):
                        0.0, 0.0, 0.0, 0.0, y_limit=y_limit, **kw).arrays()
 
 
-@pytest.mark.parametrize("ref", [Step(1.0), Sine(amplitude=2.0, omega=20.0)])
+@pytest.mark.parametrize("ref", [Step(1.0), pytest.param(Sine(amplitude=2.0, omega=20.0),
+                                                marks=pytest.mark.slow)])
 def test_real_stage_lanes_equal_the_scalar_engine_bit_for_bit(ref):
     statuses, clipped = _check_lanes(_mixed(), ref, 0.35, 5.0)
     assert {0, 4} <= set(statuses), "the batch must mix tracking and diverging lanes"
@@ -267,7 +268,8 @@ def _damped():
     return cases
 
 
-@pytest.mark.parametrize("ref", [Step(1.0), Sine(amplitude=2.0, omega=20.0)])
+@pytest.mark.parametrize("ref", [Step(1.0), pytest.param(Sine(amplitude=2.0, omega=20.0),
+                                                marks=pytest.mark.slow)])
 def test_over_and_critically_damped_lanes_equal_the_scalar_engine_bit_for_bit(ref):
     cases = _damped()
     assert {Stage(c[0]).mech.kind for c in cases} == {"over", "critical"}

@@ -206,8 +206,8 @@ def test_export_c_generates_the_disturbance_observer(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, needle", [
     (["--trigger", "continuous"], "--trigger continuous"),
-    (["--law", "boundary"], "law='paper'"),
-    (["--rule", "relative"], "rule (21) only"),
+    (["--law", "boundary"], "got law='boundary'"),
+    (["--rule", "relative"], "got rule='relative'"),
 ])
 def test_export_c_refuses_what_it_cannot_generate(tmp_path, capsys, argv, needle):
     out = tmp_path / "c"

@@ -140,7 +140,7 @@ def test_local_recovery_noise_free(clean):
     assert res.rmse < 1e-8
 
 
-@pytest.mark.parametrize("method", ["ade-jaya", "de"])
+@pytest.mark.parametrize("method", ["ade-jaya", pytest.param("de", marks=pytest.mark.slow)])
 def test_global_recovery_noise_free(clean, method):
     res = identify(clean.t, clean.u, clean.y, method=method, seed=2, restarts=0)
     assert res.success, res.message

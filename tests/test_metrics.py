@@ -216,8 +216,9 @@ def test_chattering_metric_validation(call, exc, match):
 
 
 @pytest.mark.parametrize("ref, trigger, bias", [
-    (Step(1.0), "continuous", -4.27e-4),      # the independent review's 40 s figures
-    (Sine(1.0, 1.0), "continuous", 1.72e-4),
+    pytest.param(Step(1.0), "continuous", -4.27e-4,   # the independent review's 40 s figures
+                 marks=pytest.mark.slow),
+    pytest.param(Sine(1.0, 1.0), "continuous", 1.72e-4, marks=pytest.mark.slow),
     (Step(1.0), "periodic", -9.78e-4),        # checked every 1e-4 s: a larger offset
 ])
 def test_long_run_bias_of_the_paper_loop(ref, trigger, bias):
