@@ -432,7 +432,11 @@ def test_check_of_a_run_stopped_early_by_max_events():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DesignWarning)
         d = ETSMC(c1=131.0, Ks=51714.0, sigma=0.5, mu=1.87, L=10.0)
-    rep = check_etsmc(PZS001, d, max_events=400_000)
+    # the event-storm guard would stop it after 10,000 events (0.14 ms): lifted here, so
+    # that the run reaches max_events as the tuner's did
+    run = simulate(Step(1.0), 2.0, params=PZS001, controller=d, trigger="continuous",
+                   max_events=400_000, max_event_rate=math.inf)
+    rep = check_etsmc(response=run)
     assert rep.response.status_name == "max_events"
     band = rep["band"]
     t_end = rep.response.t_final

@@ -35,7 +35,8 @@ def _assert_complete(folder):
             img = mpimg.imread(path)
             assert img.ndim == 3 and img.shape[0] > 100
         elif name.endswith(".json"):
-            assert set(json.loads(path.read_text())) == {"step", "sine", "real_stage"}
+            assert set(json.loads(path.read_text())) == {"step", "sine", "real_stage",
+                                                         "against_paper"}
         else:
             assert path.read_text(encoding="utf-8").rstrip().endswith("s")  # run-time list
 
