@@ -68,6 +68,7 @@ from ..controllers.smc import LawConstants, law, surface
 from ..controllers.triggers import event_fired
 from ..model._mechanics import mechanics, zoh_flow
 from ..model.hysteresis import jump_array
+from .built import built_features
 from .records import (
     DIVERGED,
     FIELDS,
@@ -173,9 +174,7 @@ class Lane:
         if controller.rule not in BATCH_RULES:
             raise ValueError(f"the batch engine runs rule in {BATCH_RULES} only, got "
                              f"rule={controller.rule!r}; use simulate()")
-        built = [f"Actuator.{k}" for k in ("slew_rate", "dac_step") if getattr(actuator, k)
-                 is not None] + (["Actuator.delay"] if actuator.delay != 0.0 else []) + \
-            (["BoucWenParams.modes"] if stage.modes else [])
+        built = built_features(stage, actuator)
         if built:
             raise ValueError(f"the batch engine does not simulate {', '.join(built)} yet; use "
                              "simulate(engine='python')")

@@ -43,8 +43,8 @@ from ..model.params import AliasingWarning
 from ..sensing.sensor import quantise_scalar
 from .stage import LAG_PIECE, LAG_SETTLED, NODES, lag_voltage, piece
 
-__all__ = ["BuiltStage", "slew_ramp_end", "slew_voltage", "slew_time_at", "slew_cuts",
-           "built_hold", "dac_voltage", "check_aliasing"]
+__all__ = ["BuiltStage", "built_features", "slew_ramp_end", "slew_voltage", "slew_time_at",
+           "slew_cuts", "built_hold", "dac_voltage", "check_aliasing"]
 
 #: Longest forced piece, in units of ``1 / (fastest rate)`` (ramp of ``h``, oscillators).
 RAMP_PIECE = 1.0
@@ -163,6 +163,18 @@ def slew_cuts(h0, v0, u, T, tau, S, ap, beta, gamma, w_max):
     if 0.0 < tc < T:
         cuts.add(tc)
     return sorted(cuts), settle
+
+
+def built_features(stage, actuator):
+    """The features of ``stage`` and ``actuator`` only the built stage simulates, named
+    with their values (``["BoucWenParams.modes (1)", "Actuator.delay=0.0001"]``; empty
+    for a stage the other engines simulate)."""
+    out = [f"BoucWenParams.modes ({len(stage.modes)})"] if stage.modes else []
+    if actuator is not None:
+        out += [f"Actuator.{k}={getattr(actuator, k)!r}" for k, off in
+                (("slew_rate", None), ("delay", 0.0), ("dac_step", None))
+                if getattr(actuator, k) != off]
+    return out
 
 
 def built_hold(y, qs, h, vs, u, T, tau, S, P, ap, beta, gamma, oscillators, w_max):

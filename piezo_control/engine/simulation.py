@@ -32,7 +32,7 @@ from ..model.params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, 
 from ..model.reference import Reference, as_reference
 from ..sensing.sensor import as_sensor
 from .batch import Lane, kernel_runs, lane_runs, numba_available, run_batch
-from .built import BuiltStage, check_aliasing
+from .built import BuiltStage, built_features, check_aliasing
 from .continuous import check_reference_bounds, run_continuous
 from .policy import SensedPolicy
 from .records import MAX_EVENT_RATE, OK, STALLED, stall_message
@@ -298,7 +298,7 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
 
     if disturbance is not None:
         as_reference(disturbance, "disturbance")
-    built = _built_features(stage, actuator)
+    built = built_features(stage, actuator)
     if built:
         if trigger != "periodic" or disturbance is not None:
             raise ValueError(f"{', '.join(built)}: simulated with trigger='periodic' and no "
@@ -348,16 +348,6 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
     return build_response(run, grid, plant, reference, model=model, actuator=actuator,
                           policy=policy, controller=controller, trigger=trigger, dt=dt,
                           wall_time=wall, disturbance=disturbance)
-
-
-def _built_features(stage, actuator):
-    """The features of ``stage`` and ``actuator`` only the built stage simulates, named."""
-    out = [f"BoucWenParams.modes ({len(stage.modes)})"] if stage.modes else []
-    if actuator is not None:
-        out += [f"Actuator.{k}={getattr(actuator, k)!r}" for k, off in
-                (("slew_rate", None), ("delay", 0.0), ("dac_step", None))
-                if getattr(actuator, k) != off]
-    return out
 
 
 def _not_compiled(controller, trigger, sensor, disturbance, initial):

@@ -30,7 +30,7 @@ import concurrent.futures
 import math
 import time
 
-from .._validate import as_executor, integer
+from .._validate import as_executor, integer, positive
 
 __all__ = ["parallel_map", "chunk_starts", "error_message", "TimeLimit"]
 
@@ -107,8 +107,6 @@ def parallel_map(fn, items, *, executor=None, chunksize=None, progress=None,
     n = len(items)
     deadline = None
     if max_wall is not None:
-        from .._validate import positive
-
         deadline = time.perf_counter() + positive("max_wall", max_wall)
     if chunksize is None:
         if executor is None:
