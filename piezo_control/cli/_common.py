@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 
 __all__ = [
     "HelpFormatter",
@@ -322,8 +323,6 @@ def add_progress_options(p):
 
 def progress_from_args(args) -> bool:
     """Whether to print progress: the option given, else whether stderr is a terminal."""
-    import sys
-
     return sys.stderr.isatty() if args.progress is None else bool(args.progress)
 
 
