@@ -330,3 +330,69 @@ def test_chatter_functions_refuse_bad_input(args, err):
         stack_voltage_hf_power(*args, 10.0)
     with pytest.raises(ValueError, match="freq"):
         stack_voltage_hf_power([0.0, 1.0], [1.0, 2.0], None, (0.0, 1.0), 0.0)
+
+
+def _v_built(tt, t, u, tau, S, delay, q):
+    """Stack voltage on ``tt`` of ``v' = clip((w - v)/τ, -S, S)``, the input ``w`` the
+    converter's ``q·round(u/q)`` arriving ``delay`` after each update: a tight ``solve_ivp``
+    over each hold (independent of the module's closed form)."""
+    from scipy.integrate import solve_ivp
+
+    c = np.append(np.asarray(t) + delay, np.inf)
+    w = q * np.floor(np.asarray(u) / q + 0.5)
+    out = np.zeros_like(tt)
+    v = 0.0
+    for k in range(len(t)):
+        a, b = c[k], min(c[k + 1], tt[-1])
+        if a >= tt[-1]:
+            break
+        sol = solve_ivp(lambda s, x, wk=w[k]: [np.clip((wk - x[0]) / tau, -S, S)], (a, b),
+                        [v], rtol=1e-12, atol=1e-12, dense_output=True, method="DOP853")
+        on = (tt >= a) & (tt <= b)
+        if on.any():
+            out[on] = sol.sol(tt[on])[0]
+        v = float(sol.y[0, -1])
+    return out
+
+
+@pytest.mark.parametrize("seed", [6, 7])
+def test_chatter_of_a_slew_limited_delayed_quantised_amplifier(seed):
+    """Ripple, rate and AC power share of the stack voltage behind a lag, a slew limit, a
+    fractional-sample delay and a converter step, against a tight integration."""
+    t, u = _updates(seed, n=80, T=0.02)
+    tau, S, delay, q = 1e-4, 3e4, 1.37e-4, 0.25
+    act = Actuator(tau=tau, slew_rate=S, delay=delay, dac_step=q)
+    window = (0.006, 0.019)
+    N = 2 ** 18
+    W = window[1] - window[0]
+    tt = window[0] + np.arange(N + 1) * (W / N)
+    v = _v_built(tt, t, u, tau, S, delay, q)
+    got = stack_voltage_chatter(t, u, act, window)
+    arrivals = t + delay                        # the extremes: where the input changes
+    te = np.sort(np.concatenate([window, arrivals[(arrivals > window[0]) &
+                                                  (arrivals < window[1])]]))
+    ve = _v_built(te, t, u, tau, S, delay, q)
+    assert got["ripple_V"] == pytest.approx(ve.max() - ve.min(), rel=1e-9)
+    assert v.max() - v.min() <= got["ripple_V"] + 1e-9
+    rate = np.max(np.abs(np.diff(v)) / np.diff(tt))
+    assert rate <= got["dv_dt_V_s"] * (1 + 1e-6) and got["dv_dt_V_s"] <= S
+    assert got["dv_dt_V_s"] == pytest.approx(rate, rel=2e-3)
+    vv = v[:-1]
+    p = np.abs(np.fft.rfft(vv - vv.mean())) ** 2
+    f = np.fft.rfftfreq(N, W / N)
+    for freq in (500.0, 3000.0):
+        want = p[f > freq].sum() / p[1:].sum()
+        assert stack_voltage_hf_power(t, u, act, window, freq) == pytest.approx(want,
+                                                                               abs=2e-4)
+    # without the slew limit and the delay the voltage moves faster and earlier
+    plain = stack_voltage_chatter(t, u, Actuator(tau=tau), window)
+    assert plain["dv_dt_V_s"] > S and plain != got
+
+
+def test_ideal_amplifier_with_a_slew_limit_ramps():
+    """τ = 0, slew S: each move is a ramp at S to the command (ripple of the ramps, rate S)."""
+    act = Actuator(slew_rate=100.0)
+    got = stack_voltage_chatter([0.0, 0.1, 0.2], [1.0, 3.0, 2.0], act, (0.05, 0.3))
+    # the ramp from 1 V to 3 V takes 20 ms; to 2 V then 10 ms: v spans 1..3 V
+    assert got["ripple_V"] == pytest.approx(2.0, abs=1e-12) and got["dv_dt_V_s"] == 100.0
+    assert stack_voltage_chatter([0.0, 0.1], [1.0, 1.0], act, (0.05, 0.3))["dv_dt_V_s"] == 0.0

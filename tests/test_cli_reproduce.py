@@ -26,7 +26,10 @@ def test_reproduce_writes_everything(tmp_path, capsys):
     stage = m["real_stage"]
     assert set(stage) == {"settings", "margins", "cases"}
     assert set(stage["cases"]) == {"step", "sine"}
-    assert stage["cases"]["step"]["P+5% periodic"]["outcome"] == "diverged"  # at 0.57 s
+    row = stage["cases"]["step"]["P+5% periodic"]                 # diverged at 0.57 s
+    assert row["outcome"] == "misses" and row["verdict"].startswith("misses (diverged: ")
+    # a run that reached the 1 s horizon is not judged against the 9 s claim
+    assert stage["cases"]["step"]["lag"]["outcome"] == "not assessed"
     assert stage["cases"]["sine"]["P+5% periodic"]["status_name"] == "diverged"
     assert m["step"]["paper"] == {"settling_time_s": 9.0, "steady_state_error": 3e-3,
                                   "inter_event_min_s": 0.005, "inter_event_max_s": 0.02,

@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from piezo_control import PZS001, Actuator, Sine, Step
+from piezo_control import PZS001, Actuator, Sine, Spec, Step
 from piezo_control.analysis.robustness import robustness_margin
 from piezo_control.reproduce.real_stage import (
     REAL_STAGE,
     MidStroke,
+    judge,
     mid_stroke,
     plot_real_stage,
     real_stage_section,
@@ -41,9 +42,13 @@ def test_mid_stroke_reference_shifts_only_the_position():
         assert m.derivative_bounds == ref.derivative_bounds
 
 
+#: What the 1.5 s runs are judged against (the reproduction uses the paper's 9 s claims).
+SPEC = Spec(settling_time=1.0, error=3e-3)
+
+
 @pytest.fixture(scope="module")
 def study():
-    return real_stage_study({"step": Step(1.0)}, 1.5)
+    return real_stage_study({"step": Step(1.0)}, 1.5, specs={"step": SPEC})
 
 
 def test_model_error_cases_diverge_or_stall(study):
@@ -54,11 +59,16 @@ def test_model_error_cases_diverge_or_stall(study):
         assert c["model_P_error"] == pytest.approx(1 / (1 + d) - 1, rel=1e-12)
         assert c["trigger"] == "continuous" and p["trigger"] == "periodic"
         if d > 0:       # the stage's P too large: the residual pushes away from s = 0
-            assert p["outcome"] == "diverged" and p["status"] == 4
-            assert c["outcome"] == "failed" and c["status_name"] in ("zeno", "max_events")
+            assert p["status"] == 4 and p["verdict"].startswith("misses (diverged: ")
+            assert c["status_name"] in ("zeno", "max_events")
+            assert c["verdict"].startswith(f"misses ({c['status_name']}: ")
             assert c["last_inter_event_s"] < REAL_STAGE["zeno_tol"]
-        else:
-            assert p["outcome"] == c["outcome"] == "stalled"
+            assert p["outcome"] == c["outcome"] == "misses"
+        else:           # too small: the loop stalls off the band, far from the reference
+            for row in (c, p):
+                assert row["outcome"] == "misses"
+                assert row["verdict"].startswith("misses (stalled: ") or \
+                    "|x̃1| after the deadline" in row["verdict"]
     # the analytic margin in P is well under 1 %: these errors are all outside it
     rm = robustness_margin(PZS001, reference=Step(1.0), parameters=("P",))
     assert metrics["margins"]["step"]["reference"] == list(rm.margins["P"])
@@ -80,6 +90,37 @@ def test_row_figures_match_the_run(study):
     noisy = metrics["cases"]["step"]["noise levant"]
     assert noisy["trigger"] == "periodic" and noisy["dt"] == 1e-4
     assert runs["step"]["lag"].actuator == Actuator(tau=1e-4)
+
+
+def _independent_outcome(r, settling, error, band):
+    """A run that stopped early misses; otherwise it meets when |x̃1| leaves the band for the
+    last time by the deadline and stays within the error limit after it."""
+    if r.status != 0:
+        return "misses"
+    t, e = np.asarray(r.time), np.abs(np.asarray(r.output("e")))
+    out = np.nonzero(e > band)[0]
+    settled = out.size == 0 or (out[-1] + 1 < t.size and t[out[-1] + 1] <= settling)
+    return "meets" if settled and e[t >= settling].max() <= error else "misses"
+
+
+def test_verdicts_recomputed_from_the_runs(study):
+    """Each row's outcome, and the one assessment (`judge`) against a loose spec that some
+    runs meet, recomputed here from the run's samples."""
+    metrics, runs = study
+    loose = Spec(settling_time=1.0, error=0.9, band_fraction=0.9)
+    seen = set()
+    for key, row in metrics["cases"]["step"].items():
+        r = runs["step"][key]
+        assert row["outcome"] == _independent_outcome(r, 1.0, 3e-3, 0.02), key
+        want = _independent_outcome(r, 1.0, 0.9, 0.9)
+        assert judge(r, loose, 1.5)[0] == want, key
+        seen |= {row["outcome"], want}
+    assert seen == {"meets", "misses"}          # both kinds are recomputed
+
+
+def test_no_spec_is_not_judged():
+    metrics, _ = real_stage_study({"step": Step(1.0)}, 0.2, settings={"p_errors": ()})
+    assert {row["outcome"] for row in metrics["cases"]["step"].values()} == {"not assessed"}
 
 
 def test_lag_mismatch_is_the_model_path_against_the_stage(study):
@@ -104,8 +145,8 @@ def test_section_and_figure(study):
     json.dumps(metrics, allow_nan=False)         # JSON-ready
     text = "\n".join(real_stage_section(metrics, runs))
     assert "## The paper's design on a real stage" in text
-    assert "| case | trigger | outcome (`classify_run`) | engine status |" in text
-    assert "diverged at t =" in text and "stalled" in text
+    assert "| case | trigger | against the paper's claims (`assess`) | engine status |" in text
+    assert "diverged at t =" in text and "misses (diverged: " in text
     assert "periodic, dt = 0.0001 s" in text and "exact (continuous)" in text
     assert f"y = P·75 V − h = {mid_stroke()['y']:.4g} µm" in text
     fig = plot_real_stage(runs)

@@ -424,9 +424,11 @@ def reproduce(out="results", *, T=15.0, dt=1e-4, params=PZS001, controller=ETSMC
         checks[name] = check_etsmc(response=runs["continuous"])
     t0 = time.perf_counter()
     study, stage_runs = real_stage_study({name: ref for name, (ref, _) in CASES.items()}, T,
-                                         dt=dt, params=params, controller=controller, say=say)
+                                         dt=dt, params=params, controller=controller,
+                                         specs={name: paper_spec(name) for name in CASES},
+                                         say=say)
     walls["real stage (all cases)"] = time.perf_counter() - t0
-    figs["fig5.png"] = plot_real_stage(stage_runs)
+    figs["fig5.png"] = plot_real_stage(stage_runs, study=study)
     report = _report(metrics, settings, walls, _notes(metrics, controller, params, hyp),
                      checks, real_stage_section(study, stage_runs), verdicts)
     metrics["real_stage"] = study

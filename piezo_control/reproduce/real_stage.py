@@ -6,8 +6,11 @@ stage at a time — the stage's ``P`` 1 % and 5 % above or below the model's, th
 0–150 V amplifier (:data:`~piezo_control.PZS001_AMPLIFIER`) without and with the reference
 moved to mid-stroke, 2 nm position noise with the Levant differentiator or the Kalman
 observer (:class:`~piezo_control.Sensor`), and the amplifier lag ``τ = 1e-4 s`` — and
-classifies each run (:func:`~piezo_control.analysis.robustness.classify_run`) next to the analytic
-margin of :func:`~piezo_control.analysis.robustness.robustness_margin`. Nothing is tuned.
+judges each run by the one assessment (:func:`~piezo_control.studies.assessment.assess`)
+against the paper's claims for its case (a :class:`~piezo_control.Spec`; the run *meets* or
+*misses* them, naming each missed constraint, or a run that diverged or whose trigger fell
+silent *misses* them with that reason), next to the analytic margin of
+:func:`~piezo_control.analysis.robustness.robustness_margin`. Nothing is tuned.
 
 :func:`real_stage_section` writes the Markdown section; :func:`plot_real_stage` is fig5.
 """
@@ -19,15 +22,17 @@ import math
 import numpy as np
 
 from ..analysis.metrics import response_metrics
-from ..analysis.robustness import classify_run, robustness_margin
+from ..analysis.robustness import robustness_margin
 from ..engine.simulation import simulate
+from ..io.stagefile import json_ready
 from ..model.hysteresis import bouc_wen_jump, bouc_wen_path
 from ..model.params import ETSMC, PZS001, PZS001_AMPLIFIER, Actuator
 from ..model.reference import Reference, Sine
 from ..sensing.sensor import Sensor
+from ..studies.assessment import assess
 
-__all__ = ["REAL_STAGE", "MidStroke", "mid_stroke", "real_stage_study", "real_stage_section",
-           "plot_real_stage"]
+__all__ = ["REAL_STAGE", "MidStroke", "mid_stroke", "judge", "real_stage_study",
+           "real_stage_section", "plot_real_stage"]
 
 #: Settings of the study: relative errors of the stage's P (stage P = model P × (1 + δ)),
 #: the position noise (µm) and its seed, the amplifier lag (s), the mid-stroke voltage (V)
@@ -38,8 +43,21 @@ REAL_STAGE = {"p_errors": (0.01, -0.01, 0.05, -0.05), "noise_std": 2e-3, "seed":
               "tau": 1e-4, "mid_voltage": 75.0, "events_per_second": 8000,
               "zeno_tol": 1e-5, "zeno_count": 1000}
 
-_OUTCOME_WORDS = {"tracks": "tracks", "stalled": "stalled", "diverged": "diverged",
-                  "failed": "failed"}
+
+
+def judge(response, spec, T):
+    """``(outcome, verdict)`` of one run against ``spec``: the one assessment
+    (:func:`~piezo_control.studies.assessment.assess`), ``("meets", "meets the spec")`` or
+    ``("misses", "misses: settling 0.99 s > 0.3 s")``; a run that ran to a horizon ``T`` at
+    or before the spec's settling deadline, or no spec, is said, not judged (``"not
+    assessed"``); a run that stopped early (diverged, a silent trigger) misses any spec."""
+    if spec is None:
+        return "not assessed", "not assessed: no specification given"
+    if response.success and not T > spec.window_start:
+        return "not assessed", (f"not assessed: the horizon {T:g} s ends before the "
+                                f"{spec.window_start:g} s settling deadline")
+    a = assess(response, spec)
+    return a.outcome, a.describe()
 
 
 class MidStroke(Reference):
@@ -135,8 +153,9 @@ def _lag_mismatch(r, params):
     return float(np.max(np.abs(h_model[:-1] - r.h_events[1:])))
 
 
-def _row(r, params, controller, margin, p_error):
+def _row(r, params, controller, margin, p_error, spec, T):
     m = {k: _finite(v) for k, v in response_metrics(r).items()}
+    outcome, verdict = judge(r, spec, T)
     u = np.asarray(r.u_events, dtype=float)
     u = u[np.isfinite(u)]
     band = controller.mu / controller.L
@@ -145,7 +164,8 @@ def _row(r, params, controller, margin, p_error):
         clipped = float(np.mean((u <= r.actuator.u_min) | (u >= r.actuator.u_max)))
     lo, hi = margin.margins["P"]
     return {**m, "amplitude": abs(r.reference.amplitude), "trigger": r.trigger, "dt": r.dt,
-            "outcome": classify_run(r), "status": int(r.status), "status_name": r.status_name,
+            "outcome": outcome, "verdict": verdict, "status": int(r.status),
+            "status_name": r.status_name,
             "message": r.message,
             "t_final": float(r.t_final),
             "max_abs_u": float(np.max(np.abs(u))) if u.size else None,
@@ -160,7 +180,7 @@ def _row(r, params, controller, margin, p_error):
 
 
 def real_stage_study(references, T=15.0, *, dt=1e-4, params=PZS001, controller=ETSMC(),
-                     settings=None, say=None):
+                     settings=None, specs=None, say=None):
     """Run every case of the study on each reference.
 
     Parameters
@@ -176,6 +196,10 @@ def real_stage_study(references, T=15.0, *, dt=1e-4, params=PZS001, controller=E
     controller : ETSMC, optional
     settings : dict, optional
         Overrides of :data:`REAL_STAGE`.
+    specs : dict, optional
+        ``name -> Spec``: what each reference's runs are judged against (the reproduction
+        passes the paper's claims, :func:`~piezo_control.reproduce.paper.paper_spec`); a
+        reference without one is not judged.
     say : callable, optional
         Progress printer.
 
@@ -223,11 +247,14 @@ def real_stage_study(references, T=15.0, *, dt=1e-4, params=PZS001, controller=E
             say(f"[real stage, {name}] {label}, {trig} trigger ...")
             r = simulate(**kw)
             p_error = params.P / stage.P - 1.0          # model = stage × (1 + δ)
-            cases[name][key] = _row(r, params, controller, margin[use_mid], p_error)
+            cases[name][key] = _row(r, params, controller, margin[use_mid], p_error,
+                                    (specs or {}).get(name), T)
             runs[name][key] = r
     settings_out = {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in s.items()},
                     "dt": dt, "T": T, "max_events_continuous": max_events,
                     "mid_stroke": mid, "amplifier": PZS001_AMPLIFIER.as_dict(),
+                    "specs": {name: json_ready(spec.as_dict())
+                              for name, spec in (specs or {}).items()},
                     "h_mismatch_threshold": controller.Ks * params.M / params.K,
                     "convention": "stage P = model P * (1 + delta); the analytic margin is "
                     "for the model's error relative to the stage"}
@@ -248,7 +275,8 @@ def _status(row, T):
 
 def _table(name, study, labels):
     lines = [f"### {name}", "",
-             "| case | trigger | outcome (`classify_run`) | engine status | settling [s] | "
+             "| case | trigger | against the paper's claims (`assess`) | engine status | "
+             "settling [s] | "
              "steady-state error [µm] | events | min / max T_i [ms] | max \\|u\\| [V] | model P "
              "error | analytic P margin (−/+) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -257,7 +285,7 @@ def _table(name, study, labels):
             f"periodic, dt = {row['dt']:g} s"
         tmin, tmax = row["inter_event_min_s"], row["inter_event_max_s"]
         lines.append(
-            f"| {labels[key]} | {trig} | {row['outcome']} | "
+            f"| {labels[key]} | {trig} | {row['verdict']} | "
             f"{_status(row, study['settings']['T'])} | {_g(row['settling_time_s'])} | "
             f"{_g(row['steady_state_error'])} | {row['events']:,} | "
             f"{_g(tmin, scale=1e3)} / {_g(tmax, scale=1e3)} | {_g(row['max_abs_u'])} | "
@@ -288,9 +316,10 @@ def _p_notes(study, p_errors):
                     parts.append(f"the {trig} run {row['message']}, |u| up to "
                                  f"{_g(row['max_abs_u'], ' V')}")
                 else:
-                    parts.append(f"the {trig} run {row['outcome']} with x̃1 ≈ "
+                    parts.append(f"the {trig} run ran to the horizon with x̃1 ≈ "
                                  f"{_g(row['steady_state_error'], ' µm')} at the end"
-                                 + ("" if row["status"] == 0 else f" ({row['message']})"))
+                                 + ("" if row["status"] == 0 else f" ({row['message']})")
+                                 + f" and {row['verdict']}")
             notes.append(head + "; ".join(parts) + ".")
     return notes
 
@@ -305,10 +334,11 @@ def _other_notes(study):
         notes.append(
             f"{name}, 0–150 V: with the reference at 0 the command spans {lo:.3g}…{hi:.3g} V "
             f"and {100 * a['clipped_fraction']:.3g} % of the updates are clipped at a limit: "
-            f"{a['outcome']}, steady-state error {_g(a['steady_state_error'], ' µm')}. At "
+            f"steady-state error {_g(a['steady_state_error'], ' µm')}, {a['verdict']}. At "
             f"mid-stroke the command spans {b['u_range'][0]:.3g}…{b['u_range'][1]:.3g} V "
-            f"({100 * b['clipped_fraction']:.3g} % clipped): {b['outcome']}, steady-state "
-            f"error {_g(b['steady_state_error'], ' µm')}; the analytic P margin there is "
+            f"({100 * b['clipped_fraction']:.3g} % clipped): steady-state "
+            f"error {_g(b['steady_state_error'], ' µm')}, {b['verdict']}; the analytic P "
+            f"margin there is "
             f"±{100 * b['margin_P_plus']:.3g} % (the residual grows with y + h).")
         for key, what in (("noise levant", "Levant differentiator"),
                           ("noise observer", "Kalman observer")):
@@ -317,17 +347,13 @@ def _other_notes(study):
                     f"{100 * r['update_fraction']:.3g} % of the samples (the noise, not the "
                     f"motion, fires the trigger), max |u| {_g(r['max_abs_u'], ' V')}, "
                     f"steady-state error {_g(r['steady_state_error'], ' µm')}: "
-                    f"{r['outcome']}")
-            if r["outcome"] == "stalled" and r["settling_time_s"] is not None and \
-                    r["steady_state_error"] <= 0.02 * r["amplitude"]:
-                text += (f" — `classify_run` sees the true s leave 2μ/L while |x̃1| is "
-                         f"above 10 % of the amplitude (the law slides on the estimated "
-                         f"velocity), yet x̃1 settles at {_g(r['settling_time_s'], ' s')}")
+                    f"{r['verdict']}")
             notes.append(text + ".")
         r = rows["lag"]
         notes.append(
-            f"{name}, amplifier lag τ = {st['tau']:g} s: {r['outcome']}, steady-state error "
-            f"{_g(r['steady_state_error'], ' µm')}. The controller's hysteresis model is "
+            f"{name}, amplifier lag τ = {st['tau']:g} s: steady-state error "
+            f"{_g(r['steady_state_error'], ' µm')}, {r['verdict']}. The controller's "
+            f"hysteresis model is "
             f"driven by the command u, the stage's by the lagged v; along this run they "
             f"differ by up to {_g(r['h_mismatch_max'], ' µm')}, and the law's residual "
             f"(K/M)·Δh reaches Ks at Δh = Ks·M/K = {dh:.2g} µm.")
@@ -362,17 +388,24 @@ def real_stage_section(study, runs):
     lines += ["### What each case shows", ""]
     lines += [f"- {n}" for n in _p_notes(study, st["p_errors"]) + _other_notes(study)]
     lines += ["", "fig5.png: |x̃1| (log scale) of every run; the dashed line is the 2 % "
-              "settling band.", ""]
+              "settling band, the red dotted lines the claims each run is judged against "
+              "(the error limit and the settling deadline).", ""]
     return lines
 
 
-def plot_real_stage(runs, *, band_fraction=0.02):
+def plot_real_stage(runs, *, study=None, band_fraction=0.02):
     """fig5: ``|x̃1|`` (log) against time, one small panel per case and reference.
 
     Parameters
     ----------
     runs : dict
         ``name -> key -> EventResponse`` from :func:`real_stage_study`.
+    study : dict, optional
+        The metrics of :func:`real_stage_study`: each panel's title then gives its runs'
+        outcomes against the spec (``meets``/``misses``/``not assessed``), and the spec's
+        error limit (dotted) and settling deadline (vertical) are drawn.
+    band_fraction : float, optional
+        The settling band drawn (dashed), a fraction of the reference's amplitude.
 
     Returns
     -------
@@ -398,10 +431,18 @@ def plot_real_stage(runs, *, band_fraction=0.02):
                 ax.semilogy(r.time, np.where(e > 0, e, np.nan), lw=1.4 if exact else 0.8,
                             ls="-" if exact else "--",
                             label="exact trigger" if exact else f"{1e-3 / r.dt:g} kHz")
-                outcomes.append(classify_run(r))
+                if study is not None:
+                    outcomes.append(study["cases"][name][key]["outcome"])
             ax.axhline(band_fraction * abs(runs[name][keys[0][0]].reference.amplitude),
                        color="0.4", ls="--", lw=0.7)
-            ax.set_title(f"{name}: {panel} — {' / '.join(outcomes)}", fontsize=8)
+            spec = (study or {}).get("settings", {}).get("specs", {}).get(name)
+            if spec is not None:
+                if spec.get("error") is not None:
+                    ax.axhline(spec["error"], color="tab:red", ls=":", lw=0.8)
+                if spec.get("settling_time") is not None:
+                    ax.axvline(spec["settling_time"], color="tab:red", ls=":", lw=0.8)
+            ax.set_title(f"{name}: {panel}" + (f" — {' / '.join(outcomes)}" if outcomes
+                                                else ""), fontsize=8)
             ax.set_ylabel(r"$|\tilde x_1|$ [µm]", fontsize=8)
             ax.tick_params(labelsize=7)
             ax.grid(alpha=0.3, which="major")
