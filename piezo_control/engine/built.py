@@ -33,18 +33,22 @@ form. See :ref:`exact-stage-built`.
 from __future__ import annotations
 
 import collections
-import functools
 import math
 import warnings
 
-from ..model._mechanics import mechanics
+from ..model._mechanics import FLOWS, KERNELS, KIND_CODES, mechanics
 from ..model.hysteresis import jump_scalar, zero_crossing
 from ..model.params import AliasingWarning
 from ..sensing.sensor import quantise_scalar
-from .stage import LAG_PIECE, LAG_SETTLED, NODES, lag_voltage, piece
+from .stage import _W, _X, LAG_PIECE, LAG_SETTLED, NODES, lag_voltage
 
 __all__ = ["BuiltStage", "built_features", "slew_ramp_end", "slew_voltage", "slew_time_at",
-           "slew_cuts", "built_hold", "dac_voltage", "check_aliasing"]
+           "slew_cuts", "built_force", "built_hold", "built_sample", "built_measured",
+           "oscillator_rows", "delay_split", "dac_voltage", "check_aliasing"]
+
+#: The mechanics' float flow and impulse response by the code of their kind.
+FLOWS_BY_CODE = {KIND_CODES[k]: f for k, f in FLOWS.items()}
+KERNELS_BY_CODE = {KIND_CODES[k]: f for k, f in KERNELS.items()}
 
 #: Longest forced piece, in units of ``1 / (fastest rate)`` (ramp of ``h``, oscillators).
 RAMP_PIECE = 1.0
@@ -115,6 +119,10 @@ def slew_time_at(v0, u, r, tau, S):
     return s1 - tau * math.log1p(-(r - ramp) / (a - ramp))
 
 
+def _unique_sorted(cuts):
+    return sorted(set(cuts))
+
+
 def slew_cuts(h0, v0, u, T, tau, S, ap, beta, gamma, w_max):
     """Piece boundaries of a hold at the amplifier input ``u`` (module notes).
 
@@ -138,17 +146,18 @@ def slew_cuts(h0, v0, u, T, tau, S, ap, beta, gamma, w_max):
     settle : float
         The time after which the force is constant (the ramp's end plus ``LAG_SETTLED τ``).
     """
-    cuts = {0.0, T}
+    cuts = [0.0, T]
     du = u - v0
     if du == 0.0:
-        return sorted(cuts), 0.0
+        return _unique_sorted(cuts), 0.0
     kb = abs(beta) + abs(gamma)
     s1 = slew_ramp_end(du, tau, S)
     settle = s1 + LAG_SETTLED * tau
     if s1 > 0.0:                                       # the ramp
         end = min(s1, T)
         n = math.ceil(end * max(kb * S, w_max) / RAMP_PIECE)
-        cuts.update(end * i / n for i in range(1, n + 1))
+        for i in range(1, n + 1):
+            cuts.append(end * i / n)
     if tau > 0.0 and s1 < T:                           # the exponential after it
         lag_end = min(T, settle)
         kd = kb * (S * tau if s1 > 0.0 else abs(du))
@@ -157,12 +166,12 @@ def slew_cuts(h0, v0, u, T, tau, S, ap, beta, gamma, w_max):
         while s < lag_end:
             step = LAG_PIECE * tau / max(1.0, kd * math.exp(-(s - s1) / tau))
             s = min(lag_end, s + min(step, longest))
-            cuts.add(s)
+            cuts.append(s)
     r = zero_crossing(h0, 1.0 if du > 0.0 else -1.0, ap, beta, gamma)
     tc = slew_time_at(v0, u, r, tau, S)
     if 0.0 < tc < T:
-        cuts.add(tc)
-    return sorted(cuts), settle
+        cuts.append(tc)
+    return _unique_sorted(cuts), settle
 
 
 def built_features(stage, actuator):
@@ -177,15 +186,35 @@ def built_features(stage, actuator):
     return out
 
 
-def built_hold(y, qs, h, vs, u, T, tau, S, P, ap, beta, gamma, oscillators, w_max):
+# -- the built stage as plain functions of floats ------------------------------------------
+# Shared by the Python sampled engine (through :class:`BuiltStage`) and the numba batch
+# kernel, which compiles these very functions (:mod:`piezo_control.engine._batch_built`)
+# with the leaf helpers swapped for numba-ready ones: ``z`` holds one row ``[y, ẏ]`` per
+# oscillator (a list of lists here, a 2-D array there), ``osc`` one row ``(s, a, q, 1/q,
+# code, gain)`` per oscillator (:attr:`~piezo_control.model._mechanics.Mechanics.constants`
+# and the modal gain; the mechanics first, with gain 1).
+def _flow(y, v, w, t, mc):
+    return FLOWS_BY_CODE[mc[4]](y, v, w, t, mc[0], mc[1], mc[2], mc[3])
+
+
+def _kernel(t, mc):
+    return KERNELS_BY_CODE[mc[4]](t, mc[0], mc[1], mc[2])
+
+
+def built_force(h0, vs0, u, s, tau, S, P, ap, beta, gamma):
+    """``P v(s) − J(h₀, v(s) − v₀)`` along the slew-limited, lagged path (:func:`slew_voltage`)."""
+    v = slew_voltage(vs0, u, s, tau, S)
+    return P * v - jump_scalar(h0, v - vs0, ap, beta, gamma)
+
+
+def built_hold(z, h, vs, u, T, tau, S, P, ap, beta, gamma, osc, w_max):
     """The built stage's state a time ``T`` after its amplifier input became ``u``.
 
     Parameters
     ----------
-    y : list of float
-        ``[y, ẏ]`` of the mechanics.
-    qs : list of list of float
-        ``[q, q']`` of each mode.
+    z : list of list of float
+        ``[y, ẏ]`` of the mechanics then ``[q, q']`` of each mode; **updated in place** to
+        their values at ``T``.
     h, vs : float
         Hysteresis and stack voltage at the start.
     u : float
@@ -194,36 +223,85 @@ def built_hold(y, qs, h, vs, u, T, tau, S, P, ap, beta, gamma, oscillators, w_ma
         Duration, lag (0: none) and slew limit (inf: none).
     P, ap, beta, gamma : float
         The stage's ``P`` and its Bouc-Wen element (``αP, β, γ``).
-    oscillators : sequence of (Mechanics, float)
-        The mechanics with gain 1, then each mode with its gain.
+    osc : sequence of sequence of float
+        One row ``(s, a, q, 1/q, code, gain)`` per oscillator, the mechanics first (gain 1)
+        (:func:`oscillator_rows`).
     w_max : float
         The fastest natural frequency of the oscillators, rad/s.
 
     Returns
     -------
-    states : list of list of float
-        ``[y, ẏ]`` then ``[q, q']`` of each mode, at ``T``.
     h, vs : float
         At ``T``.
+
+    Notes
+    -----
+    On each piece of :func:`slew_cuts` every oscillator takes the step of
+    :func:`~piezo_control.engine.stage.piece`: the closed-form flow for a constant force,
+    else ``Φ(b − a) z(a)`` plus the Gauss–Legendre quadrature of the forced response (the
+    force, ``gain · F``, evaluated once per node for all oscillators; the operations of
+    ``piece`` for each, in its order).
     """
     edges, settle = slew_cuts(h, vs, u, T, tau, S, ap, beta, gamma, w_max)
     moving = u != vs
-
-    @functools.lru_cache(maxsize=4 * NODES)      # each oscillator asks at the same nodes
-    def force(s):
-        v = slew_voltage(vs, u, s, tau, S)
-        return P * v - jump_scalar(h, v - vs, ap, beta, gamma)
-
-    states = [list(y)] + [list(q) for q in qs]
+    n_osc = len(osc)
     for i in range(len(edges) - 1):
         a, b = edges[i], edges[i + 1]
-        forced = moving and a < settle
-        for j, (mc, gain) in enumerate(oscillators):
-            z = states[j]
-            fa = force if j == 0 else (lambda s, g=gain: g * force(s))
-            z[0], z[1] = piece(a, b, z[0], z[1], forced, fa, mc)
+        if not (moving and a < settle):
+            f = built_force(h, vs, u, a, tau, S, P, ap, beta, gamma)
+            for j in range(n_osc):
+                z[j][0], z[j][1] = _flow(z[j][0], z[j][1], osc[j][5] * f, b - a, osc[j])
+            continue
+        for j in range(n_osc):                         # Φ(b − a) z(a)
+            z[j][0], z[j][1] = _flow(z[j][0], z[j][1], 0.0, b - a, osc[j])
+        half = 0.5 * (b - a)
+        for k in range(NODES):
+            s = a + half * (_X[k] + 1.0)
+            f = built_force(h, vs, u, s, tau, S, P, ap, beta, gamma)
+            for j in range(n_osc):
+                ky, kv = _kernel(b - s, osc[j])
+                fj = osc[j][5] * f * _W[k] * half
+                z[j][0] += ky * fj
+                z[j][1] += kv * fj
     v_end = slew_voltage(vs, u, T, tau, S)
-    return states, jump_scalar(h, v_end - vs, ap, beta, gamma), v_end
+    return jump_scalar(h, v_end - vs, ap, beta, gamma), v_end
+
+
+def built_sample(z, h, vs, first, second, T, r, tau, S, P, ap, beta, gamma, osc, w_max):
+    """The state ``T`` (``0 <= T <= dt``) into a sample whose amplifier input is ``first``
+    until the delay's fraction ``r``, then ``second`` (``z`` in place; returns ``h, vs``)."""
+    if r > 0.0:
+        h, vs = built_hold(z, h, vs, first, min(r, T), tau, S, P, ap, beta, gamma, osc, w_max)
+        if T <= r:
+            return h, vs
+    return built_hold(z, h, vs, second, T - r, tau, S, P, ap, beta, gamma, osc, w_max)
+
+
+def built_measured(z):
+    """``(y + Σ q, ẏ + Σ q')`` of the oscillator states ``z``."""
+    qy = qv = 0.0
+    for j in range(1, len(z)):
+        qy += z[j][0]
+        qv += z[j][1]
+    return z[0][0] + qy, z[0][1] + qv
+
+
+def oscillator_rows(params):
+    """``(s, a, q, 1/q, code, gain)`` of the mechanics (gain 1) then of each mode."""
+    return (mechanics(params).constants + (1.0,),) + tuple(
+        mechanics(m).constants + (m.gain,) for m in params.modes)
+
+
+def delay_split(delay, dt):
+    """``(m, r)`` with ``delay = m dt + r``, ``0 <= r < dt`` (``r`` within ``1e-12 dt`` of
+    0 or ``dt`` is snapped, so a delay of whole samples has no sliver of a piece)."""
+    m = math.floor(delay / dt)
+    r = delay - m * dt
+    if r <= 1e-12 * dt:
+        r = 0.0
+    elif r >= dt * (1.0 - 1e-12):
+        m, r = m + 1, 0.0
+    return m, r
 
 
 class BuiltStage:
@@ -256,45 +334,30 @@ class BuiltStage:
         self.S = math.inf if actuator.slew_rate is None else actuator.slew_rate
         self.delay = actuator.delay
         self.q = 0.0 if actuator.dac_step is None else actuator.dac_step
-        self.oscillators = ((self.mech, 1.0),) + tuple((mechanics(m), m.gain)
-                                                      for m in params.modes)
-        self.w_max = max(math.sqrt(mc.a) for mc, _ in self.oscillators)
+        self.osc = oscillator_rows(params)
+        self.w_max = max(math.sqrt(row[1]) for row in self.osc)
         self.dt = None
         self._r = 0.0
         self._records = []
 
-    def _hold(self, z, h, vs, u, T):
-        ap, beta, gamma = self.element
-        states, h1, vs1 = built_hold(z[0], z[1:], h, vs, u, T, self.tau, self.S, self.P, ap,
-                                     beta, gamma, self.oscillators, self.w_max)
-        return states, h1, vs1
-
     @staticmethod
     def measured(states):
-        """``(y + Σ q, ẏ + Σ q')`` of the oscillator states."""
-        return (states[0][0] + sum(z[0] for z in states[1:]),
-                states[0][1] + sum(z[1] for z in states[1:]))
+        """``(y + Σ q, ẏ + Σ q')`` of the oscillator states (:func:`built_measured`)."""
+        return built_measured(states)
 
     def _split(self, dt):
-        """``(m, r)`` with ``delay = m dt + r``, ``0 <= r < dt`` (``r`` within ``1e-12 dt``
-        of 0 or ``dt`` is snapped, so a delay of whole samples has no sliver of a piece)."""
-        m = math.floor(self.delay / dt)
-        r = self.delay - m * dt
-        if r <= 1e-12 * dt:
-            r = 0.0
-        elif r >= dt * (1.0 - 1e-12):
-            m, r = m + 1, 0.0
-        return m, r
+        """``(m, r)`` of the delay (:func:`delay_split`)."""
+        return delay_split(self.delay, dt)
 
     def _sample(self, z, h, vs, first, second, T):
         """The state ``T`` (``0 <= T <= dt``) into a sample whose amplifier input is
-        ``first`` until the delay's fraction ``r``, then ``second``."""
-        r = self._r
-        if r > 0.0:
-            z, h, vs = self._hold(z, h, vs, first, min(r, T))
-            if T <= r:
-                return z, h, vs
-        return self._hold(z, h, vs, second, T - r)
+        ``first`` until the delay's fraction ``r``, then ``second`` (:func:`built_sample`
+        on a copy of ``z``)."""
+        ap, beta, gamma = self.element
+        z = [list(row) for row in z]
+        h, vs = built_sample(z, h, vs, first, second, T, self._r, self.tau, self.S, self.P,
+                             ap, beta, gamma, self.osc, self.w_max)
+        return z, h, vs
 
     def zoh(self, dt):
         """The sampled engine's step over one period ``dt`` (the protocol of
