@@ -44,7 +44,9 @@ from ..controllers import laws, smc, triggers
 from ..model import _mechanics, hysteresis, params
 from ..sensing import estimators
 from ..sensing import sensor as sensing
-from . import _batch_numba, _batch_sensed, records, stage
+from . import _batch_built, _batch_numba, _batch_sensed, built, records, stage
+from ._batch_built import BUILT_EXTRA, OSC_COLUMNS, built_extras, dac, measured
+from ._batch_built import sample as built_sample
 from ._batch_numba import (
     LawTuple,
     certainly_below,
@@ -91,7 +93,8 @@ def _fingerprint() -> str:
     """Hash of the sources the kernel is compiled from (part of numba's cache key)."""
     h = hashlib.sha256()
     for mod in (hysteresis, smc, triggers, params, records, laws, sensing, estimators,
-                _mechanics, stage, _batch_numba, _batch_sensed, sys.modules[__name__]):
+                _mechanics, stage, built, _batch_numba, _batch_sensed, _batch_built,
+                sys.modules[__name__]):
         with open(inspect.getsourcefile(mod), "rb") as f:
             h.update(f.read())
     h.update(repr(sys.version_info[:2]).encode())
@@ -101,12 +104,12 @@ def _fingerprint() -> str:
 def _make_kernel(fingerprint):
     @numba.njit(cache=True, error_model="numpy")
     def kernel(E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, stride,
-               block, full, rows, out_i, out_f, e_grid):
+               block, full, rows, out_i, out_f, e_grid, osc):
         if fingerprint == "":       # never: keeps the fingerprint in the cache key
             return
         for j in range(E.shape[1]):
             _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, stride,
-                  block, full, rows, out_i, out_f, e_grid)
+                  block, full, rows, out_i, out_f, e_grid, osc)
 
     return kernel
 
@@ -125,18 +128,45 @@ G_TAU, G_DT, G_EEND, G_KB, G_NP, G_MC = (_G[k] for k in ("tau", "dt", "e_end", "
                                                          "n_pieces", "mc_s"))
 G_SENSED, G_VEL, G_Q, G_INVDT, G_OBS, G_INIT, G_DESIRED = (
     _G[k] for k in ("sensed", "velocity", "quantum", "inv_dt", "o_a0", "yh0", "desired"))
+#: Rows of the built stage's extra values (:data:`~piezo_control.engine._batch_built.
+#: BUILT_EXTRA`), after those of ``EXTRA``.
+G_BUILT = len(EXTRA)
+
+
+@_jit
+def _built_chatter(v_hi, v_lo, dvdt, v, u_in, tau, slew, smooth):
+    """The chatter accumulators at an instant where the built stage's amplifier input
+    becomes ``u_in`` with the stack voltage at ``v``: ``v`` itself, and the right-hand
+    rate ``min(|u_in − v|/τ, S)`` (``S`` without a lag) where the voltage is continuous
+    (``smooth``), else the voltage ``u_in`` it jumps to (the rate of an ideal amplifier is
+    the updates' ``|Δu|/Δt``)."""
+    for x in (v, u_in):
+        if x > v_hi or x != x:
+            v_hi = x
+        if x < v_lo or x != x:
+            v_lo = x
+        if smooth:
+            break
+    if smooth:
+        r = abs(u_in - v) / tau if tau > 0.0 else (slew if u_in != v else 0.0)
+        if r > slew:
+            r = slew
+        if r > dvdt or r != r:
+            dvdt = r
+    return v_hi, v_lo, dvdt
 
 
 @_jit
 def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, stride, block,
-          full, rows, out_i, out_f, e_grid):
+          full, rows, out_i, out_f, e_grid, osc):
     """Lane ``j`` over every sample (module notes), then its outputs.
 
     ``E``/``F``/``G``: the lane tables, rows in the order of :data:`EVERY`, :data:`FIRED`
-    and :data:`~piezo_control.engine._batch_sensed.EXTRA`; ``pieces[j]`` the lag's
-    quadrature table, ``noise[j]`` the sensor's noise; ``idx = (i_sse, i_bias,
-    i_after)``, the first samples of the steady-state window, the bias window and
-    ``t >= t_w``.
+    and :data:`~piezo_control.engine._batch_sensed.EXTRA` then
+    :data:`~piezo_control.engine._batch_built.BUILT_EXTRA`; ``pieces[j]`` the lag's
+    quadrature table, ``noise[j]`` the sensor's noise, ``osc[j]`` the built stage's
+    oscillators; ``idx = (i_sse, i_bias, i_after)``, the first samples of the steady-state
+    window, the bias window and ``t >= t_w``.
     """
     i_sse, i_bias, i_after = idx[0], idx[1], idx[2]
     a0, a1, a2, a3, b0, b1 = E[0, j], E[1, j], E[2, j], E[3, j], E[4, j], E[5, j]
@@ -165,6 +195,17 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
     c = G_INIT
     yh, vh, dh, hm, um = G[c, j], G[c + 1, j], G[c + 2, j], G[c + 3, j], G[c + 4, j]
     with_desired = G[G_DESIRED, j] > 0.0
+    # the built stage (engine.built): oscillators, queue of pending commands, slew, converter
+    c = G_BUILT
+    is_built, slew, m_d, r_d, q_dac = G[c, j] > 0.0, G[c + 1, j], int(G[c + 2, j]), \
+        G[c + 3, j], G[c + 4, j]
+    n_osc, w_max = int(G[c + 5, j]), G[c + 6, j]
+    osc_j = osc[j, :n_osc]
+    z = np.zeros((n_osc, 2))
+    n_q = m_d + 2
+    queue = np.zeros(n_q)               # u(0-) = 0: the stage starts at rest
+    instant = r_d == 0.0 and not lag and slew == math.inf
+    smooth = is_built and (lag or slew < math.inf)     # v continuous: rates, not jumps
     n = t.size
     y = v = h = h_model = u = vs = e1_ev = e2_ev = 0.0
     u_ff = h_d = 0.0
@@ -234,7 +275,7 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
             event, un, s, e1n, e2n, h_m = sample(started, u, e1_ev, e2_ev, h_model, m1, m2,
                                                 xd[i], xd1[i], xd2[i], k, u_min, u_max)
         if event:
-            if i >= i_after and started and not lag:    # the ideal amplifier's |Δu|/Δt
+            if i >= i_after and started and not lag and not smooth:  # ideal: |Δu|/Δt
                 r_ev = abs(un - u) / (t[i] - t_fire)
                 if r_ev > dvdt:
                     dvdt = r_ev
@@ -244,7 +285,7 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
             w = P * u - hp
         else:
             hp = h
-        if i >= i_after:
+        if i >= i_after and not is_built:
             v_now = vs if lag else u            # v(t_i), continuous with a lag
             if v_now > v_hi or v_now != v_now:
                 v_hi = v_now
@@ -254,6 +295,7 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
                 r_ev = abs(u - vs) / tau        # the right-hand rate at t_i
                 if r_ev > dvdt or r_ev != r_ev:
                     dvdt = r_ev
+        if i >= i_after:
             a_q = abs(e1)
             if a_q > q_gap:
                 q_gap = a_q
@@ -265,8 +307,30 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
             rows[0, i, j], rows[1, i, j], rows[2, i, j] = y, v, h
             rows[3, i, j], rows[4, i, j], rows[5, i, j] = hp, u, s
             rows[6, i, j], rows[7, i, j] = 1.0 if event else 0.0, vs
-        # the stage over the sample: exact ZOH (zoh_step), or the lagged stage (lag_step)
-        if lag:
+        # the stage over the sample: the built stage (BuiltStage.zoh's step), exact ZOH
+        # (zoh_step), or the lagged stage (lag_step)
+        if is_built:
+            queue[(i + m_d + 1) % n_q] = dac(u, q_dac)
+            first, second = queue[i % n_q], queue[(i + 1) % n_q]
+            hp = jump(h, second - vs, ap, beta, gamma) if instant else h
+            if full:
+                rows[3, i, j] = hp
+            if i >= i_after:        # v and its right-hand rate where the input changes
+                v_hi, v_lo, dvdt = _built_chatter(v_hi, v_lo, dvdt, vs, first if r_d > 0.0
+                                                  else second, tau, slew, smooth)
+            if r_d > 0.0:
+                h, vs = built_sample(z, h, vs, first, second, r_d, r_d, tau, slew, P, ap,
+                                     beta, gamma, osc_j, w_max)
+                if i >= i_after and i < n - 1:
+                    v_hi, v_lo, dvdt = _built_chatter(v_hi, v_lo, dvdt, vs, second, tau,
+                                                      slew, smooth)
+                h, vs = built_sample(z, h, vs, second, second, dt - r_d, 0.0, tau, slew, P,
+                                     ap, beta, gamma, osc_j, w_max)
+            else:
+                h, vs = built_sample(z, h, vs, first, second, dt, 0.0, tau, slew, P, ap,
+                                     beta, gamma, osc_j, w_max)
+            y, v = measured(z)
+        elif lag:
             y, v, h, vs = lag_step(y, v, h, vs, u, dt, table, e_end, kb, tau, P, ap, beta,
                                    gamma, mc)
         else:
@@ -357,8 +421,9 @@ def run_lanes(out, lanes, tables, xd, xd1, xd2, t, *, dt, max_events, band, i_ss
     """Fill the :class:`~piezo_control.engine.batch.BatchRun` ``out`` with the kernel.
 
     ``tables`` maps the names of :data:`EVERY` and :data:`FIRED` to one value per lane
-    (the rows of :meth:`~piezo_control.engine.batch.Lane.constants`); the lag and sensor
-    tables are built here (:func:`~piezo_control.engine._batch_sensed.lane_extras`), and
+    (the rows of :meth:`~piezo_control.engine.batch.Lane.constants`); the lag, sensor and
+    built-stage tables are built here (:func:`~piezo_control.engine._batch_sensed.
+    lane_extras`, :func:`~piezo_control.engine._batch_built.built_extras`), and
     each sensed lane's noise is drawn by its :meth:`~piezo_control.Sensor.noise` (seed
     ``sensor.seed``), lanes in chunks of :data:`SENSED_CHUNK`. ``xd, xd1, xd2, t`` are float
     arrays, ``rows`` the full record's dict of ``(n, lanes)`` arrays or None. The liveness
@@ -368,8 +433,12 @@ def run_lanes(out, lanes, tables, xd, xd1, xd2, t, *, dt, max_events, band, i_ss
     E = np.array([tables[name] for name in EVERY], dtype=float)
     F = np.array([tables[name] for name in FIRED], dtype=float)
     extras = [lane_extras(lane, dt) for lane in lanes]
-    G = np.array([col for col, _ in extras], dtype=float).T.copy()
+    builts = [built_extras(lane, dt) for lane in lanes]
+    G = np.array([col + bcol for (col, _), (bcol, _) in zip(extras, builts, strict=True)],
+                 dtype=float).T.copy()
+    assert G.shape[0] == len(EXTRA) + len(BUILT_EXTRA)
     n_pieces = max((tb.shape[0] for _, tb in extras), default=0)
+    n_osc = max((ob.shape[0] for _, ob in builts), default=0)
     nl, n = E.shape[1], t.size
     full = rows is not None
     out_i = np.zeros((len(_I), nl), dtype=np.int64)
@@ -389,13 +458,16 @@ def run_lanes(out, lanes, tables, xd, xd1, xd2, t, *, dt, max_events, band, i_ss
         pc = np.zeros((m, max(1, n_pieces), TABLE_COLUMNS))
         for jj, (_, tb) in enumerate(extras[sl]):
             pc[jj, :tb.shape[0]] = tb
+        oc = np.zeros((m, max(1, n_osc), OSC_COLUMNS))
+        for jj, (_, ob) in enumerate(builts[sl]):
+            oc[jj, :ob.shape[0]] = ob
         noise = np.zeros((m, n) if any(sensed[sl]) else (m, 1))
         for jj, lane in enumerate(lanes[sl]):
             if lane.sensor is not None:
                 noise[jj] = lane.sensor.noise(n)
         run(np.ascontiguousarray(E[:, sl]), np.ascontiguousarray(F[:, sl]),
             np.ascontiguousarray(G[:, sl]), pc, noise, xd, xd1, xd2, t, max_events, band,
-            idx, stride, block, full, pl, oi, of, eg)
+            idx, stride, block, full, pl, oi, of, eg, oc)
         out_i[:, sl], out_f[:, sl], out.e_grid[:, sl] = oi, of, eg
         if full:
             for p, name in enumerate(ROW_FIELDS):

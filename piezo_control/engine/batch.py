@@ -165,7 +165,8 @@ class Lane:
         (use :func:`~piezo_control.simulate`).
     """
 
-    __slots__ = ("stage", "model", "controller", "actuator", "y_limit", "sensor", "tau")
+    __slots__ = ("stage", "model", "controller", "actuator", "y_limit", "sensor", "tau",
+                 "built")
 
     def __init__(self, stage, model, controller, actuator, y_limit, sensor=None):
         if controller.law not in BATCH_LAWS:
@@ -174,23 +175,22 @@ class Lane:
         if controller.rule not in BATCH_RULES:
             raise ValueError(f"the batch engine runs rule in {BATCH_RULES} only, got "
                              f"rule={controller.rule!r}; use simulate()")
-        built = built_features(stage, actuator)
-        if built:
-            raise ValueError(f"the batch engine does not simulate {', '.join(built)} yet; use "
-                             "simulate(engine='python')")
         if sensor is not None and sensor.velocity not in BATCH_VELOCITIES:
             raise ValueError(f"the batch engine runs Sensor.velocity in {BATCH_VELOCITIES} "
                              f"only, got {sensor.velocity!r}; use simulate()")
         self.stage, self.model, self.controller = stage, model, controller
         self.actuator, self.y_limit, self.sensor = actuator, y_limit, sensor
         self.tau = actuator.tau
+        #: The built-stage features of the lane (:func:`~piezo_control.engine.built.
+        #: built_features`; the numba kernel runs them).
+        self.built = built_features(stage, actuator)
 
     @property
     def plain(self) -> bool:
         """True for a lane the numpy backend runs: law (14), rule (21), no lag, exact
-        sensing."""
+        sensing, none of the built stage's features."""
         return (self.controller.law == "paper" and self.controller.rule == "paper"
-                and self.tau is None and self.sensor is None)
+                and self.tau is None and self.sensor is None and not self.built)
 
     def constants(self, dt) -> tuple:
         """The lane's columns of the two constant tables (``_EVERY`` and ``_FIRED``)."""
@@ -411,7 +411,8 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     ------
     ValueError
         For an unknown ``backend``, or lanes with an amplifier lag, a sensor, a law other
-        than ``"paper"`` or the rule ``"weighted"`` on the numpy backend (they need numba).
+        than ``"paper"``, the rule ``"weighted"`` or a built stage's feature (structural
+        modes, slew limit, delay, converter step) on the numpy backend (they need numba).
     ImportError
         For ``backend="numba"`` (or such lanes) without numba.
     """
@@ -422,14 +423,21 @@ def run_batch(lanes, reference, T, dt, *, max_events=5_000_000, record="metrics"
     real_stage = [j for j, lane in enumerate(lanes) if not lane.plain]
     if backend == "auto":
         backend = "numba" if numba_available() or real_stage else "numpy"
+    built = next((j for j in real_stage if lanes[j].built), None)
     if backend == "numba" and not numba_available():
+        what = "" if built is None else (f"; lane {built} has "
+                                         f"{', '.join(lanes[built].built)}, which only numba "
+                                         "and simulate(engine='python') run")
         raise ImportError("backend='numba' (and lanes with an amplifier lag, a sensor, a law "
-                          "other than 'paper' or rule='weighted') need numba: pip install "
-                          "'piezo_control[fast]'")
+                          "other than 'paper', rule='weighted' or a built stage's modes, slew "
+                          "limit, delay or converter step) need numba: pip install "
+                          f"'piezo_control[fast]'{what}")
     if backend == "numpy" and real_stage:
+        what = "more" if built != real_stage[0] else ", ".join(lanes[built].built)
         raise ValueError(f"backend='numpy' runs law='paper', rule='paper' without amplifier "
-                         f"lag and sensor only, lane {real_stage[0]} has more: use "
-                         f"backend='numba'")
+                         f"lag, sensor and built-stage features only, lane {real_stage[0]} "
+                         f"has {what}: use backend='numba' (numba: pip install "
+                         "'piezo_control[fast]')")
     nl = len(lanes)
     n = n_samples(T, dt, rows=12)
     stride = max(1, n // grid_points)

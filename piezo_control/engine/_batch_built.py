@@ -1,0 +1,88 @@
+"""The built stage in the numba batch kernel: modes, transport delay, slew limit, converter.
+
+The sampled engine's built stage (:mod:`piezo_control.engine.built`) is written as plain
+functions of floats and rows: :func:`~piezo_control.engine.built.built_hold` (the pieces of
+:func:`~piezo_control.engine.built.slew_cuts`, the closed-form flow of every oscillator, the
+Gauss–Legendre forced response of :func:`~piezo_control.engine.stage.piece`),
+:func:`~piezo_control.engine.built.built_sample` (the two sub-holds of a fractional-sample
+delay) and :func:`~piezo_control.engine.built.built_measured` (``y + Σ q``). They are
+compiled here from their own code objects (:func:`~piezo_control.engine._batch_numba.
+compiled`), with only the leaf helpers swapped: the flow and impulse response of an
+oscillator's row ``(s, a, q, 1/q, code, gain)`` dispatch on the code with numba's compiled
+:mod:`~piezo_control.model._mechanics` functions (:func:`~piezo_control.engine._batch_sensed.
+_flow`), ``sorted(set(...))`` is a sort and a scan, and the jump map, the zero crossing and the
+converter's rounding are the compiled ones. The kernel
+(:mod:`piezo_control.engine._batch_kernel`) keeps per lane the oscillators' states (a
+``(modes + 1, 2)`` array) and the queue of pending commands (a ring of ``m + 2`` values,
+``delay = m dt + r``), and calls :data:`sample` once per sample, as
+:meth:`~piezo_control.engine.built.BuiltStage.zoh`'s step does.
+
+:func:`built_extras` builds a lane's rows of the extra table
+(:data:`~piezo_control.engine._batch_sensed.EXTRA`) and its oscillator table.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from . import built as built_mod
+from ._batch_numba import compiled, jump
+from ._batch_sensed import _flow, _kernel, _unique_sorted, quantise, zero_crossing
+
+__all__ = ["slew_ramp_end", "slew_voltage", "slew_time_at", "slew_cuts", "built_force",
+           "built_hold", "sample", "measured", "dac", "built_extras", "BUILT_EXTRA",
+           "OSC_COLUMNS"]
+
+_jit = numba.njit(error_model="numpy")
+
+# The single definitions, compiled from their own code (module notes).
+slew_ramp_end = _jit(built_mod.slew_ramp_end)
+lag_voltage = _jit(built_mod.lag_voltage)
+slew_voltage = compiled(built_mod.slew_voltage, slew_ramp_end=slew_ramp_end,
+                        lag_voltage=lag_voltage)
+slew_time_at = compiled(built_mod.slew_time_at, slew_ramp_end=slew_ramp_end)
+slew_cuts = compiled(built_mod.slew_cuts, slew_ramp_end=slew_ramp_end,
+                     zero_crossing=zero_crossing, slew_time_at=slew_time_at,
+                     _unique_sorted=_unique_sorted)
+built_force = compiled(built_mod.built_force, slew_voltage=slew_voltage, jump_scalar=jump)
+built_hold = compiled(built_mod.built_hold, slew_cuts=slew_cuts, built_force=built_force,
+                      _flow=_flow, _kernel=_kernel, slew_voltage=slew_voltage,
+                      jump_scalar=jump)
+sample = compiled(built_mod.built_sample, built_hold=built_hold)
+measured = _jit(built_mod.built_measured)
+dac = compiled(built_mod.dac_voltage, quantise_scalar=quantise)
+
+#: Rows of the extra lane table for the built stage (appended to
+#: :data:`~piezo_control.engine._batch_sensed.EXTRA`): whether the lane is built, its slew
+#: limit (inf: none), the delay's whole samples ``m`` and fraction ``r``, the converter's
+#: step (0: exact), the number of oscillators (the mechanics and the modes) and the fastest
+#: one's natural frequency.
+BUILT_EXTRA = ("built", "slew", "delay_m", "delay_r", "dac", "n_osc", "w_max")
+#: Columns of an oscillator's row: :attr:`~piezo_control.model._mechanics.Mechanics.
+#: constants` and the modal gain.
+OSC_COLUMNS = 6
+
+
+def built_extras(lane, dt):
+    """The lane's :data:`BUILT_EXTRA` values and its oscillator table.
+
+    Returns
+    -------
+    column : list of float
+        One value per name of :data:`BUILT_EXTRA` (all zero for a lane without a built
+        feature).
+    osc : ndarray, shape (oscillators, OSC_COLUMNS)
+        :func:`~piezo_control.engine.built.oscillator_rows` (no rows for a plain lane).
+    """
+    act = lane.actuator
+    if not built_mod.built_features(lane.stage, act):
+        return [0.0] * len(BUILT_EXTRA), np.zeros((0, OSC_COLUMNS))
+    rows = built_mod.oscillator_rows(lane.stage)
+    m, r = built_mod.delay_split(act.delay, dt)
+    column = [1.0, math.inf if act.slew_rate is None else act.slew_rate, float(m), r,
+              0.0 if act.dac_step is None else act.dac_step, float(len(rows)),
+              max(math.sqrt(row[1]) for row in rows)]
+    return column, np.array(rows, dtype=float).reshape(-1, OSC_COLUMNS)
