@@ -8,4 +8,4 @@ import importlib.util
 collect_ignore = []
 if importlib.util.find_spec("numba") is None:
     collect_ignore += [f"piezo_control/engine/{m}.py"
-                       for m in ("_batch_numba", "_batch_sensed", "_batch_kernel")]
+                       for m in ("_batch_numba", "_batch_sensed", "_batch_kernel", "_batch_built")]

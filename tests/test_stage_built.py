@@ -234,7 +234,7 @@ def test_bad_input_is_refused_naming_the_field():
                                                                  "gain": 0, "q": 1}]})
 
 
-def test_mode_above_nyquist_warns_and_continuous_or_compiled_refuse():
+def test_mode_above_nyquist_warns_and_continuous_or_compiled_off_samples_refuse():
     stage = PZS001.replace(modes=(Mode(7000.0, 0.05, 0.01),))
     d = Design(model=PZS001, controller=DESIGN, trigger="periodic", dt=1e-4)
     with pytest.warns(AliasingWarning, match="modes.0..freq = 7000.0 Hz"):
@@ -244,9 +244,9 @@ def test_mode_above_nyquist_warns_and_continuous_or_compiled_refuse():
         simulate(d, Step(1.0), 0.002, stage=PZS001.replace(modes=(Mode(700.0, 0.05, 0.01),)))
     with pytest.raises(ValueError, match="BoucWenParams.modes"):
         simulate(d.replace(trigger="continuous", dt=None), Step(1.0), 0.002, stage=stage)
-    with pytest.raises(ValueError, match="Actuator.slew_rate=30000.0"):
+    with pytest.raises(ValueError, match="Actuator.slew_rate=30000.0.*timepts"):
         simulate(d.replace(actuator=Actuator(slew_rate=3e4)), Step(1.0), 0.002,
-                 engine="compiled")
+                 engine="compiled", timepts=[0.5e-4, 1.5e-4])
 
 
 def test_modes_and_actuator_round_trip_through_dicts_and_old_dicts_still_load():

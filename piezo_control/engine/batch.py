@@ -51,8 +51,12 @@ kernel runs them with the scalar engine's code (:mod:`piezo_control.engine._batc
 the implicit event :func:`~piezo_control.controllers.smc.implicit_event` and the weighted
 decision :func:`~piezo_control.controllers.triggers.weighted_event_fired` compiled in
 :mod:`piezo_control.engine._batch_numba`), bit for bit; the numpy backend refuses them.
-The Levant differentiator, the other law variants and the other trigger rules are refused
-by :class:`Lane`: run those with :func:`~piezo_control.simulate`.
+The built stage (:mod:`piezo_control.engine.built`: a stage's structural modes, the
+actuator's slew limit, transport delay and converter step) runs there too, from the same
+definitions compiled (:mod:`piezo_control.engine._batch_built`), bit for bit; the numpy
+backend refuses it, naming numba. The Levant differentiator, the other law variants and the
+other trigger rules are refused by :class:`Lane`: run those with
+:func:`~piezo_control.simulate`.
 """
 
 from __future__ import annotations
@@ -351,7 +355,8 @@ def kernel_runs(controller, sensor=None) -> bool:
 
     numba importable, a law of :data:`BATCH_LAWS`, a rule of :data:`BATCH_RULES` and no
     sensor or a velocity estimate of :data:`BATCH_VELOCITIES` (what :class:`Lane` accepts);
-    any actuator (limits, lag). The one test behind :func:`~piezo_control.monte_carlo`'s
+    any actuator (limits, lag, slew limit, delay, converter step) and any stage (structural
+    modes). The one test behind :func:`~piezo_control.monte_carlo`'s
     choice of the batch engine and :func:`~piezo_control.simulate`'s ``engine="auto"``.
     """
     return (controller.law in BATCH_LAWS and controller.rule in BATCH_RULES

@@ -193,10 +193,11 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
     engine : {"auto", "compiled", "python"}, optional
         Which engine runs a periodic ETSMC loop. ``"compiled"``: the numba kernel of the
         batch engine, as a batch of one lane (:mod:`piezo_control.engine.batch`; the law
-        (14), ``"desired"`` or ``"implicit"``, trigger (21) or ``"weighted"``, any actuator,
-        no sensor or one whose velocity estimate the kernel runs, no disturbance, the stage
-        starting at rest); the same response as the Python engine, bit for bit, some
-        hundred times faster (numba is compiled once per machine, then loaded from its
+        (14), ``"desired"`` or ``"implicit"``, trigger (21) or ``"weighted"``, any actuator
+        (also the built stage's slew limit, delay and converter step, and a stage's
+        structural modes, with output times on the samples), no sensor or one whose
+        velocity estimate the kernel runs, no disturbance, the stage starting at rest); the
+        same response as the Python engine, bit for bit, some hundred times faster (numba is compiled once per machine, then loaded from its
         cache). ``"python"``: the Python
         loop :func:`~piezo_control.engine.sampled.run_sampled` (every loop it runs).
         ``"auto"`` (default): ``"compiled"`` where it runs the loop and numba can be
@@ -317,8 +318,9 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
         raise ImportError("engine='compiled' needs numba: pip install 'piezo_control[fast]'")
     if engine != "python" and numba_available():
         why = _not_compiled(controller, trigger, sensor, disturbance, (y0, v0, h0, u0))
-        if why is None and built:
-            why = f"{', '.join(built)}: the compiled kernel does not simulate them yet"
+        if why is None and built and not _on_samples(grid, T, dt):
+            why = (f"{', '.join(built)} with output times between the samples (`timepts`): "
+                   "the kernel keeps the built stage's modes and queue at the samples only")
         if why is not None and engine == "compiled":
             raise ValueError(f"engine='compiled' does not run this loop ({why}): use "
                              "engine='python' or 'auto'")
@@ -364,6 +366,11 @@ def _not_compiled(controller, trigger, sensor, disturbance, initial):
         return (f"law={controller.law!r}, rule={controller.rule!r}"
                 + ("" if sensor is None else f", Sensor.velocity={sensor.velocity!r}"))
     return None
+
+
+def _on_samples(grid, T, dt):
+    """Whether every output time is a sample instant ``k dt`` of the periodic loop."""
+    return bool(np.isin(grid, np.arange(n_samples(T, dt, rows=12)) * dt).all())
 
 
 def _simulate_compiled(reference, T, dt, grid, plant, stage, model, controller, actuator,

@@ -594,9 +594,9 @@ class Actuator:
     The converter's rounding, the delay and the slew limit belong to the stage side: the
     controller's internal model is driven by the clipped command when it is computed.
     The slew limit, the delay, the converter's resolution and a stage's structural
-    modes (:class:`Mode`) are simulated exactly by the Python sampled engine
-    (:mod:`piezo_control.engine.built`); the compiled kernel and the continuous trigger
-    refuse them (``engine="auto"`` falls back to the Python engine).
+    modes (:class:`Mode`) are simulated exactly by the sampled engine
+    (:mod:`piezo_control.engine.built`), in Python and in the compiled kernel (hence in
+    Monte Carlo studies and the tuner); the continuous trigger refuses them.
 
     Examples
     --------
@@ -635,7 +635,7 @@ class Actuator:
     @property
     def built(self) -> bool:
         """True with a slew limit, a transport delay or a converter resolution (the
-        features only the Python sampled engine simulates)."""
+        features only the sampled engine simulates, :mod:`piezo_control.engine.built`)."""
         return self.slew_rate is not None or self.delay != 0.0 or self.dac_step is not None
 
     @property

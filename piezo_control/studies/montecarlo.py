@@ -62,6 +62,7 @@ from ..engine.batch import (
 from ..engine.records import FIELDS, STATUS
 from ..engine.response import build_response
 from ..engine.simulation import simulate
+from ..engine.built import BuiltStage
 from ..engine.stage import Stage
 from ..model.params import ETSMC, IDEAL_AMPLIFIER, PZS001, BoucWenParams, as_actuator, as_params
 from ..model.reference import as_reference
@@ -223,7 +224,8 @@ def _responses(batch, lanes, models, acts, reference, T, dt, wall):
     out = []
     for lane, md, act, run in zip(lanes, models, acts, lane_runs(batch), strict=True):
         policy = ETSMCPolicy(lane.model, lane.controller, act)
-        out.append(build_response(run, grid, Stage(lane.stage, tau=lane.tau), reference,
+        plant = BuiltStage(lane.stage, act) if lane.built else Stage(lane.stage, tau=lane.tau)
+        out.append(build_response(run, grid, plant, reference,
                                   model=md,
                                   actuator=None if act is IDEAL_AMPLIFIER else act,
                                   policy=policy, controller=lane.controller,
@@ -413,15 +415,16 @@ def _periodic_chunk(chunk, reference, T, dt, opts):
     return _periodic_task(lanes, models, acts, reference, T, dt, opts)
 
 
-def _batch_runs(controller, act, sensor) -> bool:
+def _batch_runs(controller, act, sensor, modes=False) -> bool:
     """Whether the periodic runs go through the batch engine (else per-run simulate()).
 
     The plain loop always does (numpy or numba); a lag, a sensor, the laws ``"desired"``
-    and ``"implicit"`` or the rule ``"weighted"`` need numba and an estimator the kernel
-    runs.
+    and ``"implicit"``, the rule ``"weighted"`` or a built stage (the actuator's slew
+    limit, delay or converter step, or stages with structural ``modes``) need numba and an
+    estimator the kernel runs.
     """
     if (act.tau is None and sensor is None and controller.law == "paper"
-            and controller.rule == "paper"):
+            and controller.rule == "paper" and not act.built and not modes):
         return True
     return kernel_runs(controller, sensor)
 
@@ -493,7 +496,8 @@ def monte_carlo(design, stages, reference=None, T=None, *, spec=None, model=_UNS
     sensor : Sensor, optional
         Earlier form only: position noise, quantisation and velocity estimate. Run ``i``
         draws its noise with the seed :func:`~piezo_control.run_seed` ``(seed, i)``, so
-        results do not depend on the executor. With a sensor or an amplifier lag the
+        results do not depend on the executor. With a sensor, an amplifier lag or a built
+        stage (slew limit, delay, converter step, structural modes) the
         periodic runs go through the numba batch kernel when numba is installed and the
         batch engine runs the velocity estimate and the law
         (:mod:`piezo_control.engine.batch`), else through :func:`~piezo_control.simulate`:
@@ -675,8 +679,7 @@ def _study(plants, reference, T, *, spec, model, controller, trigger, dt, actuat
     if disturbance is not None:
         as_reference(disturbance, "disturbance")
     per_run = (trigger == "continuous" or disturbance is not None
-               or not _batch_runs(controller, act, sensor)
-               or act.built or any(st.modes for st in stages))
+               or not _batch_runs(controller, act, sensor, any(st.modes for st in stages)))
     if not per_run:
         sensors = None if sensor is None else [sensor.replace(seed=run_seed(seed, i))
                                                for i in range(n)]
