@@ -10,7 +10,7 @@ compiled here from their own code objects (:func:`~piezo_control.engine._batch_n
 compiled`), with only the leaf helpers swapped: the flow and impulse response of an
 oscillator's row ``(s, a, q, 1/q, code, gain)`` dispatch on the code with numba's compiled
 :mod:`~piezo_control.model._mechanics` functions (:func:`~piezo_control.engine._batch_sensed.
-_flow`), ``sorted(set(...))`` is a sort and a scan, and the jump map, the zero crossing and the
+flow_of`), ``sorted(set(...))`` is a sort and a scan, and the jump map, the zero crossing and the
 converter's rounding are the compiled ones. The kernel
 (:mod:`piezo_control.engine._batch_kernel`) keeps per lane the oscillators' states (a
 ``(modes + 1, 2)`` array) and the queue of pending commands (a ring of ``m + 2`` values,
@@ -30,7 +30,7 @@ import numpy as np
 
 from . import built as built_mod
 from ._batch_numba import compiled, jump
-from ._batch_sensed import _flow, _kernel, _unique_sorted, quantise, zero_crossing
+from ._batch_sensed import flow_of, kernel_of, quantise, unique_sorted, zero_crossing
 
 __all__ = ["slew_ramp_end", "slew_voltage", "slew_time_at", "slew_cuts", "built_force",
            "built_hold", "sample", "measured", "dac", "built_extras", "BUILT_EXTRA",
@@ -46,10 +46,10 @@ slew_voltage = compiled(built_mod.slew_voltage, slew_ramp_end=slew_ramp_end,
 slew_time_at = compiled(built_mod.slew_time_at, slew_ramp_end=slew_ramp_end)
 slew_cuts = compiled(built_mod.slew_cuts, slew_ramp_end=slew_ramp_end,
                      zero_crossing=zero_crossing, slew_time_at=slew_time_at,
-                     _unique_sorted=_unique_sorted)
+                     _unique_sorted=unique_sorted)
 built_force = compiled(built_mod.built_force, slew_voltage=slew_voltage, jump_scalar=jump)
 built_hold = compiled(built_mod.built_hold, slew_cuts=slew_cuts, built_force=built_force,
-                      _flow=_flow, _kernel=_kernel, slew_voltage=slew_voltage,
+                      _flow=flow_of, _kernel=kernel_of, slew_voltage=slew_voltage,
                       jump_scalar=jump)
 sample = compiled(built_mod.built_sample, built_hold=built_hold)
 measured = _jit(built_mod.built_measured)

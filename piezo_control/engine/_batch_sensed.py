@@ -60,7 +60,8 @@ from .stage import NODES, Stage
 __all__ = ["flow_under", "flow_over", "flow_critical", "kernel_under", "kernel_over",
            "kernel_critical", "zero_crossing", "lag_voltage", "lag_force", "lag_cuts", "piece",
            "lag_hold", "lag_step", "quantise", "observer_step", "ObserverTuple", "feedforward",
-           "desired", "law_sign", "lane_extras", "EXTRA", "TABLE_COLUMNS", "VELOCITY_CODES"]
+           "desired", "law_sign", "lane_extras", "EXTRA", "TABLE_COLUMNS", "VELOCITY_CODES",
+           "flow_of", "kernel_of", "unique_sorted"]
 
 _jit = numba.njit(error_model="numpy")
 
@@ -123,6 +124,10 @@ def _unique_sorted(cuts):
             out.append(cuts[i])
     return out
 
+
+#: The three leaf helpers above under public names, for the built stage's compiled
+#: functions (:mod:`piezo_control.engine._batch_built`).
+flow_of, kernel_of, unique_sorted = _flow, _kernel, _unique_sorted
 
 # The single definitions, compiled from their own code (module notes).
 zero_crossing = compiled(hysteresis.zero_crossing, _crossing_distance=crossing_distance)

@@ -40,7 +40,7 @@ from ..model._mechanics import FLOWS, KERNELS, KIND_CODES, mechanics
 from ..model.hysteresis import jump_scalar, zero_crossing
 from ..model.params import AliasingWarning
 from ..sensing.sensor import quantise_scalar
-from .stage import _W, _X, LAG_PIECE, LAG_SETTLED, NODES, lag_voltage
+from .stage import GAUSS_NODES, GAUSS_WEIGHTS, LAG_PIECE, LAG_SETTLED, NODES, lag_voltage
 
 __all__ = ["BuiltStage", "built_features", "slew_ramp_end", "slew_voltage", "slew_time_at",
            "slew_cuts", "built_force", "built_hold", "built_sample", "built_measured",
@@ -256,11 +256,11 @@ def built_hold(z, h, vs, u, T, tau, S, P, ap, beta, gamma, osc, w_max):
             z[j][0], z[j][1] = _flow(z[j][0], z[j][1], 0.0, b - a, osc[j])
         half = 0.5 * (b - a)
         for k in range(NODES):
-            s = a + half * (_X[k] + 1.0)
+            s = a + half * (GAUSS_NODES[k] + 1.0)
             f = built_force(h, vs, u, s, tau, S, P, ap, beta, gamma)
             for j in range(n_osc):
                 ky, kv = _kernel(b - s, osc[j])
-                fj = osc[j][5] * f * _W[k] * half
+                fj = osc[j][5] * f * GAUSS_WEIGHTS[k] * half
                 z[j][0] += ky * fj
                 z[j][1] += kv * fj
     v_end = slew_voltage(vs, u, T, tau, S)

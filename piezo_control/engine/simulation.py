@@ -197,8 +197,8 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
         (also the built stage's slew limit, delay and converter step, and a stage's
         structural modes, with output times on the samples), no sensor or one whose
         velocity estimate the kernel runs, no disturbance, the stage starting at rest); the
-        same response as the Python engine, bit for bit, some hundred times faster (numba is compiled once per machine, then loaded from its
-        cache). ``"python"``: the Python
+        same response as the Python engine, bit for bit, some hundred times faster (numba
+        is compiled once per machine, then loaded from its cache). ``"python"``: the Python
         loop :func:`~piezo_control.engine.sampled.run_sampled` (every loop it runs).
         ``"auto"`` (default): ``"compiled"`` where it runs the loop and numba can be
         imported, else ``"python"``. The continuous trigger and the controller policies

@@ -44,6 +44,9 @@ LAG_SETTLED = 40.0
 DIST_PIECE = 1e-4
 
 _X, _W = (tuple(a.tolist()) for a in np.polynomial.legendre.leggauss(NODES))
+#: The Gauss–Legendre nodes and weights on ``[-1, 1]`` (also the built stage's,
+#: :mod:`piezo_control.engine.built`).
+GAUSS_NODES, GAUSS_WEIGHTS = _X, _W
 
 
 # -- the lagged stage as plain functions of floats ----------------------------------------

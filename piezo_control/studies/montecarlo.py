@@ -59,10 +59,10 @@ from ..engine.batch import (
     run_batch,
     settling_times,
 )
+from ..engine.built import BuiltStage
 from ..engine.records import FIELDS, STATUS
 from ..engine.response import build_response
 from ..engine.simulation import simulate
-from ..engine.built import BuiltStage
 from ..engine.stage import Stage
 from ..model.params import ETSMC, IDEAL_AMPLIFIER, PZS001, BoucWenParams, as_actuator, as_params
 from ..model.reference import as_reference
