@@ -16,10 +16,9 @@ modes on every stage, the model without them):
 * ``implicit``: the same gains with the implicit law (``law="implicit"``, ``h_pred`` two
   samples: the delay plus the hold), and μ = 500.
 
-They are *evaluated*, not tuned: the compiled kernel does not yet run the stage as built
-(modes, delay, slew) or the implicit law, so a tuning run would go through the Python
-engine (about 300 µs per lane and sample with these features,
-``bench_stage_built.py``), far beyond the issue's 15-minute budget. Printed per design: the
+They are *evaluated*, not tuned (written when the compiled kernel did not run the stage
+as built; it now does, ``bench_kernel_built.py``, at some 8–17 µs per lane and sample
+instead of the Python engine's ~300 µs, ``bench_stage_built.py``). Printed per design: the
 pass rate with its 95 % Wilson interval, the worst case of each constraint, median
 updates/s and ripple; and the wall time. Run: ``python benchmarks/bench_moonshot.py
 [--stages 30] [--seed 7]``.

@@ -1,0 +1,81 @@
+"""Benchmark: the numba kernel on the stage as built vs the same loop without it.
+
+The moonshot's problem (issue's Performance section): stages drawn from a ±20 % box around
+the PZS001 (``P, alpha, beta, gamma, M, B``), a 0–150 V amplifier with τ = 1e-4 s, 5 nm of
+position noise and the velocity from the model observer (seed per lane), the model
+PZS001, a 1 µm step, sampled at 10 kHz. Measured in one run, on the same stages, design and
+noise:
+
+* **built**: a 700 Hz structural mode (ζ = 0.05, gain 0.01) on every stage, a slew limit of
+  3e4 V/s and a transport delay of one sample;
+* **plain**: the same without the mode, the slew limit and the delay (lag, limits, sensor
+  and observer kept);
+
+each through :func:`~piezo_control.engine.batch.run_batch` (numba, metrics only), the kernel
+loaded before the timing; printed: the wall time of each, ns per lane and sample, the
+ratio built / plain, and the extrapolation to the issue's 1,000 stages × 10 s (the kernel's
+cost is linear in lanes × samples: lanes are independent and run one after the other).
+``--design`` picks the paper's loop-shaping design ``ETSMC(c1=50, Ks=1000, sigma=0.5,
+mu=10, L=5)`` (``medium``, default) or the wave-2 tuned relay ``ETSMC(c1=253, Ks=3118,
+sigma=0.5, mu=5167, L=10)`` (``relay``). ``--delay`` sets the delay in samples (default
+1; a fraction, e.g. 1.5, splits every sample into two sub-holds). Run: ``python
+benchmarks/bench_kernel_built.py [--stages 100] [--horizon 1] [--design relay]
+[--delay 1.5]``.
+"""
+
+import argparse
+import warnings
+
+from _timing import best_of
+
+from piezo_control import ETSMC, PZS001, Actuator, Sensor, Step
+from piezo_control.engine.batch import Lane, run_batch
+from piezo_control.model.params import Mode
+from piezo_control.model.uncertainty import perturbed
+from piezo_control.sensing.sensor import run_seed
+
+REL = {"P": 0.2, "alpha": 0.2, "beta": 0.2, "gamma": 0.2, "M": 0.2, "B": 0.2}
+DT = 1e-4
+MODE = Mode(700.0, 0.05, 0.01)
+DESIGNS = {"medium": dict(c1=50.0, Ks=1000.0, sigma=0.5, mu=10.0, L=5.0),
+           "relay": dict(c1=253.0, Ks=3118.0, sigma=0.5, mu=5167.0, L=10.0)}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--stages", type=int, default=100)
+    ap.add_argument("--horizon", type=float, default=1.0)
+    ap.add_argument("--design", choices=tuple(DESIGNS), default="medium")
+    ap.add_argument("--delay", type=float, default=1.0, help="in samples")
+    ap.add_argument("--repeat", type=int, default=2)
+    a = ap.parse_args()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        design = ETSMC(**DESIGNS[a.design])
+    stages = perturbed(PZS001, REL, a.stages, seed=11)
+    sensor = Sensor(noise_std=5e-3, velocity="observer")
+    sensors = [sensor.replace(seed=run_seed(7, i)) for i in range(a.stages)]
+    plain_act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)
+    built_act = plain_act.replace(slew_rate=3e4, delay=a.delay * DT)
+    plain = [Lane(st, PZS001, design, plain_act, 1e3, sn)
+             for st, sn in zip(stages, sensors, strict=True)]
+    built = [Lane(st.replace(modes=(MODE,)), PZS001, design, built_act, 1e3, sn)
+             for st, sn in zip(stages, sensors, strict=True)]
+    ref = Step(1.0)
+    run_batch(plain[:1] + built[:1], ref, 2 * DT, DT)        # load the kernel
+    t_plain, bp = best_of(lambda: run_batch(plain, ref, a.horizon, DT), a.repeat)
+    t_built, bb = best_of(lambda: run_batch(built, ref, a.horizon, DT), a.repeat)
+    per = a.stages * (round(a.horizon / DT) + 1)
+    scale = 1000 * (round(10.0 / DT) + 1) / per
+    print(f"{a.stages} stages x {a.horizon:g} s at {1 / DT:g} Hz ({per:,} lane-samples), "
+          f"design {a.design}, delay {a.delay:g} samples")
+    for name, t, b in (("plain", t_plain, bp), ("built", t_built, bb)):
+        ok = int((b.status == 0).sum())
+        print(f"  {name:5s}: {t:7.2f} s  {1e9 * t / per:7.0f} ns per lane-sample  "
+              f"{b.events.mean() / a.horizon:8.0f} updates/s (mean)  {ok}/{a.stages} reached "
+              f"the horizon;  1,000 stages x 10 s: ~{t * scale / 60:.1f} min")
+    print(f"  ratio built / plain: {t_built / t_plain:.2f} (goal <= 3)")
+
+
+if __name__ == "__main__":
+    main()
