@@ -73,6 +73,36 @@ event ``i``.
     well (``σ ∈ Sgn(s⁺(σ))`` with ``J(h⁻, u(σ) - u_{i-1})``) was measured worse with the
     lag (12 V at μ = 500) and is not used. Why: the explicit relay switches ``±Ks/g1`` at
     every update once on the surface.
+
+``"super_twisting"`` — :func:`super_twisting_term`, :func:`super_twisting_integral`
+    Super-twisting (second-order sliding mode, Levant): the relay ``Ks sign(s)`` of (8) is
+    replaced by a continuous term and the integral of the discontinuous one,
+
+    ``u_i = clip(U_eq - (k1 |s_i|^½ sign(s_i) + w_i)/g1)``,
+    ``w_i = clip_W(w_{i-1} + T_i k2 sign(s_{i-1}))``, ``w_0 = 0``,
+
+    with ``U_eq`` the equivalent-control part of (8) (:func:`~piezo_control.controllers.smc.
+    switched_law` with the switching value 0, the model's ``h(t_i⁻)``), ``T_i = t_i -
+    t_{i-1}`` the hold that ends at event ``i`` (the first event: ``T = 0``) and
+    ``sign(s_{i-1})`` the sign held over it: ``w`` is the integral of ``k2 sign(s)`` along
+    the zero-order hold, exact for the held sign (in the sampled engine ``T_i`` is the sum
+    of the sampling periods of the hold, in the continuous engine the hold's length). For
+    an exact model ``ṡ = -k1 |s|^½ sign(s) - w + δ``, ``ẇ = k2 sign(s)``: the standard
+    super-twisting algorithm, whose command is continuous in ``s`` — the discontinuity is
+    integrated, so the voltage has no ``±Ks/g1`` relay steps. Defaults from the design's
+    ``Ks`` read as the bound ``|δ̇| <= Ks`` of the perturbation's rate: ``k1 = 1.5 sqrt(Ks)``,
+    ``k2 = 1.1 Ks`` (Levant's standard choice for a derivative bound ``C``: ``k1 = 1.5
+    sqrt(C)``, ``k2 = 1.1 C``; it is the practical choice, *not* the conservative sufficient
+    condition ``k2 > C``, ``k1² >= 4 C (k2 + C)/(k2 - C)``, which with ``k2 = 1.1 C`` would
+    ask ``k1 >= 9.2 sqrt(C)``). Reading the paper's ``Ks`` (µm/s²) as a bound on ``δ̇``
+    (µm/s³) is a choice of scale, not a theorem: give ``k1``, ``k2`` (both > 0, finite) to
+    tune them. Anti-windup: ``clip_W`` clips ``w`` to
+    ``[-W, W]`` with ``W = g1 (u_max - u_min)`` (:func:`super_twisting_bound`; no clip
+    without limits): a ``|w|/g1`` beyond the whole voltage range asks for a command the
+    amplifier cannot give, so the integral stops there instead of winding up while the
+    command is saturated. Why: continuous control is the point — the relay chatters at the
+    update rate; super-twisting reaches ``s = ṡ = 0`` in finite time with a continuous
+    command (a discretised one keeps ``|s| = O(T²)``, ``|ṡ| = O(T)``).
 """
 
 from __future__ import annotations
@@ -86,7 +116,8 @@ from ..model.params import LAW_KEYS, LAWS, law_settings
 __all__ = ["sign", "sat", "post_jump_law", "contraction_factor", "feedforward_voltage",
            "desired_law", "integral_law", "adaptive_gain", "boundary_switch",
            "hold_error_integral", "trapezoid", "LawSpec", "LAW_SPECS", "LAWS", "LAW_KEYS",
-           "law_settings", "implicit_switch"]
+           "law_settings", "implicit_switch", "super_twisting_term", "super_twisting_integral",
+           "super_twisting_bound"]
 
 
 def sign(x):
@@ -391,6 +422,58 @@ def implicit_step(pol, state, e1, e2, xd, xd1, xd2):
     return u, s, hm, ()
 
 
+def super_twisting_term(s, w, k1):
+    """The super-twisting term ``k1 |s|^½ sign(s) + w`` (module notes), the part of the
+    command ``-(…)/g1`` that replaces ``Ks sign(s)`` of (8).
+
+    Examples
+    --------
+    >>> from piezo_control.controllers.laws import super_twisting_term
+    >>> super_twisting_term(-4.0, 1.0, 3.0), super_twisting_term(0.0, 2.0, 3.0)
+    (-5.0, 2.0)
+    """
+    return k1 * math.sqrt(abs(s)) * sign(s) + w
+
+
+def super_twisting_integral(w, sgn, hold, k2, w_max):
+    """``w`` after a hold of length ``hold`` with the sign ``sgn`` held:
+    ``clip(w + hold k2 sgn, -w_max, w_max)`` (the anti-windup clip; NaN stays NaN).
+
+    Examples
+    --------
+    >>> from piezo_control.controllers.laws import super_twisting_integral
+    >>> super_twisting_integral(1.0, -1.0, 0.5, 2.0, 10.0), super_twisting_integral(
+    ...     9.0, 1.0, 1.0, 2.0, 10.0)
+    (0.0, 10.0)
+    """
+    v = w + hold * k2 * sgn
+    return -w_max if v < -w_max else (w_max if v > w_max else v)
+
+
+def super_twisting_bound(g1, u_min, u_max):
+    """The anti-windup bound ``W = g1 (u_max - u_min)`` of ``|w|`` (``inf`` without limits)."""
+    return g1 * (u_max - u_min)
+
+
+def super_twisting_step(pol, state, e1, e2, xd, xd1, xd2):
+    """The ``"super_twisting"`` law at an event: :func:`~piezo_control.controllers.smc.
+    super_twisting_event` (the float function the numba kernel compiles); state ``w``,
+    ``sign(s)`` of the last event, the hold's length."""
+    st = pol.settings
+    u, s, hm, w, sgn = pol.super_twisting_event(
+        state[1], state[4], e1, e2, xd, xd1, xd2, pol.k, pol.u_min, pol.u_max, st["k1"],
+        st["k2"], pol.w_max, state[5], state[6], state[7])
+    return u, s, hm, (w, sgn, 0.0)
+
+
+def _twisting_hold(state, tau, integral, e1_end):
+    return state[:7] + (state[7] + tau,)
+
+
+def _twisting_sample(state, dt, e1):
+    return state[:7] + (state[7] + dt,)
+
+
 def _integral_hold(state, tau, integral, e1_end):
     return state[:5] + (state[5] + integral(), e1_end)
 
@@ -435,4 +518,7 @@ LAW_SPECS = {
                         lambda c, u0, h0: (c.Ks, 0.0), _adaptive_hold, _adaptive_sample),
     "boundary": LawSpec(boundary_step),
     "implicit": LawSpec(implicit_step),
+    "super_twisting": LawSpec(super_twisting_step, ("w_st", "s_sign", "hold_time"),
+                              lambda c, u0, h0: (0.0, 0.0, 0.0), _twisting_hold,
+                              _twisting_sample),
 }

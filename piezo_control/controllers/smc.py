@@ -46,7 +46,17 @@ from ..model.params import (
     clip_voltage,
     model_block_params,
 )
-from .laws import LAW_KEYS, LAW_SPECS, contraction_factor, implicit_switch, law_settings
+from .laws import (
+    LAW_KEYS,
+    LAW_SPECS,
+    contraction_factor,
+    implicit_switch,
+    law_settings,
+    sign,
+    super_twisting_bound,
+    super_twisting_integral,
+    super_twisting_term,
+)
 from .triggers import RULE_FIELDS, event_error, event_fired, make_trigger
 
 __all__ = [
@@ -57,6 +67,7 @@ __all__ = [
     "trigger_fired",
     "etsmc_event",
     "implicit_event",
+    "super_twisting_event",
     "switched_law",
     "etsmc_sample",
     "ETSMCPolicy",
@@ -302,6 +313,45 @@ def implicit_event(u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max, h):
     return un, s, jump_scalar(h_model, un - u, k.ap, k.beta, k.gamma)
 
 
+def super_twisting_event(u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max, k1, k2, w_max,
+                         w, sgn, hold):
+    """An event of the super-twisting law ``"super_twisting"`` (module notes of
+    :mod:`piezo_control.controllers.laws`), on floats.
+
+    ``w ← clip_W(w + hold k2 sgn)`` (:func:`~piezo_control.controllers.laws.
+    super_twisting_integral`), then ``u = clip(U_eq - (k1 |s|^½ sign(s) + w)/g1)`` with
+    ``U_eq`` (8) at the switching value 0 (:func:`switched_law`). The one definition:
+    :func:`~piezo_control.controllers.laws.super_twisting_step` calls it and the numba kernel
+    compiles it.
+
+    Parameters
+    ----------
+    u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max
+        As for :func:`etsmc_event`.
+    k1, k2 : float
+        The law's gains (:func:`~piezo_control.model.params.law_settings`).
+    w_max : float
+        The anti-windup bound ``g1 (u_max - u_min)``
+        (:func:`~piezo_control.controllers.laws.super_twisting_bound`).
+    w, sgn, hold : float
+        The integral before the event, ``sign(s)`` of the previous event and the length of
+        the hold that ends now, s (0 at the first event).
+
+    Returns
+    -------
+    u, s, h_model : float
+        As for :func:`etsmc_event`.
+    w, sgn : float
+        The integral after the event and ``sign(s)`` now (held until the next event).
+    """
+    s = surface(e1, e2, k.c1)
+    wn = super_twisting_integral(w, sgn, hold, k2, w_max)
+    un = switched_law(e1, e2, h_model, xd, xd1, xd2, k, 0.0) - super_twisting_term(s, wn, k1) \
+        / k.g1
+    un = clip_voltage(un, u_min, u_max)
+    return un, s, jump_scalar(h_model, un - u, k.ap, k.beta, k.gamma), wn, sign(s)
+
+
 def etsmc_sample(started, u, e1_event, e2_event, h_model, e1, e2, xd, xd1, xd2, k, u_min,
                  u_max):
     """One sample of the digital ETSMC (14) with trigger (21), on floats.
@@ -377,6 +427,9 @@ class ETSMCPolicy:
     paper_law = staticmethod(law)
     #: The event of the implicit law, for :func:`~piezo_control.controllers.laws.implicit_step`.
     implicit_event = staticmethod(implicit_event)
+    #: The event of the super-twisting law (:func:`~piezo_control.controllers.laws.
+    #: super_twisting_step`).
+    super_twisting_event = staticmethod(super_twisting_event)
 
     def __init__(self, model: BoucWenParams = PZS001, controller: ETSMC = ETSMC(),
                  actuator: Actuator | None = None, *, dt=None):
@@ -416,6 +469,8 @@ class ETSMCPolicy:
                                  f"hysteresis and alpha*max(1, 2 beta/(beta+gamma)) < 1, got "
                                  f"{m!r}")
             self.h_bound = m.hysteresis_bound
+        if law == "super_twisting":
+            self.w_max = super_twisting_bound(self.k.g1, self.u_min, self.u_max)
 
     def sampled(self, dt) -> ETSMCPolicy:
         """This policy run at the sampling period ``dt`` (the sampled integral and

@@ -359,17 +359,18 @@ PZS001 = BoucWenParams(M=0.0059, B=0.2336, K=58.8796, P=0.0184, alpha=0.5724, be
 
 #: Law variants of :class:`ETSMC` (``"paper"``: (14) as published; the others are
 #: documented in :mod:`piezo_control.controllers.laws`).
-LAWS = ("paper", "post_jump", "desired", "integral", "adaptive", "boundary", "implicit")
+LAWS = ("paper", "post_jump", "desired", "integral", "adaptive", "boundary", "implicit",
+        "super_twisting")
 #: The numeric settings each law uses (ETSMC fields; exposed in python-control ``params``).
 LAW_KEYS = {"paper": (), "post_jump": (), "desired": (), "integral": ("ki",),
             "adaptive": ("ka", "sigma_a", "Ks_min", "Ks_max"), "boundary": ("phi",),
-            "implicit": ("h_pred",)}
+            "implicit": ("h_pred",), "super_twisting": ("k1", "k2")}
 
 
 def law_settings(c) -> dict:
     """The settings of ``c.law`` with their defaults resolved (``ki = c1²/4``, ``Ks_min = Ks``,
-    ``Ks_max = 10 Ks``, ``phi = μ/L``; ``h_pred`` None stays None: the sampling period),
-    validated; raises ``ValueError`` naming the field."""
+    ``Ks_max = 10 Ks``, ``phi = μ/L``, ``k1 = 1.5 sqrt(Ks)``, ``k2 = 1.1 Ks``; ``h_pred`` None
+    stays None: the sampling period), validated; raises ``ValueError`` naming the field."""
     default = {"ki": c.c1 * c.c1 / 4.0, "Ks_min": c.Ks, "Ks_max": 10.0 * c.Ks,
                "phi": c.mu / c.L}
     # a default that comes out invalid is reported on the fields it is computed from
@@ -395,6 +396,13 @@ def law_settings(c) -> dict:
     out["h_pred"] = None if c.h_pred is None else _check_real("ETSMC", "h_pred", c.h_pred)
     if out["h_pred"] is not None and not out["h_pred"] > 0:
         raise ValueError(f"ETSMC.h_pred must be > 0, got {out['h_pred']!r}")
+    # "super_twisting": k1 = 1.5 sqrt(Ks), k2 = 1.1 Ks (laws.py), each > 0 and finite
+    for name, default in (("k1", 1.5 * math.sqrt(c.Ks)), ("k2", 1.1 * c.Ks)):
+        v = getattr(c, name)
+        v = default if v is None else _check_real("ETSMC", name, v)
+        if not (v > 0 and math.isfinite(v)):
+            raise ValueError(f"ETSMC.{name} must be finite and > 0, got {v!r}")
+        out[name] = v
     if not out["Ks_min"] <= c.Ks <= out["Ks_max"]:
         raise ValueError(f"ETSMC needs Ks_min <= Ks <= Ks_max, got Ks_min={out['Ks_min']!r}, "
                          f"Ks={c.Ks!r}, Ks_max={out['Ks_max']!r}")
@@ -472,6 +480,8 @@ class ETSMC:
     Ks_max: float | None = None  # "adaptive": upper clip of the gain (default 10 Ks)
     phi: float | None = None     # "boundary": boundary-layer width of sat(s/φ) (default μ/L)
     h_pred: float | None = None  # "implicit": prediction step, s (default: the sampling period)
+    k1: float | None = None      # "super_twisting": gain of |s|^½ sign(s) (default 1.5 sqrt(Ks))
+    k2: float | None = None      # "super_twisting": gain of the integral of sign(s) (1.1 Ks)
     # -- trigger rule (the rule's own settings follow `rule`) ------------------------------
     rule: str = "paper"
     #: ``"relative"``: the relative part σ_r of ``‖e‖ >= σ_r ‖x̃‖ + θ`` (>= 0).
