@@ -13,7 +13,7 @@ Per sample ``k`` (the order of :func:`~piezo_control.engine.sampled.run_sampled`
 1. with a sensor, ``y_meas = quantise(y + noise_k)`` and the velocity estimate, the
    estimator driven by the voltage held over the previous sample;
 2. the trigger ((21) or ``"weighted"``) on the measured error; on an event the law ((14),
-   ``"desired"`` or ``"implicit"``)
+   ``"desired"``, ``"implicit"`` or ``"super_twisting"``)
    clipped and held, the controller's model jumps;
 3. the stage: the exact ZOH step (the voltage jump moves ``h``), or with a lag
    :func:`~piezo_control.engine.stage.lag_step`;
@@ -55,6 +55,7 @@ from ._batch_numba import (
     jump,
     sample,
     sliding,
+    super_twisting,
     zoh,
 )
 from ._batch_numba import event as paper_event
@@ -149,6 +150,9 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
     # the law "implicit" (its h_pred) and the rule "weighted" (ω_w, θ_w)
     with_implicit, h_pred = F[14, j] > 0.0, F[15, j]
     weighted, omega_w, theta_w = F[16, j] > 0.0, F[17, j], F[18, j]
+    # the law "super_twisting" (k1, k2, the anti-windup bound) and its state
+    with_st, st_k1, st_k2, st_w_max = F[19, j] > 0.0, F[20, j], F[21, j], F[22, j]
+    st_w = st_sgn = st_hold = 0.0
     low_w = certainly_below(theta_w) if weighted else 0.0
     # amplifier lag (tau > 0), sensor, law "desired" (_batch_sensed.EXTRA)
     tau, dt, e_end, kb = G[G_TAU, j], G[G_DT, j], G[G_EEND, j], G[G_KB, j]
@@ -206,7 +210,9 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
         else:
             m1, m2 = e1, e2
         # ETSMCPolicy.step: the trigger, else the law clipped and held, the model's jump
-        if with_desired or with_implicit or weighted:
+        if with_st and started:             # laws._twisting_sample: the hold flows
+            st_hold = st_hold + dt
+        if with_desired or with_implicit or with_st or weighted:
             if not started:
                 event = True
             elif weighted:                  # triggers.Weighted.check
@@ -226,6 +232,11 @@ def _lane(j, E, F, G, pieces, noise, xd, xd1, xd2, t, max_events, band, idx, str
             elif with_implicit:             # laws.implicit_step
                 un, s, h_m = implicit(u, h_model, m1, m2, xd[i], xd1[i], xd2[i], k, u_min,
                                       u_max, h_pred)
+            elif with_st:                   # laws.super_twisting_step
+                un, s, h_m, st_w, st_sgn = super_twisting(
+                    u, h_model, m1, m2, xd[i], xd1[i], xd2[i], k, u_min, u_max, st_k1, st_k2,
+                    st_w_max, st_w, st_sgn, st_hold)
+                st_hold = 0.0
             else:                           # smc.etsmc_event
                 un, s, h_m = paper_event(u, h_model, m1, m2, xd[i], xd1[i], xd2[i], k,
                                          u_min, u_max)
@@ -347,7 +358,8 @@ def kernel():
 #: The rows of the lane tables in the order :func:`_lane` reads them.
 EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit")
 FIRED = ("a", "b", "g1", "c1", "Ks", "u_min", "u_max", "P", "ap_m", "ap", "beta_m", "beta",
-         "gamma_m", "gamma", "implicit", "h_pred", "weighted", "omega_w", "theta_w")
+         "gamma_m", "gamma", "implicit", "h_pred", "weighted", "omega_w", "theta_w",
+         "super_twisting", "k1", "k2", "w_max")
 #: Lanes per call of the kernel when some lane has a sensor (bounds the noise table).
 SENSED_CHUNK = 256
 

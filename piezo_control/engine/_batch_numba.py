@@ -65,7 +65,7 @@ __all__ = ["compiled", "region_flow", "crossing_distance", "cpython_hypot", "sig
            "jump", "law", "error", "rule", "fired", "sliding", "decide", "certainly_below",
            "clip", "zoh", "fast_rule", "event", "sample", "LawTuple", "switched",
            "implicit_switch", "implicit", "weighted_error", "weighted_rule",
-           "decide_weighted"]
+           "decide_weighted", "super_twisting"]
 
 _jit = numba.njit(error_model="numpy")
 
@@ -289,6 +289,13 @@ sample = compiled(smc.etsmc_sample, event_fired=fast_rule, surface=sliding, etsm
 implicit_switch = compiled(laws.implicit_switch, sat=_jit(laws.sat))
 implicit = compiled(smc.implicit_event, surface=sliding, switched_law=switched,
                     clip_voltage=clip, jump_scalar=jump, implicit_switch=implicit_switch)
+# The law "super_twisting", compiled from its own code (laws.sign itself: NaN stays NaN).
+_law_sign = _jit(laws.sign)
+super_twisting = compiled(
+    smc.super_twisting_event, surface=sliding, switched_law=switched, clip_voltage=clip,
+    jump_scalar=jump, sign=_law_sign,
+    super_twisting_integral=_jit(laws.super_twisting_integral),
+    super_twisting_term=compiled(laws.super_twisting_term, sign=_law_sign))
 weighted_error = compiled(triggers.weighted_event_error, math=_CPYTHON_MATH)
 weighted_rule = compiled(triggers.weighted_event_fired, weighted_event_error=weighted_error)
 

@@ -45,10 +45,12 @@ Real-stage lanes (numba only)
 -----------------------------
 A lane may also have an amplifier lag (the :class:`~piezo_control.Actuator`'s ``tau``), a
 :class:`~piezo_control.Sensor` (seeded noise, quantum, velocity ``"exact"``,
-``"difference"`` or ``"observer"``), the laws ``"desired"`` and ``"implicit"``
-(:data:`BATCH_LAWS`) and the trigger rule ``"weighted"`` (:data:`BATCH_RULES`): the numba
-kernel runs them with the scalar engine's code (:mod:`piezo_control.engine._batch_sensed`;
-the implicit event :func:`~piezo_control.controllers.smc.implicit_event` and the weighted
+``"difference"`` or ``"observer"``), the laws ``"desired"``, ``"implicit"`` and
+``"super_twisting"`` (:data:`BATCH_LAWS`) and the trigger rule ``"weighted"``
+(:data:`BATCH_RULES`): the numba kernel runs them with the scalar engine's code
+(:mod:`piezo_control.engine._batch_sensed`;
+the implicit event :func:`~piezo_control.controllers.smc.implicit_event`, the super-twisting
+event :func:`~piezo_control.controllers.smc.super_twisting_event` and the weighted
 decision :func:`~piezo_control.controllers.triggers.weighted_event_fired` compiled in
 :mod:`piezo_control.engine._batch_numba`), bit for bit; the numpy backend refuses them.
 The Levant differentiator, the other law variants and the other trigger rules are refused
@@ -63,7 +65,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .._validate import check_memory, choice, n_samples, real
-from ..controllers.laws import law_settings
+from ..controllers.laws import law_settings, super_twisting_bound
 from ..controllers.smc import LawConstants, law, surface
 from ..controllers.triggers import event_fired
 from ..model._mechanics import mechanics, zoh_flow
@@ -95,7 +97,9 @@ _EVERY = ("a0", "a1", "a2", "a3", "b0", "b1", "threshold", "guard", "y_limit", "
 _FIRED = ("a", "b", "g1", "c1", "Ks", "u_min", "u_max", "P",
           "ap_m", "ap", "beta_m", "beta", "gamma_m", "gamma",
           # the law "implicit" and the rule "weighted" (numba only): flags and settings
-          "implicit", "h_pred", "weighted", "omega_w", "theta_w")
+          "implicit", "h_pred", "weighted", "omega_w", "theta_w",
+          # the law "super_twisting" (numba only): flag, gains, anti-windup bound
+          "super_twisting", "k1", "k2", "w_max")
 #: ... and the state: the controller model's h and the stage's h (a pair), the force term
 #: ``w = P u - h``, the held voltage, x̃ at the last event, the event count, max |u|.
 _STATE = ("h_model", "h", "w", "u", "e1_event", "e2_event", "events", "max_abs_u")
@@ -107,7 +111,7 @@ BATCH_VELOCITIES = ("exact", "difference", "observer")
 
 
 #: The laws the batch engine runs (the numpy backend: ``"paper"`` only).
-BATCH_LAWS = ("paper", "desired", "implicit")
+BATCH_LAWS = ("paper", "desired", "implicit", "super_twisting")
 #: The trigger rules the batch engine runs (the numpy backend: ``"paper"`` only).
 BATCH_RULES = ("paper", "weighted")
 #: Bytes of Python objects per lane or run of a study (its lane, sensor, metrics row,
@@ -206,6 +210,12 @@ class Lane:
                  1.0 if c.law == "implicit" else 0.0, dt if h_pred is None else h_pred,
                  1.0 if c.rule == "weighted" else 0.0,
                  c.c1 if c.omega_w is None else c.omega_w, c.theta_w]
+        if c.law == "super_twisting":
+            st = law_settings(c)
+            fired += [1.0, st["k1"], st["k2"], super_twisting_bound(
+                k.g1, self.actuator.u_min, self.actuator.u_max)]
+        else:
+            fired += [0.0, math.nan, math.nan, math.nan]
         return every, fired
 
 
