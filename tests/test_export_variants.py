@@ -1,4 +1,5 @@
-"""The generated C runs the law ``"implicit"`` and the rule ``"weighted"`` (issue 20).
+"""The generated C runs the laws ``"implicit"`` and ``"super_twisting"`` and the rule
+``"weighted"`` (issue 20).
 
 As for the paper's law and rule (``test_export.py``): the C code is compiled with the system
 C compiler (``-ffp-contract=off``), loaded through ``ctypes`` and replayed on the measured
@@ -54,6 +55,19 @@ CASES = {
                                       Step(1.0), 0.3, 1e-4, MISMATCHED, LIMITS),
     "both-step-lower-limit": (_etsmc(**RELAY, law="implicit", rule="weighted", theta_w=1e-3),
                               Step(1.0), 0.3, 1e-4, MISMATCHED, Actuator(u_min=0.0)),
+    # super-twisting: the anti-windup clip with both limits, none (W = inf) and one
+    "st-step-limits": (_etsmc(**{**RELAY, "mu": 500.0}, law="super_twisting"), Step(1.0),
+                       0.3, 1e-4, None, LIMITS),
+    "st-sine-mismatch-gains": (_etsmc(**{**RELAY, "mu": 500.0}, law="super_twisting",
+                                      k1=300.0, k2=2e4),
+                               Sine(1.0, omega=2 * math.pi * 5, offset=1.0), 0.3, 1e-4,
+                               MISMATCHED, LIMITS),
+    "st-no-limits-50us": (_etsmc(c1=60.0, Ks=800.0, sigma=0.5, mu=1000.0, L=10.0,
+                                 law="super_twisting"), Sine(2.0, omega=40.0, offset=0.5), 0.2,
+                          5e-5, None, None),
+    "st-weighted-lower-limit": (_etsmc(**RELAY, law="super_twisting", rule="weighted",
+                                       theta_w=1e-3), Step(1.0), 0.3, 1e-4, MISMATCHED,
+                                Actuator(u_min=0.0)),
 }
 
 
@@ -122,7 +136,7 @@ def test_constants_and_text(tmp_path):
 
 
 @pytest.mark.parametrize("law,rule", [("implicit", "paper"), ("paper", "weighted"),
-                                      ("implicit", "weighted")])
+                                      ("implicit", "weighted"), ("super_twisting", "paper")])
 def test_replay_of_a_lagged_mismatched_run(law, rule, tmp_path):
     """With an amplifier lag (the stage's business, not the controller's) on a stage off the
     model: the C controller fed the Python engine's measurements makes its updates."""

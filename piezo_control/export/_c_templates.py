@@ -10,7 +10,8 @@ from __future__ import annotations
 from string import Template
 
 __all__ = ["MATH", "JUMP_MAP", "HEADER", "SOURCE", "HARNESS", "ESTIMATOR_FIELDS",
-           "ESTIMATORS", "ADC", "PAPER_LAW", "IMPLICIT_LAW", "TRIGGERS"]
+           "ESTIMATORS", "ADC", "PAPER_LAW", "IMPLICIT_LAW", "SUPER_TWISTING_LAW",
+           "SUPER_TWISTING_FIELDS", "TRIGGERS"]
 
 #: Math functions per precision (C99 7.12 gives the ``f``-suffixed float versions).
 MATH = {
@@ -202,7 +203,7 @@ $inputs$velocity_code
     /* tracking errors x~1 = y - xd, x~2 = ydot - xd_dot (5) */
     const $real e1 = y - xd;
     const $real e2 = ydot - xd_dot;
-$trigger
+$law_sample$trigger
     $real u;
     if (fire) {
 $law_call
@@ -257,6 +258,37 @@ static $real implicit_law($real e1, $real e2, $real h, $real xd, $real xd_dot,
     return smc_law_sw(e1, e2, h, xd, xd_dot, xd_ddot, sigma);
 }
 """)
+
+#: The law "super_twisting": the C mirror of piezo_control.controllers.smc.super_twisting_event.
+SUPER_TWISTING_LAW = Template("""
+/* ---------------------------------------------------------------------------
+ * Law "super_twisting" (second-order sliding mode): the relay Ks sign(s) of (8) replaced by
+ *   k1 |s|^(1/2) sign(s) + w,   w = the integral of k2 sign(s) along the hold,
+ * u = (8) with sw = 0 minus (k1 |s|^(1/2) sign(s) + w) / g1. At an event, w first takes the
+ * hold that ends now with the sign held over it, w + hold_time k2 s_sign, clipped to
+ * [-ST_W_MAX, ST_W_MAX] (anti-windup, g1 (u_max - u_min)); then s_sign = sign(s) now.
+ * Mirrors piezo_control.controllers.smc.super_twisting_event operation for operation.
+ * ------------------------------------------------------------------------- */
+static $real super_twisting_law($real e1, $real e2, $real h, $real xd, $real xd_dot,
+                                $real xd_ddot, ${N}_state *st)
+{
+    const $real s = C1 * e1 + e2;
+    const $real sw = s > 0.0$f ? 1.0$f : (s < 0.0$f ? -1.0$f : 0.0$f * s);
+    $real w = st->w_st + st->hold_time * ST_K2 * st->s_sign;
+$w_clip    st->w_st = w;
+    st->s_sign = sw;
+    st->hold_time = 0.0$f;
+    return smc_law_sw(e1, e2, h, xd, xd_dot, xd_ddot, 0.0$f)
+           - (ST_K1 * $sqrt($fabs(s)) * sw + w) / G1;
+}
+""")
+
+#: State fields of the law "super_twisting" (after the estimator's in ``NAME_state``).
+SUPER_TWISTING_FIELDS = (
+    ("w_st", "w, integral of k2 sign(s) of the law 'super_twisting', um/s^2"),
+    ("s_sign", "sign(s) at the last event (held with the command)"),
+    ("hold_time", "time since the last event, s"),
+)
 
 #: The decision of the trigger, per rule (``fire``: the first sample is always an event).
 TRIGGERS = {

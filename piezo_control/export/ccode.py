@@ -13,9 +13,10 @@ loop as CSV, to compare on the target with the toolbox's simulation (see the doc
 "Running the ETSMC on your controller board"). ``sensor=`` adds the velocity estimator of
 a :class:`~piezo_control.Sensor` (backward difference, Levant differentiator, Kalman,
 Luenberger or disturbance observer) to the generated controller, which then needs the
-measured position only. The law ``"implicit"`` and the trigger rule ``"weighted"``
-(:data:`C_LAWS`, :data:`C_RULES`) are generated the same way: C mirrors of
-:func:`~piezo_control.controllers.smc.implicit_event` and
+measured position only. The laws ``"implicit"`` and ``"super_twisting"`` and the trigger
+rule ``"weighted"`` (:data:`C_LAWS`, :data:`C_RULES`) are generated the same way: C mirrors
+of :func:`~piezo_control.controllers.smc.implicit_event`,
+:func:`~piezo_control.controllers.smc.super_twisting_event` and
 :func:`~piezo_control.controllers.triggers.weighted_event_fired`.
 """
 
@@ -31,6 +32,7 @@ from pathlib import Path
 from string import Template
 
 from .._validate import boolean, choice, positive
+from ..controllers.laws import super_twisting_bound
 from ..model._mechanics import mechanics
 from ..model.params import ETSMC, Actuator, BoucWenParams, as_params, law_settings
 from ..sensing.estimators import (
@@ -50,6 +52,8 @@ from ._c_templates import (
     MATH,
     PAPER_LAW,
     SOURCE,
+    SUPER_TWISTING_FIELDS,
+    SUPER_TWISTING_LAW,
     TRIGGERS,
 )
 
@@ -59,7 +63,7 @@ __all__ = ["export_c", "CExport", "exportable", "c_literal", "PRECISIONS", "C_KE
 #: Arithmetic types the generated controller can use.
 PRECISIONS = ("double", "float")
 #: The ETSMC laws the generated controller can run.
-C_LAWS = ("paper", "implicit")
+C_LAWS = ("paper", "implicit", "super_twisting")
 #: The ETSMC trigger rules the generated controller can run.
 C_RULES = ("paper", "weighted")
 
@@ -104,7 +108,7 @@ def exportable(controller, sensor=None) -> str:
     Returns
     -------
     str
-        ``"etsmc"``: the event-triggered SMC (14) (or the law ``"implicit"``) with trigger
+        ``"etsmc"``: the event-triggered SMC (14) (or a law of :data:`C_LAWS`) with trigger
         (21) (or the rule ``"weighted"``) checked at every sample,
         fed the measured ``y`` and ``ydot`` (no sensor, or ``velocity="exact"``);
         ``"etsmc+difference"``, ``"etsmc+levant"``, ``"etsmc+kalman"``,
@@ -265,6 +269,10 @@ def _law_constants(controller: ETSMC, model: BoucWenParams, actuator: Actuator |
     if controller.law == "implicit":
         h_pred = law_settings(controller)["h_pred"]
         extra["h_pred"] = dt if h_pred is None else h_pred
+    if controller.law == "super_twisting":
+        st = law_settings(controller)
+        extra.update(k1=st["k1"], k2=st["k2"], w_max=super_twisting_bound(model.g1, lo, hi),
+                     dt_hold=dt)
     if controller.rule == "weighted":
         c = controller
         extra.update(omega_w=c.c1 if c.omega_w is None else c.omega_w, theta_w=c.theta_w)
@@ -423,6 +431,14 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision,
     if controller.law == "implicit":
         entries.append(("H_PRED", k["h_pred"], "h_pred, prediction step of the law "
                                                "'implicit', s"))
+    if controller.law == "super_twisting":
+        entries += [("ST_K1", k["k1"], "k1, gain of |s|^(1/2) sign(s) of the law "
+                                       "'super_twisting', um^(1/2)/s^(3/2)"),
+                    ("ST_K2", k["k2"], "k2, gain of the integral of sign(s), um/s^3"),
+                    ("ST_DT", k["dt_hold"], "dt, the sampling period the hold grows by, s")]
+        if math.isfinite(k["w_max"]):
+            entries.append(("ST_W_MAX", k["w_max"], "anti-windup bound of |w|, "
+                                                    "g1 (u_max - u_min), um/s^2"))
     clip = ""
     limits = []
     if math.isfinite(k["u_min"]):
@@ -437,7 +453,7 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision,
     if clip:
         clip = ("        /* clip to the amplifier's limits; the clipped command is held and "
                 "drives the\n         * internal hysteresis model */\n" + clip + "\n")
-    variant = _variant_c(controller, k, m)
+    variant = _variant_c(controller, k, m, name)
     names = ("y", "ydot", "xd", "xd_dot", "xd_ddot")
     if est.kind != "exact":
         names = ("y", "xd", "xd_dot", "xd_ddot")
@@ -452,6 +468,11 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision,
     guard = f"{name.upper()}_H_INCLUDED"
     estimated = est.kind != "exact"
     parts = _estimator_c(name, est, precision)
+    if controller.law == "super_twisting":      # the law's own state, after the estimator's
+        parts["state_fields"] += "".join(f"    {name}_real {n + ';':11s}/* {c} */\n"
+                                         for n, c in SUPER_TWISTING_FIELDS)
+        parts["init_fields"] += "".join(f"    st->{n} = 0.0{m['f']};\n"
+                                        for n, _ in SUPER_TWISTING_FIELDS)
     call = Template(_CALL_EXACT).substitute(N=name)
     if estimated:
         call = _comment(Template(_CALL_ESTIMATED).substitute(N=name, velocity=est.text))
@@ -474,10 +495,11 @@ def _controller_sources(name, k, controller, model, actuator, dt, precision,
     return header, source
 
 
-def _variant_c(controller, k, m):
+def _variant_c(controller, k, m, name):
     """The law's functions and call and the rule's decision, as C text (:data:`C_LAWS`,
     :data:`C_RULES`)."""
     lo, hi = math.isfinite(k["u_min"]), math.isfinite(k["u_max"])
+    sample = ""
     # clip_voltage(u, u_min, u_max) of piezo_control.model.params, with the limits there are
     body = "u > U_MAX ? U_MAX : u" if hi else "u"
     body = f"u < U_MIN ? U_MIN : ({body})" if lo and hi else (
@@ -487,6 +509,15 @@ def _variant_c(controller, k, m):
         call = ("        u = implicit_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot, "
                 "st->u_held);   /* \"implicit\" */")
         law = f"law 'implicit' (h_pred = {k['h_pred']!r} s)"
+    elif controller.law == "super_twisting":
+        w_clip = ("    w = w < -ST_W_MAX ? -ST_W_MAX : (w > ST_W_MAX ? ST_W_MAX : w);\n"
+                  if math.isfinite(k["w_max"]) else "")
+        functions = SUPER_TWISTING_LAW.substitute(w_clip=w_clip, N=name, **m)
+        call = "        u = super_twisting_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot, st);"
+        law = f"law 'super_twisting' (k1 = {k['k1']!r}, k2 = {k['k2']!r})"
+        sample = ("    /* the hold since the last event grows by dt (law 'super_twisting') */\n"
+                  "    if (st->started) {\n        st->hold_time = st->hold_time + ST_DT;\n"
+                  "    }\n")
     else:
         functions = PAPER_LAW.substitute(**m)
         call = "        u = smc_law(e1, e2, st->h_model, xd, xd_dot, xd_ddot);   /* (14) */"
@@ -495,7 +526,7 @@ def _variant_c(controller, k, m):
     if controller.rule == "weighted":
         rule = (f"rule 'weighted' (omega_w = {k['omega_w']!r} rad/s, theta_w = "
                 f"{k['theta_w']!r} um)")
-    return {"law_functions": functions, "law_call": call,
+    return {"law_functions": functions, "law_call": call, "law_sample": sample,
             "trigger": TRIGGERS[controller.rule].substitute(**m),
             "variant": _ascii(f"{law}, {rule}")}
 
