@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..model import params as _params
 from . import _common as common
 from ._common import load_model_file
 
@@ -34,10 +35,9 @@ CONTROLLER_FIELDS = (
     ("mu", "trigger parameter mu of (15)/(21)"),
     ("L", "Lipschitz constant L used by the trigger (21)"),
 )
-#: ``--law`` and ``--rule`` choices (see :class:`~piezo_control.ETSMC`).
-LAWS = ("paper", "post_jump", "desired", "integral", "adaptive", "boundary", "levant",
-        "implicit")
-RULES = ("paper", "relative", "dynamic", "s_based", "petc", "dwell", "weighted")
+#: ``--law`` and ``--rule`` choices: the one list of each, :class:`~piezo_control.ETSMC`'s
+#: (``piezo_control.model.params.LAWS``, ``RULES``).
+LAWS, RULES = _params.LAWS, _params.RULES
 #: ``--velocity`` and ``--observer`` choices (see :class:`~piezo_control.Sensor`).
 VELOCITIES = ("exact", "difference", "levant", "observer")
 OBSERVERS = ("kalman", "luenberger", "disturbance")
