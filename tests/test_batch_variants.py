@@ -1,9 +1,11 @@
-"""The numba kernel runs the law ``"implicit"`` and the rule ``"weighted"`` (issue 20).
+"""The numba kernel runs the laws ``"implicit"`` and ``"super_twisting"`` and the rule
+``"weighted"`` (issue 20).
 
-* the compiled pieces (the implicit event, the weighted decision with its shortcut) against
+* the compiled pieces (the implicit and super-twisting events, the weighted decision with its
+  shortcut) against
   the Python definitions the scalar engine runs, bit for bit, on random inputs (the Python
-  definitions are held to hand-written references in ``test_law_implicit.py`` and
-  ``test_trigger_weighted.py``);
+  definitions are held to hand-written references in ``test_law_implicit.py``,
+  ``test_law_super_twisting.py`` and ``test_trigger_weighted.py``);
 * whole lanes of a mixed batch (lag or not, limits, mismatched models, estimators, both
   variants alone and together) against the scalar engine's record, every field of every
   sample, and :func:`simulate` (statuses, messages, events, ``y``);
@@ -24,6 +26,7 @@ from piezo_control.controllers.smc import (
     ETSMCPolicy,
     LawConstants,
     implicit_event,
+    super_twisting_event,
     switched_law,
 )
 from piezo_control.controllers.triggers import weighted_event_fired
@@ -60,7 +63,9 @@ WEIGHTED_W = _etsmc(c1=60.0, Ks=800.0, sigma=0.5, mu=1000.0, L=10.0, rule="weigh
 BOTH = _etsmc(**RELAY, law="implicit", rule="weighted", theta_w=1e-3)
 DESIRED_W = _etsmc(c1=40.0, Ks=120.0, sigma=0.5, mu=10.0, L=5.0, law="desired",
                    rule="weighted", theta_w=1e-3)
-DESIGNS = (IMPLICIT, IMPLICIT_H, WEIGHTED, WEIGHTED_W, BOTH, DESIRED_W)
+TWIST = _etsmc(**{**RELAY, "mu": 500.0}, law="super_twisting")
+TWIST_W = _etsmc(**RELAY, law="super_twisting", rule="weighted", theta_w=1e-3, k1=1000.0)
+DESIGNS = (IMPLICIT, IMPLICIT_H, WEIGHTED, WEIGHTED_W, BOTH, DESIRED_W, TWIST, TWIST_W)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -97,6 +102,46 @@ def test_compiled_implicit_event_is_the_python_one_bit_for_bit():
             sigma = implicit_switch(k.c1 * e1 + e2, s_dot0, h, k.Ks)
             checked.add((want[0] in (lo, hi), abs(sigma) < 1.0))
     assert checked == {(True, True), (True, False), (False, True), (False, False)}
+
+
+def test_compiled_super_twisting_event_is_the_python_one_bit_for_bit():
+    rng = np.random.default_rng(5)
+    model = PZS001.replace(P=PZS001.P * 1.05, beta=0.02)
+    checked = set()
+    for design in (TWIST, TWIST_W, _etsmc(c1=40.0, Ks=120.0, law="super_twisting")):
+        k = LawConstants(model, design)
+        kt = nb.LawTuple(k.a, k.b, k.g1, k.c1, k.Ks, k.threshold, k.ap, k.beta, k.gamma)
+        st = ETSMCPolicy(model, design, dt=DT).settings
+        for _ in range(3000):
+            u_prev, hm = rng.uniform(-20.0, 160.0), rng.uniform(-0.5, 0.5)
+            e1 = rng.normal(0.0, 10.0 ** rng.uniform(-5, 0))
+            e2 = rng.choice([0.0, -0.0, rng.normal(0.0, 10.0 ** rng.uniform(-3, 2))])
+            if e2 == 0.0:
+                e1 = 0.0
+            xd, xd1, xd2 = rng.normal(0.0, [1.0, 30.0, 1e3])
+            lo, hi = ((0.0, 150.0), (-math.inf, math.inf))[rng.integers(2)]
+            w_max = k.g1 * (hi - lo)
+            w, sgn = rng.normal(0.0, 10.0 ** rng.uniform(1, 5)), rng.choice([-1.0, 0.0, 1.0])
+            hold = rng.choice([0.0, 10.0 ** rng.uniform(-4, 1)])
+            args = (u_prev, hm, e1, e2, xd, xd1, xd2)
+            want = super_twisting_event(*args, k, lo, hi, st["k1"], st["k2"], w_max, w, sgn,
+                                        hold)
+            got = nb.super_twisting(*args, kt, lo, hi, st["k1"], st["k2"], w_max, w, sgn,
+                                    hold)
+            assert all(_same(g, x) for g, x in zip(got, want, strict=True)), args
+            checked.add((want[0] in (lo, hi), abs(want[3]) == w_max, want[4]))
+    assert {c[0] for c in checked} == {True, False} and {c[1] for c in checked} == {True, False}
+    assert {c[2] for c in checked} == {-1.0, 0.0, 1.0}
+    for bad in (math.nan, math.inf):     # non-finite measurements: the law's NaN as Python's
+        k = LawConstants(PZS001, TWIST)
+        kt = nb.LawTuple(k.a, k.b, k.g1, k.c1, k.Ks, k.threshold, k.ap, k.beta, k.gamma)
+        args = (50.0, 0.1, bad, 0.0, 1.0, 0.0, 0.0, k, 0.0, 150.0, 80.0, 3000.0, 2e4, 5.0,
+                1.0, 1e-4)
+        want = super_twisting_event(*args)
+        got = nb.super_twisting(*args[:7], kt, *args[8:])
+        # (u, s, w, sign(s)); the model's h after a NaN step is the jump map's business
+        # (Python's jump_scalar gives inf there, the compiled one NaN; the run stops anyway)
+        assert all(_same(got[i], want[i]) for i in (0, 1, 3, 4))
 
 
 def test_compiled_weighted_decision_is_the_python_one_bit_for_bit():
@@ -190,7 +235,8 @@ def test_monte_carlo_batch_path_equals_per_run_path(monkeypatch):
     box = perturbed(PZS001, {"P": 0.1, "alpha": 0.1, "M": 0.1}, 6, seed=4)
     kw = {"model": PZS001, "seed": 9, "window": 0.1}
     for c, act, sen in ((IMPLICIT, LAG, None), (IMPLICIT_H, LIMITS, None),
-                        (WEIGHTED, LAG, KALMAN.replace(seed=None)), (BOTH, LAG, DIFFERENCE)):
+                        (WEIGHTED, LAG, KALMAN.replace(seed=None)), (BOTH, LAG, DIFFERENCE),
+                        (TWIST, LAG, None), (TWIST_W, LIMITS, KALMAN.replace(seed=None))):
         calls = []
         real = mc_mod.run_batch
 
@@ -214,7 +260,7 @@ def test_monte_carlo_batch_path_equals_per_run_path(monkeypatch):
 
 
 def test_the_numpy_backend_refuses_them_by_name():
-    for design in (IMPLICIT, WEIGHTED):
+    for design in (IMPLICIT, WEIGHTED, TWIST):
         with pytest.raises(ValueError, match="backend='numpy'"):
             run_batch([Lane(PZS001, PZS001, design, LIMITS, 1e3)], Step(1.0), 0.01, DT,
                       backend="numpy")

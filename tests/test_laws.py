@@ -17,7 +17,7 @@ from piezo_control.model.hysteresis import jump_scalar
 P = PZS001
 A, B, G1 = P.K / P.M, P.B / P.M, P.K * P.P / P.M
 AP, BETA, GAMMA = P.alpha * P.P, P.beta, P.gamma
-VARIANTS = ("post_jump", "desired", "integral", "adaptive", "boundary")
+VARIANTS = ("post_jump", "desired", "integral", "adaptive", "boundary", "super_twisting")
 
 
 def _sgn(x):
@@ -151,7 +151,8 @@ def test_periodic_engine_equals_the_block(law):
     r = simulate(ref, T, controller=c, trigger="periodic", dt=dt)
     t = r.time
     blk = etsmc_controller(controller=c, dt=dt)
-    assert blk.nstates == 5 + {"desired": 2, "integral": 2, "adaptive": 2}.get(law, 0)
+    assert blk.nstates == 5 + {"desired": 2, "integral": 2, "adaptive": 2,
+                               "super_twisting": 3}.get(law, 0)
     xd, xd1, xd2 = ref.as_inputs(t)
     # the block, fed the engine's measured signals, commands the same voltages bit for bit
     rep = ct.input_output_response(blk, t, [r.output("y"), r.output("ydot"), xd, xd1, xd2])
@@ -214,7 +215,8 @@ def test_block_params_override_equals_a_block_built_with_it():
     dt, t = 1e-4, np.arange(300) * 1e-4
     U = Step(1.0).as_inputs(t)
     for law, change in (("integral", {"ki": 0.3}), ("adaptive", {"ka": 9.0, "Ks_max": 30.0}),
-                        ("boundary", {"phi": 0.02})):
+                        ("boundary", {"phi": 0.02}),
+                        ("super_twisting", {"k1": 9.0, "k2": 20.0})):
         base = etsmc_loop(P, ETSMC(law=law), dt=dt)
         built = etsmc_loop(P, ETSMC(law=law, **change), dt=dt)
         r1 = ct.input_output_response(base, t, U, params=change)
@@ -234,6 +236,7 @@ def test_paper_block_is_unchanged_and_variants_refused_by_export():
 
 @pytest.mark.parametrize("bad", [{"ki": -1.0}, {"phi": 0.0}, {"ka": -2.0},
                                  {"Ks_min": 9.0}, {"Ks_max": 7.0}, {"sigma_a": math.nan},
+                                 {"k1": -1.0}, {"k2": 0.0},
                                  {"law": "pid"}])
 def test_bad_law_settings_raise(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
