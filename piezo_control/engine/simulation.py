@@ -193,7 +193,8 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
     engine : {"auto", "compiled", "python"}, optional
         Which engine runs a periodic ETSMC loop. ``"compiled"``: the numba kernel of the
         batch engine, as a batch of one lane (:mod:`piezo_control.engine.batch`; the law
-        (14), ``"desired"`` or ``"implicit"``, trigger (21) or ``"weighted"``, any actuator,
+        (14), ``"desired"``, ``"implicit"`` or ``"super_twisting"``, trigger (21) or
+        ``"weighted"``, any actuator,
         no sensor or one whose velocity estimate the kernel runs, no disturbance, the stage
         starting at rest); the same response as the Python engine, bit for bit, some
         hundred times faster (numba is compiled once per machine, then loaded from its

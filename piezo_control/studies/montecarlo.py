@@ -416,9 +416,9 @@ def _periodic_chunk(chunk, reference, T, dt, opts):
 def _batch_runs(controller, act, sensor) -> bool:
     """Whether the periodic runs go through the batch engine (else per-run simulate()).
 
-    The plain loop always does (numpy or numba); a lag, a sensor, the laws ``"desired"``
-    and ``"implicit"`` or the rule ``"weighted"`` need numba and an estimator the kernel
-    runs.
+    The plain loop always does (numpy or numba); a lag, a sensor, the laws ``"desired"``,
+    ``"implicit"`` and ``"super_twisting"`` or the rule ``"weighted"`` need numba and an
+    estimator the kernel runs.
     """
     if (act.tau is None and sensor is None and controller.law == "paper"
             and controller.rule == "paper"):
