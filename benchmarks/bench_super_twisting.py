@@ -43,7 +43,7 @@ default one (8.7e3 V/s, 1.9 % above 100 Hz). Ratios super-twisting/relay in the 
 steady ripple 0 (0.148 for 10 % off, μ 500, defaults), updates/s 0.013–0.072.
 
 So, honestly: the super-twisting command does not chatter — where the relay switches
-24–42 V at ~1.5–3.9 kHz forever, the super-twisting loops end on a constant voltage with
+24–42 V at ~1.2–3.9 kHz forever, the super-twisting loops end on a constant voltage with
 the trigger quiet. But with the relay's gains and the defaults ``k1 = 1.5 sqrt(Ks) = 84``,
 ``k2 = 1.1 Ks`` the loop is slow (``k1 |s|^½`` is weak against the initial ``|s| = c1 =
 253 µm/s``; the integral winds up during the reaching and overshoots by 0.09 µm) and with
