@@ -418,9 +418,10 @@ def _periodic_chunk(chunk, reference, T, dt, opts):
 def _batch_runs(controller, act, sensor, modes=False) -> bool:
     """Whether the periodic runs go through the batch engine (else per-run simulate()).
 
-    The plain loop always does (numpy or numba); a lag, a sensor, the laws ``"desired"``
-    and ``"implicit"``, the rule ``"weighted"`` or a built stage (the actuator's slew
-    limit, delay or converter step, or stages with structural ``modes``) need numba and an
+    The plain loop always does (numpy or numba); a lag, a sensor, the laws ``"desired"``,
+    ``"implicit"`` and ``"super_twisting"``, the rule ``"weighted"`` or a built stage (the
+    actuator's slew limit, delay or converter step, or stages with structural ``modes``)
+    need numba and an
     estimator the kernel runs.
     """
     if (act.tau is None and sensor is None and controller.law == "paper"
