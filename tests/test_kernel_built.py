@@ -236,3 +236,24 @@ def test_chatter_accumulators_follow_the_true_stack_voltage():
     assert abs(b.v_lo_after[0] - lo) <= 1e-9 and abs(b.v_hi_after[0] - hi) <= 1e-9
     assert abs(b.dv_dt_after[0] - rate) <= 1e-6 * rate
     assert 0.0 < rate <= EVERYTHING.slew_rate and hi - lo > 0.1
+
+
+def test_the_record_metrics_and_the_kernel_accumulators_agree_on_a_built_stage():
+    """The one assessment's chatter metrics from a run's record (``assess``, through
+    :mod:`piezo_control.analysis.chatter`) and the kernel's accumulators (the batch metrics
+    the tuner and Monte Carlo judge) on a stage with a slew limit, a fractional delay and a
+    converter step: two code paths, one stack voltage."""
+    from piezo_control import Spec
+    from piezo_control.studies import tune_metrics as tm
+    from piezo_control.studies.assessment import assess
+
+    T, t_w = 0.02, 0.01
+    spec = Spec(settling_time=t_w, error=1.0, ripple=100.0, dv_dt=1e6)
+    lane = Lane(STAGE, MODEL, DESIGN, EVERYTHING, 1e3)
+    b = run_batch([lane], Step(1.0), T, DT, window_start=t_w, backend="numba")
+    got = tm.batch_metrics(b, window_start=t_w, after_settling=False, actuators=[EVERYTHING])[0]
+    r = simulate(_design(EVERYTHING), Step(1.0), T, stage=STAGE, engine="python")
+    want = assess(r, spec).metrics
+    for key in ("ripple_V", "dv_dt_V_s"):
+        assert got[key] == pytest.approx(want[key], rel=1e-9), key
+    assert 0.0 < want["dv_dt_V_s"] <= EVERYTHING.slew_rate
