@@ -280,15 +280,85 @@ def test_stage_model_and_design_files_round_trip_modes(tmp_path):
         Design.from_dict(bad)
 
 
-def test_monte_carlo_runs_built_stages_in_python_and_blocks_refuse(bw_ref):
-    from piezo_control import monte_carlo, sampled_piezo_plant
+def test_monte_carlo_runs_built_stages_and_the_continuous_block_refuses_modes(bw_ref):
+    from piezo_control import monte_carlo, piezo_plant
 
     act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0, slew_rate=3e4, delay=1.37e-4)
     d = Design(model=MODEL, controller=DESIGN, actuator=act, trigger="periodic", dt=1e-4)
     mc = monte_carlo(d, [STAGE, STAGE.replace(P=0.018)], Step(1.0), 0.004, keep_responses=True)
     ys, _ = _reference_built(Step(1.0), 0.004, 1e-4, STAGE, MODEL, DESIGN, act, bw_ref)
     assert np.max(np.abs(mc.responses[0].output("y") - ys)) <= 1e-8
-    with pytest.raises(ValueError, match="modes"):
-        sampled_piezo_plant(STAGE, dt=1e-4)
-    with pytest.raises(ValueError, match="slew_rate"):
-        sampled_piezo_plant(PZS001, dt=1e-4, actuator=act)
+    with pytest.raises(ValueError, match="piezo_plant does not model BoucWenParams.modes"):
+        piezo_plant(STAGE)
+
+
+def _block_reference(stage, act, dt, u_seq):
+    """The built stage driven by the commands ``u_seq`` held for ``dt`` each: the command
+    clipped and rounded to the converter's step reaches the amplifier ``delay`` later; the
+    full ODE between the changes of the amplifier input by a tight ``solve_ivp``
+    (:func:`_segment`). Returns the measured ``y + Σ q`` at each sample."""
+    q = act.dac_step
+    arrivals = [(k * dt + act.delay,
+                 (lambda c: c if q is None else q * math.floor(c / q + 0.5))(
+                     min(max(u, act.u_min), act.u_max)))
+                for k, u in enumerate(u_seq)]
+    x = np.zeros(4 + 2 * len(stage.modes))
+    u_amp, t, out = 0.0, 0.0, []
+    for k in range(len(u_seq)):
+        tk = k * dt
+        out.append(x[0] + sum(x[4 + 2 * i] for i in range(len(stage.modes))))
+        cuts = sorted({tk + dt} | {ta for ta, _ in arrivals if tk < ta < tk + dt})
+        for ta in cuts:
+            for tb, ub in arrivals:          # the input that holds from t on
+                if tb <= t + 1e-15:
+                    u_amp = ub
+            x = _segment(x, t, ta, u_amp, stage, act.tau, act.slew_rate)
+            t = ta
+    return np.array(out)
+
+
+@pytest.mark.parametrize("delay", [0.0, 1.0e-4, 2.37e-4])
+def test_sampled_block_of_the_built_stage_matches_the_independent_integration(delay):
+    """sampled_piezo_plant with modes, slew, lag, delay and a converter step, driven by a
+    command sequence through ct.input_output_response, against the full ODE."""
+    import control as ct
+
+    from piezo_control import sampled_piezo_plant
+
+    dt = 1e-4
+    stage = STAGE
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0, slew_rate=3e4, delay=delay,
+                   dac_step=150.0 / 4096)
+    rng = np.random.default_rng(4)
+    u = np.concatenate([np.full(5, 60.0), rng.uniform(-10.0, 160.0, 35)])
+    plant = sampled_piezo_plant(stage, dt=dt, actuator=act)
+    n_pending = sum(lbl.startswith("pending") for lbl in plant.state_labels)
+    assert n_pending == math.floor(delay / dt + 1e-9) + 1
+    t = np.arange(u.size) * dt
+    resp = ct.input_output_response(plant, t, u)
+    want = _block_reference(stage, act, dt, u)
+    assert np.max(np.abs(resp.outputs[0] - want)) <= 1e-8
+    assert np.max(np.abs(want)) > 0.02                       # it moved (4 ms)
+
+
+def test_sampled_block_closes_the_loop_as_simulate_does():
+    """The built block in ct.interconnect with the ETSMC block: the sampled engine's run."""
+    import control as ct
+
+    from piezo_control import Design, Step, etsmc_controller, sampled_piezo_plant, simulate
+
+    dt = 1e-4
+    act = Actuator(tau=1e-4, u_min=0.0, u_max=150.0, slew_rate=3e4, delay=1.5e-4)
+    plant = sampled_piezo_plant(STAGE, dt=dt, actuator=act, name="stage")
+    ctrl = etsmc_controller(MODEL, controller=DESIGN, dt=dt, actuator=act)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        loop = ct.interconnect([plant, ctrl], inputs=["xd", "xd_dot", "xd_ddot"],
+                               outputs=["y", "u"])
+    n = 300
+    t = np.arange(n) * dt
+    r = ct.input_output_response(loop, t, Step(1.0).as_inputs(t))
+    d = Design(model=MODEL, controller=DESIGN, actuator=act, trigger="periodic", dt=dt)
+    ref = simulate(d, Step(1.0), t[-1], stage=STAGE, engine="python")
+    assert np.max(np.abs(r.outputs[0] - ref.output("y"))) <= 1e-12
+    assert np.max(np.abs(r.outputs[1] - ref.output("u"))) <= 1e-12

@@ -212,8 +212,8 @@ def stack_voltage_chatter(t_events, u_events, actuator, window) -> dict:
     dict
         ``ripple_V``: ``max v - min v`` over ``[t0, t1]``; ``dv_dt_V_s``: the largest
         right-hand rate ``|v'|`` over it (a lag or a slew limit), or for an ideal amplifier
-        the largest ``|u_k - u_{k-1}|/(t_k - t_{k-1})`` over the updates whose command
-        reaches the amplifier in the window (0 when there is none).
+        the largest ``|u_k - u_{k-1}|/(t_k - t_{k-1})`` of the commands over the updates
+        ``t_k`` in the window (0 when there is none; a delay shifts every update alike).
 
     Examples
     --------
@@ -228,11 +228,9 @@ def stack_voltage_chatter(t_events, u_events, actuator, window) -> dict:
     ends = c + lin * D + (A * np.exp(-D / tau) if tau > 0.0 else 0.0)
     values = np.concatenate((c + A, ends))
     if tau == 0.0 and S == math.inf:        # ideal: the slowest ramp that reaches u_k
-        _, w = _inputs_of(t, u, actuator)
         ks = np.arange(1, t.size)
-        ks = ks[t[ks] >= t0 - _amplifier(actuator)[2]]
-        ks = ks[t[ks] + _amplifier(actuator)[2] <= t1]
-        rates = np.abs(w[ks] - w[ks - 1]) / (t[ks] - t[ks - 1])
+        ks = ks[t[ks] >= t0]
+        rates = np.abs(u[ks] - u[ks - 1]) / (t[ks] - t[ks - 1])
     else:                                   # the right-hand rate at each segment's start
         rates = np.minimum(np.abs(lin) + (np.abs(A) / tau if tau > 0.0 else 0.0), S)
     return {"ripple_V": float(np.max(values) - np.min(values)),

@@ -18,12 +18,20 @@ State names differ from output names (``position`` vs ``y``) so that
 from __future__ import annotations
 
 import functools
+import math
 import numbers
 
 import control as ct
 import numpy as np
 
 from .._validate import block_name, finite_result, positive, real
+from ..engine.built import (
+    built_measured,
+    built_sample,
+    dac_voltage,
+    delay_split,
+    oscillator_rows,
+)
 from ..engine.stage import Stage, zoh_step
 from ..model._mechanics import mechanics
 from ..model.hysteresis import rate, slope
@@ -55,15 +63,12 @@ def _from_call(params: dict) -> BoucWenParams:
 @functools.lru_cache(maxsize=64)
 def _no_built(value):
     """``value`` (params or actuator), refused with modes, a slew limit, a delay or a
-    converter resolution: the blocks do not model them yet (:mod:`piezo_control.engine.
-    built` does, in :func:`~piezo_control.simulate`)."""
+    converter resolution: the continuous block does not model them (the sampled block
+    :func:`sampled_piezo_plant` does, as :func:`~piezo_control.simulate`)."""
     if getattr(value, "modes", ()):
-        raise ValueError("the python-control blocks do not model BoucWenParams.modes yet; "
-                         "use simulate(..., trigger='periodic')")
-    if getattr(value, "built", False):
-        raise ValueError("the python-control blocks do not model Actuator.slew_rate, delay "
-                         f"or dac_step yet (got {value!r}); use simulate(..., "
-                         "trigger='periodic')")
+        raise ValueError("the continuous-time block piezo_plant does not model "
+                         "BoucWenParams.modes; use sampled_piezo_plant(..., dt=...) or "
+                         "simulate(..., trigger='periodic')")
     return value
 
 
@@ -162,7 +167,8 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
         Sampling period in s (> 0).
     actuator : Actuator, optional
         The amplifier: its limits saturate the input, its lag ``tau`` filters it exactly
-        (:ref:`exact-amplifier-lag`). Default: ideal.
+        (:ref:`exact-amplifier-lag`); its slew limit, transport delay and converter step
+        (the stage as built, :ref:`exact-stage-built`) too. Default: ideal.
     name : str, optional
         System name used by ``ct.interconnect``.
 
@@ -174,7 +180,14 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
         sample ``k`` is ``[y(t_k), y'(t_k), h(t_k^-), u_{k-1}]``, so the outputs at ``k``
         depend on ``u[0..k-1]`` only (no direct feed-through) and the initial state ``0``
         means ``u(0^-) = 0``. Its ``params`` are the seven Bouc-Wen parameters (and
-        ``actuator_tau``), overridable per simulation.
+        ``actuator_tau``), overridable per simulation. For the stage as built (``params``
+        with :attr:`~piezo_control.BoucWenParams.modes`, or an actuator with a slew limit,
+        a delay or a converter step) the states are the mechanics' own ``position,
+        velocity``, ``hysteresis``, ``amplifier``, ``mode{i}, mode{i}_rate`` of each mode
+        and the commands still on their way to the amplifier, ``pending0..pending{m}``
+        (``delay = m dt + r``, ``0 <= r < dt``); the output ``y`` is ``position + Σ
+        mode{i}`` (and ``ydot`` likewise), the step the sampled engine's
+        (:class:`~piezo_control.engine.built.BuiltStage`).
 
     Notes
     -----
@@ -198,10 +211,12 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
     """
     from ..engine.policy import finite_inputs
 
-    p = _no_built(as_params(params))
+    p = as_params(params)
     dt = positive("dt", dt)
     block_name(name)
-    actuator = _no_built(as_actuator(actuator))
+    actuator = as_actuator(actuator)
+    if p.modes or actuator.built:
+        return _sampled_built_plant(p, dt, actuator, name)
     clip = actuator.clip
     prm = p.as_dict()
     if actuator.tau is not None:
@@ -224,6 +239,63 @@ def sampled_piezo_plant(params: BoucWenParams = PZS001, *, dt, actuator=None, na
     last = "u_hold" if actuator.tau is None else "amplifier"
     return ct.nlsys(updfcn, outfcn, states=["position", "velocity", "hysteresis", last],
                     inputs=["u"], outputs=list(PLANT_OUTPUTS), params=prm, name=name, dt=dt)
+
+
+def _sampled_built_plant(p, dt, actuator, name):
+    """:func:`sampled_piezo_plant` of the stage as built (modes, slew, delay, converter).
+
+    The state the sampled engine's :class:`~piezo_control.engine.built.BuiltStage` keeps
+    inside its step is the block's state here: the mechanics' own ``position, velocity``,
+    ``hysteresis``, the stack voltage ``amplifier``, each mode's ``mode{i}, mode{i}_rate``
+    and the ``m + 1`` commands still on their way to the amplifier (``pending{j}``, the
+    oldest first; ``delay = m dt + r``). A step appends the converter's output of the
+    clipped input to the queue and holds the amplifier input at the oldest until ``r``,
+    then at the next (:func:`~piezo_control.engine.built.built_sample`, the engine's own
+    function).
+    """
+    from ..engine.policy import finite_inputs
+
+    clip = actuator.clip
+    m, r = delay_split(actuator.delay, dt)
+    tau0 = 0.0 if actuator.tau is None else actuator.tau
+    S = math.inf if actuator.slew_rate is None else actuator.slew_rate
+    qd = 0.0 if actuator.dac_step is None else actuator.dac_step
+    n_modes = len(p.modes)
+    i_mode, i_queue = 4, 4 + 2 * n_modes
+    prm = p.as_dict()
+    if actuator.tau is not None:
+        prm["actuator_tau"] = actuator.tau
+
+    @functools.lru_cache(maxsize=64)
+    def rows(q):
+        osc = oscillator_rows(q.replace(modes=p.modes))
+        return osc, max(math.sqrt(row[1]) for row in osc)
+
+    def updfcn(t, x, u, prm):
+        q = _from_call(prm)
+        tau = tau0 if actuator.tau is None else _tau_from_call(prm["actuator_tau"])
+        osc, w_max = rows(q)
+        (uk,) = finite_inputs(name, ("u",), u)
+        queue = [float(v) for v in x[i_queue:i_queue + m + 1]] + [dac_voltage(clip(uk), qd)]
+        z = [[float(x[0]), float(x[1])]] + [[float(x[i_mode + 2 * i]),
+                                              float(x[i_mode + 2 * i + 1])]
+                                             for i in range(n_modes)]
+        ap, beta, gamma = q.element
+        h, vs = built_sample(z, float(x[2]), float(x[3]), queue[0], queue[1], dt, r, tau, S,
+                             q.P, ap, beta, gamma, osc, w_max)
+        return np.array([z[0][0], z[0][1], h, vs, *(c for row in z[1:] for c in row),
+                         *queue[1:]])
+
+    def outfcn(t, x, u, prm):
+        z = [[x[0], x[1]]] + [[x[i_mode + 2 * i], x[i_mode + 2 * i + 1]]
+                              for i in range(n_modes)]
+        return np.array([*built_measured(z), x[2]])
+
+    states = (["position", "velocity", "hysteresis", "amplifier"]
+              + [f"mode{i}{suffix}" for i in range(n_modes) for suffix in ("", "_rate")]
+              + [f"pending{j}" for j in range(m + 1)])
+    return ct.nlsys(updfcn, outfcn, states=states, inputs=["u"], outputs=list(PLANT_OUTPUTS),
+                    params=prm, name=name, dt=dt)
 
 
 def branch_slope(params: BoucWenParams = PZS001, *, h0=0.0, branch=1):
