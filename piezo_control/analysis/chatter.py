@@ -229,7 +229,7 @@ def stack_voltage_chatter(t_events, u_events, actuator, window) -> dict:
     values = np.concatenate((c + A, ends))
     if tau == 0.0 and S == math.inf:        # ideal: the slowest ramp that reaches u_k
         ks = np.arange(1, t.size)
-        ks = ks[t[ks] >= t0]
+        ks = ks[(t[ks] >= t0) & (t[ks] <= t1)]
         rates = np.abs(u[ks] - u[ks - 1]) / (t[ks] - t[ks - 1])
     else:                                   # the right-hand rate at each segment's start
         rates = np.minimum(np.abs(lin) + (np.abs(A) / tau if tau > 0.0 else 0.0), S)
