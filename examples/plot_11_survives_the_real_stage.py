@@ -8,7 +8,7 @@ model's 15.9 Hz resonance. A real stage has more than that model. Its amplifier 
 finite rate. The command reaches it a sample late. Its structure has modes above the first
 resonance. This tutorial puts four designs on the stage as it is built, side by side:
 
-* ``paper``: the paper's settings (Table 1 model, ``c1 = 50, Ks = 1000``);
+* ``paper``: the paper's settings (Table 1 model, ``c1 = 0.5, Ks = 8, μ = 0.1``);
 * ``relay``: the tuner's design of a ±10 % box for this spec (``c1 = 253, Ks = 3118,
   μ = 5167``), a sampled relay;
 * ``implicit``: the same gains with the implicit (Acary–Brogliato) switching term, which

@@ -56,7 +56,17 @@ from dataclasses import dataclass, fields, replace
 from ._validate import choice, positive
 from .io import userfile as uf
 from .io.stagefile import DESIGN_FORMAT, DESIGN_VERSION, check_design_version, model_modes
-from .model.params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_params
+from .model.params import (
+    ETSMC,
+    LAW_KEYS,
+    PZS001,
+    RULE_SETTINGS,
+    Actuator,
+    BoucWenParams,
+    as_actuator,
+    as_params,
+    law_settings,
+)
 from .model.reference import Multisine, Reference, Sine, SmoothStep, Step, as_reference
 from .sensing.sensor import Sensor, as_sensor
 from .studies.spec import Spec
@@ -412,6 +422,13 @@ class Design:
         c = self.controller
         ctrl = (f"ETSMC law={c.law} rule={c.rule} c1={c.c1:.6g} Ks={c.Ks:.6g} "
                 f"sigma={c.sigma:.6g} mu={c.mu:.6g} L={c.L:.6g}")
+        resolved = law_settings(c)
+        extra = [(k, resolved[k]) for k in LAW_KEYS[c.law]] + \
+            [(k, c.c1 if k == "omega_w" and c.omega_w is None else getattr(c, k))
+             for k in RULE_SETTINGS[c.rule]]
+        extra = [f"{k}={v:.6g}" if v is not None else f"{k}=dt" for k, v in extra]
+        if extra:
+            ctrl += " (" + ", ".join(extra) + ")"
         s = self.sensor
         if s is None or s == Sensor():
             sens = "exact y and ydot"

@@ -38,6 +38,9 @@ CONTROLLER_FIELDS = (
 #: ``--law`` and ``--rule`` choices: the one list of each, :class:`~piezo_control.ETSMC`'s
 #: (``piezo_control.model.params.LAWS``, ``RULES``).
 LAWS, RULES = _params.LAWS, _params.RULES
+#: ``--law-settings`` names: the settings of every law and trigger rule.
+SETTING_FIELDS = tuple(dict.fromkeys(sum(_params.LAW_KEYS.values(), ())
+                                     + sum(_params.RULE_SETTINGS.values(), ())))
 #: ``--velocity`` and ``--observer`` choices (see :class:`~piezo_control.Sensor`).
 VELOCITIES = ("exact", "difference", "levant", "observer")
 OBSERVERS = ("kalman", "luenberger", "disturbance")
@@ -85,6 +88,9 @@ def add_design_options(p, *, legacy_params=None, spec=True, sampling=True,
                        help=what)
     c.add_argument("--law", choices=LAWS, default=None, help="law variant of (14)")
     c.add_argument("--rule", choices=RULES, default=None, help="trigger rule variant of (21)")
+    c.add_argument("--law-settings", default=None, metavar="NAME=VALUE,...",
+                   help="settings of the law and the rule: " + ", ".join(SETTING_FIELDS)
+                   + " (e.g. k1=1000,k2=3400 for --law super_twisting)")
     a = p.add_argument_group("amplifier (default: the design's)")
     a.add_argument("--u-min", type=common.real(-1e6, 1e6), default=None, metavar="V",
                    help="lower voltage limit of the command, V")
@@ -92,6 +98,13 @@ def add_design_options(p, *, legacy_params=None, spec=True, sampling=True,
                    help="upper voltage limit of the command, V")
     a.add_argument("--tau", type=common.positive(1e-12, 1e3), default=None, metavar="S",
                    help="time constant of the amplifier lag v' = (u - v)/tau, s")
+    a.add_argument("--slew-rate", type=common.positive(hi=1e15), default=None, metavar="V/S",
+                   help="slew limit of the amplifier, V/s (a current limit I into a stack "
+                   "of capacitance C is I/C)")
+    a.add_argument("--delay", type=common.real(0.0, 1e3), default=None, metavar="S",
+                   help="transport delay of the command to the amplifier, s")
+    a.add_argument("--dac-step", type=common.positive(hi=1e6), default=None, metavar="V",
+                   help="resolution of the command's converter, V")
     s = p.add_argument_group("sensor (default: the design's; sampled: needs periodic)")
     s.add_argument("--noise-std", type=common.real(0.0, 1e3), default=None, metavar="UM",
                    help="standard deviation of the white position noise, µm")
@@ -117,6 +130,28 @@ def add_design_options(p, *, legacy_params=None, spec=True, sampling=True,
         p.add_argument("--spec", default=None, metavar="NAME=VALUE,...",
                        help="the specification, or changes to the design's: "
                        + ", ".join(SPEC_FIELDS) + " (e.g. settling_time=0.3,error=0.01)")
+
+
+def parse_law_settings(text) -> dict:
+    """``"k1=1000,k2=3400"`` -> ``{"k1": 1000.0, "k2": 3400.0}``: settings of the laws and
+    rules (:data:`SETTING_FIELDS`, fields of :class:`~piezo_control.ETSMC`), validated by
+    :class:`~piezo_control.ETSMC` itself; an unknown name or a value that is not a number
+    is refused naming it."""
+    out = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or not name:
+            raise ValueError(f"--law-settings: expected NAME=VALUE, got {item.strip()!r}")
+        if name not in SETTING_FIELDS:
+            raise ValueError(f"--law-settings: unknown setting {name!r} (one of "
+                             f"{', '.join(SETTING_FIELDS)})")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ValueError(f"--law-settings: {name} must be a number, got "
+                             f"{value!r}") from None
+    return out
 
 
 def parse_spec(text, base=None):
@@ -242,11 +277,14 @@ def design_from_args(args, base=None) -> Chosen:
     for k in ("law", "rule"):
         if getattr(args, k, None) is not None:
             ctrl[k] = getattr(args, k)
+    if getattr(args, "law_settings", None) is not None:
+        ctrl.update(parse_law_settings(args.law_settings))
     for k, v in ctrl.items():
         note(f"--{k}", getattr(d.controller, k), v)
     if ctrl:
         changes["controller"] = d.controller.replace(**ctrl)
-    amp = {k: getattr(args, k) for k in ("u_min", "u_max", "tau")
+    amp = {k: getattr(args, k) for k in ("u_min", "u_max", "tau", "slew_rate", "delay",
+                                         "dac_step")
            if getattr(args, k, None) is not None}
     if amp:
         old = d.actuator or Actuator()
