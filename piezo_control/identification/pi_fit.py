@@ -22,7 +22,8 @@ JSON object, read back strictly by :meth:`PIFitResult.from_json`::
      "fit": {"rmse", "start", "train": [t0, t1],
              "validation": {"t0", "t1", "samples", "rmse"} | null,
              "samples", "dt", "condition", "success", "message", "warnings": [...],
-             "notes": [...], "elapsed"},
+             "notes": [...], "elapsed",
+             "stderr": [...] | null, "inflation": number | null},
      "data": {provenance of the record} | null}
 
 To recompute the fit from the file: the model is simulated from the record's sample at
@@ -30,6 +31,17 @@ To recompute the fit from the file: the model is simulated from the record's sam
 creep lags settled at that voltage), the voltage held between samples; at ``t_k`` the plays
 take ``u_k`` and the lags hold their value from the previous samples
 (``x_{k+1} = u_k + (x_k - u_k) exp(-dt/tau)``). The infinities of a window are ``"inf"``.
+
+**Uncertainty.** The fit is linear, so its covariance is ``(n/n_eff) s² (XᵀX)⁻¹`` over the
+parameters the bounds leave free (a weight held at 0 by the solve has none: ``stderr`` 0),
+``X`` the training regressors, ``s²`` the residual variance and ``n/n_eff`` the inflation
+of :func:`~piezo_control.identification.result.effective_samples`: the residuals of a real
+stage are mostly model error, correlated over a time span, so ``n`` samples carry the
+information of ``n_eff`` independent ones. The span is measured in seconds, so the interval
+does not depend on the sampling rate (a fit of the same record decimated gives the same
+standard errors). It is the spread of *this model's* parameters were the record repeated
+with residuals of the same size and correlation time; it does not cover the model error.
+``stderr`` and ``inflation`` are optional in the file (older files read as None).
 """
 
 from __future__ import annotations
@@ -46,6 +58,7 @@ from ..model.prandtl_ishlinskii import MAX_CREEP, MAX_OPERATORS, PrandtlIshlinsk
 from .fit import provenance
 from .model import DT_RTOL, checked_record
 from .preprocess import VALIDATION_SHARE, plan
+from .result import effective_samples
 
 __all__ = ["identify_pi", "PIFitResult", "DEFAULT_CREEP", "CONDITION_WARN", "PI_FIT_FORMAT",
            "PI_FIT_VERSION", "creep_grid", "pi_thresholds"]
@@ -194,6 +207,13 @@ class PIFitResult:
         Wall-clock time of the fit, s.
     data : dict or None
         Provenance of the record (SHA-256 of the arrays, samples, dt, time range).
+    stderr : ndarray or None
+        Standard error of each parameter, in the order of
+        :attr:`~piezo_control.model.prandtl_ishlinskii.PrandtlIshlinskii.n_params` (weights,
+        creep gains, offset), µm/V and µm (module notes); 0 for a weight held at its bound
+        0, inf along a direction the record does not determine.
+    inflation : float or None
+        ``n/n_eff``, the factor the correlated residuals multiply the covariance by.
     """
 
     model: PrandtlIshlinskii
@@ -210,6 +230,17 @@ class PIFitResult:
     notes: list = field(default_factory=list)
     elapsed: float = 0.0
     data: dict | None = None
+    stderr: np.ndarray | None = None
+    inflation: float | None = None
+
+    def relative_stderr(self):
+        """``stderr / |value|`` of the weights (nan for a weight at 0), or None."""
+        if self.stderr is None:
+            return None
+        w = np.asarray(self.model.weights, dtype=float)
+        se = np.asarray(self.stderr[:w.size], dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(w > 0, se / np.abs(w), np.nan)
 
     def predict(self, t, u):
         """The model's output on a record ``t, u``, simulated as the fit was: from the first
@@ -240,6 +271,9 @@ class PIFitResult:
         lines += [f"    slope on a branch  = {lo:.5g} .. {hi:.5g} µm/V",
                   f"    offset             = {m.offset:.5g} µm",
                   f"    condition          = {self.condition:.3g}",
+                  *([] if self.stderr is None else [
+                      f"    uncertainty        = weights ± {_range(self.relative_stderr())} "
+                      f"(1 sigma, relative; residuals correlated: x{self.inflation:.3g})"]),
                   f"    elapsed            = {self.elapsed:.3g} s"]
         return "\n".join(lines)
 
@@ -256,7 +290,11 @@ class PIFitResult:
                         "condition": encode_number(float(self.condition)),
                         "success": bool(self.success), "message": self.message,
                         "warnings": list(self.warnings), "notes": list(self.notes),
-                        "elapsed": self.elapsed},
+                        "elapsed": self.elapsed,
+                        "stderr": None if self.stderr is None else
+                        [encode_number(float(x)) for x in self.stderr],
+                        "inflation": None if self.inflation is None else
+                        encode_number(float(self.inflation))},
                 "data": self.data}
 
     def to_json(self, path):
@@ -291,7 +329,7 @@ class PIFitResult:
         model = PrandtlIshlinskii.from_dict(d["model"], where=f"{name}: model")
         f = section(d["fit"], f"{name}: fit", required=(
             "rmse", "start", "train", "validation", "samples", "dt", "condition", "success",
-            "message", "warnings", "notes", "elapsed"))
+            "message", "warnings", "notes", "elapsed"), optional=("stderr", "inflation"))
         w = f"{name}: fit"
         if not isinstance(f["train"], list) or len(f["train"]) != 2:
             raise FileError(f"{w}: train must be an array [t0, t1]")
@@ -309,6 +347,17 @@ class PIFitResult:
         data = d.get("data")
         if data is not None and not isinstance(data, dict):
             raise FileError(f"{name}: data must be an object or null")
+        stderr = f.get("stderr")
+        if stderr is not None:
+            if not isinstance(stderr, list) or len(stderr) != model.n_params:
+                raise FileError(f"{w}: stderr must be an array of {model.n_params} numbers "
+                                "or null")
+            stderr = np.array([number(x, f"{w}: stderr") for x in stderr])
+            if np.any(stderr < 0):
+                raise FileError(f"{w}: stderr must be >= 0")
+        inflation = f.get("inflation")
+        if inflation is not None:
+            inflation = number(inflation, f"{w}: inflation", infinite=False)
         return cls(model=model, start=number(f["start"], f"{w}: start", infinite=False),
                    rmse=number(f["rmse"], f"{w}: rmse", infinite=False),
                    train=train, validation=val,
@@ -318,7 +367,40 @@ class PIFitResult:
                    success=f["success"], message=text(f["message"], f"{w}: message"),
                    warnings=[text(x, f"{w}: warnings") for x in f["warnings"]],
                    notes=[text(x, f"{w}: notes") for x in f["notes"]],
-                   elapsed=number(f["elapsed"], f"{w}: elapsed", infinite=False), data=data)
+                   elapsed=number(f["elapsed"], f"{w}: elapsed", infinite=False), data=data,
+                   stderr=stderr, inflation=inflation)
+
+
+def _range(values):
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return "—"
+    return f"{100 * v.min():.3g}–{100 * v.max():.3g} %"
+
+
+def _stderr(xs, resid, theta, operators, scale):
+    """Standard errors of the parameters (module notes): ``(n/n_eff) s² (XᵀX)⁻¹`` over
+    the free ones (``xs`` the column-scaled training regressors), 0 for a weight held at
+    0, inf along a direction the scaled matrix does not determine (singular value below
+    ``1e-12`` of the largest); and the inflation ``n/n_eff``."""
+    p = theta.size
+    free = np.ones(p, dtype=bool)
+    free[:operators] = theta[:operators] > 0
+    n = resid.size
+    dof = max(n - int(free.sum()), 1)
+    s2 = float(np.dot(resid, resid)) / dof
+    n_eff, _ = effective_samples(resid) if np.ptp(resid) > 0 else (float(n), 0)
+    inflation = n / n_eff
+    stderr = np.zeros(p)
+    if free.any():
+        _, sv, vt = np.linalg.svd(xs[:, free], full_matrices=False)
+        good = sv > 1e-12 * sv[0]
+        v = vt.T
+        var = np.sum((v[:, good] / sv[good]) ** 2, axis=1) * s2 * inflation
+        var[np.any(np.abs(v[:, ~good]) > 1e-8, axis=1)] = np.inf
+        stderr[free] = np.sqrt(var) / scale[free]
+    return stderr, float(inflation)
 
 
 def _diagnose(model, rmse, validation, condition):
@@ -438,12 +520,13 @@ def identify_pi(t, u, y, *, operators=20, creep="auto", train=None, validate="au
                       "rmse": float(np.sqrt(np.mean((y[val] - yhat[val]) ** 2)))}
     sv = np.linalg.svd(xf / scale, compute_uv=False)
     condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    stderr, inflation = _stderr(xf / scale, y[fit] - yhat[fit], theta, operators, scale)
     res = PIFitResult(model=model, start=float(t[0]), rmse=rmse, train=twin,
                       validation=validation,
                       samples=int(fit.sum()), dt=dt, condition=condition,
                       success=bool(sol.success) and math.isfinite(rmse),
                       message=str(sol.message),
                       warnings=_diagnose(model, rmse, validation, condition), notes=notes,
-                      data=provenance(t, u, y, dt))
+                      data=provenance(t, u, y, dt), stderr=stderr, inflation=inflation)
     res.elapsed = time.perf_counter() - started
     return res
