@@ -133,6 +133,12 @@ for n in (10, 20, 40):
 pi_auto = identify_pi(record.t, record.u, record.y)
 for note in pi_auto.notes:
     print("PI note:", note)
+# Its uncertainty is computed as the Bouc-Wen fit's: the correlated residuals inflate the
+# covariance by n/n_eff. Weights the bounded solve holds at 0 have none.
+rel = pi_auto.relative_stderr()
+print(f"PI weights: {np.sum(np.asarray(pi_auto.model.weights) > 0)} of {pi_auto.model.n_operators} "
+      f"free, relative standard errors {100 * np.nanmin(rel):.3g}–{100 * np.nanmax(rel):.3g} "
+      f"% (residuals correlated: covariance × {pi_auto.inflation:.3g})")
 y_pa = pi_auto.predict(record.t, record.u)
 rows.append(("PI 20 + creep, defaults", rmse(y_pa, trn), rmse(y_pa, val), rmse(y_pa, unseen),
              pi_auto.model.n_params, pi_auto.elapsed))
