@@ -1,0 +1,250 @@
+"""The moonshot of the stage as built, *tuned*: a budgeted search, then fresh validation.
+
+The problem (as ``bench_moonshot.py``): a 1 µm step on a ±20 % box around the PZS001
+(``P, alpha, beta, gamma, M, B``), a 0–150 V amplifier with τ = 1e-4 s, a slew limit of
+3e4 V/s, a transport delay of one sample (dt = 1e-4 s), a structural mode at 700 Hz
+(ζ = 0.05, gain 0.01) on every stage (the controller's model is the nominal PZS001
+without it), 5 nm of position noise and the velocity from the disturbance observer.
+Specification: settling ≤ 0.3 s, ``|x̃1| ≤ 0.01 µm`` after it (and no quiet trigger
+holding more), ≤ 2,000 updates/s, a stack-voltage ripple ≤ 2 V peak to peak after
+settling, 0–150 V (the amplifier clips).
+
+Why not :func:`~piezo_control.tune`: its box (``box=0.2``) draws its stages around the
+design's model, which has no mode (the controller's model must not have it), so the
+box stages carry no 700 Hz mode; and it cannot search the settings of the two laws that
+do not chatter (``h_pred``; ``k1, k2``) nor of the rule ``"weighted"`` (``theta_w``,
+``omega_w``): they are not in :data:`~piezo_control.studies.tuning.TUNABLE`. So this
+script runs its own search, with the tuner's evaluation of a design
+(:func:`piezo_control.studies.tuning.evaluate`, the compiled kernel) on its own stages,
+each with the mode.
+
+The search (``--budget`` designs, ``--stages`` training stages, deterministic for
+``--seed``): differential evolution (DE/rand/1/bin, F = 0.6, CR = 0.9, a population of
+``--popsize``) on a 7-dimensional unit box: the law (``"implicit"`` or
+``"super_twisting"``), the rule (``"paper"`` (21) or ``"weighted"``), ``c1`` (10–2,000,
+log), the law's settings (implicit: ``Ks`` 1e2–1e6 and ``h_pred`` 1e-4–3e-2 s;
+super-twisting: ``k1`` 30–3e4 and ``k2`` 30–3e6; all log), the rule's (21: ``μ`` 10–1e5
+with σ = 0.5, L = 10 fixed, since (21) uses only σμ/L and these laws use neither;
+weighted: ``θ_w`` 3e-3–0.1 µm and ``ω_w`` 10–1e4 rad/s; log). A run's *excess* is
+``max_k log(value_k / (0.9 · limit_k))`` over settling, error, quiet-trigger error, updates
+and ripple (a 10 % margin; a run that stops early counts as excess 5); a design's fitness is
+the share of its training runs with positive excess plus a tenth of their mean capped
+excess, and, for a design that passes every training run with margin, its largest
+(negative) excess: the most margin wins. The five fittest designs are re-run on
+``--stages`` more stages (other draws, other noise) and the best of those is chosen.
+Then the chosen design and the two references of ``bench_moonshot.py`` (the paper's
+design and the wave-2 relay) run on ``--validation`` *fresh* uniform draws of the box
+with fresh noise seeds, and the pass rate with its 95 % Wilson interval
+(:func:`~piezo_control.studies.assessment.pass_rate`) and the worst case of each
+constraint are printed. ``--save PATH`` writes the chosen design
+(:meth:`~piezo_control.Design.save`: the nominal model, the controller, the actuator as
+built, the sensor, the sampling and the spec; the mode is a property of the stage, not of
+the design, and is not in the file).
+
+Run: ``python benchmarks/bench_moonshot_tune.py [--budget 600] [--stages 16]
+[--validation 64] [--popsize 24] [--seed 11] [--save examples/data/moonshot_design.json]``.
+
+Measured here: see the end of this docstring (filled in from the run).
+"""
+
+import argparse
+import math
+import time
+import warnings
+
+import numpy as np
+
+from piezo_control import ETSMC, PZS001, Actuator, Design, Mode, Sensor, Spec, Step
+from piezo_control.model.params import DesignWarning
+from piezo_control.model.uncertainty import perturbed
+from piezo_control.studies.tuning import evaluate
+
+NAMES = ("P", "alpha", "beta", "gamma", "M", "B")
+DT = 1e-4
+SPEC = Spec(settling_time=0.3, error=0.01, updates_per_s=2000, ripple=2.0, u_min=0.0,
+            u_max=150.0)
+ACT = Actuator(tau=1e-4, u_min=0.0, u_max=150.0, slew_rate=3e4, delay=DT)
+SENSOR = Sensor(noise_std=5e-3, velocity="observer", observer="disturbance")
+MODE = Mode(700.0, 0.05, 0.01)
+RELAY = dict(c1=253.0, Ks=3118.0, sigma=0.5, mu=5167.0, L=10.0)
+with warnings.catch_warnings():        # (16) Ks > μ fails for the relay: it is a reference
+    warnings.simplefilter("ignore", DesignWarning)
+    REFERENCES = {"paper": ETSMC(), "relay": ETSMC(**RELAY)}
+#: (metric, limit) of the run excess: the spec's limits the search must keep.
+LIMITS = (("settling_time_s", SPEC.settling_time), ("error_um", SPEC.error),
+          ("quiet_error_um", SPEC.error), ("updates_per_s", SPEC.updates_per_s),
+          ("ripple_V", SPEC.ripple))
+MARGIN = 0.9          # a run passes the search with every metric below 0.9 of its limit
+FAILED_EXCESS = 5.0   # the excess of a run that stopped early (and the cap of any excess)
+#: (low, high) of each log-scaled setting of the unit box.
+BOX = {"c1": (10.0, 2000.0), "Ks": (1e2, 1e6), "h_pred": (1e-4, 3e-2), "k1": (30.0, 3e4),
+       "k2": (30.0, 3e6), "mu": (10.0, 1e5), "theta_w": (3e-3, 0.1),
+       "omega_w": (10.0, 1e4)}
+# The seeds of the study's sets (stage draws and noise), all different.
+TRAIN, SELECT, VALID = 1, 2, 3
+
+
+def design_of(controller) -> Design:
+    """The moonshot's loop around ``controller`` (model: the nominal PZS001)."""
+    return Design(model=PZS001, controller=controller, actuator=ACT, sensor=SENSOR,
+                  trigger="periodic", dt=DT, spec=SPEC)
+
+
+def stages_of(n, seed) -> list:
+    """``n`` uniform draws of the ±20 % box, each with the 700 Hz mode."""
+    draws = perturbed(PZS001, dict.fromkeys(NAMES, 0.2), n, seed=seed, kind="uniform")
+    return [p.replace(modes=(MODE,)) for p in draws]
+
+
+def _log(name, x):
+    lo, hi = BOX[name]
+    return lo * (hi / lo) ** min(1.0, max(0.0, float(x)))
+
+
+def controller_of(z) -> ETSMC:
+    """The ETSMC of a point ``z`` of the unit box (see the module notes)."""
+    law = "implicit" if z[0] < 0.5 else "super_twisting"
+    rule = "paper" if z[1] < 0.5 else "weighted"
+    kw = dict(c1=_log("c1", z[2]), sigma=0.5, L=10.0, law=law, rule=rule)
+    if law == "implicit":
+        kw.update(Ks=_log("Ks", z[3]), h_pred=_log("h_pred", z[4]))
+    else:
+        k2 = _log("k2", z[4])          # Ks is unused with k1, k2 given: the law's reading
+        kw.update(Ks=k2 / 1.1, k1=_log("k1", z[3]), k2=k2)     # of it, k2 = 1.1 Ks
+    if rule == "paper":
+        kw.update(mu=_log("mu", z[5]))
+    else:
+        kw.update(mu=1.0, theta_w=_log("theta_w", z[5]), omega_w=_log("omega_w", z[6]))
+    with warnings.catch_warnings():       # (16) Ks > μ: no guarantee is claimed here
+        warnings.simplefilter("ignore", DesignWarning)
+        return ETSMC(**kw)
+
+
+def run_excess(m) -> float:
+    """``max_k log(value_k / (MARGIN limit_k))`` of one run's metrics (capped)."""
+    if m["failed"]:
+        return FAILED_EXCESS
+    worst = -math.inf
+    for metric, limit in LIMITS:
+        v = m.get(metric, 0.0)
+        r = math.log(max(v, 1e-12) / (MARGIN * limit)) if math.isfinite(v) else FAILED_EXCESS
+        worst = max(worst, min(r, FAILED_EXCESS))
+    return worst
+
+
+def fitness(runs) -> float:
+    """Share of failing runs + a tenth of their mean capped excess; else the largest excess
+    (negative: the margin of the worst run)."""
+    x = np.array([run_excess(m) for m in runs])
+    bad = x > 0
+    if bad.any():
+        return float(bad.mean() + 0.1 * np.mean(np.clip(x, 0.0, None)) / FAILED_EXCESS)
+    return float(x.max())
+
+
+def evaluate_on(controller, stages, seed) -> dict:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DesignWarning)
+        return evaluate(design_of(controller), stages=stages, references=Step(1.0),
+                        seed=seed, engine="batch")
+
+
+def text(c) -> str:
+    law = (f"Ks={c.Ks:.4g} h_pred={c.h_pred:.3g}" if c.law == "implicit" else
+           f"k1={c.k1:.4g} k2={c.k2:.4g}")
+    rule = (f"mu={c.mu:.4g}" if c.rule == "paper" else
+            f"theta_w={c.theta_w:.3g} omega_w={c.omega_w:.4g}")
+    return f"{c.law}/{c.rule} c1={c.c1:.4g} {law} {rule}"
+
+
+def search(budget, popsize, stages, seed, t0):
+    """DE/rand/1/bin on the unit box: ``(history, wall)``, history ``(fitness, z, c)``."""
+    rng = np.random.default_rng(seed)
+    dim = 7
+    pop = rng.random((popsize, dim))
+    pop[:, 0] = (np.arange(popsize) % 2 + rng.random(popsize)) / 2   # both laws ...
+    pop[:, 1] = (np.arange(popsize) // 2 % 2 + rng.random(popsize)) / 2   # ... and rules
+    history = []
+
+    def score(z):
+        c = controller_of(z)
+        f = fitness(evaluate_on(c, stages, TRAIN)["runs"])
+        history.append((f, z.copy(), c))
+        if len(history) % 25 == 0:
+            best = min(history, key=lambda h: h[0])
+            print(f"  {len(history)}/{budget} designs ({time.perf_counter() - t0:.0f} s), "
+                  f"best fitness {best[0]:.4g}: {text(best[2])}", flush=True)
+        return f
+
+    fit = np.array([score(z) for z in pop])
+    while len(history) < budget:
+        for i in range(popsize):
+            if len(history) >= budget:
+                break
+            a, b, c = pop[rng.choice([j for j in range(popsize) if j != i], 3, replace=False)]
+            mask = rng.random(dim) < 0.9
+            mask[rng.integers(dim)] = True                 # at least one mutant setting
+            trial = np.where(mask, np.clip(a + 0.6 * (b - c), 0.0, 1.0), pop[i])
+            f = score(trial)
+            if f <= fit[i]:
+                pop[i], fit[i] = trial, f
+    return history
+
+
+def report(name, out, wall):
+    rate = out["pass_rate"]
+    runs = out["runs"]
+    ups = np.array([m["updates_per_s"] for m in runs])
+    rip = np.array([m.get("ripple_V", np.nan) for m in runs])
+    print(f"{name:>9}: {rate.describe()} ({wall:.1f} s); median updates/s "
+          f"{np.nanmedian(ups):.0f}, median ripple {np.nanmedian(rip):.3g} V")
+    for k, (i, v) in rate.worst.items():
+        print(f"           worst {k}: {v:.4g} (run {i}; {rate.missed.get(k, 0)} runs miss it)")
+    if rate.missed.get("stopped"):
+        print(f"           stopped early: {rate.missed['stopped']} runs")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--budget", type=int, default=600)
+    ap.add_argument("--stages", type=int, default=16)
+    ap.add_argument("--validation", type=int, default=64)
+    ap.add_argument("--popsize", type=int, default=24)
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--save", default=None)
+    args = ap.parse_args()
+    ss = np.random.SeedSequence(args.seed).generate_state(4)
+    train = stages_of(args.stages, int(ss[0]))
+    select = stages_of(args.stages, int(ss[1]))
+    valid = stages_of(args.validation, int(ss[2]))
+    print(f"spec: {SPEC.describe()}")
+    print(f"training: {len(train)} draws of the ±20 % box with the 700 Hz mode; selection: "
+          f"{len(select)} others; validation: {len(valid)} fresh ones, fresh noise")
+    evaluate_on(REFERENCES["relay"], train[:1], TRAIN)          # the kernel loaded: not timed
+    t0 = time.perf_counter()
+    history = search(args.budget, args.popsize, train, int(ss[3]), t0)
+    wall = time.perf_counter() - t0
+    history.sort(key=lambda h: h[0])
+    print(f"search: {len(history)} designs x {len(train)} stages in {wall:.0f} s; "
+          f"{sum(h[0] <= 0 for h in history)} pass every training run with the 10 % margin")
+    finalists = []
+    for f, _, c in history[:5]:
+        out = evaluate_on(c, select, SELECT)
+        g = fitness(out["runs"])
+        finalists.append((g, f, c))
+        print(f"  finalist {text(c)}: training fitness {f:.4g}, selection fitness {g:.4g}, "
+              f"selection {out['pass_rate'].describe()}")
+    chosen = min(finalists, key=lambda x: (x[0], x[1]))[2]
+    print(f"chosen: {text(chosen)} (tuning wall time {time.perf_counter() - t0:.0f} s)")
+    print(f"validation on {len(valid)} fresh stages (noise seed {VALID}):")
+    for name, c in {"tuned": chosen, **REFERENCES}.items():
+        t1 = time.perf_counter()
+        out = evaluate_on(c, valid, VALID)
+        report(name, out, time.perf_counter() - t1)
+    if args.save:
+        d = design_of(chosen).replace(name="moonshot: " + text(chosen))
+        print(f"saved {d.save(args.save)}")
+
+
+if __name__ == "__main__":
+    main()
