@@ -1,4 +1,4 @@
-"""The moonshot of the stage as built, evaluated (not tuned) on fresh stages.
+"""The moonshot of the stage as built: three fixed designs and the tuned one, on fresh stages.
 
 The problem: a 1 µm step on a ±20 % box around the PZS001 (``P, alpha, beta, gamma, M,
 B``), a 0–150 V amplifier with τ = 1e-4 s, a slew limit of 3e4 V/s, a transport delay of
@@ -7,37 +7,44 @@ the velocity from the disturbance observer, checked at 10 kHz. Specification: se
 ≤ 0.3 s, ``|x̃1| ≤ 0.01 µm`` after it, ≤ 2,000 updates/s and a voltage ripple ≤ 2 V peak to
 peak after settling.
 
-Three designs on the same stages and noise (``--stages`` fresh uniform draws of the box,
+Four designs on the same stages and noise (``--stages`` fresh uniform draws of the box,
 modes on every stage, the model without them):
 
 * ``paper``: the paper's settings;
 * ``relay``: the tuner's design of the ±10 % problem (c1 = 253, Ks = 3118, μ = 5167, σ = 0.5,
   L = 10), a sampled relay;
 * ``implicit``: the same gains with the implicit law (``law="implicit"``, ``h_pred`` two
-  samples: the delay plus the hold), and μ = 500.
+  samples: the delay plus the hold), and μ = 500;
+* ``tuned``: the design ``bench_moonshot_tune.py`` found by a budgeted search and saved in
+  ``examples/data/moonshot_design.json`` (super-twisting law, rule (21): c1 = 235.9,
+  k1 = 587.1, k2 = 25,067, μ = 5,579); the stages here (seed 7) are none of its search's.
 
-They are *evaluated*, not tuned (written when the compiled kernel did not run the stage
-as built; it now does, ``bench_kernel_built.py``, at some 8–17 µs per lane and sample
-instead of the Python engine's ~300 µs, ``bench_stage_built.py``). Printed per design: the
-pass rate with its 95 % Wilson interval, the worst case of each constraint, median
+The first three are *evaluated*, not tuned. Printed per design: the pass rate with its
+95 % Wilson interval, the worst case of each constraint (run index, value), median
 updates/s and ripple; and the wall time. Run: ``python benchmarks/bench_moonshot.py
 [--stages 30] [--seed 7]``.
 
-Measured on 12 stages (seed 7), the moonshot is **not reached** by any of the three: the
-paper's design meets the spec on 0 of 12 (never settles, 9,990 updates/s, median ripple
-4 V, worst |x̃1| 2.2 µm), the relay on 0 of 12 (median ripple 51 V at 1,316 updates/s,
-worst |x̃1| 0.047 µm, a quiet trigger holding 0.026 µm on one stage), and the implicit law
-with the relay's gains on 0 of 12 (median ripple 45 V at 6,235 updates/s, worst |x̃1|
-0.030 µm): its one-step prediction knows neither the delay nor the slew limit nor the
-mode, so with them it chatters too. 2–3 s of wall time per 1 s run.
+Measured on the default 30 stages (seed 7; 2 shared cores, 2–5 s per design), the moonshot
+is **not reached** by any of the four: the paper's design meets the spec on 0 of 30 (95 %
+CI 0–11.4 %; never settles, 9,988 updates/s, worst |x̃1| 2.8 µm), the relay on 1 of 30
+(0.6–16.7 %; median ripple 45 V at 1,225 updates/s, worst |x̃1| 0.081 µm, a quiet trigger
+holding 0.052 µm), the implicit law with the relay's gains on 0 of 30 (0–11.4 %; median
+ripple 40 V at 6,176 updates/s, worst |x̃1| 0.036 µm: its one-step prediction knows neither
+the delay nor the slew limit nor the mode, so with them it chatters too), and the tuned
+design on 12 of 30 (40.0 %, 24.6–57.7 %; median 70 updates/s and 0 V ripple, but on the
+stages it misses the quiet trigger of (21) holds offsets up to 1.6 µm, and a run that settles
+late ripples up to 95 V).
 """
 
 import argparse
+import pathlib
 import time
+import warnings
 
 import numpy as np
 
 from piezo_control import ETSMC, PZS001, Actuator, Design, Mode, Sensor, Spec, Step
+from piezo_control.model.params import DesignWarning
 from piezo_control.model.uncertainty import perturbed
 from piezo_control.studies.montecarlo import monte_carlo
 
@@ -49,11 +56,18 @@ ACT = Actuator(tau=1e-4, u_min=0.0, u_max=150.0, slew_rate=3e4, delay=DT)
 SENSOR = Sensor(noise_std=5e-3, velocity="observer", observer="disturbance")
 MODE = Mode(700.0, 0.05, 0.01)
 RELAY = dict(c1=253.0, Ks=3118.0, sigma=0.5, mu=5167.0, L=10.0)
-DESIGNS = {
-    "paper": ETSMC(),
-    "relay": ETSMC(**RELAY),
-    "implicit": ETSMC(**{**RELAY, "mu": 500.0}, law="implicit", h_pred=2 * DT),
-}
+#: The design ``bench_moonshot_tune.py`` chose and saved (its controller; the loop is the
+#: same: the file holds this actuator, sensor, sampling and spec).
+TUNED = pathlib.Path(__file__).resolve().parents[1] / "examples" / "data" / \
+    "moonshot_design.json"
+with warnings.catch_warnings():        # (16) Ks > μ fails for the relay: it is a reference
+    warnings.simplefilter("ignore", DesignWarning)
+    DESIGNS = {
+        "paper": ETSMC(),
+        "relay": ETSMC(**RELAY),
+        "implicit": ETSMC(**{**RELAY, "mu": 500.0}, law="implicit", h_pred=2 * DT),
+        "tuned": Design.load(TUNED).controller,
+    }
 
 
 def main():

@@ -44,7 +44,48 @@ the design, and is not in the file).
 Run: ``python benchmarks/bench_moonshot_tune.py [--budget 600] [--stages 16]
 [--validation 64] [--popsize 24] [--seed 11] [--save examples/data/moonshot_design.json]``.
 
-Measured here: see the end of this docstring (filled in from the run).
+Measured here (2 shared cores; the default command, seed 11; the printout, rounded). The
+search: 480 designs × 16 stages in 446 s (tuning wall time with the five finalists 448 s,
+under the 15 min of the issue); no design passes every training run, even without the
+margin it is a pass rate that is being maximised. The DE ends on the super-twisting law
+with rule (21) every time; the weighted rule never led. Chosen (by the selection stages,
+10 of 16): ``law="super_twisting", rule="paper", c1 = 235.9, k1 = 587.1, k2 = 25,067,
+μ = 5,579`` (σ = 0.5, L = 10), saved as ``examples/data/moonshot_design.json``. On the 64
+fresh validation stages, the same noise for the three:
+
+========= ================ ========= ========== ========= =========== ========= =========
+design    pass (95 % CI)   worst t_s worst |x̃1| worst     worst       median    median
+                                     µm         quiet µm  updates/s   updates/s ripple V
+========= ================ ========= ========== ========= =========== ========= =========
+tuned     27/64, 30.9–54.4 % never   1.58       1.47      191         62        0
+paper     0/64, 0–5.7 %    never     3.12       0         9,995       9,988     2.39
+relay     2/64, 0.9–10.7 % never     0.091      0.067     1,398       1,212     46.2
+========= ================ ========= ========== ========= =========== ========= =========
+
+Worst ripple: tuned 87 V, paper 150 V, relay 48.7 V. Runs that miss each constraint, tuned:
+settling 21, error 35, ripple 24, quiet trigger 35, updates 0 (paper: 64, 64, 36, 0, 64;
+relay: 54, 61, 61, 21, 0). The voltage range holds for all (the amplifier clips). A larger
+training set (``--budget 400 --stages 24``: 585 s of search) chose ``c1 = 49.1, k1 = 1,145,
+k2 = 16,240, μ = 1,163`` (selection 11 of 24): 33 of 64 on the same validation (51.6 %,
+39.6–63.4 %; worst |x̃1| 0.61 µm, worst ripple 50 V) — within the first's interval; it was
+not chosen instead, as picking by the validation would make it no validation at all.
+
+So, honestly: **the moonshot is not reached.** The best design found meets the whole
+specification on about 4 stages in 10 (27/64, 95 % CI 31–54 %), against 0 and 3 % for the
+paper's design and the relay, and it does so by a strategy, not by a robust loop: the
+super-twisting command converges without chattering and rule (21), with a large μ, then
+goes quiet (median 62 updates/s, 0 V ripple). Where the transient ends within 0.01 µm the
+run passes; where it does not, (21) — whose level on the mixed (µm, µm/s) error is reached
+by the velocity, not by a position offset — stays quiet holding the offset (up to 1.5 µm),
+which the spec's quiet-trigger check names as a miss; the other failures settle too late and
+are still moving (ripple) after 0.3 s. What limits it: with 5 nm of noise every update moves
+the command by at least the noise over the stage gain (the ``x̃1/P`` term of (8) alone:
+0.27 V rms per update, by the law's arithmetic), so a loop that keeps updating breaks the
+2 V ripple, and a loop that stops updating cannot correct what ±20 % of model error leaves.
+The weighted rule, which sees position offsets, fires on the noise near the 0.01 µm error
+spec: in a probe (implicit law, ``c1 = 100, Ks = 3,000, h_pred = 1 ms``, 8 stages, not part
+of this script) θ_w = 3 nm gave 6,864 updates/s, 10 nm 1,876 updates/s and 18.7 V of
+ripple, 20 nm 582 updates/s and a 0.035 µm quiet offset.
 """
 
 import argparse
