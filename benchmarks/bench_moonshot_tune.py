@@ -44,14 +44,15 @@ the design, and is not in the file).
 Run: ``python benchmarks/bench_moonshot_tune.py [--budget 600] [--stages 16]
 [--validation 64] [--popsize 24] [--seed 11] [--save examples/data/moonshot_design.json]``.
 
-Measured here (2 shared cores; the default command, seed 11; the printout, rounded). The
-search: 480 designs × 16 stages in 446 s (tuning wall time with the five finalists 448 s,
-under the 15 min of the issue); no design passes every training run, even without the
-margin it is a pass rate that is being maximised. The DE ends on the super-twisting law
-with rule (21) every time; the weighted rule never led. Chosen (by the selection stages,
-10 of 16): ``law="super_twisting", rule="paper", c1 = 235.9, k1 = 587.1, k2 = 25,067,
-μ = 5,579`` (σ = 0.5, L = 10), saved as ``examples/data/moonshot_design.json``. On the 64
-fresh validation stages, the same noise for the three:
+Measured here (2 shared cores, seed 11; the printout, rounded). The search: the default
+600 designs × 16 stages in 565 s (tuning wall time with the five finalists 569 s, under the
+15 min of the issue; ``--budget 480``: 446 s and the same design chosen); no design passes
+every training run, so it is a pass rate, not a worst case, that is being maximised. The DE
+ends on the super-twisting law with rule (21) in every run measured here; the weighted
+rule never led. Chosen (by the selection stages, 10 of 16): ``law="super_twisting",
+rule="paper", c1 = 235.9, k1 = 587.1, k2 = 25,067, μ = 5,579`` (σ = 0.5, L = 10), saved as
+``examples/data/moonshot_design.json``. On the 64 fresh validation stages, the same noise
+for the three:
 
 ========= ================ ========= ========== ========= =========== ========= =========
 design    pass (95 % CI)   worst t_s worst |x̃1| worst     worst       median    median
