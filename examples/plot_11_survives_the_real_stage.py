@@ -6,7 +6,7 @@ A design that reaches nanometres on the one-degree-of-freedom model can do it as
 *sampled relay*: the command switching tens of volts at hundreds of hertz, filtered by the
 model's 15.9 Hz resonance. A real stage has more than that model. Its amplifier slews at a
 finite rate. The command reaches it a sample late. Its structure has modes above the first
-resonance. This tutorial puts four designs on the stage as it is built, side by side:
+resonance. This tutorial puts five designs on the stage as it is built, side by side:
 
 * ``paper``: the paper's settings (Table 1 model, ``c1 = 0.5, Ks = 8, μ = 0.1``);
 * ``relay``: the tuner's design of a ±10 % box for this spec (``c1 = 253, Ks = 3118,
@@ -14,7 +14,10 @@ resonance. This tutorial puts four designs on the stage as it is built, side by 
 * ``implicit``: the same gains with the implicit (Acary–Brogliato) switching term, which
   solves the sign at the next update, and ``μ = 500``;
 * ``super-twisting``: the second-order sliding mode, a continuous command (``k1 = 1000``,
-  ``k2 = 1.1 Ks``, ``μ = 500``).
+  ``k2 = 1.1 Ks``, ``μ = 500``);
+* ``searched``: a super-twisting design found by a budgeted search on 16 stages of the box
+  as built (``benchmarks/bench_moonshot_tune.py``, 600 designs in about 10 minutes), saved
+  as the design file ``examples/data/moonshot_design.json`` and loaded here.
 
 The stage is a ±20 % box around the PZS001 (``P, α, β, γ, M, B``). The amplifier gives
 0–150 V with a 0.1 ms lag and slews at 3e4 V/s; with the stack's capacitance ``C`` a
@@ -38,6 +41,7 @@ every verdict is the one assessment of the spec
 # limit and the transport delay. The controller's model is the nominal PZS001 *without*
 # the mode: the controller does not know the stage as built.
 import warnings
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -76,6 +80,15 @@ with warnings.catch_warnings():          # the relay's Ks < μ violates (16): sa
 DESIGNS = {name: Design(model=PZS001, controller=c, actuator=ACT, sensor=SENSOR,
                         trigger="periodic", dt=DT, spec=SPEC)
            for name, c in CONTROLLERS.items()}
+try:
+    HERE = Path(__file__).resolve().parent
+except NameError:  # run interactively from the examples directory
+    HERE = Path.cwd()
+searched = Design.load(HERE / "data" / "moonshot_design.json")
+print(f"{searched.name}: the file's amplifier, sampling and spec are this tutorial's:",
+      searched.actuator == ACT and searched.dt == DT and searched.spec == SPEC)
+# the same loop as the others (the same noise seed too): only the controller differs
+DESIGNS["searched"] = DESIGNS["paper"].replace(controller=searched.controller)
 STAGE = PZS001.replace(modes=(MODE,))
 print(DESIGNS["relay"].describe(STAGE, stage_name="PZS001 with a 700 Hz mode"))
 
@@ -185,11 +198,21 @@ for name, d in DESIGNS.items():
 #   through the observer, into the command at every update: about 3,500 updates/s and a
 #   23 V ripple, with 91 % of the AC power above 100 Hz. That is noise-driven motion, not a
 #   relay's limit cycle. Its ``k1`` here is a hand pick, not a tuned or certified design.
+# * The **searched** design is super-twisting too, but with a large ``μ``: once the command
+#   has converged, the trigger (21) goes quiet, at about 40 updates/s and with no ripple at
+#   all. That is its strength and its failure. Once the velocity has settled, (21) cannot
+#   see a position offset, so on the nominal stage it holds 0.017 µm. The spec names this a
+#   *quiet trigger* miss. It meets the whole spec on 6 of these 12 fresh stages. On 64
+#   fresh validation stages of the search benchmark it met it on 27 (42 %, 95 % CI
+#   31–54 %), against 0 for the paper's design and 2 for the relay.
 # * The paper's design never settles within 0.3 s; it is the slow reference.
 #
-# None of the four designs meets the moonshot spec, on the nominal stage or on any of the
-# fresh ones, and the verdicts name the constraints each one misses. That is the result,
-# not a failure of the tutorial. The stage as built is in the compiled kernel, so the tuner
+# The moonshot is not reached. No design here meets the spec on every fresh stage, and the
+# verdicts name the constraints each one misses. The two ways to fail pull against each
+# other. With 5 nm of noise, a loop that keeps updating moves its command by tenths of a
+# volt at each update and breaks the 2 V ripple limit. A loop that stops updating cannot
+# correct the offset that ±20 % of model error leaves. That is the result, not a failure of
+# the tutorial. The stage as built is in the compiled kernel, so the tuner
 # and Monte Carlo run it too: tune a design for your spec on the stage as you build it
 # (:func:`~piezo_control.tune`), then check it on fresh stages as above before you trust
 # it.
