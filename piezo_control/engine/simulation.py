@@ -28,12 +28,14 @@ import numpy as np
 from .._validate import as_executor, choice, integer, n_samples, positive, real
 from ..controllers.smc import ETSMCPolicy, surface
 from ..design import Design
+from ..model.element import HysteresisStage
 from ..model.params import ETSMC, PZS001, Actuator, BoucWenParams, as_actuator, as_params
 from ..model.reference import Reference, as_reference
 from ..sensing.sensor import as_sensor
 from .batch import Lane, kernel_runs, lane_runs, numba_available, run_batch
 from .built import BuiltStage, built_features, check_aliasing
 from .continuous import check_reference_bounds, run_continuous
+from .element_stage import ElementStage, check_element_loop
 from .policy import SensedPolicy
 from .records import MAX_EVENT_RATE, OK, STALLED, stall_message
 from .response import OUTPUT_LABELS, EventResponse, build_response
@@ -64,6 +66,11 @@ def _initial(initial_state):
                              f"sequence of 4 values [y, ydot, h, u(0-)], got {initial_state!r}")
     return tuple(real(f"`initial_state[{k!r}]`", v)
                  for k, v in zip(_INITIAL_KEYS, vals, strict=True))
+
+
+def _as_stage(value, name):
+    """The stage: a :class:`HysteresisStage` as it is, else a :class:`BoucWenParams`."""
+    return value if isinstance(value, HysteresisStage) else as_params(value, name)
 
 
 def as_policy(controller, model, actuator):
@@ -128,8 +135,12 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
         :class:`~piezo_control.Sine`) (in the earlier form: the horizon ``T``).
     T : float
         Horizon, s (> 0).
-    stage : BoucWenParams, optional
-        The stage (default: the design's model, a perfect model).
+    stage : BoucWenParams or HysteresisStage, optional
+        The stage (default: the design's model, a perfect model). A
+        :class:`~piezo_control.HysteresisStage` (e.g. a Prandtl–Ishlinskii element on the
+        mechanics ``M, B, K``) runs with the periodic trigger in the Python engine, with an
+        ideal amplifier (voltage limits only), no disturbance, and ``h(0) = 0`` (see
+        :ref:`exact-element-stage`); the controller's model stays Bouc-Wen.
 
     Other Parameters
     ----------------
@@ -237,7 +248,7 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
         if given:
             raise TypeError(f"simulate(design, ...): {', '.join(map(repr, given))} belong to "
                             "the design; use design.replace(...) (or `stage=` for the stage)")
-        stage = design.model if stage is None else as_params(stage, "stage")
+        stage = design.model if stage is None else _as_stage(stage, "stage")
         model, controller, trigger, dt = design.model, design.controller, design.trigger, \
             design.dt
         actuator, disturbance, sensor = design.actuator, design.disturbance, design.sensor
@@ -256,7 +267,7 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
             raise TypeError("simulate(): the reference and the horizon `T` are required")
         if stage is not None and params is not None:
             raise TypeError("give the stage as `stage` or as `params`, not both")
-        stage = as_params(PZS001 if stage is None and params is None else
+        stage = _as_stage(PZS001 if stage is None and params is None else
                           (stage if stage is not None else params),
                           "stage" if stage is not None else "params")
         controller = ETSMC() if controller is None else controller
@@ -271,6 +282,11 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
                             "carries its own model")
     if actuator is not None:
         as_actuator(actuator)
+    element_stage = isinstance(stage, HysteresisStage)
+    if element_stage and model is None and isinstance(controller, ETSMC):
+        raise TypeError(f"a HysteresisStage ({type(stage.element).__name__}) needs the "
+                        "controller's Bouc-Wen model: give `model=` (or use a Design, whose "
+                        "model it is)")
     policy = as_policy(controller, stage if model is None else model, actuator)
     choice("trigger", trigger, ("continuous", "periodic"))
     if trigger == "periodic":
@@ -300,8 +316,13 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
 
     if disturbance is not None:
         as_reference(disturbance, "disturbance")
-    built = built_features(stage, actuator)
-    if built:
+    if element_stage:
+        check_element_loop(stage, trigger=trigger, actuator=actuator,
+                           disturbance=disturbance, h0=h0, engine=engine)
+    built = [] if element_stage else built_features(stage, actuator)
+    if element_stage:
+        plant = ElementStage(stage, u0)
+    elif built:
         if trigger != "periodic" or disturbance is not None:
             raise ValueError(f"{', '.join(built)}: simulated with trigger='periodic' and no "
                              "disturbance only (the sampled engine of piezo_control.engine."
@@ -317,7 +338,7 @@ def simulate(design=None, reference=None, T=None, *, stage: BoucWenParams | None
         as_sensor(sensor, optional=False)
     if engine == "compiled" and not numba_available():
         raise ImportError("engine='compiled' needs numba: pip install 'piezo_control[fast]'")
-    if engine != "python" and numba_available():
+    if engine != "python" and not element_stage and numba_available():
         why = _not_compiled(controller, trigger, sensor, disturbance, (y0, v0, h0, u0))
         if why is None and built and not _on_samples(grid, T, dt):
             why = (f"{', '.join(built)} with output times between the samples (`timepts`): "

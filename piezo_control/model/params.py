@@ -680,7 +680,14 @@ PZS001_AMPLIFIER = Actuator(u_min=0.0, u_max=150.0)
 
 
 def as_params(value, name: str = "params"):
-    """``value`` if it is a :class:`BoucWenParams`, else ``TypeError``."""
+    """``value`` if it is a :class:`BoucWenParams`, else ``TypeError`` (which says, for a
+    :class:`~piezo_control.HysteresisStage`, that only ``simulate`` runs one)."""
+    if not isinstance(value, BoucWenParams) and hasattr(value, "element") and \
+            hasattr(value, "from_params"):
+        raise TypeError(f"`{name}` must be a BoucWenParams, got a HysteresisStage "
+                        f"({type(value.element).__name__}): a stage with another hysteresis "
+                        "element runs in simulate(..., stage=...) with the periodic trigger "
+                        "only, not in the compiled kernel, the batch engine or the C export")
     return instance(value, BoucWenParams, name, "a BoucWenParams")
 
 
