@@ -99,8 +99,8 @@ def test_closed_loop_matches_independent_reference(pi):
     du = np.diff(ref["u"])
     assert np.ptp(ref["u"]) > 100.0 and du.max() > 1.0 and du.min() < -1.0  # both ways
     assert np.abs(r.output("e")).max() < 0.3
-    np.testing.assert_allclose(r.output("y"), ref["y"], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(r.output("ydot"), ref["ydot"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(r.output("y"), ref["y"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.output("ydot"), ref["ydot"], rtol=0, atol=1e-10)
     np.testing.assert_allclose(r.output("h"), ref["h"], rtol=0, atol=1e-12)
     ev = np.flatnonzero(ref["event"])
     np.testing.assert_array_equal(r.t_events, r.time[ev])
