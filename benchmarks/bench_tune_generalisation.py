@@ -27,19 +27,30 @@ import time
 from piezo_control import ETSMC, PZS001, Actuator, Design, Spec, Step, tune
 from piezo_control.model.uncertainty import perturbed
 from piezo_control.sensing.sensor import Sensor
+from piezo_control.studies.tune_metrics import violations
 from piezo_control.studies.tuning import box_stages, evaluate
 
 SPEC = Spec(settling_time=0.3, error=0.01, updates_per_s=2000, u_min=0, u_max=150)
 ACT = Actuator(tau=1e-4, u_min=0.0, u_max=150.0)
 SENSOR = Sensor(noise_std=1e-3, velocity="observer", observer="kalman")
 NAMES = ("P", "alpha", "beta", "gamma", "M", "B")
+N_CORNERS = 2 ** len(NAMES)
 
 
 def hidden_check(design, stages, seed):
-    """The pass rate of ``design`` (an ETSMC) on ``stages`` with noise of study ``seed``."""
+    """The pass rate of ``design`` (an ETSMC) on ``stages`` with noise of study ``seed``,
+    its worst case, and the misses counted by constraint and by place (the 64 corners
+    first, then the interior draws)."""
     d = Design(controller=design, actuator=ACT, sensor=SENSOR, spec=SPEC)
     out = evaluate(d, stages=stages, references=Step(1.0), seed=seed)
-    return out["pass_rate"], out["worst"]
+    by_constraint, by_place = {}, {"corners": 0, "interior": 0}
+    for i, run in enumerate(out["runs"]):
+        missed = [k for k, v in violations(SPEC, run).items() if v > 0]
+        for k in missed:
+            by_constraint[k] = by_constraint.get(k, 0) + 1
+        if missed:
+            by_place["corners" if i < N_CORNERS else "interior"] += 1
+    return out["pass_rate"], out["worst"], by_constraint, by_place
 
 
 def timed(fn):
@@ -73,11 +84,12 @@ def main():
                                      budget=args.budget, seed=args.seed)
     for name, fn in runs.items():
         res, wall, cpu = timed(fn)
-        rate, worst = hidden_check(res.best, hidden, seed=4242)
+        rate, worst, by_constraint, by_place = hidden_check(res.best, hidden, seed=4242)
         lo, hi = rate.interval
         print(f"{name}: tuned in {wall:.0f} s wall ({cpu:.0f} s CPU), {res.n_designs} designs, "
               f"{res.n_runs} runs on {len(res.plants)} training stages, "
-              f"{len(res.rounds)} round(s); chosen c1 = {res.best.c1:.4g}, Ks = "
+              f"{len(res.rounds)} round(s); chosen law {res.best.law!r}, "
+              f"c1 = {res.best.c1:.4g}, Ks = "
               f"{res.best.Ks:.4g}, mu = {res.best.mu:.4g}")
         print(f"  training worst case: settling {res.metrics['settling_time_s']:.4g} s, "
               f"|x̃1| {res.metrics['error_um']:.4g} µm, {res.metrics['updates_per_s']:.0f} "
@@ -86,11 +98,13 @@ def main():
         print(f"  hidden ({len(hidden)} stages: 64 corners + {args.hidden} fresh draws, new "
               f"noise): {rate.describe()}; worst settling {worst['settling_time_s']:.4g} s, "
               f"|x̃1| {worst['error_um']:.4g} µm, {worst['updates_per_s']:.0f} updates/s")
+        print(f"  hidden misses by constraint {by_constraint}; by place {by_place}")
         report[name] = {"wall_s": wall, "cpu_s": cpu, "designs": res.n_designs,
                         "runs": res.n_runs, "rounds": len(res.rounds),
                         "best": res.best.as_dict(), "tuner_feasible": res.feasible,
                         "hidden_passed": rate.passed, "hidden_n": rate.n,
-                        "hidden_interval": [lo, hi], "hidden_worst": worst}
+                        "hidden_interval": [lo, hi], "hidden_worst": worst,
+                        "hidden_misses": by_constraint, "hidden_misses_where": by_place}
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(report, fh, indent=2, default=str)
