@@ -5,6 +5,7 @@ import json
 import warnings
 
 import matplotlib
+import numpy as np
 import pytest
 
 from piezo_control import (
@@ -176,3 +177,36 @@ def test_cli_needs_stages_and_a_spec(tmp_path, capsys):
                  "--out", str(tmp_path / "b")]) == 2
     assert "--spec" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_chosen_setting_at_the_end_of_its_range_is_reported():
+    # Only an update-rate limit and only mu searched: a larger threshold never fires more,
+    # so the start, placed at the top of mu's range (clipped), is the choice.
+    spec = Spec(updates_per_s=1e5, horizon=0.2)
+    d = Design(controller=ETSMC(c1=60.0, Ks=3000.0, sigma=0.5, mu=2000.0), spec=spec)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DesignWarning)
+        res = tune(d, references=Step(1.0), parameters=("mu",), budget=8, seed=0,
+                   bounds={"mu": (10.0, 1000.0)}, start=d.controller.replace(mu=1e6),
+                   rounds=0, margin=0.0)
+    assert res.best.mu == pytest.approx(1000.0)
+    assert res.at_bounds == {"mu": "upper"}
+    assert "At the end of its search range: mu (upper: 1000)" in res.report()
+    assert res.to_dict()["at_bounds"] == {"mu": "upper"}
+
+
+def test_at_bounds_against_a_grid_of_the_search_range():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DesignWarning)
+        res = tune(Design(spec=Spec(settling_time=0.2, horizon=0.4)), references=Step(1.0),
+                   budget=8, seed=0, rounds=0)
+    expected = {}
+    for name in res.parameters:
+        lo, hi, scale = res.bounds[name]
+        grid = np.geomspace(lo, hi, 101) if scale == "log" else np.linspace(lo, hi, 101)
+        v = getattr(res.best, name)
+        if v <= grid[1] * (1 + 1e-12):
+            expected[name] = "lower"
+        elif v >= grid[-2] * (1 - 1e-12):
+            expected[name] = "upper"
+    assert res.at_bounds == expected

@@ -9,7 +9,8 @@ import numpy as np
 from ..model.params import ETSMC
 from . import tune_metrics as ev
 
-__all__ = ["TuneResult", "pareto_mask", "rank", "REPORT_CHECK_EVENTS", "FRONT_METRICS"]
+__all__ = ["TuneResult", "pareto_mask", "rank", "REPORT_CHECK_EVENTS", "FRONT_METRICS",
+           "AT_BOUND"]
 
 #: The worst-case metrics of a row of the front, after the searched settings; the row ends
 #: with ``feasible, violation, binding``.
@@ -19,6 +20,9 @@ FRONT_METRICS = ("settling_time_s", "error_um", "updates_per_s", "max_abs_u_V", 
 #: Event budget of the check_etsmc run in :meth:`TuneResult.report` (its verdicts say when
 #: the run stopped at it).
 REPORT_CHECK_EVENTS = 100_000
+#: How close to an end of its search range (a fraction of the range, on its search scale)
+#: a chosen setting is reported as at that end (:attr:`TuneResult.at_bounds`).
+AT_BOUND = 0.01
 
 
 def _num(x):
@@ -168,6 +172,32 @@ class TuneResult:
             if bad:
                 return max(bad, key=lambda k: (bad[k], k))
         return self._best["binding"]
+
+    @property
+    def at_bounds(self) -> dict:
+        """The searched settings of :attr:`best` at an end of their search range:
+        ``{name: "lower" | "upper"}``.
+
+        A setting within :data:`AT_BOUND` of an end, measured on the scale it was searched
+        on (log or linear: the fraction of the range), is *at* it: the search may have
+        stopped there because of the range, not because of the problem, and a wider
+        ``bounds=`` may do better.
+        """
+        out = {}
+        for name in self.parameters:
+            lo, hi, scale = self.bounds[name]
+            v = getattr(self.best, name)
+            if v is None:
+                continue
+            if scale == "log":
+                x = math.log(v / lo) / math.log(hi / lo) if v > 0 else 0.0
+            else:
+                x = (v - lo) / (hi - lo)
+            if x <= AT_BOUND:
+                out[name] = "lower"
+            elif x >= 1.0 - AT_BOUND:
+                out[name] = "upper"
+        return out
 
     @property
     def metrics(self) -> dict:
@@ -328,6 +358,11 @@ class TuneResult:
         lines += ["", "Chosen design: " + ", ".join(f"{k} = {getattr(self.best, k):.6g}"
                                                    for k in self.parameters) + ".",
                   ""]
+        if self.at_bounds:
+            lines += ["At the end of its search range: " + ", ".join(
+                f"{k} ({end}: {self.bounds[k][0 if end == 'lower' else 1]:g})"
+                for k, end in self.at_bounds.items()) + "; a wider `bounds=` may do better.",
+                ""]
         if self.training_feasible:
             lines.append(f"On the training runs it meets the searched specification; the "
                          f"constraint closest to its limit is **{self._best['binding']}**.")
@@ -486,6 +521,7 @@ class TuneResult:
                 "stages": [p.as_dict() for p in self.plants],
                 "training_feasible": self.training_feasible, "binding_on": self.binding_on,
                 "design": self.design.to_dict(), "validation": self._validation_dict(),
+                "at_bounds": self.at_bounds,
                 "rounds": self.rounds}
 
     def _validation_dict(self):
