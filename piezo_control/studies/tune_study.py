@@ -87,6 +87,28 @@ def _workers(executor):
 
 
 def record(design, rows, spec, names, generation):
+    """One design's history record: its worst case over ``rows`` (its runs' metrics), the
+    violations of ``spec``, the fitness the search minimises, the binding constraint.
+
+    Parameters
+    ----------
+    design : ETSMC
+    rows : list of dict
+        The metrics of each of its runs.
+    spec : Spec
+        The specification the design is judged against (the tightened one in a search).
+    names : sequence of str
+        The searched settings, copied from ``design`` into the record.
+    generation : int
+        The generation of the search (-1: the baseline).
+
+    Returns
+    -------
+    dict
+        The settings, the worst-case metrics, ``feasible, violation, fitness, binding,
+        violations, generation, design``. The fitness is the worst-case update rate of a
+        feasible design, else :data:`INFEASIBLE` plus the total violation.
+    """
     worst = ev.worst_case(rows)
     viol = ev.violations(spec, worst)
     total = float(sum(viol.values()))
@@ -116,8 +138,8 @@ def _binding(spec, worst, viol):
 
 
 def make_study(model, plants, references, spec, actuator, sensor, trigger, dt, seed, executor,
-           chunksize, y_limit, progress, engine):
-    """The validated :class:`Study` of :func:`tune` and :func:`evaluate`."""
+               chunksize, y_limit, progress, engine):
+    """The validated :class:`Study` of :func:`~piezo_control.tune` and :func:`evaluate`."""
     model = as_params(model, "model")
     if plants is None:
         plants = [model]
@@ -164,7 +186,7 @@ def evaluate(design, model=None, *, stages=None, plants=None, references, spec=N
              chunksize=None, y_limit=1e3, engine="auto") -> dict:
     """One design's metrics on every run of a study, their worst case and the verdict.
 
-    The evaluation :func:`tune` applies to each candidate, for any design: use it to check
+    The evaluation :func:`~piezo_control.tune` applies to each candidate, for any design: use it to check
     a chosen design on other stages (a hidden set), another sensor seed or a longer
     horizon (``Spec(horizon=...)``).
 
@@ -186,7 +208,7 @@ def evaluate(design, model=None, *, stages=None, plants=None, references, spec=N
         Study seed of the noise (run ``(i, j)``: ``run_seed(seed, i · len(references) +
         j)``); ``TuneResult.seed`` reproduces the tuner's runs.
     model, plants, actuator, sensor, trigger, dt, executor, chunksize, y_limit, engine
-        As for :func:`tune`.
+        As for :func:`~piezo_control.tune`.
 
     Returns
     -------
@@ -230,7 +252,7 @@ _STOPPED = "the run did not reach its horizon (diverged, stalled or refused by t
 
 def design_loop(design, model, *, stages, plants, spec, actuator, sensor, trigger, dt, what,
           law=None, rule=None, base=None):
-    """``(Design, spec, stages or None)`` of either form of :func:`tune`/:func:`evaluate`."""
+    """``(Design, spec, stages or None)`` of either form of :func:`~piezo_control.tune`/:func:`evaluate`."""
     if plants is not None:
         if stages is not None:
             raise TypeError(f"{what}: give `stages` or its earlier name `plants`, not both")
