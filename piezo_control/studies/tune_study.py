@@ -186,9 +186,9 @@ def evaluate(design, model=None, *, stages=None, plants=None, references, spec=N
              chunksize=None, y_limit=1e3, engine="auto") -> dict:
     """One design's metrics on every run of a study, their worst case and the verdict.
 
-    The evaluation :func:`~piezo_control.tune` applies to each candidate, for any design: use it to check
-    a chosen design on other stages (a hidden set), another sensor seed or a longer
-    horizon (``Spec(horizon=...)``).
+    The evaluation :func:`~piezo_control.tune` applies to each candidate, for any design:
+    use it to check a chosen design on other stages (a hidden set), another sensor seed
+    or a longer horizon (``Spec(horizon=...)``).
 
     Parameters
     ----------
@@ -252,7 +252,8 @@ _STOPPED = "the run did not reach its horizon (diverged, stalled or refused by t
 
 def design_loop(design, model, *, stages, plants, spec, actuator, sensor, trigger, dt, what,
           law=None, rule=None, base=None):
-    """``(Design, spec, stages or None)`` of either form of :func:`~piezo_control.tune`/:func:`evaluate`."""
+    """``(Design, spec, stages or None)`` of either form of :func:`~piezo_control.tune` and
+    :func:`evaluate`."""
     if plants is not None:
         if stages is not None:
             raise TypeError(f"{what}: give `stages` or its earlier name `plants`, not both")
