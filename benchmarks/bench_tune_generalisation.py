@@ -16,8 +16,13 @@ Both chosen designs are then run on **hidden** stages no search saw: the 64 corn
 Printed: the hidden pass rate with its 95 % Wilson interval, the worst case, the tuner's
 own validation verdict, wall and CPU time.
 
+``--limits`` (``--limits-budget``, default 96) shows what limits it: the spec tuned on
+each of the two opposite corners alone (every parameter −10 %, every one +10 %; margin 0,
+no rounds) and on both together, for the laws ``"paper"``, ``"desired"`` and
+``"implicit"``.
+
 Run: ``python benchmarks/bench_tune_generalisation.py [--hidden 300] [--budget 200]
-[--skip-before] [--skip-after] [--json FILE]``.
+[--skip-before] [--skip-after] [--limits] [--json FILE]``.
 """
 
 import argparse
@@ -53,6 +58,34 @@ def hidden_check(design, stages, seed):
     return out["pass_rate"], out["worst"], by_constraint, by_place
 
 
+def limits(budget, seed):
+    """The spec tuned on the two opposite corners of the box, alone and together."""
+    corners = box_stages(PZS001, 0.1)
+    low, high = corners[0], corners[-1]            # every parameter -10 %, every one +10 %
+    out = {}
+    for law in ("paper", "desired", "implicit"):
+        for name, stages in (("-10 % corner", [low]), ("+10 % corner", [high]),
+                             ("both corners", [low, high])):
+            if law != "paper" and name != "both corners":
+                continue
+            d = Design(model=stages[0] if len(stages) == 1 else PZS001,
+                       controller=ETSMC(sigma=0.5, law=law), actuator=ACT, sensor=SENSOR,
+                       spec=SPEC)
+            (res, wall, _) = timed(lambda d=d, stages=stages: tune(
+                d, stages=stages, validation=stages, references=Step(1.0), budget=budget,
+                seed=seed, rounds=0, margin=0.0))
+            m = res.metrics
+            print(f"limits: law {law!r}, {name}: "
+                  f"{'meets' if res.training_feasible else 'misses'} the spec; worst "
+                  f"|x̃1| {m['error_um']:.4g} µm, {m['updates_per_s']:.0f} updates/s, "
+                  f"settling {m['settling_time_s']:.3g} s; c1 = {res.best.c1:.4g}, Ks = "
+                  f"{res.best.Ks:.4g}, mu = {res.best.mu:.4g}; at the end of its range: "
+                  f"{res.at_bounds or 'none'} ({wall:.0f} s)")
+            out[f"{law}, {name}"] = {"meets": res.training_feasible, "worst": m,
+                                     "best": res.best.as_dict(), "at_bounds": res.at_bounds}
+    return out
+
+
 def timed(fn):
     t0, c0 = time.perf_counter(), time.process_time()
     res = fn()
@@ -66,6 +99,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-before", action="store_true")
     ap.add_argument("--skip-after", action="store_true")
+    ap.add_argument("--limits", action="store_true")
+    ap.add_argument("--limits-budget", type=int, default=96)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     spread = dict.fromkeys(NAMES, 0.1)
@@ -105,6 +140,8 @@ def main():
                         "hidden_passed": rate.passed, "hidden_n": rate.n,
                         "hidden_interval": [lo, hi], "hidden_worst": worst,
                         "hidden_misses": by_constraint, "hidden_misses_where": by_place}
+    if args.limits:
+        report["limits"] = limits(args.limits_budget, args.seed)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(report, fh, indent=2, default=str)
