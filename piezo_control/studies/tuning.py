@@ -343,7 +343,8 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
     parameters : sequence of str, optional
         The searched settings (:func:`default_parameters` of the law and rule).
     bounds : dict, optional
-        ``{name: (low, high[, "log"|"linear"])}`` overriding :data:`DEFAULT_BOUNDS`.
+        ``{name: (low, high[, "log"|"linear"])}`` overriding :data:`DEFAULT_BOUNDS`; a
+        chosen setting at an end of its range is named by :attr:`TuneResult.at_bounds`.
     budget : int, optional
         Designs evaluated by the first search (each on every stage and reference).
     popsize : int, optional
