@@ -210,3 +210,15 @@ def test_at_bounds_against_a_grid_of_the_search_range():
         elif v >= grid[-2] * (1 - 1e-12):
             expected[name] = "upper"
     assert res.at_bounds == expected
+
+
+def test_the_weighted_rule_searches_its_level_not_mu():
+    base = ETSMC(c1=60.0, Ks=3000.0, sigma=0.5, mu=2000.0, rule="weighted")
+    d = Design(controller=base, spec=Spec(settling_time=0.2, horizon=0.4))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DesignWarning)
+        res = tune(d, references=Step(1.0), budget=8, seed=0, rounds=0)
+    assert res.parameters == ("c1", "Ks", "theta_w")
+    levels = {r["design"].theta_w for r in res.history}
+    assert len(levels) > 1 and all(1e-4 <= x <= 1.0 for x in levels)
+    assert {r["design"].mu for r in res.history} == {2000.0}

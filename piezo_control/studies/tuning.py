@@ -92,14 +92,15 @@ DEFAULT_BOUNDS = {
     "phi": (1e-4, 1e3, "log"), "sigma_r": (0.0, 0.5, "linear"),
     "lam": (1.0, 1e4, "log"), "theta_eta": (1e-4, 1.0, "log"),
     "theta_s": (1e-4, 1e3, "log"), "h_check": (1e-5, 1e-2, "log"),
-    "t_min": (0.0, 1e-2, "linear"),
+    "t_min": (0.0, 1e-2, "linear"), "theta_w": (1e-4, 1.0, "log"),
 }
 #: The ETSMC settings :func:`tune` can search.
 TUNABLE = tuple(DEFAULT_BOUNDS)
-#: Settings searched by default, per law and rule (in addition to ``c1, Ks, mu``).
+#: Settings searched by default, per law and rule (in addition to ``c1, Ks`` and, but for
+#: the rule ``"weighted"``, whose level is ``theta_w``, ``mu``).
 _LAW_PARAMETERS = {"integral": ("ki",), "adaptive": ("ka",), "boundary": ("phi",)}
 _RULE_PARAMETERS = {"relative": ("sigma_r",), "dynamic": ("lam",), "s_based": ("theta_s",),
-                    "dwell": ("t_min",)}
+                    "dwell": ("t_min",), "weighted": ("theta_w",)}
 #: With ``certify=True``, a trial with ``μ >= Ks`` is given ``μ = Ks (1 - CERTIFY_GAP)``.
 CERTIFY_GAP = 1e-6
 
@@ -109,9 +110,13 @@ def default_parameters(law="paper", rule="paper") -> tuple:
 
     ``c1`` (surface (7)), ``Ks`` (switching gain) and ``mu`` (which sets the trigger
     threshold ``σμ/(L‖c‖)`` of (21) with ``σ`` and ``L`` fixed: only their product with
-    ``μ`` matters to the law and the trigger), plus the variant's own setting.
+    ``μ`` matters to the law and the trigger), plus the variant's own setting. The rule
+    ``"weighted"`` fires on its own level ``theta_w`` (µm), which replaces ``mu`` (it
+    does not enter the trigger, nor a law other than ``"boundary"``, which searches
+    ``phi``).
     """
-    return ("c1", "Ks", "mu") + _LAW_PARAMETERS.get(law, ()) + _RULE_PARAMETERS.get(rule, ())
+    head = ("c1", "Ks") if rule == "weighted" else ("c1", "Ks", "mu")
+    return head + _LAW_PARAMETERS.get(law, ()) + _RULE_PARAMETERS.get(rule, ())
 
 
 class _Space:
