@@ -19,7 +19,7 @@ own validation verdict, wall and CPU time.
 ``--limits`` (``--limits-budget``, default 96) shows what limits it: the spec tuned on
 each of the two opposite corners alone (every parameter −10 %, every one +10 %; margin 0,
 no rounds) and on both together, for the laws ``"paper"``, ``"desired"`` and
-``"implicit"``.
+``"implicit"`` with the rules ``"paper"`` (21) and ``"weighted"`` (its level searched).
 
 Run: ``python benchmarks/bench_tune_generalisation.py [--hidden 300] [--budget 200]
 [--skip-before] [--skip-after] [--limits] [--json FILE]``.
@@ -63,26 +63,27 @@ def limits(budget, seed):
     corners = box_stages(PZS001, 0.1)
     low, high = corners[0], corners[-1]            # every parameter -10 %, every one +10 %
     out = {}
-    for law in ("paper", "desired", "implicit"):
-        for name, stages in (("-10 % corner", [low]), ("+10 % corner", [high]),
-                             ("both corners", [low, high])):
-            if law != "paper" and name != "both corners":
-                continue
-            d = Design(model=stages[0] if len(stages) == 1 else PZS001,
-                       controller=ETSMC(sigma=0.5, law=law), actuator=ACT, sensor=SENSOR,
-                       spec=SPEC)
-            (res, wall, _) = timed(lambda d=d, stages=stages: tune(
-                d, stages=stages, validation=stages, references=Step(1.0), budget=budget,
-                seed=seed, rounds=0, margin=0.0))
-            m = res.metrics
-            print(f"limits: law {law!r}, {name}: "
-                  f"{'meets' if res.training_feasible else 'misses'} the spec; worst "
-                  f"|x̃1| {m['error_um']:.4g} µm, {m['updates_per_s']:.0f} updates/s, "
-                  f"settling {m['settling_time_s']:.3g} s; c1 = {res.best.c1:.4g}, Ks = "
-                  f"{res.best.Ks:.4g}, mu = {res.best.mu:.4g}; at the end of its range: "
-                  f"{res.at_bounds or 'none'} ({wall:.0f} s)")
-            out[f"{law}, {name}"] = {"meets": res.training_feasible, "worst": m,
-                                     "best": res.best.as_dict(), "at_bounds": res.at_bounds}
+    cases = [("paper", "paper", "-10 % corner", [low]),
+             ("paper", "paper", "+10 % corner", [high])]
+    cases += [(law, rule, "both corners", [low, high]) for rule in ("paper", "weighted")
+              for law in ("paper", "desired", "implicit")]
+    for law, rule, name, stages in cases:
+        d = Design(model=stages[0] if len(stages) == 1 else PZS001,
+                   controller=ETSMC(sigma=0.5, law=law, rule=rule), actuator=ACT,
+                   sensor=SENSOR, spec=SPEC)
+        (res, wall, _) = timed(lambda d=d, stages=stages: tune(
+            d, stages=stages, validation=stages, references=Step(1.0), budget=budget,
+            seed=seed, rounds=0, margin=0.0))
+        m = res.metrics
+        print(f"limits: law {law!r}, rule {rule!r}, {name}: "
+              f"{'meets' if res.training_feasible else 'misses'} the spec; worst "
+              f"|x̃1| {m['error_um']:.4g} µm, {m['updates_per_s']:.0f} updates/s, "
+              f"settling {m['settling_time_s']:.3g} s; c1 = {res.best.c1:.4g}, Ks = "
+              f"{res.best.Ks:.4g}, mu = {res.best.mu:.4g}, theta_w = {res.best.theta_w:.3g}; "
+              f"at the end of its range: {res.at_bounds or 'none'} ({wall:.0f} s)")
+        out[f"{law}, {rule}, {name}"] = {"meets": res.training_feasible, "worst": m,
+                                         "best": res.best.as_dict(),
+                                         "at_bounds": res.at_bounds}
     return out
 
 
