@@ -239,7 +239,8 @@ def test_result_front_report_plot():
 def test_default_parameters_and_bad_arguments():
     assert default_parameters() == ("c1", "Ks", "mu")
     assert default_parameters("integral", "s_based") == ("c1", "Ks", "mu", "ki", "theta_s")
-    assert default_parameters("implicit", "weighted") == ("c1", "Ks", "theta_w")
+    assert default_parameters("implicit", "weighted") == ("c1", "Ks", "h_pred", "theta_w")
+    assert default_parameters("super_twisting") == ("c1", "mu", "k1", "k2")
     ok = dict(references=Step(1.0), spec=SPEC, budget=8)
     for kw, exc, match in [
             ({"spec": {"error": 1}}, TypeError, "spec"),

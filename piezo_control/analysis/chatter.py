@@ -155,11 +155,13 @@ def _segments(t, u, actuator, t0, t1):
         du = wk - vk
         s1 = 0.0 if k == 0 else slew_ramp_end(du, tau, S)
         sgn = 1.0 if du > 0.0 else -1.0
-        if s1 > 0.0 and lo < ck + s1:                   # on the ramp
+        ramp = s1 > 0.0 and lo < ck + s1
+        if ramp:                                        # on the ramp
             b = min(hi, ck + s1)
             seg.append((lo, b - lo, vk + sgn * S * (lo - ck), sgn * S, 0.0))
             lo = b
-        if lo < hi or not seg:
+        # after the ramp (a hold starting at t1 counts: its right-hand rate is in)
+        if (lo < hi or not ramp) and lo <= hi:
             if tau == 0.0 or k == 0:
                 seg.append((lo, hi - lo, wk, 0.0, 0.0))
             else:                                       # the exponential from ck + s1

@@ -66,10 +66,11 @@ class StageSource:
     stages with fresh noise, or on the list given as ``validation``).
     """
 
-    def __init__(self, design, stages, box, n_stages, validation, seed):
+    def __init__(self, design, stages, box, n_stages, validation, seed, modes=()):
         from ..model.uncertainty import perturbed
 
         self.model, self.seed = design.model, seed
+        self.modes = tuple(modes)
         self.validation_given = None
         if validation is not None and not isinstance(validation, (int, np.integer)):
             if isinstance(validation, BoucWenParams):
@@ -91,7 +92,7 @@ class StageSource:
             self.spread = dict.fromkeys(("P", "alpha", "beta", "gamma", "M", "B"), self.rel)
             self._perturbed = perturbed
             n = DEFAULT_BOX_STAGES if n_stages is None else n_stages
-            self.corners = box_stages(self.model, self.rel)
+            self.corners = self._built(box_stages(self.model, self.rel))
             self.training = self.corners + self._draws(n, derived_seed(seed, 4))
             self.text = (f"the {len(self.corners)} corners of a ±{100 * self.rel:g} % box of "
                          f"P, alpha, beta, gamma, M, B and {n} uniform draws in it")
@@ -99,7 +100,7 @@ class StageSource:
             self.kind = "fit"
             self.fit = design.identification()
             n = DEFAULT_FIT_STAGES if n_stages is None else max(1, n_stages)
-            self.training = list(self.fit.sample(n, seed=derived_seed(seed, 4)))
+            self.training = self._built(self.fit.sample(n, seed=derived_seed(seed, 4)))
             if self.validation_given is None and self.n_validation < 1:
                 raise ValueError("`validation` must be >= 1: the fresh draws from the fit "
                                  "are the whole validation set")
@@ -108,6 +109,10 @@ class StageSource:
             if n_stages is not None:
                 raise TypeError("`n_stages` is the number of draws of a box or of the "
                                 "design's fit; with `stages` given it has no use")
+            if self.modes:
+                raise TypeError("`stage_modes` are put on the stages tune draws (a box or "
+                                "the design's fit); give the modes on the `stages` you "
+                                "give (BoucWenParams(modes=...))")
             self.kind = "given"
             if stages is None:
                 stages = [self.model]
@@ -124,12 +129,17 @@ class StageSource:
         """Whether every validation round can draw stages never used for training."""
         return self.kind != "given" and self.validation_given is None
 
+    def _built(self, stages):
+        """``stages`` with the structural ``modes`` of the stage as built (none: as drawn)."""
+        return [p.replace(modes=self.modes) if self.modes else p for p in stages]
+
     def _draws(self, n, seed):
         if not n:
             return []
         if self.kind == "fit":
-            return list(self.fit.sample(n, seed=seed))
-        return list(self._perturbed(self.model, self.spread, n, seed=seed, kind="uniform"))
+            return self._built(self.fit.sample(n, seed=seed))
+        return self._built(self._perturbed(self.model, self.spread, n, seed=seed,
+                                           kind="uniform"))
 
     def validation(self, round_):
         """``(stages, description)`` of validation round ``round_``."""

@@ -60,7 +60,7 @@ from .._validate import (
 from ..analysis.theorems import lipschitz_constant
 from ..design import Design
 from ..identification.optimisers import GLOBAL_METHODS
-from ..model.params import ETSMC, BoucWenParams, DesignWarning, as_actuator
+from ..model.params import ETSMC, BoucWenParams, DesignWarning, Mode, as_actuator
 from . import tune_metrics as ev
 from .assessment import pass_rate
 from .spec import Spec
@@ -93,16 +93,31 @@ DEFAULT_BOUNDS = {
     "lam": (1.0, 1e4, "log"), "theta_eta": (1e-4, 1.0, "log"),
     "theta_s": (1e-4, 1e3, "log"), "h_check": (1e-5, 1e-2, "log"),
     "t_min": (0.0, 1e-2, "linear"), "theta_w": (1e-4, 1.0, "log"),
+    "h_pred": (1e-5, 1e-2, "log"), "k1": (1.0, 1e5, "log"), "k2": (1.0, 1e7, "log"),
 }
 #: The ETSMC settings :func:`tune` can search.
 TUNABLE = tuple(DEFAULT_BOUNDS)
 #: Settings searched by default, per law and rule (in addition to ``c1, Ks`` and, but for
 #: the rule ``"weighted"``, whose level is ``theta_w``, ``mu``).
-_LAW_PARAMETERS = {"integral": ("ki",), "adaptive": ("ka",), "boundary": ("phi",)}
+_LAW_PARAMETERS = {"integral": ("ki",), "adaptive": ("ka",), "boundary": ("phi",),
+                   "implicit": ("h_pred",), "super_twisting": ("k1", "k2")}
 _RULE_PARAMETERS = {"relative": ("sigma_r",), "dynamic": ("lam",), "s_based": ("theta_s",),
                     "dwell": ("t_min",), "weighted": ("theta_w",)}
 #: With ``certify=True``, a trial with ``μ >= Ks`` is given ``μ = Ks (1 - CERTIFY_GAP)``.
 CERTIFY_GAP = 1e-6
+
+
+def _stage_modes(modes) -> tuple:
+    """``stage_modes`` of :func:`tune`, validated (a sequence of :class:`Mode`)."""
+    if modes is None:
+        return ()
+    if isinstance(modes, Mode):
+        modes = (modes,)
+    modes = tuple(modes)
+    for i, m in enumerate(modes):
+        if not isinstance(m, Mode):
+            raise TypeError(f"`stage_modes[{i}]` must be a Mode, got {type(m).__name__}")
+    return modes
 
 
 def default_parameters(law="paper", rule="paper") -> tuple:
@@ -113,9 +128,12 @@ def default_parameters(law="paper", rule="paper") -> tuple:
     ``μ`` matters to the law and the trigger), plus the variant's own setting. The rule
     ``"weighted"`` fires on its own level ``theta_w`` (µm), which replaces ``mu`` (it
     does not enter the trigger, nor a law other than ``"boundary"``, which searches
-    ``phi``).
+    ``phi``). The implicit law searches its prediction step ``h_pred``; super-twisting its
+    gains ``k1, k2`` in place of ``Ks`` (which only sets their defaults).
     """
     head = ("c1", "Ks") if rule == "weighted" else ("c1", "Ks", "mu")
+    if law == "super_twisting":     # Ks only sets the defaults of k1, k2, searched instead
+        head = tuple(k for k in head if k != "Ks")
     return head + _LAW_PARAMETERS.get(law, ()) + _RULE_PARAMETERS.get(rule, ())
 
 
@@ -295,7 +313,7 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
          budget=200, popsize=None, start=None, baseline=None, seed=None, executor=None,
          chunksize=None, y_limit=1e3, engine="auto", method="ade-jaya", progress=False,
          plants=None, actuator=None, sensor=None, law=None, rule=None, trigger=None,
-         dt=None, base=None, certify=False) -> TuneResult:
+         dt=None, base=None, certify=False, stage_modes=None) -> TuneResult:
     """Search the ETSMC settings that meet ``spec`` on every stage with the fewest updates,
     and check the choice on stages and noise the search never saw.
 
@@ -361,6 +379,11 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
     baseline : ETSMC, optional
         A design evaluated on the same runs for comparison (default: the paper's,
         :class:`~piezo_control.ETSMC()` with the study's law and rule).
+    stage_modes : sequence of Mode, optional
+        Structural modes of the stage as built (:class:`~piezo_control.Mode`), put on every
+        stage the tuner draws, for training and validation (a box or the design's fit); the
+        design's model, the controller's, stays without them. With given ``stages``, give
+        the modes on them instead.
     certify : bool, optional
         Search only designs with (16) ``Ks > μ`` (a trial with ``μ >= Ks`` gets ``μ`` just
         below ``Ks``) and Assumption 2 (``L`` raised to the model's Lipschitz constant, the
@@ -466,7 +489,8 @@ def tune(design, *, stages=None, references, spec=None, box=None, n_stages=None,
     _check_generation(popsize, _count(stages, n_stages, DEFAULT_BOX_STAGES),
                       _count(validation, validation, DEFAULT_VALIDATION), references,
                       spec.T, d.dt or 1e-4)
-    source = StageSource(d, stages, box, n_stages, validation, seed)
+    source = StageSource(d, stages, box, n_stages, validation, seed,
+                         _stage_modes(stage_modes))
     rounds = integer("rounds", rounds, 0)
     study = make_study(d.model, source.training, references, spec, d.actuator, d.sensor,
                    d.trigger, d.dt or 1e-4, seed, executor, chunksize, y_limit, progress,
