@@ -6,6 +6,7 @@ branch at an event on ``h = 0``; the sampled mechanics use ``scipy.linalg.expm``
 augmented (zero-order-hold) matrix.
 """
 
+import importlib.util
 from types import SimpleNamespace
 
 import numpy as np
@@ -95,3 +96,26 @@ def compiled_kernel_loaded():
     from piezo_control import Step, simulate
 
     simulate(Step(1.0), 0.001, trigger="periodic", dt=1e-4)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session):
+    """With pytest-xdist: compile the numba kernel once, in the controller, before the
+    workers start (xdist starts them in its own, last, ``pytest_sessionstart``).
+
+    On a fresh install numba's cache is empty, and each worker would compile the kernel
+    (some 45 s of CPU) at its first periodic simulation; compiled here, numba writes its
+    cache next to the module and every worker loads it in about a second. The workers'
+    tests are unchanged: whatever happens here (numba missing, a compilation error), they
+    run the kernel themselves, so nothing is hidden from them.
+    """
+    config = session.config
+    if (hasattr(config, "workerinput") or config.pluginmanager.getplugin("dsession") is None
+            or importlib.util.find_spec("numba") is None):
+        return
+    try:
+        from piezo_control import Step, simulate
+
+        simulate(Step(1.0), 0.001, trigger="periodic", dt=1e-4)
+    except Exception:       # the workers meet (and report) any error
+        pass

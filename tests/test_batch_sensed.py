@@ -204,6 +204,12 @@ def _mixed():
     return cases
 
 
+#: simulate()'s ``y`` is compared on every GRID-th sample instant: between events each point
+#: of the response is a lagged hold evaluated in Python, and the record (every sample) is
+#: compared with the scalar engine's in full anyway.
+GRID = 5
+
+
 def _check_lanes(cases, ref, T, y_limit):
     """Run ``cases`` as one batch; each lane against the scalar engine.
 
@@ -211,11 +217,13 @@ def _check_lanes(cases, ref, T, y_limit):
     """
     lanes = [Lane(*c[:4], y_limit, c[4]) for c in cases]
     b = run_batch(lanes, ref, T, DT, record="full", backend="numba")
+    grid = (np.arange(n_samples(T, DT, rows=24)) * DT)[::GRID]   # simulate()'s, thinned
     statuses, clipped = [], 0
     for i, (case, run) in enumerate(zip(cases, lane_runs(b), strict=True)):
         stage, model, design, act, sensor = case
         r = simulate(ref, T, params=stage, model=model, controller=design, actuator=act,
-                     sensor=sensor, trigger="periodic", dt=DT, y_limit=y_limit)
+                     sensor=sensor, trigger="periodic", dt=DT, y_limit=y_limit,
+                     timepts=grid)
         statuses.append(r.status)
         assert (run.status, run.message, run.t_end) == (r.status, r.message, r.t_final), i
         got, want = run.arrays(), _scalar_run(case, ref, T, y_limit)
@@ -223,7 +231,8 @@ def _check_lanes(cases, ref, T, y_limit):
         for f in FIELDS:
             np.testing.assert_array_equal(got[f], want[f], err_msg=f"lane {i} {f}")
         np.testing.assert_array_equal(got["t"][got["event"] > 0.5], r.t_events)
-        np.testing.assert_array_equal(got["y"], r.output("y")[:got["y"].size])
+        y_grid = got["y"][::GRID]
+        np.testing.assert_array_equal(y_grid, r.output("y")[:y_grid.size])
         assert b.events[i] == r.n_events
         clipped += np.isin(got["u"], (act.u_min, act.u_max)).any()
     return statuses, clipped
@@ -294,9 +303,10 @@ def test_max_events_and_y_limit_stop_sensed_lanes_as_the_scalar_engine_does():
         lanes = [Lane(*c[:4], y_limit, c[4]) for c in cases]
         b = run_batch(lanes, Step(1.0), 0.2, DT, record="full", max_events=max_events)
         for case, run in zip(cases, lane_runs(b), strict=True):
+            # the stop only: the response on a grid is _check_lanes's (timepts: one point)
             r = simulate(Step(1.0), 0.2, params=case[0], model=case[1], controller=case[2],
                          actuator=case[3], sensor=case[4], trigger="periodic", dt=DT,
-                         y_limit=y_limit, max_events=max_events)
+                         y_limit=y_limit, max_events=max_events, timepts=[0.0])
             assert (run.status, run.message, run.t_end) == (r.status, r.message, r.t_final)
             want = _scalar_run(case, Step(1.0), 0.2, y_limit, max_events=max_events)
             for f in ("y", "u", "event"):

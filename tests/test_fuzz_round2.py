@@ -4,7 +4,10 @@ API cases check the promise of the earlier rounds (``refused``/``promise`` of
 test_issue14_reproducers: a ValueError/TypeError naming the argument within seconds, or a
 valid result). Command-line cases run the real command in a fresh interpreter
 (``python -m piezo_control.cli``, this worktree's code): exit status 2, one line on stderr
-naming the option or field, no traceback, nothing written.
+naming the option or field, no traceback, nothing written. The ones that load the whole
+study (a robustness budget, a simulation stopped at its time limit) call ``main`` in this
+process (``cli`` of test_issue14_reproducers), the same code without a fresh interpreter's
+imports; each of those commands keeps a case in a fresh interpreter here.
 """
 
 import json
@@ -19,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_export import CC, CFLAGS, STIFF, needs_cc, run_harness
-from test_issue14_reproducers import assert_user_error, promise, refused
+from test_issue14_reproducers import assert_user_error, cli, promise, refused
 
 import piezo_control as pc
 from piezo_control import PZS001, Step
@@ -120,8 +123,8 @@ def test_cli_robustness_count_bounded(tmp_path):
 
 def test_cli_robustness_study_over_budget_refused(tmp_path):
     # 2 variants x (100,000 draws + 64 corners) x 1001 samples of x̃1, twice: over 4 GiB
-    proc = run_cli("robustness", "--n", "100000", "--box", "0.1", "--variant", "paper",
-                   "--variant", "robust", "--out", tmp_path / "o", cwd=tmp_path)
+    proc = cli("robustness", "--n", "100000", "--box", "0.1", "--variant", "paper",
+               "--variant", "robust", "--out", tmp_path / "o")
     assert_user_error(proc, "GiB")
     assert "200,128 runs" in proc.stderr
     assert not (tmp_path / "o").exists()
@@ -349,8 +352,8 @@ def test_limits_validated(kw, name):
 
 def test_cli_simulate_max_wall(tmp_path):
     out = tmp_path / "sim"
-    proc = run_cli("simulate", "--horizon", "100", "--max-wall", "0.2", "--no-progress",
-                   "--out", out, cwd=tmp_path, timeout=300)
+    proc = cli("simulate", "--horizon", "100", "--max-wall", "0.2", "--no-progress",
+               "--out", out, timeout=300)
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
     assert "stopped at the time limit" in proc.stdout
@@ -391,7 +394,13 @@ def _interrupted(delay, out):
     return proc.returncode, err
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.001, 0.005, 0.02, 0.05, 0.1, 0.2, 0.4, 0.8])
+# four moments in the default run (at once, inside the imports, later); the five between
+# them, each another fresh interpreter, in CI's second step (``-m slow``)
+@pytest.mark.parametrize("delay", [0.0, pytest.param(0.001, marks=pytest.mark.slow),
+                                   pytest.param(0.005, marks=pytest.mark.slow), 0.02,
+                                   pytest.param(0.05, marks=pytest.mark.slow),
+                                   pytest.param(0.1, marks=pytest.mark.slow), 0.2,
+                                   pytest.param(0.4, marks=pytest.mark.slow), 0.8])
 def test_ctrl_c_from_the_first_moment_is_quiet(delay, tmp_path):
     out = tmp_path / "sim"
     status, err = _interrupted(delay, out)
