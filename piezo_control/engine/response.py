@@ -206,8 +206,14 @@ def build_response(run, grid, stage, reference, *, model, actuator, policy, cont
     ``stage`` is the :class:`~piezo_control.engine.stage.Stage` that was simulated.
     """
     ev = run.arrays()
+    # a stopped run's trajectory ends at t_end: the later grid points are NaN, not evaluated
+    n = grid.size if run.status == 0 else int(np.count_nonzero(grid <= run.t_end))
     with np.errstate(over="ignore", invalid="ignore"):  # a failed run may hold inf
-        y, v, u, aux, h, xd, xd1, xd2 = outputs_on_grid(grid, ev, stage, reference)
+        y, v, u, aux, h, xd, xd1, xd2 = (
+            np.concatenate([a, np.full(grid.size - n, np.nan)])
+            for a in outputs_on_grid(grid[:n], ev, stage, reference))
+        if n < grid.size:
+            xd, xd1, xd2, _ = reference.derivatives(grid)
         e1, e2 = y - xd, v - xd1
         if getattr(policy, "aux_label", "s") == "s":   # the SMC's s on the grid, not held
             aux = surface(e1, e2, policy.controller.c1)
