@@ -72,7 +72,7 @@ def test_hf_power_against_the_fft_of_a_fine_signal(tau):
     window = (0.02, 0.09)
     W = window[1] - window[0]
     act = Actuator(tau=tau)
-    N = 2 ** 21
+    N = 2 ** 19     # the FFT's own error is under 6e-6 here (1e-6 with 2 ** 21)
     tt = window[0] + np.arange(N) * (W / N)
     v = _v_superposed(tt, t, u, tau)
     p = np.abs(np.fft.rfft(v - v.mean())) ** 2
@@ -80,7 +80,7 @@ def test_hf_power_against_the_fft_of_a_fine_signal(tau):
     for freq in (50.0, 300.0, 1000.0):
         want = p[f > freq].sum() / p[1:].sum()
         assert stack_voltage_hf_power(t, u, act, window, freq) == pytest.approx(want,
-                                                                               abs=2e-4)
+                                                                               abs=5e-5)
 
 
 def test_constant_voltage_has_no_chatter():
