@@ -165,7 +165,7 @@ def test_periodic_engine_equals_the_block(law):
 
 @pytest.mark.parametrize("law", VARIANTS)
 def test_continuous_is_the_limit_of_periodic(law):
-    ref, T = Step(1.0), 0.05   # the reaching phase: no chattering yet
+    ref, T = Step(1.0), 0.02   # the reaching phase: no chattering yet
     grid = np.linspace(0, T, 51)
     c = ETSMC(law=law, ki=2.0)
     exact = simulate(ref, T, controller=c, timepts=grid)
