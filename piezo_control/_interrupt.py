@@ -17,7 +17,7 @@ import signal
 import sys
 
 __all__ = ["MESSAGE", "STATUS", "install", "release", "finished", "running_cli",
-           "exit_interrupted"]
+           "exit_interrupted", "interrupted"]
 
 MESSAGE = "piezo-control: interrupted"
 #: Exit status of an interrupted command (128 + SIGINT, the shell's convention).
@@ -45,10 +45,24 @@ def _quit(signum, frame):  # pragma: no cover - runs in a subprocess (test_cli_i
     os._exit(STATUS)
 
 
+#: Set once a Ctrl-C reached the command after :func:`release`.
+_received = False
+
+
+def _raise(signum, frame):  # pragma: no cover - runs in a subprocess (test_fuzz_round2)
+    """Python's own handler, remembering that it ran: a ``KeyboardInterrupt`` raised
+    inside an extension module's import (numpy turns it into an ``ImportError``) is still
+    recognised as the interrupt it was (:func:`interrupted`)."""
+    global _received
+    _received = True
+    raise KeyboardInterrupt
+
+
 def install() -> None:
     """Set the quiet SIGINT handler if this process is the command line."""
     try:
-        if running_cli() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        if running_cli() and signal.getsignal(signal.SIGINT) in (signal.default_int_handler,
+                                                                _raise):
             signal.signal(signal.SIGINT, _quit)
     except (ValueError, OSError):  # not the main thread, or no signals here
         pass
@@ -57,7 +71,14 @@ def install() -> None:
 def release() -> None:
     """Give SIGINT back to Python (``KeyboardInterrupt``) if :func:`install` set it."""
     if signal.getsignal(signal.SIGINT) is _quit:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGINT, _raise)
+
+
+def interrupted() -> bool:
+    """True once a Ctrl-C reached the command line after :func:`release`: an exception
+    that follows it (an import that turned the ``KeyboardInterrupt`` into an
+    ``ImportError``) is the interrupt, not an error."""
+    return _received
 
 
 def exit_interrupted() -> None:

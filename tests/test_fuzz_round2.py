@@ -425,3 +425,30 @@ def test_cli_out_below_a_file_names_the_folder_given(tmp_path):
     proc = run_cli("simulate", "--horizon", "0.1", "--out", tmp_path / "f" / "o", cwd=tmp_path)
     assert_user_error(proc, str(tmp_path / "f" / "o"))
     assert (tmp_path / "f").read_text() == "x"
+
+
+def test_an_import_error_after_a_ctrl_c_is_the_interrupt(monkeypatch, capsys):
+    """A Ctrl-C inside an extension module's import reaches the command as an ImportError
+    (numpy: 'PyCapsule_Import could not import module "datetime"'); once the command's
+    SIGINT handler has seen the Ctrl-C it is the interrupt: one line, 130. Without a
+    Ctrl-C the ImportError is a bug and propagates."""
+    import piezo_control.cli as cli
+    from piezo_control import _interrupt
+    from piezo_control.cli import main
+
+    def broken(args):
+        raise ImportError('PyCapsule_Import could not import module "datetime"')
+
+    original = cli.build_parser
+
+    def build_parser():
+        p = original()
+        p._subparsers._group_actions[0].choices["simulate"].set_defaults(func=broken)
+        return p
+
+    monkeypatch.setattr(cli, "build_parser", build_parser)
+    with pytest.raises(ImportError):
+        main(["simulate", "--horizon", "0.01"])
+    monkeypatch.setattr(_interrupt, "_received", True)
+    assert main(["simulate", "--horizon", "0.01"]) == 130
+    assert capsys.readouterr().err.strip().endswith("piezo-control: interrupted")

@@ -102,16 +102,27 @@ def main(argv=None) -> int:
             return 2
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
-        _interrupt.install()  # a second Ctrl-C while this is printed: as quiet
-        print(_interrupt.MESSAGE, file=sys.stderr)
-        _interrupt.exit_interrupted()   # the command line ends here, with 130
-        return _interrupt.STATUS
+        return _interrupted()
     except (ValueError, TypeError, OSError, OverflowError, FloatingPointError,
             MemoryError) as exc:
+        if _interrupt.interrupted():    # the Ctrl-C, turned into another error
+            return _interrupted()
         _interrupt.install()  # a Ctrl-C while the error is printed: quiet, 130
         if isinstance(exc, MemoryError):
             exc = "out of memory; use a shorter horizon, a larger --dt or fewer samples"
         print(f"piezo-control {command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except Exception:
+        if _interrupt.interrupted():    # e.g. numpy's ImportError of an interrupted import
+            return _interrupted()
+        raise
     finally:
         _interrupt.finished()  # a Ctrl-C while the interpreter exits is ignored
+
+
+def _interrupted() -> int:
+    """Say ``piezo-control: interrupted`` and end the command line with 130."""
+    _interrupt.install()  # a second Ctrl-C while this is printed: as quiet
+    print(_interrupt.MESSAGE, file=sys.stderr)
+    _interrupt.exit_interrupted()   # the command line ends here, with 130
+    return _interrupt.STATUS
