@@ -285,8 +285,10 @@ def etsmc_event(u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max):
 
 
 def implicit_event(u, h_model, e1, e2, xd, xd1, xd2, k, u_min, u_max, h):
-    """An event of the implicit law ``"implicit"`` (:func:`~piezo_control.controllers.laws.
-    implicit_switch`, module notes of :mod:`piezo_control.controllers.laws`), on floats.
+    """An event of the implicit law ``"implicit"`` (module notes of
+    :mod:`piezo_control.controllers.laws`), on floats.
+
+    The switching value is :func:`~piezo_control.controllers.laws.implicit_switch`.
 
     ``u₀`` the clipped law (8) at ``σ = 0``, ``ṡ₀ = -a (J(h⁻, u₀ - u) - h⁻)``,
     ``σ = sat((s + h ṡ₀)/(h Ks))``, the command the clipped (8) at ``σ``. The one
