@@ -87,15 +87,20 @@ def voltage_at_updates(t_events, u_events, actuator):
         :func:`~piezo_control.engine.stage.lag_voltage` without a slew limit); 0 V before
         the first.
     """
-    from ..engine.built import slew_voltage
-
     t = np.asarray(t_events, dtype=float)
     u = np.asarray(u_events, dtype=float)
     tau, S, _, _ = _amplifier(actuator)
-    c, w = _inputs_of(t, u, actuator)
-    out = np.empty(t.size)
+    return _voltages_before(*_inputs_of(t, u, actuator), tau, S)
+
+
+def _voltages_before(c, w, tau, S):
+    """``v(c_k⁻)`` of the amplifier input ``w_k`` arriving at ``c_k`` (0 V before the
+    first): :func:`voltage_at_updates` once the input is known."""
+    from ..engine.built import slew_voltage
+
+    out = np.empty(c.size)
     v = 0.0
-    for k in range(t.size):
+    for k in range(c.size):
         if k > 0:
             v = slew_voltage(v, w[k - 1], c[k] - c[k - 1], tau, S)
         out[k] = v
@@ -141,7 +146,7 @@ def _segments(t, u, actuator, t0, t1):
 
     tau, S, _, _ = _amplifier(actuator)
     c_in, w = _inputs_of(t, u, actuator)
-    vb = voltage_at_updates(t, u, actuator)
+    vb = _voltages_before(c_in, w, tau, S)
     starts = np.concatenate(([-math.inf], c_in))
     ends = np.append(c_in, math.inf)
     inputs = np.concatenate(([0.0], w))
